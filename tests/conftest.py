@@ -1,0 +1,36 @@
+"""Shared test fixtures: the reference data in ../shared (skipped with a reason where absent)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from dpm4d_torch.paths import pose_release_dir, shared_dir
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    p = shared_dir()
+    if p is None:
+        pytest.skip("../shared (reference data) is absent beside the repository root")
+    return p
+
+
+@pytest.fixture(scope="session")
+def pose_release() -> Path:
+    p = pose_release_dir()
+    if p is None:
+        pytest.skip("../shared/refdata/pose-release is absent")
+    return p
+
+
+@pytest.fixture(scope="session")
+def oracle(pose_release: Path) -> dict:
+    """The reference's intermediate arrays for im0110 with the v1.4 PARSE model."""
+    import scipy.io as sio
+
+    f = pose_release / "oracle" / "im0110_v14_PARSE.mat"
+    if not f.is_file():
+        pytest.skip(f"oracle file {f} is absent")
+    return sio.loadmat(str(f), mat_dtype=True, squeeze_me=True, struct_as_record=False)

@@ -1,0 +1,35 @@
+import pytest
+import torch
+
+from dpm4d_torch._validation import check_depth, check_image, check_positive, check_tensor
+
+
+def test_check_tensor_rank_names_argument():
+    with pytest.raises(ValueError, match="image.*4 dims"):
+        check_tensor(torch.zeros(3, 4), "image", ["B", "C", "H", "W"])
+
+
+def test_check_image_channels_and_dtype():
+    with pytest.raises(ValueError, match="C in"):
+        check_image(torch.zeros(1, 2, 4, 4), "im", channels=(1, 3))
+    with pytest.raises(ValueError, match="floating"):
+        check_image(torch.zeros(1, 3, 4, 4, dtype=torch.uint8), "im")
+    with pytest.raises(ValueError, match="empty"):
+        check_image(torch.zeros(1, 3, 0, 4), "im")
+    assert check_image(torch.zeros(2, 3, 4, 4), "im").shape == (2, 3, 4, 4)
+
+
+def test_check_depth_rejects_negative_and_nan():
+    with pytest.raises(ValueError, match="negative"):
+        check_depth(-torch.ones(1, 1, 3, 3))
+    d = torch.zeros(1, 1, 3, 3)
+    d[0, 0, 1, 1] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        check_depth(d)
+
+
+def test_check_positive():
+    with pytest.raises(ValueError, match="sbin"):
+        check_positive(0, "sbin")
+    with pytest.raises(TypeError):
+        check_positive("4", "sbin")
