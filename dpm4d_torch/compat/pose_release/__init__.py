@@ -1,0 +1,5 @@
+"""The published Yang & Ramanan pose-release code's conventions, as a thin adapter.
+
+numpy arrays, H x W x C float64 images, 1-based indices where the reference is 1-based.
+Each submodule is a thin layer over the torch core of the package.
+"""
