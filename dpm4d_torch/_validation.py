@@ -21,6 +21,8 @@ __all__ = [
     "check_positive",
     "check_in",
     "check_file",
+    "check_last_dim",
+    "check_transform",
 ]
 
 
@@ -147,3 +149,28 @@ def check_file(path: str | Path, name: str = "path") -> Path:
     if not p.is_file():
         raise ValueError(f"{name}: no such file: {p}")
     return p
+
+
+def check_last_dim(x: object, name: str, size: int, *, floating: bool | None = True) -> torch.Tensor:
+    """Check a tensor of shape ``(..., size)`` (any leading dims), finite if floating.
+
+    Used for batches of points ``(..., 3)`` and pixels ``(..., 2)``.
+    """
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if x.dim() < 1 or x.shape[-1] != size:
+        raise ValueError(f"{name}: expected shape (..., {size}), got shape {_shape_str(x.shape)}")
+    check_tensor(x, name, floating=floating, nonempty=False)
+    check_finite(x, name)
+    return x
+
+
+def check_transform(x: object, name: str) -> torch.Tensor:
+    """Check a floating tensor of 4x4 homogeneous transforms ``(..., 4, 4)``, finite."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if x.dim() < 2 or tuple(x.shape[-2:]) != (4, 4):
+        raise ValueError(f"{name}: expected shape (..., 4, 4), got shape {_shape_str(x.shape)}")
+    check_tensor(x, name, floating=True, nonempty=False)
+    check_finite(x, name)
+    return x
