@@ -1,0 +1,333 @@
+"""Positive examples: part boxes from labelled joints, flips and small rotations, label placements.
+
+Positives of the flexible-mixtures-of-parts training (fmp-reference "Training"): each
+labelled person gives part points (the model skeleton's mapping of the dataset's joints,
+midpoints where the model needs them, done by ``model.skeleton.Skeleton.part_points``),
+one box per part whose side is a fixed fraction of the person's size, and augmented
+copies: a left/right mirror (image flipped, points mirrored, parts swapped through the
+skeleton's flip permutation) and rotations by small angles (±7.5°, ±15°), so that one
+frame gives 10 positives as the reference's 100 PARSE images give 1000.
+
+Conventions: images ``(C, H, W)`` (one example) or ``(B, C, H, W)``; points ``(P, 2)``
+pixels ``(x, y)``, 0-based, x right, y down; boxes ``(P, 4)`` ``x1 y1 x2 y2`` 0-based
+inclusive pixel coordinates (area ``(x2 - x1 + 1)·(y2 - y1 + 1)``, the reference's
+convention); angles in degrees, positive = counter-clockwise as seen on the screen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from dpm4d_torch._validation import check_positive, check_tensor
+
+__all__ = [
+    "box_size_from_joints",
+    "part_boxes",
+    "box_iou",
+    "flip_example",
+    "rotate_example",
+    "augment_example",
+    "label_placement",
+    "overlap_masks",
+    "background_boxes",
+    "DEFAULT_ANGLES",
+]
+
+#: The rotation angles of the augmentation (degrees), besides 0.
+DEFAULT_ANGLES = (-15.0, -7.5, 7.5, 15.0)
+
+
+def box_size_from_joints(joints: torch.Tensor, fraction: float, visible: torch.Tensor | None = None) -> torch.Tensor:
+    """Side of the square part boxes of a person: ``fraction · max(width, height)`` of its joint box.
+
+    The reference sizes part boxes relative to the body; a fixed fraction of the joint
+    box's larger side does the same for any skeleton.
+
+    Args:
+        joints: ``(N, J, 2)`` pixels (x, y).
+        fraction: e.g. 0.2.
+        visible: optional ``(N, J)`` bool, the joints to use (all where None).
+
+    Returns:
+        ``(N,)`` box sides in pixels, same dtype as ``joints``.
+    """
+    joints = check_tensor(joints, "joints", ["N", "J", 2], floating=True)
+    check_positive(fraction, "fraction")
+    if visible is None:
+        visible = torch.ones(joints.shape[:2], dtype=torch.bool, device=joints.device)
+    visible = check_tensor(visible, "visible", [joints.shape[0], joints.shape[1]])
+    if bool((visible.sum(1) < 2).any()):
+        raise ValueError("visible: every person needs at least 2 visible joints to size its parts")
+    big = torch.finfo(joints.dtype).max
+    v = visible[..., None]
+    lo = torch.where(v, joints, torch.full_like(joints, big)).amin(1)
+    hi = torch.where(v, joints, torch.full_like(joints, -big)).amax(1)
+    side = (hi - lo).amax(1)
+    if bool((side <= 0).any()):
+        raise ValueError("joints: a person's joints all coincide; cannot size its part boxes")
+    return fraction * side
+
+
+def part_boxes(points: torch.Tensor, size: torch.Tensor | float) -> torch.Tensor:
+    """Square boxes of side ``size`` centred on each point.
+
+    Args:
+        points: ``(..., P, 2)`` pixels.
+        size: scalar or ``(...)`` (one size per person) pixels.
+
+    Returns:
+        ``(..., P, 4)`` ``x1 y1 x2 y2`` inclusive, centre ``(x1 + x2) / 2`` = the point.
+    """
+    points = check_tensor(points, "points", None, floating=True)
+    if points.shape[-1] != 2:
+        raise ValueError(f"points: last dimension must be 2 (x, y), got shape {tuple(points.shape)}")
+    s = torch.as_tensor(size, dtype=points.dtype, device=points.device)
+    half = ((s - 1) / 2)[..., None, None] if s.dim() else (s - 1) / 2
+    return torch.cat([points - half, points + half], dim=-1)
+
+
+def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Intersection over union of inclusive pixel boxes, broadcasting over leading dims.
+
+    Args:
+        a, b: ``(..., 4)`` ``x1 y1 x2 y2`` inclusive.
+
+    Returns:
+        ``(...)`` IoU in [0, 1] with areas ``(x2 - x1 + 1)(y2 - y1 + 1)``.
+    """
+    iw = (torch.minimum(a[..., 2], b[..., 2]) - torch.maximum(a[..., 0], b[..., 0]) + 1).clamp(min=0)
+    ih = (torch.minimum(a[..., 3], b[..., 3]) - torch.maximum(a[..., 1], b[..., 1]) + 1).clamp(min=0)
+    inter = iw * ih
+    area_a = (a[..., 2] - a[..., 0] + 1) * (a[..., 3] - a[..., 1] + 1)
+    area_b = (b[..., 2] - b[..., 0] + 1) * (b[..., 3] - b[..., 1] + 1)
+    return inter / (area_a + area_b - inter)
+
+
+def flip_example(
+    rgb: torch.Tensor, depth: torch.Tensor | None, points: torch.Tensor, flip_perm: torch.Tensor | list[int]
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Left/right mirror of one example.
+
+    The image is flipped along x, a point's x becomes ``W - 1 - x`` and part ``p`` of
+    the mirror takes the mirrored point of part ``flip_perm[p]`` (its left/right twin;
+    the skeleton's flip permutation, an involution).
+
+    Args:
+        rgb: ``(C, H, W)`` any dtype.
+        depth: ``(1, H, W)`` or None.
+        points: ``(P, 2)`` pixels.
+        flip_perm: ``(P,)`` int.
+
+    Returns:
+        ``(rgb, depth, points)`` of the mirror.
+    """
+    rgb = check_tensor(rgb, "rgb", ["C", "H", "W"])
+    points = check_tensor(points, "points", ["P", 2], floating=True)
+    perm = torch.as_tensor(flip_perm, dtype=torch.int64, device=points.device)
+    if perm.shape != (points.shape[0],) or not torch.equal(torch.sort(perm).values, torch.arange(points.shape[0], device=perm.device)):
+        raise ValueError(f"flip_perm: expected a permutation of {points.shape[0]} parts, got {perm.tolist()}")
+    if depth is not None:
+        depth = check_tensor(depth, "depth", [1, rgb.shape[1], rgb.shape[2]])
+    w = rgb.shape[-1]
+    pts = points.clone()
+    pts[:, 0] = (w - 1) - pts[:, 0]
+    return rgb.flip(-1), (depth.flip(-1) if depth is not None else None), pts[perm]
+
+
+def _rotation_grid(h: int, w: int, angle: float, center: torch.Tensor, dtype, device) -> torch.Tensor:
+    # output pixel q takes source p = R^-1 (q - c) + c, R the on-screen counter-clockwise rotation
+    t = math.radians(angle)
+    c, s = math.cos(t), math.sin(t)
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=dtype, device=device), torch.arange(w, dtype=dtype, device=device), indexing="ij")
+    dx, dy = xs - center[0], ys - center[1]
+    # forward (y down): x' = c dx + s dy, y' = -s dx + c dy; inverse is the transpose
+    sx = c * dx - s * dy + center[0]
+    sy = s * dx + c * dy + center[1]
+    gx = 2 * sx / max(w - 1, 1) - 1
+    gy = 2 * sy / max(h - 1, 1) - 1
+    return torch.stack([gx, gy], dim=-1)[None]
+
+
+def rotate_example(
+    rgb: torch.Tensor,
+    depth: torch.Tensor | None,
+    points: torch.Tensor,
+    angle: float,
+    center: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Rotate one example by ``angle`` degrees about ``center`` (counter-clockwise on screen).
+
+    Points map by ``x' = cx + cos·(x - cx) + sin·(y - cy)``,
+    ``y' = cy - sin·(x - cx) + cos·(y - cy)`` (y down). The colour image is resampled
+    bilinearly, the depth map by nearest neighbour (so that no depth is invented
+    across object edges); pixels from outside the frame are 0 (no reading).
+
+    Args:
+        rgb: ``(C, H, W)``; uint8 comes back rounded to uint8.
+        depth: ``(1, H, W)`` float mm or None.
+        points: ``(P, 2)`` pixels.
+        angle: degrees.
+        center: ``(2,)`` pixels; default the centre of the points' box.
+
+    Returns:
+        ``(rgb, depth, points)`` rotated, same dtypes and sizes.
+    """
+    rgb = check_tensor(rgb, "rgb", ["C", "H", "W"])
+    points = check_tensor(points, "points", ["P", 2], floating=True)
+    if depth is not None:
+        depth = check_tensor(depth, "depth", [1, rgb.shape[1], rgb.shape[2]], floating=True)
+    if center is None:
+        center = (points.amin(0) + points.amax(0)) / 2
+    center = torch.as_tensor(center, dtype=torch.float64, device=points.device)
+    if angle == 0:
+        return rgb.clone(), (depth.clone() if depth is not None else None), points.clone()
+    h, w = rgb.shape[-2:]
+    work = torch.float64 if points.dtype == torch.float64 else torch.float32
+    grid = _rotation_grid(h, w, float(angle), center, work, rgb.device)
+    im = F.grid_sample(rgb[None].to(work), grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0]
+    if rgb.dtype == torch.uint8:
+        im = im.round().clamp(0, 255).to(torch.uint8)
+    else:
+        im = im.to(rgb.dtype)
+    dep = None
+    if depth is not None:
+        dep = F.grid_sample(depth[None].to(work), grid, mode="nearest", padding_mode="zeros", align_corners=True)[0].to(depth.dtype)
+    t = math.radians(float(angle))
+    c, s = math.cos(t), math.sin(t)
+    d = points.to(torch.float64) - center
+    out = torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], dim=1) + center
+    return im, dep, out.to(points.dtype)
+
+
+def augment_example(
+    rgb: torch.Tensor,
+    depth: torch.Tensor | None,
+    points: torch.Tensor,
+    flip_perm: torch.Tensor | list[int] | None,
+    angles: tuple[float, ...] = DEFAULT_ANGLES,
+) -> list[tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]]:
+    """The example, its rotations by ``angles``, and (with ``flip_perm``) the mirror of each.
+
+    Returns:
+        list of ``(rgb, depth, points)``: ``(1 + len(angles)) · (2 if flip_perm else 1)``
+        entries, the unrotated original first.
+    """
+    base = [(rgb, depth, points)]
+    if flip_perm is not None:
+        base.append(flip_example(rgb, depth, points, flip_perm))
+    out = []
+    for r, d, p in base:
+        out.append((r, d, p))
+        for a in angles:
+            out.append(rotate_example(r, d, p, a))
+    return out
+
+
+def label_placement(
+    points: torch.Tensor, size: float, scales: torch.Tensor, padx: int, pady: int, filter_size: int
+) -> tuple[int, torch.Tensor]:
+    """Pyramid level and top-left padded cells of the labelled part boxes.
+
+    The level is the one whose cell size (``scales[l]`` image pixels per cell) is
+    nearest, in log scale, to ``size / filter_size``; each part's window top-left cell
+    inverts the box placement of detection (0-based: box ``x1 = (x - padx)·scale``,
+    centre ``x1 + (filter_size·scale - 1)/2``), rounded to the nearest cell.
+
+    Args:
+        points: ``(P, 2)`` pixels.
+        size: part box side, pixels.
+        scales: ``(L,)`` pixels per cell of the levels.
+        padx, pady: pyramid padding, cells.
+        filter_size: window side, cells.
+
+    Returns:
+        ``(level, cells (P, 2) int64 (x, y))``.
+    """
+    points = check_tensor(points, "points", ["P", 2], floating=True)
+    scales = check_tensor(scales, "scales", ["L"], floating=True)
+    check_positive(float(size), "size")
+    want = math.log(float(size) / filter_size)
+    level = int(torch.argmin((torch.log(scales.to(torch.float64)) - want).abs()))
+    sc = float(scales[level])
+    c = points.to(torch.float64) - (filter_size * sc - 1) / 2
+    cells = torch.round(c / sc) + torch.tensor([padx, pady], dtype=torch.float64, device=points.device)
+    return level, cells.to(torch.int64)
+
+
+def overlap_masks(
+    label_boxes: torch.Tensor,
+    level_shapes: list[tuple[int, int]],
+    scales: torch.Tensor,
+    padx: int,
+    pady: int,
+    filter_size: int,
+    thresh: float = 0.3,
+) -> list[torch.Tensor]:
+    """Allowed window positions of every part: IoU with its label box above ``thresh``.
+
+    The latent positives of stage 2 (fmp-reference "Training": the parts required to
+    overlap their labels, IoU > 0.3) are the best configuration among these positions.
+
+    Args:
+        label_boxes: ``(P, 4)`` inclusive pixel boxes.
+        level_shapes: ``(h_l, w_l)`` of each padded pyramid level (cells).
+        scales: ``(L,)`` pixels per cell.
+        padx, pady: padding, cells.
+        filter_size: window side, cells.
+        thresh: IoU threshold (strict).
+
+    Returns:
+        list over levels of ``(P, h_l - fs + 1, w_l - fs + 1)`` bool: entry ``[p, y, x]``
+        says part p's window with top-left padded cell (x, y) may be used.
+    """
+    label_boxes = check_tensor(label_boxes, "label_boxes", ["P", 4], floating=True)
+    scales = check_tensor(scales, "scales", [len(level_shapes)], floating=True)
+    out = []
+    lb = label_boxes.to(torch.float64)
+    for (h, w), sc in zip(level_shapes, scales.tolist()):
+        ny, nx = max(h - filter_size + 1, 0), max(w - filter_size + 1, 0)
+        xs = (torch.arange(nx, dtype=torch.float64, device=lb.device) - padx) * sc
+        ys = (torch.arange(ny, dtype=torch.float64, device=lb.device) - pady) * sc
+        ext = filter_size * sc - 1
+        yy, xx = torch.meshgrid(ys, xs, indexing="ij")
+        boxes = torch.stack([xx, yy, xx + ext, yy + ext], dim=-1)  # (ny, nx, 4)
+        iou = box_iou(boxes[None], lb[:, None, None, :])
+        out.append(iou > thresh)
+    return out
+
+
+def background_boxes(height: int, width: int, person_box: torch.Tensor | list[float], min_size: int, margin: float = 0.0) -> list[tuple[int, int, int, int]]:
+    """Regions of a frame away from its labelled person: the strips left, right, above and below.
+
+    Args:
+        height, width: frame size, pixels.
+        person_box: ``(4,)`` ``x1 y1 x2 y2`` pixels of the person (e.g. its joint box).
+        min_size: both sides of a kept strip must be at least this (pixels).
+        margin: pixels added around the person box before cutting.
+
+    Returns:
+        list of ``(x1, y1, x2, y2)`` int inclusive boxes inside the frame, each not
+        intersecting the (enlarged) person box.
+    """
+    b = [float(v) for v in torch.as_tensor(person_box, dtype=torch.float64).flatten().tolist()]
+    if len(b) != 4:
+        raise ValueError(f"person_box: expected 4 numbers x1 y1 x2 y2, got {len(b)}")
+    x1 = int(math.floor(b[0] - margin))
+    y1 = int(math.floor(b[1] - margin))
+    x2 = int(math.ceil(b[2] + margin))
+    y2 = int(math.ceil(b[3] + margin))
+    cand = [
+        (0, 0, x1 - 1, height - 1),
+        (x2 + 1, 0, width - 1, height - 1),
+        (0, 0, width - 1, y1 - 1),
+        (0, y2 + 1, width - 1, height - 1),
+    ]
+    out = []
+    for a in cand:
+        a = (max(a[0], 0), max(a[1], 0), min(a[2], width - 1), min(a[3], height - 1))
+        if a[2] - a[0] + 1 >= min_size and a[3] - a[1] + 1 >= min_size:
+            out.append(a)
+    return out

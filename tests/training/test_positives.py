@@ -1,0 +1,124 @@
+"""Tests of training.positives: sizes, flips, rotations, placements, overlap masks."""
+
+import itertools
+
+import pytest
+import torch
+
+from dpm4d_torch.training import positives as pos
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_box_size_from_joints(dtype):
+    j = torch.tensor([[[10.0, 20.0], [30.0, 100.0], [15.0, 50.0]]], dtype=dtype)
+    assert pos.box_size_from_joints(j, 0.25).tolist() == [20.0]
+    vis = torch.tensor([[True, False, True]])
+    assert pos.box_size_from_joints(j, 0.5, vis).tolist() == [15.0]
+    with pytest.raises(ValueError, match="visible"):
+        pos.box_size_from_joints(j, 0.5, torch.tensor([[True, False, False]]))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_part_boxes_and_iou(dtype):
+    p = torch.tensor([[10.0, 10.0], [20.0, 30.0]], dtype=dtype)
+    b = pos.part_boxes(p, 5.0)
+    assert b.tolist() == [[8, 8, 12, 12], [18, 28, 22, 32]]
+    torch.testing.assert_close(pos.box_iou(b[0], b[0]), torch.tensor(1.0, dtype=dtype))
+    shifted = b[0] + torch.tensor([2.0, 0, 2.0, 0], dtype=dtype)
+    # inclusive: 3 of 5 columns overlap -> 15 / (25 + 25 - 15)
+    torch.testing.assert_close(pos.box_iou(b[0], shifted), torch.tensor(15 / 35, dtype=dtype))
+    assert float(pos.box_iou(b[0], b[1])) == 0.0
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_flip_twice_is_identity_and_swaps_parts(dtype):
+    g = torch.Generator().manual_seed(0)
+    rgb = torch.randint(0, 256, (3, 12, 17), generator=g, dtype=torch.uint8)
+    depth = torch.rand(1, 12, 17, generator=g, dtype=dtype) * 1000
+    pts = torch.tensor([[3.0, 4.0], [10.0, 5.0], [8.0, 8.0]], dtype=dtype)
+    perm = [1, 0, 2]
+    r, d, p = pos.flip_example(rgb, depth, pts, perm)
+    assert torch.equal(r[:, :, 0], rgb[:, :, -1])
+    # the mirror's part 0 is the mirrored point of part 1
+    assert p[0].tolist() == [16 - 10.0, 5.0] and p[2].tolist() == [8.0, 8.0]
+    r2, d2, p2 = pos.flip_example(r, d, p, perm)
+    assert torch.equal(r2, rgb) and torch.equal(d2, depth) and torch.equal(p2, pts)
+    with pytest.raises(ValueError, match="flip_perm"):
+        pos.flip_example(rgb, depth, pts, [0, 0, 2])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("angle", [-15.0, 7.5, 15.0])
+def test_rotation_moves_a_blob_with_its_point(dtype, angle):
+    h, w = 60, 80
+    img = torch.zeros(3, h, w, dtype=dtype)
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=dtype), torch.arange(w, dtype=dtype), indexing="ij")
+    p0 = torch.tensor([55.0, 20.0], dtype=dtype)
+    blob = torch.exp(-((xx - p0[0]) ** 2 + (yy - p0[1]) ** 2) / 8.0)
+    img[:] = blob
+    pts = torch.stack([p0, torch.tensor([30.0, 40.0], dtype=dtype)])
+    depth = torch.where(blob > 0.5, 1500.0, 0.0).to(dtype)[None]
+    r, d, p = pos.rotate_example(img, depth, pts, angle, center=torch.tensor([40.0, 30.0]))
+    m = r[0]
+    cx = float((m * xx).sum() / m.sum())
+    cy = float((m * yy).sum() / m.sum())
+    assert abs(cx - float(p[0, 0])) < 0.05 and abs(cy - float(p[0, 1])) < 0.05
+    # counter-clockwise on screen: a point right of the centre moves up (y decreases)
+    assert float(p[0, 1]) < 20.0 if angle > 0 else float(p[0, 1]) > 20.0
+    # depth is resampled by nearest neighbour: only values that existed
+    assert set(d.unique().tolist()) <= {0.0, 1500.0}
+    # rotating back returns the points
+    _, _, back = pos.rotate_example(r, d, p, -angle, center=torch.tensor([40.0, 30.0]))
+    torch.testing.assert_close(back, pts)
+
+
+def test_rotation_of_uint8_keeps_dtype():
+    rgb = torch.full((3, 10, 10), 200, dtype=torch.uint8)
+    r, d, _ = pos.rotate_example(rgb, None, torch.tensor([[5.0, 5.0], [6.0, 6.0]]), 7.5)
+    assert r.dtype == torch.uint8 and d is None and int(r[0, 5, 5]) == 200
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_augment_gives_ten(dtype):
+    rgb = torch.zeros(3, 20, 20, dtype=torch.uint8)
+    out = pos.augment_example(rgb, None, torch.tensor([[5.0, 5.0], [12.0, 14.0]], dtype=dtype), [1, 0])
+    assert len(out) == 10
+    assert torch.equal(out[0][2], torch.tensor([[5.0, 5.0], [12.0, 14.0]], dtype=dtype))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_label_placement_inverts_detection_boxes(dtype):
+    scales = torch.tensor([4.0, 4.0 * 2 ** 0.2, 4.0 * 2 ** 0.4, 8.0], dtype=torch.float64)
+    pad, fs = 3, 5
+    for level, x, y in [(0, 7, 9), (3, 4, 12), (2, 10, 5)]:
+        sc = float(scales[level])
+        x1, y1 = (x - pad) * sc, (y - pad) * sc
+        centre = torch.tensor([[x1 + (fs * sc - 1) / 2, y1 + (fs * sc - 1) / 2]], dtype=dtype)
+        lv, cells = pos.label_placement(centre, fs * sc, scales, pad, pad, fs)
+        assert lv == level and cells.tolist() == [[x, y]]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_overlap_masks_match_naive_loop(dtype):
+    scales = torch.tensor([4.0, 6.0], dtype=torch.float64)
+    shapes = [(14, 16), (10, 11)]
+    lb = pos.part_boxes(torch.tensor([[20.0, 18.0], [30.0, 40.0]], dtype=dtype), 20.0)
+    masks = pos.overlap_masks(lb, shapes, scales, 3, 3, 5, 0.3)
+    for l, (h, w) in enumerate(shapes):
+        sc = float(scales[l])
+        assert masks[l].shape == (2, h - 4, w - 4)
+        for p, y, x in itertools.product(range(2), range(h - 4), range(w - 4)):
+            x1, y1 = (x - 3) * sc, (y - 3) * sc
+            box = torch.tensor([x1, y1, x1 + 5 * sc - 1, y1 + 5 * sc - 1], dtype=torch.float64)
+            want = float(pos.box_iou(box, lb[p].double())) > 0.3
+            assert bool(masks[l][p, y, x]) == want
+        assert masks[l].any()
+
+
+def test_background_boxes():
+    boxes = pos.background_boxes(240, 320, [100, 40, 200, 220], min_size=40)
+    assert (0, 0, 99, 239) in boxes and (201, 0, 319, 239) in boxes
+    assert all(not (b[0] <= 200 and b[2] >= 100 and b[1] <= 220 and b[3] >= 40) for b in boxes)
+    assert pos.background_boxes(100, 100, [5, 5, 95, 95], min_size=10) == []
