@@ -1,0 +1,359 @@
+"""Algorithm 1 of the paper, per batch of frames: from RGB + depth to the 15 CAD-60 joints.
+
+Martinez et al. (VISIGRAPP 2017), Algorithm 1, lines 7-12, for every frame:
+
+7. read RGB and depth (the caller does: the data loader);
+8. apply MSER (section 2.2, eqs. 5-6) when ``segmentation.test`` is on: depth outside the
+   foreground mask is set to 0 ("no reading");
+9. convert depth pixels to RGB pixels (section 2.3.2) when the rig is not registered;
+10. obtain the parts from the DPM (eqs. 2-4, ``estimator.detect``);
+11. convert the points to 3-D camera coordinates through the depth (section 2.3.2);
+12. apply DH (eqs. 7-16): elbows and knees from inverse kinematics when the model has no
+    parts for them (the 10-part model).
+
+Parts are mapped to the 15 dataset joints through the skeleton's joint mapping
+(``model.skeleton.Skeleton.joints_from_parts``, ``configs/skeleton/<name>.yaml``
+``to_joints``); joints the model has no part for (elbows and knees of the 10-part model)
+are NaN until the lifter fills them.
+
+Everything here is orchestration: the stages themselves are other modules' (segmenter,
+registration, estimator, lifter), passed in as objects. Conventions: images ``(B, C, H, W)``,
+pixels 0-based with x right and y down, 3-D points in millimetres in the RGB camera frame
+(x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, Sequence
+
+import torch
+from torch import nn
+
+from dpm4d_torch._validation import check_depth, check_image, check_tensor
+
+__all__ = [
+    "is_registered",
+    "joints_from_detections",
+    "FramePoses",
+    "Lifter",
+    "segment_depth",
+    "align_depth",
+    "estimate_poses",
+    "PosePipeline",
+]
+
+
+def is_registered(rig: Any) -> bool:
+    """True when depth pixel (x, y) already sees the ray of RGB pixel (x, y).
+
+    Args:
+        rig: a ``geometry.camera.CameraRig`` (or ``None``: registered by assumption, as the
+            CAD-60 files and the synthetic set are).
+    """
+    if rig is None:
+        return True
+    eye = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    return rig.depth == rig.rgb and tuple(tuple(r) for r in rig.rgb_from_depth) == eye
+
+
+class Lifter(Protocol):
+    """Lines 11-12 of Algorithm 1: 2-D joints + depth -> 3-D joints, missing limbs by IK."""
+
+    def __call__(
+        self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any
+    ) -> tuple[torch.Tensor, torch.Tensor] | tuple[torch.Tensor, torch.Tensor, Any]: ...
+
+
+@dataclass
+class FramePoses:
+    """What Algorithm 1 gives for a batch of B frames.
+
+    Attributes:
+        joints_2d: ``(B, J, 2)`` float, the best detection's dataset joints, RGB pixels
+            (0-based, x right, y down); NaN where nothing was detected or a joint is unknown.
+        joints_3d: ``(B, J, 3)`` float millimetres in the RGB camera frame (x right, y down,
+            z forward), or ``None`` without a lifter; NaN where the depth gives nothing.
+        scores: ``(B,)`` float64, the best detection's score (eq. 2), ``-inf`` without one.
+        candidates: per frame ``(D_b, J, 2)`` joints of every detection after NMS (for APK),
+            best first; elbows/knees of the 10-part model filled by the lifter for the
+            ``lift_candidates`` best ones and NaN below.
+        candidate_scores: per frame ``(D_b,)`` float64 scores, descending.
+        parts_2d: ``(B, P, 2)`` the best detection's part points (box centres), NaN if none.
+        depth: ``(B, 1, H, W)`` millimetres as the detector saw it (segmented, registered).
+        mask: ``(B, 1, H, W)`` bool foreground mask, or ``None`` without segmentation.
+        extras: per frame whatever the lifter returned besides the joints (e.g. the IK
+            angles and polisphere body for the pictures), ``None`` where nothing.
+    """
+
+    joints_2d: torch.Tensor
+    joints_3d: torch.Tensor | None
+    scores: torch.Tensor
+    candidates: list[torch.Tensor]
+    candidate_scores: list[torch.Tensor]
+    parts_2d: torch.Tensor
+    depth: torch.Tensor | None
+    mask: torch.Tensor | None = None
+    extras: list[Any] = field(default_factory=list)
+
+
+def segment_depth(
+    depth: torch.Tensor, segmenter: Callable[[torch.Tensor], torch.Tensor]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Line 8 of Algorithm 1: keep the MSER foreground of the depth (eqs. 5-6).
+
+    Args:
+        depth: ``(B, 1, H, W)`` float millimetres, 0 = no reading.
+        segmenter: ``(B, 1, H, W)`` depth -> ``(B, 1, H, W)`` bool foreground
+            (``segmentation.mser.foreground_mask`` with its settings bound).
+
+    Returns:
+        ``(depth, mask)``: the depth with background set to 0, same shape and dtype, and the
+        bool mask.
+    """
+    depth = check_depth(depth, "depth")
+    mask = segmenter(depth)
+    mask = check_tensor(mask, "segmenter(depth)", ["B", 1, "H", "W"])
+    if tuple(mask.shape) != tuple(depth.shape):
+        raise ValueError(f"segmenter(depth): mask shape {tuple(mask.shape)} differs from depth {tuple(depth.shape)}")
+    mask = mask.to(torch.bool)
+    return torch.where(mask, depth, torch.zeros((), dtype=depth.dtype)), mask
+
+
+def align_depth(depth: torch.Tensor, rig: Any, out_size: tuple[int, int]) -> torch.Tensor:
+    """Line 9 of Algorithm 1: depth pixels to RGB pixels (section 2.3.2).
+
+    Args:
+        depth: ``(B, 1, Hd, Wd)`` float millimetres in the depth camera's image.
+        rig: a ``geometry.camera.CameraRig`` or ``None``; a registered rig
+            (:func:`is_registered`) returns the depth as it is.
+        out_size: ``(H, W)`` of the RGB image.
+
+    Returns:
+        ``(B, 1, H, W)`` depth on the RGB pixel grid (z-buffered, holes 0), via
+        ``geometry.registration.register_depth``.
+    """
+    depth = check_depth(depth, "depth")
+    if is_registered(rig):
+        if tuple(depth.shape[-2:]) != tuple(out_size):
+            raise ValueError(
+                f"depth: a registered rig needs depth of the RGB size {tuple(out_size)}, got {tuple(depth.shape[-2:])}"
+            )
+        return depth
+    from dpm4d_torch.geometry.registration import register_depth
+
+    return register_depth(
+        depth, rig.depth, rig.rgb, rig.transform(dtype=depth.dtype, device=depth.device), tuple(out_size)
+    )
+
+
+def _uses_depth(estimator: Any) -> bool:
+    v = getattr(estimator, "uses_depth", None)
+    if v is None:
+        v = getattr(getattr(estimator, "backbone", None), "uses_depth", False)
+    return bool(v)
+
+
+def _lift(lifter: Lifter, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any):
+    out = lifter(joints_2d, depth, camera)
+    if not isinstance(out, tuple) or len(out) not in (2, 3):
+        raise ValueError("lifter: expected (joints_3d, joints_2d) or (joints_3d, joints_2d, extras)")
+    j3, j2 = out[0], out[1]
+    extras = out[2] if len(out) == 3 else None
+    if tuple(j3.shape[:-1]) != tuple(joints_2d.shape[:-1]) or j3.shape[-1] != 3:
+        raise ValueError(f"lifter: joints_3d of shape {tuple(j3.shape)}, expected {tuple(joints_2d.shape[:-1]) + (3,)}")
+    if tuple(j2.shape) != tuple(joints_2d.shape):
+        raise ValueError(f"lifter: joints_2d of shape {tuple(j2.shape)}, expected {tuple(joints_2d.shape)}")
+    return j3, j2, extras
+
+
+def estimate_poses(
+    estimator: Any,
+    rgb: torch.Tensor,
+    depth: torch.Tensor | None,
+    skeleton: Any,
+    *,
+    target: str = "cad60",
+    rig: Any = None,
+    segmenter: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    lifter: Lifter | None = None,
+    thresh: float | None = None,
+    lift_candidates: int = 20,
+) -> FramePoses:
+    """Algorithm 1, lines 8-12, for a batch of equal-size frames.
+
+    Args:
+        estimator: a ``model.dpm.DPMPoseEstimator`` (or anything with its ``detect(rgb,
+            depth, thresh) -> list[list[Detection]]`` and ``uses_depth`` / ``backbone.uses_depth``).
+        rgb: ``(B, 3, H, W)`` float, values 0..255.
+        depth: ``(B, 1, Hd, Wd)`` float millimetres (0 = no reading) or ``None`` (RGB only:
+            then there is no segmentation, no lifting and no kinematics).
+        skeleton: the model's ``model.skeleton.Skeleton`` (parts -> dataset joints).
+        target: the dataset joint set (``"cad60"``: the 15 CAD-60 joints).
+        rig: a ``geometry.camera.CameraRig``: depth registration (line 9) and the RGB
+            camera for 3-D lifting; ``None``: registered and no 3-D.
+        segmenter: MSER foreground (line 8) or ``None`` to skip it (``segmentation.test``).
+        lifter: lines 11-12, ``lifter(joints_2d (N, J, 2), depth (N, 1, H, W), camera) ->
+            (joints_3d (N, J, 3), joints_2d (N, J, 2)[, extras])`` with the missing joints
+            (elbows and knees) filled from inverse kinematics; ``None`` skips 3-D.
+        thresh: detection threshold on the score of eq. 2 (``None``: the model's own).
+        lift_candidates: how many of each frame's best detections are lifted (so that APK
+            sees kinematics elbows/knees for them too); the best one always is.
+
+    Returns:
+        :class:`FramePoses`.
+    """
+    rgb = check_image(rgb, "rgb", channels=3)
+    B, _, H, W = rgb.shape
+    mask = None
+    if depth is not None:
+        depth = check_depth(depth, "depth")
+        if depth.shape[0] != B:
+            raise ValueError(f"depth: batch size {depth.shape[0]} differs from rgb's {B}")
+        depth = depth.to(rgb.dtype)
+        if segmenter is not None:
+            depth, mask = segment_depth(depth, segmenter)
+        depth = align_depth(depth, rig, (H, W))
+    if thresh is None:
+        thresh = float(getattr(estimator, "thresh", getattr(getattr(estimator, "model", None), "thresh", -1.0)))
+    use_depth = _uses_depth(estimator)
+    if use_depth and depth is None:
+        raise ValueError("depth: the estimator uses depth (an RGB-D backbone) but depth is None")
+    with torch.no_grad():
+        dets = estimator.detect(rgb, depth if use_depth else None, thresh)
+    if len(dets) != B:
+        raise ValueError(f"estimator.detect: returned {len(dets)} frames for a batch of {B}")
+
+    P = int(skeleton.num_parts)
+    J = int(skeleton.to_joints[target].shape[0])
+    cand_parts: list[torch.Tensor] = []
+    cand_scores: list[torch.Tensor] = []
+    for frame in dets:
+        frame = sorted(frame, key=lambda d: -float(d.score))
+        if frame:
+            parts = torch.stack([torch.as_tensor(d.joints).to(rgb.dtype) for d in frame])
+            if parts.shape[1:] != (P, 2):
+                raise ValueError(f"estimator.detect: detections with {tuple(parts.shape[1:])} joints, skeleton {skeleton.name!r} has P = {P}")
+        else:
+            parts = torch.zeros((0, P, 2), dtype=rgb.dtype)
+        cand_parts.append(parts)
+        cand_scores.append(torch.tensor([float(d.score) for d in frame], dtype=torch.float64))
+    candidates = [joints_from_detections(skeleton, p, target) for p in cand_parts]
+
+    nan = float("nan")
+    parts_2d = torch.full((B, P, 2), nan, dtype=rgb.dtype)
+    for b, p in enumerate(cand_parts):
+        if p.shape[0]:
+            parts_2d[b] = p[0]
+    scores = torch.tensor(
+        [float(s[0]) if s.numel() else float("-inf") for s in cand_scores], dtype=torch.float64
+    )
+
+    joints_3d = None
+    extras: list[Any] = [None] * B
+    if lifter is not None and depth is not None and rig is not None:
+        joints_3d = torch.full((B, J, 3), nan, dtype=rgb.dtype)
+        # lift the best `lift_candidates` detections of every frame in one batched call
+        flat, owner, rows = [], [], []
+        for b, c in enumerate(candidates):
+            k = min(max(int(lift_candidates), 1), c.shape[0])
+            if k:
+                flat.append(c[:k])
+                owner.extend([b] * k)
+                rows.extend(range(k))
+        if flat:
+            j2 = torch.cat(flat)
+            owner_t = torch.tensor(owner)
+            j3, j2_filled, ex = _lift(lifter, j2, depth[owner_t], rig.rgb)
+            for n, (b, r) in enumerate(zip(owner, rows)):
+                candidates[b][r] = j2_filled[n].to(rgb.dtype)
+                if r == 0:
+                    joints_3d[b] = j3[n].to(rgb.dtype)
+                    extras[b] = _select_extra(ex, n)
+    joints_2d = torch.stack(
+        [c[0] if c.shape[0] else torch.full((J, 2), nan, dtype=rgb.dtype) for c in candidates]
+    )
+    return FramePoses(
+        joints_2d=joints_2d,
+        joints_3d=joints_3d,
+        scores=scores,
+        candidates=candidates,
+        candidate_scores=cand_scores,
+        parts_2d=parts_2d,
+        depth=depth,
+        mask=mask,
+        extras=extras,
+    )
+
+
+def joints_from_detections(skeleton: Any, parts: torch.Tensor, target: str = "cad60") -> torch.Tensor:
+    """Dataset joints of a stack of detections (through the skeleton's mapping).
+
+    Args:
+        skeleton: a ``model.skeleton.Skeleton``.
+        parts: ``(D, P, 2)`` part points (box centres, pixels); ``D`` may be 0.
+        target: the dataset joint set.
+
+    Returns:
+        ``(D, J, 2)``, NaN at the joints the model has no part for.
+    """
+    J = int(skeleton.to_joints[target].shape[0])
+    if parts.shape[0] == 0:
+        return torch.zeros((0, J, parts.shape[-1]), dtype=parts.dtype)
+    return skeleton.joints_from_parts(parts, target=target)
+
+
+def _select_extra(extras: Any, n: int) -> Any:
+    """Row ``n`` of a lifter's extras (a tensor, a dict of tensors, or a list)."""
+    if extras is None:
+        return None
+    if isinstance(extras, torch.Tensor):
+        return extras[n]
+    if isinstance(extras, dict):
+        return {k: _select_extra(v, n) for k, v in extras.items()}
+    if isinstance(extras, (list, tuple)):
+        return extras[n]
+    return extras
+
+
+class PosePipeline(nn.Module):
+    """Algorithm 1 with its stages bound: ``forward(rgb, depth) -> FramePoses``.
+
+    Thin wrapper of :func:`estimate_poses`; see there for shapes and units.
+    """
+
+    def __init__(
+        self,
+        estimator: Any,
+        skeleton: Any,
+        *,
+        target: str = "cad60",
+        rig: Any = None,
+        segmenter: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        lifter: Lifter | None = None,
+        thresh: float | None = None,
+        lift_candidates: int = 20,
+    ) -> None:
+        super().__init__()
+        self.estimator = estimator
+        self.skeleton = skeleton
+        self.target = target
+        self.rig = rig
+        self.segmenter = segmenter
+        self.lifter = lifter
+        self.thresh = thresh
+        self.lift_candidates = lift_candidates
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> FramePoses:  # noqa: D102
+        return estimate_poses(
+            self.estimator,
+            rgb,
+            depth,
+            self.skeleton,
+            target=self.target,
+            rig=self.rig,
+            segmenter=self.segmenter,
+            lifter=self.lifter,
+            thresh=self.thresh,
+            lift_candidates=self.lift_candidates,
+        )

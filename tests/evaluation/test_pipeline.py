@@ -1,0 +1,191 @@
+"""Algorithm 1 per batch (evaluation.pipeline) with a fake estimator built from ground truth."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import pytest
+import torch
+
+from dpm4d_torch.evaluation.pipeline import (
+    PosePipeline,
+    align_depth,
+    estimate_poses,
+    is_registered,
+    joints_from_detections,
+    segment_depth,
+)
+from dpm4d_torch.model.skeleton import load_skeleton
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@dataclass
+class FakeDetection:
+    score: float
+    boxes: torch.Tensor
+    joints: torch.Tensor
+    types: torch.Tensor
+    level: int = 0
+
+
+class FakeEstimator:
+    """detect() returns, per frame, the given part points as detections (the test's oracle)."""
+
+    def __init__(self, parts_per_frame, scores_per_frame, uses_depth=True, thresh=-1.0):
+        self.parts = parts_per_frame
+        self.scores = scores_per_frame
+        self.uses_depth = uses_depth
+        self.thresh = thresh
+        self.calls = []
+
+    def detect(self, rgb, depth, thresh):
+        self.calls.append((rgb, depth, thresh))
+        out = []
+        for parts, scores in zip(self.parts, self.scores):
+            frame = []
+            for p, s in zip(parts, scores):
+                boxes = torch.cat([p - 10, p + 10], dim=1)
+                frame.append(FakeDetection(float(s), boxes, p.clone(), torch.zeros(p.shape[0], dtype=torch.long)))
+            out.append(frame)
+        return out
+
+
+def _gt_joints(B, dtype, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(B, 15, 2, generator=g, dtype=torch.float64) * torch.tensor([300.0, 220.0]) + 10).to(dtype)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+class TestEstimatePoses:
+    def test_best_detection_mapped_to_cad60(self, dtype):
+        sk = load_skeleton("dpm10")
+        B = 3
+        gt = _gt_joints(B, dtype)
+        parts = sk.part_points(gt, source="cad60")  # (B, 10, 2)
+        offset = torch.tensor([2.0, -1.0], dtype=dtype)
+        # two detections per frame, the better one given second (the pipeline must sort)
+        est = FakeEstimator(
+            [torch.stack([parts[b] + 40, parts[b] + offset]) for b in range(B)],
+            [[-0.5, 1.5 + b] for b in range(B)],
+        )
+        rgb = torch.full((B, 3, 240, 320), 128.0, dtype=dtype)
+        depth = torch.full((B, 1, 240, 320), 2000.0, dtype=dtype)
+        poses = estimate_poses(est, rgb, depth, sk)
+        avail = sk.joint_available["cad60"]
+        assert poses.joints_2d.shape == (B, 15, 2) and poses.joints_2d.dtype == dtype
+        torch.testing.assert_close(poses.joints_2d[:, avail], gt[:, avail] + offset)
+        assert torch.isnan(poses.joints_2d[:, ~avail]).all()  # elbows, knees, torso: no part
+        torch.testing.assert_close(poses.scores, torch.tensor([1.5, 2.5, 3.5], dtype=torch.float64))
+        for b in range(B):
+            assert poses.candidates[b].shape == (2, 15, 2)
+            assert poses.candidate_scores[b].tolist() == [1.5 + b, -0.5]
+            torch.testing.assert_close(poses.candidates[b][1][avail], gt[b][avail] + 40)
+        torch.testing.assert_close(poses.parts_2d, parts + offset)
+        # the estimator saw the depth (uses_depth) and the model's own threshold
+        assert est.calls[0][1] is not None and est.calls[0][2] == -1.0
+        assert poses.joints_3d is None  # no lifter
+
+    def test_rgb_model_gets_no_depth_and_empty_frames(self, dtype):
+        sk = load_skeleton("parse26")
+        gt = _gt_joints(2, dtype)
+        parts = sk.part_points(gt, source="cad60")
+        est = FakeEstimator([parts[:1], parts[1:1]], [[0.3], []], uses_depth=False)
+        rgb = torch.zeros((2, 3, 240, 320), dtype=dtype)
+        depth = torch.full((2, 1, 240, 320), 1000.0, dtype=dtype)
+        poses = estimate_poses(est, rgb, depth, sk, thresh=-2.0)
+        assert est.calls[0][1] is None and est.calls[0][2] == -2.0
+        avail = sk.joint_available["cad60"]
+        torch.testing.assert_close(poses.joints_2d[0, avail], gt[0, avail])
+        assert torch.isnan(poses.joints_2d[1]).all() and poses.scores[1] == -math.inf
+        assert poses.candidates[1].shape == (0, 15, 2)
+
+    def test_segmentation_masks_depth_before_detection(self, dtype):
+        sk = load_skeleton("dpm10")
+        gt = _gt_joints(1, dtype)
+        est = FakeEstimator([sk.part_points(gt, source="cad60")], [[1.0]])
+        rgb = torch.zeros((1, 3, 24, 32), dtype=dtype)
+        depth = torch.arange(24 * 32, dtype=dtype).reshape(1, 1, 24, 32) + 1
+
+        def left_half(d):
+            m = torch.zeros_like(d, dtype=torch.bool)
+            m[..., :16] = True
+            return m
+
+        poses = estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+        seen = est.calls[0][1]
+        assert (seen[..., 16:] == 0).all() and torch.equal(seen[..., :16], depth[..., :16])
+        assert poses.mask is not None and poses.mask[..., :16].all() and not poses.mask[..., 16:].any()
+
+    def test_lifter_fills_top_candidates(self, dtype):
+        sk = load_skeleton("dpm10")
+        B = 2
+        gt = _gt_joints(B, dtype)
+        parts = sk.part_points(gt, source="cad60")
+        est = FakeEstimator([torch.stack([parts[b], parts[b] + 5, parts[b] + 9]) for b in range(B)], [[3, 2, 1]] * B)
+        seen = {}
+
+        def lifter(j2, depth, camera):
+            seen["n"] = j2.shape[0]
+            seen["camera"] = camera
+            filled = torch.nan_to_num(j2, nan=7.0)
+            j3 = torch.cat([filled, depth[:, 0, :1, :1].reshape(-1, 1, 1).expand(-1, 15, 1)], dim=-1)
+            return j3, filled, {"q": torch.arange(j2.shape[0])}
+
+        from dpm4d_torch.geometry.camera import cad60_rig
+
+        rig = cad60_rig()
+        rgb = torch.zeros((B, 3, 240, 320), dtype=dtype)
+        depth = torch.full((B, 1, 240, 320), 2500.0, dtype=dtype)
+        poses = estimate_poses(est, rgb, depth, sk, rig=rig, lifter=lifter, lift_candidates=2)
+        assert seen["n"] == 4 and seen["camera"] is rig.rgb  # 2 frames x 2 best detections
+        assert (poses.joints_2d[~torch.isfinite(poses.joints_2d)]).numel() == 0
+        assert (poses.candidates[0][:2] == 7.0).any() and torch.isnan(poses.candidates[0][2]).any()
+        assert poses.joints_3d.shape == (B, 15, 3)
+        assert (poses.joints_3d[..., 2] == 2500.0).all()
+        assert [e["q"].item() for e in poses.extras] == [0, 2]  # extras of each frame's best
+
+    def test_module_equals_function(self, dtype):
+        sk = load_skeleton("dpm10")
+        gt = _gt_joints(2, dtype)
+        parts = sk.part_points(gt, source="cad60")
+        est = FakeEstimator([parts[:1], parts[1:]], [[1.0], [2.0]])
+        rgb = torch.zeros((2, 3, 20, 20), dtype=dtype)
+        depth = torch.ones((2, 1, 20, 20), dtype=dtype)
+        a = PosePipeline(est, sk, thresh=0.5)(rgb, depth)
+        b = estimate_poses(est, rgb, depth, sk, thresh=0.5)
+        torch.testing.assert_close(a.joints_2d, b.joints_2d, equal_nan=True)
+        torch.testing.assert_close(a.scores, b.scores)
+
+    def test_errors(self, dtype):
+        sk = load_skeleton("dpm10")
+        est = FakeEstimator([[]], [[]])
+        rgb = torch.zeros((1, 3, 20, 20), dtype=dtype)
+        with pytest.raises(ValueError, match="depth"):
+            estimate_poses(est, rgb, None, sk)  # an RGB-D estimator needs depth
+        with pytest.raises(ValueError, match="depth"):
+            estimate_poses(est, rgb, -torch.ones((1, 1, 20, 20), dtype=dtype), sk)
+        with pytest.raises(ValueError, match="rgb"):
+            estimate_poses(est, torch.zeros((1, 1, 20, 20), dtype=dtype), None, sk)
+        with pytest.raises(ValueError, match="registered"):
+            align_depth(torch.ones((1, 1, 10, 10), dtype=dtype), None, (20, 20))
+        with pytest.raises(ValueError, match="segmenter"):
+            segment_depth(torch.ones((1, 1, 4, 4), dtype=dtype), lambda d: torch.ones((1, 1, 2, 2), dtype=torch.bool))
+
+
+def test_is_registered():
+    from dpm4d_torch.geometry.camera import CameraRig, PinholeCamera, cad60_rig
+
+    assert is_registered(None) and is_registered(cad60_rig())
+    cam = PinholeCamera(285.0, 285.0, 160.0, 120.0, 320, 240)
+    other = PinholeCamera(300.0, 300.0, 160.0, 120.0, 320, 240)
+    assert not is_registered(CameraRig(cam, other))
+    shifted = ((1.0, 0, 0, 25.0), (0, 1.0, 0, 0), (0, 0, 1.0, 0), (0, 0, 0, 1.0))
+    assert not is_registered(CameraRig(cam, cam, shifted))
+
+
+def test_joints_from_detections_empty():
+    sk = load_skeleton("dpm10")
+    out = joints_from_detections(sk, torch.zeros((0, 10, 2)))
+    assert out.shape == (0, 15, 2)
