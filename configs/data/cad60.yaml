@@ -1,0 +1,10 @@
+# CAD-60 (Cornell Activity Dataset) in the layout of shared/refdata/cad60/FORMAT.md.
+# Built as instantiate(cfg.data.dataset, root=cfg.data.root, subjects=cfg.data.train_subjects).
+root: ???                 # folder holding data1..data4 (and optionally camera.json)
+train_subjects: [1, 2, 3]
+test_subjects: [4]
+dataset:
+  _target_: dpm4d_torch.data.cad60.CAD60Dataset
+  strict: true            # false: skip malformed frames, listed in dataset.skipped, with a warning
+  depth_scale: null       # mm per depth-PNG unit; null: 16-bit = mm, 8-bit = 20000/255 (Cornell's tool)
+  camera: null            # null: root/camera.json if present, else FORMAT.md model B (cad60_rig())
