@@ -17,7 +17,7 @@ def test_stencil_orientations(dtype):
     # bin 0 (horizontal gradient) is a vertical bar through the centre column
     assert torch.equal(st[0][:, 10], torch.ones(21, dtype=dtype)) and float(st[0][:, 0].sum()) == 0
     # each segment's principal axis is along (-sin, cos) of its bin
-    ys, xs = torch.meshgrid(torch.arange(21.0), torch.arange(21.0), indexing="ij")
+    ys, xs = torch.meshgrid(torch.arange(21.0, dtype=torch.float64), torch.arange(21.0, dtype=torch.float64), indexing="ij")
     for o in range(9):
         m = st[o].double()
         pts = torch.stack([xs[m > 0.5] - 10, ys[m > 0.5] - 10], 1)
@@ -25,7 +25,7 @@ def test_stencil_orientations(dtype):
         evals, evecs = torch.linalg.eigh(cov)
         axis = evecs[:, -1]
         t = np.radians(20 * o)
-        assert abs(float(axis @ torch.tensor([-np.sin(t), np.cos(t)]))) > 0.99
+        assert abs(float(axis @ torch.tensor([-np.sin(t), np.cos(t)], dtype=torch.float64))) > 0.99
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
