@@ -23,6 +23,7 @@ __all__ = [
     "check_file",
     "check_last_dim",
     "check_transform",
+    "check_dh_table",
 ]
 
 
@@ -173,4 +174,45 @@ def check_transform(x: object, name: str) -> torch.Tensor:
         raise ValueError(f"{name}: expected shape (..., 4, 4), got shape {_shape_str(x.shape)}")
     check_tensor(x, name, floating=True, nonempty=False)
     check_finite(x, name)
+    return x
+
+
+def check_dh_table(x: object, name: str = "dh") -> torch.Tensor:
+    """Check a DH table ``(6, 4)`` or ``(B, 6, 4)`` (rows ``[theta_offset, d, a, alpha]``), floating, finite."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if x.dim() not in (2, 3) or tuple(x.shape[-2:]) != (6, 4):
+        raise ValueError(
+            f"{name}: expected a DH table of shape (6, 4) or (B, 6, 4) [theta_offset, d, a, alpha], "
+            f"got shape {_shape_str(x.shape)}"
+        )
+    check_tensor(x, name, floating=True)
+    check_finite(x, name)
+    return x
+
+
+def check_int(value: object, name: str, *, minimum: int | None = None) -> int:
+    """Check a Python/numpy integer (not bool) at least ``minimum`` and return it as ``int``."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name}: expected an integer, got {value!r} ({type(value).__name__})")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value}")
+    return value
+
+
+def check_image_size(x: torch.Tensor, name: str, min_height: int, min_width: int, why: str = "") -> torch.Tensor:
+    """Check that a ``(..., H, W)`` tensor has ``H >= min_height`` and ``W >= min_width``."""
+    H, W = x.shape[-2], x.shape[-1]
+    if H < min_height or W < min_width:
+        extra = f" ({why})" if why else ""
+        raise ValueError(
+            f"{name}: image of size H x W = {H} x {W} is too small; needs at least "
+            f"{min_height} x {min_width}{extra}"
+        )
     return x
