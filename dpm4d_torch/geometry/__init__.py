@@ -11,6 +11,7 @@ from .camera import (
     load_rig,
     save_rig,
 )
+from .registration import depth_to_points, register_depth, splat_depth
 from .rigid import invert_transform, make_transform, rotation_about_axis, transform_points
 
 __all__ = [
@@ -23,6 +24,9 @@ __all__ = [
     "camera_from_dict",
     "load_rig",
     "save_rig",
+    "depth_to_points",
+    "register_depth",
+    "splat_depth",
     "invert_transform",
     "make_transform",
     "rotation_about_axis",
