@@ -1,0 +1,31 @@
+# python eval.py [overrides]: Algorithm 1 of the paper on a test set, then PCK / APK / errors.
+# Writes ${out_dir}/metrics.json, report.md and the pictures (see dpm4d_torch.evaluation.run).
+defaults:
+  - model: dpm10_rgbd
+  - features: hog_rgbd
+  - data: synthetic
+  - segmentation: mser
+  - train: default
+  - _self_
+
+# A trained checkpoint (OUT/model.pt from train.py) or a published pose-release .mat
+# (RGB models, e.g. shared:refdata/pose-release/v1.4/PARSE_model.mat; "shared:" is the
+# ../shared folder of dpm4d_torch.paths.shared_dir()). null: an experiment trains its own.
+checkpoint: null
+
+# Filled by eval.py from hydra.run.dir when null.
+out_dir: null
+
+eval:
+  batch_size: 4          # frames per detect() call (equal-size frames only)
+  num_workers: 2         # DataLoader worker processes (0: read in the main process)
+  thresh: null           # detection threshold on the score of eq. 2; null: the model's own
+  alphas: [0.1, 0.2]     # PCK / APK thresholds, alpha * max(h, w) of the ground-truth box
+  report_alpha: 0.1      # the alpha of the paper-layout table in report.md
+  max_frames: null       # evaluate the first N test frames only (null: all)
+  lift_candidates: 20    # detections per frame given kinematics elbows/knees (for APK)
+  dtype: float32         # float32 (fast) or float64 (the reference path)
+  progress: true         # tqdm progress bar
+  pictures: true         # PR curves, qualitative grid, polisphere fits, bar chart
+  qualitative_frames: 6  # frames in the qualitative grid
+  seed: 0

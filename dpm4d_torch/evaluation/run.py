@@ -1,0 +1,813 @@
+"""``run(cfg)``: evaluate a pose model on a test set (Algorithm 1, then section 3's metrics).
+
+The library side of ``python eval.py``. One evaluation:
+
+1. the test set: ``cfg.data`` (the synthetic set is generated on first use by
+   ``data.synthetic.ensure_dataset``), test subjects ``cfg.data.test_subjects``;
+2. the model: ``cfg.checkpoint``, a ``model.pt`` of ``train.py`` or a published
+   pose-release ``.mat`` (RGB models; their parts are mapped to the CAD-60 joints through
+   the skeleton's joint mapping);
+3. a torch ``DataLoader`` (``eval.num_workers`` workers, batches of equal-size frames),
+   Algorithm 1 per batch (:mod:`dpm4d_torch.evaluation.pipeline`), a tqdm bar;
+4. PCK and APK at every ``eval.alphas`` (percent), mean joint errors in pixels and in
+   millimetres (section 3), grouped head ... ankle by :mod:`dpm4d_torch.evaluation.metrics`;
+5. ``OUT/metrics.json``, ``OUT/report.md`` (the paper's table layout) and the pictures.
+
+With ``cfg.experiment`` (``+experiment=table1`` ...) it runs the experiment's rows instead
+(:mod:`dpm4d_torch.evaluation.experiment`)... see :func:`run`.
+
+The library never imports hydra: ``eval.py`` passes a ``composer(config_name, overrides)``
+(hydra's compose API) for the experiments, and objects are built from ``_target_`` by the
+small :func:`instantiate` below.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
+
+__all__ = [
+    "run",
+    "evaluate",
+    "collate_frames",
+    "instantiate",
+    "resolve_path",
+    "config_hash",
+    "atomic_write_text",
+    "Predictions",
+]
+
+
+# --------------------------------------------------------------------------------------
+# small utilities
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _plain(node: Any) -> Any:
+    if isinstance(node, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(node, resolve=True)
+    return node
+
+
+def _locate(path: str) -> Any:
+    if not isinstance(path, str) or "." not in path:
+        raise ValueError(f"_target_: expected a dotted 'module.name', got {path!r}")
+    module, _, name = path.rpartition(".")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError:
+        # a nested attribute (module.Class.method)
+        obj = _locate(module)
+        return getattr(obj, name)
+    try:
+        return getattr(mod, name)
+    except AttributeError:
+        raise ValueError(f"_target_: module {module!r} has no attribute {name!r}") from None
+
+
+def instantiate(node: Any, **kwargs: Any) -> Any:
+    """Build the object a config node describes (``_target_`` + keyword arguments).
+
+    Nested nodes with a ``_target_`` are built first; ``_partial_: true`` returns a
+    ``functools.partial``. ``kwargs`` override the node's keys. The same contract as hydra's
+    ``instantiate`` for the subset used in ``configs/`` (the library does not import hydra).
+    """
+    import functools
+
+    d = _plain(node)
+    if not isinstance(d, dict) or "_target_" not in d:
+        raise ValueError(f"instantiate: expected a mapping with a _target_, got {d!r}")
+    d = dict(d)
+    target = _locate(d.pop("_target_"))
+    partial = bool(d.pop("_partial_", False))
+    d.pop("_recursive_", None)
+    d.pop("_convert_", None)
+    d = {k: _build_nested(v) for k, v in d.items()}
+    d.update(kwargs)
+    if partial:
+        return functools.partial(target, **d)
+    return target(**d)
+
+
+def _build_nested(v: Any) -> Any:
+    if isinstance(v, dict):
+        if "_target_" in v:
+            return instantiate(v)
+        return {k: _build_nested(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_build_nested(x) for x in v]
+    return v
+
+
+def resolve_path(p: str | os.PathLike | None) -> Path | None:
+    """A path from a config: ``shared:REL`` is ``paths.shared_dir() / REL``; ``~`` expanded.
+
+    Raises:
+        ValueError: ``shared:`` while the shared folder is absent.
+    """
+    if p is None:
+        return None
+    s = str(p)
+    if s.startswith("shared:"):
+        from dpm4d_torch.paths import shared_dir
+
+        root = shared_dir()
+        if root is None:
+            raise ValueError(f"checkpoint: {s!r} names the shared folder, which is absent (set DPM4D_SHARED)")
+        return root / s[len("shared:") :]
+    return Path(s).expanduser()
+
+
+def config_hash(cfg: Any, ignore: Iterable[str] = ("out_dir",)) -> str:
+    """SHA-256 (hex, 16 digits) of a config's resolved plain data, keys sorted.
+
+    Top-level keys in ``ignore`` (where outputs go) do not count.
+    """
+    d = _plain(cfg)
+    if isinstance(d, dict):
+        d = {k: v for k, v in d.items() if k not in set(ignore)}
+    blob = json.dumps(d, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------------------
+# data
+
+
+def _to_chw_float(x: Any, name: str, channels: int) -> torch.Tensor:
+    t = torch.as_tensor(x)
+    if t.dim() == 2:
+        t = t[None]
+    elif t.dim() == 3 and t.shape[0] != channels and t.shape[-1] == channels:
+        t = t.permute(2, 0, 1)
+    if t.dim() != 3 or t.shape[0] != channels:
+        raise ValueError(f"{name}: expected ({channels}, H, W) or (H, W, {channels}), got {tuple(t.shape)}")
+    return t.to(torch.float64) if not t.is_floating_point() else t
+
+
+def collate_frames(items: Sequence[dict]) -> list[dict]:
+    """Collate dataset items into batches of equal-size frames.
+
+    Args:
+        items: dataset items (dicts) with ``rgb`` ``(3, H, W)`` or ``(H, W, 3)`` (uint8 or
+            float 0..255), ``depth`` ``(1, H, W)`` / ``(H, W)`` millimetres (optional),
+            ``joints_2d`` ``(J, 2)`` pixels and ``joints_3d`` ``(J, 3)`` mm (optional), and
+            any other keys (kept as lists).
+
+    Returns:
+        One dict per distinct ``(H, W)`` (in order of first appearance), with ``rgb``
+        ``(B, 3, H, W)`` float64, ``depth`` ``(B, 1, H, W)`` float64 or ``None``,
+        ``joints_2d`` ``(B, J, 2)``, ``joints_3d`` ``(B, J, 3)`` or ``None``, ``index``
+        (positions in ``items``) and the other keys as lists.
+    """
+    groups: dict[tuple[int, int], list[int]] = {}
+    rgbs = []
+    for i, it in enumerate(items):
+        if not isinstance(it, dict) or "rgb" not in it:
+            raise ValueError(f"items[{i}]: expected a dict with an 'rgb' entry")
+        rgb = _to_chw_float(it["rgb"], f"items[{i}]['rgb']", 3)
+        rgbs.append(rgb)
+        groups.setdefault(tuple(rgb.shape[-2:]), []).append(i)
+    out = []
+    for size, idx in groups.items():
+        batch: dict[str, Any] = {"rgb": torch.stack([rgbs[i] for i in idx]), "index": idx}
+        first = items[idx[0]]
+        if first.get("depth") is not None:
+            batch["depth"] = torch.stack([_to_chw_float(items[i]["depth"], f"items[{i}]['depth']", 1) for i in idx])
+        else:
+            batch["depth"] = None
+        for key in ("joints_2d", "joints_3d"):
+            if first.get(key) is not None:
+                batch[key] = torch.stack([torch.as_tensor(items[i][key], dtype=torch.float64) for i in idx])
+            else:
+                batch[key] = None
+        for key in first:
+            if key in batch:
+                continue
+            vals = [items[i].get(key) for i in idx]
+            if all(isinstance(v, torch.Tensor) for v in vals) and len({tuple(v.shape) for v in vals}) == 1:
+                batch[key] = torch.stack(vals)
+            else:
+                batch[key] = vals
+        out.append(batch)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# evaluation loop
+
+
+@dataclass
+class Predictions:
+    """Everything an evaluation produced, for the metrics and the pictures.
+
+    Attributes:
+        pred_2d: ``(N, J, 2)`` float64 pixels, the best detection's joints (NaN: none).
+        gt_2d: ``(N, J, 2)`` float64 ground-truth pixels.
+        pred_3d, gt_3d: ``(N, J, 3)`` float64 millimetres (camera frame, y down) or ``None``.
+        bbox: ``(N, 4)`` float64 ground-truth boxes ``x1, y1, x2, y2`` (the PCK/APK scale
+            ``max(h, w)``), or ``None`` when the data gives none.
+        visible: ``(N, J)`` bool ground-truth joints to count, or ``None`` (all).
+        scores: ``(N,)`` float64 best detection score (``-inf``: none).
+        candidates: per frame ``(D, J, 2)`` every detection's joints; ``candidate_scores``
+            per frame ``(D,)``.
+        seconds: wall-clock seconds of Algorithm 1 lines 8-12 over all frames (data reading
+            in the loader's workers not included).
+        keep: frames kept for the qualitative pictures: dicts with ``rgb`` ``(3, H, W)``,
+            ``depth`` ``(1, H, W)`` (as the detector saw it), ``pred_2d``, ``gt_2d``,
+            ``pred_3d``, ``extras`` (the lifter's per-frame output), ``frame`` (its index).
+    """
+
+    pred_2d: torch.Tensor
+    gt_2d: torch.Tensor
+    pred_3d: torch.Tensor | None
+    gt_3d: torch.Tensor | None
+    bbox: torch.Tensor | None
+    visible: torch.Tensor | None
+    scores: torch.Tensor
+    candidates: list[torch.Tensor]
+    candidate_scores: list[torch.Tensor]
+    seconds: float
+    keep: list[dict] = field(default_factory=list)
+
+    @property
+    def frames(self) -> int:
+        return int(self.pred_2d.shape[0])
+
+
+def evaluate(
+    pipeline: Callable[[torch.Tensor, torch.Tensor | None], FramePoses],
+    batches: Iterable[list[dict] | dict],
+    *,
+    dtype: torch.dtype = torch.float32,
+    keep_frames: Sequence[int] = (),
+    progress: bool = False,
+    total: int | None = None,
+) -> Predictions:
+    """Run Algorithm 1 over a stream of collated batches and gather the predictions.
+
+    Args:
+        pipeline: ``(rgb (B, 3, H, W), depth (B, 1, H, W) | None) -> FramePoses``
+            (a :class:`~dpm4d_torch.evaluation.pipeline.PosePipeline`).
+        batches: what a ``DataLoader`` with :func:`collate_frames` yields (lists of
+            equal-size batches), or single batch dicts.
+        dtype: the dtype the images are given to the pipeline in.
+        keep_frames: 0-based frame numbers (in stream order) to keep for the pictures.
+        progress: show a tqdm bar.
+        total: frames expected (for the bar).
+
+    Returns:
+        :class:`Predictions`, frames in stream order.
+    """
+    from tqdm import tqdm
+
+    keep_set = set(int(k) for k in keep_frames)
+    pred2, gt2, pred3, gt3, scores, cands, cscores, keep = [], [], [], [], [], [], [], []
+    boxes, vis = [], []
+    seconds = 0.0
+    n = 0
+    bar = tqdm(total=total, unit="frame", disable=not progress, desc="eval")
+    try:
+        for group in batches:
+            for batch in group if isinstance(group, list) else [group]:
+                rgb = batch["rgb"].to(dtype)
+                depth = batch["depth"].to(dtype) if batch.get("depth") is not None else None
+                t0 = time.perf_counter()
+                poses = pipeline(rgb, depth)
+                seconds += time.perf_counter() - t0
+                B = rgb.shape[0]
+                if batch.get("joints_2d") is None:
+                    raise ValueError("batches: every frame needs ground-truth 'joints_2d' for the evaluation")
+                pred2.append(poses.joints_2d.to(torch.float64))
+                gt2.append(batch["joints_2d"].to(torch.float64))
+                if poses.joints_3d is not None and batch.get("joints_3d") is not None:
+                    pred3.append(poses.joints_3d.to(torch.float64))
+                    gt3.append(batch["joints_3d"].to(torch.float64))
+                scores.append(poses.scores.to(torch.float64))
+                if batch.get("bbox") is not None:
+                    boxes.append(torch.as_tensor(batch["bbox"]).to(torch.float64))
+                if batch.get("visible") is not None:
+                    vis.append(torch.as_tensor(batch["visible"]).to(torch.bool))
+                cands.extend(c.to(torch.float64) for c in poses.candidates)
+                cscores.extend(s.to(torch.float64) for s in poses.candidate_scores)
+                for b in range(B):
+                    if n + b in keep_set:
+                        keep.append(
+                            {
+                                "frame": n + b,
+                                "rgb": batch["rgb"][b].to(torch.float64),
+                                "depth": (poses.depth[b] if poses.depth is not None else depth[b] if depth is not None else None),
+                                "pred_2d": poses.joints_2d[b].to(torch.float64),
+                                "gt_2d": batch["joints_2d"][b].to(torch.float64),
+                                "pred_3d": None if poses.joints_3d is None else poses.joints_3d[b].to(torch.float64),
+                                "extras": poses.extras[b] if poses.extras else None,
+                            }
+                        )
+                n += B
+                bar.update(B)
+    finally:
+        bar.close()
+    if n == 0:
+        raise ValueError("batches: the test set is empty (no frames to evaluate)")
+    have3 = len(pred3) > 0 and sum(p.shape[0] for p in pred3) == n
+    return Predictions(
+        pred_2d=torch.cat(pred2),
+        gt_2d=torch.cat(gt2),
+        pred_3d=torch.cat(pred3) if have3 else None,
+        gt_3d=torch.cat(gt3) if have3 else None,
+        bbox=torch.cat(boxes) if boxes and sum(b.shape[0] for b in boxes) == n else None,
+        visible=torch.cat(vis) if vis and sum(v.shape[0] for v in vis) == n else None,
+        scores=torch.cat(scores),
+        candidates=cands,
+        candidate_scores=cscores,
+        seconds=seconds,
+        keep=keep,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# building the stages from the config
+
+
+def build_test_set(cfg: Any) -> Any:
+    """The test set of ``cfg.data``: generated first when ``cfg.data.generate`` is set.
+
+    Returns:
+        ``instantiate(cfg.data.dataset, root=cfg.data.root, subjects=cfg.data.test_subjects)``.
+    """
+    data = cfg.data
+    root = resolve_path(data.root)
+    if data.get("generate") is not None:
+        from dpm4d_torch.data.synthetic import ensure_dataset
+
+        ensure_dataset(root, **_plain(data.generate))
+    subjects = list(_plain(data.test_subjects))
+    return instantiate(data.dataset, root=str(root), subjects=subjects)
+
+
+def build_segmenter(cfg: Any) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """The MSER foreground segmenter of ``cfg.segmentation`` when ``segmentation.test`` is on.
+
+    The node's ``_target_`` (with its MSER settings; ``train``/``test`` are switches, not
+    arguments) builds a callable ``depth (B, 1, H, W) mm -> (B, 1, H, W) bool``.
+    """
+    seg = cfg.get("segmentation")
+    if seg is None or not bool(seg.get("test", False)):
+        return None
+    node = {k: v for k, v in _plain(seg).items() if k not in ("train", "test")}
+    return instantiate(node)
+
+
+def _is_mat(path: Path) -> bool:
+    return path.suffix.lower() == ".mat"
+
+
+def load_estimator(checkpoint: str | os.PathLike, cfg: Any | None = None) -> tuple[Any, Any, dict]:
+    """The estimator and its skeleton from a checkpoint.
+
+    Args:
+        checkpoint: ``model.pt`` written by ``train.py`` (``model.dpm.load_checkpoint``) or a
+            published pose-release ``.mat`` (``compat.pose_release.load_model``; RGB, PARSE
+            26-part tree, mapped to CAD-60 joints through ``configs/skeleton/parse26.yaml``).
+        cfg: the eval config (unused by ``.pt``, whose config travels in the file).
+
+    Returns:
+        ``(estimator, skeleton, info)`` with ``info`` plain data describing the model.
+    """
+    path = resolve_path(checkpoint)
+    if path is None or not path.is_file():
+        raise ValueError(f"checkpoint: no such file: {path}")
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    if _is_mat(path):
+        from dpm4d_torch.compat.pose_release import load_model
+
+        est = load_model(str(path))
+        est = _as_estimator(est)
+        sk = getattr(est, "skeleton", None) or getattr(getattr(est, "model", None), "skeleton", None)
+        if sk is None:
+            parts = int(getattr(est, "num_parts", getattr(getattr(est, "model", None), "num_parts", 26)))
+            sk = load_skeleton({26: "parse26", 18: "buffy18", 14: "dpm14", 10: "dpm10"}[parts])
+        info = {"checkpoint": str(path), "kind": "pose-release .mat", "skeleton": sk.name}
+        return est, sk, info
+    from dpm4d_torch.model.dpm import load_checkpoint
+
+    loaded = load_checkpoint(str(path))
+    est, extra = (loaded if isinstance(loaded, tuple) else (loaded, {}))
+    sk = getattr(est, "skeleton", None) or getattr(getattr(est, "model", None), "skeleton", None)
+    if sk is None:
+        name = (extra or {}).get("skeleton") or ((extra or {}).get("config") or {}).get("model", {}).get("skeleton")
+        if name is None:
+            raise ValueError(f"checkpoint: {path} names no skeleton (neither the estimator nor its extra data)")
+        sk = load_skeleton(name)
+    elif isinstance(sk, str):
+        sk = load_skeleton(sk)
+    info = {"checkpoint": str(path), "kind": "model.pt", "skeleton": sk.name}
+    return est, sk, info
+
+
+def _as_estimator(obj: Any) -> Any:
+    """A DPMPoseEstimator from what ``compat.pose_release.load_model`` returned."""
+    if hasattr(obj, "detect"):
+        return obj
+    for attr in ("estimator", "to_estimator"):
+        v = getattr(obj, attr, None)
+        if v is not None:
+            return v() if callable(v) else v
+    raise ValueError(f"checkpoint: the loaded model ({type(obj).__name__}) has no detect()")
+
+
+def build_lifter(cfg: Any, skeleton: Any) -> Any:
+    """Lines 11-12 of Algorithm 1 (3-D through depth, DH inverse kinematics for elbows/knees).
+
+    ``kinematics.lifting.lift_joints`` with the body model of ``cfg.body`` (default
+    ``configs/body/default.yaml``); returns ``None`` where that module is absent.
+    """
+    try:
+        from dpm4d_torch.kinematics import lifting  # noqa: F401
+    except ImportError:
+        return None
+    return lifting.make_lifter(cfg.get("body", None)) if hasattr(lifting, "make_lifter") else lifting.lift_joints
+
+
+# --------------------------------------------------------------------------------------
+# one evaluation
+
+
+def frame_loader(dataset: Any, cfg: Any) -> torch.utils.data.DataLoader:
+    """A DataLoader over ``dataset`` yielding lists of equal-size batches (:func:`collate_frames`).
+
+    ``eval.batch_size`` frames per batch, ``eval.num_workers`` worker processes, frames in
+    dataset order; ``eval.max_frames`` keeps the first N.
+    """
+    ev = cfg.eval
+    if ev.get("max_frames") is not None:
+        n = min(int(ev.max_frames), len(dataset))
+        dataset = torch.utils.data.Subset(dataset, list(range(n)))
+    workers = int(ev.get("num_workers", 0))
+    return torch.utils.data.DataLoader(
+        dataset,
+        batch_size=max(1, int(ev.get("batch_size", 1))),
+        shuffle=False,
+        num_workers=workers,
+        collate_fn=collate_frames,
+        persistent_workers=False,
+    )
+
+
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def _keep_indices(n: int, k: int) -> list[int]:
+    if k <= 0 or n <= 0:
+        return []
+    if k >= n:
+        return list(range(n))
+    return sorted({round(i * (n - 1) / (k - 1)) for i in range(k)}) if k > 1 else [0]
+
+
+@dataclass
+class Evaluation:
+    """One model evaluated: its predictions, metrics dict (the metrics.json content), name."""
+
+    name: str
+    label: str
+    predictions: Predictions
+    metrics: dict
+    out_dir: Path
+
+
+def evaluate_config(
+    cfg: Any, out_dir: str | os.PathLike, *, checkpoint: str | os.PathLike | None = None,
+    name: str = "model", label: str | None = None, write: bool = True,
+) -> Evaluation:
+    """Evaluate the model of ``checkpoint`` (default ``cfg.checkpoint``) as ``cfg`` says.
+
+    Writes ``out_dir/metrics.json``, ``out_dir/report.md`` and the pictures when ``write``.
+    """
+    out_dir = Path(out_dir)
+    ckpt = checkpoint if checkpoint is not None else cfg.get("checkpoint")
+    if ckpt is None:
+        raise ValueError("checkpoint: no model to evaluate (give checkpoint=OUT/model.pt or a pose-release .mat)")
+    ev = cfg.eval
+    dtype = _DTYPES.get(str(ev.get("dtype", "float32")))
+    if dtype is None:
+        raise ValueError(f"eval.dtype: expected float32 or float64, got {ev.get('dtype')!r}")
+    torch.manual_seed(int(ev.get("seed", 0)))
+    estimator, skeleton, info = load_estimator(ckpt, cfg)
+    if hasattr(estimator, "to"):
+        estimator = estimator.to(dtype)
+    if hasattr(estimator, "eval"):
+        estimator.eval()
+    dataset = build_test_set(cfg)
+    rig = getattr(dataset, "camera", None)
+    pipeline = PosePipeline(
+        estimator,
+        skeleton,
+        target="cad60",
+        rig=rig,
+        segmenter=build_segmenter(cfg),
+        lifter=build_lifter(cfg, skeleton),
+        thresh=ev.get("thresh"),
+        lift_candidates=int(ev.get("lift_candidates", 20)),
+    )
+    loader = frame_loader(dataset, cfg)
+    n_frames = len(loader.dataset)
+    keep = _keep_indices(n_frames, int(ev.get("qualitative_frames", 6)) if ev.get("pictures", True) else 0)
+    t0 = time.perf_counter()
+    pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames)
+    wall = time.perf_counter() - t0
+    if pred.gt_3d is not None and rig is not None:
+        from dpm4d_torch.geometry.rigid import transform_points
+
+        # ground truth is in the depth camera's frame, predictions in the RGB camera's
+        pred.gt_3d = transform_points(rig.transform(torch.float64), pred.gt_3d)
+    info = dict(info)
+    info.update(
+        skeleton=skeleton.name,
+        parts=int(skeleton.num_parts),
+        uses_depth=bool(getattr(estimator, "uses_depth", getattr(getattr(estimator, "backbone", None), "uses_depth", False))),
+        segmentation_test=pipeline.segmenter is not None,
+        kinematics=pipeline.lifter is not None,
+    )
+    metrics = metrics_dict(pred, alphas=_plain(ev.alphas))
+    metrics["seconds_total"] = wall
+    metrics["model"] = info
+    metrics["config"] = _plain(cfg)
+    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir)
+    if write:
+        write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# metrics and outputs
+
+
+def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dict:
+    """The metrics.json content of one evaluation (section 3 of the paper).
+
+    ``pck@a`` / ``apk@a`` for every ``a`` in ``alphas`` (percent, per joint group head ...
+    ankle plus ``mean`` over the paper's five groups and ``mean_all`` over every joint),
+    ``error_px`` (mean 2-D error, pixels), ``error_3d_mm`` (mean 3-D error, mm; ``None``
+    without 3-D), ``frames`` and ``seconds_per_frame`` (Algorithm 1 lines 8-12).
+    All numbers come from :mod:`dpm4d_torch.evaluation.metrics`.
+    """
+    from dpm4d_torch.evaluation import metrics as M
+
+    out: dict[str, Any] = {}
+    for a in alphas:
+        a = float(a)
+        out[f"pck@{a:g}"] = _summary(M, M.pck(pred.pred_2d, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible), "percent")
+        out[f"apk@{a:g}"] = _summary(
+            M, M.apk(pred.candidates, pred.candidate_scores, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible), "percent"
+        )
+    out["error_px"] = _summary(M, M.joint_errors(pred.pred_2d, pred.gt_2d, visible=pred.visible), "error")
+    if pred.pred_3d is not None:
+        out["error_3d_mm"] = _summary(M, M.joint_errors(pred.pred_3d, pred.gt_3d, visible=pred.visible), "error")
+    else:
+        out["error_3d_mm"] = None
+    out["frames"] = pred.frames
+    out["seconds_per_frame"] = pred.seconds / max(pred.frames, 1)
+    return out
+
+
+def _summary(M: Any, per_joint: Any, kind: str) -> dict:
+    groups = M.group_joints(per_joint)
+    return {k: (None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)) for k, v in groups.items()}
+
+
+def write_json(path: str | os.PathLike, data: Any) -> Path:
+    """``data`` as indented JSON, atomically; NaN written as ``null``."""
+    return atomic_write_text(path, json.dumps(_json_safe(data), indent=2, sort_keys=False) + "\n")
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, torch.Tensor):
+        return _json_safe(x.tolist())
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+# --------------------------------------------------------------------------------------
+# experiments (configs/experiment/*.yaml)
+
+Composer = Callable[[str, Sequence[str]], Any]
+
+# top-level keys of the train config an eval override may carry over to training
+_TRAIN_GROUPS = ("data", "model", "features", "segmentation", "train", "body")
+
+
+def _override_key(o: str) -> str:
+    k = o.split("=", 1)[0].lstrip("+~")
+    return k.split(".", 1)[0].split("@", 1)[0]
+
+
+def split_overrides(overrides: Sequence[str]) -> tuple[list[str], list[str]]:
+    """The command line's overrides an experiment row inherits: ``(for eval, for training)``.
+
+    Drops ``experiment`` (the row composes without it), ``hydra.*`` and ``out_dir``;
+    training gets only the groups it shares with evaluation (data, model, features,
+    segmentation, train, body).
+    """
+    ev, tr = [], []
+    for o in overrides:
+        k = _override_key(o)
+        if k in ("experiment", "hydra", "out_dir"):
+            continue
+        ev.append(o)
+        if k in _TRAIN_GROUPS:
+            tr.append(o)
+    return ev, tr
+
+
+def train_or_reuse(train_cfg: Any, cache_dir: str | os.PathLike, name: str) -> Path:
+    """``model.pt`` for ``train_cfg``: reused when one with the same config hash exists.
+
+    The model lives in ``cache_dir/<name>-<config_hash>/model.pt`` next to the
+    ``train_config.json`` it was trained from; otherwise
+    ``dpm4d_torch.training.run.run(train_cfg)`` trains it there (``out_dir`` set).
+    """
+    h = config_hash(train_cfg)
+    folder = Path(cache_dir) / f"{name}-{h}"
+    model = folder / "model.pt"
+    if model.is_file():
+        return model
+    from dpm4d_torch.training.run import run as train_run
+
+    cfg = OmegaConf.create(_plain(train_cfg))
+    OmegaConf.set_struct(cfg, False)
+    cfg.out_dir = str(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / "train_config.json", {"hash": h, "config": _plain(train_cfg)})
+    train_run(cfg)
+    if not model.is_file():
+        raise ValueError(f"training for {name!r} finished without writing {model}")
+    return model
+
+
+def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str] = ()) -> tuple[Any, Any | None]:
+    """The eval config of an experiment row and, when it trains, its train config.
+
+    Overrides in this order (later wins): the experiment's ``common``, the command line's
+    (:func:`split_overrides`), the row's ``overrides``; training adds the row's ``train``.
+    """
+    exp = cfg.experiment
+    common = list(_plain(exp.get("common", [])) or [])
+    cli_eval, cli_train = split_overrides(overrides)
+    row_over = list(_plain(row.get("overrides", [])) or [])
+    eval_cfg = composer("eval", common + cli_eval + row_over)
+    OmegaConf.set_struct(eval_cfg, False)
+    eval_cfg.out_dir = cfg.out_dir
+    eval_cfg.eval = OmegaConf.merge(eval_cfg.eval, cfg.eval)  # the run's eval settings
+    if row.get("checkpoint") is not None:
+        return eval_cfg, None
+    train_over = [o for o in common + row_over if _override_key(o) in _TRAIN_GROUPS]
+    train_cfg = composer("train", train_over + cli_train + list(_plain(row.get("train", [])) or []))
+    return eval_cfg, train_cfg
+
+
+def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str] = ()) -> dict:
+    """All rows of ``cfg.experiment``: train (or reuse) each model, evaluate, compare.
+
+    Writes per row ``OUT/<row>/metrics.json`` + ``report.md`` + pictures, and for the
+    experiment ``OUT/metrics.json`` (``{"experiment": name, "rows": {row: metrics}}``),
+    ``OUT/report.md`` (the table in the paper's layout, every row, and the comparison with
+    the paper's numbers quoted in the experiment YAML) and the two-model pictures.
+    """
+    if composer is None:
+        raise ValueError("composer: an experiment needs a composer(config_name, overrides) (eval.py passes hydra's)")
+    exp = cfg.experiment
+    out = Path(cfg.out_dir)
+    cache = resolve_path(exp.get("model_cache")) or out / "models"
+    results: list[Evaluation] = []
+    for row in exp.rows:
+        name = str(row.name)
+        eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
+        ckpt = row.get("checkpoint")
+        if ckpt is None:
+            ckpt = train_or_reuse(train_cfg, cache, name)
+        res = evaluate_config(eval_cfg, out / name, checkpoint=ckpt, name=name, label=str(row.get("label", name)))
+        res.metrics["row"] = {"name": name, "label": res.label, "columns": _plain(row.get("columns", {})) or {}}
+        results.append(res)
+    summary = {
+        "experiment": str(exp.name),
+        "title": str(exp.get("title", exp.name)),
+        "rows": {r.name: r.metrics for r in results},
+    }
+    write_json(out / "metrics.json", summary)
+    write_experiment_report(cfg, results)
+    return summary
+
+
+def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] = ()) -> dict:
+    """Evaluate as ``cfg`` says (``python eval.py``); returns the metrics dict written.
+
+    Args:
+        cfg: the composed ``configs/eval.yaml`` (``out_dir`` set: eval.py fills it from
+            ``hydra.run.dir``).
+        composer: ``composer(config_name, overrides) -> cfg`` (hydra's compose API, passed by
+            eval.py), needed by experiments to compose their rows' train/eval configs.
+        overrides: the command line's overrides (experiment rows inherit them).
+
+    Returns:
+        The metrics.json content: one evaluation's, or ``{"experiment", "rows": {...}}``.
+    """
+    if cfg.get("out_dir") is None:
+        raise ValueError("out_dir: where to write metrics.json / report.md is not set")
+    if cfg.get("experiment") is not None:
+        return run_experiment(cfg, composer, overrides)
+    return evaluate_config(cfg, cfg.out_dir).metrics
+
+
+# --------------------------------------------------------------------------------------
+# report.md and pictures
+
+PAPER_COLUMNS = ("head", "shoulder", "wrist", "hip", "ankle", "mean")
+
+
+def paper_rows(metrics: dict, alpha: float = 0.1) -> dict[str, dict[str, float | None]]:
+    """The paper's table rows of one evaluation: ``{"APK": {col: v}, "PCK": ..., "error": ...}``.
+
+    APK/PCK at ``alpha`` in percent, ``error`` the mean 2-D error in pixels; columns
+    :data:`PAPER_COLUMNS`.
+    """
+    a = f"{float(alpha):g}"
+    src = {"APK": metrics.get(f"apk@{a}"), "PCK": metrics.get(f"pck@{a}"), "error": metrics.get("error_px")}
+    out = {}
+    for k, block in src.items():
+        if block is None:
+            raise ValueError(f"metrics: no {k} at alpha {a} (alphas evaluated: {[m for m in metrics if '@' in m]})")
+        out[k] = {c: block.get(c) for c in PAPER_COLUMNS}
+    return out
+
+
+def _fmt(v: Any) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{float(v):.2f}"
+
+
+def comparison_markdown(measured: dict[str, dict], paper: dict, labels: dict[str, str] | None = None) -> str:
+    """Markdown comparing measured numbers with the paper's (quoted in the experiment YAML).
+
+    Args:
+        measured: ``{row: paper_rows(...)}``.
+        paper: ``{row: {"APK": {col: v}, "PCK": ..., "error": ...}}`` (``experiment.paper.rows``).
+        labels: row display names.
+
+    Returns:
+        One table per row present in both: ``keypoint | column | paper | measured | measured - paper``.
+    """
+    labels = labels or {}
+    lines = []
+    for row, table in measured.items():
+        if row not in paper:
+            continue
+        lines.append(f"**{labels.get(row, row)}**\n")
+        lines.append("| keypoint | " + " | ".join(PAPER_COLUMNS) + " |")
+        lines.append("|---|" + "---|" * len(PAPER_COLUMNS))
+        for kp in ("APK", "PCK", "error"):
+            if kp not in paper[row]:
+                continue
+            cells = []
+            for c in PAPER_COLUMNS:
+                p, m = paper[row][kp].get(c), table[kp].get(c)
+                d = "" if p is None or m is None else f" ({float(m) - float(p):+.2f})"
+                cells.append(f"{_fmt(p)} / {_fmt(m)}{d}")
+            lines.append(f"| {kp} paper / measured (diff) | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
