@@ -1,0 +1,224 @@
+"""Multi-scale detection with a mixture of parts on a feature pyramid (``detect_fast``).
+
+Stages (each a function, timed separately by ``python -m dpm4d_torch.bench detect``):
+
+1. :func:`part_responses` — one ``conv2d`` per pyramid level with all templates
+   (appearance term of eq. 2), packed into one canvas of response maps;
+2. :func:`dpm4d_torch.inference.message_passing.pass_messages` — eqs. 3-4, leaves to root;
+3. :func:`backtrack` — every root cell over the threshold (every level, every image) is
+   traced back through the stored arg-max types and cells;
+4. :func:`part_boxes` — part boxes in image pixels.
+
+:func:`detect_pyramid` runs all four.
+
+Coordinates: a part's cell ``(x, y)`` is the 0-based top-left cell of its ``fs × fs``
+window on the padded level; its box in 0-based image pixels is
+``x1 = (x − padx)·scale_l``, ``x2 = x1 + fs·scale_l − 1`` (same for y), inclusive; a joint is
+the box centre. (The reference's 1-based box is this plus 1.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+
+from dpm4d_torch._validation import check_tensor
+from dpm4d_torch.inference.convolution import filter_responses
+from dpm4d_torch.inference.distance_transform import PackedCanvas
+from dpm4d_torch.inference.message_passing import MessageTrace, pass_messages
+
+__all__ = ["RawDetections", "part_responses", "backtrack", "part_boxes", "detect_pyramid", "pack_masks"]
+
+
+@dataclass
+class RawDetections:
+    """Backtracked detections of one image, in the reference's row order.
+
+    Order: pyramid level ascending, then root column ascending, then root row ascending
+    (MATLAB's column-major ``find``).
+
+    Attributes:
+        scores: ``(D,)`` score of eq. 2 of each detection.
+        types: ``(D, P)`` int64 part types (0-based).
+        level: ``(D,)`` int64 pyramid level (0-based).
+        cells: ``(D, P, 2)`` int64 ``(x, y)`` 0-based top-left window cell on the padded level.
+        boxes: ``(D, P, 4)`` float64 ``x1 y1 x2 y2`` 0-based inclusive image pixels.
+    """
+
+    scores: torch.Tensor
+    types: torch.Tensor
+    level: torch.Tensor
+    cells: torch.Tensor
+    boxes: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.scores.shape[0])
+
+
+def part_responses(model, levels: Sequence[torch.Tensor]) -> tuple[torch.Tensor, PackedCanvas]:
+    """Filter response of every (part, type) on every level, packed (eq. 2, appearance).
+
+    Args:
+        model: a :class:`dpm4d_torch.model.dpm.MixtureOfParts`.
+        levels: padded pyramid levels, each ``(B, C, h_l, w_l)``.
+
+    Returns:
+        ``(responses, canvas)``: ``responses (B, P, T, R, C)`` in the levels' dtype (-inf
+        outside the levels), and the :class:`PackedCanvas` of the ``(h_l − fs + 1,
+        w_l − fs + 1)`` response maps.
+    """
+    if len(levels) == 0:
+        raise ValueError("levels: empty pyramid")
+    fs = model.filter_size
+    for i, lv in enumerate(levels):
+        check_tensor(lv, f"levels[{i}]", ["B", model.channels, "h", "w"], floating=True)
+        if lv.shape[-2] < fs or lv.shape[-1] < fs:
+            raise ValueError(f"levels[{i}]: {tuple(lv.shape[-2:])} cells is smaller than one {fs} x {fs} template")
+    canvas = PackedCanvas(
+        tuple(int(lv.shape[-2]) - fs + 1 for lv in levels), tuple(int(lv.shape[-1]) - fs + 1 for lv in levels)
+    )
+    dt = levels[0].dtype
+    b = levels[0].shape[0]
+    filters = model.filters.detach().to(dt)
+    out = levels[0].new_full((b, model.num_parts, model.num_types, canvas.rows, canvas.cols), float("-inf"))
+    fi = model.filter_index
+    for lv, r0, h, w in zip(levels, canvas.row0, canvas.heights, canvas.widths):
+        resp = filter_responses(lv, filters)  # (B, F, h, w)
+        out[:, :, :, r0 : r0 + h, :w] = resp[:, fi]
+    return out, canvas
+
+
+def pack_masks(masks: Sequence[torch.Tensor], canvas: PackedCanvas) -> torch.Tensor:
+    """Pack per-level allowed-cell masks ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool into
+    ``(B, P, R, C)`` (False outside the levels)."""
+    if len(masks) != canvas.num_levels:
+        raise ValueError(f"allowed: expected one mask per level ({canvas.num_levels}), got {len(masks)}")
+    for i, (m, h, w) in enumerate(zip(masks, canvas.heights, canvas.widths)):
+        check_tensor(m, f"allowed[{i}]", ["B", "P", h, w], dtypes=(torch.bool,))
+    return canvas.pack([m for m in masks], fill=False)
+
+
+def backtrack(
+    model,
+    trace: MessageTrace,
+    canvas: PackedCanvas,
+    thresh: float,
+    *,
+    drop_single_level: bool = False,
+) -> list[dict]:
+    """Trace every root cell scoring ``>= thresh`` back to all parts.
+
+    Args:
+        model: the :class:`MixtureOfParts`.
+        trace: output of :func:`pass_messages`.
+        canvas: the response canvas.
+        thresh: score threshold (``-inf`` keeps every root cell).
+        drop_single_level: reproduce the reference's quirk: a (image, level) with exactly
+            one root cell over the threshold yields no detection.
+
+    Returns:
+        per image a dict with ``scores (D,)``, ``types (D, P)``, ``level (D,)``,
+        ``cells (D, P, 2)`` (reference row order, see :class:`RawDetections`).
+    """
+    root = trace.root_score  # (B, T, R, C)
+    b, t, r, c = root.shape
+    best, rtype = root.max(dim=1)  # (B, R, C): first (lowest) type wins ties
+    dev = root.device
+    rlev = canvas.row_level(dev)
+    roff = canvas.row_offset(dev)
+    valid = canvas.valid(dev)
+    over = (best >= thresh) & valid[None]
+    if drop_single_level:
+        per_level = torch.zeros(b, canvas.num_levels, dtype=torch.long, device=dev)
+        lev_cells = rlev[:, None].expand(r, c).clamp(min=0)
+        per_level.scatter_add_(1, lev_cells.reshape(1, -1).expand(b, -1), over.reshape(b, -1).long())
+        single = per_level == 1  # (B, L)
+        over = over & ~torch.gather(single, 1, lev_cells.reshape(1, -1).expand(b, -1)).view(b, r, c)
+    bi, ri, ci = over.nonzero(as_tuple=True)
+    loc = ri * c + ci
+    p = model.num_parts
+    types = torch.zeros(loc.numel(), p, dtype=torch.long, device=dev)
+    locs = torch.zeros(loc.numel(), p, dtype=torch.long, device=dev)
+    types[:, 0] = rtype[bi, ri, ci]
+    locs[:, 0] = loc
+    parents = model.parents.tolist()
+    for kid in range(1, p):  # parents precede children
+        par = parents[kid]
+        types[:, kid] = trace.best_type[kid][bi, types[:, par], locs[:, par]]
+        locs[:, kid] = trace.best_loc[kid][bi, types[:, par], locs[:, par]]
+    scores = best[bi, ri, ci]
+    rows = locs // c
+    level = rlev[rows[:, 0]]
+    cells = torch.stack([locs % c, roff[rows]], dim=-1)
+    out = []
+    for i in range(b):
+        sel = (bi == i).nonzero(as_tuple=True)[0]
+        lv, x, y = level[sel], cells[sel, 0, 0], cells[sel, 0, 1]
+        key = (lv * (c + 1) + x) * (r + 1) + y
+        order = sel[torch.argsort(key, stable=True)]
+        out.append({"scores": scores[order], "types": types[order], "level": level[order], "cells": cells[order]})
+    return out
+
+
+def part_boxes(cells: torch.Tensor, level: torch.Tensor, scales: torch.Tensor, padx: int, pady: int, fs: int) -> torch.Tensor:
+    """Part boxes in 0-based inclusive image pixels.
+
+    Args:
+        cells: ``(D, P, 2)`` int64 ``(x, y)`` top-left window cells on the padded levels.
+        level: ``(D,)`` int64 level of each detection.
+        scales: ``(L,)`` float64 image pixels per cell of each level.
+        padx, pady: pyramid padding offsets (``FeaturePyramid.padx/pady``).
+        fs: template size in cells.
+
+    Returns:
+        ``(D, P, 4)`` float64 ``x1 y1 x2 y2``: ``x1 = (x − padx)·scale``,
+        ``x2 = x1 + fs·scale − 1``.
+    """
+    sc = scales.to(torch.float64)[level][:, None]  # (D, 1)
+    x1 = (cells[..., 0] - padx).to(torch.float64) * sc
+    y1 = (cells[..., 1] - pady).to(torch.float64) * sc
+    x2 = x1 + fs * sc - 1
+    y2 = y1 + fs * sc - 1
+    return torch.stack([x1, y1, x2, y2], dim=-1)
+
+
+def detect_pyramid(
+    model,
+    levels: Sequence[torch.Tensor],
+    scales: torch.Tensor,
+    padx: int,
+    pady: int,
+    thresh: float,
+    *,
+    radius: int | None = 8,
+    allowed: Sequence[torch.Tensor] | None = None,
+    drop_single_level: bool = False,
+) -> list[RawDetections]:
+    """Detect on a padded feature pyramid: responses, messages, backtracking, boxes.
+
+    Args:
+        model: the :class:`MixtureOfParts`.
+        levels: padded levels ``(B, C, h_l, w_l)`` (``FeaturePyramid.levels``); float64
+            reproduces the reference.
+        scales: ``(L,)`` image pixels per cell of each level.
+        padx, pady: the pyramid's padding offsets in cells.
+        thresh: root score threshold (``-inf``: every root cell).
+        radius: distance-transform window before the certificate (exact either way).
+        allowed: optional per-level masks ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool of
+            allowed part cells (constrained inference for latent positives).
+        drop_single_level: the reference's single-detection-level quirk.
+
+    Returns:
+        per image a :class:`RawDetections`.
+    """
+    scales = check_tensor(scales, "scales", [len(levels)], floating=True)
+    resp, canvas = part_responses(model, levels)
+    mask = pack_masks(allowed, canvas) if allowed is not None else None
+    trace = pass_messages(model, resp, canvas, radius=radius, allowed=mask)
+    out = []
+    for d in backtrack(model, trace, canvas, thresh, drop_single_level=drop_single_level):
+        boxes = part_boxes(d["cells"], d["level"], scales, padx, pady, model.filter_size)
+        out.append(RawDetections(d["scores"], d["types"], d["level"], d["cells"], boxes))
+    return out
