@@ -1,0 +1,192 @@
+"""Swappable feature backbones: what the part filters of equation 2 are applied to.
+
+A backbone declares what it produces (``channels``, cell size ``sbin``, named channel
+``groups``, the ``truncation_channels`` that the pyramid sets to 1 in its padding, and
+whether it ``uses_depth``), so the part filters and pyramid scales follow from it. It is
+chosen in hydra config by ``_target_`` (``configs/features/{hog,hog_rgbd,conv}.yaml``); a new
+backbone is one class and one config file. :data:`BACKBONES` is a tiny name → class lookup
+for code that does not use hydra.
+
+Cell grid (shared by every backbone, so that they are interchangeable): for an image of
+``H × W`` pixels the output has ``C-round(H/sbin) − 2`` rows and ``C-round(W/sbin) − 2``
+columns; output cell ``(i, j)`` covers pixels ``[(i+1)·sbin, (i+2)·sbin)`` ×
+``[(j+1)·sbin, (j+2)·sbin)`` (0-based, y down, x right) — the HOG grid with its 1-cell
+border dropped.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from dpm4d_torch._validation import check_depth, check_image, check_int
+from dpm4d_torch.features import hog as _hog
+from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _depth_gradients
+
+__all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
+
+
+class Backbone(nn.Module):
+    """Base class: ``forward(rgb (B, 3, H, W) 0..255, depth (B, 1, H, W) mm | None) -> (B, channels, h, w)``.
+
+    Attributes:
+        channels: number of output channels.
+        sbin: cell size in pixels (the stride of the output grid).
+        groups: channel ranges by name, ``{"rgb": (0, 32), "depth": (32, 64)}`` (end exclusive).
+        truncation_channels: channels that the pyramid sets to 1 in its padding (0 elsewhere).
+        uses_depth: whether ``depth`` is required.
+    """
+
+    channels: int
+    sbin: int
+    groups: dict[str, tuple[int, int]]
+    truncation_channels: list[int]
+    uses_depth: bool
+
+    def check_inputs(self, rgb: object, depth: object) -> None:
+        """Boundary checks shared by all backbones (shapes, dtype, finite, size, depth >= 0)."""
+        _hog._check(rgb, "rgb", self.sbin, channels=(3,))
+        if self.uses_depth:
+            if depth is None:
+                raise ValueError(f"depth: {type(self).__name__} uses depth; got depth=None")
+            check_depth(depth, "depth")
+            if depth.shape[0] != rgb.shape[0] or depth.shape[-2:] != rgb.shape[-2:]:
+                raise ValueError(
+                    f"depth: expected shape ({rgb.shape[0]}, 1, {rgb.shape[2]}, {rgb.shape[3]}) registered to rgb, "
+                    f"got {tuple(depth.shape)}"
+                )
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        self.check_inputs(rgb, depth)
+        return self.features(rgb, depth)
+
+    def features(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> torch.Tensor:
+        """The computation without checks (inputs already validated)."""
+        raise NotImplementedError
+
+
+class HogBackbone(Backbone):
+    """The reference's 32-d RGB HOG (:func:`dpm4d_torch.features.hog.hog`); ignores depth.
+
+    Output ``(B, 32, C-round(H/sbin) − 2, C-round(W/sbin) − 2)``, truncation channel 31.
+    """
+
+    def __init__(self, sbin: int = 4) -> None:
+        super().__init__()
+        self.sbin = check_int(sbin, "sbin", minimum=1)
+        self.channels = _hog.NUM_FEATURES
+        self.groups = {"rgb": (0, _hog.NUM_FEATURES)}
+        self.truncation_channels = [_hog.TRUNCATION_CHANNEL]
+        self.uses_depth = False
+
+    def features(self, rgb, depth):
+        dx, dy = _hog.gradients(rgb)
+        return _hog.hog_from_gradients(dx, dy, rgb.shape[-2], rgb.shape[-1], self.sbin)
+
+
+class HogRGBDBackbone(Backbone):
+    """RGB HOG ⊕ depth HOG on the same cell grid, 64 channels (φ_rgb, φ_depth of equation 2).
+
+    Channels 0..31: :func:`hog.hog` of ``rgb``; 32..63: :func:`depth.depth_hog` of ``depth``
+    (mm, registered to rgb, 0 = hole; see ``features/depth.py`` for how holes are treated).
+    Groups ``{"rgb": (0, 32), "depth": (32, 64)}``; truncation channels 31 and 63.
+    """
+
+    def __init__(self, sbin: int = 4, depth_scale: float = DEFAULT_DEPTH_SCALE, fill_iterations: int = 4,
+                 fill_radius: int = 2) -> None:
+        super().__init__()
+        self.sbin = check_int(sbin, "sbin", minimum=1)
+        if not float(depth_scale) > 0:
+            raise ValueError(f"depth_scale: expected a positive number, got {depth_scale!r}")
+        self.depth_scale = float(depth_scale)
+        self.fill_iterations = check_int(fill_iterations, "fill_iterations", minimum=0)
+        self.fill_radius = check_int(fill_radius, "fill_radius", minimum=1)
+        n = _hog.NUM_FEATURES
+        self.channels = 2 * n
+        self.groups = {"rgb": (0, n), "depth": (n, 2 * n)}
+        self.truncation_channels = [_hog.TRUNCATION_CHANNEL, n + _hog.TRUNCATION_CHANNEL]
+        self.uses_depth = True
+
+    def features(self, rgb, depth):
+        H, W = rgb.shape[-2:]
+        dx, dy = _hog.gradients(rgb)
+        ddx, ddy = _depth_gradients(depth.to(rgb.dtype), self.depth_scale, self.fill_iterations, self.fill_radius)
+        # One HOG pass over both: the gradient maps are stacked on the batch axis.
+        f = _hog.hog_from_gradients(torch.cat([dx, ddx]), torch.cat([dy, ddy]), H, W, self.sbin)
+        B = rgb.shape[0]
+        return torch.cat([f[:B], f[B:]], dim=1)
+
+
+class ConvBackbone(Backbone):
+    """A learned, differentiable RGB-D feature that can replace HOG end to end.
+
+    Input: the 4 channels ``rgb/255 − 0.5`` and ``depth/1000`` (metres; holes stay 0, the
+    network sees them as such) — or only the 3 RGB ones with ``use_depth=False``.
+    Layers: ``pixel_layers`` 3×3 convolutions (+ReLU) of width ``hidden`` at full
+    resolution, average pooling over ``sbin × sbin`` cells, ``cell_layers`` 3×3
+    convolutions (+ReLU between them) at cell resolution ending in ``channels − 1``
+    features, then one truncation channel (0 inside the image, set to 1 in the pyramid
+    padding), so ``channels`` includes it. The output is cropped to the shared cell grid
+    (module doc): cells ``1 .. C-round(H/sbin) − 2`` of the pooled map.
+
+    Shapes: ``(B, 3, H, W)``, ``(B, 1, H, W)`` → ``(B, channels, C-round(H/sbin) − 2,
+    C-round(W/sbin) − 2)``, dtype of the parameters (cast the module for float64).
+    """
+
+    def __init__(self, sbin: int = 4, channels: int = 32, hidden: int = 16, pixel_layers: int = 1,
+                 cell_layers: int = 2, use_depth: bool = True, seed: int | None = 0) -> None:
+        super().__init__()
+        self.sbin = check_int(sbin, "sbin", minimum=1)
+        self.channels = check_int(channels, "channels", minimum=2)
+        hidden = check_int(hidden, "hidden", minimum=1)
+        pixel_layers = check_int(pixel_layers, "pixel_layers", minimum=1)
+        cell_layers = check_int(cell_layers, "cell_layers", minimum=1)
+        self.uses_depth = bool(use_depth)
+        self.groups = {"learned": (0, self.channels - 1), "truncation": (self.channels - 1, self.channels)}
+        self.truncation_channels = [self.channels - 1]
+        gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
+        cin = 4 if self.uses_depth else 3
+        pix = []
+        for i in range(pixel_layers):
+            pix.append(nn.Conv2d(cin if i == 0 else hidden, hidden, 3, padding=1))
+        self.pixel = nn.ModuleList(pix)
+        cell = []
+        for i in range(cell_layers):
+            cout = self.channels - 1 if i == cell_layers - 1 else hidden
+            cell.append(nn.Conv2d(hidden, cout, 3, padding=1))
+        self.cell = nn.ModuleList(cell)
+        if gen is not None:
+            with torch.no_grad():
+                for m in list(self.pixel) + list(self.cell):
+                    fan_in = m.weight[0].numel()
+                    m.weight.copy_(torch.randn(m.weight.shape, generator=gen) * (2.0 / fan_in) ** 0.5)
+                    m.bias.zero_()
+
+    def features(self, rgb, depth):
+        dtype = self.pixel[0].weight.dtype
+        x = rgb.to(dtype) / 255.0 - 0.5
+        if self.uses_depth:
+            x = torch.cat([x, depth.to(dtype) / 1000.0], dim=1)
+        for conv in self.pixel:
+            x = F.relu(conv(x))
+        x = F.avg_pool2d(x, self.sbin, stride=self.sbin)
+        for i, conv in enumerate(self.cell):
+            x = conv(x)
+            if i < len(self.cell) - 1:
+                x = F.relu(x)
+        hc, wc = _hog.hog_cells(rgb.shape[-2], rgb.shape[-1], self.sbin)
+        x = x[:, :, 1 : hc - 1, 1 : wc - 1]
+        trunc = torch.zeros_like(x[:, :1])
+        return torch.cat([x, trunc], dim=1)
+
+
+BACKBONES = {"hog": HogBackbone, "hog_rgbd": HogRGBDBackbone, "conv": ConvBackbone}
+"""Name → class, the same names as ``configs/features/<name>.yaml``, for non-hydra users."""
+
+
+def build_backbone(name: str, **kwargs) -> Backbone:
+    """``BACKBONES[name](**kwargs)`` with a clear error for an unknown name."""
+    if name not in BACKBONES:
+        raise ValueError(f"name: unknown backbone {name!r}; expected one of {sorted(BACKBONES)}")
+    return BACKBONES[name](**kwargs)

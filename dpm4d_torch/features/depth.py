@@ -1,0 +1,209 @@
+"""Depth as a feature channel: HOG of a registered depth map, with holes that make no edges.
+
+The depth term φ(I_depth, p) of equation 2 of the paper. Depth is in millimetres, 0 = no
+reading (Kinect holes: shadows, out of range, specular surfaces), already registered to the
+RGB frame (``geometry.registration``).
+
+How missing depth is treated (so that holes make no false edges):
+
+1. **Fill**: holes are filled from their valid neighbours by normalised convolution,
+   ``fill_iterations`` times: each round, every still-missing pixel with at least one
+   filled pixel in its ``(2r+1)²`` window (``r = fill_radius``) takes the mean of those
+   pixels. Valid readings are never changed. A hole inside a flat plane is filled with
+   exactly the plane's depth (a mean of equal values), so it makes no gradient at all; a
+   hole on a slope gets a smooth interpolation.
+2. **Mask**: pixels still missing after the fill (large holes) take part in no gradient:
+   ``dx`` is set to 0 where either horizontal neighbour is missing, ``dy`` where either
+   vertical neighbour is; the border between a large hole and valid depth therefore votes
+   nothing instead of a spurious depth-to-zero step.
+3. **Scale**: gradients are taken of ``depth_scale · depth`` (grey levels per mm, default
+   0.25, i.e. 4 mm per grey level): a 1 m occlusion step then is a 250-level step, the size
+   of a full-contrast RGB edge (0..255), and a body surface sloping by 10 mm per pixel is
+   2.5 levels. HOG's block normalisation makes the features almost independent of this
+   factor (it matters only against the 1e-4 in the normaliser); it is there so that depth
+   and RGB gradient magnitudes live in the same range for any learned use.
+
+Resampling for the pyramid is hole-aware: ``resize``/``reduce`` of ``depth·valid`` divided by
+the same of ``valid``; an output sample with no valid support is 0 (a hole). Holes therefore
+never bleed into valid depth as zeros.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from dpm4d_torch._validation import check_depth, check_image_size, check_int
+from dpm4d_torch.features import hog as _hog
+from dpm4d_torch.features import resample as _rs
+
+__all__ = [
+    "DEFAULT_DEPTH_SCALE",
+    "fill_holes",
+    "depth_gradients",
+    "depth_hog",
+    "resize_depth",
+    "reduce_depth",
+    "DepthHOG",
+]
+
+DEFAULT_DEPTH_SCALE = 0.25
+"""Grey levels per millimetre used for depth gradients (1 m step ≈ a 250-level RGB edge)."""
+
+
+def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    valid = depth > 0
+    d = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
+    v = valid.to(depth.dtype)
+    k = 2 * radius + 1
+    for _ in range(iterations):
+        if bool(v.min() > 0):
+            break
+        num = F.avg_pool2d(d, k, stride=1, padding=radius, count_include_pad=True)
+        den = F.avg_pool2d(v, k, stride=1, padding=radius, count_include_pad=True)
+        grow = (v == 0) & (den > 0)
+        d = torch.where(grow, num / torch.where(den > 0, den, torch.ones_like(den)), d)
+        v = torch.where(grow, torch.ones_like(v), v)
+    return d, v > 0
+
+
+def fill_holes(
+    depth: torch.Tensor, iterations: int = 4, radius: int = 2
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Fill depth holes from valid neighbours by repeated normalised convolution.
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating millimetres, 0 = no reading.
+        iterations: rounds of growth (each grows the filled area by ``radius`` pixels).
+        radius: half-size of the square averaging window.
+
+    Returns:
+        ``(filled, known)``: ``filled`` ``(B, 1, H, W)`` mm, equal to ``depth`` where it was
+        valid; ``known`` ``(B, 1, H, W)`` bool, ``False`` where a pixel is still missing.
+    """
+    check_depth(depth, "depth")
+    iterations = check_int(iterations, "iterations", minimum=0)
+    radius = check_int(radius, "radius", minimum=1)
+    return _fill_holes(depth, iterations, radius)
+
+
+def _depth_gradients(depth, depth_scale, iterations, radius):
+    filled, known = _fill_holes(depth, iterations, radius)
+    dx, dy = _hog.gradients(filled * depth_scale)
+    k = known[:, 0]
+    okx = k[:, 1:-1, :-2] & k[:, 1:-1, 2:]
+    oky = k[:, :-2, 1:-1] & k[:, 2:, 1:-1]
+    zero = torch.zeros((), dtype=dx.dtype, device=dx.device)
+    return torch.where(okx, dx, zero), torch.where(oky, dy, zero)
+
+
+def depth_gradients(
+    depth: torch.Tensor,
+    depth_scale: float = DEFAULT_DEPTH_SCALE,
+    fill_iterations: int = 4,
+    fill_radius: int = 2,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hole-aware centred-difference gradients of a depth map (steps 1-3 of the module doc).
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating millimetres, 0 = no reading.
+        depth_scale: grey levels per millimetre.
+        fill_iterations, fill_radius: see :func:`fill_holes`.
+
+    Returns:
+        ``(dx, dy)`` each ``(B, H − 2, W − 2)`` in grey levels (entry ``(i, j)`` is pixel
+        ``(i + 1, j + 1)``), as :func:`dpm4d_torch.features.hog.gradients`.
+    """
+    check_depth(depth, "depth")
+    check_image_size(depth, "depth", 3, 3, "centred differences")
+    return _depth_gradients(depth, float(depth_scale), check_int(fill_iterations, "fill_iterations", minimum=0),
+                            check_int(fill_radius, "fill_radius", minimum=1))
+
+
+def depth_hog(
+    depth: torch.Tensor,
+    sbin: int,
+    *,
+    depth_scale: float = DEFAULT_DEPTH_SCALE,
+    fill_iterations: int = 4,
+    fill_radius: int = 2,
+) -> torch.Tensor:
+    """32-d HOG of a depth map, holes filled and masked (φ(I_depth, p) of equation 2).
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating millimetres, 0 = no reading, registered to RGB.
+        sbin: cell size in pixels.
+        depth_scale: grey levels per millimetre (module doc, step 3).
+        fill_iterations, fill_radius: hole filling (module doc, step 1).
+
+    Returns:
+        ``(B, 32, C-round(H/sbin) − 2, C-round(W/sbin) − 2)``, the same cell grid and channel
+        layout as :func:`dpm4d_torch.features.hog.hog` of the RGB image of that size.
+
+    Raises:
+        ValueError: not ``(B, 1, H, W)`` floating, NaN/inf or negative depth, too small.
+    """
+    sbin = _hog._check(depth, "depth", sbin, channels=(1,))
+    check_depth(depth, "depth")
+    if isinstance(depth_scale, bool) or not isinstance(depth_scale, (int, float)) or not depth_scale > 0:
+        raise ValueError(f"depth_scale: expected a positive number (grey levels per mm), got {depth_scale!r}")
+    it = check_int(fill_iterations, "fill_iterations", minimum=0)
+    rad = check_int(fill_radius, "fill_radius", minimum=1)
+    H, W = depth.shape[-2:]
+    dx, dy = _depth_gradients(depth, float(depth_scale), it, rad)
+    return _hog.hog_from_gradients(dx, dy, H, W, sbin)
+
+
+def _masked(fn, depth: torch.Tensor, *args) -> torch.Tensor:
+    valid = (depth > 0).to(depth.dtype)
+    num = fn(depth * valid, *args)
+    den = fn(valid, *args)
+    ok = den > 0
+    return torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), torch.zeros_like(num))
+
+
+def resize_depth(depth: torch.Tensor, scale: float) -> torch.Tensor:
+    """Hole-aware area-averaging resize: the mean of the valid readings under each output pixel.
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating mm, 0 = no reading.
+        scale: ``0 < scale <= 1``.
+
+    Returns:
+        ``(B, 1, C-round(H·s), C-round(W·s))`` mm: ``resize(d·v) / resize(v)`` with ``v`` the
+        valid mask (weights of :func:`dpm4d_torch.features.resample.resize`); 0 where no
+        valid reading contributes.
+    """
+    check_depth(depth, "depth")
+    scale = _rs.check_scale(depth, "depth", scale)
+    return _masked(_rs._resize, depth, scale)
+
+
+def reduce_depth(depth: torch.Tensor) -> torch.Tensor:
+    """Hole-aware 5-tap reduce: ``reduce(d·v) / reduce(v)``, 0 where no valid support.
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating mm, ``H, W >= 5``.
+
+    Returns:
+        ``(B, 1, C-round(H/2), C-round(W/2))`` mm.
+    """
+    check_depth(depth, "depth")
+    check_image_size(depth, "depth", 5, 5, "reduce's edge formulas need at least 5 samples per axis")
+    return _masked(_rs._reduce, depth)
+
+
+class DepthHOG(torch.nn.Module):
+    """``nn.Module`` twin of :func:`depth_hog`: ``(B, 1, H, W) mm -> (B, 32, h, w)``."""
+
+    def __init__(self, sbin: int = 4, depth_scale: float = DEFAULT_DEPTH_SCALE, fill_iterations: int = 4,
+                 fill_radius: int = 2) -> None:
+        super().__init__()
+        self.sbin = int(sbin)
+        self.depth_scale = float(depth_scale)
+        self.fill_iterations = int(fill_iterations)
+        self.fill_radius = int(fill_radius)
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return depth_hog(depth, self.sbin, depth_scale=self.depth_scale, fill_iterations=self.fill_iterations,
+                         fill_radius=self.fill_radius)

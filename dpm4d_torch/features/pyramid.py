@@ -1,0 +1,171 @@
+"""The padded multi-scale feature pyramid (the scale search over which equation 2 is maximised).
+
+Order of the reference's ``featpyramid`` (``../shared/docs/fmp-reference.md``): with
+``sc = 2^(1/interval)`` and ``L = 1 + floor(log(min(H, W) / (5·sbin)) / log(sc))`` levels, level
+``i`` (0-based, ``i < interval``) is ``resize(image, sc^−i)``; levels ``i + interval``,
+``i + 2·interval``, … are repeated ``reduce`` of that image, the image scale halving each
+time. Every level goes through the backbone at its own resolution, is zero-padded by
+``pad + 1`` cells on each side (``+1`` because the backbones' cell grid drops a 1-cell border,
+see ``features/backbone.py``) and the backbone's truncation channels are set to 1 in that
+padding. ``scales[l] = sbin / imscale[l]`` are image pixels per cell.
+
+Padding and coordinates: ``pad`` is the reference's ``max(maxsize − 2, 0)`` (``maxsize = 5`` →
+``pad = 3``); ``FeaturePyramid.padx = pady = pad`` while the arrays carry ``pad + 1`` cells of
+padding. The 0-based top-left image pixel of padded cell ``x`` at level ``l`` is
+``(x − padx)·scales[l]`` (the reference's 1-based ``x1 = (x − 1 − padx)·scale + 1``).
+
+Depth (for backbones that use it) is resampled with the hole-aware ``resize``/``reduce`` of
+``features/depth.py`` so holes never bleed into valid depth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from dpm4d_torch._validation import check_int
+from dpm4d_torch.features import resample as _rs
+from dpm4d_torch.features.depth import _masked
+
+__all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "pad_features", "PyramidBuilder"]
+
+
+@dataclass
+class FeaturePyramid:
+    """A padded feature pyramid.
+
+    Attributes:
+        levels: ``L`` tensors ``(B, C, h_l, w_l)`` (padded by ``pady + 1`` rows and
+            ``padx + 1`` columns of cells on each side).
+        scales: ``(L,)`` float64, image pixels per cell at each level (``sbin / imscale``).
+        padx, pady: the reference's pad in cells (see the module doc for the ``+1``).
+        image_size: ``(H, W)`` of the input image in pixels.
+        interval: levels per octave.
+        sbin: the backbone's cell size.
+    """
+
+    levels: list[torch.Tensor]
+    scales: torch.Tensor
+    padx: int
+    pady: int
+    image_size: tuple[int, int]
+    interval: int
+    sbin: int
+
+    def __len__(self) -> int:
+        return len(self.levels)
+
+
+def num_levels(height: int, width: int, sbin: int, interval: int) -> int:
+    """``1 + floor(log(min(H, W) / (5·sbin)) / log(2^(1/interval)))``, the reference's level count."""
+    sc = 2.0 ** (1.0 / interval)
+    return 1 + int(math.floor(math.log(min(height, width) / (5.0 * sbin)) / math.log(sc)))
+
+
+def level_image_scales(n: int, interval: int) -> list[float]:
+    """Image scale of each level as the reference computes it: ``1/sc^i``, then halved per octave."""
+    sc = 2.0 ** (1.0 / interval)
+    s = [0.0] * n
+    for i in range(min(interval, n)):
+        s[i] = 1.0 / sc**i
+        for j in range(i + interval, n, interval):
+            s[j] = 0.5 * s[j - interval]
+    return s
+
+
+def pad_features(feat: torch.Tensor, pady: int, padx: int, truncation_channels: list[int]) -> torch.Tensor:
+    """Zero-pad ``(B, C, h, w)`` by ``pady + 1`` / ``padx + 1`` cells and set truncation channels to 1 there.
+
+    Returns ``(B, C, h + 2·(pady+1), w + 2·(padx+1))``.
+    """
+    py, px = pady + 1, padx + 1
+    out = F.pad(feat, (px, px, py, py))
+    if truncation_channels:
+        h, w = out.shape[-2:]
+        border = torch.ones(h, w, dtype=torch.bool, device=feat.device)
+        border[py : h - py, px : w - px] = False
+        idx = torch.as_tensor(truncation_channels, device=feat.device)
+        t = out.index_select(1, idx)
+        t = torch.where(border, torch.ones((), dtype=out.dtype, device=out.device), t)
+        out = out.index_copy(1, idx, t)
+    return out
+
+
+def _parse_pad(pad: object) -> tuple[int, int]:
+    if isinstance(pad, (tuple, list)):
+        if len(pad) != 2:
+            raise ValueError(f"pad: expected an int or a pair (pady, padx), got {pad!r}")
+        return check_int(pad[0], "pad[0] (pady)", minimum=0), check_int(pad[1], "pad[1] (padx)", minimum=0)
+    p = check_int(pad, "pad", minimum=0)
+    return p, p
+
+
+def feature_pyramid(backbone, rgb: torch.Tensor, depth: torch.Tensor | None = None, *, interval: int,
+                    pad: int | tuple[int, int]) -> FeaturePyramid:
+    """Padded feature pyramid of a batch of images with any backbone (the reference's ``featpyramid``).
+
+    Args:
+        backbone: a :class:`dpm4d_torch.features.backbone.Backbone` (its ``sbin``,
+            ``truncation_channels``, ``uses_depth`` are used).
+        rgb: ``(B, 3, H, W)`` floating, 0..255.
+        depth: ``(B, 1, H, W)`` floating mm registered to ``rgb`` (0 = hole); required when
+            ``backbone.uses_depth``, ignored otherwise.
+        interval: levels per octave (5 in the v1.4 models).
+        pad: the reference's pad in cells, ``max(maxsize − 2, 0)``; an int or ``(pady, padx)``.
+
+    Returns:
+        :class:`FeaturePyramid` with ``L = 1 + floor(log(min(H,W)/(5·sbin))/log(2^(1/interval)))``
+        levels ``(B, C, h_l, w_l)`` in the image's dtype; float64 reproduces the reference.
+
+    Raises:
+        ValueError: bad images (see the backbone), bad ``interval``/``pad``, or an image with
+            fewer than ``5·sbin`` pixels on its short side (no level).
+    """
+    interval = check_int(interval, "interval", minimum=1)
+    pady, padx = _parse_pad(pad)
+    sbin = int(backbone.sbin)
+    backbone.check_inputs(rgb, depth)
+    H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
+    if min(H, W) < 5 * sbin:
+        raise ValueError(
+            f"rgb: image of size {H} x {W} is too small for a pyramid: the short side needs >= 5·sbin = {5 * sbin} pixels"
+        )
+    if not backbone.uses_depth:
+        depth = None
+    return _pyramid(backbone, rgb, depth, interval, pady, padx)
+
+
+def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
+    H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
+    sbin = int(backbone.sbin)
+    n = num_levels(H, W, sbin, interval)
+    imscale = level_image_scales(n, interval)
+    feats: list[torch.Tensor | None] = [None] * n
+    trunc = list(backbone.truncation_channels)
+    for i in range(min(interval, n)):
+        img = _rs._resize(rgb, imscale[i])
+        dep = _masked(_rs._resize, depth, imscale[i]) if depth is not None else None
+        feats[i] = pad_features(backbone.features(img, dep), pady, padx, trunc)
+        for j in range(i + interval, n, interval):
+            img = _rs._reduce(img)
+            dep = _masked(_rs._reduce, dep) if dep is not None else None
+            feats[j] = pad_features(backbone.features(img, dep), pady, padx, trunc)
+    scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
+    return FeaturePyramid(levels=feats, scales=scales, padx=padx, pady=pady, image_size=(H, W),
+                          interval=interval, sbin=sbin)
+
+
+class PyramidBuilder(torch.nn.Module):
+    """``nn.Module`` twin of :func:`feature_pyramid` holding the backbone, ``interval`` and ``pad``."""
+
+    def __init__(self, backbone, interval: int = 5, pad: int | tuple[int, int] = 3) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.interval = check_int(interval, "interval", minimum=1)
+        self.pad = _parse_pad(pad)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> FeaturePyramid:
+        return feature_pyramid(self.backbone, rgb, depth, interval=self.interval, pad=self.pad)

@@ -1,0 +1,224 @@
+"""The reference's image resampling: area-averaging ``resize`` and the 5-tap ``reduce``.
+
+These build the levels of the feature pyramid (the scale search of equation 2 runs over
+them). Both are separable, two 1-D passes, rows (H) first, then columns (W).
+
+Exactness: HOG orientation bins tie exactly where ``dx = 0``, so a resized image that
+differs from the reference's by 1e-14 can flip bins at later pyramid levels. The float64
+path therefore adds the terms of every output sample in the reference's order (one
+vectorised multiply and one add per term, no fused multiply-add), which reproduces the
+reference bit for bit. Other dtypes use one matrix product per pass with the same
+weights (same answers to the dtype's rounding, much faster).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import torch
+
+from dpm4d_torch._validation import check_image, check_image_size
+
+__all__ = ["resize", "reduce", "resize_size", "reduce_size", "resize_table", "reduce_table", "Resize", "Reduce"]
+
+
+def _cround(x: float) -> int:
+    """C ``round`` (halves away from zero)."""
+    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
+
+
+def resize_size(height: int, width: int, scale: float) -> tuple[int, int]:
+    """Output size of :func:`resize`: ``(C-round(H·s), C-round(W·s))``."""
+    return _cround(height * scale), _cround(width * scale)
+
+
+def reduce_size(height: int, width: int) -> tuple[int, int]:
+    """Output size of :func:`reduce`: ``(C-round(H/2), C-round(W/2))``."""
+    return _cround(height / 2), _cround(width / 2)
+
+
+@lru_cache(maxsize=512)
+def resize_table(src: int, dst: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """Terms of the 1-D area-averaging pass from ``src`` to ``dst`` samples, in the reference's order.
+
+    Returns one tuple per output sample ``d`` of ``(source index, weight)`` pairs, to be
+    added in that order starting from 0: with ``inv = src/dst``, ``sc = dst/src``,
+    ``f1 = d·inv``, ``f2 = f1 + inv``: the partial first source ``ceil(f1) − 1`` with weight
+    ``(ceil(f1) − f1)·sc`` if that fraction exceeds 1e-3, the whole sources
+    ``ceil(f1) .. floor(f2) − 1`` with weight ``sc``, the partial last source ``floor(f2)``
+    with weight ``(f2 − floor(f2))·sc`` if that fraction exceeds 1e-3.
+    """
+    sc = dst / src
+    inv = src / dst
+    rows = []
+    for d in range(dst):
+        f1 = d * inv
+        f2 = f1 + inv
+        s1 = math.ceil(f1)
+        s2 = math.floor(f2)
+        terms = []
+        if s1 - f1 > 1e-3:
+            terms.append((s1 - 1, (s1 - f1) * sc))
+        for s in range(s1, s2):
+            terms.append((s, sc))
+        if f2 - s2 > 1e-3:
+            terms.append((s2, (f2 - s2) * sc))
+        rows.append(tuple(terms))
+    return tuple(rows)
+
+
+@lru_cache(maxsize=512)
+def reduce_table(src: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """Terms of the 1-D 5-tap ``[1 4 6 4 1]/16`` reduce pass from ``src`` samples, in order.
+
+    ``D = C-round(src/2)`` outputs (needs ``src >= 5``); centre ``c = 2d``:
+    d = 0: ``.6875 s0 + .25 s1 + .0625 s2``; 0 < d < D−2: the 5-tap sum from ``c − 2``;
+    d = D−2: the 5-tap sum if ``2D <= src`` else ``.3125 s[c+1] + .375 s[c] + .25 s[c−1] +
+    .0625 s[c−2]``; d = D−1: ``.6875 s[c] + .25 s[c−1] + .0625 s[c−2]``.
+    """
+    D = _cround(src / 2)
+    five = ((-2, 0.0625), (-1, 0.25), (0, 0.375), (1, 0.25), (2, 0.0625))
+    rows = [((0, 0.6875), (1, 0.25), (2, 0.0625))]
+    for d in range(1, D - 2):
+        rows.append(tuple((2 * d + o, w) for o, w in five))
+    c = 2 * (D - 2)
+    if 2 * D <= src:
+        rows.append(tuple((c + o, w) for o, w in five))
+    else:
+        rows.append(((c + 1, 0.3125), (c, 0.375), (c - 1, 0.25), (c - 2, 0.0625)))
+    c = 2 * (D - 1)
+    rows.append(((c, 0.6875), (c - 1, 0.25), (c - 2, 0.0625)))
+    return tuple(rows)
+
+
+@lru_cache(maxsize=1024)
+def _padded(table, device_type: str, device_index, dtype: torch.dtype):
+    """The table as ``(T, D)`` index and weight tensors, short rows padded with weight 0 at the end."""
+    T = max(len(r) for r in table)
+    idx = torch.zeros(T, len(table), dtype=torch.long)
+    wts = torch.zeros(T, len(table), dtype=torch.float64)
+    for d, row in enumerate(table):
+        for t, (s, w) in enumerate(row):
+            idx[t, d] = s
+            wts[t, d] = w
+    device = torch.device(device_type, device_index) if device_index is not None else torch.device(device_type)
+    return idx.to(device), wts.to(device=device, dtype=dtype)
+
+
+@lru_cache(maxsize=1024)
+def _dense(table, src: int, device_type: str, device_index, dtype: torch.dtype) -> torch.Tensor:
+    """The table as a dense ``(src, D)`` weight matrix (for the matmul path)."""
+    m = torch.zeros(src, len(table), dtype=torch.float64)
+    for d, row in enumerate(table):
+        for s, w in row:
+            m[s, d] += w
+    device = torch.device(device_type, device_index) if device_index is not None else torch.device(device_type)
+    return m.to(device=device, dtype=dtype)
+
+
+def _apply_last(x: torch.Tensor, table, exact: bool) -> torch.Tensor:
+    """Apply a 1-D pass along the last axis of ``x``."""
+    dev = x.device
+    if exact:
+        idx, wts = _padded(table, dev.type, dev.index, x.dtype)
+        # Term by term in the reference's order: out = ((0 + w0·s0) + w1·s1) + ...;
+        # padded terms add w = 0 times a finite sample, i.e. exactly 0.
+        out = x.index_select(-1, idx[0]) * wts[0]
+        for t in range(1, idx.shape[0]):
+            out = out + x.index_select(-1, idx[t]) * wts[t]
+        return out
+    return torch.matmul(x, _dense(table, x.shape[-1], dev.type, dev.index, x.dtype))
+
+
+def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool) -> torch.Tensor:
+    """Rows (H) pass first, then columns (W), on ``(B, C, H, W)``."""
+    y = _apply_last(x.transpose(-1, -2), rows_table, exact).transpose(-1, -2)
+    return _apply_last(y, cols_table, exact)
+
+
+def check_scale(image: torch.Tensor, name: str, scale: object) -> float:
+    """Check a resize factor ``0 < scale <= 1`` that leaves a nonempty image; return it as float."""
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (0 < float(scale) <= 1):
+        raise ValueError(f"scale: expected a number with 0 < scale <= 1, got {scale!r}")
+    h, w = resize_size(image.shape[-2], image.shape[-1], float(scale))
+    if h < 1 or w < 1:
+        raise ValueError(
+            f"{name}: resizing {image.shape[-2]} x {image.shape[-1]} by {scale} gives an empty image ({h} x {w})"
+        )
+    return float(scale)
+
+
+def _is_exact(x: torch.Tensor, exact: bool | None) -> bool:
+    return x.dtype == torch.float64 if exact is None else bool(exact)
+
+
+def _resize(x: torch.Tensor, scale: float, exact: bool | None = None) -> torch.Tensor:
+    """:func:`resize` without checks."""
+    H, W = x.shape[-2:]
+    h, w = resize_size(H, W, scale)
+    return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact))
+
+
+def _reduce(x: torch.Tensor, exact: bool | None = None) -> torch.Tensor:
+    """:func:`reduce` without checks."""
+    H, W = x.shape[-2:]
+    return _separable(x, reduce_table(H), reduce_table(W), _is_exact(x, exact))
+
+
+def resize(image: torch.Tensor, scale: float, *, exact: bool | None = None) -> torch.Tensor:
+    """Area-averaging downscale by ``scale`` (the reference's ``resize``; pyramid levels of eq. 2).
+
+    Args:
+        image: ``(B, C, H, W)`` floating, any units.
+        scale: ``0 < scale <= 1`` (area averaging is only defined for shrinking).
+        exact: add the terms in the reference's order (bit-exact in float64); default:
+            ``True`` for float64, ``False`` (one matmul per pass) otherwise.
+
+    Returns:
+        ``(B, C, C-round(H·s), C-round(W·s))``, same dtype. The pass from ``S`` to ``D``
+        samples uses the rounded sizes (``D/S``), not ``scale``: output sample ``d``
+        averages the source interval ``[d·S/D, (d+1)·S/D)`` (0-based pixel edges).
+
+    Example:
+        >>> tuple(resize(torch.rand(1, 3, 224, 172, dtype=torch.float64), 0.87).shape)
+        (1, 3, 195, 150)
+    """
+    check_image(image, "image")
+    scale = check_scale(image, "image", scale)
+    return _resize(image, scale, exact)
+
+
+def reduce(image: torch.Tensor, *, exact: bool | None = None) -> torch.Tensor:
+    """Halve an image with the 5-tap ``[1 4 6 4 1]/16`` filter (the reference's ``reduce``).
+
+    Args:
+        image: ``(B, C, H, W)`` floating, ``H, W >= 5``.
+        exact: as in :func:`resize`.
+
+    Returns:
+        ``(B, C, C-round(H/2), C-round(W/2))``, same dtype; output sample ``d`` is centred on
+        source sample ``2d``, with the reference's one-sided edge weights (see
+        :func:`reduce_table`).
+    """
+    check_image(image, "image")
+    check_image_size(image, "image", 5, 5, "reduce's edge formulas need at least 5 samples per axis")
+    return _reduce(image, exact)
+
+
+class Resize(torch.nn.Module):
+    """``nn.Module`` twin of :func:`resize` with a fixed scale."""
+
+    def __init__(self, scale: float) -> None:
+        super().__init__()
+        self.scale = float(scale)
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return resize(image, self.scale)
+
+
+class Reduce(torch.nn.Module):
+    """``nn.Module`` twin of :func:`reduce`."""
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return reduce(image)

@@ -1,0 +1,157 @@
+"""Tests of features/hog.py: the oracle, a naive per-pixel loop, shapes, errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.features.hog import HOG, gradients, hog, hog_cells
+
+DTYPES = [torch.float32, torch.float64]
+
+_UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
+_VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
+
+
+def naive_hog(im: np.ndarray, sbin: int) -> np.ndarray:
+    """A direct per-pixel transcription of the documented algorithm, (H, W, C) -> (h, w, 32)."""
+    H, W, C = im.shape
+    cround = lambda v: int(math.floor(v + 0.5))
+    bh, bw = cround(H / sbin), cround(W / sbin)
+    hist = np.zeros((bh, bw, 18))
+    for y in range(1, bh * sbin - 1):
+        for x in range(1, bw * sbin - 1):
+            ry, rx = min(y, H - 2), min(x, W - 2)
+            best = None
+            for c in range(C):
+                dy = im[ry + 1, rx, c] - im[ry - 1, rx, c]
+                dx = im[ry, rx + 1, c] - im[ry, rx - 1, c]
+                v = dx * dx + dy * dy
+                if best is None or v > best[0]:
+                    best = (v, dx, dy)
+            v, dx, dy = best
+            bd, bo = 0.0, 0
+            for o in range(9):
+                dot = _UU[o] * dx + _VV[o] * dy
+                if dot > bd:
+                    bd, bo = dot, o
+                elif -dot > bd:
+                    bd, bo = -dot, o + 9
+            xp = (x + 0.5) / sbin - 0.5
+            yp = (y + 0.5) / sbin - 0.5
+            ix, iy = math.floor(xp), math.floor(yp)
+            vx0, vy0 = xp - ix, yp - iy
+            m = math.sqrt(v)
+            for cy, wy in ((iy, 1 - vy0), (iy + 1, vy0)):
+                for cx, wx in ((ix, 1 - vx0), (ix + 1, vx0)):
+                    if 0 <= cy < bh and 0 <= cx < bw:
+                        hist[cy, cx, bo] += wx * wy * m
+    norm = ((hist[:, :, :9] + hist[:, :, 9:]) ** 2).sum(2)
+    out = np.zeros((bh - 2, bw - 2, 32))
+    for i in range(bh - 2):
+        for j in range(bw - 2):
+            r, c = i + 1, j + 1
+            ns = []
+            for (a, b) in ((r, c), (r - 1, c), (r, c - 1), (r - 1, c - 1)):
+                ns.append(1.0 / math.sqrt(norm[a, b] + norm[a + 1, b] + norm[a, b + 1] + norm[a + 1, b + 1] + 1e-4))
+            h = hist[r, c]
+            hs = np.minimum(h[None, :] * np.array(ns)[:, None], 0.2)
+            hi = np.minimum((h[:9] + h[9:])[None, :] * np.array(ns)[:, None], 0.2)
+            out[i, j, :18] = 0.5 * hs.sum(0)
+            out[i, j, 18:27] = 0.5 * hi.sum(0)
+            out[i, j, 27:31] = 0.2357 * hs.sum(1)
+    return out
+
+
+class TestHog:
+    def test_oracle_float64(self, oracle, im0110, to_hwc):
+        f = hog(im0110, 4)
+        assert f.shape == (1, 32, 54, 41) and f.dtype == torch.float64
+        np.testing.assert_allclose(to_hwc(f), oracle["hog_scale1"], atol=1e-6, rtol=0)
+
+    def test_oracle_float32(self, oracle, im0110, to_hwc):
+        f = hog(im0110.float(), 4)
+        assert f.dtype == torch.float32
+        np.testing.assert_allclose(to_hwc(f), oracle["hog_scale1"], atol=1e-5, rtol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("shape,sbin", [((3, 23, 19), 4), ((1, 22, 30), 4), ((3, 26, 17), 5), ((3, 21, 27), 8)])
+    def test_naive_loop(self, dtype, shape, sbin):
+        g = torch.Generator().manual_seed(sum(shape) + sbin)
+        C, H, W = shape
+        im = torch.randint(0, 256, (C, H, W), generator=g).to(torch.float64)
+        im[:, :, 5:9] = im[:, :, 5:6]  # flat columns: dx = 0 ties
+        im[:, 3:6, :] = 77.0  # flat rows: zero gradients and exact ties
+        want = naive_hog(im.permute(1, 2, 0).numpy(), sbin)
+        got = hog(im[None].to(dtype), sbin)
+        assert got.shape == (1, 32, want.shape[0], want.shape[1])
+        tol = 1e-12 if dtype == torch.float64 else 1e-5
+        np.testing.assert_allclose(got[0].permute(1, 2, 0).double().numpy(), want, atol=tol, rtol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_grey_equals_replicated(self, dtype):
+        g = torch.Generator().manual_seed(3)
+        im = (torch.rand(2, 1, 30, 26, generator=g) * 255).to(dtype)
+        torch.testing.assert_close(hog(im, 4), hog(im.expand(-1, 3, -1, -1), 4), rtol=0, atol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_batched_equals_looped_and_noncontiguous(self, dtype):
+        g = torch.Generator().manual_seed(4)
+        im = (torch.rand(3, 3, 40, 36, generator=g) * 255).to(dtype)
+        batched = hog(im, 4)
+        looped = torch.cat([hog(im[b : b + 1], 4) for b in range(3)])
+        torch.testing.assert_close(batched, looped, rtol=0, atol=0)
+        nc = im.transpose(2, 3).contiguous().transpose(2, 3)  # same values, non-contiguous
+        assert not nc.is_contiguous()
+        torch.testing.assert_close(hog(nc, 4), batched, rtol=0, atol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_invariants(self, dtype):
+        flat = torch.full((1, 3, 32, 32), 100.0, dtype=dtype)
+        assert float(hog(flat, 4).abs().max()) == 0.0
+        # A vertical step edge (varies along x): energy only in the horizontal-gradient bins 0 / 9.
+        step = flat.clone()
+        step[..., 16:] = 200.0
+        f = hog(step, 4)
+        assert float(f[0, 0].max()) > 0.1
+        assert float(f[0, 1:9].abs().max()) == 0.0 and float(f[0, 10:18].abs().max()) == 0.0
+        assert float(f[0, 31].abs().max()) == 0.0
+        assert float(f.max()) <= 0.4 + 1e-6  # 0.5 · 4 · 0.2 caps sensitive features
+
+    def test_cells_c_round(self):
+        assert hog_cells(22, 30, 4) == (6, 8)  # 5.5 -> 6, 7.5 -> 8 (halves away from zero)
+        assert hog_cells(26, 18, 4) == (7, 5)
+
+    def test_gradients_channel_choice_strict(self):
+        im = torch.zeros(1, 3, 3, 3, dtype=torch.float64)
+        im[0, 0, 1, 2] = 5.0  # R: dx = 5
+        im[0, 1, 1, 0] = 5.0  # G: dx = -5, same magnitude -> R kept (strict)
+        im[0, 2, 2, 1] = 4.0  # B: dy = 4, smaller
+        dx, dy = gradients(im)
+        assert float(dx[0, 0, 0]) == 5.0 and float(dy[0, 0, 0]) == 0.0
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_module_equals_function(self, dtype):
+        im = (torch.rand(1, 3, 24, 28) * 255).to(dtype)
+        torch.testing.assert_close(HOG(4)(im), hog(im, 4), rtol=0, atol=0)
+
+    def test_errors(self):
+        with pytest.raises(ValueError, match="image.*4 dims"):
+            hog(torch.zeros(3, 20, 20), 4)
+        with pytest.raises(ValueError, match="image.*channels"):
+            hog(torch.zeros(1, 2, 20, 20), 4)
+        with pytest.raises(ValueError, match="image.*floating"):
+            hog(torch.zeros(1, 3, 20, 20, dtype=torch.uint8), 4)
+        with pytest.raises(ValueError, match="image.*empty"):
+            hog(torch.zeros(1, 3, 0, 20), 4)
+        with pytest.raises(ValueError, match="image.*too small"):
+            hog(torch.zeros(1, 3, 9, 20), 4)
+        with pytest.raises(ValueError, match="image.*NaN"):
+            hog(torch.full((1, 3, 20, 20), float("nan")), 4)
+        with pytest.raises(ValueError, match="sbin"):
+            hog(torch.zeros(1, 3, 20, 20), 0)
+        with pytest.raises(TypeError, match="image"):
+            hog(np.zeros((1, 3, 20, 20)), 4)

@@ -1,0 +1,95 @@
+"""Tests of features/pyramid.py: the oracle at every level, padding, any backbone, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.features.backbone import ConvBackbone, HogBackbone, HogRGBDBackbone
+from dpm4d_torch.features.hog import hog
+from dpm4d_torch.features.pyramid import PyramidBuilder, feature_pyramid, num_levels, pad_features
+from dpm4d_torch.features.resample import reduce, resize
+
+DTYPES = [torch.float32, torch.float64]
+
+
+class TestPyramidOracle:
+    def test_all_levels_float64(self, oracle, im0110, to_hwc):
+        p = feature_pyramid(HogBackbone(4), im0110, interval=5, pad=3)
+        ref = oracle["pyra_feat"]
+        assert len(p) == len(ref) == 16
+        assert (p.padx, p.pady) == (int(oracle["pyra_padx"]), int(oracle["pyra_pady"])) == (3, 3)
+        assert p.scales.dtype == torch.float64 and p.image_size == (224, 172)
+        np.testing.assert_allclose(p.scales.numpy(), oracle["pyra_scale"], rtol=0, atol=1e-12)
+        for lvl, (got, want) in enumerate(zip(p.levels, ref)):
+            assert got.shape == (1, 32) + want.shape[:2], lvl
+            np.testing.assert_allclose(to_hwc(got), want, atol=1e-6, rtol=0, err_msg=f"level {lvl}")
+
+
+class TestPyramid:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_levels_are_resize_reduce_then_hog(self, dtype):
+        g = torch.Generator().manual_seed(0)
+        im = (torch.rand(1, 3, 70, 60, generator=g) * 255).to(dtype)
+        p = feature_pyramid(HogBackbone(4), im, interval=2, pad=1)
+        assert len(p) == num_levels(70, 60, 4, 2) == 4
+        sc = 2 ** 0.5
+        imgs = [resize(im, 1.0), resize(im, 1 / sc)]
+        imgs += [reduce(imgs[0]), reduce(imgs[1])]
+        for lvl in range(4):
+            f = hog(imgs[lvl], 4)
+            inner = p.levels[lvl][:, :, 2:-2, 2:-2]
+            torch.testing.assert_close(inner, f, rtol=1e-6, atol=1e-6)
+        torch.testing.assert_close(p.scales, torch.tensor([4.0, 4 * sc, 8.0, 8 * sc], dtype=torch.float64))
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_padding_truncation(self, dtype):
+        f = torch.rand(2, 5, 3, 4, dtype=dtype)
+        out = pad_features(f, 1, 2, [4])
+        assert out.shape == (2, 5, 3 + 4, 4 + 6)
+        torch.testing.assert_close(out[:, :, 2:-2, 3:-3], f)
+        border = torch.ones(7, 10, dtype=torch.bool)
+        border[2:-2, 3:-3] = False
+        assert bool((out[:, 4][:, border] == 1).all())
+        assert bool((out[:, :4][:, :, border] == 0).all())
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_batched_equals_looped(self, dtype):
+        im = (torch.rand(2, 3, 48, 44) * 255).to(dtype)
+        dep = torch.rand(2, 1, 48, 44, dtype=dtype) * 3000
+        dep[:, :, 10:20, 10:15] = 0
+        bb = HogRGBDBackbone(4)
+        p = feature_pyramid(bb, im, dep, interval=3, pad=3)
+        for b in range(2):
+            q = feature_pyramid(bb, im[b : b + 1], dep[b : b + 1], interval=3, pad=3)
+            for a, c in zip(p.levels, q.levels):
+                torch.testing.assert_close(a[b : b + 1], c, rtol=0, atol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_learned_backbone_and_module(self, dtype):
+        bb = ConvBackbone(sbin=4, channels=8, hidden=4).to(dtype)
+        im = (torch.rand(1, 3, 44, 40) * 255).to(dtype)
+        dep = torch.rand(1, 1, 44, 40, dtype=dtype) * 3000
+        p = PyramidBuilder(bb, interval=2, pad=2)(im, dep)
+        q = feature_pyramid(bb, im, dep, interval=2, pad=2)
+        assert len(p) == num_levels(44, 40, 4, 2)
+        for a, c in zip(p.levels, q.levels):
+            torch.testing.assert_close(a, c, rtol=0, atol=0)
+            assert a.shape[1] == 8 and a.dtype == dtype
+            assert bool((a[0, 7, :3] == 1).all()) and bool((a[0, 7, 3:-3, 3:-3] == 0).all())
+
+    def test_errors(self):
+        bb = HogBackbone(4)
+        with pytest.raises(ValueError, match="too small for a pyramid"):
+            feature_pyramid(bb, torch.zeros(1, 3, 19, 40), interval=5, pad=3)
+        with pytest.raises(ValueError, match="rgb.*4 dims"):
+            feature_pyramid(bb, torch.zeros(3, 40, 40), interval=5, pad=3)
+        with pytest.raises(ValueError, match="interval"):
+            feature_pyramid(bb, torch.zeros(1, 3, 40, 40), interval=0, pad=3)
+        with pytest.raises(ValueError, match="pad"):
+            feature_pyramid(bb, torch.zeros(1, 3, 40, 40), interval=5, pad=-1)
+        with pytest.raises(ValueError, match="depth"):
+            feature_pyramid(HogRGBDBackbone(4), torch.zeros(1, 3, 40, 40), None, interval=5, pad=3)
+        with pytest.raises(ValueError, match="depth"):
+            feature_pyramid(HogRGBDBackbone(4), torch.zeros(1, 3, 40, 40), torch.zeros(1, 1, 40, 41), interval=5, pad=3)
