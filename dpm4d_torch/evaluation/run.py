@@ -811,3 +811,60 @@ def comparison_markdown(measured: dict[str, dict], paper: dict, labels: dict[str
             lines.append(f"| {kp} paper / measured (diff) | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def write_png(path: str | os.PathLike, image: torch.Tensor) -> Path:
+    """``(3, H, W)`` float 0..255 RGB (or ``(H, W)`` grey) as a PNG, atomically."""
+    import cv2
+    import numpy as np
+
+    img = image.detach().to(torch.float64).clamp(0, 255).round().to(torch.uint8)
+    arr = img.permute(1, 2, 0).numpy()[..., ::-1] if img.dim() == 3 else img.numpy()
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
+    if not ok:
+        raise ValueError(f"{path}: PNG encoding failed")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | None, list[int]]:
+    """The polisphere body (paper section 2.4, Fig. 8) on the kept frames' 3-D joints.
+
+    Args:
+        keep: :attr:`Predictions.keep` entries with ``pred_3d`` ``(15, 3)`` mm (RGB camera
+            frame) and ``rgb`` ``(3, H, W)``.
+        camera: the RGB camera (pinhole intrinsics).
+
+    Returns:
+        ``(B, 3, H, W)`` float 0..255 RGB with the shaded spheres blended in
+        (``kinematics.polisphere.render`` + ``overlay``; layout from
+        ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the frame numbers drawn; ``(None, [])`` when
+        no kept frame has all 15 joints in 3-D.
+    """
+    from dpm4d_torch.kinematics import polisphere as PS
+    from dpm4d_torch.paths import CONFIG_DIR
+
+    rows = [k for k in keep if k.get("pred_3d") is not None and bool(torch.isfinite(k["pred_3d"]).all())]
+    if not rows or camera is None:
+        return None, []
+    import yaml
+
+    body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
+    layout = yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
+    spec = PS.body_polisphere_spec(body, layout)
+    joints = torch.stack([k["pred_3d"] for k in rows]).to(torch.float64)
+    centres, radii, pid = PS.body_spheres(joints, spec)
+    H, W = rows[0]["rgb"].shape[-2:]
+    rendered = PS.render(centres, radii, pid, camera, int(H), int(W))
+    images = torch.stack([k["rgb"] for k in rows]).to(torch.float64)
+    return PS.overlay(images, rendered, PS.part_colours(pid, torch.float64)), [int(k["frame"]) for k in rows]
