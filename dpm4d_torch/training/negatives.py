@@ -9,9 +9,9 @@ zero hinge loss, no gradient) are evicted and, if still over the bound, only the
 hardest (highest scoring) are kept.
 
 An entry is one configuration of the part tree: a ``key`` that identifies it (int64,
-e.g. ``[frame, level, root x, root y]``) and a payload of tensors with one row per
-entry (e.g. ``cells (N, P, 2)``, ``types (N, P)``, cached feature windows); the cache
-does not interpret the payload.
+e.g. ``[frame, level, root x, root y]``) and a payload with one row per entry: tensors
+``(N, ...)`` (e.g. ``cells (N, P, 2)``, ``types (N, P)``) or lists of N tensors (e.g.
+variable-size feature crops); the cache does not interpret the payload.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class HardNegativeCache:
     Attributes:
         keys: ``(N, K)`` int64.
         scores: ``(N,)`` float64, the score of each entry when last scored.
-        payload: ``dict[str, Tensor]`` of ``(N, ...)`` tensors.
+        payload: ``dict[str, Tensor | list[Tensor]]``, N rows each.
     """
 
     def __init__(self, capacity: int, margin: float = -1.0):
@@ -54,7 +54,8 @@ class HardNegativeCache:
         Args:
             keys: ``(M, K)`` int64.
             scores: ``(M,)`` float.
-            payload: tensors ``(M, ...)``, the same names as the cached ones (if any).
+            payload: tensors ``(M, ...)`` or lists of M tensors, the same names as the
+                cached ones (if any).
 
         Returns:
             the number of new keys (not replacements).
@@ -63,9 +64,10 @@ class HardNegativeCache:
         m = keys.shape[0]
         scores = check_tensor(scores, "scores", [m], floating=True, nonempty=False)
         for name, t in payload.items():
-            check_tensor(t, f"payload[{name!r}]", None, nonempty=False)
-            if t.shape[0] != m:
-                raise ValueError(f"payload[{name!r}]: expected {m} rows (one per key), got {t.shape[0]}")
+            if not isinstance(t, list):
+                check_tensor(t, f"payload[{name!r}]", None, nonempty=False)
+            if len(t) != m:
+                raise ValueError(f"payload[{name!r}]: expected {m} rows (one per key), got {len(t)}")
         if self.keys is not None and set(payload) != set(self.payload):
             raise ValueError(f"payload: expected the cached names {sorted(self.payload)}, got {sorted(payload)}")
         if m == 0:
@@ -76,11 +78,11 @@ class HardNegativeCache:
         last.scatter_reduce_(0, inverse.cpu(), torch.arange(m), reduce="amax")
         keep_new = torch.sort(last).values
         keys, scores = keys[keep_new], scores[keep_new]
-        payload = {k: v[keep_new] for k, v in payload.items()}
+        payload = {k: _take(v, keep_new) for k, v in payload.items()}
         if self.keys is None:
             self.keys = keys.clone()
             self.scores = scores.detach().to(torch.float64).cpu().clone()
-            self.payload = {k: v.detach().clone() for k, v in payload.items()}
+            self.payload = {k: (list(v) if isinstance(v, list) else v.detach().clone()) for k, v in payload.items()}
             return int(keys.shape[0])
         old = {tuple(r): i for i, r in enumerate(self.keys.tolist())}
         is_new = torch.tensor([tuple(r) not in old for r in keys.tolist()], dtype=torch.bool)
@@ -89,12 +91,19 @@ class HardNegativeCache:
             idx = torch.tensor([old[tuple(keys[i].tolist())] for i in replace.tolist()], dtype=torch.int64)
             self.scores[idx] = scores[replace].detach().to(torch.float64).cpu()
             for k in self.payload:
-                self.payload[k][idx] = payload[k][replace].detach().to(self.payload[k].dtype)
+                if isinstance(self.payload[k], list):
+                    for i, j in zip(idx.tolist(), replace.tolist()):
+                        self.payload[k][i] = payload[k][j]
+                else:
+                    self.payload[k][idx] = payload[k][replace].detach().to(self.payload[k].dtype)
         new = is_new.nonzero().flatten()
         self.keys = torch.cat([self.keys, keys[new]])
         self.scores = torch.cat([self.scores, scores[new].detach().to(torch.float64).cpu()])
         for k in self.payload:
-            self.payload[k] = torch.cat([self.payload[k], payload[k][new].detach().to(self.payload[k].dtype)])
+            if isinstance(self.payload[k], list):
+                self.payload[k] = self.payload[k] + _take(payload[k], new)
+            else:
+                self.payload[k] = torch.cat([self.payload[k], payload[k][new].detach().to(self.payload[k].dtype)])
         return int(new.numel())
 
     def update_scores(self, scores: torch.Tensor) -> None:
@@ -119,7 +128,7 @@ class HardNegativeCache:
     def _select(self, idx: torch.Tensor) -> None:
         self.keys = self.keys[idx]
         self.scores = self.scores[idx]
-        self.payload = {k: v[idx] for k, v in self.payload.items()}
+        self.payload = {k: _take(v, idx) for k, v in self.payload.items()}
 
     def state_dict(self) -> dict:
         """Tensors and plain data only (for ``torch.save`` / ``weights_only=True``)."""
@@ -138,6 +147,12 @@ class HardNegativeCache:
         self.keys = state["keys"]
         self.scores = state["scores"]
         self.payload = dict(state["payload"])
+
+
+def _take(v, idx: torch.Tensor):
+    if isinstance(v, list):
+        return [v[i] for i in idx.tolist()]
+    return v[idx.to(v.device)]
 
 
 def random_placements(

@@ -79,3 +79,13 @@ def test_random_placements_are_valid_and_cover_levels():
     assert 0 < int((lv == 2).sum()) < 80
     with pytest.raises(ValueError, match="level_shapes"):
         random_placements([(3, 3)], 1, 5, torch.Generator())
+
+
+def test_cache_with_list_payload():
+    c = HardNegativeCache(capacity=2)
+    crops = [torch.full((1, i + 1, 2), float(i)) for i in range(4)]
+    c.add(torch.arange(4)[:, None], torch.tensor([0.5, -3.0, 0.9, 0.1]), {"crop": crops})
+    c.add(torch.tensor([[2]]), torch.tensor([1.2]), {"crop": [torch.zeros(1, 7, 2)]})
+    assert c.shrink() == 2
+    assert c.keys[:, 0].tolist() == [0, 2]
+    assert [t.shape[1] for t in c.payload["crop"]] == [1, 7]

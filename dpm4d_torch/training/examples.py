@@ -1,0 +1,139 @@
+"""Training examples as cached feature crops, scored through ``MixtureOfParts.score_configuration``.
+
+A configuration of the part tree (one positive or one negative) is a pyramid level,
+the 0-based top-left padded cells of every part's ``fs × fs`` window and every part's
+type. With a fixed backbone (HOG) its score (equation 2) only needs the features under
+its windows and the part offsets: the deformation term uses the differences
+``x_par - x_child`` only, so the score is the same on a crop of the level that holds all
+windows, with the positions shifted into the crop. Caching one crop per example keeps
+the SGD steps cheap (no pyramids recomputed) and exact (same score as on the full
+level, see the tests).
+
+A batch of crops is zero-padded to a common size and passed to
+``score_configuration(levels=[crops], image_index=arange, level_index=0, positions,
+types)``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from dpm4d_torch._validation import check_tensor
+
+__all__ = ["crop_configurations", "ExampleBank", "pad_crops"]
+
+
+def crop_configurations(level: torch.Tensor, cells: torch.Tensor, filter_size: int) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Crop the smallest region of one level that holds every window of each configuration.
+
+    Args:
+        level: ``(C, h, w)`` one padded pyramid level of one image.
+        cells: ``(D, P, 2)`` int64 ``(x, y)`` top-left window cells on that level.
+        filter_size: window side ``fs`` (cells).
+
+    Returns:
+        ``(crops, local)``: D tensors ``(C, h_d, w_d)`` (detached copies) and ``(D, P, 2)``
+        positions inside them.
+    """
+    level = check_tensor(level, "level", ["C", "h", "w"], floating=True)
+    cells = check_tensor(cells, "cells", ["D", "P", 2], floating=False, nonempty=False)
+    if cells.shape[0] == 0:
+        return [], cells.clone()
+    lo = cells.amin(1)  # (D, 2)
+    hi = cells.amax(1) + filter_size  # exclusive
+    h, w = level.shape[-2:]
+    if bool((lo < 0).any()) or bool((hi[:, 0] > w).any()) or bool((hi[:, 1] > h).any()):
+        raise ValueError(f"cells: a window leaves the level ({h} x {w} cells)")
+    crops = []
+    for d in range(cells.shape[0]):
+        x0, y0 = int(lo[d, 0]), int(lo[d, 1])
+        x1, y1 = int(hi[d, 0]), int(hi[d, 1])
+        crops.append(level[:, y0:y1, x0:x1].detach().clone())
+    return crops, cells - lo[:, None, :]
+
+
+def pad_crops(crops: list[torch.Tensor]) -> torch.Tensor:
+    """Stack crops ``(C, h_i, w_i)`` into ``(N, C, max h, max w)``, zero-padded at the bottom/right."""
+    if not crops:
+        raise ValueError("crops: empty list")
+    c = crops[0].shape[0]
+    hm = max(t.shape[1] for t in crops)
+    wm = max(t.shape[2] for t in crops)
+    out = crops[0].new_zeros(len(crops), c, hm, wm)
+    for i, t in enumerate(crops):
+        out[i, :, : t.shape[1], : t.shape[2]] = t
+    return out
+
+
+class ExampleBank:
+    """A list of configurations with their feature crops.
+
+    Attributes:
+        crops: N tensors ``(C, h_i, w_i)``.
+        positions: ``(N, P, 2)`` int64 local top-left cells.
+        types: ``(N, P)`` int64.
+        meta: ``(N, K)`` int64 free per-example data (e.g. ``[source, level, x, y]``).
+    """
+
+    def __init__(self, num_parts: int):
+        self.num_parts = int(num_parts)
+        self.crops: list[torch.Tensor] = []
+        self.positions = torch.zeros(0, self.num_parts, 2, dtype=torch.int64)
+        self.types = torch.zeros(0, self.num_parts, dtype=torch.int64)
+        self.meta = torch.zeros(0, 4, dtype=torch.int64)
+
+    def __len__(self) -> int:
+        return len(self.crops)
+
+    def add(self, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor, meta: torch.Tensor | None = None) -> None:
+        """Append examples (``positions (D, P, 2)``, ``types (D, P)``, ``meta (D, 4)``)."""
+        d = len(crops)
+        check_tensor(positions, "positions", [d, self.num_parts, 2], floating=False, nonempty=False)
+        check_tensor(types, "types", [d, self.num_parts], floating=False, nonempty=False)
+        if meta is None:
+            meta = torch.zeros(d, 4, dtype=torch.int64)
+        check_tensor(meta, "meta", [d, 4], floating=False, nonempty=False)
+        self.crops.extend(crops)
+        self.positions = torch.cat([self.positions, positions.cpu()])
+        self.types = torch.cat([self.types, types.cpu()])
+        self.meta = torch.cat([self.meta, meta.cpu()])
+
+    def batch(self, idx: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Arguments of ``score_configuration`` for examples ``idx``: ``(levels, image_index, level_index, positions, types)``."""
+        idx = torch.as_tensor(idx, dtype=torch.int64).flatten()
+        levels = [pad_crops([self.crops[i] for i in idx.tolist()])]
+        dev = levels[0].device
+        n = idx.numel()
+        ar = torch.arange(n, device=dev)
+        return levels, ar, torch.zeros(n, dtype=torch.int64, device=dev), self.positions[idx].to(dev), self.types[idx].to(dev)
+
+    def score(self, model, idx: torch.Tensor, chunk: int = 256) -> torch.Tensor:
+        """``(len(idx),)`` scores of equation 2 (differentiable; chunked over ``chunk`` examples)."""
+        idx = torch.as_tensor(idx, dtype=torch.int64).flatten()
+        out = []
+        for s in range(0, idx.numel(), chunk):
+            out.append(model.score_configuration(*self.batch(idx[s: s + chunk])))
+        return torch.cat(out) if out else torch.zeros(0)
+
+    def select(self, idx: torch.Tensor) -> "ExampleBank":
+        """A new bank with examples ``idx`` (crops shared)."""
+        idx = torch.as_tensor(idx, dtype=torch.int64).flatten()
+        b = ExampleBank(self.num_parts)
+        b.crops = [self.crops[i] for i in idx.tolist()]
+        b.positions = self.positions[idx]
+        b.types = self.types[idx]
+        b.meta = self.meta[idx]
+        return b
+
+    def state_dict(self) -> dict:
+        return {"num_parts": self.num_parts, "crops": list(self.crops), "positions": self.positions,
+                "types": self.types, "meta": self.meta}
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "ExampleBank":
+        b = cls(int(state["num_parts"]))
+        b.crops = list(state["crops"])
+        b.positions = state["positions"]
+        b.types = state["types"]
+        b.meta = state["meta"]
+        return b

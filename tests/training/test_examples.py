@@ -1,0 +1,43 @@
+"""Tests of training.examples: scores on cached crops equal scores on the full level."""
+
+import pytest
+import torch
+
+from dpm4d_torch.training.examples import ExampleBank, crop_configurations, pad_crops
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_crop_scores_equal_full_level_scores(dtype, make_model):
+    model = make_model(dtype)
+    g = torch.Generator().manual_seed(1)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    d = 7
+    cells = torch.stack([torch.randint(0, 24 - 3 + 1, (d, 3), generator=g),
+                         torch.randint(0, 20 - 3 + 1, (d, 3), generator=g)], dim=-1)
+    types = torch.randint(0, 2, (d, 3), generator=g)
+    full = model.score_configuration([level], torch.zeros(d, dtype=torch.long), torch.zeros(d, dtype=torch.long), cells, types)
+    crops, local = crop_configurations(level[0], cells, 3)
+    assert all(c.shape[1] <= 20 and c.shape[2] <= 24 for c in crops)
+    assert (local.amin(1) == 0).all()
+    bank = ExampleBank(3)
+    bank.add(crops, local, types, torch.arange(d * 4).view(d, 4))
+    got = bank.score(model, torch.arange(d), chunk=3)
+    torch.testing.assert_close(got, full, rtol=1e-5 if dtype == torch.float32 else 1e-12, atol=1e-5 if dtype == torch.float32 else 1e-12)
+    # gradients reach the parameters
+    got.sum().backward()
+    assert model.filters.grad is not None and float(model.filters.grad.abs().sum()) > 0
+    # selection and state round trip
+    sub = ExampleBank.from_state_dict(bank.select(torch.tensor([5, 1])).state_dict())
+    torch.testing.assert_close(sub.score(model, torch.arange(2)).detach(), full[[5, 1]].detach())
+    assert sub.meta[:, 0].tolist() == [20, 4]
+
+
+def test_pad_crops_and_errors():
+    out = pad_crops([torch.ones(2, 3, 4), torch.ones(2, 5, 1)])
+    assert out.shape == (2, 2, 5, 4) and float(out[0, :, 3:].sum()) == 0 and float(out[1, :, :, 1:].sum()) == 0
+    with pytest.raises(ValueError, match="cells"):
+        crop_configurations(torch.zeros(2, 5, 5), torch.tensor([[[3, 0]]]), 3)
+    with pytest.raises(ValueError, match="crops"):
+        pad_crops([])
