@@ -3,3 +3,4 @@
 numpy arrays, H x W x C float64 images, 1-based indices where the reference is 1-based.
 Each submodule is a thin layer over the torch core of the package.
 """
+from dpm4d_torch.compat.pose_release.nms import nms  # noqa: F401  (skeleton/metrics)

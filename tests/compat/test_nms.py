@@ -1,0 +1,78 @@
+"""compat.pose_release.nms against the reference's own arrays (oracle for im0110, v1.4 PARSE)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.compat.pose_release import nms as nms_export
+from dpm4d_torch.compat.pose_release.nms import nms, split_rows
+from dpm4d_torch.inference.nms import nms as torch_nms
+
+from tests.inference.test_nms import naive_nms
+
+
+def test_reexported():
+    assert nms_export is nms
+
+
+def test_oracle_v14(oracle):
+    rows = oracle["boxes_thresh_minus1"]
+    assert rows.shape == (872, 132)
+    top = nms(rows, 0.1, "v1.4")
+    # the reference kept exactly one detection, this row
+    assert top.shape == (1, 132)
+    np.testing.assert_array_equal(top[0], oracle["nms_top"])
+
+
+def test_oracle_json(oracle, pose_release):
+    info = json.loads((pose_release / "oracle" / "im0110_v14_PARSE_detections.json").read_text())
+    im = info["images"][0]
+    assert im["name"] == "im0110.jpg"
+    rows = oracle["boxes_thresh_minus1"]
+    assert rows.shape[0] == im["num_raw_detections"]
+    top = nms(rows, info["nms_overlap"], "v1.4")
+    assert top.shape[0] == im["num_after_nms"]
+    det = im["top_detections_after_nms"][0]
+    assert top[0, -1] == det["score"]
+    np.testing.assert_array_equal(top[0, :130].reshape(26, 5)[:, :4], np.array(det["part_boxes_x1y1x2y2"]))
+    np.testing.assert_array_equal(top[0, :130].reshape(26, 5)[:, 4], np.array(det["part_mixtures"]))
+
+
+@pytest.mark.parametrize("dtype,overlap", [(torch.float64, 0.1), (torch.float32, 0.5)])
+def test_oracle_rows_equal_naive(oracle, dtype, overlap):
+    """Every root location of every level (11,377 rows, over the 10,000 cap) vs. the naive loop."""
+    rows = oracle["all_boxes_thresh_minus_inf"]
+    assert rows.shape[0] > 10_000
+    boxes, scores = split_rows(rows, "v1.4")
+    # the float32 path on float32-rounded values equals the exact answer for those values
+    b = torch.from_numpy(boxes).to(dtype)
+    s = torch.from_numpy(scores).to(dtype)
+    want = naive_nms(b.double().tolist(), s.double().tolist(), overlap, "v1.4")
+    assert torch_nms(b, s, overlap, "v1.4").tolist() == want
+    if dtype == torch.float64:
+        np.testing.assert_array_equal(nms(rows, overlap, "v1.4"), rows[want])
+
+
+@pytest.mark.parametrize("overlap", [0.1, 0.5])
+def test_v13_rows(oracle, overlap):
+    """v1.3 rows: 4 numbers per part; the same detections, parts plus enclosing box."""
+    r14 = oracle["boxes_thresh_minus1"]
+    p = (r14.shape[1] - 2) // 5
+    r13 = np.concatenate((r14[:, : 5 * p].reshape(-1, p, 5)[:, :, :4].reshape(-1, 4 * p), r14[:, -2:]), axis=1)
+    boxes, scores = split_rows(r13, "v1.3")
+    want = naive_nms(boxes.tolist(), scores.tolist(), overlap, "v1.3")
+    np.testing.assert_array_equal(nms(r13, overlap, "v1.3"), r13[want])
+
+
+def test_bad_rows():
+    with pytest.raises(ValueError, match="rows"):
+        nms(np.zeros((3, 131)), 0.1, "v1.4")
+    with pytest.raises(ValueError, match="rows"):
+        nms(np.zeros((3, 132)), 0.1, "v1.3")
+    with pytest.raises(ValueError, match="rows"):
+        nms(np.zeros(7), 0.1)
+    assert nms(np.zeros((0, 132)), 0.1).shape == (0, 132)
