@@ -503,6 +503,7 @@ class Evaluation:
     predictions: Predictions
     metrics: dict
     out_dir: Path
+    rig: Any = None
 
 
 def evaluate_config(
@@ -562,7 +563,7 @@ def evaluate_config(
     metrics["seconds_total"] = wall
     metrics["model"] = info
     metrics["config"] = _plain(cfg)
-    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir)
+    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir, rig=rig)
     if write:
         write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
     return result
@@ -868,3 +869,121 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     rendered = PS.render(centres, radii, pid, camera, int(H), int(W))
     images = torch.stack([k["rgb"] for k in rows]).to(torch.float64)
     return PS.overlay(images, rendered, PS.part_colours(pid, torch.float64)), [int(k["frame"]) for k in rows]
+
+
+def _report_module():
+    from dpm4d_torch.evaluation import report
+
+    return report
+
+
+def _plots_module():
+    from dpm4d_torch.evaluation import plots
+
+    return plots
+
+
+def write_evaluation(result: Evaluation, report_alpha: float = 0.1, *, pictures: bool = True) -> None:
+    """``metrics.json``, ``report.md`` and the pictures of one evaluation, in ``result.out_dir``."""
+    out = result.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    notes: list[str] = []
+    figs: list[str] = []
+    if pictures:
+        figs, notes = write_pictures([result], out)
+    write_json(out / "metrics.json", result.metrics)
+    m = result.metrics
+    table = paper_rows(m, report_alpha)
+    lines = [
+        f"# Evaluation: {result.label}",
+        "",
+        f"- model: `{m['model'].get('checkpoint')}` ({m['model'].get('kind')}, skeleton {m['model'].get('skeleton')}, "
+        f"{m['model'].get('parts')} parts, depth {'yes' if m['model'].get('uses_depth') else 'no'}, "
+        f"MSER at test {'yes' if m['model'].get('segmentation_test') else 'no'}, "
+        f"kinematics {'yes' if m['model'].get('kinematics') else 'no'})",
+        f"- frames: {m['frames']}; seconds per frame (Algorithm 1 lines 8-12): {m['seconds_per_frame']:.4f}",
+        f"- APK/PCK at alpha = {report_alpha:g} (percent), error = mean 2-D joint error (pixels)",
+        "",
+        _report_module().paper_table({result.label: table}),
+        "",
+    ]
+    if m.get("error_3d_mm"):
+        lines += [f"Mean 3-D joint error (mm): " + ", ".join(f"{k} {_fmt(v)}" for k, v in m["error_3d_mm"].items()), ""]
+    lines += [f"![{f}]({f})" for f in figs] + [""] + [f"- {n}" for n in notes]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+
+
+def write_experiment_report(cfg: Any, results: Sequence[Evaluation]) -> Path:
+    """``OUT/report.md`` of an experiment: the paper-layout table over its rows, the
+    comparison with the paper's numbers, timing, and the two-model pictures."""
+    exp = cfg.experiment
+    out = Path(cfg.out_dir)
+    alpha = float(cfg.eval.get("report_alpha", 0.1))
+    by_name = {r.name: r for r in results}
+    labels = {r.name: r.label for r in results}
+    measured = {r.name: paper_rows(r.metrics, alpha) for r in results}
+    paper = _plain(exp.get("paper", {})) or {}
+    lines = [f"# {exp.get('title', exp.name)}", ""]
+    if exp.get("data_note"):
+        lines += [f"> {str(exp.data_note).strip()}", ""]
+    lines += [
+        f"APK/PCK at alpha = {alpha:g} (percent), error = mean 2-D joint error (pixels); "
+        f"{results[0].metrics['frames']} test frames per model.",
+        "",
+    ]
+    columns = list(_plain(exp.get("columns", [])) or [])
+    extra = {r.label: {c: (r.metrics.get("row", {}).get("columns", {}) or {}).get(c, "") for c in columns} for r in results}
+    lines += [_report_module().paper_table({labels[n]: t for n, t in measured.items()}, extra_columns=extra if columns else None), ""]
+    lines += ["## Seconds per frame (Algorithm 1 lines 8-12, this machine)", ""]
+    lines += ["| model | frames | seconds per frame | paper |", "|---|---|---|---|"]
+    paper_spf = paper.get("seconds_per_frame", {}) or {}
+    for r in results:
+        p = paper_spf.get(r.name)
+        lines.append(f"| {r.label} | {r.metrics['frames']} | {r.metrics['seconds_per_frame']:.4f} | {'' if p is None else p} |")
+    if len(results) >= 2 and paper_spf:
+        a, b = results[0], results[1]
+        if a.name in paper_spf and b.name in paper_spf:
+            ratio = a.metrics["seconds_per_frame"] / max(b.metrics["seconds_per_frame"], 1e-12)
+            lines += ["", f"Measured speed-up {b.label} over {a.label}: {ratio:.2f}x "
+                          f"(paper: {paper_spf[a.name] / paper_spf[b.name]:.2f}x)."]
+    lines.append("")
+    if paper.get("rows"):
+        lines += [f"## Measured against the paper ({paper.get('source', 'the paper')})", "",
+                  "Each cell: paper / measured (measured - paper).", "",
+                  comparison_markdown(measured, paper["rows"], labels), ""]
+    compare = [n for n in (_plain(exp.get("compare", [])) or []) if n in by_name] or [r.name for r in results[:2]]
+    if bool(cfg.eval.get("pictures", True)):
+        figs, notes = write_pictures([by_name[n] for n in compare], out)
+        lines += ["## Pictures", ""] + [f"![{f}]({f})" for f in figs] + [""] + [f"- {n}" for n in notes] + [""]
+    lines += ["Per-model reports: " + ", ".join(f"[{r.label}]({r.name}/report.md)" for r in results), ""]
+    return atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+
+
+def write_pictures(results: Sequence[Evaluation], out: str | os.PathLike) -> tuple[list[str], list[str]]:
+    """The pictures of one or two evaluations, in ``out``; returns ``(file names, notes)``.
+
+    - ``pr_<model>.png``: precision-recall curves per joint (APK, section 3);
+    - ``qualitative.png``: skeletons on RGB and on depth, one row per model (Figs. 6-7);
+    - ``polisphere.png``: the polisphere body on each model's 3-D joints (Fig. 8);
+    - ``bars.png`` (two or more models): per-joint PCK side by side.
+    The curves, grids and bars are drawn by :mod:`dpm4d_torch.evaluation.plots`.
+    """
+    out = Path(out)
+    figs: list[str] = []
+    notes: list[str] = []
+    for r in results:
+        cam = getattr(r.rig, "rgb", None)
+        img, frames = polisphere_fits(r.predictions.keep, cam)
+        name = "polisphere.png" if len(results) == 1 else f"polisphere_{r.name}.png"
+        if img is None:
+            notes.append(f"{name}: not drawn, {r.label} has no kept frame with all 15 joints in 3-D")
+        else:
+            write_png(out / name, torch.cat(list(img), dim=-1))
+            figs.append(name)
+    try:
+        plots = _plots_module()
+    except ImportError:
+        notes.append("PR curves, qualitative grid, bar chart: not drawn, dpm4d_torch.evaluation.plots is not in the package yet")
+        return figs, notes
+    figs_p, notes_p = _plots_pictures(plots, results, out)
+    return figs_p + figs, notes + notes_p
