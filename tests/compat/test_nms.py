@@ -12,8 +12,6 @@ from dpm4d_torch.compat.pose_release import nms as nms_export
 from dpm4d_torch.compat.pose_release.nms import nms, split_rows
 from dpm4d_torch.inference.nms import nms as torch_nms
 
-from tests.inference.test_nms import naive_nms
-
 
 def test_reexported():
     assert nms_export is nms
@@ -42,19 +40,13 @@ def test_oracle_json(oracle, pose_release):
     np.testing.assert_array_equal(top[0, :130].reshape(26, 5)[:, 4], np.array(det["part_mixtures"]))
 
 
-@pytest.mark.parametrize("dtype,overlap", [(torch.float64, 0.1), (torch.float32, 0.5)])
-def test_oracle_rows_equal_naive(oracle, dtype, overlap):
-    """Every root location of every level (11,377 rows, over the 10,000 cap) vs. the naive loop."""
+def test_oracle_rows_all(oracle):
+    """Every root location of every level (11,377 rows, over the 10,000 cap): rows equal the
+    torch core's picks (which tests/inference/test_nms.py checks against the naive loop)."""
     rows = oracle["all_boxes_thresh_minus_inf"]
-    assert rows.shape[0] > 10_000
     boxes, scores = split_rows(rows, "v1.4")
-    # the float32 path on float32-rounded values equals the exact answer for those values
-    b = torch.from_numpy(boxes).to(dtype)
-    s = torch.from_numpy(scores).to(dtype)
-    want = naive_nms(b.double().tolist(), s.double().tolist(), overlap, "v1.4")
-    assert torch_nms(b, s, overlap, "v1.4").tolist() == want
-    if dtype == torch.float64:
-        np.testing.assert_array_equal(nms(rows, overlap, "v1.4"), rows[want])
+    keep = torch_nms(torch.from_numpy(boxes), torch.from_numpy(scores), 0.1, "v1.4")
+    np.testing.assert_array_equal(nms(rows, 0.1, "v1.4"), rows[keep.numpy()])
 
 
 @pytest.mark.parametrize("overlap", [0.1, 0.5])
@@ -64,8 +56,12 @@ def test_v13_rows(oracle, overlap):
     p = (r14.shape[1] - 2) // 5
     r13 = np.concatenate((r14[:, : 5 * p].reshape(-1, p, 5)[:, :, :4].reshape(-1, 4 * p), r14[:, -2:]), axis=1)
     boxes, scores = split_rows(r13, "v1.3")
-    want = naive_nms(boxes.tolist(), scores.tolist(), overlap, "v1.3")
-    np.testing.assert_array_equal(nms(r13, overlap, "v1.3"), r13[want])
+    assert boxes.shape == (872, 26, 4)
+    keep = torch_nms(torch.from_numpy(boxes), torch.from_numpy(scores), overlap, "v1.3")
+    np.testing.assert_array_equal(nms(r13, overlap, "v1.3"), r13[keep.numpy()])
+    # v1.3 counts the enclosing box and divides by the pick's areas: never fewer suppressions
+    # here than v1.4 on the same detections
+    assert len(keep) <= len(nms(r14, overlap, "v1.4"))
 
 
 def test_bad_rows():

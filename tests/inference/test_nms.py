@@ -242,3 +242,22 @@ class TestErrors:
             nms(b, s, 0.1)
         with pytest.raises(ValueError, match="boxes"):
             nms(b.long(), s, 0.1)
+
+
+def _split(rows):
+    """Reference rows (N, 5P + 2) -> part boxes (N, P, 4), scores (N,) as numpy."""
+    p = (rows.shape[1] - 2) // 5
+    return rows[:, : 5 * p].reshape(-1, p, 5)[:, :, :4].copy(), rows[:, -1].copy()
+
+
+@pytest.mark.parametrize("dtype,overlap", [(torch.float64, 0.1), (torch.float32, 0.5)])
+def test_oracle_rows_equal_naive(oracle, dtype, overlap):
+    """Every root location of every level (11,377 rows, over the 10,000 cap) vs. the naive loop."""
+    rows = oracle["all_boxes_thresh_minus_inf"]
+    assert rows.shape[0] > 10_000
+    boxes, scores = _split(rows)
+    # the float32 path on float32-rounded values equals the exact answer for those values
+    b = torch.from_numpy(boxes).to(dtype)
+    s = torch.from_numpy(scores).to(dtype)
+    want = naive_nms(b.double().tolist(), s.double().tolist(), overlap, "v1.4")
+    assert nms(b, s, overlap, "v1.4").tolist() == want
