@@ -57,15 +57,10 @@ class TestCollate:
             R.collate_frames([{"rgb": torch.zeros(2, 4, 4)}])
 
 
-class Target:
-    def __init__(self, a, b=1, inner=None):
-        self.a, self.b, self.inner = a, b, inner
-
-
 class TestConfigHelpers:
     def test_instantiate(self):
         node = OmegaConf.create(
-            {"_target_": "tests.evaluation.test_run.Target", "a": 3, "inner": {"_target_": "builtins.dict", "x": 1}}
+            {"_target_": "argparse.Namespace", "a": 3, "b": 1, "inner": {"_target_": "builtins.dict", "x": 1}}
         )
         t = R.instantiate(node, b=5)
         assert (t.a, t.b, t.inner) == (3, 5, {"x": 1})
