@@ -1,0 +1,81 @@
+"""Tests of training.latent against brute-force enumeration on a tiny model."""
+
+import itertools
+
+import pytest
+import torch
+
+from dpm4d_torch.training.latent import hard_negatives, latent_positives
+from dpm4d_torch.training.positives import box_iou, overlap_masks
+
+DTYPES = [torch.float32, torch.float64]
+FS, PAD = 3, 3
+
+
+def _level(dtype, seed=0, h=12, w=13):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(1, 4, h, w, generator=g, dtype=torch.float64).to(dtype)
+
+
+def _score(model, level, cells, types):
+    n = cells.shape[0]
+    z = torch.zeros(n, dtype=torch.long)
+    return model.score_configuration([level], z, z, cells, types)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("radius", [None, 8])
+def test_latent_positive_is_the_best_allowed_configuration(dtype, radius, make_model):
+    model = make_model(dtype)
+    level = _level(dtype)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    # label boxes of 3 parts (12 px = the window size at scale 4)
+    centres = torch.tensor([[14.0, 14.0], [22.0, 10.0], [10.0, 26.0]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    types = torch.tensor([[1, 0, 1]])
+    out = latent_positives(model, [level], scales, PAD, PAD, lb[None].to(dtype), types, iou=0.3, radius=radius)[0]
+    assert out is not None and out["types"].tolist() == [1, 0, 1]
+    # brute force over every allowed position of every part
+    masks = overlap_masks(lb, [(12, 13)], scales, PAD, PAD, FS, 0.3)[0]
+    allowed = [m.nonzero()[:, [1, 0]] for m in masks]  # (x, y)
+    combos = torch.stack([torch.stack(c) for c in itertools.product(*allowed)])
+    s = _score(model, level, combos, types.expand(combos.shape[0], 3))
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    assert out["score"] == pytest.approx(float(s.detach().max()), abs=tol)
+    got = _score(model, level, out["cells"][None], types)
+    assert float(got.detach()) == pytest.approx(out["score"], abs=tol)
+    # every part of the answer overlaps its label
+    for p in range(3):
+        x, y = out["cells"][p].tolist()
+        box = torch.tensor([(x - PAD) * 4.0, (y - PAD) * 4.0, (x - PAD) * 4.0 + 11, (y - PAD) * 4.0 + 11])
+        assert float(box_iou(box, lb[p])) > 0.3
+
+
+def test_latent_positive_none_when_nothing_allowed(make_model):
+    model = make_model(torch.float64)
+    lb = torch.tensor([[[500.0, 500, 511, 511]] * 3])
+    out = latent_positives(model, [_level(torch.float64)], torch.tensor([4.0], dtype=torch.float64), PAD, PAD, lb, None)
+    assert out == [None]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_hard_negatives_match_brute_force(dtype, make_model):
+    model = make_model(dtype, parents=(-1, 0, 0))
+    level = _level(dtype, seed=3, h=9, w=10)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    res = hard_negatives(model, [level], scales, PAD, PAD, thresh=float("-inf"), radius=None)[0]
+    ny, nx = 9 - FS + 1, 10 - FS + 1
+    assert len(res["scores"]) == nx * ny
+    tol = 1e-4 if dtype == torch.float32 else 1e-9
+    again = _score(model, level, res["cells"], res["types"])
+    torch.testing.assert_close(again, res["scores"].to(dtype), atol=tol, rtol=tol)
+    # and no configuration beats the detection at its root cell: random search
+    g = torch.Generator().manual_seed(0)
+    for i in range(0, len(res["scores"]), 7):
+        rand = torch.randint(0, min(nx, ny), (200, 3, 2), generator=g)
+        rand[:, 0] = res["cells"][i, 0]
+        ty = torch.randint(0, 2, (200, 3), generator=g)
+        assert float(_score(model, level, rand, ty).max()) <= float(res["scores"][i]) + tol
+    top = hard_negatives(model, [level], scales, PAD, PAD, thresh=float(res["scores"].median()), max_per_image=5)[0]
+    assert len(top["scores"]) == 5
+    assert float(top["scores"].min()) >= float(torch.sort(res["scores"], descending=True).values[4]) - tol
