@@ -33,6 +33,7 @@ __all__ = [
     "label_placement",
     "overlap_masks",
     "background_boxes",
+    "warp_crop",
     "DEFAULT_ANGLES",
 ]
 
@@ -331,3 +332,71 @@ def background_boxes(height: int, width: int, person_box: torch.Tensor | list[fl
         if a[2] - a[0] + 1 >= min_size and a[3] - a[1] + 1 >= min_size:
             out.append(a)
     return out
+
+
+def warp_crop(
+    rgb: torch.Tensor,
+    depth: torch.Tensor | None,
+    points: torch.Tensor,
+    center: torch.Tensor,
+    factor: float,
+    out_size: int,
+    angle: float = 0.0,
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """A square, scale-normalised crop of one example, optionally rotated (one resampling).
+
+    The output pixel ``q`` shows the source point ``p = c + R^T (q - (S - 1)/2) / f``
+    (``R`` the on-screen counter-clockwise rotation by ``angle``, ``f = factor`` output
+    pixels per source pixel, ``S = out_size``), so a point maps to
+    ``q = R (p - c)·f + (S - 1)/2``. Colour is sampled bilinearly (at twice the resolution
+    and averaged over 2 × 2 when ``f < 0.75``, against aliasing), depth by nearest
+    neighbour; outside the frame is 0. These are the reference's "warped positives":
+    every person at the same scale, so that all positives share one image size and
+    batch through one pyramid.
+
+    Args:
+        rgb: ``(C, H, W)`` (uint8 comes back rounded to uint8).
+        depth: ``(1, H, W)`` float mm or None.
+        points: ``(P, 2)`` pixels.
+        center: ``(2,)`` source pixel at the crop centre.
+        factor: output pixels per source pixel.
+        out_size: side of the square output.
+        angle: degrees.
+
+    Returns:
+        ``(rgb (C, S, S), depth (1, S, S) | None, points (P, 2))``.
+    """
+    rgb = check_tensor(rgb, "rgb", ["C", "H", "W"])
+    points = check_tensor(points, "points", ["P", 2], floating=True)
+    if depth is not None:
+        depth = check_tensor(depth, "depth", [1, rgb.shape[1], rgb.shape[2]], floating=True)
+    check_positive(float(factor), "factor")
+    check_positive(out_size, "out_size")
+    h, w = rgb.shape[-2:]
+    c64 = torch.as_tensor(center, dtype=torch.float64).flatten().cpu()
+    t = math.radians(float(angle))
+    cs, sn = math.cos(t), math.sin(t)
+    work = torch.float64 if points.dtype == torch.float64 else torch.float32
+    s_out = int(out_size)
+
+    def grid(n: int, sub: int) -> torch.Tensor:
+        q = (torch.arange(n * sub, dtype=torch.float64) - (sub - 1) / 2) / sub
+        yy, xx = torch.meshgrid(q, q, indexing="ij")
+        u, v = (xx - (s_out - 1) / 2) / factor, (yy - (s_out - 1) / 2) / factor
+        sx = c64[0] + cs * u - sn * v
+        sy = c64[1] + sn * u + cs * v
+        g = torch.stack([2 * sx / max(w - 1, 1) - 1, 2 * sy / max(h - 1, 1) - 1], dim=-1)
+        return g[None].to(work).to(rgb.device)
+
+    sub = 2 if factor < 0.75 else 1
+    im = F.grid_sample(rgb[None].to(work), grid(s_out, sub), mode="bilinear", padding_mode="zeros", align_corners=True)
+    if sub > 1:
+        im = F.avg_pool2d(im, sub)
+    im = im[0]
+    im = im.round().clamp(0, 255).to(torch.uint8) if rgb.dtype == torch.uint8 else im.to(rgb.dtype)
+    dep = None
+    if depth is not None:
+        dep = F.grid_sample(depth[None].to(work), grid(s_out, 1), mode="nearest", padding_mode="zeros", align_corners=True)[0].to(depth.dtype)
+    d = points.to(torch.float64).cpu() - c64
+    q = torch.stack([cs * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + cs * d[:, 1]], dim=1) * factor + (s_out - 1) / 2
+    return im, dep, q.to(points.dtype).to(points.device)

@@ -122,3 +122,25 @@ def test_background_boxes():
     assert (0, 0, 99, 239) in boxes and (201, 0, 319, 239) in boxes
     assert all(not (b[0] <= 200 and b[2] >= 100 and b[1] <= 220 and b[3] >= 40) for b in boxes)
     assert pos.background_boxes(100, 100, [5, 5, 95, 95], min_size=10) == []
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("factor,angle", [(0.5, 0.0), (1.0, 15.0), (0.6, -7.5), (1.5, 0.0)])
+def test_warp_crop_moves_a_blob_with_its_point(dtype, factor, angle):
+    h, w = 90, 120
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=dtype), torch.arange(w, dtype=dtype), indexing="ij")
+    p0 = torch.tensor([70.0, 40.0], dtype=dtype)
+    blob = torch.exp(-((xx - p0[0]) ** 2 + (yy - p0[1]) ** 2) / 18.0)
+    img = blob.expand(3, h, w).clone()
+    depth = torch.where(blob > 0.5, 1200.0, 0.0).to(dtype)[None]
+    pts = torch.stack([p0, torch.tensor([50.0, 50.0], dtype=dtype)])
+    r, d, p = pos.warp_crop(img, depth, pts, torch.tensor([60.0, 45.0]), factor, 64, angle)
+    assert r.shape == (3, 64, 64) and d.shape == (1, 64, 64)
+    oy, ox = torch.meshgrid(torch.arange(64, dtype=dtype), torch.arange(64, dtype=dtype), indexing="ij")
+    m = r[0]
+    cx, cy = float((m * ox).sum() / m.sum()), float((m * oy).sum() / m.sum())
+    assert abs(cx - float(p[0, 0])) < 0.1 and abs(cy - float(p[0, 1])) < 0.1
+    # the crop centre maps to the output centre
+    _, _, c = pos.warp_crop(img, None, torch.tensor([[60.0, 45.0]], dtype=dtype), torch.tensor([60.0, 45.0]), factor, 64, angle)
+    torch.testing.assert_close(c, torch.tensor([[31.5, 31.5]], dtype=dtype))
+    assert set(d.unique().tolist()) <= {0.0, 1200.0}
