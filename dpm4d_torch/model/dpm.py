@@ -45,6 +45,8 @@ __all__ = [
     "tree_depths",
     "mixture_from_skeleton",
     "build_estimator",
+    "save_checkpoint",
+    "load_checkpoint",
 ]
 
 FORBIDDEN = -1e10  # score of a (parent type, child type) pair that never co-occurred
@@ -285,3 +287,307 @@ def _score_configuration(model: MixtureOfParts, levels, image_index, level_index
         pair = torch.where(forb, torch.full_like(b, FORBIDDEN), b - defo)
         total = total + pair.sum(dim=1)
     return total
+
+
+# ---------------------------------------------------------------------------- construction
+
+
+def mixture_from_skeleton(
+    skeleton: Any,
+    channels: int,
+    sbin: int,
+    *,
+    num_types: int = 6,
+    filter_size: int = 5,
+    interval: int = 5,
+    groups: dict[str, tuple[int, int]] | None = None,
+    thresh: float = -1.0,
+    dtype: torch.dtype = torch.float64,
+) -> MixtureOfParts:
+    """A fresh ``"pair"``-layout model for training, from a skeleton and a backbone's layout.
+
+    Every (part, type) gets its own zero template ``(channels, fs, fs)`` (filter ``p·T + t``),
+    the root one bias (shared by its types, as the published models), every (parent type,
+    child type) pair of every child its own bias (0) and spring ``[.01 0 .01 0]`` with anchor
+    ``(0, 0, 0)`` (anchors are set by training from the part offsets); no pair is forbidden.
+
+    Args:
+        skeleton: a :class:`dpm4d_torch.model.skeleton.Skeleton` (``parents``) or a name
+            for :func:`dpm4d_torch.model.skeleton.load_skeleton`.
+        channels: backbone feature channels C.
+        sbin: backbone cell size (pixels).
+        num_types, filter_size, interval, groups, thresh: see :class:`MixtureOfParts`.
+        dtype: parameter dtype.
+    """
+    if isinstance(skeleton, str):
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        skeleton = load_skeleton(skeleton)
+    parents = [int(v) for v in skeleton.parents]
+    p, t, fs = len(parents), int(num_types), int(filter_size)
+    if t < 1 or fs < 1 or int(channels) < 1:
+        raise ValueError(f"num_types, filter_size, channels: expected positive integers, got {t}, {fs}, {channels}")
+    nd = (p - 1) * t * t
+    bias_index = torch.full((p, t, t), -1, dtype=torch.long)
+    def_index = torch.full((p, t, t), -1, dtype=torch.long)
+    if p > 1:
+        bias_index[1:] = 1 + torch.arange(nd).view(p - 1, t, t)
+        def_index[1:] = torch.arange(nd).view(p - 1, t, t)
+    springs = torch.tensor([0.01, 0.0, 0.01, 0.0], dtype=dtype).repeat(nd, 1)
+    return MixtureOfParts(
+        parents,
+        torch.zeros(p * t, int(channels), fs, fs, dtype=dtype),
+        torch.zeros(1 + nd, dtype=dtype),
+        springs,
+        torch.zeros(nd, 3, dtype=torch.long),
+        torch.arange(p * t).view(p, t),
+        torch.zeros(t, dtype=torch.long),
+        bias_index,
+        def_index,
+        sbin=int(sbin),
+        interval=int(interval),
+        thresh=float(thresh),
+        spring_layout="pair",
+        groups=groups,
+        skeleton=skeleton,
+    )
+
+
+# ---------------------------------------------------------------------------- estimator
+
+
+from dataclasses import dataclass, field  # noqa: E402
+
+
+@dataclass
+class Detection:
+    """One detected person.
+
+    Attributes:
+        score: score of eq. 2 (float).
+        boxes: ``(P, 4)`` float64 part boxes ``x1 y1 x2 y2``, 0-based inclusive image pixels
+            (x right, y down).
+        joints: ``(P, 2)`` float64 box centres ``(x, y)``, 0-based pixels.
+        types: ``(P,)`` int64 part types (0-based).
+        level: pyramid level (0-based).
+        cells: ``(P, 2)`` int64 ``(x, y)`` top-left window cells on the padded level.
+    """
+
+    score: float
+    boxes: torch.Tensor
+    joints: torch.Tensor
+    types: torch.Tensor
+    level: int
+    cells: torch.Tensor = field(default=None)
+
+
+class DPMPoseEstimator(nn.Module):
+    """Backbone + :class:`MixtureOfParts` (+ skeleton): multi-scale, multi-person detection.
+
+    Args:
+        backbone: a :class:`dpm4d_torch.features.backbone.Backbone` (``channels`` and ``sbin``
+            must match the mixture's).
+        mixture: the :class:`MixtureOfParts`.
+        skeleton: optional skeleton (default ``mixture.skeleton``).
+        radius: distance-transform window before the exactness certificate.
+        nms_overlap: NMS threshold (0.1 as the reference demo).
+        nms_variant: ``"v1.4"`` or ``"v1.3"`` (default from the model's origin).
+    """
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        mixture: MixtureOfParts,
+        skeleton: Any = None,
+        *,
+        radius: int | None = 8,
+        nms_overlap: float = 0.1,
+        nms_variant: str | None = None,
+    ) -> None:
+        super().__init__()
+        if int(backbone.channels) != mixture.channels:
+            raise ValueError(f"backbone: {backbone.channels} channels, the mixture's templates have {mixture.channels}")
+        if int(backbone.sbin) != mixture.sbin:
+            raise ValueError(f"backbone: sbin {backbone.sbin} differs from the mixture's {mixture.sbin}")
+        self.backbone = backbone
+        self.mixture = mixture
+        self.skeleton = skeleton if skeleton is not None else mixture.skeleton
+        self.radius = radius
+        self.nms_overlap = float(nms_overlap)
+        if nms_variant is None:
+            nms_variant = "v1.3" if str(mixture.meta.get("format", "")).endswith("v1.3") else "v1.4"
+        self.nms_variant = nms_variant
+
+    @property
+    def uses_depth(self) -> bool:
+        """Whether :meth:`detect` needs a depth map (RGB-D backbone)."""
+        return bool(getattr(self.backbone, "uses_depth", False))
+
+    def pyramid(self, rgb: torch.Tensor, depth: torch.Tensor | None = None):
+        """The padded feature pyramid (``FeaturePyramid``) of ``rgb (B, 3, H, W)`` 0..255 and
+        ``depth (B, 1, H, W)`` mm, in ``rgb``'s dtype."""
+        from dpm4d_torch.features.pyramid import feature_pyramid
+
+        if self.uses_depth and depth is None:
+            raise ValueError("depth: this model's backbone uses depth; give depth (B, 1, H, W) in mm")
+        return feature_pyramid(self.backbone, rgb, depth, interval=self.mixture.interval, pad=self.mixture.pad)
+
+    def detect_raw(
+        self,
+        rgb: torch.Tensor,
+        depth: torch.Tensor | None = None,
+        thresh: float | None = None,
+        *,
+        allowed: Sequence[torch.Tensor] | None = None,
+        drop_single_level: bool = False,
+    ):
+        """Every root cell over ``thresh`` backtracked, before NMS (per image a
+        :class:`dpm4d_torch.inference.detect.RawDetections`). ``allowed``: per level
+        ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool masks of allowed part cells."""
+        from dpm4d_torch.inference.detect import detect_pyramid
+
+        thresh = self.mixture.thresh if thresh is None else float(thresh)
+        with torch.no_grad():
+            pyr = self.pyramid(rgb, depth)
+            mix = self.mixture
+            return detect_pyramid(
+                mix, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
+                radius=self.radius, allowed=allowed, drop_single_level=drop_single_level,
+            )
+
+    def detect(
+        self,
+        rgb: torch.Tensor,
+        depth: torch.Tensor | None = None,
+        thresh: float | None = None,
+        *,
+        allowed: Sequence[torch.Tensor] | None = None,
+        nms: bool = True,
+    ) -> list[list[Detection]]:
+        """Detect people: pyramid, eqs. 2-4, backtracking, NMS.
+
+        Args:
+            rgb: ``(B, 3, H, W)`` float 0..255 (float64 reproduces the reference; float32 is
+                the fast default with the same answers).
+            depth: ``(B, 1, H, W)`` mm registered to ``rgb`` (required by RGB-D models).
+            thresh: root score threshold (default the model's ``thresh``).
+            allowed: optional constrained inference masks (see :meth:`detect_raw`).
+            nms: apply non-maximum suppression (``nms_overlap``, ``nms_variant``).
+
+        Returns:
+            per image a list of :class:`Detection`, best first.
+        """
+        from dpm4d_torch.inference.nms import nms as _nms
+
+        if not isinstance(rgb, torch.Tensor) or rgb.dim() != 4 or rgb.shape[0] == 0:
+            raise ValueError(f"rgb: expected a non-empty batch (B, 3, H, W), got {getattr(rgb, 'shape', type(rgb))}")
+        out = []
+        for raw in self.detect_raw(rgb, depth, thresh, allowed=allowed):
+            if len(raw) == 0:
+                out.append([])
+                continue
+            if nms:
+                keep = _nms(raw.boxes, raw.scores.double(), self.nms_overlap, self.nms_variant)
+            else:
+                keep = torch.argsort(raw.scores, descending=True, stable=True)
+            dets = []
+            for i in keep.tolist():
+                bx = raw.boxes[i]
+                dets.append(
+                    Detection(
+                        score=float(raw.scores[i]),
+                        boxes=bx,
+                        joints=torch.stack([(bx[:, 0] + bx[:, 2]) / 2, (bx[:, 1] + bx[:, 3]) / 2], dim=-1),
+                        types=raw.types[i],
+                        level=int(raw.level[i]),
+                        cells=raw.cells[i],
+                    )
+                )
+            out.append(dets)
+        return out
+
+    def score_configuration(self, levels, image_index, level_index, positions, types) -> torch.Tensor:
+        """:meth:`MixtureOfParts.score_configuration` (eq. 2) on pyramid levels (a
+        ``FeaturePyramid`` or its ``levels``); differentiable to the parameters and to the
+        features (hence to a learned backbone)."""
+        levels = getattr(levels, "levels", levels)
+        return self.mixture.score_configuration(levels, image_index, level_index, positions, types)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> list[list[Detection]]:  # noqa: D102
+        return self.detect(rgb, depth)
+
+
+def _to_estimator(self: MixtureOfParts, skeleton: Any = None) -> DPMPoseEstimator:
+    """A :class:`DPMPoseEstimator` with a HOG backbone of the model's ``sbin`` (RGB models,
+    e.g. the published ones). ``skeleton`` defaults to ``self.skeleton``, else the
+    published skeleton of the same part count (parse26, buffy18)."""
+    from dpm4d_torch.features.backbone import HogBackbone
+
+    if skeleton is None:
+        skeleton = self.skeleton
+    if skeleton is None and self.num_parts in (26, 18):
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        skeleton = load_skeleton({26: "parse26", 18: "buffy18"}[self.num_parts])
+    if isinstance(skeleton, str):
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        skeleton = load_skeleton(skeleton)
+    bb = HogBackbone(self.sbin)
+    if bb.channels != self.channels:
+        raise ValueError(f"model: {self.channels} channels; a HOG backbone gives {bb.channels} (use DPMPoseEstimator)")
+    return DPMPoseEstimator(bb, self, skeleton)
+
+
+MixtureOfParts.to_estimator = _to_estimator
+
+
+def build_estimator(
+    skeleton: Any,
+    num_types: int = 6,
+    filter_size: int = 5,
+    interval: int = 5,
+    features: str | None = "hog",
+    backbone: nn.Module | None = None,
+    thresh: float = -1.0,
+) -> DPMPoseEstimator:
+    """A fresh estimator from a skeleton and a backbone (``_target_`` of ``configs/model``).
+
+    Args:
+        skeleton: a skeleton or its name (``configs/skeleton/<name>.yaml``).
+        num_types, filter_size, interval: model settings (6, 5, 5 in the configs).
+        features: name of the backbone (``configs/features/<name>.yaml``, via
+            :func:`dpm4d_torch.features.backbone.build_backbone` with defaults) used when
+            ``backbone`` is not given.
+        backbone: an instantiated backbone (hydra: ``instantiate(cfg.features)``).
+        thresh: initial detection threshold.
+    """
+    if isinstance(skeleton, str):
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        skeleton = load_skeleton(skeleton)
+    if backbone is None:
+        if features is None:
+            raise ValueError("features: give a backbone name or backbone=")
+        from dpm4d_torch.features.backbone import build_backbone
+
+        backbone = build_backbone(str(features))
+    mix = mixture_from_skeleton(
+        skeleton, backbone.channels, backbone.sbin, num_types=num_types, filter_size=filter_size,
+        interval=interval, groups=getattr(backbone, "groups", None), thresh=thresh,
+    )
+    return DPMPoseEstimator(backbone, mix, skeleton)
+
+
+def save_checkpoint(path, estimator, extra: dict | None = None) -> None:
+    """See :func:`dpm4d_torch.model.checkpoint.save_checkpoint`."""
+    from dpm4d_torch.model.checkpoint import save_checkpoint as _save
+
+    _save(path, estimator, extra)
+
+
+def load_checkpoint(path):
+    """See :func:`dpm4d_torch.model.checkpoint.load_checkpoint`."""
+    from dpm4d_torch.model.checkpoint import load_checkpoint as _load
+
+    return _load(path)
