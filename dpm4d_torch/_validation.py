@@ -24,6 +24,7 @@ __all__ = [
     "check_last_dim",
     "check_transform",
     "check_dh_table",
+    "check_tensor_list",
 ]
 
 
@@ -216,3 +217,22 @@ def check_image_size(x: torch.Tensor, name: str, min_height: int, min_width: int
             f"{min_height} x {min_width}{extra}"
         )
     return x
+
+
+def check_tensor_list(
+    x: object,
+    name: str,
+    dims: Sequence[str | int],
+    *,
+    length: int | None = None,
+    floating: bool | None = None,
+) -> list[torch.Tensor]:
+    """Check a per-item list (or tuple) of tensors, each of shape ``dims`` (may be empty).
+
+    Errors name the item, e.g. ``dets[3]: ...``. Returns the items as a list.
+    """
+    if isinstance(x, torch.Tensor) or not isinstance(x, (list, tuple)):
+        raise TypeError(f"{name}: expected a list of tensors, got {type(x).__name__}")
+    if length is not None and len(x) != length:
+        raise ValueError(f"{name}: expected {length} items (one per image), got {len(x)}")
+    return [check_tensor(t, f"{name}[{i}]", dims, floating=floating, nonempty=False) for i, t in enumerate(x)]
