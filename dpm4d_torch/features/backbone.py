@@ -20,7 +20,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dpm4d_torch._validation import check_depth, check_image, check_int
+from dpm4d_torch._validation import check_depth, check_int
+from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
 from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _depth_gradients
 
@@ -61,9 +62,28 @@ class Backbone(nn.Module):
         self.check_inputs(rgb, depth)
         return self.features(rgb, depth)
 
+    exact_levels: bool = False
+    """Whether the pyramid should resample levels in float64 in the reference's order (HOG:
+    its orientation bins are discontinuous, see ``features/resample.py``)."""
+
     def features(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> torch.Tensor:
         """The computation without checks (inputs already validated)."""
         raise NotImplementedError
+
+    def level_features(
+        self, rgbs: list[torch.Tensor], depths: list[torch.Tensor] | None, dtype: torch.dtype
+    ) -> list[torch.Tensor]:
+        """Features of several (already validated) images of different sizes, e.g. pyramid levels.
+
+        Args:
+            rgbs: ``(B, 3, H_l, W_l)`` images; depths: matching ``(B, 1, H_l, W_l)`` mm or None.
+            dtype: dtype of the results.
+
+        Returns:
+            ``[features(rgbs[l], depths[l]) for l]`` as ``dtype``; subclasses may batch them.
+        """
+        ds = depths if depths is not None else [None] * len(rgbs)
+        return [self.features(r, d).to(dtype) for r, d in zip(rgbs, ds)]
 
 
 class HogBackbone(Backbone):
@@ -80,9 +100,13 @@ class HogBackbone(Backbone):
         self.truncation_channels = [_hog.TRUNCATION_CHANNEL]
         self.uses_depth = False
 
+    exact_levels = True
+
     def features(self, rgb, depth):
-        dx, dy = _hog.gradients(rgb)
-        return _hog.hog_from_gradients(dx, dy, rgb.shape[-2], rgb.shape[-1], self.sbin)
+        return self.level_features([rgb], None, rgb.dtype)[0]
+
+    def level_features(self, rgbs, depths, dtype):
+        return _hog.hog_levels(rgbs, self.sbin, dtype)
 
 
 class HogRGBDBackbone(Backbone):
@@ -108,14 +132,25 @@ class HogRGBDBackbone(Backbone):
         self.truncation_channels = [_hog.TRUNCATION_CHANNEL, n + _hog.TRUNCATION_CHANNEL]
         self.uses_depth = True
 
+    exact_levels = True
+
     def features(self, rgb, depth):
-        H, W = rgb.shape[-2:]
-        dx, dy = _hog.gradients(rgb)
-        ddx, ddy = _depth_gradients(depth.to(rgb.dtype), self.depth_scale, self.fill_iterations, self.fill_radius)
-        # One HOG pass over both: the gradient maps are stacked on the batch axis.
-        f = _hog.hog_from_gradients(torch.cat([dx, ddx]), torch.cat([dy, ddy]), H, W, self.sbin)
-        B = rgb.shape[0]
-        return torch.cat([f[:B], f[B:]], dim=1)
+        return self.level_features([rgb], [depth], rgb.dtype)[0]
+
+    def level_features(self, rgbs, depths, dtype):
+        # All levels in one canvas (features/atlas.py); the gap between levels is at least
+        # the fill radius, and filling is confined to each level, so levels do not interact.
+        f64 = torch.float64
+        layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin,
+                                    gap=self.fill_radius)
+        dx, dy = _hog.gradients(_atlas.paste([x.to(f64) for x in rgbs], layout))
+        dcan = _atlas.paste([d.to(f64) for d in depths], layout)
+        region = _atlas.paste([torch.ones_like(d[:1], dtype=torch.bool) for d in depths], layout)
+        ddx, ddy = _depth_gradients(dcan, self.depth_scale, self.fill_iterations, self.fill_radius, region)
+        # One HOG pass over both: the gradient canvases are stacked on the batch axis.
+        feats = _atlas.hog_canvas(torch.cat([dx, ddx]), torch.cat([dy, ddy]), layout, dtype)
+        B = rgbs[0].shape[0]
+        return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
 
 
 class ConvBackbone(Backbone):

@@ -51,7 +51,10 @@ DEFAULT_DEPTH_SCALE = 0.25
 """Grey levels per millimetre used for depth gradients (1 m step ≈ a 250-level RGB edge)."""
 
 
-def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _fill_holes(
+    depth: torch.Tensor, iterations: int, radius: int, region: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Fill without checks; ``region`` (bool, broadcastable) limits where holes may be filled."""
     valid = depth > 0
     d = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
     v = valid.to(depth.dtype)
@@ -59,9 +62,14 @@ def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torc
     for _ in range(iterations):
         if bool(v.min() > 0):
             break
-        num = F.avg_pool2d(d, k, stride=1, padding=radius, count_include_pad=True)
-        den = F.avg_pool2d(v, k, stride=1, padding=radius, count_include_pad=True)
+        # Window sums (divisor 1): a hole amid equal depths gets exactly that depth.
+        num = F.avg_pool2d(d, k, stride=1, padding=radius, divisor_override=1)
+        den = F.avg_pool2d(v, k, stride=1, padding=radius, divisor_override=1)
         grow = (v == 0) & (den > 0)
+        if region is not None:
+            grow &= region
+        if not bool(grow.any()):
+            break
         d = torch.where(grow, num / torch.where(den > 0, den, torch.ones_like(den)), d)
         v = torch.where(grow, torch.ones_like(v), v)
     return d, v > 0
@@ -87,8 +95,9 @@ def fill_holes(
     return _fill_holes(depth, iterations, radius)
 
 
-def _depth_gradients(depth, depth_scale, iterations, radius):
-    filled, known = _fill_holes(depth, iterations, radius)
+def _depth_gradients(depth, depth_scale, iterations, radius, region=None):
+    """Gradients without checks; ``region`` as in :func:`_fill_holes` (for canvases of levels)."""
+    filled, known = _fill_holes(depth, iterations, radius, region)
     dx, dy = _hog.gradients(filled * depth_scale)
     k = known[:, 0]
     okx = k[:, 1:-1, :-2] & k[:, 1:-1, 2:]
@@ -155,9 +164,11 @@ def depth_hog(
 
 
 def _masked(fn, depth: torch.Tensor, *args) -> torch.Tensor:
+    """``fn(d·v) / fn(v)`` (0 where ``fn(v) = 0``) for a linear resampler ``fn``, one call for both."""
     valid = (depth > 0).to(depth.dtype)
-    num = fn(depth * valid, *args)
-    den = fn(valid, *args)
+    B, C = depth.shape[:2]
+    both = fn(torch.cat([depth * valid, valid], dim=1), *args)
+    num, den = both[:, :C], both[:, C:]
     ok = den > 0
     return torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), torch.zeros_like(num))
 

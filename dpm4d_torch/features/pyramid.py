@@ -79,18 +79,17 @@ def level_image_scales(n: int, interval: int) -> list[float]:
 def pad_features(feat: torch.Tensor, pady: int, padx: int, truncation_channels: list[int]) -> torch.Tensor:
     """Zero-pad ``(B, C, h, w)`` by ``pady + 1`` / ``padx + 1`` cells and set truncation channels to 1 there.
 
-    Returns ``(B, C, h + 2·(pady+1), w + 2·(padx+1))``.
+    Returns ``(B, C, h + 2·(pady+1), w + 2·(padx+1))`` (a new contiguous tensor; differentiable).
     """
     py, px = pady + 1, padx + 1
-    out = F.pad(feat, (px, px, py, py))
-    if truncation_channels:
-        h, w = out.shape[-2:]
-        border = torch.ones(h, w, dtype=torch.bool, device=feat.device)
-        border[py : h - py, px : w - px] = False
-        idx = torch.as_tensor(truncation_channels, device=feat.device)
-        t = out.index_select(1, idx)
-        t = torch.where(border, torch.ones((), dtype=out.dtype, device=out.device), t)
-        out = out.index_copy(1, idx, t)
+    B, C, h, w = feat.shape
+    out = feat.new_zeros(B, C, h + 2 * py, w + 2 * px)
+    out[:, :, py : py + h, px : px + w] = feat
+    for t in truncation_channels:
+        out[:, t, :py] = 1.0
+        out[:, t, py + h :] = 1.0
+        out[:, t, :, :px] = 1.0
+        out[:, t, :, px + w :] = 1.0
     return out
 
 
@@ -143,18 +142,29 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
     sbin = int(backbone.sbin)
     n = num_levels(H, W, sbin, interval)
     imscale = level_image_scales(n, interval)
-    feats: list[torch.Tensor | None] = [None] * n
-    trunc = list(backbone.truncation_channels)
+    # HOG backbones make discrete choices (orientation bins) that need the levels in the
+    # reference's float64 arithmetic whatever the output dtype; learned ones resample in
+    # their own dtype so that gradients flow.
+    if getattr(backbone, "exact_levels", False):
+        img0 = rgb.to(torch.float64)
+        dep0 = depth.to(torch.float64) if depth is not None else None
+    else:
+        img0, dep0 = rgb, depth
+    images: list = [None] * n
+    depths: list = [None] * n
     for i in range(min(interval, n)):
-        img = _rs._resize(rgb, imscale[i])
-        dep = _masked(_rs._resize, depth, imscale[i]) if depth is not None else None
-        feats[i] = pad_features(backbone.features(img, dep), pady, padx, trunc)
+        img = _rs._resize(img0, imscale[i])
+        dep = _masked(_rs._resize, dep0, imscale[i]) if dep0 is not None else None
+        images[i], depths[i] = img, dep
         for j in range(i + interval, n, interval):
             img = _rs._reduce(img)
             dep = _masked(_rs._reduce, dep) if dep is not None else None
-            feats[j] = pad_features(backbone.features(img, dep), pady, padx, trunc)
+            images[j], depths[j] = img, dep
+    feats = backbone.level_features(images, depths if depth is not None else None, rgb.dtype)
+    trunc = list(backbone.truncation_channels)
+    levels = [pad_features(f, pady, padx, trunc) for f in feats]
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
-    return FeaturePyramid(levels=feats, scales=scales, padx=padx, pady=pady, image_size=(H, W),
+    return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                           interval=interval, sbin=sbin)
 
 

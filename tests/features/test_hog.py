@@ -155,3 +155,41 @@ class TestHog:
             hog(torch.zeros(1, 3, 20, 20), 0)
         with pytest.raises(TypeError, match="image"):
             hog(np.zeros((1, 3, 20, 20)), 4)
+
+
+class TestGradients:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_matches_kornia_filter2d(self, dtype):
+        import kornia.filters as KF
+
+        g = torch.Generator().manual_seed(11)
+        im = (torch.rand(2, 1, 13, 17, generator=g) * 255).to(dtype)
+        kx = torch.zeros(1, 3, 3, dtype=dtype)
+        kx[0, 1, 0], kx[0, 1, 2] = -1.0, 1.0
+        ky = kx.transpose(1, 2).contiguous()
+        dx, dy = gradients(im)
+        torch.testing.assert_close(dx, KF.filter2d(im, kx, padding="valid")[:, 0], rtol=0, atol=0)
+        torch.testing.assert_close(dy, KF.filter2d(im, ky, padding="valid")[:, 0], rtol=0, atol=0)
+
+
+class TestOrientation:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_fast_equals_scan(self, dtype):
+        from dpm4d_torch.features.atlas import orientation_bins, orientation_bins_scan
+
+        g = torch.Generator().manual_seed(5)
+        n = 20000
+        dx = torch.randn(n, generator=g, dtype=torch.float64) * 60
+        dy = torch.randn(n, generator=g, dtype=torch.float64) * 60
+        dx[:2000] = 0.0  # exact vertical ties
+        dy[2000:3000] = 0.0
+        dx[3000:4000] = torch.randn(1000, generator=g, dtype=torch.float64) * 1e-13  # near ties
+        dx[4000:5000], dy[4000:5000] = 0.0, 0.0
+        # Gradients close to every bin boundary (k + ½)·20° and to the unit vectors.
+        ang = (torch.arange(5000, 10000, dtype=torch.float64) % 36) * (math.pi / 18)
+        ang = ang + torch.randn(5000, generator=g, dtype=torch.float64) * 1e-4
+        dx[5000:10000], dy[5000:10000] = 50 * torch.cos(ang), 50 * torch.sin(ang)
+        dx[10000:12000] = torch.randint(-255, 256, (2000,), generator=g).double()
+        dy[10000:12000] = torch.randint(-255, 256, (2000,), generator=g).double()
+        dx, dy = dx.to(dtype), dy.to(dtype)
+        torch.testing.assert_close(orientation_bins(dx, dy), orientation_bins_scan(dx, dy), rtol=0, atol=0)

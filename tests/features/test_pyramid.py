@@ -27,6 +27,13 @@ class TestPyramidOracle:
             np.testing.assert_allclose(to_hwc(got), want, atol=1e-6, rtol=0, err_msg=f"level {lvl}")
 
 
+    def test_float32_agrees(self, oracle, im0110, to_hwc):
+        p = feature_pyramid(HogBackbone(4), im0110.float(), interval=5, pad=3)
+        for lvl, (got, want) in enumerate(zip(p.levels, oracle["pyra_feat"])):
+            assert got.dtype == torch.float32
+            np.testing.assert_allclose(to_hwc(got), want, atol=1e-5, rtol=0, err_msg=f"level {lvl}")
+
+
 class TestPyramid:
     @pytest.mark.parametrize("dtype", DTYPES)
     def test_levels_are_resize_reduce_then_hog(self, dtype):

@@ -1,0 +1,262 @@
+"""Batched HOG over many images of different sizes at once (all levels of a pyramid).
+
+The levels are packed into one canvas (shelf packing; every level starts on a cell
+boundary, with at least ``gap`` pixels and one cell of empty space around it), so that the
+gradients, the orientation bins, the bilinear votes and the block normalisation run as a
+handful of large tensor operations instead of a few dozen small ones per level. The votes
+of each level land in its own cells of one shared cell grid; votes that the reference drops
+(to cells outside a level's grid) land in the empty cells between levels, which are never
+read. Each level's answer is exactly that of :func:`dpm4d_torch.features.hog.hog` on it
+(same per-pixel arithmetic; only the order in which a cell's votes are summed differs, at
+the 1e-16 level).
+
+Precision: everything that decides a discrete choice (gradients, channel choice, the
+orientation bin) runs in float64 whatever the requested output dtype, so a float32 pyramid
+picks the same bins as the float64 reference; magnitudes, votes and normalisation then run
+in the output dtype.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import torch
+
+__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_canvas", "paste"]
+
+_UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
+_VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
+_EPS = 1e-4
+_TEXTURE = 0.2357
+# Orientation: pixels whose angle lies within this fraction of a 20° bin of a bin boundary
+# are decided by the reference's full scan. The 4-decimal unit vectors move the true
+# boundaries by < 1e-3 of a bin from the ideal (k + ½)·20°, and atan2 errs by ~1e-15 rad
+# (float64), so outside the band the bin is unambiguous.
+_BAND = 0.02
+
+
+def _cround(x: float) -> int:
+    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each level sits in the canvas.
+
+    Attributes:
+        sizes: ``(H_l, W_l)`` of each level image in pixels.
+        cells: ``(hc_l, wc_l)`` histogram cells of each level (C-round(size / sbin)).
+        origins: ``(oy_l, ox_l)`` canvas pixel of each level's pixel (0, 0); multiples of sbin.
+        canvas: ``(CH, CW)`` canvas size in pixels, multiples of sbin.
+        sbin: cell size.
+    """
+
+    sizes: tuple[tuple[int, int], ...]
+    cells: tuple[tuple[int, int], ...]
+    origins: tuple[tuple[int, int], ...]
+    canvas: tuple[int, int]
+    sbin: int
+
+
+@lru_cache(maxsize=64)
+def make_layout(sizes: tuple[tuple[int, int], ...], sbin: int, gap: int = 0) -> Layout:
+    """Shelf-pack levels of the given sizes (each needs C-round(size/sbin) >= 3).
+
+    A level's slot is its image or its virtual cell grid, whichever is larger, plus one
+    empty cell of margin before it and at least ``max(gap, 1 cell)`` pixels after it.
+    """
+    cells = tuple((_cround(h / sbin), _cround(w / sbin)) for h, w in sizes)
+    space = max(1, -(-gap // sbin))  # empty cells between slots
+    slots = []
+    for (h, w), (hc, wc) in zip(sizes, cells):
+        sh = -(-max(h, hc * sbin) // sbin) + space
+        sw = -(-max(w, wc * sbin) // sbin) + space
+        slots.append((sh, sw))
+    total = sum(a * b for a, b in slots)
+    width = max(max(sw for _, sw in slots), int(math.ceil(math.sqrt(total * 1.25))))
+    order = sorted(range(len(sizes)), key=lambda i: (-slots[i][0], i))
+    origins = [None] * len(sizes)
+    x = y = shelf_h = 0
+    for i in order:
+        sh, sw = slots[i]
+        if x + sw > width:
+            y += shelf_h
+            x = shelf_h = 0
+        origins[i] = ((y + space) * sbin, (x + space) * sbin)
+        x += sw
+        shelf_h = max(shelf_h, sh)
+    ch = (y + shelf_h + space) * sbin
+    cw = (width + space) * sbin
+    return Layout(tuple(sizes), cells, tuple(origins), (ch, cw), sbin)
+
+
+def paste(levels: list[torch.Tensor], layout: Layout, offset: int = 0) -> torch.Tensor:
+    """Place ``(B, C, h_l, w_l)`` maps in a zero canvas ``(B, C, CH − 2·offset, CW − 2·offset)``.
+
+    ``offset = 0`` for images; ``offset = 1`` for gradient maps of image interiors (entry
+    ``(i, j)`` = pixel ``(i + 1, j + 1)``), which then line up with gradients of the canvas.
+    """
+    B, C = levels[0].shape[:2]
+    ch, cw = layout.canvas
+    out = levels[0].new_zeros(B, C, ch - 2 * offset, cw - 2 * offset)
+    for x, (oy, ox) in zip(levels, layout.origins):
+        out[:, :, oy : oy + x.shape[-2], ox : ox + x.shape[-1]] = x
+    return out
+
+
+@lru_cache(maxsize=64)
+def _tables(layout: Layout, device_type: str, device_index):
+    """Per voting pixel: source index in the canvas interior, base cell index, 4 weights."""
+    sbin = layout.sbin
+    ch, cw = layout.canvas
+    cwc = cw // sbin
+    src, base, w = [], [], []
+    for (h, wd), (hc, wc), (oy, ox) in zip(layout.sizes, layout.cells, layout.origins):
+
+        def axis(n_cells: int, size: int, origin: int):
+            p = torch.arange(1, n_cells * sbin - 1, dtype=torch.float64)
+            read = torch.clamp(p, max=size - 2) + origin - 1  # canvas-interior index of the clamped read
+            pp = (p + 0.5) / sbin - 0.5
+            fl = torch.floor(pp)
+            f0 = pp - fl  # weight to cell fl + 1
+            f1 = 1.0 - f0  # weight to cell fl
+            cell = fl + origin // sbin
+            return read.long(), cell.long(), f0, f1
+
+        ry, cy, y0, y1 = axis(hc, h, oy)
+        rx, cx, x0, x1 = axis(wc, wd, ox)
+        src.append((ry[:, None] * (cw - 2) + rx[None, :]).reshape(-1))
+        base.append((cy[:, None] * cwc + cx[None, :]).reshape(-1))
+        # The reference's vote: vx1·vy1·v to (iy, ix), vx0·vy1·v to (iy, ix+1), ...
+        w.append(
+            torch.stack(
+                [
+                    (x1[None, :] * y1[:, None]).reshape(-1),
+                    (x0[None, :] * y1[:, None]).reshape(-1),
+                    (x1[None, :] * y0[:, None]).reshape(-1),
+                    (x0[None, :] * y0[:, None]).reshape(-1),
+                ]
+            )
+        )
+    dev = torch.device(device_type, device_index) if device_index is not None else torch.device(device_type)
+    src = torch.cat(src).to(dev)
+    base = torch.cat(base).to(dev)
+    w = torch.cat(w, dim=1).to(dev)
+    offs = (0, 1, cwc, cwc + 1)
+    return src, base, w, offs
+
+
+@lru_cache(maxsize=8)
+def _weights(layout: Layout, device_type: str, device_index, dtype: torch.dtype) -> torch.Tensor:
+    return _tables(layout, device_type, device_index)[2].to(dtype)
+
+
+def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    """The reference's orientation scan, literally: running best from 0, strict comparisons.
+
+    For o = 0..8: ``dot = uu[o]·dx + vv[o]·dy``; ``dot > best`` takes bin o, else
+    ``−dot > best`` takes bin o + 9. Returns ``int64`` bins (0..17), shape of ``dx``.
+    """
+    best = torch.zeros_like(dx)
+    o = torch.zeros(dx.shape, dtype=torch.long, device=dx.device)
+    for k in range(9):
+        dot = dx * _UU[k] + dy * _VV[k]
+        pos = dot > best
+        neg = (-dot > best) & ~pos
+        best = torch.where(pos, dot, best)
+        best = torch.where(neg, -dot, best)
+        o.masked_fill_(pos, k)
+        o.masked_fill_(neg, k + 9)
+    return o
+
+
+def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    """Orientation bins (0..17) identical to :func:`orientation_bins_scan`, fast.
+
+    The bin of a gradient pointing at angle φ (from +x towards +y, in [0, 2π)) is
+    ``round(φ / 20°) mod 18`` away from bin boundaries; gradients within ``_BAND`` of a
+    boundary (among them every exactly vertical one, ``dx == 0``, where the reference's
+    scan meets an exact tie) are decided by the literal scan. A zero gradient gives bin 0.
+    Use float64 inputs for reference-exact bins.
+    """
+    t = torch.atan2(dy, dx).mul_(9.0 / math.pi)  # (-9, 9]
+    t = torch.where(t < 0, t + 18.0, t)
+    r = torch.round(t)
+    near = (t - r).abs_() > (0.5 - _BAND)
+    o = r.long().remainder_(18)
+    idx = near.reshape(-1).nonzero().squeeze(1)
+    if idx.numel():
+        o = o.reshape(-1)
+        o[idx] = orientation_bins_scan(dx.reshape(-1)[idx], dy.reshape(-1)[idx])
+        o = o.reshape(dx.shape)
+    return o
+
+
+def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
+    """HOG of every level from gradient canvases.
+
+    Args:
+        dx, dy: ``(B, CH − 2, CW − 2)`` float64 gradients of the canvas interior (entry
+            ``(i, j)`` is canvas pixel ``(i + 1, j + 1)``), as
+            :func:`dpm4d_torch.features.hog.gradients` gives for the canvas image.
+        layout: the canvas layout.
+        dtype: dtype of the votes, normalisation and output.
+
+    Returns:
+        One ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
+    """
+    B = dx.shape[0]
+    dev = dx.device
+    src, base, _, offs = _tables(layout, dev.type, dev.index)
+    w = _weights(layout, dev.type, dev.index, dtype)
+    sbin = layout.sbin
+    chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
+    ncell = chc * cwc
+    gx = dx.reshape(B, -1)[:, src]
+    gy = dy.reshape(B, -1)[:, src]
+    obin = orientation_bins(gx, gy)
+    mag = torch.sqrt(gx * gx + gy * gy).to(dtype)  # (B, N)
+    index = obin * ncell + base + (torch.arange(B, device=dev) * (18 * ncell))[:, None]
+    hist = torch.zeros(B * 18 * ncell + cwc + 2, dtype=dtype, device=dev)
+    for k, off in enumerate(offs):
+        hist.index_add_(0, (index + off).reshape(-1), (mag * w[k]).reshape(-1))
+    hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
+    feat = normalise(hist)
+    out = []
+    for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
+        cy, cx = oy // sbin, ox // sbin  # histogram cell (1, 1) of the level is atlas (cy+1, cx+1) -> feat (cy, cx)
+        out.append(feat[:, :, cy : cy + hc - 2, cx : cx + wc - 2].contiguous())
+    return out
+
+
+def normalise(hist: torch.Tensor) -> torch.Tensor:
+    """Block normalisation and truncation: ``(B, 18, hc, wc)`` histograms -> ``(B, 32, hc − 2, wc − 2)``.
+
+    Cell energy ``E = Σ_{o<9} (h_o + h_{o+9})²``; block normalisers ``n = 1/sqrt(ΣE + 1e-4)``
+    over the 2×2 blocks starting at (r, c), (r−1, c), (r, c−1), (r−1, c−1) of histogram cell
+    (r, c) (n1..n4); 18 sensitive ``0.5·Σ_j min(h·n_j, 0.2)``, 9 insensitive likewise with
+    ``h_o + h_{o+9}``, 4 texture ``0.2357·Σ_o min(h_o·n_j, 0.2)``, truncation 0.
+    """
+    B, _, hc, wc = hist.shape
+    s = hist[:, :9] + hist[:, 9:]
+    energy = (s * s).sum(1)
+    blk = energy[:, :-1, :-1] + energy[:, 1:, :-1] + energy[:, :-1, 1:] + energy[:, 1:, 1:]
+    nrm = 1.0 / torch.sqrt(blk + _EPS)  # (B, hc−1, wc−1)
+    oh, ow = hc - 2, wc - 2
+    out = torch.empty(B, 32, oh, ow, dtype=hist.dtype, device=hist.device)
+    src = hist[:, :, 1 : hc - 1, 1 : wc - 1]
+    ssum = s[:, :, 1 : hc - 1, 1 : wc - 1]
+    sens = torch.zeros_like(src)
+    ins = torch.zeros_like(ssum)
+    for j, n in enumerate((nrm[:, 1:, 1:], nrm[:, :-1, 1:], nrm[:, 1:, :-1], nrm[:, :-1, :-1])):
+        n = n.unsqueeze(1)
+        hs = torch.clamp(src * n, max=0.2)
+        sens += hs
+        ins += torch.clamp(ssum * n, max=0.2)
+        out[:, 27 + j] = _TEXTURE * hs.sum(1)
+    out[:, 0:18] = 0.5 * sens
+    out[:, 18:27] = 0.5 * ins
+    out[:, 31] = 0.0
+    return out
