@@ -79,6 +79,8 @@ class FramePoses:
             best first; elbows/knees of the 10-part model filled by the lifter for the
             ``lift_candidates`` best ones and NaN below.
         candidate_scores: per frame ``(D_b,)`` float64 scores, descending.
+        candidates_3d: per frame ``(D_b, J, 3)`` mm of the lifted detections (NaN for the
+            ones below ``lift_candidates``), or ``None`` without a lifter.
         parts_2d: ``(B, P, 2)`` the best detection's part points (box centres), NaN if none.
         depth: ``(B, 1, H, W)`` millimetres as the detector saw it (segmented, registered).
         mask: ``(B, 1, H, W)`` bool foreground mask, or ``None`` without segmentation.
@@ -95,6 +97,7 @@ class FramePoses:
     depth: torch.Tensor | None
     mask: torch.Tensor | None = None
     extras: list[Any] = field(default_factory=list)
+    candidates_3d: list[torch.Tensor] | None = None
 
 
 def segment_depth(
@@ -250,9 +253,11 @@ def estimate_poses(
     )
 
     joints_3d = None
+    candidates_3d = None
     extras: list[Any] = [None] * B
     if lifter is not None and depth is not None and rig is not None:
         joints_3d = torch.full((B, J, 3), nan, dtype=rgb.dtype)
+        candidates_3d = [torch.full((c.shape[0], J, 3), nan, dtype=rgb.dtype) for c in candidates]
         # lift the best `lift_candidates` detections of every frame in one batched call
         flat, owner, rows = [], [], []
         for b, c in enumerate(candidates):
@@ -267,6 +272,7 @@ def estimate_poses(
             j3, j2_filled, ex = _lift(lifter, j2, depth[owner_t], rig.rgb)
             for n, (b, r) in enumerate(zip(owner, rows)):
                 candidates[b][r] = j2_filled[n].to(rgb.dtype)
+                candidates_3d[b][r] = j3[n].to(rgb.dtype)
                 if r == 0:
                     joints_3d[b] = j3[n].to(rgb.dtype)
                     extras[b] = _select_extra(ex, n)
@@ -283,6 +289,7 @@ def estimate_poses(
         depth=depth,
         mask=mask,
         extras=extras,
+        candidates_3d=candidates_3d,
     )
 
 

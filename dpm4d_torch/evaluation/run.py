@@ -238,7 +238,8 @@ class Predictions:
         visible: ``(N, J)`` bool ground-truth joints to count, or ``None`` (all).
         scores: ``(N,)`` float64 best detection score (``-inf``: none).
         candidates: per frame ``(D, J, 2)`` every detection's joints; ``candidate_scores``
-            per frame ``(D,)``.
+            per frame ``(D,)``; ``candidates_3d`` per frame ``(D, J, 3)`` mm (NaN where not
+            lifted) or ``None``.
         seconds: wall-clock seconds of Algorithm 1 lines 8-12 over all frames (data reading
             in the loader's workers not included).
         keep: frames kept for the qualitative pictures: dicts with ``rgb`` ``(3, H, W)``,
@@ -257,6 +258,7 @@ class Predictions:
     candidate_scores: list[torch.Tensor]
     seconds: float
     keep: list[dict] = field(default_factory=list)
+    candidates_3d: list[torch.Tensor] | None = None
 
     @property
     def frames(self) -> int:
@@ -291,7 +293,7 @@ def evaluate(
 
     keep_set = set(int(k) for k in keep_frames)
     pred2, gt2, pred3, gt3, scores, cands, cscores, keep = [], [], [], [], [], [], [], []
-    boxes, vis = [], []
+    boxes, vis, cands3 = [], [], []
     seconds = 0.0
     n = 0
     bar = tqdm(total=total, unit="frame", disable=not progress, desc="eval")
@@ -318,6 +320,8 @@ def evaluate(
                     vis.append(torch.as_tensor(batch["visible"]).to(torch.bool))
                 cands.extend(c.to(torch.float64) for c in poses.candidates)
                 cscores.extend(s.to(torch.float64) for s in poses.candidate_scores)
+                if poses.candidates_3d is not None:
+                    cands3.extend(c.to(torch.float64) for c in poses.candidates_3d)
                 for b in range(B):
                     if n + b in keep_set:
                         keep.append(
@@ -350,6 +354,7 @@ def evaluate(
         candidate_scores=cscores,
         seconds=seconds,
         keep=keep,
+        candidates_3d=cands3 if len(cands3) == n else None,
     )
 
 
@@ -373,17 +378,22 @@ def build_test_set(cfg: Any) -> Any:
     return instantiate(data.dataset, root=str(root), subjects=subjects)
 
 
-def build_segmenter(cfg: Any) -> Callable[[torch.Tensor], torch.Tensor] | None:
+def build_segmenter(cfg: Any, rig: Any = None) -> Callable[[torch.Tensor], torch.Tensor] | None:
     """The MSER foreground segmenter of ``cfg.segmentation`` when ``segmentation.test`` is on.
 
-    The node's ``_target_`` (with its MSER settings; ``train``/``test`` are switches, not
-    arguments) builds a callable ``depth (B, 1, H, W) mm -> (B, 1, H, W) bool``.
+    ``instantiate(cfg.segmentation)`` (``segmentation.mser.MSERSegmenter`` with its
+    settings and the train/test switches) bound to the rig's depth camera: a callable
+    ``depth (B, 1, H, W) mm -> (B, 1, H, W) bool``.
     """
+    import functools
+
     seg = cfg.get("segmentation")
     if seg is None or not bool(seg.get("test", False)):
         return None
-    node = {k: v for k, v in _plain(seg).items() if k not in ("train", "test")}
-    return instantiate(node)
+    segmenter = instantiate(seg)
+    if rig is not None:
+        return functools.partial(segmenter, camera=rig.depth)
+    return segmenter
 
 
 def _is_mat(path: Path) -> bool:
@@ -535,7 +545,7 @@ def evaluate_config(
         skeleton,
         target="cad60",
         rig=rig,
-        segmenter=build_segmenter(cfg),
+        segmenter=build_segmenter(cfg, rig),
         lifter=build_lifter(cfg, skeleton),
         thresh=ev.get("thresh"),
         lift_candidates=int(ev.get("lift_candidates", 20)),
@@ -573,37 +583,78 @@ def evaluate_config(
 # metrics and outputs
 
 
-def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dict:
-    """The metrics.json content of one evaluation (section 3 of the paper).
+def evaluated_poses(pred: Predictions) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The pose PCK and the errors evaluate per frame: the best-scoring detection that
+    overlaps the true person's box (``metrics.select_top_detection``); without boxes, the
+    best detection.
 
-    ``pck@a`` / ``apk@a`` for every ``a`` in ``alphas`` (percent, per joint group head ...
-    ankle plus ``mean`` over the paper's five groups and ``mean_all`` over every joint),
-    ``error_px`` (mean 2-D error, pixels), ``error_3d_mm`` (mean 3-D error, mm; ``None``
-    without 3-D), ``frames`` and ``seconds_per_frame`` (Algorithm 1 lines 8-12).
-    All numbers come from :mod:`dpm4d_torch.evaluation.metrics`.
+    Returns:
+        ``(N, J, 2)`` pixels and ``(N, J, 3)`` mm (or ``None`` without 3-D), NaN where no
+        detection qualifies.
     """
     from dpm4d_torch.evaluation import metrics as M
 
+    N, J = pred.gt_2d.shape[:2]
+    p2 = torch.full((N, J, 2), float("nan"), dtype=torch.float64)
+    p3 = torch.full((N, J, 3), float("nan"), dtype=torch.float64) if pred.candidates_3d is not None else None
+    for i, (c, s) in enumerate(zip(pred.candidates, pred.candidate_scores)):
+        if pred.bbox is not None:
+            k = M.select_top_detection(c, s, pred.bbox[i])
+        else:
+            k = 0 if c.shape[0] else -1
+        if k >= 0:
+            p2[i] = c[k]
+            if p3 is not None:
+                p3[i] = pred.candidates_3d[i][k]
+    return p2, p3
+
+
+def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dict:
+    """The metrics.json content of one evaluation (section 3 of the paper).
+
+    ``pck@a`` / ``apk@a`` for every ``a`` in ``alphas`` (percent), ``error_px`` (mean 2-D
+    error, pixels), ``error_3d_mm`` (mean 3-D error, mm, RGB camera frame; ``None``
+    without 3-D): each a dict over the columns head, shoulder, elbow, wrist, hip, knee,
+    ankle, ``mean`` (the paper's five columns) and ``mean_all`` (all seven)
+    (``metrics.group_joints``); ``per_joint`` the same per CAD-60 joint; ``frames``;
+    ``seconds_per_frame`` (Algorithm 1 lines 8-12). PCK and the errors use
+    :func:`evaluated_poses`; APK ranks every detection of every frame. All numbers come from
+    :mod:`dpm4d_torch.evaluation.metrics`.
+    """
+    from dpm4d_torch.evaluation import metrics as M
+    from dpm4d_torch.model.skeleton import load_joint_set
+
+    names = list(load_joint_set("cad60").names) if pred.gt_2d.shape[1] == 15 else [str(j) for j in range(pred.gt_2d.shape[1])]
+    pose2, pose3 = evaluated_poses(pred)
     out: dict[str, Any] = {}
+    per_joint: dict[str, Any] = {}
+
+    def put(key: str, values: torch.Tensor) -> None:
+        out[key] = _summary(M.group_joints(values))
+        per_joint[key] = {n: _num(v) for n, v in zip(names, values.tolist())}
+
     for a in alphas:
         a = float(a)
-        out[f"pck@{a:g}"] = _summary(M, M.pck(pred.pred_2d, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible), "percent")
-        out[f"apk@{a:g}"] = _summary(
-            M, M.apk(pred.candidates, pred.candidate_scores, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible), "percent"
-        )
-    out["error_px"] = _summary(M, M.joint_errors(pred.pred_2d, pred.gt_2d, visible=pred.visible), "error")
-    if pred.pred_3d is not None:
-        out["error_3d_mm"] = _summary(M, M.joint_errors(pred.pred_3d, pred.gt_3d, visible=pred.visible), "error")
+        put(f"pck@{a:g}", M.pck(pose2, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible))
+        put(f"apk@{a:g}", M.apk(pred.candidates, pred.candidate_scores, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible))
+    put("error_px", M.joint_errors(pose2, pred.gt_2d, visible=pred.visible))
+    if pose3 is not None and pred.gt_3d is not None:
+        put("error_3d_mm", M.joint_errors(pose3, pred.gt_3d, visible=pred.visible))
     else:
         out["error_3d_mm"] = None
     out["frames"] = pred.frames
     out["seconds_per_frame"] = pred.seconds / max(pred.frames, 1)
+    out["per_joint"] = per_joint
     return out
 
 
-def _summary(M: Any, per_joint: Any, kind: str) -> dict:
-    groups = M.group_joints(per_joint)
-    return {k: (None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)) for k, v in groups.items()}
+def _num(v: Any) -> float | None:
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+def _summary(groups: dict) -> dict:
+    return {k: _num(v) for k, v in groups.items()}
 
 
 def write_json(path: str | os.PathLike, data: Any) -> Path:

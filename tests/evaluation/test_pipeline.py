@@ -145,6 +145,9 @@ class TestEstimatePoses:
         assert poses.joints_3d.shape == (B, 15, 3)
         assert (poses.joints_3d[..., 2] == 2500.0).all()
         assert [e["q"].item() for e in poses.extras] == [0, 2]  # extras of each frame's best
+        assert [c.shape for c in poses.candidates_3d] == [(3, 15, 3)] * 2
+        assert (poses.candidates_3d[1][:2, :, 2] == 2500.0).all() and torch.isnan(poses.candidates_3d[1][2]).all()
+        torch.testing.assert_close(poses.candidates_3d[0][0], poses.joints_3d[0])
 
     def test_module_equals_function(self, dtype):
         sk = load_skeleton("dpm10")

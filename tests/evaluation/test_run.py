@@ -98,24 +98,26 @@ class TestConfigHelpers:
 class GTPipeline:
     """A pipeline (passed in) whose detections are the ground truth plus known offsets."""
 
-    def __init__(self, gt, offsets, scores):
+    def __init__(self, gt, offsets, scores, gt3=None, offsets3=None):
         self.gt, self.offsets, self.scores, self.n = gt, offsets, scores, 0
+        self.gt3, self.offsets3 = gt3, offsets3
 
     def __call__(self, rgb, depth):
         B = rgb.shape[0]
-        gt = self.gt[self.n : self.n + B].to(rgb.dtype)
-        off = self.offsets[self.n : self.n + B].to(rgb.dtype)
-        sc = self.scores[self.n : self.n + B]
+        sl = slice(self.n, self.n + B)
+        pred = (self.gt[sl] + self.offsets[sl]).to(rgb.dtype)
+        sc = self.scores[sl]
         self.n += B
-        pred = gt + off
+        p3 = None if self.gt3 is None else (self.gt3[sl] + self.offsets3[sl]).to(rgb.dtype)
         return FramePoses(
             joints_2d=pred,
-            joints_3d=torch.cat([pred, torch.full_like(pred[..., :1], 1000.0)], -1),
+            joints_3d=p3,
             scores=sc.double(),
             candidates=[p[None] for p in pred],
             candidate_scores=[s.double().reshape(1) for s in sc],
             parts_2d=pred,
             depth=depth,
+            candidates_3d=None if p3 is None else [p[None] for p in p3],
         )
 
 
@@ -145,3 +147,64 @@ def test_comparison_markdown():
     md = R.comparison_markdown(measured, paper, {"ours": "Ours"})
     assert "**Ours**" in md and "100.00 / 90.00 (-10.00)" in md and "2.50 / 3.00 (+0.50)" in md
     assert "PCK" not in md  # the paper row has no PCK here
+
+
+def _known_case(scores):
+    """4 frames, person box 100 px: 2-D offsets 5, 5, 15, 25 px, 3-D offsets 10, 20, 30, 40 mm."""
+    items = [_item(120, 160, seed=s) for s in range(4)]
+    for it in items:
+        it["joints_2d"] = it["joints_2d"].clamp(0, 100)
+        it["bbox"] = torch.tensor([0.0, 0.0, 100.0, 80.0])  # max(h, w) = 100
+    gt = torch.stack([it["joints_2d"] for it in items]).double()
+    gt3 = torch.stack([it["joints_3d"] for it in items]).double()
+    off = torch.zeros_like(gt)
+    off[..., 1] = torch.tensor([5.0, 5.0, 15.0, 25.0])[:, None]  # along y
+    off3 = torch.zeros_like(gt3)
+    off3[..., 2] = torch.tensor([10.0, 20.0, 30.0, 40.0])[:, None]
+    pipe = GTPipeline(gt, off, torch.tensor(scores, dtype=torch.float64), gt3, off3)
+    return items, pipe
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize(
+    "scores, apk01, apk02",
+    [([4.0, 3.0, 2.0, 1.0], 50.0, 75.0),   # ranked TP TP (TP) FP: VOC envelope AP
+     ([1.0, 2.0, 3.0, 4.0], 25.0, 56.25)],  # ranked FP (TP) TP TP: envelope 1/2 resp. 3/4
+)
+def test_metrics_known_case(dtype, scores, apk01, apk02):
+    items, pipe = _known_case(scores)
+    pred = R.evaluate(pipe, [R.collate_frames(items[:3]), R.collate_frames(items[3:])], dtype=dtype)
+    m = R.metrics_dict(pred, alphas=[0.1, 0.2])
+    groups = ("head", "shoulder", "elbow", "wrist", "hip", "knee", "ankle", "mean", "mean_all")
+    for key in ("pck@0.1", "pck@0.2", "apk@0.1", "apk@0.2", "error_px", "error_3d_mm"):
+        assert tuple(m[key]) == groups, key
+    for g in groups:
+        assert m["pck@0.1"][g] == pytest.approx(50.0)   # 5, 5 within 10 px; 15, 25 not
+        assert m["pck@0.2"][g] == pytest.approx(75.0)   # 15 within 20 px too
+        assert m["apk@0.1"][g] == pytest.approx(apk01)
+        assert m["apk@0.2"][g] == pytest.approx(apk02)
+        assert m["error_px"][g] == pytest.approx(12.5, abs=1e-4)
+        assert m["error_3d_mm"][g] == pytest.approx(25.0, abs=1e-3)
+    assert m["frames"] == 4 and m["seconds_per_frame"] > 0
+    assert set(m["per_joint"]["pck@0.1"]) == {"HEAD", "NECK", "TORSO", "LEFT_SHOULDER", "LEFT_ELBOW", "RIGHT_SHOULDER",
+                                              "RIGHT_ELBOW", "LEFT_HIP", "LEFT_KNEE", "RIGHT_HIP", "RIGHT_KNEE",
+                                              "LEFT_HAND", "RIGHT_HAND", "LEFT_FOOT", "RIGHT_FOOT"}
+    assert m["per_joint"]["error_px"]["TORSO"] == pytest.approx(12.5, abs=1e-4)
+
+
+def test_evaluated_pose_must_overlap_box():
+    """PCK scores the best detection overlapping the true box, not the best overall."""
+    items, _ = _known_case([1.0, 1.0, 1.0, 1.0])
+    gt = torch.stack([it["joints_2d"] for it in items]).double()
+    far = gt + 1000.0  # a higher-scoring detection far away from the person
+    pred = R.Predictions(
+        pred_2d=far, gt_2d=gt, pred_3d=None, gt_3d=None, bbox=torch.tensor([[0.0, 0.0, 100.0, 80.0]] * 4),
+        visible=None, scores=torch.ones(4, dtype=torch.float64),
+        candidates=[torch.stack([far[i], gt[i]]) for i in range(4)],
+        candidate_scores=[torch.tensor([2.0, 1.0], dtype=torch.float64)] * 4, seconds=1.0,
+    )
+    p2, p3 = R.evaluated_poses(pred)
+    torch.testing.assert_close(p2, gt)
+    assert p3 is None
+    m = R.metrics_dict(pred, alphas=[0.1])
+    assert m["pck@0.1"]["mean"] == pytest.approx(100.0) and m["error_3d_mm"] is None
