@@ -91,3 +91,20 @@ limbs:
   right_arm: [RIGHT_SHOULDER, RIGHT_ELBOW, RIGHT_HAND]
   left_leg: [LEFT_HIP, LEFT_KNEE, LEFT_FOOT]
   right_leg: [RIGHT_HIP, RIGHT_KNEE, RIGHT_FOOT]
+
+# How far (fraction of height) each joint lifted from depth lies behind the observed
+# surface at its pixel (lifting adds it along the viewing ray). Medians of (true z - robust
+# depth) over 200 random poses of this body rendered as polispheres (configs/data/synthetic.yaml
+# layout): the torso grid's radius dominates at the shoulders and hips.
+surface_offset:
+  HEAD: 0.058
+  NECK: 0.071
+  TORSO: 0.082
+  LEFT_SHOULDER: 0.076
+  RIGHT_SHOULDER: 0.076
+  LEFT_HAND: 0.024
+  RIGHT_HAND: 0.024
+  LEFT_HIP: 0.080
+  RIGHT_HIP: 0.080
+  LEFT_FOOT: 0.058
+  RIGHT_FOOT: 0.058

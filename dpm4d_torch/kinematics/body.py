@@ -118,6 +118,8 @@ class BodyModel:
         swivel_limits, swivel_natural: ``(4, 2)`` rad.
         radii: articulation radii, mm (keys as in the YAML).
         spheres_per_link: polisphere spheres per link (including both ends).
+        surface_offset: mm behind the observed depth surface of each joint lifted from
+            depth, by CAD-60 name (missing names: 0).
         joint_order: the 15 CAD-60 joint names; ``limb_joints (4, 3)`` their indices per limb.
     """
 
@@ -137,6 +139,7 @@ class BodyModel:
     spheres_per_link: int = 5
     joint_order: tuple = ()
     limb_joints: torch.Tensor = None  # type: ignore[assignment]
+    surface_offset: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -208,7 +211,12 @@ class BodyModel:
                 lj.append([order.index(n) for n in names])
             except ValueError:
                 raise ValueError(f"{where}: limbs.{limb} names a joint not in joint_order: {names}") from None
+        so = cfg.get("surface_offset", {}) or {}
+        if not isinstance(so, dict) or any(k not in order for k in so):
+            raise ValueError(f"{where}: surface_offset must map joint names of joint_order to numbers")
+        surface = {str(k): float(v) * h for k, v in so.items()}
         return BodyModel(
+            surface_offset=surface,
             name=str(cfg.get("name", "body")), height=h, neck=neck, head_from_neck=head,
             bases=torch.stack(bases), limb_lengths=torch.tensor(lengths, dtype=f64),
             end_offset=torch.tensor(d6, dtype=f64), dh_template=tmpl, limits=lim, natural=nat,
