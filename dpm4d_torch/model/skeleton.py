@@ -66,11 +66,13 @@ class JointSet:
         names: joint names in the dataset's order, ``(J,)``.
         groups: per joint, its evaluation column (``"head"``, ``"shoulder"``, ``"elbow"``,
             ``"wrist"``, ``"hip"``, ``"knee"``, ``"ankle"``) or ``None`` (not evaluated).
+        bones: pairs of 0-based joint indices joined by a line in the pictures.
     """
 
     name: str
     names: tuple[str, ...]
     groups: tuple[str | None, ...]
+    bones: tuple[tuple[int, int], ...] = ()
 
     @property
     def num_joints(self) -> int:
@@ -126,7 +128,12 @@ def _load_joint_set_cached(path: str) -> JointSet:
             raise ValueError(f"{p}: joints[{i}].group: expected a string or null, got {g!r}")
         names.append(j["name"])
         groups.append(g)
-    return JointSet(name=str(data.get("name", p.stem)), names=tuple(names), groups=tuple(groups))
+    bones = []
+    for i, b in enumerate(data.get("bones") or []):
+        if not isinstance(b, list) or len(b) != 2 or any(q not in names for q in b):
+            raise ValueError(f"{p}: bones[{i}]: expected a pair of joint names from 'joints', got {b!r}")
+        bones.append((names.index(b[0]), names.index(b[1])))
+    return JointSet(name=str(data.get("name", p.stem)), names=tuple(names), groups=tuple(groups), bones=tuple(bones))
 
 
 def load_joint_set(name_or_path: str | Path) -> JointSet:

@@ -20,3 +20,20 @@ joints:
   - {name: RIGHT_HAND, group: wrist}
   - {name: LEFT_FOOT, group: ankle}
   - {name: RIGHT_FOOT, group: ankle}
+# Lines drawn between joints in the pictures (evaluation/plots.py).
+bones:
+  - [HEAD, NECK]
+  - [NECK, TORSO]
+  - [NECK, LEFT_SHOULDER]
+  - [LEFT_SHOULDER, LEFT_ELBOW]
+  - [LEFT_ELBOW, LEFT_HAND]
+  - [NECK, RIGHT_SHOULDER]
+  - [RIGHT_SHOULDER, RIGHT_ELBOW]
+  - [RIGHT_ELBOW, RIGHT_HAND]
+  - [TORSO, LEFT_HIP]
+  - [LEFT_HIP, LEFT_KNEE]
+  - [LEFT_KNEE, LEFT_FOOT]
+  - [TORSO, RIGHT_HIP]
+  - [RIGHT_HIP, RIGHT_KNEE]
+  - [RIGHT_KNEE, RIGHT_FOOT]
+  - [LEFT_HIP, RIGHT_HIP]

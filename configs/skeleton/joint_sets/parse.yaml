@@ -17,3 +17,19 @@ joints:
   - {name: LEFT_WRIST, group: wrist}
   - {name: NECK, group: null}
   - {name: HEAD_TOP, group: head}
+# Lines drawn between joints in the pictures (evaluation/plots.py).
+bones:
+  - [HEAD_TOP, NECK]
+  - [NECK, RIGHT_SHOULDER]
+  - [RIGHT_SHOULDER, RIGHT_ELBOW]
+  - [RIGHT_ELBOW, RIGHT_WRIST]
+  - [NECK, LEFT_SHOULDER]
+  - [LEFT_SHOULDER, LEFT_ELBOW]
+  - [LEFT_ELBOW, LEFT_WRIST]
+  - [RIGHT_SHOULDER, RIGHT_HIP]
+  - [RIGHT_HIP, RIGHT_KNEE]
+  - [RIGHT_KNEE, RIGHT_ANKLE]
+  - [LEFT_SHOULDER, LEFT_HIP]
+  - [LEFT_HIP, LEFT_KNEE]
+  - [LEFT_KNEE, LEFT_ANKLE]
+  - [RIGHT_HIP, LEFT_HIP]
