@@ -53,6 +53,8 @@ __all__ = [
     "body_spheres",
     "sphere_boxes",
     "render",
+    "render_hits",
+    "PolisphereHits",
     "render_depth",
     "shade",
     "overlay",
@@ -562,42 +564,23 @@ def _rasterise(centres, radii, fx, fy, cx, cy, H, W):
     Wb, Hb = int(wb.max()), int(hb.max())
     if Wb == 0 or Hb == 0:
         return zbuf, winner
-    # order the spheres by box area and split into buckets so one big sphere does not
-    # inflate the work of all the small ones
-    area = (wb * hb).reshape(-1)
-    order = torch.argsort(area)
+    # group the spheres by box size (half-octaves of the larger side) so that one big
+    # sphere does not inflate the work of all the small ones; each group is one batched step
     flat_b = torch.arange(B, device=dev).repeat_interleave(S)
     flat_s = torch.arange(S, device=dev).repeat(B)
-    sizes_w = wb.reshape(-1)[order]
-    sizes_h = hb.reshape(-1)[order]
-    n = order.numel()
-    # buckets: cumulative groups whose padded work is no more than 2x their real work
-    starts = [0]
-    i = 0
+    wf, hf = wb.reshape(-1), hb.reshape(-1)
+    side = torch.maximum(wf, hf)
+    drawn = (wf > 0) & (hf > 0)
+    key = torch.where(drawn, torch.ceil(2 * torch.log2(side.clamp_min(1))), torch.full_like(side, -1))
     bounds = []
-    sw, sh = sizes_w.tolist(), sizes_h.tolist()
-    while i < n:
-        j = i
-        mw, mh = sw[i], sh[i]
-        real = 0.0
-        k = i
-        while k < n:
-            nmw, nmh = max(mw, sw[k]), max(mh, sh[k])
-            nreal = real + sw[k] * sh[k]
-            if k > i and nmw * nmh * (k - i + 1) > 2.0 * nreal + 64:
-                break
-            mw, mh, real = nmw, nmh, nreal
-            k += 1
-        bounds.append((i, k, int(mw), int(mh)))
-        i = k
+    for k in torch.unique(key[drawn]).tolist():
+        sel = (key == k).nonzero().squeeze(1)
+        bounds.append((sel, int(wf[sel].max()), int(hf[sel].max())))
     cand_z, cand_idx, cand_s, cand_b = [], [], [], []
     cflat = centres.reshape(B * S, 3)
     rflat = radii.reshape(B * S)
     c0f, r0f, c1f, r1f = c0.reshape(-1), r0.reshape(-1), c1.reshape(-1), r1.reshape(-1)
-    for i, k, mw, mh in bounds:
-        if mw == 0 or mh == 0:
-            continue
-        sel = order[i:k]
+    for sel, mw, mh in bounds:
         ju = torch.arange(mw, dtype=dt, device=dev)
         iv = torch.arange(mh, dtype=dt, device=dev)
         u = c0f[sel].view(-1, 1, 1) + ju.view(1, 1, -1)  # (n, 1, mw)
@@ -618,7 +601,7 @@ def _rasterise(centres, radii, fx, fy, cx, cy, H, W):
         t = torch.where(hit, t, torch.full_like(t, float("inf")))
         pix = (v.clamp(0, H - 1) * W + u.clamp(0, W - 1)).to(torch.int64)
         cand_z.append(t.reshape(-1))
-        cand_idx.append(pix.reshape(-1) if pix.shape == t.shape else pix.expand_as(t).reshape(-1))
+        cand_idx.append(pix.reshape(-1))
         cand_s.append(flat_s[sel].view(-1, 1, 1).expand_as(t).reshape(-1))
         cand_b.append(flat_b[sel].view(-1, 1, 1).expand_as(t).reshape(-1))
     if not cand_z:
@@ -657,32 +640,76 @@ def render(centres: torch.Tensor, radii: torch.Tensor, part_id: torch.Tensor | N
     return _render(centres, radii, part_id, *_intrinsics(camera), H, W)
 
 
-def _render(centres, radii, part_id, fx, fy, cx, cy, H, W) -> PolisphereRender:
-    B, S, _ = centres.shape
+class PolisphereHits(NamedTuple):
+    """The pixels covered by spheres, as flat lists (what :func:`render_hits` returns).
+
+    Attributes (N = number of covered pixels over the batch, in (b, v, u) raster order):
+        batch: ``(N,)`` int64 image of the batch; pixel: ``(N,)`` int64 ``v * W + u``;
+        index: ``(N,)`` int64 nearest sphere; part: ``(N,)`` int64 its part (or ``index``);
+        depth: ``(N,)`` mm; points: ``(N, 3)`` mm surface points; normal: ``(N, 3)`` unit
+        outward normals (camera frame), the centres' dtype.
+    """
+
+    batch: torch.Tensor
+    pixel: torch.Tensor
+    index: torch.Tensor
+    part: torch.Tensor
+    depth: torch.Tensor
+    points: torch.Tensor
+    normal: torch.Tensor
+
+
+def render_hits(centres: torch.Tensor, radii: torch.Tensor, part_id: torch.Tensor | None, camera, H: int, W: int) -> PolisphereHits:
+    """:func:`render` restricted to the covered pixels (sparse; cheaper for shading a body
+    that covers a small part of the image). Arguments as :func:`render`."""
+    _check_spheres(centres, radii)
+    _check_hw(H, W)
+    if part_id is not None:
+        check_tensor(part_id, "part_id", [centres.shape[1]], floating=False)
+    return _hits(centres, radii, part_id, *_intrinsics(camera), H, W)
+
+
+def _hits(centres, radii, part_id, fx, fy, cx, cy, H, W) -> PolisphereHits:
     dt, dev = centres.dtype, centres.device
     zbuf, winner = _rasterise(centres, radii, fx, fy, cx, cy, H, W)
-    has = winner >= 0
-    depth = torch.where(has, zbuf, torch.zeros_like(zbuf)).view(B, 1, H, W)
-    widx = winner.clamp_min(0)
-    c = torch.gather(centres, 1, widx.unsqueeze(-1).expand(-1, -1, 3))  # (B, HW, 3)
-    r = torch.gather(radii, 1, widx)
-    vv, uu = torch.meshgrid(torch.arange(H, dtype=dt, device=dev), torch.arange(W, dtype=dt, device=dev), indexing="ij")
-    ray = torch.stack([(uu - cx) / fx, (vv - cy) / fy, torch.ones_like(uu)], -1).view(1, H * W, 3)
-    z = torch.where(has, zbuf, torch.zeros_like(zbuf))
-    pts = ray * z.unsqueeze(-1)
+    flat = winner.view(-1)
+    lin = (flat >= 0).nonzero().squeeze(1)
+    b = lin // (H * W)
+    pix = lin - b * (H * W)
+    s = flat[lin]
+    z = zbuf.view(-1)[lin]
+    u = (pix % W).to(dt)
+    v = (pix // W).to(dt)
+    pts = torch.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], -1)
+    c = centres[b, s]
+    r = radii[b, s]
     nrm = (pts - c) / r.unsqueeze(-1)
     nrm = nrm / nrm.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    nrm = torch.where(has.unsqueeze(-1), nrm, torch.zeros_like(nrm))
-    if part_id is None:
-        part = winner
-    else:
-        part = torch.where(has, part_id.to(dev)[widx], torch.full_like(winner, -1))
+    part = s if part_id is None else part_id.to(dev)[s]
+    return PolisphereHits(b, pix, s, part, z, pts, nrm)
+
+
+def _render(centres, radii, part_id, fx, fy, cx, cy, H, W) -> PolisphereRender:
+    B = centres.shape[0]
+    dt, dev = centres.dtype, centres.device
+    h = _hits(centres, radii, part_id, fx, fy, cx, cy, H, W)
+    lin = h.batch * (H * W) + h.pixel
+    depth = torch.zeros(B * H * W, dtype=dt, device=dev)
+    depth[lin] = h.depth
+    index = torch.full((B * H * W,), -1, dtype=torch.int64, device=dev)
+    index[lin] = h.index
+    part = torch.full((B * H * W,), -1, dtype=torch.int64, device=dev)
+    part[lin] = h.part
+    normal = torch.zeros(B, 3, H * W, dtype=dt, device=dev)
+    normal[h.batch, :, h.pixel] = h.normal
+    points = torch.zeros(B, 3, H * W, dtype=dt, device=dev)
+    points[h.batch, :, h.pixel] = h.points
     return PolisphereRender(
-        depth=depth,
-        index=winner.view(B, 1, H, W),
+        depth=depth.view(B, 1, H, W),
+        index=index.view(B, 1, H, W),
         part=part.view(B, 1, H, W),
-        normal=nrm.permute(0, 2, 1).reshape(B, 3, H, W),
-        points=pts.permute(0, 2, 1).reshape(B, 3, H, W),
+        normal=normal.view(B, 3, H, W),
+        points=points.view(B, 3, H, W),
     )
 
 
@@ -826,7 +853,7 @@ def _collision_pairs(centres, radii, part_id, adjacent, margin):
     hit = (d < lim) & ~exempt
     # reduce sphere pairs to part pairs
     onehot = torch.nn.functional.one_hot(pid, P).to(centres.dtype)  # (S, P)
-    counts = torch.einsum("sp,bst,tq->bpq", onehot, hit.to(centres.dtype), onehot)
+    counts = onehot.T @ hit.to(centres.dtype) @ onehot  # (B, P, P)
     return counts > 0
 
 
