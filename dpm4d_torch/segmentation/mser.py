@@ -1,0 +1,504 @@
+"""Foreground (person) segmentation of depth maps with MSER (paper §2.2, equations 5-6).
+
+Pipeline, per frame (``foreground_mask``):
+
+1. **Working resolution.** Frames larger than ``max_pixels`` are subsampled by an integer
+   stride ``k`` (nearest, no averaging across depth edges); the camera is scaled with them.
+2. **Floor removal** (``remove_floor``). A floor touches the person's feet at the same depth,
+   so every extremal region containing the person would also contain the floor in front of
+   it. A RANSAC over planes through three valid points of the lower image half, restricted to
+   planes whose normal is within ``floor_max_tilt_deg`` of the camera's up axis (-y), keeps
+   the plane with the most inliers (``|distance| < floor_tol`` mm) **that has (almost) nothing
+   below it** (at most ``floor_max_below`` of the points lie more than ``3 floor_tol`` under
+   it: a floor is the lowest surface; a horizontal cut through a person or a table top is not).
+   If its inliers are at least ``floor_min_fraction`` of the valid pixels, it is refitted by
+   least squares and the pixels within ``floor_tol`` of it (or under it) are dropped.
+3. **8-bit image.** ``g = round(254 (clip(z, near, far) - near) / (far - near))``: near is dark,
+   one grey level is ``(far - near) / 254`` mm (29.9 mm with the defaults); pixels without a
+   reading (0) and floor pixels are 255 (the farthest level, so they never join a near
+   region); a 3x3 median removes isolated survivors.
+4. **MSER** (OpenCV, Matas et al. 2004) with ``delta`` (Δ of eq. 5, grey levels),
+   ``min_area``/``max_area`` (fractions of the image; ``max_area`` is T of eq. 6: regions
+   with ``|R| > T`` are removed) and ``max_variation`` (the stability threshold on eq. 5).
+5. **Person rule** for each region R (only dark regions, i.e. ``R`` is the connected component
+   of ``g <= L`` at its own level ``L = max g(R)``; regions at the hole level are dropped):
+   with ``z`` the median depth of R and the camera's ``fx, fy``: metric area
+   ``|R| z² / (fx fy)`` in ``[min_person_area_m2, max_person_area_m2]``; bounding-box height
+   ``h z / fy`` in ``[min_person_height, max_person_height]`` mm and width ``w z / fx``
+   ``<= max_person_width`` mm; depth compactness: 5-95 % depth range
+   ``<= max_depth_spread`` mm; with ``reject_corner_regions`` a region whose bounding box
+   touches two adjacent image borders is dropped (wall pieces cut off by the floor removal
+   and the image corner — a person standing in a corner of the frame is lost with them).
+6. **Most stable first.** Eq. 5's ``S = (|R_{L+Δ}| - |R|) / |R|`` is computed exactly for each
+   candidate (flood fill of ``g <= L + Δ`` from R); candidates are taken in increasing S and a
+   candidate overlapping one already taken (extremal regions nest) is dropped. The union of
+   the kept regions is the mask (several people give several regions).
+7. **Holes.** Connected background components enclosed by the mask (not touching the image
+   border) made mostly (``>= 50 %``) of no-reading pixels are filled (Kinect holes on the
+   person); enclosed components with real depth (e.g. wall seen between arm and body) stay
+   background. At a reduced working resolution the mask is upsampled (nearest) and full-
+   resolution pixels whose depth is outside the kept regions' depth range (± ``2 delta``
+   levels) are removed.
+
+Everything runs on CPU NumPy/OpenCV per frame (MSER is not batched); the tensors in and out
+are torch. Limitations (documented, tested where possible): a person touching the wall at the
+same depth, or sitting on a sofa, merges with it and is rejected or over-segmented.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from .._validation import check_depth, check_image, check_tensor
+from ..geometry.camera import CameraRig, PinholeCamera, cad60_perspective, camera_from_dict
+
+__all__ = ["MSERSettings", "MSERSegmenter", "foreground_mask", "apply_mask", "mask_iou", "to_gray8"]
+
+
+@dataclass(frozen=True)
+class MSERSettings:
+    """Settings of :func:`foreground_mask` (see the module docstring for each step).
+
+    Depths and lengths in mm, areas of the person in m², MSER areas as fractions of the image.
+    """
+
+    near: float = 300.0
+    far: float = 8000.0
+    delta: int = 4
+    min_area: float = 0.002
+    max_area: float = 0.5
+    max_variation: float = 0.5
+    median: bool = True
+    remove_floor: bool = True
+    floor_tol: float = 50.0
+    floor_max_tilt_deg: float = 50.0
+    floor_min_fraction: float = 0.03
+    floor_max_below: float = 0.01
+    ransac_iterations: int = 64
+    ransac_points: int = 2000
+    seed: int = 0
+    min_person_area_m2: float = 0.08
+    max_person_area_m2: float = 2.5
+    min_person_height: float = 700.0
+    max_person_height: float = 2400.0
+    max_person_width: float = 2200.0
+    max_depth_spread: float = 1200.0
+    reject_corner_regions: bool = True
+    fill_holes: bool = True
+    max_pixels: int = 120000
+    max_levels: int = 4
+
+    def __post_init__(self) -> None:
+        for k in ("near", "far", "floor_tol", "min_person_area_m2", "max_person_area_m2", "min_person_height",
+                  "max_person_height", "max_person_width", "max_depth_spread", "max_variation"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{k}: expected a positive number, got {v!r}")
+        if self.far <= self.near:
+            raise ValueError(f"far: must exceed near ({self.near}), got {self.far}")
+        for k in ("min_area", "max_area", "floor_min_fraction", "floor_max_below"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+                raise ValueError(f"{k}: expected a fraction in [0, 1], got {v!r}")
+        if self.min_area >= self.max_area:
+            raise ValueError(f"min_area: must be below max_area ({self.max_area}), got {self.min_area}")
+        for k in ("delta", "ransac_iterations", "ransac_points", "max_pixels", "max_levels"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{k}: expected a positive int, got {v!r}")
+        if not 0 < self.floor_max_tilt_deg < 90:
+            raise ValueError(f"floor_max_tilt_deg: expected (0, 90) degrees, got {self.floor_max_tilt_deg!r}")
+
+
+def _as_camera(camera: Any, height: int, width: int) -> PinholeCamera:
+    """The camera for an ``height x width`` depth image (default: CAD-60's, resized)."""
+    if camera is None:
+        camera = cad60_perspective()
+    elif isinstance(camera, CameraRig):
+        camera = camera.depth
+    elif isinstance(camera, dict):
+        camera = camera_from_dict(camera, "camera")
+    if not isinstance(camera, PinholeCamera):
+        raise ValueError(f"camera: expected a PinholeCamera (the depth camera), got {type(camera).__name__}")
+    if (camera.width, camera.height) != (width, height):
+        camera = camera.resized(width, height)
+    return camera
+
+
+def to_gray8(depth: np.ndarray, near: float, far: float, invalid: np.ndarray | None = None) -> np.ndarray:
+    """Step 3's mapping: ``(H, W)`` mm → uint8, ``round(254 (clip(z) - near) / (far - near))``, holes 255."""
+    g = np.rint((np.clip(depth, near, far) - near) * (254.0 / (far - near))).astype(np.uint8)
+    bad = depth <= 0
+    if invalid is not None:
+        bad = bad | invalid
+    g[bad] = 255
+    return g
+
+
+def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndarray | None:
+    """Step 2: bool (H, W) floor pixels, or None when no floor is found."""
+    h, w = depth.shape
+    flat = depth.ravel()
+    valid_idx = np.flatnonzero(flat > 0)
+    n_valid = len(valid_idx)
+    if n_valid < 50:
+        return None
+    rng = np.random.default_rng(s.seed)
+    lower = valid_idx[valid_idx >= (h // 2) * w]
+    if len(lower) < 3:
+        return None
+    rx = (np.arange(w) - cam.cx) / cam.fx
+    ry = (np.arange(h) - cam.cy) / cam.fy
+
+    def points(idx: np.ndarray) -> np.ndarray:
+        z = flat[idx]
+        return np.stack([rx[idx % w] * z, ry[idx // w] * z, z], -1)
+
+    sub = points(valid_idx[rng.integers(0, n_valid, size=min(s.ransac_points, n_valid))])
+    tri = points(lower[rng.integers(0, len(lower), size=(s.ransac_iterations, 3))])  # (K, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    n = n[ok] / norm[ok, None]
+    p0 = tri[ok, 0]
+    n = np.where(n[:, 1:2] > 0, -n, n)  # orient up (-y)
+    cos_tilt = math.cos(math.radians(s.floor_max_tilt_deg))
+    up_ok = -n[:, 1] >= cos_tilt
+    n, p0 = n[up_ok], p0[up_ok]
+    if len(n) == 0:
+        return None
+    c = (n * p0).sum(1)
+    height = sub @ n.T - c[None, :]  # (M, K) signed height above each plane
+    inl = (np.abs(height) < s.floor_tol).sum(0)
+    below = (height < -3 * s.floor_tol).mean(0)
+    score = np.where(below <= s.floor_max_below, inl, -1)
+    best = int(np.argmax(score))
+    if score[best] < s.floor_min_fraction * len(sub):
+        return None
+    nb, cb = n[best], c[best]
+    # least-squares refit on the subsample's inliers
+    inliers = sub[np.abs(height[:, best]) < s.floor_tol]
+    if len(inliers) >= 3:
+        m = inliers.mean(0)
+        _, _, vt = np.linalg.svd(inliers - m, full_matrices=False)
+        nn = vt[2] if vt[2, 1] < 0 else -vt[2]
+        if -nn[1] >= cos_tilt:
+            nb, cb = nn, float(nn @ m)
+    # height of every pixel's point: z * (n . ray(u, v)) - c
+    hh = depth * (nb[0] * rx[None, :] + nb[1] * ry[:, None] + nb[2]) - cb
+    return (depth > 0) & (hh < s.floor_tol)
+
+
+def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndarray:
+    """Steps 2-7 at the working resolution: bool (H, W) and the kept regions' depth range."""
+    h, w = depth.shape
+    floor = _floor_pixels(depth, cam, s) if s.remove_floor else None
+    g = to_gray8(depth, s.near, s.far, floor)
+    if s.median:
+        g = cv2.medianBlur(g, 3)
+    n_pix = h * w
+    mser = cv2.MSER_create(delta=s.delta, min_area=max(1, int(s.min_area * n_pix)),
+                           max_area=max(2, int(s.max_area * n_pix)), max_variation=float(s.max_variation))
+    regions, boxes = mser.detectRegions(g)
+    regions, boxes = list(regions), list(boxes)
+    lo_a, hi_a = max(1, int(s.min_area * n_pix)), int(s.max_area * n_pix)
+    # Extra extremal regions at chosen thresholds, scored by eq. 5 like the others. OpenCV
+    # scores a region by its growth since level L - delta, and only at levels where it grows:
+    # a region that forms quickly (noisy depth inside a person) and then stays constant up to
+    # a large merge (the wall behind, or the hole level 255) is never reported. The
+    # thresholds: the hole level (components of g < 255) and the valleys of the histogram of
+    # grey levels (depth layers separated by empty space).
+    for level in _valley_levels(g, s.delta, s.max_levels):
+        n_cc, lab, stats, _ = cv2.connectedComponentsWithStats((g <= level).view(np.uint8), connectivity=4)
+        for i in np.nonzero((stats[:, 4] >= lo_a) & (stats[:, 4] <= hi_a))[0]:
+            if i == 0:
+                continue  # label 0: pixels above the threshold
+            x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+            yy, xx = np.nonzero(lab[y0:y0 + bh, x0:x0 + bw] == i)
+            regions.append(np.stack([xx + x0, yy + y0], 1).astype(np.int32))
+            boxes.append((x0, y0, bw, bh))
+    fxfy = cam.fx * cam.fy
+    step = (s.far - s.near) / 254.0
+    cands = []  # (S, -area, pts, lo, hi)
+    ff_mask = np.zeros((h + 2, w + 2), np.uint8)
+    seen_levels: dict[tuple[int, int, int], int] = {}
+    for pts, (bx, by, bw, bh) in zip(regions, boxes):
+        xs, ys = pts[:, 0], pts[:, 1]
+        vals = g[ys, xs]
+        level = int(vals.max())
+        if level >= 255 - s.delta:
+            continue
+        # depth statistics from the grey levels (one level = step mm): no sorting
+        hist = np.bincount(vals, minlength=256)[:255]
+        n_ok = int(hist.sum())
+        if n_ok < 0.5 * len(pts):
+            continue
+        cdf = np.cumsum(hist)
+        q5, q50, q95 = (int(np.searchsorted(cdf, q * n_ok)) for q in (0.05, 0.5, 0.95))
+        zmed = s.near + q50 * step
+        area = len(pts)
+        if not s.min_person_area_m2 * 1e6 <= area * zmed * zmed / fxfy <= s.max_person_area_m2 * 1e6:
+            continue
+        if not s.min_person_height <= bh * zmed / cam.fy <= s.max_person_height:
+            continue
+        if bw * zmed / cam.fx > s.max_person_width:
+            continue
+        if s.reject_corner_regions and (bx == 0 or bx + bw == w) and (by == 0 or by + bh == h):
+            continue  # touches two adjacent image borders: a wall/corner piece, not a person
+        if (q95 - q5) * step > s.max_depth_spread:
+            continue
+        # dark extremal region check and eq. 5 by flood fill from the region's darkest pixel
+        k = int(np.argmin(vals))
+        seed = (int(xs[k]), int(ys[k]))
+        sv = int(vals[k])
+        key = (seed[0], seed[1], level)
+        if key in seen_levels:
+            continue
+        seen_levels[key] = 1
+        a_l = _flood_area(g, ff_mask, seed, sv, level)
+        if abs(a_l - area) > 0.02 * area + 2:
+            continue  # not the component of g <= L: a bright (inverted-pass) region
+        a_d = _flood_area(g, ff_mask, seed, sv, min(level + s.delta, 254))
+        stability = (a_d - area) / area
+        nz = np.nonzero(hist)[0]
+        cands.append((stability, -area, pts, s.near + nz[0] * step, s.near + nz[-1] * step))
+    cands.sort(key=lambda c: (c[0], c[1]))
+    mask = np.zeros((h, w), dtype=bool)
+    ranges = []
+    for stability, _, pts, lo, hi in cands:
+        if mask[pts[:, 1], pts[:, 0]].any():
+            continue
+        mask[pts[:, 1], pts[:, 0]] = True
+        ranges.append((lo, hi))
+    if s.fill_holes and mask.any():
+        mask = _fill_holes(mask, depth <= 0)
+    return mask, ranges
+
+
+def _valley_levels(g: np.ndarray, delta: int, max_levels: int) -> list[int]:
+    """Thresholds for extra extremal regions: 254 (just below the hole level) and up to
+    ``max_levels`` valleys of the grey-level histogram (box-smoothed over ``2 delta + 1``
+    levels; a valley is a level whose smoothed count is the minimum over ``± delta`` and below
+    a quarter of the larger of the two peaks around it), lowest counts first."""
+    hist = np.bincount(g.ravel(), minlength=256)[:255].astype(np.float64)
+    k = 2 * delta + 1
+    sm = np.convolve(hist, np.ones(k) / k, mode="same")
+    valid = np.nonzero(hist)[0]
+    if len(valid) == 0:
+        return []
+    lo, hi = int(valid[0]), int(valid[-1])
+    found = []
+    for lev in range(lo + delta, hi - delta + 1):
+        win = sm[lev - delta: lev + delta + 1]
+        if sm[lev] > win.min():
+            continue
+        left, right = sm[lo:lev].max(initial=0.0), sm[lev + 1: hi + 1].max(initial=0.0)
+        if sm[lev] <= 0.25 * min(left, right):
+            found.append((sm[lev], lev))
+    found.sort()
+    levels, taken = [], []
+    for _, lev in found:
+        if all(abs(lev - t) > delta for t in taken):
+            taken.append(lev)
+            # threshold at the far end of the valley's flat part: the whole near layer
+            end = lev
+            while end + 1 <= hi and sm[end + 1] <= sm[lev]:
+                end += 1
+            levels.append(end)
+        if len(levels) >= max_levels:
+            break
+    return sorted(set(levels)) + [254]
+
+
+def _flood_area(g: np.ndarray, ff_mask: np.ndarray, seed: tuple[int, int], sv: int, level: int) -> int:
+    """Pixel count of the 4-connected component of ``g <= level`` containing ``seed``."""
+    ff_mask[:] = 0
+    flags = 4 | cv2.FLOODFILL_FIXED_RANGE | cv2.FLOODFILL_MASK_ONLY | (1 << 8)
+    area, _, _, _ = cv2.floodFill(g, ff_mask, seed, 0, loDiff=sv, upDiff=max(0, level - sv), flags=flags)
+    return int(area)
+
+
+def _fill_holes(mask: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """Fill background components enclosed by ``mask`` that are mostly no-reading pixels."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return mask
+    x, y, w, h = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+    H, W = mask.shape
+    border = (x == 0) | (y == 0) | (x + w == W) | (y + h == H)
+    n_hole = np.bincount(lab.ravel(), weights=hole.ravel().astype(np.float64), minlength=n)
+    fill = (~border) & (n_hole >= 0.5 * stats[:, 4])
+    fill[0] = False  # label 0 is the mask itself
+    return mask | fill[lab]
+
+
+def _segment_frame(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndarray:
+    h, w = depth.shape
+    k = max(1, math.ceil(math.sqrt(h * w / s.max_pixels)))
+    if k == 1:
+        return _mask_one(depth, cam, s)[0]
+    small = np.ascontiguousarray(depth[::k, ::k])
+    hs, ws = small.shape
+    cam_s = PinholeCamera(cam.fx / k, cam.fy / k, cam.cx / k, cam.cy / k, ws, hs)
+    m, ranges = _mask_one(small, cam_s, s)
+    up = cv2.resize(m.astype(np.uint8), (ws * k, hs * k), interpolation=cv2.INTER_NEAREST)[:h, :w].astype(bool)
+    if up.shape != (h, w):
+        full = np.zeros((h, w), dtype=bool)
+        full[: up.shape[0], : up.shape[1]] = up
+        up = full
+    if ranges:
+        margin = 2 * s.delta * (s.far - s.near) / 254.0
+        ok = depth <= 0
+        for lo, hi in ranges:
+            ok |= (depth >= lo - margin) & (depth <= hi + margin)
+        up &= ok
+    return up
+
+
+def foreground_mask(
+    depth: torch.Tensor,
+    camera: PinholeCamera | CameraRig | dict | None = None,
+    settings: MSERSettings | None = None,
+    **overrides: Any,
+) -> torch.Tensor:
+    """Person foreground of depth maps by MSER (paper §2.2, eqs. 5-6; steps in the module docstring).
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating mm, 0 = no reading (finite, >= 0).
+        camera: the depth camera (a ``PinholeCamera``, a rig — its depth camera is used —, or
+            its dict); resized to ``(W, H)`` if its size differs; default CAD-60's
+            ``cad60_perspective()`` (Kinect v1 field of view).
+        settings: an :class:`MSERSettings`; keyword ``overrides`` replace single fields.
+
+    Returns:
+        ``(B, 1, H, W)`` bool mask on ``depth``'s device, True = person.
+
+    Example:
+        >>> from dpm4d_torch.segmentation.scenes import render_person_scene
+        >>> sc = render_person_scene(0)
+        >>> m = foreground_mask(torch.from_numpy(sc.depth)[None, None])
+        >>> m.shape, m.dtype
+        (torch.Size([1, 1, 240, 320]), torch.bool)
+    """
+    check_tensor(depth, "depth", ["B", 1, "H", "W"], floating=True)
+    # finite / non-negative checks in NumPy: single-threaded, cheaper than torch's parallel
+    # reductions on a loaded machine (same messages as _validation.check_depth)
+    d = depth.detach().to("cpu", torch.float64).numpy()
+    bad = ~np.isfinite(d)
+    if bad.any():
+        raise ValueError(f"depth: contains {int(bad.sum())} NaN or infinite values")
+    if (d < 0).any():
+        raise ValueError("depth: depth must be >= 0 millimetres (0 = no reading); found negative values")
+    s = settings if settings is not None else MSERSettings()
+    if not isinstance(s, MSERSettings):
+        raise ValueError(f"settings: expected MSERSettings, got {type(s).__name__}")
+    if overrides:
+        unknown = set(overrides) - set(asdict(s))
+        if unknown:
+            raise ValueError(f"unknown MSER setting(s): {sorted(unknown)}")
+        s = MSERSettings(**{**asdict(s), **overrides})
+    b, _, h, w = depth.shape
+    cam = _as_camera(camera, h, w)
+    out = np.zeros((b, 1, h, w), dtype=bool)
+    for i in range(b):
+        out[i, 0] = _segment_frame(d[i, 0], cam, s)
+    return torch.from_numpy(out).to(depth.device)
+
+
+class MSERSegmenter:
+    """Holds the MSER settings and the Table 1 switches; ``segmenter(depth) -> mask``.
+
+    A plain callable rather than an ``nn.Module``: it has no tensors, and ``train`` (a switch
+    here) would shadow ``nn.Module.train()``. Built from ``configs/segmentation/mser.yaml``.
+
+    Args:
+        train: use the segmentation on training images (Table 1 "B. training").
+        test: use it on test images (Table 1 "B. testing").
+        camera: default depth camera (see :func:`foreground_mask`).
+        **settings: fields of :class:`MSERSettings`.
+    """
+
+    def __init__(self, train: bool = True, test: bool = True, camera: Any = None, **settings: Any) -> None:
+        if not isinstance(train, bool) or not isinstance(test, bool):
+            raise ValueError(f"train/test: expected bools, got {train!r}, {test!r}")
+        unknown = set(settings) - set(asdict(MSERSettings()))
+        if unknown:
+            raise ValueError(f"unknown MSER setting(s): {sorted(unknown)}")
+        self.train = train
+        self.test = test
+        self.camera = camera
+        self.settings = MSERSettings(**settings)
+
+    def __call__(self, depth: torch.Tensor, camera: Any = None) -> torch.Tensor:
+        """``(B, 1, H, W)`` mm → ``(B, 1, H, W)`` bool (see :func:`foreground_mask`)."""
+        return foreground_mask(depth, camera if camera is not None else self.camera, self.settings)
+
+    def __repr__(self) -> str:
+        return f"MSERSegmenter(train={self.train}, test={self.test}, settings={self.settings})"
+
+
+def apply_mask(
+    rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, rig: CameraRig | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Apply a depth-frame foreground mask to depth and, through registration, to RGB (Figure 2).
+
+    Args:
+        rgb: ``(B, 3, H, W)`` floating 0..255 (or uint8).
+        depth: ``(B, 1, H_d, W_d)`` floating mm.
+        mask: ``(B, 1, H_d, W_d)`` bool, in the depth image (``foreground_mask``'s output).
+        rig: ``None`` or a registered rig (same camera, identity extrinsic): the mask is used on
+            the RGB pixels directly (CAD-60, sizes must match). Otherwise the masked depth is
+            registered into the RGB image (``geometry.registration.register_depth``, Fig. 2 (c))
+            and the RGB mask is where it has a reading, closed by a 3x3 morphological closing
+            to bridge splatting gaps.
+
+    Returns:
+        ``(rgb_masked, depth_masked, rgb_mask)``: rgb with background 0 (same dtype), depth
+        with background 0, and the ``(B, 1, H, W)`` bool mask used on the RGB image.
+    """
+    if isinstance(rgb, torch.Tensor) and rgb.dtype == torch.uint8:
+        check_tensor(rgb, "rgb", ["B", 3, "H", "W"])
+    else:
+        check_image(rgb, "rgb", channels=3)
+    depth = check_depth(depth, "depth")
+    check_tensor(mask, "mask", ["B", 1, "H", "W"], dtypes=(torch.bool,))
+    if tuple(mask.shape) != tuple(depth.shape):
+        raise ValueError(f"mask: shape {tuple(mask.shape)} differs from depth's {tuple(depth.shape)}")
+    if rgb.shape[0] != depth.shape[0]:
+        raise ValueError(f"rgb: batch {rgb.shape[0]} differs from depth's {depth.shape[0]}")
+    depth_m = torch.where(mask, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
+    registered = rig is None or (rig.depth == rig.rgb and rig.rgb_from_depth == CameraRig(rig.rgb, rig.rgb).rgb_from_depth)
+    if registered:
+        if tuple(rgb.shape[-2:]) != tuple(depth.shape[-2:]):
+            raise ValueError(
+                f"rgb: size {tuple(rgb.shape[-2:])} differs from depth's {tuple(depth.shape[-2:])}; pass the rig"
+            )
+        rgb_mask = mask
+    else:
+        from ..geometry.registration import register_depth
+
+        reg = register_depth(depth_m, rig.depth, rig.rgb, rig.transform(depth.dtype, depth.device),
+                             tuple(rgb.shape[-2:]))
+        m = (reg > 0).to(depth.dtype)
+        m = torch.nn.functional.max_pool2d(m, 3, 1, 1)
+        m = -torch.nn.functional.max_pool2d(-m, 3, 1, 1)
+        rgb_mask = m > 0
+    rgb_m = torch.where(rgb_mask, rgb, torch.zeros((), dtype=rgb.dtype, device=rgb.device))
+    return rgb_m, depth_m, rgb_mask
+
+
+def mask_iou(pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
+    """Intersection over union per image: ``(B, 1, H, W)`` bool pair → ``(B,)`` float64 (1 if both empty)."""
+    check_tensor(pred, "pred", ["B", 1, "H", "W"], dtypes=(torch.bool,))
+    check_tensor(truth, "truth", ["B", 1, "H", "W"], dtypes=(torch.bool,))
+    if pred.shape != truth.shape:
+        raise ValueError(f"truth: shape {tuple(truth.shape)} differs from pred's {tuple(pred.shape)}")
+    inter = (pred & truth).flatten(1).sum(1).double()
+    union = (pred | truth).flatten(1).sum(1).double()
+    return torch.where(union > 0, inter / union.clamp(min=1), torch.ones_like(union))
