@@ -1,0 +1,265 @@
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.geometry.camera import CameraRig, PinholeCamera, cad60_perspective
+from dpm4d_torch.geometry.registration import register_depth
+from dpm4d_torch.geometry.rigid import make_transform, rotation_about_axis
+from dpm4d_torch.segmentation import mser as M
+from dpm4d_torch.segmentation.mser import (
+    MSERSegmenter,
+    MSERSettings,
+    apply_mask,
+    foreground_mask,
+    mask_iou,
+    to_gray8,
+)
+from dpm4d_torch.segmentation.scenes import render_person_scene
+
+DTYPES = [torch.float32, torch.float64]
+CONFIG = Path(__file__).resolve().parents[2] / "configs" / "segmentation" / "mser.yaml"
+KINECT2 = "refdata/kinect2-lmb-rgbd-pose3d"
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [render_person_scene(s) for s in range(5)]
+
+
+@pytest.fixture(scope="module")
+def empty_rooms():
+    return [render_person_scene(s, person=False) for s in range(2)]
+
+
+def _t(a, dtype=torch.float64):
+    return torch.from_numpy(np.asarray(a)).to(dtype)[None, None]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+class TestForegroundMask:
+    def test_iou_on_person_scenes(self, scenes, dtype):
+        depth = torch.cat([_t(sc.depth, dtype) for sc in scenes])
+        truth = torch.cat([_t(sc.mask, torch.bool) for sc in scenes])
+        m = foreground_mask(depth)
+        assert m.shape == depth.shape and m.dtype == torch.bool
+        iou = mask_iou(m, truth)
+        assert float(iou.median()) >= 0.85, iou
+        assert float(iou.min()) >= 0.75, iou
+
+    def test_batched_equals_per_frame(self, scenes, dtype):
+        depth = torch.cat([_t(sc.depth, dtype) for sc in scenes[:3]])
+        m = foreground_mask(depth)
+        for i in range(3):
+            assert torch.equal(m[i:i + 1], foreground_mask(depth[i:i + 1]))
+
+    def test_empty_room_gives_empty_mask(self, empty_rooms, dtype):
+        for sc in empty_rooms:
+            assert not sc.mask.any()
+            m = foreground_mask(_t(sc.depth, dtype))
+            assert float(m.double().mean()) < 0.01
+
+    def test_floor_removal_matters(self, scenes, dtype):
+        # without the floor step the person's region runs into the floor in front of it
+        depth = torch.cat([_t(sc.depth, dtype) for sc in scenes])
+        truth = torch.cat([_t(sc.mask, torch.bool) for sc in scenes])
+        with_floor = mask_iou(foreground_mask(depth), truth)
+        without = mask_iou(foreground_mask(depth, remove_floor=False), truth)
+        assert float(without.median()) < float(with_floor.median()) - 0.1
+
+
+def test_float32_equals_float64(scenes):
+    d64 = torch.cat([_t(sc.depth) for sc in scenes[:3]])
+    assert torch.equal(foreground_mask(d64), foreground_mask(d64.float()))
+
+
+def test_to_gray8_mapping():
+    d = np.array([[0.0, 300.0, 8000.0, 9000.0, 4150.0, 100.0]])
+    g = to_gray8(d, 300.0, 8000.0)
+    assert g.dtype == np.uint8
+    assert g.tolist() == [[255, 0, 254, 254, 127, 0]]
+    inv = np.array([[False, True, False, False, False, False]])
+    assert to_gray8(d, 300.0, 8000.0, inv)[0, 1] == 255
+
+
+def _naive_component_area(g, seed, level):
+    """BFS oracle: 4-connected component of g <= level containing seed (x, y)."""
+    h, w = g.shape
+    x0, y0 = seed
+    if g[y0, x0] > level:
+        return 0
+    seen = {(y0, x0)}
+    stack = [(y0, x0)]
+    while stack:
+        y, x = stack.pop()
+        for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            yy, xx = y + dy, x + dx
+            if 0 <= yy < h and 0 <= xx < w and (yy, xx) not in seen and g[yy, xx] <= level:
+                seen.add((yy, xx))
+                stack.append((yy, xx))
+    return len(seen)
+
+
+def test_flood_area_matches_bfs_oracle():
+    rng = np.random.default_rng(0)
+    g = cv2.GaussianBlur(rng.integers(0, 256, (30, 40)).astype(np.uint8), (5, 5), 1.5)
+    ff = np.zeros((32, 42), np.uint8)
+    for _ in range(20):
+        x, y = int(rng.integers(40)), int(rng.integers(30))
+        sv = int(g[y, x])
+        for level in (sv, sv + 3, sv + 10, 254):
+            level = min(level, 254)
+            assert M._flood_area(g, ff, (x, y), sv, level) == _naive_component_area(g, (x, y), level)
+
+
+def test_stability_of_an_isolated_layer():
+    # a person-sized block at 2.5 m in front of a wall at 4 m: the block is a region with
+    # S = 0 (eq. 5); it is found even with noise inside it (OpenCV alone misses it).
+    rng = np.random.default_rng(1)
+    d = np.full((240, 320), 4000.0)
+    d[40:220, 140:190] = 2500 + rng.normal(0, 15, (180, 50))
+    m = foreground_mask(_t(d), remove_floor=False, median=False)[0, 0].numpy()
+    assert m[40:220, 140:190].all() and m.sum() == 180 * 50
+    # the 3x3 median only rounds the block's four corners
+    m = foreground_mask(_t(d), remove_floor=False)[0, 0].numpy()
+    assert m.sum() >= 180 * 50 - 4 and m[41:219, 141:189].all()
+    # too small for a person at that depth (metric area) -> rejected
+    d2 = np.full((240, 320), 4000.0)
+    d2[100:130, 150:160] = 2500.0
+    assert not foreground_mask(_t(d2), remove_floor=False).any()
+
+
+def test_hole_filling():
+    d = np.full((240, 320), 4000.0)
+    d[40:220, 140:190] = 2500.0
+    d[100:106, 160:166] = 0.0  # enclosed no-reading hole on the person
+    d[150:160, 150:152] = 4000.0  # enclosed real background (wall seen through a gap)
+    d[150:160, 152:154] = 0.0
+    m = foreground_mask(_t(d), remove_floor=False, median=False)[0, 0].numpy()
+    assert m[100:106, 160:166].all()
+    m2 = foreground_mask(_t(d), remove_floor=False, median=False, fill_holes=False)[0, 0].numpy()
+    assert not m2[100:106, 160:166].any()
+    # the mixed gap: half real depth -> a 50 % no-reading component is filled (>= 50 %)
+    assert m[150:160, 150:154].all()
+
+
+def test_floor_plane_found_and_slice_through_person_not():
+    sc = render_person_scene(2, box=False)
+    cam = cad60_perspective()
+    floor = M._floor_pixels(sc.depth, cam, MSERSettings())
+    assert floor is not None
+    # floor pixels lie in the lower image and never on the person
+    assert not (floor & sc.mask).any() or (floor & sc.mask).sum() < 0.03 * sc.mask.sum()
+    assert floor[:100].sum() == 0 and floor[200:].mean() > 0.5
+    # only a person (no floor, no wall): no plane qualifies (something is always below)
+    d = np.where(sc.mask, sc.depth, 0.0)
+    assert M._floor_pixels(d, cam, MSERSettings()) is None
+
+
+def test_kinect_v2_real_frame(shared):
+    d = cv2.imread(str(shared / KINECT2 / "depth.png"), cv2.IMREAD_UNCHANGED)
+    assert d is not None and d.dtype == np.uint16 and d.shape == (1080, 1920)
+    cam = PinholeCamera(1392.45, 944.87, 944.45, 546.71, 1920, 1080)  # FORMAT.md
+    m = foreground_mask(_t(d, torch.float32), cam)[0, 0].numpy()
+    nz = d > 0
+    n, lab, st, _ = cv2.connectedComponentsWithStats(nz.astype(np.uint8), connectivity=8)
+    big_labels = 1 + np.nonzero(st[1:, 4] >= 0.02 * nz.sum())[0]
+    assert len(big_labels) >= 3  # the people
+    big = np.isin(lab, big_labels)
+    assert (m & big).sum() >= 0.8 * big.sum()
+    assert (m & ~big).sum() <= 0.1 * m.sum()
+    for lb in big_labels:  # every person is found
+        assert (m & (lab == lb)).sum() >= 0.5 * (lab == lb).sum()
+
+
+def test_bad_input():
+    d = torch.full((1, 1, 24, 32), 2000.0)
+    with pytest.raises(ValueError, match="depth"):
+        foreground_mask(d[0])
+    with pytest.raises(ValueError, match="depth"):
+        foreground_mask(torch.zeros(1, 2, 24, 32))
+    bad = d.clone()
+    bad[0, 0, 3, 3] = float("nan")
+    with pytest.raises(ValueError, match="depth.*NaN"):
+        foreground_mask(bad)
+    with pytest.raises(ValueError, match="depth.*negative"):
+        foreground_mask(-d)
+    with pytest.raises(ValueError, match="depth.*floating"):
+        foreground_mask(d.long())
+    with pytest.raises(ValueError, match="unknown MSER setting"):
+        foreground_mask(d, bogus=1)
+    with pytest.raises(ValueError, match="far"):
+        MSERSettings(near=500.0, far=400.0)
+    with pytest.raises(ValueError, match="delta"):
+        MSERSettings(delta=0)
+    with pytest.raises(ValueError, match="camera"):
+        foreground_mask(d, camera="kinect")
+
+
+def test_segmenter_and_config(scenes):
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(CONFIG)
+    assert cfg.train is True and cfg.test is True
+    seg = instantiate(cfg)
+    assert isinstance(seg, MSERSegmenter) and seg.train and seg.test
+    # the config spells out the defaults
+    assert seg.settings == MSERSettings()
+    # consumers may strip the switches (evaluation.run.build_segmenter does)
+    node = {k: v for k, v in OmegaConf.to_container(cfg).items() if k not in ("train", "test")}
+    seg2 = instantiate(node)
+    d = _t(scenes[0].depth)
+    assert torch.equal(seg(d), foreground_mask(d)) and torch.equal(seg2(d), seg(d))
+    seg3 = instantiate(cfg, train=False, delta=6)
+    assert seg3.train is False and seg3.test is True and seg3.settings.delta == 6
+    with pytest.raises(ValueError, match="unknown"):
+        MSERSegmenter(wrong=3)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_apply_mask_registered_and_through_registration(scenes, dtype):
+    sc = scenes[1]
+    depth = _t(sc.depth, dtype)
+    mask = _t(sc.mask, torch.bool)
+    rgb = torch.rand(1, 3, 240, 320, dtype=dtype, generator=torch.Generator().manual_seed(0)) * 255
+    rgb_m, depth_m, rgb_mask = apply_mask(rgb, depth, mask)
+    assert torch.equal(rgb_mask, mask)
+    assert torch.equal(depth_m, torch.where(mask, depth, torch.zeros((), dtype=dtype)))
+    assert torch.equal(rgb_m, torch.where(mask, rgb, torch.zeros((), dtype=dtype)))
+    # uint8 RGB too
+    assert apply_mask(rgb.to(torch.uint8), depth, mask)[0].dtype == torch.uint8
+    # an offset RGB camera: the mask reaches the RGB image through registration (Fig. 2 c)
+    rgb_cam = PinholeCamera(250.0, 250.0, 159.5, 119.5, 320, 240)
+    t = make_transform(rotation_about_axis("y", 0.01), torch.tensor([-25.0, 0.0, 0.0], dtype=torch.float64))
+    rig = CameraRig(rgb_cam, cad60_perspective(), t)
+    rgb_m, depth_m, rgb_mask = apply_mask(rgb, depth, mask, rig)
+    reg = register_depth(depth_m, rig.depth, rig.rgb, rig.transform(dtype))
+    assert rgb_mask.shape == (1, 1, 240, 320)
+    assert (rgb_mask | ~(reg > 0)).all()  # every registered person pixel is in the RGB mask
+    # the RGB mask is about as large as the person seen from the (wider) RGB camera
+    ratio = float(rgb_mask.sum()) / float(mask.sum())
+    assert 0.6 < ratio < (250.0 / 285.0) ** 2 * 1.15
+    assert torch.equal(rgb_m[rgb_mask.expand_as(rgb_m) == 0], torch.zeros(int((~rgb_mask).sum()) * 3, dtype=dtype))
+
+
+def test_apply_mask_bad_input():
+    d = torch.full((1, 1, 24, 32), 2000.0)
+    m = torch.ones(1, 1, 24, 32, dtype=torch.bool)
+    with pytest.raises(ValueError, match="mask"):
+        apply_mask(torch.zeros(1, 3, 24, 32), d, m.float())
+    with pytest.raises(ValueError, match="rgb"):
+        apply_mask(torch.zeros(1, 3, 20, 32), d, m)
+    with pytest.raises(ValueError, match="mask"):
+        apply_mask(torch.zeros(1, 3, 24, 32), d, m[..., :10])
+
+
+def test_mask_iou_values():
+    a = torch.zeros(2, 1, 4, 4, dtype=torch.bool)
+    b = torch.zeros(2, 1, 4, 4, dtype=torch.bool)
+    a[0, 0, :2] = True
+    b[0, 0, 1:3] = True
+    iou = mask_iou(a, b)
+    assert iou[0] == pytest.approx(4 / 12) and iou[1] == 1.0
