@@ -188,7 +188,7 @@ def model_from_struct(m, path: str | Path = "<model>", traintime=None) -> Mixtur
         "maxsize": maxsize.tolist(),
         "extra": {f: _scalar(m, f, path) for f in extra_fields if f in fields},
         "parts": raw,
-        "traintime": None if traintime is None else float(np.asarray(traintime).ravel()[0]),
+        "traintime": None if traintime is None else [float(v) for v in np.asarray(traintime, dtype=np.float64).ravel()],
     }
     filters = torch.from_numpy(np.stack(fw)).permute(0, 3, 1, 2).contiguous()
     nchan = filters.shape[1]
@@ -333,7 +333,8 @@ def save_model(model: MixtureOfParts, path: str | Path) -> None:
         rec[0, 0][n] = v
     out = {"model": rec}
     if meta.get("traintime") is not None:
-        out["traintime"] = np.float64(meta["traintime"])
+        tt = np.asarray(meta["traintime"], dtype=np.float64).ravel()
+        out["traintime"] = tt.reshape(1, -1) if tt.size != 1 else np.float64(tt[0])
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=str(p.parent) if str(p.parent) else ".")
     os.close(fd)

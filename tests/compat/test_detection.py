@@ -1,0 +1,86 @@
+"""compat shiftdt / detect_fast in the reference's conventions, on the demo images."""
+
+from __future__ import annotations
+
+import copy
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.compat.pose_release import detect_fast, load_model, nms, shiftdt
+
+
+def _image(pose_release, version, name):
+    im = cv2.imread(str(pose_release / version / "images" / name), cv2.IMREAD_COLOR)
+    return np.ascontiguousarray(im[:, :, ::-1])
+
+
+@pytest.fixture(scope="module")
+def parse14(pose_release):
+    return load_model(pose_release / "v1.4" / "PARSE_model.mat")
+
+
+@pytest.fixture(scope="module")
+def rows64(parse14, oracle):
+    return detect_fast(oracle["image"], parse14, -1.0)
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_shiftdt_oracle(oracle, case):
+    m, ix, iy = shiftdt(oracle["shiftdt_src"], *oracle[f"shiftdt_case{case}_args"])
+    assert np.abs(m - oracle[f"shiftdt_case{case}_M"]).max() <= 1e-9
+    assert np.array_equal(ix, oracle[f"shiftdt_case{case}_Ix"])
+    assert np.array_equal(iy, oracle[f"shiftdt_case{case}_Iy"])
+
+
+def test_detect_fast_oracle_float64(rows64, oracle, pose_release):
+    assert np.array_equal(oracle["image"], _image(pose_release, "v1.4", "im0110.jpg"))
+    ref = oracle["boxes_thresh_minus1"]
+    assert rows64.shape == ref.shape == (872, 132)  # the reference's row order
+    assert np.abs(rows64[:, :-1] - ref[:, :-1]).max() <= 1e-6
+    assert np.abs(rows64[:, -1] - ref[:, -1]).max() <= 1e-6
+    top = nms(rows64, 0.1)
+    assert top.shape == (1, 132)
+    assert np.abs(top[0] - oracle["nms_top"]).max() <= 1e-6
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_detect_fast_dtype_same_top(rows64, parse14, oracle, dtype):
+    rows = rows64 if dtype == torch.float64 else detect_fast(oracle["image"], copy.deepcopy(parse14).float(), -1.0, dtype=dtype)
+    top = nms(rows, 0.1)
+    ref = oracle["nms_top"]
+    assert np.abs(top[0, :-1] - ref[:-1]).max() <= 1e-6  # same boxes and types
+    assert abs(top[0, -1] - ref[-1]) <= (1e-6 if dtype == torch.float64 else 1e-4)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("name", ["PARSE", "BUFFY"])
+def test_v13_models_run(pose_release, name, dtype):
+    """No oracle for v1.3: detect's top score is the eq. 2 score of its configuration."""
+    model = load_model(pose_release / "v1.3" / f"{name}_model.mat").to(dtype)
+    est = model.to_estimator()
+    assert est.nms_variant == "v1.3"
+    im = _image(pose_release, "v1.3", "im0111.jpg")
+    rgb = torch.from_numpy(im).permute(2, 0, 1)[None].to(dtype)
+    dets = est.detect(rgb, None, -1.0)
+    assert len(dets) == 1 and len(dets[0]) >= 1
+    best = dets[0][0]
+    assert all(best.score >= d.score for d in dets[0])
+    pyr = est.pyramid(rgb)
+    with torch.no_grad():
+        s = est.score_configuration(
+            pyr, torch.zeros(1, dtype=torch.long), torch.tensor([best.level]), best.cells[None], best.types[None]
+        )
+    assert abs(float(s) - best.score) <= (1e-9 if dtype == torch.float64 else 1e-4)
+    assert best.boxes.shape == (model.num_parts, 4) and best.joints.shape == (model.num_parts, 2)
+
+
+def test_errors(parse14):
+    with pytest.raises(ValueError, match="im"):
+        detect_fast(np.zeros((10, 10, 4)), parse14, -1.0)
+    with pytest.raises(ValueError, match="score"):
+        shiftdt(np.zeros((0, 3)), 0.01, 0, 0.01, 0, 0, 0, 3, 3, 1)
+    with pytest.raises(ValueError, match="too small"):
+        detect_fast(np.zeros((12, 12, 3)), parse14, -1.0)
