@@ -164,9 +164,8 @@ def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     for k in range(9):
         dot = dx * _UU[k] + dy * _VV[k]
         pos = dot > best
-        neg = (-dot > best) & ~pos
-        best = torch.where(pos, dot, best)
-        best = torch.where(neg, -dot, best)
+        neg = -dot > best  # best >= 0, so pos and neg never both hold
+        best = torch.maximum(best, dot.abs())  # = dot if pos, -dot if neg, else best
         o.masked_fill_(pos, k)
         o.masked_fill_(neg, k + 9)
     return o
@@ -181,8 +180,8 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     scan meets an exact tie) are decided by the literal scan. A zero gradient gives bin 0.
     Use float64 inputs for reference-exact bins.
     """
-    t = torch.atan2(dy, dx).mul_(9.0 / math.pi)  # (-9, 9]
-    t = torch.where(t < 0, t + 18.0, t)
+    t = torch.atan2(dy, dx + 0.0).mul_(9.0 / math.pi)  # (-9, 9]; + 0.0 turns -0 into +0
+    t += (t < 0).to(t.dtype) * 18.0  # [0, 18)
     r = torch.round(t)
     near = (t - r).abs_() > (0.5 - _BAND)
     o = r.long().remainder_(18)

@@ -56,8 +56,8 @@ def _fill_holes(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Fill without checks; ``region`` (bool, broadcastable) limits where holes may be filled."""
     valid = depth > 0
-    d = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
     v = valid.to(depth.dtype)
+    d = depth * v
     k = 2 * radius + 1
     for _ in range(iterations):
         if bool(v.min() > 0):
@@ -70,8 +70,10 @@ def _fill_holes(
             grow &= region
         if not bool(grow.any()):
             break
-        d = torch.where(grow, num / torch.where(den > 0, den, torch.ones_like(den)), d)
-        v = torch.where(grow, torch.ones_like(v), v)
+        g = grow.to(d.dtype)
+        # d and v are 0 where grow holds, so adding is exact; den counts pixels (>= 1 there).
+        d = d + g * (num / (den + (den == 0).to(den.dtype)))
+        v = v + g
     return d, v > 0
 
 
@@ -102,8 +104,7 @@ def _depth_gradients(depth, depth_scale, iterations, radius, region=None):
     k = known[:, 0]
     okx = k[:, 1:-1, :-2] & k[:, 1:-1, 2:]
     oky = k[:, :-2, 1:-1] & k[:, 2:, 1:-1]
-    zero = torch.zeros((), dtype=dx.dtype, device=dx.device)
-    return torch.where(okx, dx, zero), torch.where(oky, dy, zero)
+    return dx * okx.to(dx.dtype), dy * oky.to(dy.dtype)
 
 
 def depth_gradients(
@@ -169,8 +170,8 @@ def _masked(fn, depth: torch.Tensor, *args) -> torch.Tensor:
     B, C = depth.shape[:2]
     both = fn(torch.cat([depth * valid, valid], dim=1), *args)
     num, den = both[:, :C], both[:, C:]
-    ok = den > 0
-    return torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), torch.zeros_like(num))
+    # Where no valid sample contributes, num = 0 exactly and the result is 0.
+    return num / (den + (den <= 0).to(den.dtype))
 
 
 def resize_depth(depth: torch.Tensor, scale: float) -> torch.Tensor:

@@ -84,14 +84,18 @@ def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     dy = image[:, :, 2:, 1:-1] - image[:, :, :-2, 1:-1]
     if image.shape[1] == 1:
         return dx[:, 0], dy[:, 0]
-    v = dx * dx + dy * dy
-    bdx, bdy, bv = dx[:, 0], dy[:, 0], v[:, 0]
+    v = dx * dx
+    v += dy * dy  # two roundings, as the reference (no fused multiply-add)
+    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best.
+    # (float arithmetic on small integers is exact and vectorises better than masked fills)
+    best = v[:, 0]
+    choice = torch.zeros_like(best)
     for c in range(1, image.shape[1]):
-        take = v[:, c] > bv
-        bv = torch.where(take, v[:, c], bv)
-        bdx = torch.where(take, dx[:, c], bdx)
-        bdy = torch.where(take, dy[:, c], bdy)
-    return bdx, bdy
+        take = (v[:, c] > best).to(v.dtype)
+        choice += take * (c - choice)
+        best = torch.maximum(best, v[:, c])
+    choice = choice.long().unsqueeze(1)
+    return torch.gather(dx, 1, choice)[:, 0], torch.gather(dy, 1, choice)[:, 0]
 
 
 def hog_from_gradients(

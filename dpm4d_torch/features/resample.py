@@ -117,24 +117,27 @@ def _dense(table, src: int, device_type: str, device_index, dtype: torch.dtype) 
     return m.to(device=device, dtype=dtype)
 
 
-def _apply_last(x: torch.Tensor, table, exact: bool) -> torch.Tensor:
-    """Apply a 1-D pass along the last axis of ``x``."""
+def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
+    """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``."""
     dev = x.device
     if exact:
         idx, wts = _padded(table, dev.type, dev.index, x.dtype)
+        if dim == -1:  # gather whole rows of the transposed image: much faster than columns
+            return _apply(x.transpose(-1, -2).contiguous(), table, -2, True).transpose(-1, -2).contiguous()
         # Term by term in the reference's order: out = ((0 + w0·s0) + w1·s1) + ...;
         # padded terms add w = 0 times a finite sample, i.e. exactly 0.
-        out = x.index_select(-1, idx[0]) * wts[0]
+        w = wts.unsqueeze(-1)  # (T, D, 1)
+        out = x.index_select(-2, idx[0]) * w[0]
         for t in range(1, idx.shape[0]):
-            out = out + x.index_select(-1, idx[t]) * wts[t]
+            out += x.index_select(-2, idx[t]) * w[t]
         return out
-    return torch.matmul(x, _dense(table, x.shape[-1], dev.type, dev.index, x.dtype))
+    m = _dense(table, x.shape[dim], dev.type, dev.index, x.dtype)  # (S, D)
+    return torch.matmul(m.t(), x) if dim == -2 else torch.matmul(x, m)
 
 
 def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool) -> torch.Tensor:
     """Rows (H) pass first, then columns (W), on ``(B, C, H, W)``."""
-    y = _apply_last(x.transpose(-1, -2), rows_table, exact).transpose(-1, -2)
-    return _apply_last(y, cols_table, exact)
+    return _apply(_apply(x, rows_table, -2, exact), cols_table, -1, exact)
 
 
 def check_scale(image: torch.Tensor, name: str, scale: object) -> float:
