@@ -148,6 +148,22 @@ def _bern(g: torch.Generator, p: float) -> bool:
     return float(torch.rand((), generator=g, dtype=torch.float64)) < float(p)
 
 
+class _threads:
+    """Run with ``n`` torch threads and restore the old count: the generator's image-sized
+    element-wise work gains nothing from intra-op threads and suffers badly from them on a
+    shared machine (measured 50x slower with 2 threads under load)."""
+
+    def __init__(self, n: int = 1) -> None:
+        self.n = n
+
+    def __enter__(self) -> None:
+        self.old = torch.get_num_threads()
+        torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc) -> None:
+        torch.set_num_threads(self.old)
+
+
 # --- subjects ------------------------------------------------------------------------------------
 
 
@@ -760,6 +776,7 @@ class SyntheticVideo:
         rgb: ``(T, 3, H, W)`` uint8; depth: ``(T, 1, H_d, W_d)`` float32 mm (Kinect model,
             whole mm, 0 = no reading); true_depth: the same before the sensor model;
         mask: ``(T, 1, H_d, W_d)`` bool, person is the nearest surface (depth image);
+        mask_rgb: ``(T, 1, H, W)`` bool, the same in the RGB image;
         joints_3d: ``(T, 15, 3)`` float64 mm, depth camera frame (y down);
         orientations: ``(T, 11, 3, 3)`` float64, depth camera frame;
         room: the scene; person_distance: TORSO z (mm) in the RGB camera at frame 0.
@@ -770,6 +787,7 @@ class SyntheticVideo:
     depth: torch.Tensor
     true_depth: torch.Tensor
     mask: torch.Tensor
+    mask_rgb: torch.Tensor
     joints_3d: torch.Tensor
     orientations: torch.Tensor
     room: Room
@@ -806,7 +824,14 @@ def generate_video(
 
     Returns:
         a :class:`SyntheticVideo`.
+
+    Runs with one torch thread (see ``_threads``) and restores the caller's setting.
     """
+    with _threads(1):
+        return _generate_video(subject, activity, frames, g, rig, config, person)
+
+
+def _generate_video(subject, activity, frames, g, rig, config, person) -> SyntheticVideo:
     if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
         raise ValueError(f"frames: expected a positive int, got {frames!r}")
     gc = config["generator"]
@@ -862,6 +887,7 @@ def generate_video(
     depth_out = torch.empty(T, 1, Hd, Wd, dtype=f32)
     true_out = torch.empty(T, 1, Hd, Wd, dtype=f32)
     mask_out = torch.zeros(T, 1, Hd, Wd, dtype=torch.bool)
+    mask_rgb = torch.zeros(T, H * W, dtype=torch.bool)
     kin = _kinect_kwargs(config)
     rgb_noise = float(gc["rgb_noise"])
     head_idx = (subject.spec.part_id == ps.PART_NAMES.index("head")).nonzero()[0, 0]
@@ -892,6 +918,7 @@ def generate_video(
             bg = room_d_rgb_flat[hits.pixel]
             front = (bg == 0) | (hits.depth < bg)
             rgb[hits.batch[front], :, hits.pixel[front]] = shaded[front]
+            mask_rgb[s + hits.batch[front], hits.pixel[front]] = True
             hd = hits if registered else ps.render_hits(_transform(cfd, c_room[s:e]).to(f32), rr, None, rig.depth, Hd, Wd)
             bgd = room_d_dep_flat[hd.pixel]
             fd = (bgd == 0) | (hd.depth < bgd)
@@ -915,7 +942,8 @@ def generate_video(
     R_dep = cfd[:3, :3]
     o_dep = R_dep @ ori
     return SyntheticVideo(
-        activity=activity, rgb=rgb_out, depth=depth_out, true_depth=true_out, mask=mask_out, joints_3d=j_dep,
+        activity=activity, rgb=rgb_out, depth=depth_out, true_depth=true_out, mask=mask_out,
+        mask_rgb=mask_rgb.view(T, 1, H, W), joints_3d=j_dep,
         orientations=o_dep, room=room, person_distance=float(_transform(cfr, joints[:1])[0, 2, 2]),
     )
 
@@ -941,22 +969,6 @@ def _refit_room(room: Room, pz: float, px: float, g: torch.Generator, config: Ma
 
 
 # --- datasets ------------------------------------------------------------------------------------
-
-
-class _threads:
-    """Run with ``n`` torch threads and restore the old count: the generator's image-sized
-    element-wise work gains nothing from intra-op threads and suffers badly from them on a
-    shared machine (measured 50x slower with 2 threads under load)."""
-
-    def __init__(self, n: int = 1) -> None:
-        self.n = n
-
-    def __enter__(self) -> None:
-        self.old = torch.get_num_threads()
-        torch.set_num_threads(self.n)
-
-    def __exit__(self, *exc) -> None:
-        torch.set_num_threads(self.old)
 
 
 def _video_id(subject: int, seed: int, video: int) -> str:

@@ -1,0 +1,78 @@
+"""Tests of dpm4d_torch.data.negatives.NegativeFrames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from dpm4d_torch.data.negatives import NegativeFrames
+from dpm4d_torch.data import synthetic as sy
+
+
+def _write(folder, n, rgb, depth):
+    folder.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / f"RGB_{n}.png"), rgb[:, :, ::-1])
+    cv2.imwrite(str(folder / f"Depth_{n}.png"), depth)
+
+
+@pytest.fixture
+def folder(tmp_path):
+    g = np.random.default_rng(0)
+    frames = {}
+    for n in (2, 1, 10):
+        rgb = g.integers(0, 256, (6, 8, 3), dtype=np.uint8)
+        depth = g.integers(0, 5000, (6, 8), dtype=np.uint16)
+        _write(tmp_path / "negatives", n, rgb, depth)
+        frames[n] = (rgb, depth)
+    return tmp_path, frames
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_round_trip(folder, dtype):
+    root, frames = folder
+    neg = NegativeFrames(root)
+    assert len(neg) == 3
+    assert [neg[i]["index"] for i in range(3)] == [1, 2, 10]  # numeric order, not text order
+    for i in range(3):
+        it = neg[i]
+        rgb, depth = frames[it["index"]]
+        assert it["rgb"].dtype == torch.uint8 and it["rgb"].shape == (3, 6, 8)
+        assert torch.equal(it["rgb"], torch.from_numpy(rgb).permute(2, 0, 1))
+        assert it["depth"].dtype == torch.float32 and it["depth"].shape == (1, 6, 8)
+        torch.testing.assert_close(it["depth"].to(dtype), torch.from_numpy(depth.astype(np.float64)).to(dtype)[None])
+    # the folder itself works too, and transform applies
+    neg2 = NegativeFrames(root / "negatives", transform=lambda d: d["index"])
+    assert [neg2[i] for i in range(3)] == [1, 2, 10]
+    assert neg[-1]["index"] == 10
+    with pytest.raises(IndexError):
+        neg[3]
+
+
+def test_errors(tmp_path, folder):
+    root, _ = folder
+    with pytest.raises(ValueError, match="negatives"):
+        NegativeFrames(tmp_path / "nowhere")
+    cv2.imwrite(str(root / "negatives" / "RGB_7.png"), np.zeros((6, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match="RGB_7.png"):
+        NegativeFrames(root)
+    cv2.imwrite(str(root / "negatives" / "Depth_7.png"), np.zeros((6, 8), np.uint8))  # 8-bit: wrong
+    neg = NegativeFrames(root)
+    assert neg.indices == [1, 2, 7, 10]
+    with pytest.raises(ValueError, match="Depth_7.png"):
+        neg[2]
+
+
+def test_generated_negatives_are_empty_rooms(tmp_path):
+    cfg = sy.load_generator_config()
+    out = sy.generate_dataset(tmp_path / "s", subjects=1, videos=1, frames=1, seed=3, empty_frames=3, config=cfg)
+    neg = NegativeFrames(out)
+    assert len(neg) == 3
+    for i in range(3):
+        it = neg[i]
+        assert it["rgb"].shape == (3, 240, 320) and it["depth"].shape == (1, 240, 320)
+        d = it["depth"]
+        valid = d > 0
+        assert float(valid.double().mean()) > 0.5  # mostly readings (room within range)
+        assert float(d[valid].min()) >= 500 and float(d[valid].max()) <= 4500
