@@ -177,6 +177,10 @@ class ConvBackbone(Backbone):
         hidden = check_int(hidden, "hidden", minimum=1)
         pixel_layers = check_int(pixel_layers, "pixel_layers", minimum=1)
         cell_layers = check_int(cell_layers, "cell_layers", minimum=1)
+        # Constructor arguments kept as attributes (checkpoints rebuild the module from them).
+        self.hidden, self.pixel_layers, self.cell_layers = hidden, pixel_layers, cell_layers
+        self.use_depth = bool(use_depth)
+        self.seed = None if seed is None else int(seed)
         self.uses_depth = bool(use_depth)
         self.groups = {"learned": (0, self.channels - 1), "truncation": (self.channels - 1, self.channels)}
         self.truncation_channels = [self.channels - 1]
