@@ -1,0 +1,113 @@
+"""``python -m dpm4d_torch.bench pipeline``: end-to-end seconds per 320x240 frame.
+
+Section 3.3 of the paper: the original 26-part RGB DPM (9.21 s per frame) against the
+proposed 10-part RGB-D pipeline (7.26 s), measured here in the same run on the same frame.
+
+- 26-part RGB: ``estimate_poses`` with the parse26 skeleton and a HOG backbone (detect,
+  NMS, parts -> CAD-60 joints);
+- 10-part RGB-D: the dpm10 skeleton with the RGB-D HOG backbone, MSER segmentation of the
+  depth (``segmentation.mser.MSERSegmenter``), detect, NMS, parts -> joints, and the 3-D
+  lifting + inverse kinematics stage when ``kinematics.lifting`` exists (the run prints
+  whether it did).
+
+The models are untrained but shaped: built by ``model.dpm.build_estimator`` from the skeleton
+configs (6 types, 5x5 filters, interval 5) with random templates, biases and springs (seeded).
+To give both the same backtracking load, each model's threshold is set to the score of its
+``--detections``-th best root location on the frame. The frame is one synthetic Kinect-like
+320x240 RGB-D frame (``data.synthetic.generate_video``).
+
+Targets (issue): 10-part <= 0.15 s per frame and >= 1.25x faster than the 26-part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import torch
+
+from dpm4d_torch.benchmarks._timing import median_seconds
+
+
+def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
+    from dpm4d_torch.data import synthetic as S
+
+    cfg = S.load_generator_config()
+    rig = S.make_rig(config=cfg)
+    subject = S.make_subject(1, seed, cfg)
+    act = list(cfg["generator"]["activities"])[0]
+    vid = S.generate_video(subject, act, 1, torch.Generator().manual_seed(seed), rig, cfg)
+    return vid.rgb[:1].to(torch.float64), vid.depth[:1].to(torch.float64), rig
+
+
+def _random_estimator(skeleton: str, features: str, seed: int):
+    from dpm4d_torch.model.dpm import build_estimator
+
+    est = build_estimator(skeleton, num_types=6, filter_size=5, interval=5, features=features)
+    g = torch.Generator().manual_seed(seed)
+    mix = est.mixture
+    with torch.no_grad():
+        mix.filters.copy_(torch.randn(mix.filters.shape, generator=g, dtype=mix.filters.dtype) * 0.05)
+        mix.biases.copy_(torch.randn(mix.biases.shape, generator=g, dtype=mix.biases.dtype) * 0.1)
+        s = mix.springs
+        s.copy_(torch.stack([0.01 + 0.05 * torch.rand(s.shape[0], generator=g, dtype=s.dtype),
+                             0.02 * torch.randn(s.shape[0], generator=g, dtype=s.dtype),
+                             0.01 + 0.05 * torch.rand(s.shape[0], generator=g, dtype=s.dtype),
+                             0.02 * torch.randn(s.shape[0], generator=g, dtype=s.dtype)], dim=1))
+        mix.anchors[:, :2] = torch.randint(-2, 3, (mix.anchors.shape[0], 2), generator=g)
+    return est.eval()
+
+
+def _set_threshold(est, rgb, depth, k: int) -> float:
+    raw = est.detect_raw(rgb, depth if est.uses_depth else None, thresh=float("-inf"))[0]
+    scores = torch.sort(raw.scores.double(), descending=True).values
+    t = float(scores[min(k, scores.numel()) - 1]) if scores.numel() else 0.0
+    est.mixture.thresh = t
+    return t
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench pipeline", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--detections", type=int, default=50, help="root locations over the threshold per model")
+    ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    args = ap.parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
+
+    from dpm4d_torch.evaluation.pipeline import estimate_poses
+    from dpm4d_torch.evaluation.run import build_lifter
+    from dpm4d_torch.segmentation.mser import MSERSegmenter
+
+    rgb64, depth64, rig = _frame()
+    rgb, depth = rgb64.to(dtype), depth64.to(dtype)
+    H, W = rgb.shape[-2:]
+    seg = MSERSegmenter(train=True, test=True)
+    rows = []
+    for name, skeleton, features, rgbd in (("26-part RGB", "parse26", "hog", False), ("10-part RGB-D", "dpm10", "hog_rgbd", True)):
+        est = _random_estimator(skeleton, features, seed=7).to(dtype)
+        thr = _set_threshold(est, rgb, depth, args.detections)
+        lifter = build_lifter({}, est.skeleton) if rgbd else None
+        segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
+
+        def step(est=est, segmenter=segmenter, lifter=lifter):
+            return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
+
+        poses = step()
+        t = median_seconds(step, repeats=args.repeats, warmup=1)
+        rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None))
+    print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
+          f"median of {args.repeats} (untrained, shaped models with random templates)")
+    for name, t, n, thr, lifted in rows:
+        extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no (kinematics.lifting absent)'}"
+        print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")
+    (_, t26, *_), (_, t10, *_) = rows
+    print(f"  speed-up 10-part RGB-D over 26-part RGB: {t26 / t10:.2f}x (target >= 1.25x; paper 9.21/7.26 = 1.27x)")
+    print(f"  10-part target <= 0.15 s/frame: {'met' if t10 <= 0.15 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
