@@ -1,0 +1,115 @@
+"""Tests of features/backbone.py: the three backbones, their configs, gradients, errors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import yaml
+
+from dpm4d_torch.features.backbone import BACKBONES, ConvBackbone, HogBackbone, HogRGBDBackbone, build_backbone
+from dpm4d_torch.features.depth import depth_hog
+from dpm4d_torch.features.hog import hog
+from dpm4d_torch.paths import CONFIG_DIR
+
+DTYPES = [torch.float32, torch.float64]
+
+
+def _inputs(dtype, B=2, H=36, W=44, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    rgb = (torch.rand(B, 3, H, W, generator=g) * 255).to(dtype)
+    dep = (1000 + torch.rand(B, 1, H, W, generator=g) * 2000).to(dtype)
+    dep[:, :, 5:12, 8:20] = 0
+    return rgb, dep
+
+
+class TestHogBackbones:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_hog_backbone_is_hog(self, dtype):
+        rgb, _ = _inputs(dtype)
+        bb = HogBackbone(4)
+        f = bb(rgb)
+        assert (bb.channels, bb.sbin, bb.uses_depth, bb.truncation_channels) == (32, 4, False, [31])
+        torch.testing.assert_close(f, hog(rgb, 4), rtol=0, atol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_rgbd_is_concat(self, dtype):
+        rgb, dep = _inputs(dtype)
+        bb = HogRGBDBackbone(4)
+        f = bb(rgb, dep)
+        assert f.shape == (2, 64, 7, 9) and f.dtype == dtype
+        assert bb.groups == {"rgb": (0, 32), "depth": (32, 64)} and bb.truncation_channels == [31, 63]
+        tol = dict(rtol=0, atol=0) if dtype == torch.float64 else dict(rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(f[:, :32], hog(rgb, 4), **tol)
+        torch.testing.assert_close(f[:, 32:], depth_hog(dep, 4), **tol)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_level_features_equal_single(self, dtype):
+        bb = HogRGBDBackbone(4)
+        ins = [_inputs(dtype, 1, h, w, seed=h) for h, w in ((36, 44), (30, 21), (23, 40))]
+        many = bb.level_features([r for r, _ in ins], [d for _, d in ins], dtype)
+        # Same arithmetic per pixel; only the order of a cell's vote sums differs.
+        tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
+        for (r, d), f in zip(ins, many):
+            torch.testing.assert_close(f, bb(r, d), **tol)
+
+    def test_errors(self):
+        rgb, dep = _inputs(torch.float32)
+        with pytest.raises(ValueError, match="depth.*uses depth"):
+            HogRGBDBackbone(4)(rgb)
+        with pytest.raises(ValueError, match="rgb.*channels"):
+            HogBackbone(4)(rgb[:, :2])
+        with pytest.raises(ValueError, match="depth.*>= 0"):
+            HogRGBDBackbone(4)(rgb, -dep)
+        with pytest.raises(ValueError, match="depth.*NaN"):
+            HogRGBDBackbone(4)(rgb, dep * float("nan"))
+        with pytest.raises(ValueError, match="sbin"):
+            HogBackbone(0)
+        with pytest.raises(ValueError, match="unknown backbone"):
+            build_backbone("sift")
+
+
+class TestConvBackbone:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_shapes_grid_and_determinism(self, dtype):
+        rgb, dep = _inputs(dtype)
+        bb = ConvBackbone(sbin=4, channels=10, hidden=6).to(dtype)
+        f = bb(rgb, dep)
+        assert f.shape == hog(rgb, 4).shape[:1] + (10,) + hog(rgb, 4).shape[2:] and f.dtype == dtype
+        assert bool((f[:, 9] == 0).all())
+        torch.testing.assert_close(ConvBackbone(sbin=4, channels=10, hidden=6).to(dtype)(rgb, dep), f)
+        rgb_only = ConvBackbone(sbin=4, channels=10, hidden=6, use_depth=False).to(dtype)
+        assert not rgb_only.uses_depth and rgb_only(rgb).shape == f.shape
+
+    def test_gradcheck(self):
+        bb = ConvBackbone(sbin=2, channels=3, hidden=2).double()
+        rgb = (torch.rand(1, 3, 9, 8, dtype=torch.float64) * 255).requires_grad_()
+        dep = (torch.rand(1, 1, 9, 8, dtype=torch.float64) * 3000).requires_grad_()
+        assert torch.autograd.gradcheck(lambda r, d: bb(r, d), (rgb, dep))
+        bb.zero_grad()
+        bb(rgb.detach(), dep.detach())[:, :2].sum().backward()
+        assert all(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in bb.parameters())
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_batched_equals_looped(self, dtype):
+        rgb, dep = _inputs(dtype, B=3)
+        bb = ConvBackbone(sbin=4, channels=6, hidden=4).to(dtype)
+        tol = dict(rtol=1e-5, atol=1e-5) if dtype == torch.float32 else {}
+        torch.testing.assert_close(bb(rgb, dep), torch.cat([bb(rgb[i : i + 1], dep[i : i + 1]) for i in range(3)]),
+                                   **tol)
+
+
+class TestConfigs:
+    @pytest.mark.parametrize("name", sorted(BACKBONES))
+    def test_config_instantiates(self, name):
+        from hydra.utils import instantiate
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.load(CONFIG_DIR / "features" / f"{name}.yaml")
+        bb = instantiate(cfg)
+        assert type(bb) is BACKBONES[name]
+        plain = yaml.safe_load((CONFIG_DIR / "features" / f"{name}.yaml").read_text())
+        plain.pop("_target_")
+        assert type(build_backbone(name, **plain)) is BACKBONES[name]
+        rgb, dep = _inputs(torch.float32, 1)
+        f = bb(rgb, dep)
+        assert f.shape[1] == bb.channels and f.shape[2:] == (7, 9)
