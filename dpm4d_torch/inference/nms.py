@@ -108,7 +108,9 @@ def _nms(boxes: torch.Tensor, scores: torch.Tensor, overlap: float, variant: str
     are compared with every alive detection from the block on at once (a ``(B, L, P)``
     broadcast); the greedy choice inside the block is resolved on the small ``(B, B)``
     suppression matrix, and the block's picks then suppress the later detections in one
-    step. This is exactly the one-pick-at-a-time greedy loop, with ~N/B vectorised steps.
+    step. This is exactly the one-pick-at-a-time greedy loop, whatever ``B``: ``B`` starts
+    at 1 (a pick usually suppresses most detections) and doubles, up to 64, while the
+    picks suppress less than half of the rest (few suppressions: fewer, larger steps).
     """
     n = boxes.shape[0]
     dev = boxes.device
@@ -128,11 +130,12 @@ def _nms(boxes: torch.Tensor, scores: torch.Tensor, overlap: float, variant: str
     area = (x2 - x1 + 1) * (y2 - y1 + 1)
     alive = torch.ones(m, dtype=torch.bool, device=dev)
     picks: list[torch.Tensor] = []
+    want = 1  # block size: doubled while picks suppress little, halved when they suppress much
     while True:
         later = alive.nonzero().squeeze(1)  # alive rows, ascending priority
         if later.numel() == 0:
             break
-        nb = max(1, min(_MAX_BLOCK, later.numel(), _BLOCK_ELEMENTS // (later.numel() * parts)))
+        nb = max(1, min(want, _MAX_BLOCK, later.numel(), _BLOCK_ELEMENTS // (later.numel() * parts)))
         blk = later[:nb]
         w = torch.minimum(x2[blk].unsqueeze(1), x2[later].unsqueeze(0))
         w -= torch.maximum(x1[blk].unsqueeze(1), x1[later].unsqueeze(0))
@@ -158,6 +161,8 @@ def _nms(boxes: torch.Tensor, scores: torch.Tensor, overlap: float, variant: str
         if later.numel() > nb:
             kill = sup[ch, nb:].any(dim=0)
             alive[later[nb:][kill]] = False
+            killed = int(kill.sum())
+            want = min(2 * want, _MAX_BLOCK) if 2 * killed < later.numel() - nb else max(1, want // 2)
     if not picks:
         return torch.zeros(0, dtype=torch.long, device=dev)
     return order[torch.cat(picks)]
