@@ -661,40 +661,42 @@ def kinect_depth(
 
 
 def _kinect_depth(depth, fx, g, focal_px, baseline_mm, step, sigma, min_mm, max_mm, shadow, edge_jump, edge_drop, random_drop):
-    dt = depth.dtype
+    # written with in-place ops: this runs on every frame of the generator
     z = depth
     valid = z > 0
-    zs = torch.where(valid, z, torch.ones_like(z))
-    drop = ~valid
+    invalid = ~valid
+    inv = torch.reciprocal(z).masked_fill_(invalid, 0.0)  # 1 / z, 0 where no surface
+    drop = invalid.clone()
     if shadow:
         W = z.shape[-1]
-        u = torch.arange(W, dtype=dt, device=z.device).view(1, 1, 1, W)
-        up = torch.where(valid, u - (fx * baseline_mm) / zs, torch.full_like(z, float("inf")))
-        # smallest projector coordinate strictly to the right of each pixel
+        u = torch.arange(W, dtype=z.dtype, device=z.device)
+        # projector coordinate of every point (projector baseline_mm to the right)
+        up = (inv * (-fx * baseline_mm)).add_(u).masked_fill_(invalid, float("inf"))
+        # the smallest projector coordinate at or right of each pixel; a pixel is hidden when
+        # a pixel strictly to its right has a smaller one (a nearer surface blocks the ray)
         suffix = torch.flip(torch.cummin(torch.flip(up, [-1]), -1).values, [-1])
-        right = torch.cat([suffix[..., 1:], torch.full_like(suffix[..., :1], float("inf"))], -1)
-        drop = drop | (right < up)
-    # disparity noise and quantisation
+        drop[..., :-1] |= suffix[..., 1:] < up[..., :-1]
+    # disparity d = f b / z with Gaussian noise, quantised to `step`
     fb = focal_px * baseline_mm
-    d = fb / zs + sigma * torch.randn(z.shape, generator=g, dtype=dt)
-    d = torch.round(d / step) * step
-    zn = fb / d.clamp_min(step)
+    d = torch.randn(z.shape, generator=g, dtype=z.dtype).mul_(sigma).add_(inv * fb)
+    d.div_(step).round_().mul_(step).clamp_min_(step)
+    zn = torch.reciprocal(d).mul_(fb)
     # one uniform per pixel: a random dropout (u > 1 - random_drop) and, on a depth edge
-    # (4-neighbours with a jump in true depth), an edge dropout (u < edge_drop)
-    uni = torch.rand(z.shape, generator=g, dtype=dt)
+    # (4-neighbours whose true depths differ by more than edge_jump), an edge dropout (u < edge_drop)
+    uni = torch.rand(z.shape, generator=g, dtype=z.dtype)
     if edge_drop > 0:
         jump = torch.zeros_like(valid)
-        dx = (z[..., :, 1:] - z[..., :, :-1]).abs() > edge_jump
-        dy = (z[..., 1:, :] - z[..., :-1, :]).abs() > edge_jump
+        dx = (z[..., :, 1:] - z[..., :, :-1]).abs_() > edge_jump
+        dy = (z[..., 1:, :] - z[..., :-1, :]).abs_() > edge_jump
         jump[..., :, 1:] |= dx
         jump[..., :, :-1] |= dx
         jump[..., 1:, :] |= dy
         jump[..., :-1, :] |= dy
-        drop = drop | (jump & (uni < edge_drop))
+        drop |= jump & (uni < edge_drop)
     if random_drop > 0:
-        drop = drop | (uni > 1 - random_drop)
-    drop = drop | (zn < min_mm) | (zn > max_mm)
-    return torch.where(drop, torch.zeros_like(zn), torch.round(zn))
+        drop |= uni > 1 - random_drop
+    drop |= (zn < min_mm) | (zn > max_mm)
+    return zn.round_().masked_fill_(drop, 0.0)
 
 
 def _kinect_kwargs(config: Mapping) -> dict:
