@@ -153,8 +153,8 @@ def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.
     lower = valid_idx[valid_idx >= (h // 2) * w]
     if len(lower) < 3:
         return None
-    rx = (np.arange(w) - cam.cx) / cam.fx
-    ry = (np.arange(h) - cam.cy) / cam.fy
+    rx = ((np.arange(w) - cam.cx) / cam.fx).astype(depth.dtype)
+    ry = ((np.arange(h) - cam.cy) / cam.fy).astype(depth.dtype)
 
     def points(idx: np.ndarray) -> np.ndarray:
         z = flat[idx]
@@ -191,7 +191,8 @@ def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.
         if -nn[1] >= cos_tilt:
             nb, cb = nn, float(nn @ m)
     # height of every pixel's point: z * (n . ray(u, v)) - c
-    hh = depth * (nb[0] * rx[None, :] + nb[1] * ry[:, None] + nb[2]) - cb
+    nb = nb.astype(depth.dtype)
+    hh = depth * (nb[0] * rx[None, :] + nb[1] * ry[:, None] + nb[2]) - depth.dtype.type(cb)
     return (depth > 0) & (hh < s.floor_tol)
 
 
@@ -284,35 +285,37 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
 def _valley_levels(g: np.ndarray, delta: int, max_levels: int) -> list[int]:
     """Thresholds for extra extremal regions: 254 (just below the hole level) and up to
     ``max_levels`` valleys of the grey-level histogram (box-smoothed over ``2 delta + 1``
-    levels; a valley is a level whose smoothed count is the minimum over ``± delta`` and below
-    a quarter of the larger of the two peaks around it), lowest counts first."""
+    levels; a valley is a level whose smoothed count is the minimum over ``± delta`` and at
+    most a quarter of the smaller of the highest peaks on either side), lowest counts first;
+    each valley is thresholded at the far end of its flat bottom (the whole nearer layer)."""
     hist = np.bincount(g.ravel(), minlength=256)[:255].astype(np.float64)
-    k = 2 * delta + 1
-    sm = np.convolve(hist, np.ones(k) / k, mode="same")
-    valid = np.nonzero(hist)[0]
-    if len(valid) == 0:
+    nz = np.flatnonzero(hist)
+    if len(nz) == 0:
         return []
-    lo, hi = int(valid[0]), int(valid[-1])
-    found = []
-    for lev in range(lo + delta, hi - delta + 1):
-        win = sm[lev - delta: lev + delta + 1]
-        if sm[lev] > win.min():
-            continue
-        left, right = sm[lo:lev].max(initial=0.0), sm[lev + 1: hi + 1].max(initial=0.0)
-        if sm[lev] <= 0.25 * min(left, right):
-            found.append((sm[lev], lev))
-    found.sort()
-    levels, taken = [], []
-    for _, lev in found:
-        if all(abs(lev - t) > delta for t in taken):
-            taken.append(lev)
-            # threshold at the far end of the valley's flat part: the whole near layer
-            end = lev
-            while end + 1 <= hi and sm[end + 1] <= sm[lev]:
+    lo, hi = int(nz[0]), int(nz[-1])
+    k = 2 * delta + 1
+    sm = np.convolve(hist, np.ones(k) / k, mode="same")[lo:hi + 1]
+    n = len(sm)
+    if n <= 2 * delta:
+        return [254]
+    pad = np.pad(sm, delta, mode="edge")
+    local_min = np.lib.stride_tricks.sliding_window_view(pad, k).min(1)
+    left = np.maximum.accumulate(sm)
+    right = np.maximum.accumulate(sm[::-1])[::-1]
+    idx = np.arange(n)
+    ok = (sm <= local_min) & (idx >= delta) & (idx < n - delta) & (sm <= 0.25 * np.minimum(left, right))
+    cand = np.flatnonzero(ok)
+    levels: list[int] = []
+    taken: list[int] = []
+    for c in cand[np.argsort(sm[cand], kind="stable")]:
+        if all(abs(int(c) - t) > delta for t in taken):
+            taken.append(int(c))
+            end = int(c)
+            while end + 1 < n and sm[end + 1] <= sm[c]:
                 end += 1
-            levels.append(end)
-        if len(levels) >= max_levels:
-            break
+            levels.append(lo + end)
+            if len(levels) >= max_levels:
+                break
     return sorted(set(levels)) + [254]
 
 
@@ -325,17 +328,31 @@ def _flood_area(g: np.ndarray, ff_mask: np.ndarray, seed: tuple[int, int], sv: i
 
 
 def _fill_holes(mask: np.ndarray, hole: np.ndarray) -> np.ndarray:
-    """Fill background components enclosed by ``mask`` that are mostly no-reading pixels."""
-    n, lab, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    """Fill background components enclosed by ``mask`` that are mostly no-reading pixels.
+
+    Works in the mask's bounding box grown by one pixel: there, a non-mask component touching
+    the box's edge connects to the outside (or is at the image border), so the enclosed
+    components are exactly those not touching it.
+    """
+    ys, xs = np.nonzero(mask.any(1))[0], np.nonzero(mask.any(0))[0]
+    H, W = mask.shape
+    y0, y1 = max(0, int(ys[0]) - 1), min(H, int(ys[-1]) + 2)
+    x0, x1 = max(0, int(xs[0]) - 1), min(W, int(xs[-1]) + 2)
+    m = mask[y0:y1, x0:x1]
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~m).view(np.uint8), connectivity=4)
     if n <= 1:
         return mask
-    x, y, w, h = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
-    H, W = mask.shape
-    border = (x == 0) | (y == 0) | (x + w == W) | (y + h == H)
-    n_hole = np.bincount(lab.ravel(), weights=hole.ravel().astype(np.float64), minlength=n)
+    h, w = m.shape
+    x, y, bw, bh = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+    border = (x == 0) | (y == 0) | (x + bw == w) | (y + bh == h)
+    n_hole = np.bincount(lab.ravel(), weights=hole[y0:y1, x0:x1].ravel(), minlength=n)
     fill = (~border) & (n_hole >= 0.5 * stats[:, 4])
     fill[0] = False  # label 0 is the mask itself
-    return mask | fill[lab]
+    if not fill.any():
+        return mask
+    out = mask.copy()
+    out[y0:y1, x0:x1] |= fill[lab]
+    return out
 
 
 def _segment_frame(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndarray:
@@ -389,7 +406,9 @@ def foreground_mask(
     check_tensor(depth, "depth", ["B", 1, "H", "W"], floating=True)
     # finite / non-negative checks in NumPy: single-threaded, cheaper than torch's parallel
     # reductions on a loaded machine (same messages as _validation.check_depth)
-    d = depth.detach().to("cpu", torch.float64).numpy()
+    # float32 inside whatever the input dtype (mm readings are exact in float32): float32
+    # and float64 inputs give identical masks
+    d = depth.detach().to("cpu", torch.float32).numpy()
     bad = ~np.isfinite(d)
     if bad.any():
         raise ValueError(f"depth: contains {int(bad.sum())} NaN or infinite values")
