@@ -1,0 +1,123 @@
+"""Tests of features/depth.py: holes make no edges, steps do, hole-aware resampling, errors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dpm4d_torch.features.depth import (
+    DepthHOG,
+    depth_gradients,
+    depth_hog,
+    fill_holes,
+    reduce_depth,
+    resize_depth,
+)
+from dpm4d_torch.features.hog import hog
+from dpm4d_torch.features.resample import reduce, resize
+
+DTYPES = [torch.float32, torch.float64]
+
+
+def _plane(dtype, H=40, W=48, z=2000.0):
+    return torch.full((1, 1, H, W), z, dtype=dtype)
+
+
+class TestDepthHog:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_hole_in_flat_plane_makes_no_edge(self, dtype):
+        d = _plane(dtype)
+        d[:, :, 10:18, 12:30] = 0  # a hole the fill closes
+        d[:, :, 25:27, 5:7] = 0
+        f = depth_hog(d, 4)
+        assert float(f[:, :31].abs().max()) == 0.0
+        # Without the hole treatment the same hole is a strong edge.
+        assert float(hog(d * 0.25, 4)[:, :27].max()) > 0.1
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_large_hole_border_makes_no_edge(self, dtype):
+        d = _plane(dtype)
+        d[:, :, :, 20:] = 0  # half the image has no reading: too large to fill
+        filled, known = fill_holes(d, iterations=1, radius=1)
+        assert not bool(known.all()) and bool(known[..., :21].all())
+        f = depth_hog(d, 4, fill_iterations=1, fill_radius=1)
+        assert float(f[:, :31].abs().max()) == 0.0
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_step_makes_edge(self, dtype):
+        d = _plane(dtype)
+        d[:, :, :, 24:] = 3000.0  # a 1 m occlusion edge along x
+        f = depth_hog(d, 4)
+        col = f[0, :, :, 4]  # output column j covers pixels [(j+1)·4, (j+2)·4): the edge at x = 24
+        assert float(f[0, 0].max()) > 0.1  # energy in the horizontal-gradient bin
+        assert float(f[0, 27:31].max()) > 0.04  # texture energy (0.2357 · 0.2 for one saturated bin)
+        assert float(col[0].min()) > 0.1
+        # A step of a hole-free image is the plain HOG of depth_scale · depth.
+        torch.testing.assert_close(f, hog(d * 0.25, 4), rtol=1e-6, atol=1e-6)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_gradients_masked_where_neighbour_missing(self, dtype):
+        d = _plane(dtype, 9, 9)
+        d[..., 4] = 0
+        dx, dy = depth_gradients(d, fill_iterations=0)
+        assert float(dx[0, :, 2:5].abs().max()) == 0.0  # neighbours of the missing column
+        d[..., 5:] = 2500.0
+        d[..., 4] = 0
+        dx, _ = depth_gradients(d, fill_iterations=0)
+        assert float(dx[0, :, 2].abs().max()) == 0.0  # x = 3 reads the missing x = 4
+        assert float(dx[0, :, 4].abs().max()) == 0.0  # x = 5 likewise
+        assert bool((dx[0, :, 3] == 125.0).all())  # x = 4 reads x = 3 and 5: the real 500 mm step
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_module_and_batched(self, dtype):
+        g = torch.Generator().manual_seed(0)
+        d = (1000 + torch.rand(3, 1, 30, 34, generator=g) * 1000).to(dtype)
+        d[0, :, 3:9, 4:10] = 0
+        d[2, :, 10:, 20:] = 0
+        f = depth_hog(d, 4)
+        torch.testing.assert_close(DepthHOG(4)(d), f, rtol=0, atol=0)
+        torch.testing.assert_close(torch.cat([depth_hog(d[i : i + 1], 4) for i in range(3)]), f)
+
+    def test_errors(self):
+        with pytest.raises(ValueError, match="depth.*>= 0"):
+            depth_hog(-_plane(torch.float32), 4)
+        with pytest.raises(ValueError, match="depth.*NaN"):
+            depth_hog(_plane(torch.float32) * float("nan"), 4)
+        with pytest.raises(ValueError, match="depth.*channels"):
+            depth_hog(torch.zeros(1, 3, 20, 20), 4)
+        with pytest.raises(ValueError, match="depth.*floating"):
+            depth_hog(torch.zeros(1, 1, 20, 20, dtype=torch.int16), 4)
+        with pytest.raises(ValueError, match="depth.*too small"):
+            depth_hog(torch.ones(1, 1, 8, 20), 4)
+        with pytest.raises(ValueError, match="depth_scale"):
+            depth_hog(_plane(torch.float32), 4, depth_scale=0)
+
+
+class TestHoleAwareResampling:
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_holes_do_not_bleed(self, dtype):
+        d = _plane(dtype, 30, 30, 1500.0)
+        d[:, :, ::3, ::2] = 0  # many holes amid a constant depth
+        for out in (resize_depth(d, 0.7), reduce_depth(d)):
+            torch.testing.assert_close(out, torch.full_like(out, 1500.0))
+        d[:, :, 10:20, 10:20] = 0
+        out = resize_depth(d, 0.5)
+        assert float(out[:, :, 6:9, 6:9].abs().max()) == 0.0  # deep inside the hole: still a hole
+        valid = out[out > 0]
+        torch.testing.assert_close(valid, torch.full_like(valid, 1500.0))
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_no_holes_is_plain_resample(self, dtype):
+        g = torch.Generator().manual_seed(1)
+        d = (500 + torch.rand(2, 1, 25, 31, generator=g, dtype=torch.float64) * 3000).to(dtype)
+        tol = dict(rtol=1e-6, atol=1e-3) if dtype == torch.float32 else dict(rtol=1e-12, atol=1e-9)
+        torch.testing.assert_close(resize_depth(d, 0.6), resize(d, 0.6), **tol)
+        torch.testing.assert_close(reduce_depth(d), reduce(d), **tol)
+
+    def test_errors(self):
+        with pytest.raises(ValueError, match="depth.*>= 0"):
+            resize_depth(-torch.ones(1, 1, 10, 10), 0.5)
+        with pytest.raises(ValueError, match="scale"):
+            resize_depth(torch.ones(1, 1, 10, 10), 2.0)
+        with pytest.raises(ValueError, match="too small"):
+            reduce_depth(torch.ones(1, 1, 4, 10))
