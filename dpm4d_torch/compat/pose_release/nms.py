@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dpm4d_torch._validation import check_in
-from dpm4d_torch.inference.nms import VARIANT_CAPS, _nms
-from dpm4d_torch._validation import check_positive
+from dpm4d_torch._validation import check_in, check_positive
+from dpm4d_torch.inference.nms import VARIANT_CAPS
+from dpm4d_torch.inference.nms import nms as _torch_nms
 
 __all__ = ["nms", "split_rows"]
 
@@ -50,7 +50,7 @@ def split_rows(rows: np.ndarray, variant: str = "v1.4") -> tuple[np.ndarray, np.
     return np.ascontiguousarray(boxes), a[:, -1].copy()
 
 
-def nms(rows: np.ndarray, overlap: float = 0.5, variant: str = "v1.4") -> np.ndarray:
+def nms(rows: np.ndarray, overlap: float, variant: str = "v1.4") -> np.ndarray:
     """Non-maximum suppression of reference detection rows (pose-release ``nms``).
 
     Args:
@@ -68,5 +68,6 @@ def nms(rows: np.ndarray, overlap: float = 0.5, variant: str = "v1.4") -> np.nda
     boxes, scores = split_rows(a, variant)
     if boxes.shape[0] == 0:
         return a.reshape(0, a.shape[1] if a.ndim == 2 else 0)
-    keep = _nms(torch.from_numpy(boxes), torch.from_numpy(scores), float(overlap), variant)
+    # the reference's 1-based numbers go in unchanged (the overlaps use differences only)
+    keep = _torch_nms(torch.from_numpy(boxes), torch.from_numpy(scores), float(overlap), variant)
     return a[keep.numpy()]
