@@ -250,9 +250,11 @@ def _split(rows):
     return rows[:, : 5 * p].reshape(-1, p, 5)[:, :, :4].copy(), rows[:, -1].copy()
 
 
-@pytest.mark.parametrize("dtype,overlap", [(torch.float64, 0.1), (torch.float32, 0.5)])
+@pytest.mark.parametrize("dtype,overlap", [(torch.float64, 0.1)])
 def test_oracle_rows_equal_naive(oracle, dtype, overlap):
-    """Every root location of every level (11,377 rows, over the 10,000 cap) vs. the naive loop."""
+    """Every root location of every level (11,377 rows, over the 10,000 cap) vs. the naive loop.
+
+    One case only (the naive loop is slow); float32 against the naive loop: TestAgainstNaive."""
     rows = oracle["all_boxes_thresh_minus_inf"]
     assert rows.shape[0] > 10_000
     boxes, scores = _split(rows)
