@@ -207,6 +207,47 @@ class TestPartPoints:
         torch.testing.assert_close(back[:, avail], j[:, avail], rtol=0, atol=0)
         assert torch.isnan(back[:, ~avail]).all()
 
+    @pytest.mark.parametrize("name", NAMES)
+    @pytest.mark.parametrize("dataset", ["cad60", "parse"])
+    def test_mappings_commute_with_flip(self, dtype, name, dataset):
+        """Swapping the dataset's LEFT_/RIGHT_ joints swaps the left/right parts (and back):
+        catches a part mapped to the wrong side's joint."""
+        sk = load_skeleton(name)
+        names = load_joint_set(dataset).names
+
+        def twin(n):
+            return n.replace("LEFT_", "@").replace("RIGHT_", "LEFT_").replace("@", "RIGHT_")
+
+        jflip = [names.index(twin(n)) for n in names]
+        g = torch.Generator().manual_seed(2)
+        j = torch.rand(3, len(names), 2, generator=g, dtype=torch.float64).to(dtype)
+        p = part_points(sk, j, dataset)
+        torch.testing.assert_close(part_points(sk, j[:, jflip], dataset), p[:, list(sk.flip)], rtol=0, atol=0)
+        back = joints_from_parts(sk, p[:, list(sk.flip)], dataset)
+        torch.testing.assert_close(back, joints_from_parts(sk, p, dataset)[:, jflip], rtol=0, atol=0, equal_nan=True)
+
+    @pytest.mark.parametrize("name", NAMES)
+    @pytest.mark.parametrize("dataset", ["cad60", "parse"])
+    def test_named_parts_map_to_their_joint(self, dtype, name, dataset):
+        sk = load_skeleton(name)
+        js = load_joint_set(dataset)
+        synonyms = {
+            "cad60": {"wrist": "HAND", "ankle": "FOOT", "hand": "HAND", "foot": "FOOT"},
+            "parse": {"wrist": "WRIST", "ankle": "ANKLE", "hand": "WRIST", "foot": "ANKLE", "head": "HEAD_TOP"},
+        }[dataset]
+        checked = 0
+        for k, part in enumerate(sk.part_names):
+            side, _, what = part.rpartition("_") if part.startswith(("left_", "right_")) else ("", "", part)
+            joint = synonyms.get(what, what.upper())
+            full = f"{side.upper()}_{joint}" if side else joint
+            if full not in js.names:
+                continue  # in-between parts (upper_arm, torso_upper, ...)
+            w = sk.from_joints[dataset][k]
+            assert w[js.index(full)] == 1.0 and w.sum() == 1.0, (part, full)
+            assert sk.to_joints[dataset][js.index(full), k] == 1.0, (part, full)
+            checked += 1
+        assert checked >= 10
+
     def test_missing_joint_only_spoils_its_parts(self, dtype):
         sk = load_skeleton("parse26")
         js = load_joint_set("cad60")
