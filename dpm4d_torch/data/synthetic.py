@@ -16,7 +16,11 @@ ambient shading of the textured surfaces; depth is a Kinect v1 model:
 * the projector's shadow: a point is lost where a nearer surface, seen to its right in the
   image, blocks the projector ray (projector ``b`` to the right of the IR camera);
 * readings lost along depth edges (neighbours more than ``edge_jump_mm`` apart, each with
-  probability ``edge_drop``), at random (``random_drop``) and outside [``min_mm``, ``max_mm``].
+  probability ``edge_drop``), at random (``random_drop``) and outside [``min_mm``, ``max_mm``];
+* zero bands along the top and right edges (``border_px``), as CAD-60's registered depth has.
+
+The colour image gets a slight Gaussian blur (``rgb_blur``) and Gaussian sensor noise
+(``rgb_noise``, 8-bit levels).
 
 All constants live in ``configs/data/synthetic.yaml`` (``generator``). The room is rendered
 once per video (static camera) and the person per frame; the two are composited by depth.
@@ -897,6 +901,12 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
     chunk = 16
     registered = rig.depth == rig.rgb and torch.equal(cfd, cfr)
     noise_bank = rgb_noise * torch.randn(3, H, W, generator=g, dtype=f32)
+    sb = float(gc.get("rgb_blur", 0.0))
+    blur = None
+    if sb > 0:
+        k = torch.exp(-torch.tensor([1.0, 0.0, 1.0], dtype=f32) / (2 * sb * sb))
+        blur = k / k.sum()
+    border = gc["kinect"].get("border_px", [0, 0])
     light = torch.tensor(light_cam, dtype=f32)
     light = light / light.norm()
     amb = float(room.ambient)
@@ -929,6 +939,10 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
         mask_out[s:e] = m.view(n, 1, Hd, Wd)
         d_true = d_true.view(n, 1, Hd, Wd)
         rgb = rgb.view(n, 3, H, W)
+        if blur is not None:  # the colour camera's softness (separable 3-tap Gaussian)
+            rgb = torch.nn.functional.pad(rgb, (1, 1, 1, 1), mode="replicate")
+            rgb = torch.nn.functional.conv2d(rgb, blur.view(1, 1, 1, 3).expand(3, 1, 1, 3), groups=3)
+            rgb = torch.nn.functional.conv2d(rgb, blur.view(1, 1, 3, 1).expand(3, 1, 3, 1), groups=3)
         # sensor noise: a bank of Gaussian noise drawn once per video, cyclically shifted
         # by a random offset per frame (cheaper than fresh draws, still varies per frame)
         for i in range(n):
@@ -940,6 +954,11 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
                                        kin["disparity_step_px"], kin["disparity_noise_px"], kin["min_mm"],
                                        kin["max_mm"], kin["shadow"], kin["edge_jump_mm"], kin["edge_drop"],
                                        kin["random_drop"])
+        top, right = int(border[0]), int(border[1])
+        if top > 0:  # the zero bands a registered Kinect leaves at the top and right
+            depth_out[s:e, :, :top] = 0
+        if right > 0:
+            depth_out[s:e, :, :, Wd - right:] = 0
     j_dep = _transform(cfd, joints)
     R_dep = cfd[:3, :3]
     o_dep = R_dep @ ori

@@ -71,6 +71,10 @@ class TestDataset:
         R = it["orientations"]
         torch.testing.assert_close(R @ R.transpose(-1, -2), torch.eye(3).expand(11, 3, 3), atol=1e-5, rtol=0)
         assert float((R - torch.eye(3)).abs().max()) > 0.05
+        # CAD-60-like zero bands at the top and right of the depth image
+        top, right = sy.load_generator_config()["generator"]["kinect"]["border_px"]
+        assert float(it["depth"][0, :top].abs().max()) == 0 and float(it["depth"][0, :, -right:].abs().max()) == 0
+        assert float((it["depth"][0, top:, :-right] > 0).double().mean()) > 0.5
         # the person stands 2-4.5 m away
         assert 2000 < float(it["joints_3d"][JOINT_NAMES.index("TORSO"), 2]) < 4500
 
@@ -256,6 +260,9 @@ def test_render_room_analytic(dtype, config):
 
 
 def test_empty_scenes_have_no_person(config):
+    config = copy.deepcopy(config)
+    config["generator"]["rgb_blur"] = 0.0  # compare pixel by pixel with the room
+    config["generator"]["kinect"]["border_px"] = [0, 0]
     subj = sy.make_subject(1, 0, config)
     rig = sy.make_rig(False, config)
     vid = sy.generate_video(subj, "waving", 3, sy._gen(9), rig, config, person=False)
