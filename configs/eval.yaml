@@ -16,6 +16,12 @@ checkpoint: null
 # Filled by eval.py from hydra.run.dir when null.
 out_dir: null
 
+# Algorithm 1 lines 11-12 (kinematics.lifting.make_lifter): body model of the DH chains and
+# polisphere (configs/body/<name>.yaml) and LiftingSettings fields (empty: the defaults).
+kinematics:
+  body: default
+  settings: {}
+
 eval:
   batch_size: 4          # frames per detect() call (equal-size frames only)
   num_workers: 2         # DataLoader worker processes (0: read in the main process)

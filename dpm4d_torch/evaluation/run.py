@@ -456,16 +456,35 @@ def _as_estimator(obj: Any) -> Any:
 
 
 def build_lifter(cfg: Any, skeleton: Any) -> Any:
-    """Lines 11-12 of Algorithm 1 (3-D through depth, DH inverse kinematics for elbows/knees).
+    """Lines 11-12 of Algorithm 1 for the model's skeleton.
 
-    ``kinematics.lifting.lift_joints`` with the body model of ``cfg.body`` (default
-    ``configs/body/default.yaml``); returns ``None`` where that module is absent.
+    - a skeleton without elbows/knees (the 10-part model): 3-D through depth and the DH
+      inverse kinematics for the elbows and knees, ``kinematics.lifting.make_lifter`` with
+      ``cfg.kinematics.body`` (``configs/body/<name>.yaml``) and ``cfg.kinematics.settings``;
+    - a skeleton with them (the 26-part RGB DPM): every detected joint lifted through the
+      depth (``kinematics.lifting.lift_points``), the 2-D joints kept as detected.
     """
-    try:
-        from dpm4d_torch.kinematics import lifting  # noqa: F401
-    except ImportError:
-        return None
-    return lifting.make_lifter(cfg.get("body", None)) if hasattr(lifting, "make_lifter") else lifting.lift_joints
+    from dpm4d_torch.kinematics import lifting
+
+    avail = skeleton.joint_available["cad60"]
+    from dpm4d_torch.model.skeleton import load_joint_set
+
+    names = list(load_joint_set("cad60").names)
+    limbs = [names.index(n) for n in ("LEFT_ELBOW", "RIGHT_ELBOW", "LEFT_KNEE", "RIGHT_KNEE")]
+    if bool(avail[limbs].all()):
+        return depth_lifter
+    kin = (cfg.get("kinematics") if hasattr(cfg, "get") else None) or {}
+    kin = _plain(kin)
+    return lifting.make_lifter(kin.get("body"), kin.get("settings") or None)
+
+
+def depth_lifter(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """Line 11 of Algorithm 1 alone: every joint back-projected with its robust depth
+    (``kinematics.lifting.lift_points``); ``(joints_3d (N, J, 3) mm, joints_2d unchanged)``."""
+    from dpm4d_torch.kinematics.lifting import lift_points
+
+    pts, _, _ = lift_points(joints_2d.to(depth.dtype), depth, camera)
+    return pts, joints_2d
 
 
 # --------------------------------------------------------------------------------------
@@ -514,31 +533,47 @@ class Evaluation:
     metrics: dict
     out_dir: Path
     rig: Any = None
+    report_alpha: float = 0.1
 
 
 def evaluate_config(
     cfg: Any, out_dir: str | os.PathLike, *, checkpoint: str | os.PathLike | None = None,
     name: str = "model", label: str | None = None, write: bool = True,
+    estimator: Any = None, dataset: Any = None,
 ) -> Evaluation:
     """Evaluate the model of ``checkpoint`` (default ``cfg.checkpoint``) as ``cfg`` says.
 
-    Writes ``out_dir/metrics.json``, ``out_dir/report.md`` and the pictures when ``write``.
+    Args:
+        cfg: the eval config (``data``, ``segmentation``, ``kinematics``, ``eval``).
+        out_dir: where metrics.json, report.md and the pictures go (when ``write``).
+        checkpoint: overrides ``cfg.checkpoint``.
+        name, label: the model's short name and display label.
+        estimator: an already built estimator (with ``detect`` and ``skeleton``) instead of
+            loading ``checkpoint``; dataset: an already built test set instead of ``cfg.data``.
+
+    Returns:
+        :class:`Evaluation`.
     """
     out_dir = Path(out_dir)
     ckpt = checkpoint if checkpoint is not None else cfg.get("checkpoint")
-    if ckpt is None:
+    if ckpt is None and estimator is None:
         raise ValueError("checkpoint: no model to evaluate (give checkpoint=OUT/model.pt or a pose-release .mat)")
     ev = cfg.eval
     dtype = _DTYPES.get(str(ev.get("dtype", "float32")))
     if dtype is None:
         raise ValueError(f"eval.dtype: expected float32 or float64, got {ev.get('dtype')!r}")
     torch.manual_seed(int(ev.get("seed", 0)))
-    estimator, skeleton, info = load_estimator(ckpt, cfg)
+    if estimator is None:
+        estimator, skeleton, info = load_estimator(ckpt, cfg)
+    else:
+        skeleton = estimator.skeleton
+        info = {"checkpoint": None, "kind": type(estimator).__name__, "skeleton": skeleton.name}
     if hasattr(estimator, "to"):
         estimator = estimator.to(dtype)
     if hasattr(estimator, "eval"):
         estimator.eval()
-    dataset = build_test_set(cfg)
+    if dataset is None:
+        dataset = build_test_set(cfg)
     rig = getattr(dataset, "camera", None)
     pipeline = PosePipeline(
         estimator,
@@ -567,13 +602,15 @@ def evaluate_config(
         parts=int(skeleton.num_parts),
         uses_depth=bool(getattr(estimator, "uses_depth", getattr(getattr(estimator, "backbone", None), "uses_depth", False))),
         segmentation_test=pipeline.segmenter is not None,
-        kinematics=pipeline.lifter is not None,
+        lifting=("none" if pipeline.lifter is None else "depth" if pipeline.lifter is depth_lifter
+                 else "depth + DH inverse kinematics (elbows, knees)"),
     )
     metrics = metrics_dict(pred, alphas=_plain(ev.alphas))
     metrics["seconds_total"] = wall
     metrics["model"] = info
     metrics["config"] = _plain(cfg)
-    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir, rig=rig)
+    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir, rig=rig,
+                        report_alpha=float(ev.get("report_alpha", 0.1)))
     if write:
         write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
     return result
@@ -900,21 +937,32 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     Returns:
         ``(B, 3, H, W)`` float 0..255 RGB with the shaded spheres blended in
         (``kinematics.polisphere.render`` + ``overlay``; layout from
-        ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the frame numbers drawn; ``(None, [])`` when
-        no kept frame has all 15 joints in 3-D.
+        ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the
+        frame numbers drawn; ``(None, [])`` when no kept frame has in 3-D every joint a
+        sphere is placed from.
     """
     from dpm4d_torch.kinematics import polisphere as PS
     from dpm4d_torch.paths import CONFIG_DIR
 
-    rows = [k for k in keep if k.get("pred_3d") is not None and bool(torch.isfinite(k["pred_3d"]).all())]
-    if not rows or camera is None:
+    if camera is None:
         return None, []
     import yaml
 
     body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
     layout = yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
     spec = PS.body_polisphere_spec(body, layout)
-    joints = torch.stack([k["pred_3d"] for k in rows]).to(torch.float64)
+    used = (spec.weights != 0).to(torch.float64)  # (S, J): joints each sphere centre uses
+    rows = []
+    for k in keep:
+        j = k.get("pred_3d")
+        if j is None:
+            continue
+        missing = (~torch.isfinite(j).all(-1)).to(torch.float64)
+        if float((used @ missing).max()) == 0:  # every sphere from finite joints
+            rows.append(k)
+    if not rows:
+        return None, []
+    joints = torch.nan_to_num(torch.stack([k["pred_3d"] for k in rows]).to(torch.float64), nan=0.0)
     centres, radii, pid = PS.body_spheres(joints, spec)
     H, W = rows[0]["rgb"].shape[-2:]
     rendered = PS.render(centres, radii, pid, camera, int(H), int(W))
@@ -951,7 +999,7 @@ def write_evaluation(result: Evaluation, report_alpha: float = 0.1, *, pictures:
         f"- model: `{m['model'].get('checkpoint')}` ({m['model'].get('kind')}, skeleton {m['model'].get('skeleton')}, "
         f"{m['model'].get('parts')} parts, depth {'yes' if m['model'].get('uses_depth') else 'no'}, "
         f"MSER at test {'yes' if m['model'].get('segmentation_test') else 'no'}, "
-        f"kinematics {'yes' if m['model'].get('kinematics') else 'no'})",
+        f"3-D lifting: {m['model'].get('lifting')})",
         f"- frames: {m['frames']}; seconds per frame (Algorithm 1 lines 8-12): {m['seconds_per_frame']:.4f}",
         f"- APK/PCK at alpha = {report_alpha:g} (percent), error = mean 2-D joint error (pixels)",
         "",
@@ -1027,7 +1075,7 @@ def write_pictures(results: Sequence[Evaluation], out: str | os.PathLike) -> tup
         img, frames = polisphere_fits(r.predictions.keep, cam)
         name = "polisphere.png" if len(results) == 1 else f"polisphere_{r.name}.png"
         if img is None:
-            notes.append(f"{name}: not drawn, {r.label} has no kept frame with all 15 joints in 3-D")
+            notes.append(f"{name}: not drawn, {r.label} has no kept frame with the body's joints in 3-D")
         else:
             write_png(out / name, torch.cat(list(img), dim=-1))
             figs.append(name)
@@ -1038,3 +1086,42 @@ def write_pictures(results: Sequence[Evaluation], out: str | os.PathLike) -> tup
         return figs, notes
     figs_p, notes_p = _plots_pictures(plots, results, out)
     return figs_p + figs, notes + notes_p
+
+
+def _plots_pictures(plots: Any, results: Sequence[Evaluation], out: Path) -> tuple[list[str], list[str]]:
+    from dpm4d_torch.evaluation import metrics as M
+
+    figs: list[str] = []
+    notes: list[str] = []
+    single = len(results) == 1
+    for r in results:
+        p = r.predictions
+        a = r.report_alpha
+        curves = M.precision_recall(p.candidates, p.candidate_scores, p.gt_2d, p.bbox, alpha=a, visible=p.visible)
+        name = "pr_curves.png" if single else f"pr_curves_{r.name}.png"
+        plots.save_png(plots.plot_pr_curves(curves, "cad60", title=f"{r.label}: precision-recall per joint (APK, alpha {a:g})"), out / name)
+        figs.append(name)
+    # qualitative grid: the frames every model kept, one row per model (Figs. 6-7)
+    common = sorted(set.intersection(*[{k["frame"] for k in r.predictions.keep} for r in results]))
+    if common:
+        rows = []
+        for r in results:
+            by = {k["frame"]: k for k in r.predictions.keep}
+            frames = [
+                plots.QualitativeFrame(rgb=by[f]["rgb"], joints=by[f]["pred_2d"], depth=by[f]["depth"],
+                                       truth=by[f]["gt_2d"], caption=f"frame {f}")
+                for f in common
+            ]
+            rows.append((r.label, frames))
+        plots.save_png(plots.plot_qualitative(rows, "cad60"), out / "qualitative.png")
+        figs.append("qualitative.png")
+    else:
+        notes.append("qualitative.png: not drawn, no frame kept (eval.qualitative_frames = 0)")
+    if len(results) >= 2:
+        a = results[0].report_alpha
+        key = f"pck@{a:g}"
+        values = {r.label: {c: r.metrics[key].get(c) for c in PAPER_COLUMNS} for r in results}
+        plots.save_png(plots.plot_bars(values, list(PAPER_COLUMNS), ylabel=f"PCK@{a:g} (%)",
+                                       title=" vs ".join(r.label for r in results)), out / "bars.png")
+        figs.append("bars.png")
+    return figs, notes

@@ -208,3 +208,115 @@ def test_evaluated_pose_must_overlap_box():
     assert p3 is None
     m = R.metrics_dict(pred, alphas=[0.1])
     assert m["pck@0.1"]["mean"] == pytest.approx(100.0) and m["error_3d_mm"] is None
+
+
+# ------------------------------------------------------------------ end to end, fake estimator
+from dataclasses import dataclass as _dc
+
+
+@_dc
+class _Det:
+    score: float
+    boxes: torch.Tensor
+    joints: torch.Tensor
+    types: torch.Tensor
+    level: int = 0
+
+
+class OracleEstimator:
+    """detect() returns, frame by frame in dataset order, the true part points + an offset."""
+
+    def __init__(self, skeleton, joints_2d, offset, uses_depth=True):
+        self.skeleton = skeleton
+        self.parts = skeleton.part_points(joints_2d.double(), source="cad60")
+        self.offset = offset
+        self.uses_depth = uses_depth
+        self.thresh = -1.0
+        self.n = 0
+
+    def detect(self, rgb, depth, thresh):
+        assert (depth is not None) == self.uses_depth
+        out = []
+        for _ in range(rgb.shape[0]):
+            p = (self.parts[self.n] + self.offset).to(rgb.dtype)
+            self.n += 1
+            out.append([_Det(1.0, torch.cat([p - 8, p + 8], 1), p, torch.zeros(p.shape[0], dtype=torch.long))])
+        return out
+
+
+@pytest.fixture(scope="module")
+def tiny_synthetic(tmp_path_factory):
+    from dpm4d_torch.data.synthetic import ensure_dataset
+
+    root = tmp_path_factory.mktemp("syn")
+    ensure_dataset(root, subjects=4, videos=1, frames=2, seed=0, empty_frames=0)
+    return root
+
+
+def _eval_cfg(root, **eval_over):
+    ev = {"batch_size": 2, "num_workers": 0, "thresh": None, "alphas": [0.1, 0.2], "report_alpha": 0.1,
+          "max_frames": None, "lift_candidates": 3, "dtype": "float32", "progress": False, "pictures": True,
+          "qualitative_frames": 2, "seed": 0}
+    ev.update(eval_over)
+    return OmegaConf.create({
+        "data": {"root": str(root), "train_subjects": [1], "test_subjects": [4], "generate": None,
+                 "dataset": {"_target_": "dpm4d_torch.data.cad60.CAD60Dataset"}},
+        "segmentation": {"_target_": "dpm4d_torch.segmentation.mser.MSERSegmenter", "train": False, "test": False},
+        "kinematics": {"body": "default", "settings": {}},
+        "checkpoint": None,
+        "eval": ev,
+    })
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_evaluate_config_writes_metrics_report_pictures(tiny_synthetic, tmp_path, dtype):
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.evaluation.report import parse_paper_table
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    ds = CAD60Dataset(tiny_synthetic, subjects=[4])
+    gt = torch.stack([ds.skeleton(i)["joints_2d"] for i in range(len(ds))])
+    est = OracleEstimator(load_skeleton("parse26"), gt, torch.tensor([3.0, 4.0], dtype=torch.float64), uses_depth=False)
+    cfg = _eval_cfg(tiny_synthetic, dtype=dtype, num_workers=2)
+    res = R.evaluate_config(cfg, tmp_path / "out", estimator=est, name="dpm", label="DPM")
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    for key in ("pck@0.1", "pck@0.2", "apk@0.1", "apk@0.2", "error_px", "error_3d_mm"):
+        assert "mean" in m[key] and "mean_all" in m[key] and "head" in m[key], key
+    assert m["frames"] == len(ds) == 2 and m["seconds_per_frame"] > 0
+    assert m["model"]["skeleton"] == "parse26" and m["config"]["eval"]["dtype"] == dtype
+    # every joint is 5 px off (3-4-5): the error is exactly 5 px, PCK decided by the box size
+    assert m["error_px"]["mean"] == pytest.approx(5.0, abs=1e-3)
+    # report.md parses back to the same numbers (at the printed precision)
+    tables, _ = parse_paper_table((tmp_path / "out" / "report.md").read_text())
+    assert list(tables) == ["DPM"]
+    for kp, key in (("APK", "apk@0.1"), ("PCK", "pck@0.1"), ("error", "error_px")):
+        for c in R.PAPER_COLUMNS:
+            assert tables["DPM"][kp][c] == pytest.approx(round(m[key][c], 2), abs=0.006), (kp, c)
+    for f in ("pr_curves.png", "qualitative.png", "polisphere.png"):
+        assert (tmp_path / "out" / f).stat().st_size > 1000, f
+    assert res.predictions.frames == 2
+
+
+def test_evaluate_config_10_part_with_mser_and_kinematics(tiny_synthetic, tmp_path):
+    """The proposed pipeline: MSER on the depth, a 10-part RGB-D model, elbows/knees from IK."""
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    ds = CAD60Dataset(tiny_synthetic, subjects=[4])
+    gt = torch.stack([ds.skeleton(i)["joints_2d"] for i in range(len(ds))])
+    est = OracleEstimator(load_skeleton("dpm10"), gt, torch.zeros(2, dtype=torch.float64), uses_depth=True)
+    cfg = _eval_cfg(tiny_synthetic, batch_size=1, max_frames=1, qualitative_frames=1)
+    cfg.segmentation.test = True
+    res = R.evaluate_config(cfg, tmp_path / "out", estimator=est, name="ours", label="Ours")
+    m = res.metrics
+    assert m["model"]["segmentation_test"] and m["model"]["lifting"].startswith("depth + DH")
+    p = res.predictions
+    elbows_knees = [4, 6, 8, 10]
+    # the model has no elbow/knee parts; kinematics put them in the image near the truth
+    assert torch.isfinite(p.candidates[0][0, elbows_knees]).all()
+    assert m["error_px"]["elbow"] is not None and m["error_px"]["elbow"] < 40.0
+    assert m["error_px"]["head"] == pytest.approx(0.0, abs=1e-3)  # detected parts are exact
+    assert m["error_3d_mm"]["mean"] is not None
+    # the depth the detector saw was segmented: background readings removed
+    depth_seen = p.keep[0]["depth"]
+    assert (depth_seen == 0).float().mean() > (ds[0]["depth"] == 0).float().mean()
