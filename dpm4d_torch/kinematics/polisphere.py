@@ -59,6 +59,7 @@ __all__ = [
     "shade",
     "overlay",
     "part_colours",
+    "articulation_colours",
     "collision_pairs",
     "collisions",
 ]
@@ -788,6 +789,16 @@ def part_colours(spec_or_part_id, dtype: torch.dtype = torch.float32) -> torch.T
     k = torch.stack([(5 + h6) % 6, (3 + h6) % 6, (1 + h6) % 6], -1)
     rgb = 0.9 - 0.9 * 0.65 * torch.clamp(torch.minimum(k, 4 - k), 0, 1)
     return rgb[pid.cpu()].to(dtype)
+
+
+def articulation_colours(spec: PolisphereSpec, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """The colours of the paper's Fig. 4, ``(S, 3)`` in [0, 1]: green for a sphere centred on
+    an articulated joint (its centre is exactly one joint), yellow for the spheres that fill
+    the shape of a part in between."""
+    on_joint = ((spec.weights == 1.0).sum(1) == 1) & ((spec.weights != 0).sum(1) == 1) & (spec.offset == 0)
+    green = torch.tensor([0.15, 0.75, 0.2], dtype=dtype)
+    yellow = torch.tensor([0.95, 0.85, 0.2], dtype=dtype)
+    return torch.where(on_joint.unsqueeze(1), green, yellow)
 
 
 def overlay(image: torch.Tensor, rendered: PolisphereRender, colours: torch.Tensor, alpha: float = 0.6) -> torch.Tensor:

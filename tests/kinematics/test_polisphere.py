@@ -323,6 +323,18 @@ class TestRender:
         torch.testing.assert_close(ov[0][:, ~m], base[0][:, ~m])
         assert not torch.equal(ov[0][:, m], base[0][:, m])
 
+    def test_figure4_colours(self, dtype):
+        spec = _spec()
+        col = ps.articulation_colours(spec, dtype)
+        assert col.shape == (spec.num_spheres, 3) and col.dtype == dtype
+        green = col[:, 1] > col[:, 0]
+        pid = spec.part_id
+        arm = (pid == ps.PART_NAMES.index("left_upper_arm")).nonzero().flatten()
+        assert bool(green[arm[0]]) and bool(green[arm[-1]]) and not bool(green[arm[1:-1]].any())
+        assert bool(green[(pid == 0).nonzero().flatten()].all())  # head on its joint
+        torso = pid == ps.PART_NAMES.index("torso")
+        assert not bool(green[torso].any())  # the inset torso grid sits on no joint
+
     def test_errors(self, dtype):
         cam = cad60_perspective()
         c = torch.zeros(1, 2, 3, dtype=dtype)
