@@ -260,8 +260,13 @@ def save_model(model: MixtureOfParts, path: str | Path) -> None:
 
     ``.i`` offsets, ``len``, ``maxsize`` and the extra fields come from ``model.meta`` when
     present (a model loaded with :func:`load_model`); otherwise they are generated in the
-    reference's order (filters, biases, then springs of each part).
+    reference's order (biases, filters, then springs). ``save_model(path, model)`` is
+    accepted too.
     """
+    if isinstance(model, (str, os.PathLike)) and isinstance(path, MixtureOfParts):
+        model, path = path, model  # also accept save_model(path, model)
+    if not isinstance(model, MixtureOfParts):
+        raise ValueError(f"model: expected a MixtureOfParts, got {type(model).__name__}")
     meta = model.meta or {}
     v13 = model.spring_layout == "child_type"
     t = model.num_types

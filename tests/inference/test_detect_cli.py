@@ -1,0 +1,71 @@
+"""The detect command line (dpm4d_torch/detect.py): JSON, overlays, errors."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from dpm4d_torch.detect import main
+
+
+@pytest.fixture(scope="module")
+def buffy(pose_release):
+    return pose_release / "v1.4" / "BUFFY_model.mat"
+
+
+def test_json_and_overlay(tmp_path, buffy, pose_release):
+    img = pose_release / "v1.4" / "images" / "im0111.jpg"
+    out = tmp_path / "out.json"
+    rc = main([str(buffy), str(img), "--out", str(out), "--overlay", str(tmp_path / "ov"), "--thresh", "-1.5",
+               "--dtype", "float64"])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert doc["parts"][0] == "head" and len(doc["parents"]) == 18
+    rec = doc["images"][0]
+    assert rec["height"] == 167 and rec["width"] == 145
+    dets = rec["detections"]
+    assert len(dets) >= 1 and all(dets[i]["score"] >= dets[i + 1]["score"] for i in range(len(dets) - 1))
+    d = dets[0]
+    b, j = np.array(d["boxes"]), np.array(d["joints"])
+    assert b.shape == (18, 4) and j.shape == (18, 2) and len(d["types"]) == 18
+    assert np.allclose(j, (b[:, :2] + b[:, 2:]) / 2)
+    ov = cv2.imread(str(tmp_path / "ov" / "im0111.png"))
+    assert ov.shape == (167, 145, 3)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_errors(tmp_path, buffy, pose_release, capsys):
+    out = str(tmp_path / "o.json")
+    assert main([str(buffy), str(tmp_path / "missing.jpg"), "--out", out]) == 2
+    assert "missing.jpg" in capsys.readouterr().err
+    bad = tmp_path / "bad.jpg"
+    bad.write_bytes(b"not an image")
+    assert main([str(buffy), str(bad), "--out", out]) == 2
+    assert "bad.jpg is not a readable image" in capsys.readouterr().err
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((20, 30, 3), np.uint8))
+    assert main([str(buffy), str(small), "--out", out]) == 2
+    assert "small.png" in capsys.readouterr().err
+    notmodel = tmp_path / "m.mat"
+    notmodel.write_bytes(b"xx")
+    assert main([str(notmodel), str(small), "--out", out]) == 2
+    assert "m.mat" in capsys.readouterr().err
+
+
+def test_rgbd_needs_depth(tmp_path, pose_release):
+    from dpm4d_torch.model.checkpoint import save_checkpoint
+    from dpm4d_torch.model.dpm import build_estimator
+
+    ck = tmp_path / "rgbd.pt"
+    save_checkpoint(ck, build_estimator("dpm10", features="hog_rgbd"))
+    img = pose_release / "v1.4" / "images" / "im0111.jpg"
+    assert main([str(ck), str(img), "--out", str(tmp_path / "o.json")]) == 2
+    depth = tmp_path / "d.png"
+    cv2.imwrite(str(depth), np.full((167, 145), 2000, np.uint16))
+    assert main([str(ck), str(img), "--out", str(tmp_path / "o.json"), "--depth", str(depth), "--thresh=-1e9"]) == 0
+    doc = json.loads((tmp_path / "o.json").read_text())
+    assert len(doc["images"][0]["detections"]) >= 1
+    assert main([str(ck), str(img), str(img), "--out", str(tmp_path / "o.json"), "--depth", str(depth)]) == 2
