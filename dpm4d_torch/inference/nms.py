@@ -97,7 +97,7 @@ def _part_overlaps(picked: torch.Tensor, others: torch.Tensor, variant: str) -> 
     return o.amax(dim=1)
 
 
-_BLOCK_ELEMENTS = 1 << 22  # pairwise overlaps computed per block: at most ~4M box pairs
+_BLOCK_ELEMENTS = 1 << 16  # box pairs per block: temporaries stay cache-sized (CPU)
 _MAX_BLOCK = 64
 
 
@@ -110,7 +110,9 @@ def _nms(boxes: torch.Tensor, scores: torch.Tensor, overlap: float, variant: str
     suppression matrix, and the block's picks then suppress the later detections in one
     step. This is exactly the one-pick-at-a-time greedy loop, whatever ``B``: ``B`` starts
     at 1 (a pick usually suppresses most detections) and doubles, up to 64, while the
-    picks suppress less than half of the rest (few suppressions: fewer, larger steps).
+    picks suppress less than half of the rest (few suppressions: fewer, larger steps); a
+    block never holds more than ``_BLOCK_ELEMENTS`` box pairs (CPU caches: larger blocks
+    measured slower, see ``python -m dpm4d_torch.bench nms``).
     """
     n = boxes.shape[0]
     dev = boxes.device
