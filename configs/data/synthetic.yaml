@@ -87,7 +87,7 @@ generator:
     edge_jump_mm: 80.0           # neighbours this far apart in depth are an edge...
     edge_drop: 0.5               # ...and lose their reading with this probability
     random_drop: 0.003           # sparse random missing pixels
-    border_px: [3, 6]            # zero bands [top, right], as in CAD-60's registered depth
+    border_px: [3, 6]            # zero bands [top, right], as in CAD-60's registered depth (registered rig only)
   rgb_noise: 2.0                 # Gaussian sensor noise, 8-bit levels
   rgb_blur: 0.6                  # sigma (px) of the colour camera's blur (0 = sharp)
   unregistered:

@@ -906,7 +906,7 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
     if sb > 0:
         k = torch.exp(-torch.tensor([1.0, 0.0, 1.0], dtype=f32) / (2 * sb * sb))
         blur = k / k.sum()
-    border = gc["kinect"].get("border_px", [0, 0])
+    border = gc["kinect"].get("border_px", [0, 0])  # registered output only
     light = torch.tensor(light_cam, dtype=f32)
     light = light / light.norm()
     amb = float(room.ambient)
@@ -954,7 +954,7 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
                                        kin["disparity_step_px"], kin["disparity_noise_px"], kin["min_mm"],
                                        kin["max_mm"], kin["shadow"], kin["edge_jump_mm"], kin["edge_drop"],
                                        kin["random_drop"])
-        top, right = int(border[0]), int(border[1])
+        top, right = (int(border[0]), int(border[1])) if registered else (0, 0)
         if top > 0:  # the zero bands a registered Kinect leaves at the top and right
             depth_out[s:e, :, :top] = 0
         if right > 0:
@@ -1110,7 +1110,7 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
     writer.close()
     if empty_frames:
         neg = out / "negatives"
-        per_room = 5
+        per_room = 1  # every empty frame its own room: more varied negatives
         n = 0
         r = 0
         while n < empty_frames:
