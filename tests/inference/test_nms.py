@@ -263,3 +263,19 @@ def test_oracle_rows_equal_naive(oracle, dtype, overlap):
     s = torch.from_numpy(scores).to(dtype)
     want = naive_nms(b.double().tolist(), s.double().tolist(), overlap, "v1.4")
     assert nms(b, s, overlap, "v1.4").tolist() == want
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_block_size_does_not_change_picks(monkeypatch, variant):
+    """The blockwise core equals the naive loop whatever its block limits."""
+    import dpm4d_torch.inference.nms as N
+
+    boxes, scores = _random_case(150, 3, 5, torch.float64)
+    shift = boxes[..., :2] * 4
+    boxes = boxes + torch.cat((shift, shift), dim=-1)
+    want = naive_nms(boxes.tolist(), scores.tolist(), 0.2, variant)
+    assert 10 < len(want) < 150
+    for max_block, elements in ((1, 1 << 16), (3, 1 << 16), (64, 1 << 30), (64, 500)):
+        monkeypatch.setattr(N, "_MAX_BLOCK", max_block)
+        monkeypatch.setattr(N, "_BLOCK_ELEMENTS", elements)
+        assert nms(boxes, scores, 0.2, variant).tolist() == want, (max_block, elements)
