@@ -120,16 +120,16 @@ def _dense(table, src: int, device_type: str, device_index, dtype: torch.dtype) 
 def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
     """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``."""
     dev = x.device
+    if len(table) == x.shape[dim]:
+        return x  # S == D: one term of weight 1.0 per sample, i.e. an exact copy
     if exact:
         idx, wts = _padded(table, dev.type, dev.index, x.dtype)
-        if dim == -1:  # gather whole rows of the transposed image: much faster than columns
-            return _apply(x.transpose(-1, -2).contiguous(), table, -2, True).transpose(-1, -2).contiguous()
         # Term by term in the reference's order: out = ((0 + w0·s0) + w1·s1) + ...;
         # padded terms add w = 0 times a finite sample, i.e. exactly 0.
-        w = wts.unsqueeze(-1)  # (T, D, 1)
-        out = x.index_select(-2, idx[0]) * w[0]
+        w = wts.unsqueeze(-1) if dim == -2 else wts  # (T, D, 1) for rows, (T, D) for columns
+        out = x.index_select(dim, idx[0]).mul_(w[0])
         for t in range(1, idx.shape[0]):
-            out += x.index_select(-2, idx[t]) * w[t]
+            out += x.index_select(dim, idx[t]).mul_(w[t])
         return out
     m = _dense(table, x.shape[dim], dev.type, dev.index, x.dtype)  # (S, D)
     return torch.matmul(m.t(), x) if dim == -2 else torch.matmul(x, m)
@@ -163,10 +163,40 @@ def _resize(x: torch.Tensor, scale: float, exact: bool | None = None) -> torch.T
     return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact))
 
 
+def _sl(x: torch.Tensor, dim: int, start: int, stop: int | None = None, step: int = 1) -> torch.Tensor:
+    idx = [slice(None)] * x.dim()
+    idx[dim] = slice(start, stop, step)
+    return x[tuple(idx)]
+
+
+def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """The 5-tap pass along ``dim`` with strided slices, each sum in the reference's order.
+
+    The same numbers as :func:`reduce_table` term by term (no gather: the taps are regular).
+    """
+    S = x.shape[dim]
+    D = _cround(S / 2)
+    s = lambda a, b=None, st=1: _sl(x, dim, a, b, st)  # noqa: E731
+    parts = [s(0, 1) * 0.6875 + s(1, 2) * 0.25 + s(2, 3) * 0.0625]
+    m = D - 3  # middle outputs d = 1 .. D-3, centre c = 2d
+    if m > 0:
+        e = 2 * m + 1
+        parts.append(s(0, e - 2, 2) * 0.0625 + s(1, e - 1, 2) * 0.25 + s(2, e, 2) * 0.375
+                     + s(3, e + 1, 2) * 0.25 + s(4, e + 2, 2) * 0.0625)
+    c = 2 * (D - 2)
+    if 2 * D <= S:
+        parts.append(s(c - 2, c - 1) * 0.0625 + s(c - 1, c) * 0.25 + s(c, c + 1) * 0.375
+                     + s(c + 1, c + 2) * 0.25 + s(c + 2, c + 3) * 0.0625)
+    else:
+        parts.append(s(c + 1, c + 2) * 0.3125 + s(c, c + 1) * 0.375 + s(c - 1, c) * 0.25 + s(c - 2, c - 1) * 0.0625)
+    c = 2 * (D - 1)
+    parts.append(s(c, c + 1) * 0.6875 + s(c - 1, c) * 0.25 + s(c - 2, c - 1) * 0.0625)
+    return torch.cat(parts, dim=dim)
+
+
 def _reduce(x: torch.Tensor, exact: bool | None = None) -> torch.Tensor:
-    """:func:`reduce` without checks."""
-    H, W = x.shape[-2:]
-    return _separable(x, reduce_table(H), reduce_table(W), _is_exact(x, exact))
+    """:func:`reduce` without checks (rows first; strided slices, exact in every dtype's order)."""
+    return _reduce_axis(_reduce_axis(x, -2), -1)
 
 
 def resize(image: torch.Tensor, scale: float, *, exact: bool | None = None) -> torch.Tensor:
@@ -189,7 +219,8 @@ def resize(image: torch.Tensor, scale: float, *, exact: bool | None = None) -> t
     """
     check_image(image, "image")
     scale = check_scale(image, "image", scale)
-    return _resize(image, scale, exact)
+    out = _resize(image, scale, exact)
+    return out.clone() if out is image else out  # never alias the input
 
 
 def reduce(image: torch.Tensor, *, exact: bool | None = None) -> torch.Tensor:
@@ -197,7 +228,8 @@ def reduce(image: torch.Tensor, *, exact: bool | None = None) -> torch.Tensor:
 
     Args:
         image: ``(B, C, H, W)`` floating, ``H, W >= 5``.
-        exact: as in :func:`resize`.
+        exact: accepted for symmetry with :func:`resize`; reduce always adds its taps in
+            the reference's order (strided slices, as fast as a matrix product).
 
     Returns:
         ``(B, C, C-round(H/2), C-round(W/2))``, same dtype; output sample ``d`` is centred on

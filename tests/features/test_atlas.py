@@ -1,0 +1,46 @@
+"""Tests of features/atlas.py: the packing, and batched levels equal to one image at a time."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dpm4d_torch.features.atlas import make_layout
+from dpm4d_torch.features.hog import hog, hog_levels
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@pytest.mark.parametrize("sbin,gap", [(4, 0), (4, 9), (8, 2), (5, 0)])
+def test_layout_slots_disjoint_and_cell_aligned(sbin, gap):
+    sizes = ((240, 320), (209, 279), (120, 160), (61, 33), (30, 40), (23, 31))
+    sizes = tuple(s for s in sizes if min(s) >= 3 * sbin)
+    lay = make_layout(sizes, sbin, gap)
+    ch, cw = lay.canvas
+    assert ch % sbin == 0 and cw % sbin == 0
+    margin = max(gap, sbin)  # out-of-grid votes reach one cell; hole filling reads `gap` pixels
+    own = []
+    for (h, w), (hc, wc), (oy, ox) in zip(lay.sizes, lay.cells, lay.origins):
+        assert oy % sbin == 0 and ox % sbin == 0
+        own.append((oy, ox, oy + max(h, hc * sbin), ox + max(w, wc * sbin)))  # pixels and cells
+    for i, a in enumerate(own):
+        assert a[0] >= margin and a[1] >= margin and a[2] + margin <= ch and a[3] + margin <= cw
+        for j, b in enumerate(own):
+            if i != j:  # a grown by the margin never meets b
+                apart = (a[2] + margin <= b[0] or b[2] <= a[0] - margin
+                         or a[3] + margin <= b[1] or b[3] <= a[1] - margin)
+                assert apart, (i, j)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_hog_levels_equal_looped(dtype):
+    g = torch.Generator().manual_seed(2)
+    sizes = [(40, 52), (35, 45), (30, 39), (20, 26), (17, 23), (10, 13)]
+    ims = [(torch.rand(2, 3, h, w, generator=g) * 255).round().to(dtype) for h, w in sizes]
+    for im in ims:
+        im[:, :, :, 3:7] = im[:, :, :, 3:4]  # flat columns: orientation ties
+    many = hog_levels(ims, 4, dtype)
+    tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
+    for im, f in zip(ims, many):
+        assert f.dtype == dtype and f.is_contiguous()
+        torch.testing.assert_close(f, hog(im, 4), **tol)
