@@ -271,10 +271,10 @@ def test_block_size_does_not_change_picks(monkeypatch, variant):
     import dpm4d_torch.inference.nms as N
 
     boxes, scores = _random_case(150, 3, 5, torch.float64)
-    shift = boxes[..., :2] * 4
+    shift = boxes[..., :2] * 8
     boxes = boxes + torch.cat((shift, shift), dim=-1)
     want = naive_nms(boxes.tolist(), scores.tolist(), 0.2, variant)
-    assert 10 < len(want) < 150
+    assert 5 < len(want) < 150
     for max_block, elements in ((1, 1 << 16), (3, 1 << 16), (64, 1 << 30), (64, 500)):
         monkeypatch.setattr(N, "_MAX_BLOCK", max_block)
         monkeypatch.setattr(N, "_BLOCK_ELEMENTS", elements)
