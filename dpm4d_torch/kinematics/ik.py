@@ -117,11 +117,25 @@ def _position_ik(dh, p, elbow, shoulder):
     return q, ok, D
 
 
+def _rotation_03(dh, q123):
+    """⁰R₃ in closed form for the structure above: Rz(θ1)·Rx(π/2)·Rz(θ2 + θ3)·Rx(α3)."""
+    th1 = q123[..., 0] + dh[..., 0, 0]
+    th23 = q123[..., 1] + q123[..., 2] + dh[..., 1, 0] + dh[..., 2, 0]
+    c1, s1, c, s = torch.cos(th1), torch.sin(th1), torch.cos(th23), torch.sin(th23)
+    ca, sa = torch.cos(dh[..., 2, 3]), torch.sin(dh[..., 2, 3])
+    # M = Rz(θ23)·Rx(α3); Rx(π/2)·M has rows (M0, -M2, M1); then Rz(θ1) mixes rows 0 and 1.
+    m0 = (c, -s * ca, s * sa)
+    m1 = (s, c * ca, -c * sa)
+    m2 = (torch.zeros_like(c), sa.expand_as(c), ca.expand_as(c))
+    r0 = [c1 * a + s1 * b for a, b in zip(m0, m2)]
+    r1 = [s1 * a - c1 * b for a, b in zip(m0, m2)]
+    r2 = list(m1)
+    return torch.stack([torch.stack(r0, -1), torch.stack(r1, -1), torch.stack(r2, -1)], -2)
+
+
 def _orientation_ik(dh, q123, R06, wrist):
     """Eqs. 12-16: q4..q6 (B, 3) for the rotation ``R06 (B, 3, 3)`` and the arm angles ``q123``."""
-    B = q123.shape[0]
-    q = torch.cat([q123, torch.zeros(B, 3, dtype=q123.dtype, device=q123.device)], -1)
-    R03 = _forward_kinematics(dh, q)[:, 3, :3, :3]
+    R03 = _rotation_03(dh, q123)
     R = R03.transpose(-1, -2) @ R06
     r13, r23, r33 = R[:, 0, 2], R[:, 1, 2], R[:, 2, 2]
     r31, r32 = R[:, 2, 0], R[:, 2, 1]

@@ -1,0 +1,128 @@
+"""Kinematics benchmark: ``python -m dpm4d_torch.bench kinematics [--frames N] [--repeats R] [--scene N]``.
+
+1. Closed-form IK (eqs. 9-16) of all four limbs of ``N`` frames (``4 N`` limbs, one batched
+   call with per-limb DH tables), float32 and float64, median seconds over repeats; next to
+   it, in the same run, batched FK of the same limbs as the baseline (ratio IK / FK).
+2. The lifting step on a synthetic scene (:func:`synthetic_scene`: the body model posed at
+   random, rendered as polispheres): elbow and knee 3-D error (median, 75th and 90th
+   percentile, mm) from the true 2-D shoulders, hands, hips, feet and the rendered depth,
+   and the time per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import NamedTuple
+
+import torch
+
+from dpm4d_torch.benchmarks._timing import median_seconds
+
+__all__ = ["Scene", "synthetic_scene", "main"]
+
+
+class Scene(NamedTuple):
+    """A rendered test scene: ``joints_3d (B, 15, 3)`` mm, ``joints_2d (B, 15, 2)`` px,
+    ``depth (B, 1, H, W)`` mm, ``q (B, 4, 6)``, ``swivel (B, 4)``, ``root (B, 4, 4)``,
+    the ``camera``, the ``body`` and the polisphere ``spec``."""
+
+    joints_3d: torch.Tensor
+    joints_2d: torch.Tensor
+    depth: torch.Tensor
+    q: torch.Tensor
+    swivel: torch.Tensor
+    root: torch.Tensor
+    camera: object
+    body: object
+    spec: object
+
+
+def synthetic_scene(frames: int = 16, seed: int = 0, dtype: torch.dtype = torch.float64, yaw: float = 0.6) -> Scene:
+    """The default body in random natural poses 3.3 m in front of CAD-60's camera, rendered.
+
+    Torso turned about the vertical by up to ``±yaw`` rad; limb angles and swivels uniform in
+    the body's natural ranges; depth = exact ray-cast of its polisphere body
+    (:func:`dpm4d_torch.kinematics.polisphere.render_depth`), 320 x 240.
+    """
+    from dpm4d_torch.geometry.camera import cad60_perspective
+    from dpm4d_torch.kinematics.body import axis_angle_matrix, load_body
+    from dpm4d_torch.kinematics.lifting import _default_spec
+    from dpm4d_torch.kinematics.polisphere import body_spheres, render_depth
+
+    body = load_body("default")
+    cam = cad60_perspective()
+    spec = _default_spec(body)
+    g = torch.Generator().manual_seed(seed)
+    q = body.sample_q(frames, g)
+    sw = body.sample_swivel(frames, g)
+    root = torch.eye(4, dtype=torch.float64).repeat(frames, 1, 1)
+    ang = (torch.rand(frames, generator=g, dtype=torch.float64) * 2 - 1) * yaw
+    up = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(frames, 3)
+    root[:, :3, :3] = axis_angle_matrix(up, ang)
+    root[:, :3, 3] = torch.tensor([0.0, -150.0, 3300.0], dtype=torch.float64)
+    J = body.pose(root, q, swivel=sw)
+    c, r, _ = body_spheres(J, spec)
+    D = render_depth(c, r, cam, cam.height, cam.width)
+    j2 = cam.project(J)
+    return Scene(J.to(dtype), j2.to(dtype), D.to(dtype), q.to(dtype), sw.to(dtype), root.to(dtype), cam, body, spec)
+
+
+def _ik_inputs(frames: int, dtype: torch.dtype):
+    from dpm4d_torch.kinematics.body import load_body
+    from dpm4d_torch.kinematics.dh import forward_kinematics
+
+    body = load_body("default")
+    g = torch.Generator().manual_seed(0)
+    q = body.sample_q(frames, g).reshape(frames * 4, 6).to(dtype)
+    dh = body.dh_tables(dtype).repeat(frames, 1, 1)  # (4 N, 6, 4): limb tables per item
+    T = forward_kinematics(dh, q)[:, 6]
+    return dh, q, T
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench kinematics")
+    ap.add_argument("--frames", type=int, default=1000, help="frames for the IK timing (4 limbs each)")
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--scene", type=int, default=24, help="frames of the lifting scene (0: skip)")
+    args = ap.parse_args(argv)
+
+    from dpm4d_torch.kinematics.dh import _forward_kinematics
+    from dpm4d_torch.kinematics.ik import _inverse_kinematics, inverse_kinematics
+
+    print(f"threads: {torch.get_num_threads()}  (machine shared: figures as measured)")
+    for dtype in (torch.float32, torch.float64):
+        dh, q, T = _ik_inputs(args.frames, dtype)
+        one = torch.ones(q.shape[0], dtype=dtype)
+        t_ik = median_seconds(lambda: _inverse_kinematics(dh, T, one, one, one), repeats=args.repeats)
+        t_pub = median_seconds(lambda: inverse_kinematics(dh, T), repeats=args.repeats)
+        t_fk = median_seconds(lambda: _forward_kinematics(dh, q), repeats=args.repeats)
+        res = inverse_kinematics(dh, T)
+        err = (_forward_kinematics(dh, res.q)[:, 6, :3, 3] - T[:, :3, 3]).norm(dim=-1).max().item()
+        print(
+            f"closed-form IK, {q.shape[0]} limbs, {str(dtype)[6:]}: kernel {t_ik * 1e3:.2f} ms, "
+            f"public (validated) {t_pub * 1e3:.2f} ms, FK baseline {t_fk * 1e3:.2f} ms "
+            f"(IK/FK {t_ik / t_fk:.2f}); max end-effector error {err:.2e} mm"
+        )
+    if args.scene > 0:
+        import time
+
+        from dpm4d_torch.kinematics.lifting import lift_pose
+
+        sc = synthetic_scene(args.scene, seed=1)
+        lj = sc.body.limb_joints
+        t0 = time.perf_counter()
+        res = lift_pose(sc.joints_2d, sc.depth, sc.camera, sc.body, spec=sc.spec)
+        dt = time.perf_counter() - t0
+        e = (res.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
+        e_end = (res.joints_3d[:, lj[:, [0, 2]].flatten()] - sc.joints_3d[:, lj[:, [0, 2]].flatten()]).norm(dim=-1)
+        print(
+            f"lifting, {args.scene} synthetic frames (true 2-D ends + rendered depth): elbow/knee error "
+            f"median {e.median():.1f} mm, q75 {e.quantile(0.75):.1f}, q90 {e.quantile(0.9):.1f} "
+            f"(arms {e[:, :2].median():.1f}, legs {e[:, 2:].median():.1f}); shoulders/hands/hips/feet median "
+            f"{e_end.median():.1f} mm; {dt / args.scene * 1e3:.0f} ms per frame (one call)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

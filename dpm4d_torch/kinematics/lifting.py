@@ -1,0 +1,742 @@
+"""Lines 11-12 of Algorithm 1: detected 2-D parts + registered depth -> 3-D body by DH IK.
+
+Per frame (everything batched over frames and the four limbs):
+
+1. **Lift** each detected part that the body's ends need (HEAD, NECK, TORSO, shoulders,
+   hands, hips, feet; CAD-60 order) to 3-D: a robust depth in a window around the pixel
+   (:func:`robust_depth`: valid readings only, the nearer mode preferred, so holes and
+   background behind a thin limb do not matter), back-projected through the camera, then
+   pushed further along the ray by the body's ``surface_offset`` of that joint (depth sees
+   the surface; the joint lies inside the body).
+2. **Torso frame** from the lifted shoulders and hips (x = the person's left, y towards the
+   feet, z = chest to back; the body model's torso frame), which fixes each limb's DH base
+   frame (:class:`~dpm4d_torch.kinematics.body.BodyModel`).
+3. **IK** per limb (:mod:`~dpm4d_torch.kinematics.ik`, eqs. 9-11): the hand / foot is the
+   target, giving the plain DH elbow of each elbow branch; the arm's remaining freedom,
+   the swivel about the shoulder-hand line (the circle of elbows of radius
+   ``a2·a3·sin(q3)/|hand - shoulder|``), is sampled over the body's swivel limits for both
+   branches, and candidates whose angles break the joint limits are dropped.
+4. **Evidence**: each candidate limb is turned into its polisphere spheres
+   (:func:`~dpm4d_torch.kinematics.polisphere.body_spheres`, the synthetic engineer's
+   layout) and every sphere's front depth is compared with the observed depth at its
+   projected centre (:func:`sphere_evidence_cost`): spheres in free space in front of the
+   observed surface, or projecting onto background, cost much; spheres behind the observed
+   surface (occluded) cost little. The cheapest candidate is refined on a finer swivel grid.
+5. **Output**: the 15 CAD-60 joints in 3-D (elbows/knees from IK) and their projections,
+   the 24 joint angles, and per limb a flag and a reason string.
+
+A limb whose shoulder/hip or hand/foot is missing (NaN), outside the image, or has no valid
+depth around it is **not inferred**: its elbow/knee and angles are NaN and the reason says
+why. A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
+shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred. The wrist
+angles q4..q6 need the hand's orientation, which 2-D parts do not give: they are NaN unless
+``end_rotations`` are passed.
+
+Units and frames: pixels 0-based (x right, y down); depth mm (0 = no reading), registered
+to the camera that ``camera`` describes; 3-D points mm in that camera's frame (x right,
+y down, z forward).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, NamedTuple
+
+import torch
+
+from dpm4d_torch._validation import check_depth, check_finite, check_tensor
+from dpm4d_torch.kinematics.body import LIMBS, BodyModel, axis_angle_matrix, load_body
+from dpm4d_torch.kinematics.ik import _orientation_ik, _position_ik
+from dpm4d_torch.paths import CONFIG_DIR
+
+__all__ = [
+    "LiftingSettings",
+    "LiftResult",
+    "robust_depth",
+    "lift_points",
+    "torso_frame",
+    "sphere_evidence_cost",
+    "lift_pose",
+    "lift_joints",
+    "KinematicLifter",
+    "make_lifter",
+]
+
+#: Polisphere parts scored for each limb (names of polisphere.PART_NAMES).
+_LIMB_PARTS = (
+    ("left_upper_arm", "left_forearm", "left_hand"),
+    ("right_upper_arm", "right_forearm", "right_hand"),
+    ("left_thigh", "left_shin", "left_foot"),
+    ("right_thigh", "right_shin", "right_foot"),
+)
+#: The joints lifted from depth (CAD-60 names); elbows and knees come from IK.
+_LIFTED = ("HEAD", "NECK", "TORSO", "LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HAND", "RIGHT_HAND",
+           "LEFT_HIP", "RIGHT_HIP", "LEFT_FOOT", "RIGHT_FOOT")
+
+
+@dataclass(frozen=True)
+class LiftingSettings:
+    """Settings of :func:`lift_pose` (mm, pixels, rad).
+
+    Attributes:
+        window: side (pixels, odd) of the window for :func:`robust_depth`.
+        band: mm; readings up to this far behind the near mode's anchor belong to it.
+        near_quantile: the anchor is this quantile of the window's valid readings.
+        swivel_steps: coarse swivel samples per elbow branch over the swivel limits.
+        occluded_free: mm a sphere may lie hidden behind the observed surface at no cost.
+        surface_bonus: reward ``surface_bonus · exp(-e² / 2 tolerance²)`` for a sphere on the surface.
+        refine_steps: samples of the fine grid around the best coarse candidate.
+        free_scale: mm; a sphere ``e`` mm in front of the observed surface costs
+            ``min(e, free_cap) / free_scale``.
+        free_cap: mm, saturation of the free-space and occlusion costs.
+        occluded_weight: cost per ``free_scale`` mm a sphere lies behind the surface.
+        hole_cost: cost of a sphere over a pixel without depth (0) or outside the image.
+        background_cost: cost of a sphere over a pixel that ``mask`` marks background.
+        tolerance: mm, width of the on-surface reward.
+        swivel_prior: cost ``swivel_prior · (swivel / pi)²`` (tie-break towards the plain DH elbow).
+        depth_search: mm; the shoulder/hip and hand/foot are also moved up to this far along
+            their viewing rays (``depth_steps`` values), the limb fit correcting the lifted depth.
+        push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
+    """
+
+    window: int = 5
+    band: float = 150.0
+    near_quantile: float = 0.1
+    swivel_steps: int = 13
+    refine_steps: int = 9
+    free_scale: float = 50.0
+    free_cap: float = 300.0
+    occluded_weight: float = 0.1
+    hole_cost: float = 1.0
+    background_cost: float = 6.0
+    tolerance: float = 15.0
+    occluded_free: float = 0.0
+    surface_bonus: float = 0.5
+    swivel_prior: float = 0.05
+    depth_search: float = 40.0
+    depth_steps: int = 5
+    depth_prior: float = 0.0
+    push_to_centre: bool = True
+
+
+class LiftResult(NamedTuple):
+    """What :func:`lift_pose` returns for ``B`` frames.
+
+    Attributes:
+        joints_3d: ``(B, 15, 3)`` mm camera frame, CAD-60 order; NaN where not inferred.
+        joints_2d: ``(B, 15, 2)`` pixels: the input parts, with elbows/knees (and any joint
+            lifted) replaced by the projection of the 3-D result; NaN where unknown.
+        q: ``(B, 4, 6)`` joint angles rad (limbs ``left_arm, right_arm, left_leg,
+            right_leg``); NaN where not inferred, q4..q6 NaN without ``end_rotations``.
+        swivel: ``(B, 4)`` rad about the base -> end line (NaN where not inferred).
+        inferred: ``(B, 4)`` bool.
+        reachable: ``(B, 4)`` bool (False also where not inferred).
+        cost: ``(B, 4)`` the chosen candidate's evidence cost (NaN where not inferred).
+        reasons: ``B`` lists of 4 strings, ``"ok"``, ``"ok: out of reach, clamped ..."`` or
+            ``"not inferred: ..."``.
+    """
+
+    joints_3d: torch.Tensor
+    joints_2d: torch.Tensor
+    q: torch.Tensor
+    swivel: torch.Tensor
+    inferred: torch.Tensor
+    reachable: torch.Tensor
+    cost: torch.Tensor
+    reasons: list
+
+
+# ---------------------------------------------------------------------------------- depth
+def _robust_depth(depth, pixels, window, band, near_quantile):
+    B, _, H, W = depth.shape
+    N = pixels.shape[1]
+    r = window // 2
+    finite = torch.isfinite(pixels).all(-1)
+    pix = torch.where(finite.unsqueeze(-1), pixels, torch.zeros_like(pixels))
+    u0 = torch.round(pix[..., 0]).long()
+    v0 = torch.round(pix[..., 1]).long()
+    off = torch.arange(-r, r + 1, device=depth.device)
+    du, dv = torch.meshgrid(off, off, indexing="xy")
+    u = u0.unsqueeze(-1) + du.reshape(1, 1, -1)
+    v = v0.unsqueeze(-1) + dv.reshape(1, 1, -1)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H) & finite.unsqueeze(-1)
+    idx = (v.clamp(0, H - 1) * W + u.clamp(0, W - 1)).reshape(B, -1)
+    vals = torch.gather(depth.reshape(B, -1), 1, idx).reshape(B, N, -1)
+    valid = inside & (vals > 0)
+    inf = torch.full_like(vals, float("inf"))
+    s, _ = torch.sort(torch.where(valid, vals, inf), dim=-1)
+    n = valid.sum(-1)
+    k = ((n - 1).clamp_min(0).to(vals.dtype) * near_quantile).floor().long()
+    anchor = torch.gather(s, -1, k.unsqueeze(-1))
+    c = ((s <= anchor + band) & torch.isfinite(s)).sum(-1)
+    med = torch.gather(s, -1, ((c - 1).clamp_min(0) // 2).unsqueeze(-1)).squeeze(-1)
+    return torch.where(n > 0, med, torch.zeros_like(med))
+
+
+def robust_depth(
+    depth: torch.Tensor, pixels: torch.Tensor, window: int = 5, band: float = 150.0, near_quantile: float = 0.1
+) -> torch.Tensor:
+    """A hole-tolerant depth at each pixel: the median of the near mode of a window.
+
+    In the ``window x window`` pixels around each (rounded) pixel, take the valid readings
+    (``> 0``, inside the image), their ``near_quantile`` quantile as the anchor, and return
+    the median of the readings no more than ``band`` mm behind it. A thin limb in front of
+    a farther background or torso thus gets the limb's depth.
+
+    Args:
+        depth: ``(B, 1, H, W)`` mm, 0 = no reading.
+        pixels: ``(B, N, 2)`` 0-based ``(u, v)``, same dtype; NaN rows allowed.
+        window: odd window side, pixels. band: mm. near_quantile: in [0, 1].
+
+    Returns:
+        ``(B, N)`` mm; 0 where the window has no valid reading, the pixel is NaN, or the
+        window lies wholly outside the image.
+    """
+    depth = check_depth(depth, "depth")
+    pixels = check_tensor(pixels, "pixels", [depth.shape[0], "N", 2], floating=True)
+    if pixels.dtype != depth.dtype:
+        raise ValueError(f"pixels: dtype {pixels.dtype} differs from depth's {depth.dtype}")
+    if not isinstance(window, int) or window < 1 or window % 2 == 0:
+        raise ValueError(f"window: expected an odd positive int, got {window!r}")
+    if not 0.0 <= float(near_quantile) <= 1.0:
+        raise ValueError(f"near_quantile: expected a value in [0, 1], got {near_quantile}")
+    return _robust_depth(depth, pixels, window, float(band), float(near_quantile))
+
+
+def _unit_rays(camera, pixels):
+    """Unit viewing rays ``(..., 3)`` through pixels (back-projection at z = 1)."""
+    ones = torch.ones(pixels.shape[:-1], dtype=pixels.dtype, device=pixels.device)
+    d = camera.backproject(pixels, ones)
+    return d / d.norm(dim=-1, keepdim=True)
+
+
+def lift_points(
+    pixels: torch.Tensor,
+    depth: torch.Tensor,
+    camera: Any,
+    radii: torch.Tensor | None = None,
+    window: int = 5,
+    band: float = 150.0,
+    near_quantile: float = 0.1,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Back-project parts with their robust depth (Algorithm 1 line 11).
+
+    Args:
+        pixels: ``(B, N, 2)`` 0-based pixels, NaN where not detected.
+        depth: ``(B, 1, H, W)`` mm, registered to ``camera``'s image, same dtype.
+        camera: with ``backproject(pixels (..., 2), z (...)) -> (..., 3)`` and ``contains``
+            (``geometry.camera.PinholeCamera``).
+        radii: ``(N,)`` mm pushed along the viewing ray (surface -> joint centre), or None.
+        window, band, near_quantile: as :func:`robust_depth`.
+
+    Returns:
+        ``points (B, N, 3)`` mm (NaN where not lifted), ``status (B, N)`` int64
+        (0 ok, 1 not detected / NaN, 2 outside the image, 3 no depth), ``z (B, N)`` the
+        surface depth used (mm, 0 where none).
+    """
+    depth = check_depth(depth, "depth")
+    pixels = check_tensor(pixels, "pixels", [depth.shape[0], "N", 2], floating=True)
+    if radii is not None:
+        radii = check_tensor(radii, "radii", [pixels.shape[1]], floating=True)
+        check_finite(radii, "radii")
+    return _lift_points(pixels, depth, camera, radii, window, float(band), float(near_quantile))
+
+
+def _lift_points(pixels, depth, camera, radii, window, band, near_quantile):
+    finite = torch.isfinite(pixels).all(-1)
+    safe = torch.where(finite.unsqueeze(-1), pixels, torch.zeros_like(pixels))
+    inside = camera.contains(safe) & finite
+    z = _robust_depth(depth, torch.where(inside.unsqueeze(-1), safe, torch.full_like(safe, float("nan"))),
+                      window, band, near_quantile)
+    status = torch.zeros(pixels.shape[:2], dtype=torch.long, device=pixels.device)
+    status = torch.where(z <= 0, torch.full_like(status, 3), status)
+    status = torch.where(~inside, torch.full_like(status, 2), status)
+    status = torch.where(~finite, torch.full_like(status, 1), status)
+    ok = status == 0
+    pts = camera.backproject(safe, torch.where(ok, z, torch.ones_like(z)))
+    if radii is not None:
+        pts = pts + radii.to(pts).view(1, -1, 1) * _unit_rays(camera, safe)
+    pts = torch.where(ok.unsqueeze(-1), pts, torch.full_like(pts, float("nan")))
+    return pts, status, torch.where(ok, z, torch.zeros_like(z))
+
+
+# ---------------------------------------------------------------------------------- torso
+def torso_frame(joints_3d: torch.Tensor, joint_order) -> tuple[torch.Tensor, torch.Tensor]:
+    """The torso pose ``(B, 4, 4)`` (body-model torso frame) from lifted shoulders and hips.
+
+    x = the person's left: ``(LS - RS) + (LH - RH)`` (whichever pairs are present), y =
+    towards the feet (mid-hips minus mid-shoulders, orthogonalised), z = x × y; origin =
+    the TORSO joint if present, else the mean of the present shoulders and hips.
+
+    Args:
+        joints_3d: ``(B, 15, 3)`` mm, NaN where missing. joint_order: the 15 names.
+
+    Returns:
+        ``root (B, 4, 4)`` and ``ok (B,)`` bool; where not ok (no left-right pair, or no
+        shoulder-hip pair) the rotation is the identity (upright, facing the camera).
+    """
+    check_tensor(joints_3d, "joints_3d", ["B", len(joint_order), 3], floating=True)
+    o = {n: i for i, n in enumerate(joint_order)}
+    J = joints_3d
+    ls, rs, lh, rh = (J[:, o[n]] for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP"))
+
+    def ok(x):
+        return torch.isfinite(x).all(-1, keepdim=True)
+
+    z3 = torch.zeros_like(ls)
+    left = torch.where(ok(ls) & ok(rs), ls - rs, z3) + torch.where(ok(lh) & ok(rh), lh - rh, z3)
+    sh = _nanmean(torch.stack([ls, rs], 1))
+    hp = _nanmean(torch.stack([lh, rh], 1))
+    down = torch.where(ok(sh) & ok(hp), hp - sh, z3)
+    x_ok = left.norm(dim=-1) > 1e-6
+    x = left / left.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    y = down - (down * x).sum(-1, keepdim=True) * x
+    y_ok = y.norm(dim=-1) > 1e-6
+    y = y / y.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    good = x_ok & y_ok
+    z = torch.linalg.cross(x, y, dim=-1)
+    R = torch.stack([x, y, z], -1)
+    eye = torch.eye(3, dtype=J.dtype, device=J.device).expand_as(R)
+    R = torch.where(good.view(-1, 1, 1), R, eye)
+    t = J[:, o["TORSO"]]
+    mean = _nanmean(torch.stack([ls, rs, lh, rh], 1))
+    t = torch.where(ok(t), t, mean)
+    root = torch.eye(4, dtype=J.dtype, device=J.device).repeat(J.shape[0], 1, 1)
+    root[:, :3, :3] = R
+    root[:, :3, 3] = torch.nan_to_num(t, nan=0.0)
+    return root, good
+
+
+def _nanmean(x):
+    """Mean over dim 1 of ``(B, K, 3)`` ignoring rows with NaN; NaN where none."""
+    m = torch.isfinite(x).all(-1, keepdim=True)
+    s = torch.where(m, x, torch.zeros_like(x)).sum(1)
+    n = m.sum(1)
+    return torch.where(n > 0, s / n.clamp_min(1), torch.full_like(s, float("nan")))
+
+
+# ---------------------------------------------------------------------------------- evidence
+def sphere_evidence_cost(
+    centres: torch.Tensor,
+    radii: torch.Tensor,
+    depth: torch.Tensor,
+    camera: Any,
+    mask: torch.Tensor | None = None,
+    settings: LiftingSettings = LiftingSettings(),
+) -> torch.Tensor:
+    """How badly each sphere disagrees with the observed depth (lower is better).
+
+    For a sphere ``(c, r)`` projecting to pixel ``p`` with observed depth ``D`` (nearest
+    pixel) and front depth ``z_f = c_z (1 - r / |c|)``, let ``e = D - z_f``:
+
+    * ``e > 0`` (the sphere floats in free space in front of the surface, or over the far
+      background): ``min(e, free_cap) / free_scale``;
+    * ``e < -occluded_free`` (the sphere is hidden behind the surface):
+      ``occluded_weight · min(-e - occluded_free, free_cap) / free_scale``;
+    * minus ``surface_bonus · exp(-e² / (2 tolerance²))`` (the sphere is on the surface);
+    * no reading at ``p`` or ``p`` outside the image: ``hole_cost``; ``mask`` False at ``p``
+      (background): ``background_cost``.
+
+    Args:
+        centres: ``(B, K, S, 3)`` mm camera frame (K candidates of S spheres per frame).
+        radii: ``(B, K, S)`` mm. depth: ``(B, 1, H, W)`` mm, same dtype.
+        camera: with ``project`` and ``contains``. mask: ``(B, 1, H, W)`` bool foreground or None.
+        settings: the cost constants.
+
+    Returns:
+        ``(B, K, S)`` cost per sphere (0 for a non-finite centre).
+    """
+    check_tensor(centres, "centres", ["B", "K", "S", 3], floating=True)
+    check_tensor(radii, "radii", list(centres.shape[:3]), floating=True)
+    depth = check_depth(depth, "depth")
+    if mask is not None:
+        check_tensor(mask, "mask", list(depth.shape), dtypes=[torch.bool])
+    return _sphere_cost(centres, radii, depth, camera, mask, settings)
+
+
+def _sphere_cost(centres, radii, depth, camera, mask, st):
+    B, K, S, _ = centres.shape
+    _, _, H, W = depth.shape
+    fin = torch.isfinite(centres).all(-1) & torch.isfinite(radii)
+    c = torch.where(fin.unsqueeze(-1), centres, torch.ones_like(centres))
+    uv = camera.project(c)
+    uvf = torch.isfinite(uv).all(-1)
+    uv = torch.where(uvf.unsqueeze(-1), uv, torch.full_like(uv, -10.0))
+    inside = camera.contains(uv) & uvf
+    ui = torch.round(uv[..., 0]).long().clamp(0, W - 1)
+    vi = torch.round(uv[..., 1]).long().clamp(0, H - 1)
+    flat = (vi * W + ui).reshape(B, -1)
+    D = torch.gather(depth.reshape(B, -1), 1, flat).reshape(B, K, S)
+    zf = c[..., 2] * (1 - radii / c.norm(dim=-1))
+    e = D - zf
+    free = e.clamp_min(0).clamp_max(st.free_cap) / st.free_scale
+    occ = st.occluded_weight * (-e - st.occluded_free).clamp_min(0).clamp_max(st.free_cap) / st.free_scale
+    cost = free + occ - st.surface_bonus * torch.exp(-0.5 * (e / st.tolerance) ** 2)
+    cost = torch.where(D > 0, cost, torch.full_like(cost, st.hole_cost))
+    if mask is not None:
+        fg = torch.gather(mask.reshape(B, -1), 1, flat).reshape(B, K, S)
+        cost = torch.where(fg | (D <= 0), cost, torch.full_like(cost, st.background_cost))
+    cost = torch.where(inside, cost, torch.full_like(cost, st.hole_cost))
+    return torch.where(fin, cost, torch.zeros_like(cost))
+
+
+# ---------------------------------------------------------------------------------- pipeline
+def _default_spec(body: BodyModel):
+    from dpm4d_torch.kinematics.polisphere import load_polisphere_spec
+
+    radii = {k: v / body.height for k, v in body.radii.items()}
+    return load_polisphere_spec(CONFIG_DIR / "data" / "synthetic.yaml", radii=radii, height=body.height,
+                                joint_names=body.joint_order)
+
+
+def lift_pose(
+    joints_2d: torch.Tensor,
+    depth: torch.Tensor,
+    camera: Any,
+    body: BodyModel | None = None,
+    *,
+    mask: torch.Tensor | None = None,
+    spec: Any = None,
+    end_rotations: torch.Tensor | None = None,
+    settings: LiftingSettings = LiftingSettings(),
+) -> LiftResult:
+    """Algorithm 1 lines 11-12: 3-D joints through depth, elbows and knees by DH IK.
+
+    Args:
+        joints_2d: ``(B, 15, 2)`` 0-based pixels in CAD-60 order (``body.joint_order``),
+            NaN where a joint was not detected. Only HEAD, NECK, TORSO, shoulders, hands,
+            hips and feet are used; elbows/knees are inferred.
+        depth: ``(B, 1, H, W)`` mm registered to ``camera``'s image (0 = no reading), same dtype.
+        camera: the image's camera (``geometry.camera.PinholeCamera``: ``project``,
+            ``backproject``, ``contains``, ``fx, fy, cx, cy``).
+        body: the subject's :class:`BodyModel` (link lengths, limits, radii); default
+            ``load_body("default")``. Use :class:`~dpm4d_torch.kinematics.limb_lengths.LimbLengthEstimator`
+            and ``body.with_limb_lengths`` for per-subject lengths.
+        mask: ``(B, 1, H, W)`` bool foreground (e.g. MSER), or None.
+        spec: a ``polisphere.PolisphereSpec`` (default: ``configs/data/synthetic.yaml``'s
+            layout with the body's radii).
+        end_rotations: ``(B, 4, 3, 3)`` hand/foot orientations ⁰R₆ in the camera frame, or
+            None (then q4..q6 are NaN).
+        settings: :class:`LiftingSettings`.
+
+    Returns:
+        :class:`LiftResult`.
+    """
+    body = load_body("default") if body is None else body
+    depth = check_depth(depth, "depth")
+    J = len(body.joint_order)
+    joints_2d = check_tensor(joints_2d, "joints_2d", [depth.shape[0], J, 2], floating=True)
+    if joints_2d.dtype != depth.dtype:
+        raise ValueError(f"joints_2d: dtype {joints_2d.dtype} differs from depth's {depth.dtype}")
+    if bool(torch.isinf(joints_2d).any()):
+        raise ValueError("joints_2d: contains infinite values (use NaN for joints not detected)")
+    if mask is not None:
+        check_tensor(mask, "mask", list(depth.shape), dtypes=[torch.bool])
+    if end_rotations is not None:
+        check_tensor(end_rotations, "end_rotations", [depth.shape[0], 4, 3, 3], floating=True)
+    for n in ("HEAD", "NECK", "TORSO"):
+        if n not in body.joint_order:
+            raise ValueError(f"body: joint_order lacks {n}")
+    spec = _default_spec(body) if spec is None else spec
+    return _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, settings)
+
+
+def _rotate_about(v, axis, angle):
+    """Rotate ``v (..., 3)`` about unit ``axis (..., 3)`` by ``angle (...)``."""
+    return (axis_angle_matrix(axis, angle) @ v.unsqueeze(-1)).squeeze(-1)
+
+
+def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
+    B, J, _ = joints_2d.shape
+    dt, dev = depth.dtype, depth.device
+    names = body.joint_order
+    lj = body.limb_joints.to(dev)  # (4, 3) base, middle, end
+    nan = float("nan")
+
+    # 1. lift the observed joints (not elbows/knees)
+    lift_ids = [i for i, n in enumerate(names) if n in _LIFTED]
+    radii = torch.tensor([body.surface_offset.get(names[i], 0.0) if st.push_to_centre else 0.0
+                          for i in lift_ids], dtype=dt, device=dev)
+    pts, status, _ = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band, st.near_quantile)
+    joints_3d = torch.full((B, J, 3), nan, dtype=dt, device=dev)
+    joints_3d[:, lift_ids] = pts
+    jstatus = torch.full((B, J), 1, dtype=torch.long, device=dev)
+    jstatus[:, lift_ids] = status
+
+    # 2. torso frame -> limb base frames
+    root, _ = torso_frame(joints_3d, names)
+    Rb = root[:, None, :3, :3] @ body.bases.to(dt).to(dev)[None, :, :3, :3]  # (B, 4, 3, 3)
+    S = joints_3d[:, lj[:, 0]]  # (B, 4, 3)
+    Hd = joints_3d[:, lj[:, 2]]
+    inferred = (jstatus[:, lj[:, 0]] == 0) & (jstatus[:, lj[:, 2]] == 0)
+    S0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(S, nan=0.0), torch.full_like(S, 1000.0))
+    H0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(Hd, nan=0.0), S0 + 1.0)
+    ray_s = S0 / S0.norm(dim=-1, keepdim=True)
+    ray_h = H0 / H0.norm(dim=-1, keepdim=True)
+
+    # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
+    search = _Search(body, Rb, S0, H0, ray_s, ray_h, _Prep(joints_3d, lj, spec, depth, camera, mask, st), st)
+    swl = search.swl
+    t = torch.linspace(0, 1, st.swivel_steps, dtype=dt, device=dev)
+    grid = swl[:, :1] + t * (swl[:, 1:] - swl[:, :1])  # (4, N)
+    d = torch.linspace(-st.depth_search, st.depth_search, st.depth_steps, dtype=dt, device=dev) \
+        if st.depth_steps > 1 else torch.zeros(1, dtype=dt, device=dev)
+    step = (swl[:, 1:] - swl[:, :1]) / max(st.swivel_steps - 1, 1)  # (4, 1)
+    # stage A: both branches x the coarse swivel grid x the end-depth grid
+    N, M = grid.shape[1], d.numel()
+    P, BR, DS, DH = torch.meshgrid(torch.arange(N, device=dev), torch.arange(2, device=dev),
+                                   torch.arange(M, device=dev), torch.arange(M, device=dev), indexing="ij")
+    phi = grid[:, P.flatten()].expand(B, 4, -1)
+    branch = BR.flatten().expand(B, 4, -1)
+    ds, dh_ = d[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
+    best = search.best(phi, branch, ds, dh_)
+    any_adm = best.admissible
+    three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
+    # stage C: fine grid around the best: swivel +- one coarse step, depth +- half a depth step
+    dstep = (d[1] - d[0]) / 2 if d.numel() > 1 else torch.zeros((), dtype=dt, device=dev)
+    if st.refine_steps > 1:
+        f = torch.linspace(-1, 1, st.refine_steps, dtype=dt, device=dev)
+        g3 = three if d.numel() > 1 else torch.zeros(1, dtype=dt, device=dev)
+        F, A, C = torch.meshgrid(f, g3, g3, indexing="ij")
+        phi2 = (best.phi.unsqueeze(-1) + F.flatten() * step).clamp(swl[:, :1], swl[:, 1:])
+        ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep
+        dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep
+        br2 = best.branch.unsqueeze(-1).expand_as(phi2)
+        best = search.best(phi2, br2, ds2, dh2, any_adm)
+    reach_ok = best.reach
+    phi_b = torch.where(reach_ok, best.phi, torch.zeros_like(best.phi))
+    q123, Eb, cbest = best.q, best.E, best.cost
+    joints_3d[:, lj[:, 0]] = torch.where(inferred.unsqueeze(-1), best.S, joints_3d[:, lj[:, 0]])
+    joints_3d[:, lj[:, 2]] = torch.where(inferred.unsqueeze(-1), best.H, joints_3d[:, lj[:, 2]])
+
+    # 5. angles: q123 of the chosen branch; wrist from the end rotation if given
+    q = torch.cat([q123, torch.full_like(q123, nan)], -1)
+    if end_rotations is not None:
+        # undo the swivel, then express in the base frame: R06 = Rbᵀ R(u, -phi) R_cam
+        axis = best.H - best.S
+        axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        Rs = axis_angle_matrix(axis, -phi_b)
+        R06 = Rb.transpose(-1, -2) @ Rs @ end_rotations.to(dt)
+        dhb = body.dh_tables(dt, dev).unsqueeze(0).expand(B, 4, 6, 4).reshape(B * 4, 6, 4)
+        q456 = _orientation_ik(dhb, q123.reshape(B * 4, 3), R06.reshape(B * 4, 3, 3),
+                               torch.ones(B * 4, dtype=dt, device=dev))
+        q = torch.cat([q123, q456.reshape(B, 4, 3)], -1)
+
+    inf_m = inferred.unsqueeze(-1)
+    Eb = torch.where(inf_m, Eb, torch.full_like(Eb, nan))
+    joints_3d[:, lj[:, 1]] = Eb
+    q = torch.where(inf_m, q, torch.full_like(q, nan))
+    swivel = torch.where(inferred, phi_b, torch.full_like(phi_b, nan))
+    cbest = torch.where(inferred, cbest, torch.full_like(cbest, nan))
+    reachable = inferred & reach_ok
+
+    proj = camera.project(torch.where(torch.isfinite(joints_3d), joints_3d, torch.ones_like(joints_3d)))
+    proj = torch.where(torch.isfinite(joints_3d).all(-1, keepdim=True), proj, torch.full_like(proj, nan))
+    out_2d = joints_2d.clone()
+    out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
+
+    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
+    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons)
+
+
+_STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
+
+
+def _reasons(jstatus, lj, names, inferred, reach_ok, admissible):
+    out = []
+    js, inf_, ro, ad = jstatus.tolist(), inferred.tolist(), reach_ok.tolist(), admissible.tolist()
+    for b in range(len(js)):
+        row = []
+        for l in range(4):
+            if not inf_[b][l]:
+                bad = [f"{names[j]} {_STATUS[js[b][j]]}" for j in (int(lj[l, 0]), int(lj[l, 2])) if js[b][j] != 0]
+                row.append("not inferred: " + "; ".join(bad))
+            elif not ro[b][l]:
+                row.append("ok: out of reach, clamped along the base->end ray")
+            elif not ad[b][l]:
+                row.append("ok: no candidate within the joint limits (limits relaxed)")
+            else:
+                row.append("ok")
+        out.append(row)
+    return out
+
+
+class _Best(NamedTuple):
+    phi: torch.Tensor  # (B, 4)
+    branch: torch.Tensor
+    ds: torch.Tensor
+    dh: torch.Tensor
+    cost: torch.Tensor
+    E: torch.Tensor  # (B, 4, 3)
+    S: torch.Tensor
+    H: torch.Tensor
+    q: torch.Tensor  # (B, 4, 3)
+    reach: torch.Tensor  # (B, 4)
+    admissible: torch.Tensor  # (B, 4) some candidate within the limits
+
+
+class _Search:
+    """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays."""
+
+    def __init__(self, body, Rb, S0, H0, ray_s, ray_h, prep, st):
+        dt, dev = S0.dtype, S0.device
+        self.Rb, self.S0, self.H0, self.ray_s, self.ray_h, self.prep, self.st = Rb, S0, H0, ray_s, ray_h, prep, st
+        self.dh = body.dh_tables(dt, dev).unsqueeze(1)  # (4, 1, 6, 4): broadcasts over (B, 4, K)
+        self.lim = body.limits.to(dt).to(dev)[:, None, :3]  # (4, 1, 3, 2)
+        self.len = body.limb_lengths.to(dt).to(dev)  # (4, 2)
+        self.swl = body.swivel_limits.to(dt).to(dev)  # (4, 2)
+
+    def evaluate(self, phi, branch, ds, dh):
+        """All ``(B, 4, K)`` -> cost (B, 4, K), E, S, H (B, 4, K, 3), q123 (B, 4, K, 3), reach, admissible."""
+        S = self.S0.unsqueeze(2) + ds.unsqueeze(-1) * self.ray_s.unsqueeze(2)
+        H = self.H0.unsqueeze(2) + dh.unsqueeze(-1) * self.ray_h.unsqueeze(2)
+        v = H - S
+        Rb = self.Rb.unsqueeze(2)
+        p = (Rb.transpose(-1, -2) @ v.unsqueeze(-1)).squeeze(-1)
+        e = torch.where(branch == 0, 1.0, -1.0).to(p.dtype)
+        # the elbow point of branch e: (elbow e, shoulder +1) or, the same point, (elbow -e, shoulder -1)
+        qs, within = [], []
+        for ee, sgn in ((e, 1.0), (-e, -1.0)):
+            q123, ok, D = _position_ik(self.dh, p, ee, torch.full_like(e, sgn))
+            w = torch.remainder(q123 + math.pi, 2 * math.pi) - math.pi
+            within.append(((w >= self.lim[..., 0] - 1e-9) & (w <= self.lim[..., 1] + 1e-9)).all(-1))
+            qs.append(q123)
+        q = torch.where(within[0].unsqueeze(-1), qs[0], qs[1])
+        adm = within[0] | within[1]
+        reach = ok
+        th1 = qs[0][..., 0] + self.dh[..., 0, 0]
+        th2 = qs[0][..., 1] + self.dh[..., 1, 0]
+        a2 = self.len[:, :1]  # (4, 1)
+        eb = a2.unsqueeze(-1) * torch.stack(
+            [torch.cos(th1) * torch.cos(th2), torch.sin(th1) * torch.cos(th2), torch.sin(th2)], -1)
+        e0 = (Rb @ eb.unsqueeze(-1)).squeeze(-1)
+        axis = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        E = S + _rotate_about(e0, axis, phi)
+        adm = adm & (phi >= self.swl[:, :1] - 1e-9) & (phi <= self.swl[:, 1:] + 1e-9)
+        cost = self.prep.cost(S, E, H) + self.st.swivel_prior * (phi / math.pi) ** 2
+        if self.st.depth_search > 0:
+            cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
+        return cost, E, S, H, q, reach, adm
+
+    def best(self, phi, branch, ds, dh, any_adm=None) -> _Best:
+        """The cheapest candidate; ``any_adm (B, 4)``: False where the limits are relaxed
+        (default: where no candidate given here is within them)."""
+        cost, E, S, H, q, reach, adm = self.evaluate(phi, branch, ds, dh)
+        if any_adm is None:
+            any_adm = adm.any(-1)
+        adm = adm | ~any_adm.unsqueeze(-1)
+        cost = torch.where(adm, cost, torch.full_like(cost, float("inf")))
+        k = cost.argmin(-1, keepdim=True)
+
+        def pick(x):
+            if x.dim() == 3:
+                return torch.gather(x, -1, k).squeeze(-1)
+            return torch.gather(x, 2, k.unsqueeze(-1).expand(*k.shape, x.shape[-1])).squeeze(2)
+
+        return _Best(pick(phi), pick(branch), pick(ds), pick(dh), pick(cost), pick(E), pick(S), pick(H), pick(q),
+                     pick(reach), any_adm)
+
+
+class _Prep:
+    """The frame-constant parts of the candidate scoring: one polisphere sub-layout per limb."""
+
+    def __init__(self, joints_3d, lj, spec, depth, camera, mask, st):
+        self.base = torch.nan_to_num(joints_3d, nan=0.0)
+        self.lj = lj
+        self.specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
+        self.depth, self.camera, self.mask, self.st = depth, camera, mask, st
+
+    def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
+        """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
+        from dpm4d_torch.kinematics.polisphere import body_spheres
+
+        B, _, K, _ = E.shape
+        J = self.base.shape[1]
+        out = []
+        for l in range(4):
+            sk = self.base.unsqueeze(1).repeat(1, K, 1, 1)  # (B, K, J, 3)
+            sk[:, :, self.lj[l, 0]] = S[:, l]
+            sk[:, :, self.lj[l, 1]] = E[:, l]
+            sk[:, :, self.lj[l, 2]] = H[:, l]
+            c, r, _ = body_spheres(sk.reshape(B * K, J, 3), self.specs[l])
+            n = c.shape[1]
+            per = _sphere_cost(c.reshape(B, K, n, 3), r.reshape(B, K, n), self.depth, self.camera, self.mask, self.st)
+            out.append(per.sum(-1))
+        return torch.stack(out, 1)
+
+
+def _sub_spec(spec, parts):
+    """The rows of a polisphere spec that belong to the named parts (same joint layout)."""
+    import dataclasses
+
+    from dpm4d_torch.kinematics.polisphere import PART_NAMES
+
+    ids = torch.tensor([PART_NAMES.index(p) for p in parts])
+    rows = (spec.part_id.unsqueeze(-1) == ids).any(-1)
+    return dataclasses.replace(
+        spec, weights=spec.weights[rows], dir_weights=spec.dir_weights[rows], facing=spec.facing[rows],
+        offset=spec.offset[rows], part_id=spec.part_id[rows], lam=spec.lam[rows],
+    )
+
+
+# ---------------------------------------------------------------------------------- wrappers
+def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body: BodyModel | None = None, **kw):
+    """The evaluation pipeline's lifter (``evaluation.pipeline.Lifter``): see :func:`lift_pose`.
+
+    Returns:
+        ``(joints_3d (B, 15, 3), joints_2d (B, 15, 2), extras)`` with ``extras`` a dict of
+        ``q (B, 4, 6)``, ``swivel (B, 4)``, ``inferred (B, 4)``, ``reachable (B, 4)``,
+        ``cost (B, 4)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
+        ``joints_2d`` are replaced by the IK ones.
+    """
+    r = lift_pose(joints_2d, depth, camera, body, **kw)
+    extras = {"q": r.q, "swivel": r.swivel, "inferred": r.inferred, "reachable": r.reachable,
+              "cost": r.cost, "reasons": r.reasons}
+    return r.joints_3d, r.joints_2d, extras
+
+
+class KinematicLifter:
+    """A configured lifter: ``lifter(joints_2d, depth, camera) -> (joints_3d, joints_2d, extras)``.
+
+    Holds a body model, the polisphere layout and settings, and optionally a
+    :class:`~dpm4d_torch.kinematics.limb_lengths.LimbLengthEstimator` that is updated from every
+    call's lifted shoulders/hands/hips/feet (for one subject's video; leave it ``None`` when
+    a batch mixes subjects) and supplies the link lengths.
+    """
+
+    def __init__(self, body: BodyModel | None = None, settings: LiftingSettings = LiftingSettings(),
+                 estimator: Any = None, spec: Any = None):
+        self.body = load_body("default") if body is None else body
+        self.settings = settings
+        self.estimator = estimator
+        self.spec = _default_spec(self.body) if spec is None else spec
+
+    def __call__(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None):
+        body = self.body
+        if self.estimator is not None:
+            pts = lift_pose(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings)
+            self.estimator.update(pts.joints_3d)
+            body = body.with_limb_lengths(self.estimator.lengths())
+        return lift_joints(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings)
+
+
+def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicLifter:
+    """A :class:`KinematicLifter` from a config value (used by ``evaluation.run.build_lifter``).
+
+    Args:
+        body: None (``configs/body/default.yaml``), a config name or YAML path, a mapping
+            ``{name: ..., height: ...}``, or a :class:`BodyModel`.
+        settings: optional mapping of :class:`LiftingSettings` fields.
+    """
+    if body is None or isinstance(body, BodyModel):
+        bm = load_body("default") if body is None else body
+    elif isinstance(body, (str, Path)):
+        bm = load_body(body)
+    elif isinstance(body, Mapping) or hasattr(body, "get"):
+        bm = load_body(body.get("name", "default"), height=body.get("height", None))
+    else:
+        raise ValueError(f"body: expected None, a name/path, a mapping or a BodyModel, got {type(body).__name__}")
+    st = LiftingSettings(**dict(settings)) if settings else LiftingSettings()
+    return KinematicLifter(bm, st)

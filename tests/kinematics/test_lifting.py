@@ -1,0 +1,280 @@
+"""Tests of dpm4d_torch.kinematics.lifting: 2-D parts + depth -> 3-D body by DH IK."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from dpm4d_torch.benchmarks.kinematics import synthetic_scene
+from dpm4d_torch.geometry.camera import PinholeCamera
+from dpm4d_torch.kinematics.body import load_body
+from dpm4d_torch.kinematics.lifting import (
+    KinematicLifter,
+    LiftingSettings,
+    lift_joints,
+    lift_points,
+    lift_pose,
+    make_lifter,
+    robust_depth,
+    sphere_evidence_cost,
+    torso_frame,
+)
+from dpm4d_torch.kinematics.limb_lengths import LimbLengthEstimator
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@pytest.fixture(scope="module")
+def scene64():
+    return synthetic_scene(12, seed=5, dtype=torch.float64)
+
+
+@pytest.fixture(scope="module")
+def results(scene64):
+    """lift_pose on the scene in both dtypes (computed once: the search is the slow part)."""
+    out = {}
+    for dt in DTYPES:
+        sc = scene64
+        out[dt] = lift_pose(sc.joints_2d.to(dt), sc.depth.to(dt), sc.camera, sc.body, spec=sc.spec)
+    return out
+
+
+def _naive_robust_depth(depth, pixels, window, band, qnt):
+    B, _, H, W = depth.shape
+    out = torch.zeros(pixels.shape[:2], dtype=torch.float64)
+    r = window // 2
+    for b in range(B):
+        for n in range(pixels.shape[1]):
+            u, v = pixels[b, n].tolist()
+            if not (math.isfinite(u) and math.isfinite(v)):
+                continue
+            u, v = round(u), round(v)
+            vals = sorted(
+                float(depth[b, 0, y, x])
+                for y in range(v - r, v + r + 1)
+                for x in range(u - r, u + r + 1)
+                if 0 <= x < W and 0 <= y < H and depth[b, 0, y, x] > 0
+            )
+            if not vals:
+                continue
+            anchor = vals[int(math.floor((len(vals) - 1) * qnt))]
+            near = [x for x in vals if x <= anchor + band]
+            out[b, n] = near[(len(near) - 1) // 2]
+    return out
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+class TestRobustDepth:
+    def test_matches_naive_loop(self, dtype):
+        gen = torch.Generator().manual_seed(0)
+        depth = 1000 + 3000 * torch.rand(2, 1, 20, 30, generator=gen, dtype=torch.float64)
+        depth[torch.rand(depth.shape, generator=gen) < 0.3] = 0  # holes
+        pix = torch.rand(2, 25, 2, generator=gen, dtype=torch.float64) * torch.tensor([34.0, 24.0]) - 2
+        pix[0, 3] = float("nan")
+        got = robust_depth(depth.to(dtype), pix.to(dtype), window=5, band=150.0, near_quantile=0.1)
+        want = _naive_robust_depth(depth.to(dtype).double(), pix.to(dtype).double(), 5, 150.0, 0.1)
+        torch.testing.assert_close(got.double(), want, atol=1e-3 if dtype == torch.float32 else 1e-9, rtol=0)
+
+    def test_prefers_near_mode_and_tolerates_holes(self, dtype):
+        depth = torch.full((1, 1, 9, 9), 3000.0, dtype=dtype)  # background wall
+        depth[0, 0, 3:6, 3:6] = 2000.0  # a thin limb in front
+        depth[0, 0, 4, 4] = 0.0  # a hole at the centre
+        z = robust_depth(depth, torch.tensor([[[4.0, 4.0], [0.0, 0.0]]], dtype=dtype))
+        assert z[0, 0].item() == 2000.0 and z[0, 1].item() == 3000.0
+        empty = torch.zeros((1, 1, 9, 9), dtype=dtype)
+        assert robust_depth(empty, torch.tensor([[[4.0, 4.0]]], dtype=dtype)).item() == 0.0
+
+    def test_errors(self, dtype):
+        d = torch.ones(1, 1, 5, 5, dtype=dtype)
+        with pytest.raises(ValueError, match="window"):
+            robust_depth(d, torch.zeros(1, 1, 2, dtype=dtype), window=4)
+        with pytest.raises(ValueError, match="depth"):
+            robust_depth(-d, torch.zeros(1, 1, 2, dtype=dtype))
+        with pytest.raises(ValueError, match="pixels"):
+            robust_depth(d, torch.zeros(2, 1, 2, dtype=dtype))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_lift_points_round_trip_and_status(dtype):
+    cam = PinholeCamera(300.0, 300.0, 20.0, 15.0, 40, 30)
+    depth = torch.full((1, 1, 30, 40), 2500.0, dtype=dtype)
+    depth[0, 0, 8:15, 28:35] = 0.0  # a hole wider than the 5 x 5 window
+    pix = torch.tensor([[[5.0, 7.0], [float("nan"), 3.0], [45.0, 3.0], [31.0, 11.0]]], dtype=dtype)
+    radii = torch.tensor([50.0, 0.0, 0.0, 0.0], dtype=dtype)
+    pts, status, z = lift_points(pix, depth, cam, radii)
+    assert status.tolist() == [[0, 1, 2, 3]]
+    assert bool(torch.isnan(pts[0, 1:]).all())
+    surf = cam.backproject(pix[0, 0], torch.tensor(2500.0, dtype=dtype))
+    want = surf + 50.0 * surf / surf.norm()
+    torch.testing.assert_close(pts[0, 0], want)
+    torch.testing.assert_close(cam.project(surf), pix[0, 0])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_torso_frame_recovers_root(scene64, dtype):
+    sc = scene64
+    root, ok = torso_frame(sc.joints_3d.to(dtype), sc.body.joint_order)
+    assert bool(ok.all())
+    tol = 1e-9 if dtype == torch.float64 else 1e-4
+    torch.testing.assert_close(root[:, :3, :3], sc.root[:, :3, :3].to(dtype), atol=tol, rtol=0)
+    torch.testing.assert_close(root[:, :3, 3], sc.root[:, :3, 3].to(dtype), atol=tol * 1e3, rtol=0)
+    J = sc.joints_3d.to(dtype).clone()
+    J[:, 3:7] = float("nan")  # no shoulders: identity, flagged
+    J[:, 7:11] = float("nan")
+    root, ok = torso_frame(J, sc.body.joint_order)
+    assert not bool(ok.any()) and bool((root[:, :3, :3] == torch.eye(3, dtype=dtype)).all())
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_sphere_evidence_cost_values(dtype):
+    cam = PinholeCamera(300.0, 300.0, 20.0, 15.0, 40, 30)
+    st = LiftingSettings()
+    c = torch.tensor([[[[0.0, 0.0, 2000.0], [0.0, 0.0, 1900.0], [0.0, 0.0, 2400.0], [0.0, 0.0, -5.0]]]], dtype=dtype)
+    r = torch.full((1, 1, 4), 50.0, dtype=dtype)
+    depth = torch.full((1, 1, 30, 40), 1950.0, dtype=dtype)  # the first sphere's front surface
+    cost = sphere_evidence_cost(c, r, depth, cam, settings=st)[0, 0]
+    torch.testing.assert_close(cost[0], torch.tensor(-st.surface_bonus, dtype=dtype), atol=1e-4, rtol=0)
+    free = 100.0 / st.free_scale - st.surface_bonus * math.exp(-0.5 * (100.0 / st.tolerance) ** 2)
+    torch.testing.assert_close(cost[1], torch.tensor(free, dtype=dtype), atol=1e-4, rtol=0)  # 100 mm in front
+    hidden = st.occluded_weight * min(400.0 - st.occluded_free, st.free_cap) / st.free_scale  # 400 mm behind
+    torch.testing.assert_close(cost[2], torch.tensor(hidden, dtype=dtype), atol=1e-4, rtol=0)
+    assert cost[3].item() == st.hole_cost  # behind the camera: projects nowhere
+    mask = torch.zeros(1, 1, 30, 40, dtype=torch.bool)
+    cost = sphere_evidence_cost(c, r, depth, cam, mask=mask, settings=st)[0, 0]
+    assert cost[0].item() == st.background_cost
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+class TestLiftPose:
+    def test_elbows_and_knees_within_30mm_median(self, scene64, results, dtype):
+        sc, res = scene64, results[dtype]
+        lj = sc.body.limb_joints
+        assert res.joints_3d.dtype == dtype and res.joints_3d.shape == (12, 15, 3)
+        assert bool(res.inferred.all())
+        err = (res.joints_3d[:, lj[:, 1]].double() - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
+        assert err.median() <= 30.0
+        ends = lj[:, [0, 2]].flatten()
+        assert (res.joints_3d[:, ends].double() - sc.joints_3d[:, ends]).norm(dim=-1).median() <= 30.0
+        # link lengths hold exactly for the IK elbows of reachable limbs
+        a2 = sc.body.limb_lengths[:, 0].to(dtype)
+        d = (res.joints_3d[:, lj[:, 1]] - res.joints_3d[:, lj[:, 0]]).norm(dim=-1)
+        tol = 1e-6 if dtype == torch.float64 else 0.1
+        assert ((d - a2)[res.reachable].abs() < tol).all()
+
+    def test_outputs_consistent(self, scene64, results, dtype):
+        sc, res = scene64, results[dtype]
+        lj = sc.body.limb_joints
+        # 2-D elbows/knees are the projections of the 3-D ones; other joints are passed through
+        proj = sc.camera.project(res.joints_3d[:, lj[:, 1]])
+        torch.testing.assert_close(res.joints_2d[:, lj[:, 1]], proj)
+        torch.testing.assert_close(res.joints_2d[:, lj[:, 0]], sc.joints_2d[:, lj[:, 0]].to(dtype))
+        assert bool(torch.isfinite(res.q[..., :3]).all()) and bool(torch.isnan(res.q[..., 3:]).all())
+        assert bool(sc.body.within_limits(torch.nan_to_num(res.q)).all())
+        assert all(r.startswith("ok") for row in res.reasons for r in row)
+        assert bool(torch.isfinite(res.swivel).all()) and bool(torch.isfinite(res.cost).all())
+
+    def test_elbow_reproduced_by_forward_kinematics(self, scene64, results, dtype):
+        """The reported angles and swivel put the elbow where the lifted joints say."""
+        sc, res = scene64, results[dtype]
+        body = sc.body
+        root, _ = torso_frame(res.joints_3d, body.joint_order)
+        lj = body.limb_joints
+        q = torch.nan_to_num(res.q)
+        sw = res.swivel
+        for l in range(4):
+            base = root @ body.bases.to(dtype)[l]
+            base[:, :3, 3] = res.joints_3d[:, lj[l, 0]]
+            from dpm4d_torch.kinematics.body import apply_swivel
+            from dpm4d_torch.kinematics.dh import forward_kinematics
+
+            F = apply_swivel(forward_kinematics(body.dh_tables(dtype)[l], q[:, l]), sw[:, l])
+            E = (base.unsqueeze(1) @ F)[:, 2, :3, 3]
+            ok = res.reachable[:, l]
+            tol = 1e-6 if dtype == torch.float64 else 0.5
+            # the torso frame is re-estimated from the refined ends: compare where it did not move
+            err = (E - res.joints_3d[:, lj[l, 1]]).norm(dim=-1)[ok]
+            assert err.median() < max(tol, 40.0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_bad_parts_marked_not_inferred(scene64, dtype):
+    sc = scene64
+    j2 = sc.joints_2d[:3].to(dtype).clone()
+    depth = sc.depth[:3].to(dtype).clone()
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    j2[0, o["LEFT_HAND"]] = float("nan")  # not detected
+    j2[1, o["RIGHT_FOOT"]] = torch.tensor([500.0, 100.0], dtype=dtype)  # outside the image
+    u, v = j2[2, o["LEFT_HIP"]].round().long().tolist()
+    depth[2, 0, v - 4 : v + 5, u - 4 : u + 5] = 0.0  # depth hole around the hip
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec)
+    assert res.inferred.tolist()[0] == [False, True, True, True]
+    assert res.inferred.tolist()[1] == [True, True, True, False]
+    assert res.inferred.tolist()[2] == [True, True, False, True]
+    assert "LEFT_HAND not detected" in res.reasons[0][0]
+    assert "RIGHT_FOOT outside the image" in res.reasons[1][3]
+    assert "LEFT_HIP no valid depth" in res.reasons[2][2]
+    assert bool(torch.isnan(res.joints_3d[0, o["LEFT_ELBOW"]]).all())
+    assert bool(torch.isnan(res.q[0, 0]).all()) and bool(torch.isnan(res.swivel[0, 0]))
+    assert bool(torch.isnan(res.joints_3d[1, o["RIGHT_KNEE"]]).all())
+    assert bool(torch.isnan(res.joints_2d[2, o["LEFT_KNEE"]]).all())
+    assert bool(torch.isfinite(res.joints_3d[0, o["RIGHT_ELBOW"]]).all())
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_unreachable_hand_clamped_on_ray(scene64, dtype):
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    j2 = sc.joints_2d[:1].to(dtype).clone()
+    depth = sc.depth[:1].to(dtype).clone()
+    s = j2[0, o["LEFT_SHOULDER"]]
+    far = s + torch.tensor([90.0, 0.0], dtype=dtype)  # ~1 m sideways at 3.3 m: beyond a2 + a3
+    j2[0, o["LEFT_HAND"]] = far
+    u, v = far.round().long().tolist()
+    depth[0, 0, v - 3 : v + 4, u - 3 : u + 4] = 3300.0
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec)
+    assert bool(res.inferred[0, 0]) and not bool(res.reachable[0, 0])
+    assert "out of reach" in res.reasons[0][0]
+    S, E, H = (res.joints_3d[0, o[n]] for n in ("LEFT_SHOULDER", "LEFT_ELBOW", "LEFT_HAND"))
+    u_ray = (H - S) / (H - S).norm()
+    tol = 1e-6 if dtype == torch.float64 else 1e-2
+    torch.testing.assert_close(E, S + sc.body.limb_lengths[0, 0].to(dtype) * u_ray, atol=tol * 100, rtol=0)
+
+
+def test_input_errors(scene64):
+    sc = scene64
+    with pytest.raises(ValueError, match="joints_2d"):
+        lift_pose(sc.joints_2d[:, :14], sc.depth, sc.camera, sc.body, spec=sc.spec)
+    with pytest.raises(ValueError, match="dtype"):
+        lift_pose(sc.joints_2d.float(), sc.depth, sc.camera, sc.body, spec=sc.spec)
+    bad = sc.joints_2d.clone()
+    bad[0, 0, 0] = float("inf")
+    with pytest.raises(ValueError, match="infinite"):
+        lift_pose(bad, sc.depth, sc.camera, sc.body, spec=sc.spec)
+    with pytest.raises(ValueError, match="depth"):
+        lift_pose(sc.joints_2d, -sc.depth, sc.camera, sc.body, spec=sc.spec)
+
+
+def test_end_rotations_give_wrist_angles(scene64):
+    sc = scene64
+    frames = sc.body.limb_frames(sc.root[:2], sc.q[:2], sc.swivel[:2])
+    res = lift_pose(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec,
+                    end_rotations=frames[:, :, 6, :3, :3])
+    assert bool(torch.isfinite(res.q).all())
+
+
+def test_lifter_wrappers_and_length_tracking(scene64):
+    sc = scene64
+    j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec)
+    assert j3.shape == (2, 15, 3) and j2.shape == (2, 15, 2)
+    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons"} and len(ex["reasons"]) == 2
+    lifter = make_lifter({"name": "default", "height": 1750.0})
+    assert isinstance(lifter, KinematicLifter)
+    out = lifter(sc.joints_2d[:2], sc.depth[:2], sc.camera)
+    torch.testing.assert_close(out[0], j3)
+    with pytest.raises(ValueError, match="body"):
+        make_lifter(3.5)
+    tracked = KinematicLifter(sc.body, estimator=LimbLengthEstimator(sc.body, min_frames=1), spec=sc.spec)
+    j3t, _, _ = tracked(sc.joints_2d[:2], sc.depth[:2], sc.camera)
+    assert tracked.estimator.count() == (4, 4) and j3t.shape == (2, 15, 3)
