@@ -354,3 +354,12 @@ class TestYamlValidation:
     def test_unknown_name(self):
         with pytest.raises(ValueError, match="known"):
             load_skeleton("parse27")
+
+
+def test_part_points_gradcheck():
+    """part_points / joints_from_parts are linear maps: gradients flow (float64)."""
+    sk = load_skeleton("parse26")
+    j = torch.rand(1, 15, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: part_points(sk, x, "cad60"), (j,))
+    p = torch.rand(1, 26, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: joints_from_parts(sk, x, "parse"), (p,))
