@@ -838,6 +838,48 @@ def generate_video(
 
 
 def _generate_video(subject, activity, frames, g, rig, config, person) -> SyntheticVideo:
+    plan = _plan_video(subject, activity, frames, g, rig, config, person)
+    parts = [_render_chunk(plan, s, min(frames, s + _CHUNK)) for s in range(0, frames, _CHUNK)]
+    cat = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+    return SyntheticVideo(
+        activity=activity, rgb=cat["rgb"], depth=cat["depth"], true_depth=cat["true_depth"], mask=cat["mask"],
+        mask_rgb=cat["mask_rgb"], joints_3d=plan.joints_3d, orientations=plan.orientations, room=plan.room,
+        person_distance=plan.person_distance,
+    )
+
+
+_CHUNK = 16  # frames rendered at once
+
+
+@dataclass
+class _Plan:
+    """Everything fixed for a video before its frames are rendered (chunk by chunk)."""
+
+    subject: SyntheticSubject
+    rig: CameraRig
+    g: torch.Generator
+    person: bool
+    room: Room
+    cfr: torch.Tensor
+    cfd: torch.Tensor
+    registered: bool
+    c_room: torch.Tensor
+    r_room: torch.Tensor
+    root: torch.Tensor
+    joints_3d: torch.Tensor
+    orientations: torch.Tensor
+    person_distance: float
+    room_rgb: torch.Tensor
+    room_d_rgb: torch.Tensor
+    room_d_dep: torch.Tensor
+    noise_bank: torch.Tensor
+    blur: torch.Tensor | None
+    border: tuple
+    light: torch.Tensor
+    kinect: dict
+
+
+def _plan_video(subject, activity, frames, g, rig, config, person) -> _Plan:
     if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
         raise ValueError(f"frames: expected a positive int, got {frames!r}")
     gc = config["generator"]
@@ -886,87 +928,83 @@ def _generate_video(subject, activity, frames, g, rig, config, person) -> Synthe
         room_d_dep = room_d_rgb
     else:
         room_d_dep, _ = render_room(room, rig.depth, cfd, f32, colour=False)
-    T = frames
     H, W = rig.rgb.height, rig.rgb.width
-    Hd, Wd = rig.depth.height, rig.depth.width
-    rgb_out = torch.empty(T, 3, H, W, dtype=torch.uint8)
-    depth_out = torch.empty(T, 1, Hd, Wd, dtype=f32)
-    true_out = torch.empty(T, 1, Hd, Wd, dtype=f32)
-    mask_out = torch.zeros(T, 1, Hd, Wd, dtype=torch.bool)
-    mask_rgb = torch.zeros(T, H * W, dtype=torch.bool)
-    kin = _kinect_kwargs(config)
-    rgb_noise = float(gc["rgb_noise"])
-    head_idx = (subject.spec.part_id == ps.PART_NAMES.index("head")).nonzero()[0, 0]
-    light_cam = (cfr[:3, :3] @ room.light).tolist()
-    chunk = 16
     registered = rig.depth == rig.rgb and torch.equal(cfd, cfr)
-    noise_bank = rgb_noise * torch.randn(3, H, W, generator=g, dtype=f32)
+    noise_bank = float(gc["rgb_noise"]) * torch.randn(3, H, W, generator=g, dtype=f32)
     sb = float(gc.get("rgb_blur", 0.0))
     blur = None
     if sb > 0:
         k = torch.exp(-torch.tensor([1.0, 0.0, 1.0], dtype=f32) / (2 * sb * sb))
         blur = k / k.sum()
-    border = gc["kinect"].get("border_px", [0, 0])  # registered output only
-    light = torch.tensor(light_cam, dtype=f32)
-    light = light / light.norm()
-    amb = float(room.ambient)
-    room_rgb_flat = room_rgb.reshape(3, H * W)
-    room_d_rgb_flat = room_d_rgb.reshape(H * W)
-    room_d_dep_flat = room_d_dep.reshape(Hd * Wd)
-    for s in range(0, T, chunk):
-        e = min(T, s + chunk)
-        n = e - s
-        rgb = room_rgb_flat.expand(n, 3, H * W).clone()
-        d_true = room_d_dep_flat.expand(n, Hd * Wd).clone()
-        m = torch.zeros(n, Hd * Wd, dtype=torch.bool)
-        if person:
-            cc = _transform(cfr, c_room[s:e]).to(f32)
-            rr = r_room[s:e].to(f32)
-            hits = ps.render_hits(cc, rr, subject.spec.part_id, rig.rgb, H, W)
-            root_cam = (cfr.unsqueeze(0) @ root[s:e]).to(f32)
-            alb = _person_albedo(subject, hits, root_cam, cc[:, head_idx], rr[:, head_idx])
-            lam = (hits.normal @ light).clamp_min(0)
-            shaded = alb * (amb + (1 - amb) * lam).unsqueeze(-1)
-            bg = room_d_rgb_flat[hits.pixel]
-            front = (bg == 0) | (hits.depth < bg)
-            rgb[hits.batch[front], :, hits.pixel[front]] = shaded[front]
-            mask_rgb[s + hits.batch[front], hits.pixel[front]] = True
-            hd = hits if registered else ps.render_hits(_transform(cfd, c_room[s:e]).to(f32), rr, None, rig.depth, Hd, Wd)
-            bgd = room_d_dep_flat[hd.pixel]
-            fd = (bgd == 0) | (hd.depth < bgd)
-            d_true[hd.batch[fd], hd.pixel[fd]] = hd.depth[fd]
-            m[hd.batch[fd], hd.pixel[fd]] = True
-        mask_out[s:e] = m.view(n, 1, Hd, Wd)
-        d_true = d_true.view(n, 1, Hd, Wd)
-        rgb = rgb.view(n, 3, H, W)
-        if blur is not None:  # the colour camera's softness (separable 3-tap Gaussian)
-            rgb = torch.nn.functional.pad(rgb, (1, 1, 1, 1), mode="replicate")
-            rgb = torch.nn.functional.conv2d(rgb, blur.view(1, 1, 1, 3).expand(3, 1, 1, 3), groups=3)
-            rgb = torch.nn.functional.conv2d(rgb, blur.view(1, 1, 3, 1).expand(3, 1, 3, 1), groups=3)
-        # sensor noise: a bank of Gaussian noise drawn once per video, cyclically shifted
-        # by a random offset per frame (cheaper than fresh draws, still varies per frame)
-        for i in range(n):
-            dy, dx = (int(v) for v in torch.randint(0, 1 << 16, (2,), generator=g))
-            noise = torch.roll(noise_bank, (dy % H, dx % W), (1, 2))
-            rgb_out[s + i] = (rgb[i] * 255.0 + noise).round_().clamp_(0, 255).to(torch.uint8)
-        true_out[s:e] = d_true
-        depth_out[s:e] = _kinect_depth(d_true, float(rig.depth.fx), g, kin["focal_px"], kin["baseline_mm"],
-                                       kin["disparity_step_px"], kin["disparity_noise_px"], kin["min_mm"],
-                                       kin["max_mm"], kin["shadow"], kin["edge_jump_mm"], kin["edge_drop"],
-                                       kin["random_drop"])
-        top, right = (int(border[0]), int(border[1])) if registered else (0, 0)
-        if top > 0:  # the zero bands a registered Kinect leaves at the top and right
-            depth_out[s:e, :, :top] = 0
-        if right > 0:
-            depth_out[s:e, :, :, Wd - right:] = 0
-    j_dep = _transform(cfd, joints)
-    R_dep = cfd[:3, :3]
-    o_dep = R_dep @ ori
-    return SyntheticVideo(
-        activity=activity, rgb=rgb_out, depth=depth_out, true_depth=true_out, mask=mask_out,
-        mask_rgb=mask_rgb.view(T, 1, H, W), joints_3d=j_dep,
-        orientations=o_dep, room=room, person_distance=float(_transform(cfr, joints[:1])[0, 2, 2]),
+    border = tuple(int(v) for v in gc["kinect"].get("border_px", [0, 0])) if registered else (0, 0)
+    light = (cfr[:3, :3] @ room.light).to(f32)
+    return _Plan(
+        subject=subject, rig=rig, g=g, person=person, room=room, cfr=cfr, cfd=cfd, registered=registered,
+        c_room=c_room, r_room=r_room, root=root, joints_3d=_transform(cfd, joints), orientations=cfd[:3, :3] @ ori,
+        person_distance=float(_transform(cfr, joints[:1])[0, 2, 2]), room_rgb=room_rgb.reshape(3, H * W),
+        room_d_rgb=room_d_rgb.reshape(H * W), room_d_dep=room_d_dep.reshape(-1), noise_bank=noise_bank,
+        blur=blur, border=border, light=light / light.norm(), kinect=_kinect_kwargs(config),
     )
+
+
+def _render_chunk(plan: _Plan, s: int, e: int) -> dict[str, torch.Tensor]:
+    """Frames ``s .. e-1`` of a planned video: rgb, depth, true_depth, mask, mask_rgb."""
+    f32 = torch.float32
+    rig, subject, g = plan.rig, plan.subject, plan.g
+    H, W = rig.rgb.height, rig.rgb.width
+    Hd, Wd = rig.depth.height, rig.depth.width
+    n = e - s
+    amb = float(plan.room.ambient)
+    head_idx = int((subject.spec.part_id == ps.PART_NAMES.index("head")).nonzero()[0, 0])
+    rgb = plan.room_rgb.expand(n, 3, H * W).clone()
+    d_true = plan.room_d_dep.expand(n, Hd * Wd).clone()
+    m = torch.zeros(n, Hd * Wd, dtype=torch.bool)
+    m_rgb = torch.zeros(n, H * W, dtype=torch.bool)
+    if plan.person:
+        cc = _transform(plan.cfr, plan.c_room[s:e]).to(f32)
+        rr = plan.r_room[s:e].to(f32)
+        hits = ps.render_hits(cc, rr, subject.spec.part_id, rig.rgb, H, W)
+        root_cam = (plan.cfr.unsqueeze(0) @ plan.root[s:e]).to(f32)
+        alb = _person_albedo(subject, hits, root_cam, cc[:, head_idx], rr[:, head_idx])
+        lam = (hits.normal @ plan.light).clamp_min(0)
+        shaded = alb * (amb + (1 - amb) * lam).unsqueeze(-1)
+        bg = plan.room_d_rgb[hits.pixel]
+        front = (bg == 0) | (hits.depth < bg)
+        rgb[hits.batch[front], :, hits.pixel[front]] = shaded[front]
+        m_rgb[hits.batch[front], hits.pixel[front]] = True
+        if plan.registered:
+            hd = hits
+        else:
+            hd = ps.render_hits(_transform(plan.cfd, plan.c_room[s:e]).to(f32), rr, None, rig.depth, Hd, Wd)
+        bgd = plan.room_d_dep[hd.pixel]
+        fd = (bgd == 0) | (hd.depth < bgd)
+        d_true[hd.batch[fd], hd.pixel[fd]] = hd.depth[fd]
+        m[hd.batch[fd], hd.pixel[fd]] = True
+    d_true = d_true.view(n, 1, Hd, Wd)
+    rgb = rgb.view(n, 3, H, W)
+    if plan.blur is not None:  # the colour camera's softness (separable 3-tap Gaussian)
+        k = plan.blur
+        rgb = torch.nn.functional.pad(rgb, (1, 1, 1, 1), mode="replicate")
+        rgb = torch.nn.functional.conv2d(rgb, k.view(1, 1, 1, 3).expand(3, 1, 1, 3), groups=3)
+        rgb = torch.nn.functional.conv2d(rgb, k.view(1, 1, 3, 1).expand(3, 1, 3, 1), groups=3)
+    # sensor noise: a bank of Gaussian noise drawn once per video, cyclically shifted by a
+    # random offset per frame (cheaper than fresh draws, still different in every frame)
+    rgb_out = torch.empty(n, 3, H, W, dtype=torch.uint8)
+    for i in range(n):
+        dy, dx = (int(v) for v in torch.randint(0, 1 << 16, (2,), generator=g))
+        noise = torch.roll(plan.noise_bank, (dy % H, dx % W), (1, 2))
+        rgb_out[i] = (rgb[i] * 255.0 + noise).round_().clamp_(0, 255).to(torch.uint8)
+    kin = plan.kinect
+    depth = _kinect_depth(d_true, float(rig.depth.fx), g, kin["focal_px"], kin["baseline_mm"],
+                          kin["disparity_step_px"], kin["disparity_noise_px"], kin["min_mm"], kin["max_mm"],
+                          kin["shadow"], kin["edge_jump_mm"], kin["edge_drop"], kin["random_drop"])
+    top, right = plan.border
+    if top > 0:  # the zero bands a registered Kinect leaves at the top and right
+        depth[:, :, :top] = 0
+    if right > 0:
+        depth[:, :, :, Wd - right:] = 0
+    return {"rgb": rgb_out, "depth": depth, "true_depth": d_true, "mask": m.view(n, 1, Hd, Wd),
+            "mask_rgb": m_rgb.view(n, 1, H, W)}
 
 
 def _refit_room(room: Room, pz: float, px: float, g: torch.Generator, config: Mapping) -> Room:
@@ -1093,18 +1131,21 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
         for v in range(videos):
             act = activities[order[v % len(order)]]
             t0 = time.perf_counter()
-            vid = generate_video(subj, act, frames, _gen(seed, "video", k, v), rig, cfg)
+            plan = _plan_video(subj, act, frames, _gen(seed, "video", k, v), rig, cfg, True)
             vid_id = _video_id(k, seed, v + 1)
-            for n in range(frames):
-                writer.add_frame(
-                    k, vid_id, act, n + 1,
-                    vid.rgb[n].permute(1, 2, 0).numpy(),
-                    vid.depth[n, 0].numpy().astype(np.uint16),
-                    vid.joints_3d[n].numpy(),
-                    vid.orientations[n].numpy(),
-                    np.ones(15),
-                    mask=vid.mask[n, 0].numpy(),
-                )
+            for s in range(0, frames, _CHUNK):
+                part = _render_chunk(plan, s, min(frames, s + _CHUNK))
+                for i in range(part["rgb"].shape[0]):
+                    n = s + i
+                    writer.add_frame(
+                        k, vid_id, act, n + 1,
+                        part["rgb"][i].permute(1, 2, 0).numpy(),
+                        part["depth"][i, 0].numpy().astype(np.uint16),
+                        plan.joints_3d[n].numpy(),
+                        plan.orientations[n].numpy(),
+                        np.ones(15),
+                        mask=part["mask"][i, 0].numpy(),
+                    )
             if progress:
                 print(f"data{k}/{vid_id} {act!r}: {frames} frames in {time.perf_counter() - t0:.2f} s")
     writer.close()
