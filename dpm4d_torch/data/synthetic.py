@@ -350,12 +350,20 @@ def make_room(
         cols.append(_pick(g, wood))
     occ = _bern(g, sc["occluder"]) if occluder is None else occluder
     if occ:
-        # a low table / chair between the camera and the legs
-        w, d, ht = _u(g, 450, 900), _u(g, 300, 500), _u(g, 400, 650)
+        # a low table or a chair between the camera and the legs
         x0 = person_x + _u(g, -350, 350)
         zb = person_z - _u(g, 320, 500)
-        boxes.append([[x0 - w / 2, -ht, zb - d], [x0 + w / 2, 0.0, zb]])
-        cols.append(_pick(g, wood))
+        colour = _pick(g, wood)
+        if _bern(g, 0.5):
+            w, d, ht = _u(g, 450, 900), _u(g, 300, 500), _u(g, 400, 650)
+            boxes.append([[x0 - w / 2, -ht, zb - d], [x0 + w / 2, 0.0, zb]])
+            cols.append(colour)
+        else:  # seat block and a backrest on its near or far side
+            w, ht, hb, tb = _u(g, 400, 500), _u(g, 420, 480), _u(g, 820, 950), _u(g, 40, 60)
+            boxes.append([[x0 - w / 2, -ht, zb - w], [x0 + w / 2, 0.0, zb]])
+            zr = zb - tb if _bern(g, 0.5) else zb - w
+            boxes.append([[x0 - w / 2, -hb, zr], [x0 + w / 2, -ht, zr + tb]])
+            cols += [colour, colour]
     az = math.radians(_rng(g, sc["light_azimuth"]))
     el = math.radians(_rng(g, sc["light_elevation"]))
     # towards the light: up (-y) by the elevation, towards the camera (-z) turned by the azimuth
@@ -918,7 +926,7 @@ def _plan_video(subject, activity, frames, g, rig, config, person) -> _Plan:
             break
     else:
         raise ValueError(f"could not place subject {subject.index} ({activity}) wholly in view; widen generator.scene")
-    room = _refit_room(room, pz, px, g, config)
+    room = _refit_room(room, pz, config)
     joints, ori, c_room, r_room, root = _pose_in_room(subject, motion, px, pz)
     cfr = room.cam_from_room()
     cfd = depth_from_rgb @ cfr
@@ -1007,8 +1015,9 @@ def _render_chunk(plan: _Plan, s: int, e: int) -> dict[str, torch.Tensor]:
             "mask_rgb": m_rgb.view(n, 1, H, W)}
 
 
-def _refit_room(room: Room, pz: float, px: float, g: torch.Generator, config: Mapping) -> Room:
-    """Keep the back wall behind a person that was pushed back, and the occluder in front."""
+def _refit_room(room: Room, pz: float, config: Mapping) -> Room:
+    """Keep the back wall (and what stands against it) behind a person that was pushed back.
+    Occluders need no change: the person only ever moves away from the camera."""
     from dataclasses import replace
 
     sc = config["generator"]["scene"]
@@ -1020,10 +1029,6 @@ def _refit_room(room: Room, pz: float, px: float, g: torch.Generator, config: Ma
             d = float(boxes[b, 1, 2] - boxes[b, 0, 2])
             boxes[b, 1, 2] = back
             boxes[b, 0, 2] = back - d
-        elif float(boxes[b, 1, 2]) > pz - 300.0:  # an occluder must stay in front of the person
-            d = float(boxes[b, 1, 2] - boxes[b, 0, 2])
-            boxes[b, 1, 2] = pz - 320.0
-            boxes[b, 0, 2] = pz - 320.0 - d
     return replace(room, back_wall=back, boxes=boxes)
 
 
