@@ -44,6 +44,8 @@ generator:
   subject:
     height: [1550, 1900]
     limb_scale: [0.95, 1.05]     # per-limb-length factor around the body config
+    shoulder_scale: [0.92, 1.10] # shoulder width factor
+    hip_scale: [0.92, 1.12]      # hip width factor
     radius_scale: [0.92, 1.12]   # build (thin / heavy)
     skin: [[0.93, 0.78, 0.66], [0.84, 0.65, 0.52], [0.70, 0.50, 0.37], [0.50, 0.34, 0.24], [0.34, 0.23, 0.16]]
     shirt: [[0.80, 0.12, 0.12], [0.12, 0.30, 0.75], [0.15, 0.55, 0.25], [0.92, 0.92, 0.90],

@@ -45,6 +45,7 @@ Command line::
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import math
@@ -206,6 +207,9 @@ class SyntheticSubject:
 def make_subject(index: int, seed: int, config: Mapping | None = None) -> SyntheticSubject:
     """Draw subject ``index`` of the dataset with ``seed`` (deterministic).
 
+    Height, shoulder and hip widths, arm and leg lengths, build (radius scale) and clothes are
+    drawn from ``generator.subject``; the body model is the body config with those changes.
+
     Args:
         index: K of ``dataK`` (positive int).
         seed: dataset seed.
@@ -217,7 +221,15 @@ def make_subject(index: int, seed: int, config: Mapping | None = None) -> Synthe
     sc = cfg["generator"]["subject"]
     g = _gen(seed, "subject", index)
     height = _rng(g, sc["height"])
-    body = BodyModel.from_config(cfg["body"], height=height)
+    # per-subject shoulder and hip widths (the x of the body config's torso points)
+    body_cfg = copy.deepcopy(cfg["body"])
+    for key, rng in (("shoulders", sc.get("shoulder_scale", [1, 1])), ("hips", sc.get("hip_scale", [1, 1]))):
+        f = _rng(g, rng)
+        for side in ("left", "right"):
+            pt = list(body_cfg[key][side])
+            pt[0] = float(pt[0]) * f
+            body_cfg[key][side] = pt
+    body = BodyModel.from_config(body_cfg, height=height)
     scale = torch.tensor([[_rng(g, sc["limb_scale"]) for _ in range(2)] for _ in range(2)], dtype=torch.float64)
     # same proportions left and right
     lengths = body.limb_lengths * torch.cat([scale[:1], scale[:1], scale[1:], scale[1:]])

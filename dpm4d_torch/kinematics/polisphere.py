@@ -245,8 +245,10 @@ def polisphere_spec(
         if part == "torso":
             rows = _count(c.get("rows"), f"{where}.rows", 2)
             cols = _count(c.get("cols"), f"{where}.cols", 2)
-            ls, rs = names.index("LEFT_SHOULDER"), names.index("RIGHT_SHOULDER")
-            lh, rh = names.index("LEFT_HIP"), names.index("RIGHT_HIP")
+            ls, rs, lh, rh = (
+                _joint_index(n, names, f"{where} (the torso grid needs {n})")
+                for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP")
+            )
             ix = _num(c.get("inset_x", 0.0), f"{where}.inset_x", positive=False)
             it = _num(c.get("inset_top", 0.0), f"{where}.inset_top", positive=False)
             if ix >= 0.5 or it >= 1.0:
