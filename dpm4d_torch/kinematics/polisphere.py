@@ -721,6 +721,8 @@ def render_depth(centres: torch.Tensor, radii: torch.Tensor, camera, H: int, W: 
 
     The front surface (smallest ray parameter) of the nearest sphere along each pixel's ray,
     exact ray-sphere intersection; depth is the camera-frame z. See :func:`render`.
+    Differentiable with respect to ``centres`` and ``radii`` wherever the visible sphere of a
+    pixel does not change (the silhouettes themselves carry no gradient).
 
     Args:
         centres: ``(B, S, 3)`` floating mm, camera frame; radii: ``(B, S)`` mm.

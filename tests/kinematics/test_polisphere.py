@@ -388,3 +388,16 @@ class TestCollisions:
         none = torch.zeros_like(spec.adjacent)
         assert bool(ps.collisions(c, r, pid, none)[0])
         assert bool(spec.adjacent.diagonal().all())
+
+
+def test_gradcheck_float64():
+    """Depth is differentiable in the centres and radii (away from silhouette changes), the
+    sphere placement in the joints."""
+    dtype = torch.float64
+    cam = PinholeCamera(20.0, 20.0, 5.5, 4.5, 12, 10)
+    c = torch.tensor([[[0.0, 0.0, 1000.0], [60.0, 30.0, 1200.0]]], dtype=dtype, requires_grad=True)
+    r = torch.tensor([[200.0, 250.0]], dtype=dtype, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda c, r: ps.render_depth(c, r, cam, 10, 12), (c, r))
+    spec = _spec()
+    j = _standing(dtype).unsqueeze(0).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda j: ps.body_spheres(j, spec)[0][:, ::9], (j,))
