@@ -266,6 +266,21 @@ class TestRender:
                 torch.testing.assert_close(getattr(Rb, name), getattr(R, name)[b:b + 1])
         torch.testing.assert_close(ps.render_depth(c, r, cam, H, W), R.depth)
 
+    def test_sparse_hits_equal_dense_render(self, dtype):
+        spec = _spec()
+        j = torch.stack([_standing(dtype), _standing(dtype, z=3200.0, arms="crossed")])
+        c, r, pid = ps.body_spheres(j, spec)
+        cam = cad60_perspective()
+        R = ps.render(c, r, pid, cam, 240, 320)
+        h = ps.render_hits(c, r, pid, cam, 240, 320)
+        covered = (R.index >= 0).view(2, -1)
+        b, p = covered.nonzero(as_tuple=True)
+        assert torch.equal(h.batch, b) and torch.equal(h.pixel, p)  # raster order
+        torch.testing.assert_close(h.depth, R.depth.view(2, -1)[b, p])
+        assert torch.equal(h.index, R.index.view(2, -1)[b, p]) and torch.equal(h.part, R.part.view(2, -1)[b, p])
+        torch.testing.assert_close(h.normal, R.normal.view(2, 3, -1)[b, :, p])
+        torch.testing.assert_close(h.points, R.points.view(2, 3, -1)[b, :, p])
+
     def test_normals_and_points_on_the_surface(self, dtype):
         spec = _spec()
         c, r, pid = ps.body_spheres(_standing(dtype)[None], spec)
