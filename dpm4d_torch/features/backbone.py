@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from dpm4d_torch._validation import check_depth, check_int
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
-from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _depth_gradients
+from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients
 
 __all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
 
@@ -70,17 +70,24 @@ class Backbone(nn.Module):
         """The computation without checks (inputs already validated)."""
         raise NotImplementedError
 
+    def prepare_depth(self, depth: torch.Tensor) -> torch.Tensor:
+        """Per-frame depth preprocessing, applied once at full resolution before the pyramid
+        resamples (``(B, 1, H, W)`` mm -> same). Default: none."""
+        return depth
+
     def level_features(
         self, rgbs: list[torch.Tensor], depths: list[torch.Tensor] | None, dtype: torch.dtype
     ) -> list[torch.Tensor]:
         """Features of several (already validated) images of different sizes, e.g. pyramid levels.
 
         Args:
-            rgbs: ``(B, 3, H_l, W_l)`` images; depths: matching ``(B, 1, H_l, W_l)`` mm or None.
+            rgbs: ``(B, 3, H_l, W_l)`` images; depths: matching ``(B, 1, H_l, W_l)`` mm, already
+                passed through :meth:`prepare_depth` (at the frame's resolution), or None.
             dtype: dtype of the results.
 
         Returns:
-            ``[features(rgbs[l], depths[l]) for l]`` as ``dtype``; subclasses may batch them.
+            ``[features(rgbs[l], depths[l]) for l]`` as ``dtype`` (for a backbone whose
+            ``prepare_depth`` is the identity); subclasses may batch them.
         """
         ds = depths if depths is not None else [None] * len(rgbs)
         return [self.features(r, d).to(dtype) for r, d in zip(rgbs, ds)]
@@ -135,18 +142,19 @@ class HogRGBDBackbone(Backbone):
     exact_levels = True
 
     def features(self, rgb, depth):
-        return self.level_features([rgb], [depth], rgb.dtype)[0]
+        return self.level_features([rgb], [self.prepare_depth(depth)], rgb.dtype)[0]
+
+    def prepare_depth(self, depth):
+        """Hole filling (``features/depth.py`` step 1) in float64; unfilled holes stay 0."""
+        return _fill_holes(depth.to(torch.float64), self.fill_iterations, self.fill_radius)[0]
 
     def level_features(self, rgbs, depths, dtype):
-        # All levels in one canvas (features/atlas.py); the gap between levels is at least
-        # the fill radius, and filling is confined to each level, so levels do not interact.
+        # All levels in one canvas (features/atlas.py); depths are already filled
+        # (prepare_depth), so only the masking of step 2 runs per level.
         f64 = torch.float64
-        layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin,
-                                    gap=self.fill_radius)
+        layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin)
         dx, dy = _hog.gradients(_atlas.paste([x.to(f64) for x in rgbs], layout))
-        dcan = _atlas.paste([d.to(f64) for d in depths], layout)
-        region = _atlas.paste([torch.ones_like(d[:1], dtype=torch.bool) for d in depths], layout)
-        ddx, ddy = _depth_gradients(dcan, self.depth_scale, self.fill_iterations, self.fill_radius, region)
+        ddx, ddy = _masked_gradients(_atlas.paste([d.to(f64) for d in depths], layout), self.depth_scale)
         # One HOG pass over both: the gradient canvases are stacked on the batch axis.
         feats = _atlas.hog_canvas(torch.cat([dx, ddx]), torch.cat([dy, ddy]), layout, dtype)
         B = rgbs[0].shape[0]

@@ -11,7 +11,10 @@ How missing depth is treated (so that holes make no false edges):
    filled pixel in its ``(2r+1)²`` window (``r = fill_radius``) takes the mean of those
    pixels. Valid readings are never changed. A hole inside a flat plane is filled with
    exactly the plane's depth (a mean of equal values), so it makes no gradient at all; a
-   hole on a slope gets a smooth interpolation.
+   hole on a slope gets a smooth interpolation. The fill runs once, at the resolution of
+   the input frame: the pyramid fills before it resamples (``Backbone.prepare_depth``), so
+   its level 0 equals :func:`depth_hog` of the frame and the coarser levels see the
+   filled depth, resampled hole-aware (remaining holes stay holes).
 2. **Mask**: pixels still missing after the fill (large holes) take part in no gradient:
    ``dx`` is set to 0 where either horizontal neighbour is missing, ``dy`` where either
    vertical neighbour is; the border between a large hole and valid depth therefore votes
@@ -51,29 +54,36 @@ DEFAULT_DEPTH_SCALE = 0.25
 """Grey levels per millimetre used for depth gradients (1 m step ≈ a 250-level RGB edge)."""
 
 
-def _fill_holes(
-    depth: torch.Tensor, iterations: int, radius: int, region: torch.Tensor | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Fill without checks; ``region`` (bool, broadcastable) limits where holes may be filled."""
-    valid = depth > 0
-    v = valid.to(depth.dtype)
-    d = depth * v
+def _box_sum(x: torch.Tensor, radius: int) -> torch.Tensor:
+    """Sums over ``(2r+1)²`` windows (zero outside), separable, rows then columns, by slices."""
     k = 2 * radius + 1
+    p = F.pad(x, (radius, radius, radius, radius))
+    H, W = x.shape[-2:]
+    a = p[..., :, 0:W].clone()
+    for o in range(1, k):
+        a += p[..., :, o : o + W]
+    b = a[..., 0:H, :].clone()
+    for o in range(1, k):
+        b += a[..., o : o + H, :]
+    return b
+
+
+def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Fill without checks."""
+    v = (depth > 0).to(depth.dtype)
+    d = depth * v
     for _ in range(iterations):
         if bool(v.min() > 0):
             break
-        # Window sums (divisor 1): a hole amid equal depths gets exactly that depth.
-        num = F.avg_pool2d(d, k, stride=1, padding=radius, divisor_override=1)
-        den = F.avg_pool2d(v, k, stride=1, padding=radius, divisor_override=1)
-        grow = (v == 0) & (den > 0)
-        if region is not None:
-            grow &= region
+        # Window sums: a hole amid equal (integer mm) depths gets exactly that depth.
+        sums = _box_sum(torch.cat([d, v], dim=1), radius)
+        num, den = sums[:, :1], sums[:, 1:]
+        grow = ((v == 0) & (den > 0)).to(d.dtype)
         if not bool(grow.any()):
             break
-        g = grow.to(d.dtype)
         # d and v are 0 where grow holds, so adding is exact; den counts pixels (>= 1 there).
-        d = d + g * (num / (den + (den == 0).to(den.dtype)))
-        v = v + g
+        d = d + grow * (num / (den + (den == 0).to(den.dtype)))
+        v = v + grow
     return d, v > 0
 
 
@@ -97,14 +107,19 @@ def fill_holes(
     return _fill_holes(depth, iterations, radius)
 
 
-def _depth_gradients(depth, depth_scale, iterations, radius, region=None):
-    """Gradients without checks; ``region`` as in :func:`_fill_holes` (for canvases of levels)."""
-    filled, known = _fill_holes(depth, iterations, radius, region)
+def _masked_gradients(filled: torch.Tensor, depth_scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step 2-3: gradients of ``depth_scale · filled``, 0 across missing pixels (``filled == 0``)."""
     dx, dy = _hog.gradients(filled * depth_scale)
-    k = known[:, 0]
+    k = (filled > 0)[:, 0]
     okx = k[:, 1:-1, :-2] & k[:, 1:-1, 2:]
     oky = k[:, :-2, 1:-1] & k[:, 2:, 1:-1]
     return dx * okx.to(dx.dtype), dy * oky.to(dy.dtype)
+
+
+def _depth_gradients(depth, depth_scale, iterations, radius):
+    """Steps 1-3 without checks."""
+    filled, _ = _fill_holes(depth, iterations, radius)
+    return _masked_gradients(filled, depth_scale)
 
 
 def depth_gradients(

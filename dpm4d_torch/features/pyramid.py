@@ -150,6 +150,8 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
         dep0 = depth.to(torch.float64) if depth is not None else None
     else:
         img0, dep0 = rgb, depth
+    if dep0 is not None:
+        dep0 = backbone.prepare_depth(dep0)  # e.g. hole filling, once at full resolution
     images: list = [None] * n
     depths: list = [None] * n
     for i in range(min(interval, n)):

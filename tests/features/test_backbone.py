@@ -46,7 +46,7 @@ class TestHogBackbones:
     def test_level_features_equal_single(self, dtype):
         bb = HogRGBDBackbone(4)
         ins = [_inputs(dtype, 1, h, w, seed=h) for h, w in ((36, 44), (30, 21), (23, 40))]
-        many = bb.level_features([r for r, _ in ins], [d for _, d in ins], dtype)
+        many = bb.level_features([r for r, _ in ins], [bb.prepare_depth(d) for _, d in ins], dtype)
         # Same arithmetic per pixel; only the order of a cell's vote sums differs.
         tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
         for (r, d), f in zip(ins, many):
@@ -82,9 +82,12 @@ class TestConvBackbone:
 
     def test_gradcheck(self):
         bb = ConvBackbone(sbin=2, channels=3, hidden=2).double()
-        rgb = (torch.rand(1, 3, 9, 8, dtype=torch.float64) * 255).requires_grad_()
-        dep = (torch.rand(1, 1, 9, 8, dtype=torch.float64) * 3000).requires_grad_()
-        assert torch.autograd.gradcheck(lambda r, d: bb(r, d), (rgb, dep))
+        rgb = (torch.rand(1, 3, 7, 6, dtype=torch.float64) * 255).requires_grad_()
+        dep = (torch.rand(1, 1, 7, 6, dtype=torch.float64) * 3000).requires_grad_()
+        assert torch.autograd.gradcheck(lambda r, d: bb(r, d), (rgb, dep), fast_mode=True)
+        w = bb.cell[0].weight
+        assert torch.autograd.gradcheck(lambda p: torch.func.functional_call(bb, {"cell.0.weight": p}, (rgb, dep)),
+                                        (w.detach().clone().requires_grad_(),), fast_mode=True)
         bb.zero_grad()
         bb(rgb.detach(), dep.detach())[:, :2].sum().backward()
         assert all(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in bb.parameters())

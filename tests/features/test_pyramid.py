@@ -74,6 +74,22 @@ class TestPyramid:
                 torch.testing.assert_close(a[b : b + 1], c, rtol=0, atol=0)
 
     @pytest.mark.parametrize("dtype", DTYPES)
+    def test_rgbd_levels(self, dtype):
+        g = torch.Generator().manual_seed(3)
+        im = (torch.rand(1, 3, 50, 46, generator=g) * 255).to(dtype)
+        dep = (1000 + torch.rand(1, 1, 50, 46, generator=g) * 2000).to(dtype)
+        dep[:, :, 5:9, 5:30] = 0  # filled at full resolution
+        dep[:, :, 30:, 30:] = 0  # too large: stays a hole at every level
+        bb = HogRGBDBackbone(4)
+        p = feature_pyramid(bb, im, dep, interval=2, pad=3)
+        tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
+        torch.testing.assert_close(p.levels[0][:, :, 4:-4, 4:-4], bb(im, dep), **tol)
+        rgb_only = feature_pyramid(HogBackbone(4), im, interval=2, pad=3)
+        for a, b in zip(p.levels, rgb_only.levels):
+            torch.testing.assert_close(a[:, :32], b, **tol)
+            assert bool((a[:, 63, :4] == 1).all()) and bool((a[:, 32:63, :4] == 0).all())
+
+    @pytest.mark.parametrize("dtype", DTYPES)
     def test_learned_backbone_and_module(self, dtype):
         bb = ConvBackbone(sbin=4, channels=8, hidden=4).to(dtype)
         im = (torch.rand(1, 3, 44, 40) * 255).to(dtype)
