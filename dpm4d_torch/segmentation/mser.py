@@ -28,7 +28,19 @@ Pipeline, per frame (``foreground_mask``):
    ``<= max_person_width`` mm; depth compactness: 5-95 % depth range
    ``<= max_depth_spread`` mm; with ``reject_corner_regions`` a region whose bounding box
    touches two adjacent image borders is dropped (wall pieces cut off by the floor removal
-   and the image corner — a person standing in a corner of the frame is lost with them).
+   and the image corner — a person standing in a corner of the frame is lost with them);
+   a region filling more than ``max_fill_ratio`` of its bounding box is dropped (boxes,
+   cabinets, wall strips: people, with limbs and gaps, fill 0.2-0.6 of theirs).
+   Before the rule, a region is split at depth jumps (step 5b).
+5b. **Split at depth jumps** (``max_depth_jump``). A box in front of the legs, or furniture
+   touching the person in the image, joins the person's extremal region; the region is
+   split into the 4-connected parts left after removing its "cut" pixels (those with a
+   reading nearer by more than ``max_depth_jump`` mm within 2 pixels, and pixels without a
+   reading), and each part is judged by the person rule on its own; pieces too small to be
+   a person or an object (below ``min_person_area_m2``) that touch a kept part join it
+   (self-occlusion: an arm in front of the torso). Cut pixels of a kept
+   region next to its mask are given back afterwards (holes, and far-side pixels within
+   the part's depth range ± ``max_depth_jump``).
 6. **Most stable first.** Eq. 5's ``S = (|R_{L+Δ}| - |R|) / |R|`` is computed exactly for each
    candidate (flood fill of ``g <= L + Δ`` from R); candidates are taken in increasing S and a
    candidate overlapping one already taken (extremal regions nest) is dropped. The union of
@@ -89,6 +101,8 @@ class MSERSettings:
     max_person_height: float = 2400.0
     max_person_width: float = 2200.0
     max_depth_spread: float = 1200.0
+    max_depth_jump: float = 150.0
+    max_fill_ratio: float = 0.75
     reject_corner_regions: bool = True
     fill_holes: bool = True
     max_pixels: int = 120000
@@ -102,7 +116,7 @@ class MSERSettings:
                 raise ValueError(f"{k}: expected a positive number, got {v!r}")
         if self.far <= self.near:
             raise ValueError(f"far: must exceed near ({self.near}), got {self.far}")
-        for k in ("min_area", "max_area", "floor_min_fraction", "floor_max_below"):
+        for k in ("min_area", "max_area", "floor_min_fraction", "floor_max_below", "max_fill_ratio"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
                 raise ValueError(f"{k}: expected a fraction in [0, 1], got {v!r}")
@@ -161,7 +175,21 @@ def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.
         return np.stack([rx[idx % w] * z, ry[idx // w] * z, z], -1)
 
     sub = points(valid_idx[rng.integers(0, n_valid, size=min(s.ransac_points, n_valid))])
-    tri = points(lower[rng.integers(0, len(lower), size=(s.ransac_iterations, 3))])  # (K, 3, 3)
+    # triplets: a random valid pixel of the lower half and two valid pixels within
+    # +-max(H, W) / 8 of it (local triplets mostly lie on one surface; a floor that fills
+    # only the bottom rows is still sampled often)
+    k_it = s.ransac_iterations
+    first = lower[rng.integers(0, len(lower), size=k_it)]
+    r = max(h, w) // 8
+    du = rng.integers(-r, r + 1, size=(k_it, 2))
+    dv = rng.integers(-r, r + 1, size=(k_it, 2))
+    u2 = np.clip((first % w)[:, None] + du, 0, w - 1)
+    v2 = np.clip((first // w)[:, None] + dv, 0, h - 1)
+    others = v2 * w + u2
+    good = (flat[others] > 0).all(1) & (others != first[:, None]).all(1) & (others[:, 0] != others[:, 1])
+    if not good.any():
+        return None
+    tri = points(np.concatenate([first[good, None], others[good]], 1))  # (K, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
     ok = norm > 1e-9
@@ -226,60 +254,155 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
             boxes.append((x0, y0, bw, bh))
     fxfy = cam.fx * cam.fy
     step = (s.far - s.near) / 254.0
+    cut = _far_side_of_jumps(depth, s.max_depth_jump) if s.max_depth_jump > 0 else None
     cands = []  # (S, -area, pts, lo, hi)
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
-    seen_levels: dict[tuple[int, int, int], int] = {}
-    for pts, (bx, by, bw, bh) in zip(regions, boxes):
-        xs, ys = pts[:, 0], pts[:, 1]
-        vals = g[ys, xs]
-        level = int(vals.max())
-        if level >= 255 - s.delta:
-            continue
-        # depth statistics from the grey levels (one level = step mm): no sorting
-        hist = np.bincount(vals, minlength=256)[:255]
+    seen: set[tuple[int, int, int]] = set()
+
+    def person_like(pts: np.ndarray, box: tuple[int, int, int, int]):
+        """The person rule on one part: ``None`` or its (lo, hi) depth range (mm)."""
+        bx, by, bw, bh = box
+        hist = np.bincount(g[pts[:, 1], pts[:, 0]], minlength=256)[:255]
         n_ok = int(hist.sum())
         if n_ok < 0.5 * len(pts):
-            continue
+            return None
         cdf = np.cumsum(hist)
         q5, q50, q95 = (int(np.searchsorted(cdf, q * n_ok)) for q in (0.05, 0.5, 0.95))
         zmed = s.near + q50 * step
-        area = len(pts)
-        if not s.min_person_area_m2 * 1e6 <= area * zmed * zmed / fxfy <= s.max_person_area_m2 * 1e6:
-            continue
+        if not s.min_person_area_m2 * 1e6 <= len(pts) * zmed * zmed / fxfy <= s.max_person_area_m2 * 1e6:
+            return None
         if not s.min_person_height <= bh * zmed / cam.fy <= s.max_person_height:
-            continue
+            return None
         if bw * zmed / cam.fx > s.max_person_width:
-            continue
+            return None
         if s.reject_corner_regions and (bx == 0 or bx + bw == w) and (by == 0 or by + bh == h):
-            continue  # touches two adjacent image borders: a wall/corner piece, not a person
+            return None  # touches two adjacent image borders: a wall/corner piece, not a person
+        if len(pts) > s.max_fill_ratio * bw * bh:
+            return None  # fills its bounding box like a box, cabinet or wall strip
         if (q95 - q5) * step > s.max_depth_spread:
+            return None
+        nz = np.flatnonzero(hist)
+        return s.near + nz[0] * step, s.near + nz[-1] * step
+
+    for pts, box in zip(regions, boxes):
+        xs, ys = pts[:, 0], pts[:, 1]
+        vals = g[ys, xs]
+        level = int(vals.max())
+        if level >= 255 - s.delta or len(pts) < lo_a:
             continue
-        # dark extremal region check and eq. 5 by flood fill from the region's darkest pixel
         k = int(np.argmin(vals))
-        seed = (int(xs[k]), int(ys[k]))
-        sv = int(vals[k])
-        key = (seed[0], seed[1], level)
-        if key in seen_levels:
+        key = (int(xs[k]), int(ys[k]), level)
+        if key in seen:
             continue
-        seen_levels[key] = 1
-        a_l = _flood_area(g, ff_mask, seed, sv, level)
+        seen.add(key)
+        kept, fragments = [], []
+        for part, pbox in _split_at_jumps(pts, box, cut, 10):
+            rng_ = person_like(part, pbox) if len(part) >= lo_a else None
+            if rng_ is not None:
+                kept.append([part, rng_])
+            else:
+                fragments.append(part)
+        if not kept:
+            continue
+        if fragments and len(kept) + len(fragments) > 1:
+            _merge_fragments(kept, fragments, box, g, s, step, fxfy)
+        # dark extremal region check and eq. 5, by flood fill from the region's darkest pixel
+        area = len(pts)
+        a_l = _flood_area(g, ff_mask, key[:2], int(vals[k]), level)
         if abs(a_l - area) > 0.02 * area + 2:
             continue  # not the component of g <= L: a bright (inverted-pass) region
-        a_d = _flood_area(g, ff_mask, seed, sv, min(level + s.delta, 254))
+        a_d = _flood_area(g, ff_mask, key[:2], int(vals[k]), min(level + s.delta, 254))
         stability = (a_d - area) / area
-        nz = np.nonzero(hist)[0]
-        cands.append((stability, -area, pts, s.near + nz[0] * step, s.near + nz[-1] * step))
+        for part, (lo, hi) in kept:
+            cands.append((stability, -len(part), part, lo, hi, pts))
     cands.sort(key=lambda c: (c[0], c[1]))
     mask = np.zeros((h, w), dtype=bool)
+    parents = np.zeros((h, w), dtype=bool)
     ranges = []
-    for stability, _, pts, lo, hi in cands:
-        if mask[pts[:, 1], pts[:, 0]].any():
+    for _, _, part, lo, hi, parent in cands:
+        if mask[part[:, 1], part[:, 0]].any():
             continue
-        mask[pts[:, 1], pts[:, 0]] = True
+        mask[part[:, 1], part[:, 0]] = True
+        parents[parent[:, 1], parent[:, 0]] = True
         ranges.append((lo, hi))
+    if cut is not None and ranges:
+        # give back the cut pixels of the kept regions next to the mask: holes the median
+        # filled, and far-side pixels at the person's own depth (the person behind an edge)
+        ok = depth <= 0
+        for lo, hi in ranges:
+            ok |= (depth >= lo - s.max_depth_jump) & (depth <= hi + s.max_depth_jump)
+        zone = parents & cut & ok & ~mask
+        kernel = np.ones((3, 3), np.uint8)
+        for _ in range(2):
+            grow = cv2.dilate(mask.view(np.uint8), kernel).view(bool) & zone
+            if not grow.any():
+                break
+            mask |= grow
+            zone &= ~grow
     if s.fill_holes and mask.any():
         mask = _fill_holes(mask, depth <= 0)
     return mask, ranges
+
+
+def _far_side_of_jumps(depth: np.ndarray, jump: float) -> np.ndarray:
+    """Bool (H, W) cut pixels: those with a reading nearer by more than ``jump`` mm at 1 or 2
+    pixels along a row or column (2 bridges the one-pixel holes Kinect leaves at edges), and
+    the pixels without a reading (the 3x3 median fills them, and must not bridge a jump)."""
+    d = depth
+    h, w = d.shape
+    cut = d <= 0
+    for k in (1, 2):
+        if k >= w or k >= h:
+            break
+        for dst, src, nb in (
+            ((slice(None), slice(k, None)), (slice(None), slice(k, None)), (slice(None), slice(None, -k))),
+            ((slice(None), slice(None, -k)), (slice(None), slice(None, -k)), (slice(None), slice(k, None))),
+            ((slice(k, None), slice(None)), (slice(k, None), slice(None)), (slice(None, -k), slice(None))),
+            ((slice(None, -k), slice(None)), (slice(None, -k), slice(None)), (slice(k, None), slice(None))),
+        ):
+            n = d[nb]
+            cut[dst] |= (n > 0) & (d[src] - n > jump)
+    return cut
+
+
+def _split_at_jumps(pts: np.ndarray, box, cut: np.ndarray | None, min_area: int):
+    """Parts of a region separated by depth jumps: the 4-connected components of the
+    region minus the far-side pixels of its jumps (``cut``), each with its bounding box."""
+    if cut is None or not cut[pts[:, 1], pts[:, 0]].any():
+        yield pts, tuple(int(v) for v in box)
+        return
+    bx, by, bw, bh = (int(v) for v in box)
+    local = np.zeros((bh, bw), np.uint8)
+    local[pts[:, 1] - by, pts[:, 0] - bx] = 1
+    local[cut[by:by + bh, bx:bx + bw]] = 0
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(local, connectivity=4)
+    for i in np.flatnonzero(stats[:, 4] >= min_area):
+        if i == 0:
+            continue
+        x0, y0, pw, ph = (int(v) for v in stats[i, :4])
+        yy, xx = np.nonzero(lab[y0:y0 + ph, x0:x0 + pw] == i)
+        yield np.stack([xx + x0 + bx, yy + y0 + by], 1).astype(np.int32), (x0 + bx, y0 + by, pw, ph)
+
+
+def _merge_fragments(kept: list, fragments: list, box, g: np.ndarray, s: "MSERSettings", step: float,
+                     fxfy: float) -> None:
+    """Give each kept part the fragments of its region that touch it (within 2 pixels) and
+    are too small to be a person or an object of their own (metric area below
+    ``min_person_area_m2``): the person's own pieces cut off by self-occlusion (an arm in
+    front of the torso), not an occluding box (which is larger and fails the rule itself)."""
+    bx, by, bw, bh = (int(v) for v in box)
+    lab = np.zeros((bh, bw), np.uint8)
+    for i, (part, _) in enumerate(kept[:254]):
+        lab[part[:, 1] - by, part[:, 0] - bx] = i + 1
+    lab = cv2.dilate(lab, np.ones((5, 5), np.uint8))
+    for frag in fragments:
+        zmed = s.near + float(np.median(g[frag[:, 1], frag[:, 0]])) * step
+        if len(frag) * zmed * zmed / fxfy >= s.min_person_area_m2 * 1e6:
+            continue
+        hit = lab[frag[:, 1] - by, frag[:, 0] - bx]
+        if hit.any():
+            i = int(hit.max()) - 1
+            kept[i][0] = np.concatenate([kept[i][0], frag])
 
 
 def _valley_levels(g: np.ndarray, delta: int, max_levels: int) -> list[int]:

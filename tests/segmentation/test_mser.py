@@ -263,3 +263,18 @@ def test_mask_iou_values():
     b[0, 0, 1:3] = True
     iou = mask_iou(a, b)
     assert iou[0] == pytest.approx(4 / 12) and iou[1] == 1.0
+
+
+def test_iou_on_the_synthetic_generator(tmp_path):
+    """The target of issue 4 on the synthetic set (data/synthetic.py, true Mask_<n>.png)."""
+    synthetic = pytest.importorskip("dpm4d_torch.data.synthetic", reason="synthetic generator not in this tree")
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+
+    synthetic.generate_dataset(tmp_path, subjects=2, videos=1, frames=3, seed=1)
+    ds = CAD60Dataset(tmp_path, subjects=[1, 2])
+    items = [ds[i] for i in range(len(ds))]
+    assert len(items) == 6 and all("mask" in it for it in items)
+    depth = torch.stack([it["depth"] for it in items])
+    truth = torch.stack([it["mask"] for it in items])
+    iou = mask_iou(foreground_mask(depth, ds.camera.depth), truth)
+    assert float(iou.median()) >= 0.85, iou
