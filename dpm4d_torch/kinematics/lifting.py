@@ -136,6 +136,10 @@ class LiftResult(NamedTuple):
         cost: ``(B, 4)`` the chosen candidate's evidence cost (NaN where not inferred).
         reasons: ``B`` lists of 4 strings, ``"ok"``, ``"ok: out of reach, clamped ..."`` or
             ``"not inferred: ..."``.
+        root: ``(B, 4, 4)`` the torso frame used (camera frame): each limb's DH base frame
+            is ``root @ body.bases[l]`` with its origin moved to the output shoulder / hip,
+            so ``apply_swivel(forward_kinematics(dh[l], q[:, l]), swivel[:, l])`` in that
+            frame gives the output elbow / knee and hand / foot.
     """
 
     joints_3d: torch.Tensor
@@ -146,6 +150,7 @@ class LiftResult(NamedTuple):
     reachable: torch.Tensor
     cost: torch.Tensor
     reasons: list
+    root: torch.Tensor
 
 
 # ---------------------------------------------------------------------------------- depth
@@ -361,12 +366,22 @@ def _sphere_cost(centres, radii, depth, camera, mask, st):
     _, _, H, W = depth.shape
     fin = torch.isfinite(centres).all(-1) & torch.isfinite(radii)
     c = torch.where(fin.unsqueeze(-1), centres, torch.ones_like(centres))
-    uv = camera.project(c)
-    uvf = torch.isfinite(uv).all(-1)
-    uv = torch.where(uvf.unsqueeze(-1), uv, torch.full_like(uv, -10.0))
-    inside = camera.contains(uv) & uvf
-    ui = torch.round(uv[..., 0]).long().clamp(0, W - 1)
-    vi = torch.round(uv[..., 1]).long().clamp(0, H - 1)
+    if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
+        # pinhole: the camera's projection without its per-call validation (hot loop)
+        z = c[..., 2]
+        front = z > 0
+        zs = torch.where(front, z, torch.ones_like(z))
+        u = camera.fx * c[..., 0] / zs + camera.cx
+        v = camera.fy * c[..., 1] / zs + camera.cy
+    else:
+        uv = camera.project(c)
+        front = torch.isfinite(uv).all(-1)
+        u = torch.nan_to_num(uv[..., 0], nan=-10.0)
+        v = torch.nan_to_num(uv[..., 1], nan=-10.0)
+    ur, vr = torch.round(u), torch.round(v)
+    inside = front & (ur >= 0) & (ur <= W - 1) & (vr >= 0) & (vr <= H - 1)
+    ui = torch.where(inside, ur, torch.zeros_like(ur)).long()
+    vi = torch.where(inside, vr, torch.zeros_like(vr)).long()
     flat = (vi * W + ui).reshape(B, -1)
     D = torch.gather(depth.reshape(B, -1), 1, flat).reshape(B, K, S)
     zf = c[..., 2] * (1 - radii / c.norm(dim=-1))
@@ -538,7 +553,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
 
     reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
-    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons)
+    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root)
 
 
 _STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
@@ -688,12 +703,12 @@ def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body:
     Returns:
         ``(joints_3d (B, 15, 3), joints_2d (B, 15, 2), extras)`` with ``extras`` a dict of
         ``q (B, 4, 6)``, ``swivel (B, 4)``, ``inferred (B, 4)``, ``reachable (B, 4)``,
-        ``cost (B, 4)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
+        ``cost (B, 4)``, ``root (B, 4, 4)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
         ``joints_2d`` are replaced by the IK ones.
     """
     r = lift_pose(joints_2d, depth, camera, body, **kw)
     extras = {"q": r.q, "swivel": r.swivel, "inferred": r.inferred, "reachable": r.reachable,
-              "cost": r.cost, "reasons": r.reasons}
+              "cost": r.cost, "reasons": r.reasons, "root": r.root}
     return r.joints_3d, r.joints_2d, extras
 
 

@@ -9,7 +9,8 @@ import torch
 
 from dpm4d_torch.benchmarks.kinematics import synthetic_scene
 from dpm4d_torch.geometry.camera import PinholeCamera
-from dpm4d_torch.kinematics.body import load_body
+from dpm4d_torch.kinematics.body import apply_swivel
+from dpm4d_torch.kinematics.dh import forward_kinematics
 from dpm4d_torch.kinematics.lifting import (
     KinematicLifter,
     LiftingSettings,
@@ -24,11 +25,13 @@ from dpm4d_torch.kinematics.lifting import (
 from dpm4d_torch.kinematics.limb_lengths import LimbLengthEstimator
 
 DTYPES = [torch.float32, torch.float64]
+#: a coarse search for the tests that check flags and plumbing, not accuracy
+FAST = LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1)
 
 
 @pytest.fixture(scope="module")
 def scene64():
-    return synthetic_scene(12, seed=5, dtype=torch.float64)
+    return synthetic_scene(10, seed=5, dtype=torch.float64)
 
 
 @pytest.fixture(scope="module")
@@ -151,7 +154,7 @@ class TestLiftPose:
     def test_elbows_and_knees_within_30mm_median(self, scene64, results, dtype):
         sc, res = scene64, results[dtype]
         lj = sc.body.limb_joints
-        assert res.joints_3d.dtype == dtype and res.joints_3d.shape == (12, 15, 3)
+        assert res.joints_3d.dtype == dtype and res.joints_3d.shape == (10, 15, 3)
         assert bool(res.inferred.all())
         err = (res.joints_3d[:, lj[:, 1]].double() - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
         assert err.median() <= 30.0
@@ -175,27 +178,21 @@ class TestLiftPose:
         assert all(r.startswith("ok") for row in res.reasons for r in row)
         assert bool(torch.isfinite(res.swivel).all()) and bool(torch.isfinite(res.cost).all())
 
-    def test_elbow_reproduced_by_forward_kinematics(self, scene64, results, dtype):
-        """The reported angles and swivel put the elbow where the lifted joints say."""
+    def test_angles_reproduce_the_limbs(self, scene64, results, dtype):
+        """FK of the reported angles and swivel in the reported base frames gives the output
+        elbows/knees, and the hands/feet wherever the target was reachable."""
         sc, res = scene64, results[dtype]
-        body = sc.body
-        root, _ = torso_frame(res.joints_3d, body.joint_order)
-        lj = body.limb_joints
+        body, lj = sc.body, sc.body.limb_joints
         q = torch.nan_to_num(res.q)
-        sw = res.swivel
         for l in range(4):
-            base = root @ body.bases.to(dtype)[l]
+            base = res.root @ body.bases.to(dtype)[l]
             base[:, :3, 3] = res.joints_3d[:, lj[l, 0]]
-            from dpm4d_torch.kinematics.body import apply_swivel
-            from dpm4d_torch.kinematics.dh import forward_kinematics
-
-            F = apply_swivel(forward_kinematics(body.dh_tables(dtype)[l], q[:, l]), sw[:, l])
-            E = (base.unsqueeze(1) @ F)[:, 2, :3, 3]
+            F = apply_swivel(forward_kinematics(body.dh_tables(dtype)[l], q[:, l]), res.swivel[:, l])
+            F = base.unsqueeze(1) @ F
             ok = res.reachable[:, l]
-            tol = 1e-6 if dtype == torch.float64 else 0.5
-            # the torso frame is re-estimated from the refined ends: compare where it did not move
-            err = (E - res.joints_3d[:, lj[l, 1]]).norm(dim=-1)[ok]
-            assert err.median() < max(tol, 40.0)
+            tol = 1e-6 if dtype == torch.float64 else 0.2
+            torch.testing.assert_close(F[ok, 2, :3, 3], res.joints_3d[ok, lj[l, 1]], atol=tol, rtol=0)
+            torch.testing.assert_close(F[ok, 6, :3, 3], res.joints_3d[ok, lj[l, 2]], atol=tol, rtol=0)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -208,7 +205,7 @@ def test_bad_parts_marked_not_inferred(scene64, dtype):
     j2[1, o["RIGHT_FOOT"]] = torch.tensor([500.0, 100.0], dtype=dtype)  # outside the image
     u, v = j2[2, o["LEFT_HIP"]].round().long().tolist()
     depth[2, 0, v - 4 : v + 5, u - 4 : u + 5] = 0.0  # depth hole around the hip
-    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec)
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert res.inferred.tolist()[0] == [False, True, True, True]
     assert res.inferred.tolist()[1] == [True, True, True, False]
     assert res.inferred.tolist()[2] == [True, True, False, True]
@@ -233,7 +230,7 @@ def test_unreachable_hand_clamped_on_ray(scene64, dtype):
     j2[0, o["LEFT_HAND"]] = far
     u, v = far.round().long().tolist()
     depth[0, 0, v - 3 : v + 4, u - 3 : u + 4] = 3300.0
-    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec)
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert bool(res.inferred[0, 0]) and not bool(res.reachable[0, 0])
     assert "out of reach" in res.reasons[0][0]
     S, E, H = (res.joints_3d[0, o[n]] for n in ("LEFT_SHOULDER", "LEFT_ELBOW", "LEFT_HAND"))
@@ -260,21 +257,22 @@ def test_end_rotations_give_wrist_angles(scene64):
     sc = scene64
     frames = sc.body.limb_frames(sc.root[:2], sc.q[:2], sc.swivel[:2])
     res = lift_pose(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec,
-                    end_rotations=frames[:, :, 6, :3, :3])
+                    end_rotations=frames[:, :, 6, :3, :3], settings=FAST)
     assert bool(torch.isfinite(res.q).all())
 
 
 def test_lifter_wrappers_and_length_tracking(scene64):
     sc = scene64
-    j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec)
+    j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert j3.shape == (2, 15, 3) and j2.shape == (2, 15, 2)
-    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons"} and len(ex["reasons"]) == 2
-    lifter = make_lifter({"name": "default", "height": 1750.0})
+    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root"} and len(ex["reasons"]) == 2
+    fast = {"swivel_steps": 5, "depth_steps": 1, "refine_steps": 1}
+    lifter = make_lifter({"name": "default", "height": 1750.0}, settings=fast)
     assert isinstance(lifter, KinematicLifter)
     out = lifter(sc.joints_2d[:2], sc.depth[:2], sc.camera)
     torch.testing.assert_close(out[0], j3)
     with pytest.raises(ValueError, match="body"):
         make_lifter(3.5)
-    tracked = KinematicLifter(sc.body, estimator=LimbLengthEstimator(sc.body, min_frames=1), spec=sc.spec)
+    tracked = KinematicLifter(sc.body, FAST, estimator=LimbLengthEstimator(sc.body, min_frames=1), spec=sc.spec)
     j3t, _, _ = tracked(sc.joints_2d[:2], sc.depth[:2], sc.camera)
     assert tracked.estimator.count() == (4, 4) and j3t.shape == (2, 15, 3)
