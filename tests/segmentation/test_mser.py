@@ -114,35 +114,70 @@ def test_flood_area_matches_bfs_oracle():
             assert M._flood_area(g, ff, (x, y), sv, level) == _naive_component_area(g, (x, y), level)
 
 
+def _stick_person(d, z, noise=None):
+    """Draw a rectangle-built person (head, torso, spread arms, two legs) at depth z into d;
+    returns its bool mask. Bounding box rows 40..219, columns 110..219; fills ~0.4 of it."""
+    m = np.zeros(d.shape, dtype=bool)
+    m[40:62, 152:176] = True  # head
+    m[62:130, 140:190] = True  # torso
+    m[70:82, 110:140] = True  # arms
+    m[70:82, 190:220] = True
+    m[130:220, 142:160] = True  # legs
+    m[130:220, 170:188] = True
+    d[m] = z if noise is None else z + noise[m]
+    return m
+
+
 def test_stability_of_an_isolated_layer():
-    # a person-sized block at 2.5 m in front of a wall at 4 m: the block is a region with
+    # a person-shaped layer at 2.5 m in front of a wall at 4 m: an extremal region with
     # S = 0 (eq. 5); it is found even with noise inside it (OpenCV alone misses it).
     rng = np.random.default_rng(1)
     d = np.full((240, 320), 4000.0)
-    d[40:220, 140:190] = 2500 + rng.normal(0, 15, (180, 50))
+    truth = _stick_person(d, 2500.0, rng.normal(0, 15, d.shape))
     m = foreground_mask(_t(d), remove_floor=False, median=False)[0, 0].numpy()
-    assert m[40:220, 140:190].all() and m.sum() == 180 * 50
-    # the 3x3 median only rounds the block's four corners
+    assert np.array_equal(m, truth)
+    # the 3x3 median only rounds convex corners
     m = foreground_mask(_t(d), remove_floor=False)[0, 0].numpy()
-    assert m.sum() >= 180 * 50 - 4 and m[41:219, 141:189].all()
+    assert (m & ~truth).sum() == 0 and (truth & ~m).sum() <= 40
     # too small for a person at that depth (metric area) -> rejected
     d2 = np.full((240, 320), 4000.0)
     d2[100:130, 150:160] = 2500.0
+    d2[100:130, 162:165] = 2500.0
     assert not foreground_mask(_t(d2), remove_floor=False).any()
+    # box-like (fills its bounding box) -> rejected, even when person-sized
+    d3 = np.full((240, 320), 4000.0)
+    d3[40:220, 140:190] = 2500.0
+    assert not foreground_mask(_t(d3), remove_floor=False).any()
+    assert foreground_mask(_t(d3), remove_floor=False, median=False, max_fill_ratio=1.0).sum() == 180 * 50
+
+
+def test_split_at_depth_jumps():
+    # a box 600 mm in front of the person's legs joins its region; the split keeps the person
+    d = np.full((240, 320), 4000.0)
+    truth = _stick_person(d, 2500.0)
+    d[170:240, 120:210] = 1900.0  # occluding box from the floor up (no floor here)
+    truth &= d == 2500.0
+    m = foreground_mask(_t(d), remove_floor=False, median=False)[0, 0].numpy()
+    assert (m & (d == 1900.0)).sum() == 0
+    assert (m & truth).sum() >= 0.95 * truth.sum()
+    no_split = foreground_mask(_t(d), remove_floor=False, median=False, max_depth_jump=0.0)[0, 0].numpy()
+    assert (no_split & (d == 1900.0)).sum() > 0 or not no_split.any()
 
 
 def test_hole_filling():
     d = np.full((240, 320), 4000.0)
-    d[40:220, 140:190] = 2500.0
-    d[100:106, 160:166] = 0.0  # enclosed no-reading hole on the person
-    d[150:160, 150:152] = 4000.0  # enclosed real background (wall seen through a gap)
-    d[150:160, 152:154] = 0.0
+    _stick_person(d, 2500.0)
+    d[90:96, 160:166] = 0.0  # enclosed no-reading hole on the person
+    d[110:120, 150:152] = 4000.0  # enclosed real background (wall seen through a gap)
+    d[110:120, 152:154] = 0.0
+    d[100:104, 145:147] = 4000.0  # enclosed wall only: stays background
     m = foreground_mask(_t(d), remove_floor=False, median=False)[0, 0].numpy()
-    assert m[100:106, 160:166].all()
+    assert m[90:96, 160:166].all()
+    assert not m[100:104, 145:147].any()
     m2 = foreground_mask(_t(d), remove_floor=False, median=False, fill_holes=False)[0, 0].numpy()
-    assert not m2[100:106, 160:166].any()
+    assert not m2[90:96, 160:166].any()
     # the mixed gap: half real depth -> a 50 % no-reading component is filled (>= 50 %)
-    assert m[150:160, 150:154].all()
+    assert m[110:120, 150:154].all()
 
 
 def test_floor_plane_found_and_slice_through_person_not():
