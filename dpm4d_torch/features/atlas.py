@@ -182,9 +182,9 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     """
     t = torch.atan2(dy, dx + 0.0).mul_(9.0 / math.pi)  # (-9, 9]; + 0.0 turns -0 into +0
     t += (t < 0).to(t.dtype) * 18.0  # [0, 18)
-    r = torch.round(t)
+    r = torch.round(t)  # 0..18
     near = (t - r).abs_() > (0.5 - _BAND)
-    o = r.long().remainder_(18)
+    o = (r * (r < 17.5).to(r.dtype)).long()  # 18 -> 0 (float arithmetic: faster than remainder)
     idx = near.reshape(-1).nonzero().squeeze(1)
     if idx.numel():
         o = o.reshape(-1)

@@ -14,8 +14,12 @@ Padding and coordinates: ``pad`` is the reference's ``max(maxsize − 2, 0)`` (`
 padding. The 0-based top-left image pixel of padded cell ``x`` at level ``l`` is
 ``(x − padx)·scales[l]`` (the reference's 1-based ``x1 = (x − 1 − padx)·scale + 1``).
 
-Depth (for backbones that use it) is resampled with the hole-aware ``resize``/``reduce`` of
-``features/depth.py`` so holes never bleed into valid depth.
+Depth (for backbones that use it) first goes through ``backbone.prepare_depth`` (hole
+filling, at full resolution), then is resampled hole-aware: the pair ``(depth·valid, valid)``
+follows the same resize/reduce chain as the image and each level's depth is their ratio
+(0 where no valid reading contributes), so holes never bleed into valid depth as zeros.
+Levels 0..interval−1 equal ``depth.resize_depth`` of the prepared depth; the reduced levels
+weight each reading by its validity mass along the whole chain.
 """
 
 from __future__ import annotations
@@ -28,7 +32,6 @@ import torch.nn.functional as F
 
 from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
-from dpm4d_torch.features.depth import _masked
 
 __all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "pad_features", "PyramidBuilder"]
 
@@ -150,19 +153,28 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
         dep0 = depth.to(torch.float64) if depth is not None else None
     else:
         img0, dep0 = rgb, depth
+    C = img0.shape[1]
     if dep0 is not None:
-        dep0 = backbone.prepare_depth(dep0)  # e.g. hole filling, once at full resolution
+        dep0 = backbone.prepare_depth(dep0).to(img0.dtype)  # e.g. hole filling, once at full resolution
+        # Hole-aware resampling: the channels (depth·valid, valid) are resampled with the
+        # image (one call for all channels) and divided at each level.
+        v0 = (dep0 > 0).to(dep0.dtype)
+        img0 = torch.cat([img0, dep0 * v0, v0], dim=1)
     images: list = [None] * n
-    depths: list = [None] * n
     for i in range(min(interval, n)):
         img = _rs._resize(img0, imscale[i])
-        dep = _masked(_rs._resize, dep0, imscale[i]) if dep0 is not None else None
-        images[i], depths[i] = img, dep
+        images[i] = img
         for j in range(i + interval, n, interval):
             img = _rs._reduce(img)
-            dep = _masked(_rs._reduce, dep) if dep is not None else None
-            images[j], depths[j] = img, dep
-    feats = backbone.level_features(images, depths if depth is not None else None, rgb.dtype)
+            images[j] = img
+    depths = None
+    if dep0 is not None:
+        depths = []
+        for k, x in enumerate(images):
+            num, den = x[:, C : C + 1], x[:, C + 1 : C + 2]
+            depths.append(num / (den + (den <= 0).to(den.dtype)))  # 0 where nothing valid contributes
+            images[k] = x[:, :C]
+    feats = backbone.level_features(images, depths, rgb.dtype)
     trunc = list(backbone.truncation_channels)
     levels = [pad_features(f, pady, padx, trunc) for f in feats]
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)

@@ -163,12 +163,6 @@ def _resize(x: torch.Tensor, scale: float, exact: bool | None = None) -> torch.T
     return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact))
 
 
-def _sl(x: torch.Tensor, dim: int, start: int, stop: int | None = None, step: int = 1) -> torch.Tensor:
-    idx = [slice(None)] * x.dim()
-    idx[dim] = slice(start, stop, step)
-    return x[tuple(idx)]
-
-
 def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
     """The 5-tap pass along ``dim`` with strided slices, each sum in the reference's order.
 
@@ -176,7 +170,10 @@ def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
     """
     S = x.shape[dim]
     D = _cround(S / 2)
-    s = lambda a, b=None, st=1: _sl(x, dim, a, b, st)  # noqa: E731
+    if dim == -1:
+        s = lambda a, b, st=1: x[..., a:b:st]  # noqa: E731
+    else:
+        s = lambda a, b, st=1: x[..., a:b:st, :]  # noqa: E731
     parts = [s(0, 1) * 0.6875 + s(1, 2) * 0.25 + s(2, 3) * 0.0625]
     m = D - 3  # middle outputs d = 1 .. D-3, centre c = 2d
     if m > 0:
