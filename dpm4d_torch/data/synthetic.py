@@ -742,7 +742,7 @@ _SHOE_PARTS = ("left_foot", "right_foot")
 
 
 def _person_albedo(subject: SyntheticSubject, hits: ps.PolisphereHits, root_cam: torch.Tensor,
-                   head_centre: torch.Tensor, head_radius: torch.Tensor) -> torch.Tensor:
+                   head_centre: torch.Tensor, head_radius: torch.Tensor, head_rot: torch.Tensor) -> torch.Tensor:
     """Albedo ``(N, 3)`` of the covered pixels: clothes textured in the torso frame (so the
     texture moves with the body), skin, hair on the top and back of the head, shoes."""
     dt = hits.points.dtype
@@ -782,8 +782,9 @@ def _person_albedo(subject: SyntheticSubject, hits: ps.PolisphereHits, root_cam:
     k = cat[part]
     # hair: the top and back of the head
     rel = P - head_centre.to(dt)[b]
-    up = -R[:, :, 1]
-    back = R[:, :, 2]
+    Rh = head_rot.to(dt)[b]  # the head's frame (turns with the head): y down, z to the back
+    up = -Rh[:, :, 1]
+    back = Rh[:, :, 2]
     hr = head_radius.to(dt)[b]
     hair = (part == ps.PART_NAMES.index("head")) & (((rel * up).sum(-1) > 0.3 * hr) | ((rel * back).sum(-1) > -0.1 * hr))
     k = torch.where(hair, torch.full_like(k, 4), k)
@@ -886,6 +887,7 @@ class _Plan:
     c_room: torch.Tensor
     r_room: torch.Tensor
     root: torch.Tensor
+    head_room: torch.Tensor
     joints_3d: torch.Tensor
     orientations: torch.Tensor
     person_distance: float
@@ -960,7 +962,7 @@ def _plan_video(subject, activity, frames, g, rig, config, person) -> _Plan:
     light = (cfr[:3, :3] @ room.light).to(f32)
     return _Plan(
         subject=subject, rig=rig, g=g, person=person, room=room, cfr=cfr, cfd=cfd, registered=registered,
-        c_room=c_room, r_room=r_room, root=root, joints_3d=_transform(cfd, joints), orientations=cfd[:3, :3] @ ori,
+        c_room=c_room, r_room=r_room, root=root, head_room=ori[:, 0], joints_3d=_transform(cfd, joints), orientations=cfd[:3, :3] @ ori,
         person_distance=float(_transform(cfr, joints[:1])[0, 2, 2]), room_rgb=room_rgb.reshape(3, H * W),
         room_d_rgb=room_d_rgb.reshape(H * W), room_d_dep=room_d_dep.reshape(-1), noise_bank=noise_bank,
         blur=blur, border=border, light=light / light.norm(), kinect=_kinect_kwargs(config),
@@ -985,7 +987,8 @@ def _render_chunk(plan: _Plan, s: int, e: int) -> dict[str, torch.Tensor]:
         rr = plan.r_room[s:e].to(f32)
         hits = ps.render_hits(cc, rr, subject.spec.part_id, rig.rgb, H, W)
         root_cam = (plan.cfr.unsqueeze(0) @ plan.root[s:e]).to(f32)
-        alb = _person_albedo(subject, hits, root_cam, cc[:, head_idx], rr[:, head_idx])
+        head_rot = (plan.cfr[:3, :3] @ plan.head_room[s:e]).to(f32)
+        alb = _person_albedo(subject, hits, root_cam, cc[:, head_idx], rr[:, head_idx], head_rot)
         lam = (hits.normal @ plan.light).clamp_min(0)
         shaded = alb * (amb + (1 - amb) * lam).unsqueeze(-1)
         bg = plan.room_d_rgb[hits.pixel]
