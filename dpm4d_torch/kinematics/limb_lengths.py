@@ -52,7 +52,7 @@ class LimbLengthEstimator:
             raise ValueError(f"quantile: expected a value in (0, 1], got {quantile}")
         self.quantile = float(quantile)
         self.min_frames = int(min_frames)
-        self._dist = [deque(maxlen=int(window)) for _ in range(2)]  # arms, legs (pooled sides)
+        self._dist = [deque(maxlen=2 * int(window)) for _ in range(2)]  # arms, legs (both sides pooled)
         self._torso = deque(maxlen=int(window))
         L = self.body.limb_lengths
         o = {n: i for i, n in enumerate(self.body.joint_order)}
