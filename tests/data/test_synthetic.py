@@ -14,7 +14,7 @@ import torch
 
 from dpm4d_torch.data import synthetic as sy
 from dpm4d_torch.data.cad60 import CAD60Dataset, JOINT_NAMES
-from dpm4d_torch.geometry.camera import PinholeCamera, load_rig
+from dpm4d_torch.geometry.camera import PinholeCamera, cad60_perspective, load_rig
 from dpm4d_torch.geometry.registration import register_depth
 from dpm4d_torch.kinematics import polisphere as ps
 
@@ -58,6 +58,9 @@ class TestDataset:
         for k in (1, 2):
             assert (tiny / f"data{k}" / "activityLabel.txt").is_file()
         assert (tiny / "camera.json").is_file() and (tiny / sy.MANIFEST).is_file()
+        rig = load_rig(tiny / "camera.json")  # registered: CAD-60's perspective preset for both
+        assert rig == sy.make_rig(False) and rig.rgb == cad60_perspective() and rig.depth == rig.rgb
+        torch.testing.assert_close(rig.transform(), torch.eye(4, dtype=torch.float64))
         assert sorted(p.name for p in (tiny / "negatives").iterdir()) == [
             "Depth_1.png", "Depth_2.png", "RGB_1.png", "RGB_2.png"]
         ds = CAD60Dataset(tiny, subjects=[1, 2])
