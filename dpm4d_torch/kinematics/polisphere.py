@@ -46,6 +46,7 @@ from .._validation import check_tensor
 __all__ = [
     "PART_NAMES",
     "PolisphereSpec",
+    "PolisphereBody",
     "PolisphereRender",
     "polisphere_spec",
     "load_polisphere_spec",
@@ -461,6 +462,49 @@ def _body_spheres(joints, spec, part_radii, radius_scale):
     else:
         radii = radii * float(radius_scale)
     return centres, radii.contiguous(), spec.part_id.clone()
+
+
+class PolisphereBody(torch.nn.Module):
+    """Thin ``nn.Module`` twin of :func:`body_spheres` holding a spec as buffers (so that
+    ``.to(device)`` moves it), with :func:`render` and :func:`collisions` on posed joints.
+
+    Args:
+        spec: the layout (:func:`polisphere_spec` / :func:`body_polisphere_spec`).
+
+    Example:
+        >>> body = PolisphereBody(spec)
+        >>> centres, radii, part_id = body(joints_3d)        # (B, S, 3), (B, S), (S,)
+        >>> depth = body.render(joints_3d, camera, 240, 320).depth
+    """
+
+    _FIELDS = ("weights", "dir_weights", "facing", "offset", "part_id", "lam", "part_radii", "adjacent")
+
+    def __init__(self, spec: PolisphereSpec) -> None:
+        super().__init__()
+        if not isinstance(spec, PolisphereSpec):
+            raise ValueError(f"spec: expected a PolisphereSpec, got {type(spec).__name__}")
+        for name in self._FIELDS:
+            self.register_buffer(name, getattr(spec, name).clone())
+        self.joint_names = spec.joint_names
+
+    @property
+    def spec(self) -> PolisphereSpec:
+        return PolisphereSpec(*(getattr(self, n) for n in self._FIELDS), joint_names=self.joint_names)
+
+    def forward(self, joints_3d: torch.Tensor, part_radii: torch.Tensor | None = None,
+                radius_scale: float | torch.Tensor = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:func:`body_spheres` of ``joints_3d (B, J, 3)`` mm."""
+        return body_spheres(joints_3d, self.spec, part_radii, radius_scale)
+
+    def render(self, joints_3d: torch.Tensor, camera, H: int, W: int) -> PolisphereRender:
+        """:func:`render` of the body posed at ``joints_3d (B, J, 3)`` mm."""
+        c, r, pid = self(joints_3d)
+        return render(c, r, pid, camera, H, W)
+
+    def collisions(self, joints_3d: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
+        """:func:`collisions` ``(B,)`` bool of the body posed at ``joints_3d``."""
+        c, r, pid = self(joints_3d)
+        return collisions(c, r, pid, self.adjacent, margin)
 
 
 # --- rendering ---------------------------------------------------------------------------------

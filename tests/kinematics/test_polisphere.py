@@ -416,3 +416,19 @@ def test_gradcheck_float64():
     spec = _spec()
     j = _standing(dtype).unsqueeze(0).requires_grad_(True)
     assert torch.autograd.gradcheck(lambda j: ps.body_spheres(j, spec)[0][:, ::9], (j,))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_module_equals_functions(dtype):
+    spec = _spec()
+    body = ps.PolisphereBody(spec)
+    j = torch.stack([_standing(dtype), _standing(dtype, arms="crossed")])
+    c, r, pid = body(j)
+    c2, r2, pid2 = ps.body_spheres(j, spec)
+    assert torch.equal(c, c2) and torch.equal(r, r2) and torch.equal(pid, pid2)
+    cam = cad60_perspective()
+    torch.testing.assert_close(body.render(j, cam, 240, 320).depth, ps.render_depth(c2, r2, cam, 240, 320))
+    assert body.collisions(j, 5.0).tolist() == ps.collisions(c2, r2, pid2, spec.adjacent, 5.0).tolist()
+    assert set(dict(body.named_buffers())) >= {"weights", "part_radii", "adjacent"}
+    with pytest.raises(ValueError, match="spec"):
+        ps.PolisphereBody({"head": 1})
