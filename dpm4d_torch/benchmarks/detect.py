@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench detect")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--radius", type=int, default=8)
+    ap.add_argument("--radius", type=int, default=6)
     ap.add_argument("--batch-repeats", type=int, default=2)
     args = ap.parse_args(argv)
     import cv2

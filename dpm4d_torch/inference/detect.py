@@ -192,7 +192,7 @@ def detect_pyramid(
     pady: int,
     thresh: float,
     *,
-    radius: int | None = 8,
+    radius: int | None = 6,
     allowed: Sequence[torch.Tensor] | None = None,
     drop_single_level: bool = False,
 ) -> list[RawDetections]:

@@ -19,14 +19,15 @@ Two implementations:
   reference of this package.
 - :func:`packed_distance_transform`: same grid as the input (step 1, the case of every
   shipped model, ``ds = 0``), over a *packed canvas* holding several maps (pyramid levels)
-  stacked along the rows. Each 1-D pass first searches a window of radius ``r`` around the
-  spring's rest position and then **certifies** every output: with a convex spring
-  (``w1 > 0`` for the x pass, ``w3 > 0`` for the y pass) any candidate outside the window has a
-  penalty of at least ``q_out = min(q(dc - r - 1), q(dc + r + 1))`` (``q`` the 1-D spring, ``dc``
-  the rounded rest offset), so it scores at most ``max(segment) - q_out``. An output whose
-  window maximum exceeds that bound (with a relative float margin) is exact; every other
-  valid output is recomputed by exhaustive search of its segment (the exact fallback).
-  The result therefore equals the unbounded search.
+  stacked along the rows, one level at a time (only the level's own cells). Each 1-D pass
+  first searches a window of radius ``r`` around the spring's rest position and then
+  **certifies** every output: with a convex spring (``w1 > 0`` for the x pass, ``w3 > 0`` for
+  the y pass) any candidate outside the window has a penalty of at least
+  ``q_out = min(q(dc - r - 1), q(dc + r + 1))`` (``q`` the 1-D spring, ``dc`` the rounded rest
+  offset), so it scores at most ``max(line) - q_out``. An output whose window maximum
+  exceeds that bound (with a relative float margin) is exact; every other output is
+  recomputed by exhaustive search of its line (the exact fallback). The result therefore
+  equals the unbounded search.
 """
 
 from __future__ import annotations
@@ -201,95 +202,58 @@ class DTStats:
     fallback_y: int = 0
 
 
-def _dt1d_window(
-    s: torch.Tensor,
-    a: torch.Tensor,
-    b: torch.Tensor,
-    off: torch.Tensor,
-    radius: int,
-    valid: torch.Tensor,
-    seg: torch.Tensor | None,
-    n_seg: int,
-    certify: bool = True,
-):
-    """Certified windowed 1-D pass along the last dim, same grid as the input.
+def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool):
+    """Certified windowed 1-D pass along the last dim of one level, same grid as the input.
 
-    s (N, R, C) with -inf outside the maps; a, b (N,); off (N,) long; valid (R, C) bool
-    (outputs wanted); seg (C,) long segment of each position along the pass (-1 none), or
-    None when each row is one segment. Returns values (N, R, C) (-inf where not valid) and
-    argmax (N, R, C) long positions along the last dim, and the fallback count.
+    s (N, L, W) (-inf = no candidate); a, b (N,) spring; off (N,) long. Returns values
+    (N, L, W), argmax (N, L, W) long positions along the last dim, and the fallback count.
+    out(c) = max_x s(x) - a d² - b d with d = c + off - x.
     """
-    n, r, c = s.shape
+    n, l, w = s.shape
     dev, dt = s.device, s.dtype
     k = 2 * radius + 1
     convex = a > 0
-    # rounded rest offset of the 1-D spring q(d) = a d² + b d
-    dstar = torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))
-    dc = torch.round(dstar).long()
+    # rounded rest offset of q(d) = a d² + b d; the window is d in [dc - r, dc + r]
+    dc = torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))).long()
     e = off - dc  # candidate x = c + e + j - radius, j in [0, K)
-    pad = radius + int(e.abs().max().item()) if n else radius
-    sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))  # (N, R, C + 2 pad)
-    # shift each map so that its window for output c starts at column c
-    start = e - radius + pad  # (N,)
-    cols = start[:, None] + torch.arange(c + 2 * radius, device=dev)[None, :]  # (N, C + 2r)
-    shifted = torch.gather(sp, 2, cols[:, None, :].expand(n, r, c + 2 * radius))
-    win = shifted.unfold(2, k, 1)  # (N, R, C, K): candidate x = c + e + j - radius
-    dj = (dc[:, None] - torch.arange(k, device=dev)[None, :] + radius).to(dt)  # d of candidate j
+    pad = radius + int(e.abs().max())
+    sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
+    cols = (e - radius + pad)[:, None] + torch.arange(w + 2 * radius, device=dev)
+    shifted = torch.gather(sp, 2, cols[:, None, :].expand(n, l, w + 2 * radius))
+    dj = (dc[:, None] + radius - torch.arange(k, device=dev)).to(dt)  # d of candidate j
     pen = a[:, None] * dj * dj + b[:, None] * dj  # (N, K)
-    if seg is None:
-        pen = pen[:, None, None, :]
-    else:  # a candidate in another segment (level) is excluded: infinite penalty
-        cand = torch.arange(c, device=dev)[None, :, None] + (e - radius)[:, None, None] + torch.arange(k, device=dev)
-        inside = (cand >= 0) & (cand < c)
-        cseg = torch.where(inside, seg[cand.clamp(0, c - 1)], torch.full_like(cand, -2))
-        same = cseg == seg[None, :, None]
-        pen = torch.where(same, pen[:, None, :], torch.full_like(cseg, 0, dtype=dt) + float("inf"))[:, None]
-    vals, jbest = (win - pen).max(dim=-1)
-    args = torch.arange(c, device=dev)[None, None, :] + (e - radius)[:, None, None] + jbest
-
-    # certificate: outside the window the penalty is at least q_out
-    def q(d):
-        d = d.to(dt)
-        return a * d * d + b * d
-
-    q_out = torch.minimum(q(dc - radius - 1), q(dc + radius + 1))  # (N,)
-    if seg is None:
-        smax = s.amax(dim=-1, keepdim=True).expand(n, r, c)
+    vals, jbest = (shifted.unfold(2, k, 1) - pen[:, None, None, :]).max(dim=-1)
+    args = jbest.add_((torch.arange(w, device=dev)[None, :] + (e - radius)[:, None])[:, None, :])
+    # certificate: outside the window the penalty is at least q_out, the line max bounds s
+    if certify:
+        lo, hi = (dc - radius - 1).to(dt), (dc + radius + 1).to(dt)
+        q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi)  # (N,)
+        smax = s.amax(dim=-1, keepdim=True)  # (N, L, 1)
+        finite = torch.isfinite(smax)
+        sm = torch.where(finite, smax, torch.zeros_like(smax))
+        thr = sm - q_out[:, None, None]
+        thr = thr + 8 * torch.finfo(dt).eps * (sm.abs() + q_out.abs()[:, None, None] + 1)
+        # a line with nothing on it (-inf) needs no search: NaN makes the test false
+        thr = torch.where(finite, thr, torch.full_like(thr, float("nan")))
+        thr = torch.where(convex[:, None, None], thr, torch.full_like(thr, float("inf")))
+        fail = vals <= thr
     else:
-        segc = seg.clamp(min=0)
-        red = s.new_full((n, r, n_seg), float("-inf"))
-        red = red.scatter_reduce(2, segc[None, None, :].expand(n, r, c), s, reduce="amax", include_self=True)
-        smax = torch.gather(red, 2, segc[None, None, :].expand(n, r, c))
-    finite = torch.isfinite(smax)
-    smax_f = torch.where(finite, smax, torch.zeros_like(smax))
-    bound = smax_f - q_out[:, None, None]
-    tol = 8 * torch.finfo(dt).eps * (smax_f.abs() + q_out.abs()[:, None, None] + 1)
-    ok = (vals > bound + tol) & convex[:, None, None]
-    if not certify:
-        ok = torch.zeros_like(ok)
-    fail = valid[None] & finite & ~ok
-    nf = 0
-    if bool(fail.any()):
-        ni, ri, ci = fail.nonzero(as_tuple=True)
-        nf = int(ni.numel())
-        x = torch.arange(c, device=dev, dtype=dt)
-        chunk = max(1, _CHUNK_ELEMS // c)
+        fail = torch.ones_like(vals, dtype=torch.bool)
+    ni, li, ci = fail.nonzero(as_tuple=True)
+    nf = int(ni.numel())
+    if nf:
+        x = torch.arange(w, device=dev, dtype=dt)
+        chunk = max(1, _CHUNK_ELEMS // w)
         bvs, bxs = [], []
         for i0 in range(0, nf, chunk):
-            n_, r_, c_ = ni[i0 : i0 + chunk], ri[i0 : i0 + chunk], ci[i0 : i0 + chunk]
-            rows = s[n_, r_, :]  # (F, C): the whole line
+            n_, l_, c_ = ni[i0 : i0 + chunk], li[i0 : i0 + chunk], ci[i0 : i0 + chunk]
             d = c_.to(dt)[:, None] + off[n_].to(dt)[:, None] - x[None, :]
-            fv = rows - (a[n_, None] * d * d + b[n_, None] * d)
-            if seg is not None:  # stay inside the output's own level
-                same = seg[None, :] == seg[c_][:, None]
-                fv = torch.where(same, fv, torch.full_like(fv, float("-inf")))
+            fv = s[n_, l_, :] - (a[n_, None] * d * d + b[n_, None] * d)
             bv, bx = fv.max(dim=-1)
             bvs.append(bv)
             bxs.append(bx)
-        vals = vals.index_put((ni, ri, ci), torch.cat(bvs))
-        args = args.index_put((ni, ri, ci), torch.cat(bxs))
-    vals = torch.where(valid[None], vals, torch.full_like(vals, float("-inf")))
-    args = torch.where(valid[None], args, torch.zeros_like(args))
+        vals.index_put_((ni, li, ci), torch.cat(bvs))
+        args.index_put_((ni, li, ci), torch.cat(bxs))
     return vals, args, nf
 
 
@@ -298,23 +262,23 @@ def packed_distance_transform(
     springs: torch.Tensor,
     offsets: torch.Tensor,
     canvas: PackedCanvas,
-    radius: int | None = 8,
+    radius: int | None = 6,
     stats: DTStats | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Exact distance transform of packed maps, windowed with certificate (eq. 4).
 
     Same definition as :func:`distance_transform` with ``step = 1`` and the output grid
     equal to the input grid, applied independently to every level of the canvas (the
-    search never leaves a level).
+    search never leaves a level; each level is processed on its own cells only).
 
     Args:
         score: ``(N, R, C)`` packed score maps (see :class:`PackedCanvas`), float32 or
-            float64; cells outside the levels are ignored (read as -inf).
+            float64; cells outside the levels are ignored.
         springs: ``(N, 4)`` ``(w1, w2, w3, w4)``.
         offsets: ``(N, 2)`` integer ``(ox, oy)`` = anchor − 1.
         canvas: the layout.
         radius: search window half-width in cells before the exactness certificate;
-            ``None`` searches everything (exhaustive, per level).
+            ``None`` searches everything (exhaustive).
         stats: optional :class:`DTStats` that receives the fallback counts.
 
     Returns:
@@ -326,26 +290,40 @@ def packed_distance_transform(
     n = score.shape[0]
     springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
     offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
-    dev = score.device
-    valid = canvas.valid(dev)
     certify = radius is not None
-    if radius is None:  # exhaustive search of every output (per level, segment mask)
+    if radius is None:  # exhaustive search of every output
         radius = 0
     elif int(radius) != radius or radius < 0:
         raise ValueError(f"radius: expected a non-negative integer or None, got {radius}")
-    s = torch.where(valid[None], score, torch.full_like(score, float("-inf")))
-    rlev = canvas.row_level(dev)
-    # a row is valid for the x pass if it is inside a level; outputs only where valid
-    tx, ax, fx = _dt1d_window(s, springs[:, 0], springs[:, 1], offsets[:, 0], radius, valid, None, 1, certify)
-    ty, ay, fy = _dt1d_window(
-        tx.transpose(1, 2), springs[:, 2], springs[:, 3], offsets[:, 1], radius, valid.t(), rlev, canvas.num_levels, certify
-    )
-    values = ty.transpose(1, 2)
-    iy = ay.transpose(1, 2)  # (N, R, C) winning canvas row
-    ix = torch.gather(ax, 1, iy)
-    argmax = torch.where(valid[None], iy * canvas.cols + ix, torch.zeros_like(iy))
+    return _packed_dt(score, springs, offsets, canvas, int(radius), certify, stats)
+
+
+def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
+    n, rows, cols = score.shape
+    values = score.new_empty(n, rows, cols)
+    argmax = torch.empty(n, rows, cols, dtype=torch.long, device=score.device)
+    a1, b1, a2, b2 = springs.unbind(1)
+    fx = fy = 0
+    prev_end = 0
+    for r0, h, w in zip(canvas.row0, canvas.heights, canvas.widths):
+        if r0 > prev_end:  # gap rows
+            values[:, prev_end:r0] = float("-inf")
+            argmax[:, prev_end:r0] = 0
+        s = score[:, r0 : r0 + h, :w]
+        tx, ax, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
+        ty, ay, f2 = _dt1d_window(tx.transpose(1, 2).contiguous(), a2, b2, offsets[:, 1], radius, certify)
+        iy = ay.transpose(1, 2)  # (N, h, w) winning row in the level
+        ix = torch.gather(ax, 1, iy)
+        values[:, r0 : r0 + h, :w] = ty.transpose(1, 2)
+        argmax[:, r0 : r0 + h, :w] = (iy + r0) * cols + ix
+        if w < cols:
+            values[:, r0 : r0 + h, w:] = float("-inf")
+            argmax[:, r0 : r0 + h, w:] = 0
+        prev_end = r0 + h
+        fx += f1
+        fy += f2
     if stats is not None:
-        stats.outputs += int(valid.sum()) * n
+        stats.outputs += n * sum(h * w for h, w in zip(canvas.heights, canvas.widths))
         stats.fallback_x += fx
         stats.fallback_y += fy
-    return values.contiguous(), argmax
+    return values, argmax

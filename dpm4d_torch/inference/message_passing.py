@@ -77,7 +77,7 @@ def pass_messages(
     responses: torch.Tensor,
     canvas: PackedCanvas,
     *,
-    radius: int | None = 8,
+    radius: int | None = 6,
     allowed: torch.Tensor | None = None,
 ) -> MessageTrace:
     """Run equations 3-4 from the leaves to the root on a packed canvas.

@@ -400,7 +400,7 @@ class DPMPoseEstimator(nn.Module):
         mixture: MixtureOfParts,
         skeleton: Any = None,
         *,
-        radius: int | None = 8,
+        radius: int | None = 6,
         nms_overlap: float = 0.1,
         nms_variant: str | None = None,
     ) -> None:

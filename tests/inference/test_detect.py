@@ -71,7 +71,7 @@ def test_oracle_rows_float32(parse14, oracle_levels, oracle):
 def test_quirk_single_level(parse14, trace64):
     trace, cv = trace64
     best = trace.root_score.max(dim=1).values[0]
-    top = float(best[cv.valid()[None]].max())
+    top = float(best[cv.valid()].max())
     keep = backtrack(parse14, trace, cv, top, drop_single_level=False)[0]
     drop = backtrack(parse14, trace, cv, top, drop_single_level=True)[0]
     assert len(keep["scores"]) == 1 and len(drop["scores"]) == 0

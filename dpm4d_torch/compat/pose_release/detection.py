@@ -50,7 +50,7 @@ def rows_from_detections(det) -> np.ndarray:
     )
 
 
-def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | None = 8) -> np.ndarray:
+def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | None = 6) -> np.ndarray:
     """Reference ``detect_fast(im, model, thresh)``: rows of every detection (see module).
 
     Args:
