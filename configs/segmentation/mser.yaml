@@ -28,6 +28,8 @@ min_person_height: 700.0    # mm, bounding-box height at the region's median dep
 max_person_height: 2400.0
 max_person_width: 2200.0
 max_depth_spread: 1200.0    # mm, 5-95 % depth range inside the region
+max_depth_jump: 150.0       # mm: regions are split at depth jumps (occluders); 0 = off
+max_fill_ratio: 0.75        # area / bounding box above this: a box or wall strip, not a person
 reject_corner_regions: true
 fill_holes: true            # enclosed no-reading holes join the mask
 max_pixels: 120000          # larger frames are processed at an integer stride

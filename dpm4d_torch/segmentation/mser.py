@@ -254,7 +254,8 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
             boxes.append((x0, y0, bw, bh))
     fxfy = cam.fx * cam.fy
     step = (s.far - s.near) / 254.0
-    cut = _far_side_of_jumps(depth, s.max_depth_jump) if s.max_depth_jump > 0 else None
+    jump = _far_side_of_jumps(depth, s.max_depth_jump) if s.max_depth_jump > 0 else None
+    cut = (jump | (depth <= 0)) if jump is not None else None
     cands = []  # (S, -area, pts, lo, hi)
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
     seen: set[tuple[int, int, int]] = set()
@@ -295,17 +296,13 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
         if key in seen:
             continue
         seen.add(key)
-        kept, fragments = [], []
-        for part, pbox in _split_at_jumps(pts, box, cut, 10):
-            rng_ = person_like(part, pbox) if len(part) >= lo_a else None
-            if rng_ is not None:
-                kept.append([part, rng_])
-            else:
-                fragments.append(part)
+        if jump is None or not jump[ys, xs].any():
+            rng_ = person_like(pts, tuple(int(v) for v in box))
+            kept = [] if rng_ is None else [(pts, rng_)]
+        else:
+            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
         if not kept:
             continue
-        if fragments and len(kept) + len(fragments) > 1:
-            _merge_fragments(kept, fragments, box, g, s, step, fxfy)
         # dark extremal region check and eq. 5, by flood fill from the region's darkest pixel
         area = len(pts)
         a_l = _flood_area(g, ff_mask, key[:2], int(vals[k]), level)
@@ -365,44 +362,62 @@ def _far_side_of_jumps(depth: np.ndarray, jump: float) -> np.ndarray:
     return cut
 
 
-def _split_at_jumps(pts: np.ndarray, box, cut: np.ndarray | None, min_area: int):
-    """Parts of a region separated by depth jumps: the 4-connected components of the
-    region minus the far-side pixels of its jumps (``cut``), each with its bounding box."""
-    if cut is None or not cut[pts[:, 1], pts[:, 0]].any():
-        yield pts, tuple(int(v) for v in box)
-        return
+def _split_and_judge(pts: np.ndarray, box, cut: np.ndarray, g: np.ndarray, s: "MSERSettings", step: float,
+                     fxfy: float, min_area: int, person_like) -> list:
+    """Step 5b: split a region at its cut pixels and judge the parts.
+
+    The parts are the 4-connected components of the region minus ``cut``. Parts of at least
+    ``min_area`` pixels are judged by ``person_like``; the others, and failed parts whose
+    metric area is below ``min_person_area_m2`` (too small to be a person or an object of
+    their own: the person's pieces cut off by self-occlusion, an arm in front of the torso),
+    join the kept part they touch within 2 pixels. An occluding box is larger and fails the
+    rule itself, so it is not merged. Returns ``[(pts, (lo, hi)), ...]`` of the kept parts.
+    """
     bx, by, bw, bh = (int(v) for v in box)
     local = np.zeros((bh, bw), np.uint8)
     local[pts[:, 1] - by, pts[:, 0] - bx] = 1
     local[cut[by:by + bh, bx:bx + bw]] = 0
     n, lab, stats, _ = cv2.connectedComponentsWithStats(local, connectivity=4)
+    if n <= 1:
+        return []
+    kept_labels, ranges = [], []
     for i in np.flatnonzero(stats[:, 4] >= min_area):
         if i == 0:
             continue
         x0, y0, pw, ph = (int(v) for v in stats[i, :4])
         yy, xx = np.nonzero(lab[y0:y0 + ph, x0:x0 + pw] == i)
-        yield np.stack([xx + x0 + bx, yy + y0 + by], 1).astype(np.int32), (x0 + bx, y0 + by, pw, ph)
-
-
-def _merge_fragments(kept: list, fragments: list, box, g: np.ndarray, s: "MSERSettings", step: float,
-                     fxfy: float) -> None:
-    """Give each kept part the fragments of its region that touch it (within 2 pixels) and
-    are too small to be a person or an object of their own (metric area below
-    ``min_person_area_m2``): the person's own pieces cut off by self-occlusion (an arm in
-    front of the torso), not an occluding box (which is larger and fails the rule itself)."""
-    bx, by, bw, bh = (int(v) for v in box)
-    lab = np.zeros((bh, bw), np.uint8)
-    for i, (part, _) in enumerate(kept[:254]):
-        lab[part[:, 1] - by, part[:, 0] - bx] = i + 1
-    lab = cv2.dilate(lab, np.ones((5, 5), np.uint8))
-    for frag in fragments:
-        zmed = s.near + float(np.median(g[frag[:, 1], frag[:, 0]])) * step
-        if len(frag) * zmed * zmed / fxfy >= s.min_person_area_m2 * 1e6:
-            continue
-        hit = lab[frag[:, 1] - by, frag[:, 0] - bx]
-        if hit.any():
-            i = int(hit.max()) - 1
-            kept[i][0] = np.concatenate([kept[i][0], frag])
+        part = np.stack([xx + x0 + bx, yy + y0 + by], 1).astype(np.int32)
+        r = person_like(part, (x0 + bx, y0 + by, pw, ph))
+        if r is not None:
+            kept_labels.append(int(i))
+            ranges.append(r)
+    if not kept_labels:
+        return []
+    # fragments: the small (metric area) parts, by their mean grey level
+    gl = g[by:by + bh, bx:bx + bw].astype(np.float64)
+    area = stats[:, 4].astype(np.float64)
+    mean_level = np.bincount(lab.ravel(), weights=gl.ravel(), minlength=n) / np.maximum(area, 1)
+    z = s.near + mean_level * step
+    small = area * z * z / fxfy < s.min_person_area_m2 * 1e6
+    small[0] = False
+    owner = np.zeros(n, np.int64)  # 0: none, k + 1: kept part k
+    kl = np.zeros((bh, bw), np.uint8)
+    for k, i in enumerate(kept_labels[:254]):
+        kl[lab == i] = k + 1
+        owner[i] = k + 1
+    if small.any():
+        kd = cv2.dilate(kl, np.ones((5, 5), np.uint8))
+        on = kd > 0
+        touch = np.zeros(n, np.int64)
+        np.maximum.at(touch, lab[on], kd[on].astype(np.int64))
+        merge = small & (owner == 0) & (touch > 0)
+        owner[merge] = touch[merge]
+    olab = owner[lab]
+    out = []
+    for k in range(len(kept_labels[:254])):
+        yy, xx = np.nonzero(olab == k + 1)
+        out.append((np.stack([xx + bx, yy + by], 1).astype(np.int32), ranges[k]))
+    return out
 
 
 def _valley_levels(g: np.ndarray, delta: int, max_levels: int) -> list[int]:
