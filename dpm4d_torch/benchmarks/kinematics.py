@@ -1,4 +1,4 @@
-"""Kinematics benchmark: ``python -m dpm4d_torch.bench kinematics [--frames N] [--repeats R] [--scene N]``.
+"""Kinematics benchmark: ``python -m dpm4d_torch.bench kinematics [--frames N] [--repeats R] [--scene N] [--threads T]``.
 
 1. Closed-form IK (eqs. 9-16) of all four limbs of ``N`` frames (``4 N`` limbs, one batched
    call with per-limb DH tables), float32 and float64, median seconds over repeats; next to
@@ -84,7 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=1000, help="frames for the IK timing (4 limbs each)")
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--scene", type=int, default=24, help="frames of the lifting scene (0: skip)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch intra-op threads (default 1: on the shared 2-core machine two threads "
+                         "mostly measure contention; 0 leaves torch's default)")
     args = ap.parse_args(argv)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
 
     from dpm4d_torch.kinematics.dh import _forward_kinematics
     from dpm4d_torch.kinematics.ik import _inverse_kinematics, inverse_kinematics

@@ -82,13 +82,19 @@ def check_ik_structure(dh: torch.Tensor, name: str = "dh", tol: float = 1e-6) ->
         (5, 2): 0.0, (5, 3): 0.0,
     }
     cols = ("theta_offset", "d", "a", "alpha")
-    for (r, c), v in want.items():
-        got = dh[..., r, c]
-        if bool(((got - v).abs() > tol).any()):
-            raise ValueError(
-                f"{name}: closed-form IK needs {cols[c]}{r + 1} = {v:.6g}, got {got.flatten()[0].item():.6g} "
-                "(see dpm4d_torch.kinematics.ik for the table structure)"
-            )
+    keys = list(want)
+    r_idx = torch.tensor([k[0] for k in keys], device=dh.device)
+    c_idx = torch.tensor([k[1] for k in keys], device=dh.device)
+    target = torch.tensor([want[k] for k in keys], dtype=dh.dtype, device=dh.device)
+    bad = ((dh[..., r_idx, c_idx] - target).abs() > tol).reshape(-1, len(keys)).any(0)
+    if bool(bad.any()):  # one check in the common case; name the first offending entry
+        i = int(torch.nonzero(bad)[0])
+        (r, c), v = keys[i], target[i].item()
+        got = dh[..., r, c].flatten()[0].item()
+        raise ValueError(
+            f"{name}: closed-form IK needs {cols[c]}{r + 1} = {v:.6g}, got {got:.6g} "
+            "(see dpm4d_torch.kinematics.ik for the table structure)"
+        )
     if bool((dh[..., 1:3, 2] <= 0).any()):
         raise ValueError(f"{name}: link lengths a2 and a3 must be positive mm")
     return dh

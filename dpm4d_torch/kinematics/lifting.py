@@ -729,6 +729,9 @@ class KinematicLifter:
         self.spec = _default_spec(self.body) if spec is None else spec
 
     def __call__(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None):
+        """Lift one batch; ``depth`` is cast to ``joints_2d``'s dtype (the pipeline may mix them)."""
+        if isinstance(depth, torch.Tensor) and isinstance(joints_2d, torch.Tensor) and joints_2d.is_floating_point():
+            depth = depth.to(joints_2d.dtype)
         body = self.body
         if self.estimator is not None:
             pts = lift_pose(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings)
