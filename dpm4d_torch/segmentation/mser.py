@@ -147,10 +147,13 @@ def _as_camera(camera: Any, height: int, width: int) -> PinholeCamera:
 
 def to_gray8(depth: np.ndarray, near: float, far: float, invalid: np.ndarray | None = None) -> np.ndarray:
     """Step 3's mapping: ``(H, W)`` mm → uint8, ``round(254 (clip(z) - near) / (far - near))``, holes 255."""
-    g = np.rint((np.clip(depth, near, far) - near) * (254.0 / (far - near))).astype(np.uint8)
+    a = 254.0 / (far - near)
+    g = cv2.convertScaleAbs(depth.astype(np.float32, copy=False), alpha=a, beta=-near * a)  # rounds, saturates
+    np.minimum(g, 254, out=g)
+    g[depth < near] = 0
     bad = depth <= 0
     if invalid is not None:
-        bad = bad | invalid
+        bad |= invalid
     g[bad] = 255
     return g
 
@@ -342,24 +345,16 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
 
 
 def _far_side_of_jumps(depth: np.ndarray, jump: float) -> np.ndarray:
-    """Bool (H, W) cut pixels: those with a reading nearer by more than ``jump`` mm at 1 or 2
-    pixels along a row or column (2 bridges the one-pixel holes Kinect leaves at edges), and
-    the pixels without a reading (the 3x3 median fills them, and must not bridge a jump)."""
-    d = depth
-    h, w = d.shape
-    cut = d <= 0
-    for k in (1, 2):
-        if k >= w or k >= h:
-            break
-        for dst, src, nb in (
-            ((slice(None), slice(k, None)), (slice(None), slice(k, None)), (slice(None), slice(None, -k))),
-            ((slice(None), slice(None, -k)), (slice(None), slice(None, -k)), (slice(None), slice(k, None))),
-            ((slice(k, None), slice(None)), (slice(k, None), slice(None)), (slice(None, -k), slice(None))),
-            ((slice(None, -k), slice(None)), (slice(None, -k), slice(None)), (slice(k, None), slice(None))),
-        ):
-            n = d[nb]
-            cut[dst] |= (n > 0) & (d[src] - n > jump)
-    return cut
+    """Bool (H, W) jump pixels: those with a reading nearer by more than ``jump`` mm at 1 or 2
+    pixels along their row or column (2 bridges the one-pixel holes Kinect leaves at edges).
+    One min filter over a radius-2 cross, holes counted as infinitely far."""
+    d = depth.astype(np.float32, copy=False)
+    far = np.where(d > 0, d, np.float32(np.inf))
+    kernel = np.zeros((5, 5), np.uint8)
+    kernel[2, :] = 1
+    kernel[:, 2] = 1
+    nearest = cv2.erode(far, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=float("inf"))
+    return (d > 0) & (d - nearest > jump)
 
 
 def _split_and_judge(pts: np.ndarray, box, cut: np.ndarray, g: np.ndarray, s: "MSERSettings", step: float,
