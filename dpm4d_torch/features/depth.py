@@ -175,8 +175,9 @@ def depth_hog(
     it = check_int(fill_iterations, "fill_iterations", minimum=0)
     rad = check_int(fill_radius, "fill_radius", minimum=1)
     H, W = depth.shape[-2:]
-    dx, dy = _depth_gradients(depth, float(depth_scale), it, rad)
-    return _hog.hog_from_gradients(dx, dy, H, W, sbin)
+    # As for RGB: the fill, gradients and orientation bins in float64 whatever the dtype.
+    dx, dy = _depth_gradients(depth.to(torch.float64), float(depth_scale), it, rad)
+    return _hog.hog_from_gradients(dx, dy, H, W, sbin, dtype=depth.dtype)
 
 
 def _masked(fn, depth: torch.Tensor, *args) -> torch.Tensor:

@@ -38,7 +38,7 @@ class TestHogBackbones:
         f = bb(rgb, dep)
         assert f.shape == (2, 64, 7, 9) and f.dtype == dtype
         assert bb.groups == {"rgb": (0, 32), "depth": (32, 64)} and bb.truncation_channels == [31, 63]
-        tol = dict(rtol=0, atol=0) if dtype == torch.float64 else dict(rtol=1e-5, atol=1e-6)
+        tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
         torch.testing.assert_close(f[:, :32], hog(rgb, 4), **tol)
         torch.testing.assert_close(f[:, 32:], depth_hog(dep, 4), **tol)
 

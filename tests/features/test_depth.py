@@ -121,3 +121,14 @@ class TestHoleAwareResampling:
             resize_depth(torch.ones(1, 1, 10, 10), 2.0)
         with pytest.raises(ValueError, match="too small"):
             reduce_depth(torch.ones(1, 1, 4, 10))
+
+
+def test_float32_matches_float64():
+    g = torch.Generator().manual_seed(7)
+    d = (1000 + torch.rand(2, 1, 33, 29, generator=g, dtype=torch.float64) * 1500).round()
+    d[:, :, 4:10, 3:8] = 0
+    d[:, :, :, 20:22] = d[:, :, :, 20:21]  # flat columns: orientation ties
+    f64 = depth_hog(d, 4)
+    f32 = depth_hog(d.float(), 4)
+    assert f32.dtype == torch.float32
+    torch.testing.assert_close(f32.double(), f64, rtol=0, atol=1e-6)
