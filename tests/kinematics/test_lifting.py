@@ -276,3 +276,28 @@ def test_lifter_wrappers_and_length_tracking(scene64):
     tracked = KinematicLifter(sc.body, FAST, estimator=LimbLengthEstimator(sc.body, min_frames=1), spec=sc.spec)
     j3t, _, _ = tracked(sc.joints_2d[:2], sc.depth[:2], sc.camera)
     assert tracked.estimator.count() == (4, 4) and j3t.shape == (2, 15, 3)
+
+
+@pytest.fixture(scope="module")
+def generator_video():
+    """One short video of the synthetic generator (Kinect noise model, room, furniture)."""
+    from dpm4d_torch.data import synthetic as sy
+
+    cfg = sy.load_generator_config()
+    rig = sy.make_rig(config=cfg)
+    subject = sy.make_subject(2, 0, cfg)
+    video = sy.generate_video(subject, "reaching", 8, torch.Generator().manual_seed(1), rig, cfg)
+    return subject, rig, video
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_on_the_synthetic_generator(generator_video, dtype):
+    """True 2-D ends + the generator's noisy Kinect depth: elbows/knees within 30 mm (median)."""
+    subject, rig, video = generator_video
+    cam = rig.rgb
+    j2 = cam.project(video.joints_3d).to(dtype)
+    res = lift_pose(j2, video.depth.to(dtype), cam, subject.body, spec=subject.spec, mask=video.mask)
+    lj = subject.body.limb_joints
+    assert bool(res.inferred.all())
+    err = (res.joints_3d[:, lj[:, 1]].double() - video.joints_3d[:, lj[:, 1]]).norm(dim=-1)
+    assert err.median() <= 30.0
