@@ -27,7 +27,7 @@ Pipeline, per frame (``foreground_mask``):
    ``h z / fy`` in ``[min_person_height, max_person_height]`` mm and width ``w z / fx``
    ``<= max_person_width`` mm; depth compactness: 5-95 % depth range
    ``<= max_depth_spread`` mm; with ``reject_corner_regions`` a region whose bounding box
-   touches two adjacent image borders is dropped (wall pieces cut off by the floor removal
+   touches two adjacent image borders (within 2.5 % of the image size) is dropped (wall pieces cut off by the floor removal
    and the image corner — a person standing in a corner of the frame is lost with them);
    a region filling more than ``max_fill_ratio`` of its bounding box is dropped (boxes,
    cabinets, wall strips: people, with limbs and gaps, fill 0.2-0.6 of theirs).
@@ -263,6 +263,10 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
     seen: set[tuple[int, int, int]] = set()
 
+    # "touching" a border: within 2.5 % of the image size (registered Kinect frames have
+    # bands without readings along their edges)
+    mx, my = int(0.025 * w), int(0.025 * h)
+
     def person_like(pts: np.ndarray, box: tuple[int, int, int, int]):
         """The person rule on one part: ``None`` or its (lo, hi) depth range (mm)."""
         bx, by, bw, bh = box
@@ -279,7 +283,7 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
             return None
         if bw * zmed / cam.fx > s.max_person_width:
             return None
-        if s.reject_corner_regions and (bx == 0 or bx + bw == w) and (by == 0 or by + bh == h):
+        if s.reject_corner_regions and (bx <= mx or bx + bw >= w - mx) and (by <= my or by + bh >= h - my):
             return None  # touches two adjacent image borders: a wall/corner piece, not a person
         if len(pts) > s.max_fill_ratio * bw * bh:
             return None  # fills its bounding box like a box, cabinet or wall strip
