@@ -159,3 +159,47 @@ def test_eval_py_subprocess(small_cad60, tmp_path):
             if v is not None:
                 assert tables[label][kp][c] == pytest.approx(v, abs=0.006)
     assert (out / "qualitative.png").is_file() and (out / "pr_curves.png").is_file()
+
+
+def test_experiment_run_reuses_models_by_hash(small_cad60, tmp_path):
+    """+experiment=table2 end to end: models found under their config hash are reused (not
+    trained), both rows evaluated, the paper-layout table and the comparison written."""
+    from dpm4d_torch.evaluation.report import parse_paper_table
+    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+
+    out = tmp_path / "exp"
+    # untrained models: a threshold no root reaches keeps the test about the orchestration
+    # (detection itself runs: pyramid, messages; nothing to backtrack)
+    cli = ["+experiment=table2", "data=cad60", f"data.root={small_cad60}", "data.test_subjects=[4]",
+           "eval.num_workers=0", "eval.max_frames=1", "eval.lift_candidates=1", "eval.qualitative_frames=1",
+           "eval.progress=false", "eval.thresh=1e9"]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=cli)
+        OmegaConf.set_struct(cfg, False)
+        cfg.out_dir = str(out)
+        placed = {}
+        for row in cfg.experiment.rows:
+            _, tcfg = R.row_configs(cfg, row, _composer, cli)
+            assert tcfg.data.root == str(small_cad60)
+            est = build_estimator(tcfg.model.skeleton, features=tcfg.model.features)
+            path = out / "models" / f"{row.name}-{R.config_hash(tcfg)}" / "model.pt"
+            path.parent.mkdir(parents=True)
+            save_checkpoint(path, est)
+            placed[str(row.name)] = path
+        summary = R.run(cfg, composer=_composer, overrides=cli)
+    assert summary["experiment"] == "table2" and set(summary["rows"]) == {"dpm", "ours"}
+    for name, path in placed.items():
+        assert summary["rows"][name]["model"]["checkpoint"] == str(path)  # reused, not retrained
+        assert (out / name / "metrics.json").is_file() and (out / name / "report.md").is_file()
+    assert summary["rows"]["dpm"]["model"]["skeleton"] == "parse26"
+    assert summary["rows"]["ours"]["model"]["skeleton"] == "dpm10"
+    assert summary["rows"]["ours"]["model"]["segmentation_test"] and not summary["rows"]["dpm"]["model"]["segmentation_test"]
+    md = (out / "report.md").read_text()
+    tables, _ = parse_paper_table(md)
+    assert list(tables) == ["DPM", "Ours"]
+    for label, name in (("DPM", "dpm"), ("Ours", "ours")):
+        assert tables[label]["PCK"]["mean"] == summary["rows"][name]["pck@0.1"]["mean"] == 0.0  # no detection
+        assert tables[label]["error"]["mean"] is None  # nothing predicted: no error to average
+    assert "Measured against the paper" in md and "78.04 /" in md  # the paper's DPM wrist APK
+    assert json.loads((out / "metrics.json").read_text())["rows"]["ours"]["frames"] == 1
+    assert (out / "bars.png").is_file() and (out / "qualitative.png").is_file()

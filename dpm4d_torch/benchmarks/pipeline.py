@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--detections", type=int, default=50, help="root locations over the threshold per model")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
     args = ap.parse_args(argv)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, skeleton, features, rgbd in (("26-part RGB", "parse26", "hog", False), ("10-part RGB-D", "dpm10", "hog_rgbd", True)):
         est = _random_estimator(skeleton, features, seed=7).to(dtype)
         thr = _set_threshold(est, rgb, depth, args.detections)
-        lifter = build_lifter({}, est.skeleton) if rgbd else None
+        lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
@@ -97,12 +98,26 @@ def main(argv: list[str] | None = None) -> int:
 
         poses = step()
         t = median_seconds(step, repeats=args.repeats, warmup=1)
-        rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None))
+        stages = {}
+        if args.breakdown:
+            d_in = depth
+            if segmenter is not None:
+                stages["MSER"] = median_seconds(lambda: segmenter(depth), repeats=args.repeats, warmup=0)
+                d_in = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype))
+            stages["detect"] = median_seconds(lambda: est.detect(rgb, d_in if est.uses_depth else None),
+                                              repeats=args.repeats, warmup=0)
+            if lifter is not None and poses.candidates[0].shape[0]:
+                j2 = poses.candidates[0][:1].clone()
+                j2[:, est.skeleton.joint_available["cad60"].logical_not()] = float("nan")
+                stages["lift"] = median_seconds(lambda: lifter(j2, d_in, rig.rgb), repeats=args.repeats, warmup=0)
+        rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
           f"median of {args.repeats} (untrained, shaped models with random templates)")
-    for name, t, n, thr, lifted in rows:
-        extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no (kinematics.lifting absent)'}"
+    for name, t, n, thr, lifted, stages in rows:
+        extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")
+        if stages:
+            print("  " + " " * 14 + "  stages (medians): " + ", ".join(f"{k} {v:.4f} s" for k, v in stages.items()))
     (_, t26, *_), (_, t10, *_) = rows
     print(f"  speed-up 10-part RGB-D over 26-part RGB: {t26 / t10:.2f}x (target >= 1.25x; paper 9.21/7.26 = 1.27x)")
     print(f"  10-part target <= 0.15 s/frame: {'met' if t10 <= 0.15 else 'NOT met'}")

@@ -787,7 +787,14 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     if row.get("checkpoint") is not None:
         return eval_cfg, None
     train_over = [o for o in common + row_over if _override_key(o) in _TRAIN_GROUPS]
-    train_cfg = composer("train", train_over + cli_train + list(_plain(row.get("train", [])) or []))
+    train_over = train_over + cli_train + list(_plain(row.get("train", [])) or [])
+    train_cfg = composer("train", train_over)
+    # as train.py: without an explicit features=..., the model's own backbone
+    from dpm4d_torch.training.run import features_for_model
+
+    OmegaConf.set_struct(train_cfg, False)
+    explicit = any(_override_key(o) == "features" for o in train_over)
+    train_cfg.features = features_for_model(train_cfg, explicit)
     return eval_cfg, train_cfg
 
 
