@@ -20,7 +20,7 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 
-__all__ = ["crop_configurations", "ExampleBank", "pad_crops"]
+__all__ = ["crop_configurations", "ExampleBank", "pad_crops", "score_batch"]
 
 
 def crop_configurations(level: torch.Tensor, cells: torch.Tensor, filter_size: int) -> tuple[list[torch.Tensor], torch.Tensor]:
@@ -63,6 +63,18 @@ def pad_crops(crops: list[torch.Tensor]) -> torch.Tensor:
     for i, t in enumerate(crops):
         out[i, :, : t.shape[1], : t.shape[2]] = t
     return out
+
+
+def score_batch(scorer, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
+    """Scores ``(N,)`` of configurations given by their crops, local positions ``(N, P, 2)``
+    and types ``(N, P)``, in one call of ``scorer(levels, image_index, level_index,
+    positions, types)`` (a ``MixtureOfParts``, or the DDP-wrapped scorer of training).
+    """
+    levels = [pad_crops(crops)]
+    dev = levels[0].device
+    n = len(crops)
+    z = torch.zeros(n, dtype=torch.int64, device=dev)
+    return scorer(levels, torch.arange(n, device=dev), z, positions.to(dev), types.to(dev))
 
 
 class ExampleBank:

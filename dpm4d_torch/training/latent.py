@@ -71,13 +71,27 @@ def latent_positives(
     """
     check_tensor(label_boxes, "label_boxes", [levels[0].shape[0], model.num_parts, 4], floating=True)
     b = levels[0].shape[0]
+    fs = model.filter_size
     shapes = [tuple(int(s) for s in lv.shape[-2:]) for lv in levels]
-    masks = [torch.zeros(b, model.num_parts, max(h - model.filter_size + 1, 0), max(w - model.filter_size + 1, 0),
-                         dtype=torch.bool, device=levels[0].device) for h, w in shapes]
-    for i in range(b):
-        for l, m in enumerate(overlap_masks(label_boxes[i], shapes, scales, padx, pady, model.filter_size, iou)):
-            masks[l][i] = m.to(masks[l].device)
-    resp, canvas = part_responses(model, levels)
+    per_image = [overlap_masks(label_boxes[i], shapes, scales, padx, pady, fs, iou) for i in range(b)]
+    # Only the levels and the region where some part may go matter: crop every level to the
+    # bounding box of its allowed windows (over the batch) and drop levels with none. The
+    # allowed cells and the springs' relative offsets are unchanged, so the best allowed
+    # configuration is the same as on the whole pyramid (tested against brute force).
+    kept, crops, offsets, masks = [], [], [], []
+    for l, lv in enumerate(levels):
+        union = torch.stack([per_image[i][l] for i in range(b)]).any(0).any(0)  # (h', w')
+        if not bool(union.any()):
+            continue
+        ys, xs = union.any(1).nonzero().flatten(), union.any(0).nonzero().flatten()
+        y0, y1, x0, x1 = int(ys[0]), int(ys[-1]), int(xs[0]), int(xs[-1])
+        kept.append(l)
+        offsets.append((x0, y0))
+        crops.append(lv[:, :, y0: y1 + fs, x0: x1 + fs])
+        masks.append(torch.stack([per_image[i][l][:, y0: y1 + 1, x0: x1 + 1] for i in range(b)]).to(lv.device))
+    if not kept:
+        return [None] * b
+    resp, canvas = part_responses(model, crops)
     keep = pack_masks(masks, canvas)[:, :, None]  # (B, P, 1, R, C)
     if label_types is not None:
         check_tensor(label_types, "label_types", [b, model.num_parts], floating=False)
@@ -89,13 +103,14 @@ def latent_positives(
     out: list[dict | None] = []
     for i in range(b):
         best = float(trace.root_score[i].max())
-        if not best > -1e9:  # -inf (nothing allowed) or a forbidden pair
+        if not best > -1e9:  # nothing allowed, or only through a forbidden pair
             out.append(None)
             continue
         d = backtrack(model, _slice_trace(trace, i), canvas, best)[0]
         j = int(torch.argmax(d["scores"]))
-        out.append({"score": float(d["scores"][j]), "level": int(d["level"][j]), "cells": d["cells"][j].cpu(),
-                    "types": d["types"][j].cpu()})
+        lk = int(d["level"][j])
+        cells = d["cells"][j].cpu() + torch.tensor(offsets[lk])
+        out.append({"score": float(d["scores"][j]), "level": kept[lk], "cells": cells, "types": d["types"][j].cpu()})
     return out
 
 

@@ -116,7 +116,7 @@ class SGDSettings:
 
 
 def sgd_round(
-    score_fn: Callable[[str, torch.Tensor], torch.Tensor],
+    score_fn: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
     params: list[torch.Tensor],
     optimizer: torch.optim.Optimizer,
     num_pos: int,
@@ -132,14 +132,15 @@ def sgd_round(
     """Run ``settings.steps`` minibatch SGD steps on the normalised objective.
 
     Args:
-        score_fn: ``score_fn(kind, idx)`` with kind ``"pos"`` or ``"neg"`` and ``idx``
-            ``(b,)`` int64 indices into this rank's examples; returns ``(b,)`` scores with
-            gradient to ``params``.
+        score_fn: ``score_fn(pos_idx, neg_idx) -> (pos_scores, neg_scores)``: indices
+            ``(b_p,)`` / ``(b_n,)`` int64 into this rank's positives / negatives (either may
+            be empty), scores with gradient to ``params``. One call per step (DDP needs
+            one forward per backward).
         params: the regularised parameters (``½‖w‖²`` is computed on them).
         optimizer: a ``torch.optim`` optimiser over the trainable parameters.
         num_pos, num_neg: global numbers of positives / negatives (all ranks).
         settings: :class:`SGDSettings`.
-        generator: seeded generator for the minibatch draws.
+        generator: seeded generator for the minibatch draws (uniform, with replacement).
         local_pos, local_neg: this rank's counts (default the global ones).
         after_step: called after every optimiser step (the spring projection).
         progress: ``progress(step, loss)`` (e.g. a tqdm update).
@@ -153,16 +154,16 @@ def sgd_round(
         raise ValueError("num_pos, num_neg: no examples to train on")
     norm = settings.C * (settings.pos_weight * num_pos + num_neg)
     total = 0.0
+    empty = torch.zeros(0, dtype=torch.int64)
     for step in range(int(settings.steps)):
         optimizer.zero_grad(set_to_none=True)
+        ip = torch.randint(0, lp, (min(settings.pos_batch, lp),), generator=generator) if lp > 0 else empty
+        ineg = torch.randint(0, ln, (min(settings.neg_batch, ln),), generator=generator) if ln > 0 else empty
+        sp, sn = score_fn(ip, ineg)
         loss = regularizer(params) / norm
-        if lp > 0 and settings.pos_batch > 0:
-            ip = torch.randint(0, lp, (min(settings.pos_batch, lp),), generator=generator)
-            sp = score_fn("pos", ip)
+        if ip.numel():
             loss = loss + (settings.pos_weight * torch.relu(1 - sp).sum() * (num_pos / ip.numel())) * settings.C / norm
-        if ln > 0 and settings.neg_batch > 0:
-            ineg = torch.randint(0, ln, (min(settings.neg_batch, ln),), generator=generator)
-            sn = score_fn("neg", ineg)
+        if ineg.numel():
             loss = loss + (torch.relu(1 + sn).sum() * (num_neg / ineg.numel())) * settings.C / norm
         loss.backward()
         optimizer.step()

@@ -79,3 +79,30 @@ def test_hard_negatives_match_brute_force(dtype, make_model):
     top = hard_negatives(model, [level], scales, PAD, PAD, thresh=float(res["scores"].median()), max_per_image=5)[0]
     assert len(top["scores"]) == 5
     assert float(top["scores"].min()) >= float(torch.sort(res["scores"], descending=True).values[4]) - tol
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_latent_positive_over_levels_matches_brute_force(dtype, make_model):
+    model = make_model(dtype, seed=4)
+    levels = [_level(dtype, seed=5, h=12, w=13), _level(dtype, seed=6, h=9, w=10), _level(dtype, seed=7, h=7, w=7)]
+    scales = torch.tensor([4.0, 6.0, 20.0], dtype=torch.float64)
+    centres = torch.tensor([[14.0, 14.0], [22.0, 10.0], [10.0, 26.0]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    types = torch.tensor([[0, 1, 1]])
+    out = latent_positives(model, levels, scales, PAD, PAD, lb[None].to(dtype), types, iou=0.3)[0]
+    best, arg = float("-inf"), None
+    shapes = [tuple(l.shape[-2:]) for l in levels]
+    for l, masks in enumerate(overlap_masks(lb, shapes, scales, PAD, PAD, FS, 0.3)):
+        allowed = [m.nonzero()[:, [1, 0]] for m in masks]
+        if any(a.shape[0] == 0 for a in allowed):
+            continue
+        combos = torch.stack([torch.stack(c) for c in itertools.product(*allowed)])
+        s = _score(model, levels[l], combos, types.expand(combos.shape[0], 3)).detach()
+        if float(s.max()) > best:
+            best, arg = float(s.max()), (l, combos[int(s.argmax())])
+    assert arg is not None and arg[0] in (0, 1)
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    assert out["score"] == pytest.approx(best, abs=tol)
+    assert out["level"] == arg[0]
+    again = _score(model, levels[out["level"]], out["cells"][None], types).detach()
+    assert float(again) == pytest.approx(best, abs=tol)

@@ -58,9 +58,8 @@ def test_sgd_reaches_the_svm_optimum(dtype):
     C, pw = 0.05, 2.0
     theta = torch.zeros(3, dtype=dtype, requires_grad=True)
 
-    def score_fn(kind, idx):
-        x = xp[idx] if kind == "pos" else xn[idx]
-        return x @ theta[:2] + theta[2]
+    def score_fn(ip, ineg):
+        return xp[ip] @ theta[:2] + theta[2], xn[ineg] @ theta[:2] + theta[2]
 
     opt = torch.optim.SGD([theta], lr=0.5, momentum=0.9)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=150, gamma=0.3)
@@ -86,7 +85,7 @@ def test_sgd_round_is_deterministic_and_calls_hooks():
         theta = torch.zeros(3, dtype=torch.float64, requires_grad=True)
         calls = []
         opt = torch.optim.SGD([theta], lr=0.1)
-        st = ls.sgd_round(lambda k, i: (xp[i] if k == "pos" else xn[i]) @ theta[:2] + theta[2], [theta], opt, 40, 80,
+        st = ls.sgd_round(lambda ip, ineg: (xp[ip] @ theta[:2] + theta[2], xn[ineg] @ theta[:2] + theta[2]), [theta], opt, 40, 80,
                           ls.SGDSettings(C=0.1, steps=5), torch.Generator().manual_seed(3),
                           after_step=lambda: calls.append(1), progress=lambda s, l: None)
         assert len(calls) == 5 and st["steps"] == 5 and st["loss"] > 0

@@ -1,0 +1,58 @@
+# Latent-SVM training of the mixture of parts (dpm4d_torch.training.run; fmp-reference "Training").
+seed: 0
+device: cpu            # cpu | cuda | auto (cuda when available)
+dtype: float32         # float32 (fast) | float64
+resume: true           # continue from OUT/train_state.pt when it is there
+init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuning; types latent)
+num_frames: 60         # train on at most this many frames (evenly spaced); null: all
+rounds: 4              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache)
+radius: 8              # distance-transform window (exact either way)
+thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
+progress: true         # tqdm bars
+verbose: true
+pictures: true         # templates.png (Fig. 1a), tree_type<k>.png (Fig. 1b)
+distributed:
+  backend: null        # null: gloo on CPU, nccl on CUDA (only under torchrun)
+
+positives:
+  box_fraction: 0.2    # part box side = fraction x the larger side of the joint box
+  crop_boxes: 7        # side of the warped positive crop, in part boxes
+  label_scale: 1.0     # the part box becomes label_scale * sbin * filter_size pixels in the crop
+  flip: true           # left/right mirrors (skeleton flip permutation)
+  angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
+  iou: 0.3             # latent positives: every part's box overlaps its label by more than this
+  batch: 16            # crops per pyramid when relabelling
+  cache_pyramids: true # keep the positives' pyramids (only the levels an IoU > iou allows)
+
+clusters:
+  restarts: 100        # k-means restarts (keep the lowest total distance)
+  iters: 100
+  min_size: 3          # clusters with fewer members are dropped (v1.4)
+
+negatives:
+  max_frames: null     # person-free frames used (ROOT/negatives), null: all
+  from_positive_frames: 10   # background strips of this many positive frames
+  min_size: 48         # smallest strip side (pixels)
+  margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
+  random_windows: 2000 # stage-1 random negative windows
+  thresh: -1.0         # hard negatives: every root location scoring >= this
+  max_per_image: 300   # the hardest ones per image and round
+  per_round: 6         # negative images mined per round (rotating through all); null: all
+  cache_size: 3000     # bound of the hard-negative cache
+  cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
+
+stage1:
+  steps: 300           # full-batch Adam steps of the rigid templates
+  lr: 0.01
+
+sgd:
+  C: 0.002
+  pos_weight: 2.0
+  steps: 150           # minibatch steps per round
+  pos_batch: 16
+  neg_batch: 32
+
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 0.002

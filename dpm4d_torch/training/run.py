@@ -1,0 +1,737 @@
+"""``run(cfg)``: train a mixture-of-parts pose model (the library side of ``python train.py``).
+
+The stages of the reference training (fmp-reference "Training"; paper section 2.1):
+
+1. **Positives** — the training frames of ``cfg.data`` (the synthetic set is generated on
+   first use), optionally with MSER foreground segmentation of the depth
+   (``segmentation.train``); part points from the dataset joints through the model's
+   skeleton; part box side ``train.positives.box_fraction`` × the joint box's larger side;
+   flips and rotations (:mod:`.positives`); every positive warped to one square crop at
+   one scale (the part box becomes ``label_scale · sbin · filter_size`` pixels) so that all
+   positives batch through one pyramid.
+2. **Part types** — k-means of the part offsets (:mod:`.clustering`), anchors from the
+   mean offsets, forbidden (parent type, child type) pairs from the co-occurrences.
+3. **Stage 1** — rigid templates per (part, type), label windows against random windows
+   of person-free images (:mod:`.rigid`), giving the initial joint model
+   (:mod:`.initial_model`).
+4. **Stage 2**, ``train.rounds`` rounds of: latent positives re-inferred (types fixed, IoU >
+   0.3; :mod:`.latent`), hard negatives mined (root locations ≥ -1) into the bounded cache
+   (:mod:`.negatives`), minibatch SGD on the latent-SVM objective through
+   ``score_configuration`` with the springs projected (:mod:`.latent_svm`), cache shrunk.
+   A checkpoint with optimiser and RNG state is written atomically after every round, and
+   a killed run resumes from it.
+5. ``thresh`` = the 5th percentile of the positives' scores; outputs in ``cfg.out_dir``:
+   ``model.pt`` (``model.checkpoint.save_checkpoint``), ``model.mat`` (pose-release
+   layout, when ``compat.pose_release.save_model`` is available), ``config.yaml``,
+   ``log.jsonl`` (one record per round), ``templates.png`` (Figure 1a) and
+   ``tree_type<k>.png`` (Figure 1b).
+
+``train.init_from`` starts from a published pose-release ``.mat`` (RGB fine-tuning): no
+clustering or stage 1, types latent in the positives.
+
+The library never imports hydra; objects are built from ``_target_`` with the small
+:func:`dpm4d_torch.evaluation.run.instantiate`. Distributed under torchrun: see
+:mod:`.distributed` and ``docs/training.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from dpm4d_torch.training import distributed as D
+from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
+from dpm4d_torch.training.examples import ExampleBank, crop_configurations, score_batch
+from dpm4d_torch.training.initial_model import initial_mixture
+from dpm4d_torch.training.latent import hard_negatives, latent_positives
+from dpm4d_torch.training.latent_svm import SGDSettings, positive_threshold, project_springs_, regularizer, sgd_round
+from dpm4d_torch.training.negatives import HardNegativeCache, random_placements
+from dpm4d_torch.training.positives import (
+    background_boxes,
+    box_size_from_joints,
+    flip_example,
+    label_placement,
+    part_boxes,
+    warp_crop,
+)
+from dpm4d_torch.training.rigid import train_rigid_templates
+
+__all__ = ["run", "features_for_model", "STATE_FILE"]
+
+STATE_FILE = "train_state.pt"
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+# --------------------------------------------------------------------------------------
+# config helpers
+
+
+def _plain(node: Any) -> Any:
+    if isinstance(node, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(node, resolve=True)
+    return node
+
+
+def _instantiate(node: Any, **kwargs):
+    from dpm4d_torch.evaluation.run import instantiate
+
+    return instantiate(node, **kwargs)
+
+
+def features_for_model(cfg: Any, explicit: bool) -> Any:
+    """The features node to train with: ``cfg.features``, or the model's expected one.
+
+    ``configs/model/<name>.yaml`` names the backbone it expects (``features: hog``). When the
+    user did not choose ``features=...`` explicitly (``explicit`` False) and the model
+    names one, that ``configs/features/<name>.yaml`` is used, so that ``model=dpm26_rgb``
+    trains the RGB baseline on RGB HOG. Returns a plain dict.
+    """
+    from dpm4d_torch.paths import CONFIG_DIR
+
+    model = _plain(cfg.get("model")) or {}
+    want = model.get("features") if isinstance(model, dict) else None
+    if explicit or not want:
+        return _plain(cfg.get("features"))
+    f = CONFIG_DIR / "features" / f"{want}.yaml"
+    if not f.is_file():
+        raise ValueError(f"model.features: no features config {f}")
+    return _plain(OmegaConf.load(f))
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    from dpm4d_torch.evaluation.run import atomic_write_text
+
+    atomic_write_text(path, text)
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+# --------------------------------------------------------------------------------------
+# data
+
+
+def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
+    data = cfg["data"]
+    root = Path(os.path.expanduser(str(data["root"])))
+    if data.get("generate"):
+        from dpm4d_torch.data.synthetic import ensure_dataset
+
+        ensure_dataset(root, **data["generate"])
+    if not root.is_dir():
+        raise ValueError(f"data.root: no such folder: {root}")
+    return root, _instantiate(data["dataset"], root=str(root), subjects=list(data[subjects_key]))
+
+
+def _segmenter(cfg: dict):
+    seg = cfg.get("segmentation")
+    if not seg or not bool(seg.get("train", False)):
+        return None
+    return _instantiate({k: v for k, v in seg.items() if k not in ("train", "test")})
+
+
+def _even_subset(n: int, k: int | None) -> list[int]:
+    if k is None or k >= n:
+        return list(range(n))
+    return sorted({int(round(i * (n - 1) / max(k - 1, 1))) for i in range(k)})
+
+
+def _load_frames(ds, indices: list[int], segmenter, dtype) -> list[dict]:
+    frames = []
+    for i in indices:
+        it = ds[i]
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = depth * segmenter(depth[None])[0].to(dtype)
+        frames.append({"rgb": it["rgb"], "depth": depth, "joints": it["joints_2d"].to(torch.float64),
+                       "visible": it["visible"].bool(), "index": i})
+    return frames
+
+
+def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print) -> list[dict]:
+    folder = root / "negatives"
+    if not folder.is_dir():
+        return []
+    try:
+        from dpm4d_torch.data.negatives import NegativeFrames
+    except ImportError:
+        info(f"dpm4d_torch.data.negatives.NegativeFrames is not available: {folder} NOT used "
+             "(negatives from the background of positive frames only)")
+        return []
+
+    nf = NegativeFrames(root)
+    out = []
+    for i in _even_subset(len(nf), limit):
+        it = nf[i]
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = depth * segmenter(depth[None])[0].to(dtype)
+        out.append({"rgb": it["rgb"], "depth": depth})
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# positives
+
+
+def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, dtype) -> dict:
+    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2)."""
+    pc = tc["positives"]
+    k0 = float(pc.get("label_scale", 1.0))
+    box_px = fs * sbin * k0
+    side = int(round(float(pc["crop_boxes"]) * box_px))
+    flip_perm = skeleton.flip_tensor() if pc.get("flip", True) else None
+    angles = [0.0] + [float(a) for a in pc.get("angles", [])]
+    rgbs, deps, pts, src = [], [], [], []
+    for f in frames:
+        vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
+        if int(vis.sum()) < 2:
+            continue
+        joints = torch.where(vis[:, None], f["joints"], torch.zeros_like(f["joints"]))
+        points = skeleton.part_points(joints[None], "cad60")[0].to(torch.float64)
+        s = float(box_size_from_joints(f["joints"][None], float(pc["box_fraction"]), vis[None])[0])
+        variants = [(f["rgb"], f["depth"], points)]
+        if flip_perm is not None:
+            variants.append(flip_example(f["rgb"], f["depth"], points, flip_perm))
+        for rgb, dep, p in variants:
+            centre = (p.amin(0) + p.amax(0)) / 2
+            for a in angles:
+                r, d, q = warp_crop(rgb, dep, p, centre, box_px / s, side, a)
+                rgbs.append(r)
+                deps.append(d)
+                pts.append(q)
+                src.append(f["index"])
+    if not rgbs:
+        raise ValueError("data: no training frame has at least 2 visible joints")
+    return {"rgb": torch.stack(rgbs), "depth": torch.stack(deps).to(dtype), "points": torch.stack(pts),
+            "box": box_px, "cell": sbin * k0, "source": torch.tensor(src, dtype=torch.int64)}
+
+
+def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interval: int, pad: int, dtype, device):
+    from dpm4d_torch.features.pyramid import feature_pyramid
+
+    rgb = rgb_u8.to(device=device, dtype=dtype)
+    dep = depth.to(device=device, dtype=dtype) if (depth is not None and backbone.uses_depth) else None
+    with torch.no_grad():
+        return feature_pyramid(backbone, rgb, dep, interval=interval, pad=pad)
+
+
+# --------------------------------------------------------------------------------------
+# the training state
+
+
+class _Trainer:
+    def __init__(self, cfg: dict, ctx: D.Context):
+        self.cfg = cfg
+        self.tc = cfg["train"]
+        self.ctx = ctx
+        self.dtype = _DTYPES[str(self.tc.get("dtype", "float32"))]
+        dev = str(self.tc.get("device", "cpu"))
+        if dev == "auto":
+            dev = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(dev)
+        self.out = Path(cfg["out_dir"])
+        self.seed = int(self.tc.get("seed", 0))
+        self.log: list[dict] = []
+        self.t0 = time.perf_counter()
+
+    # ---------------------------------------------------------------- logging
+    def info(self, msg: str) -> None:
+        if self.ctx.main and self.tc.get("verbose", True):
+            print(f"[train {time.perf_counter() - self.t0:7.1f}s] {msg}", flush=True)
+
+    def bar(self, total: int, desc: str):
+        from tqdm import tqdm
+
+        return tqdm(total=total, desc=desc, disable=not (self.ctx.main and self.tc.get("progress", True)), leave=False)
+
+    # ---------------------------------------------------------------- set-up
+    def setup(self) -> None:
+        cfg, tc = self.cfg, self.tc
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        mc = cfg["model"]
+        self.skeleton = load_skeleton(mc["skeleton"])
+        self.num_types = int(mc.get("num_types", 6))
+        self.fs = int(mc.get("filter_size", 5))
+        self.interval = int(mc.get("interval", 5))
+        self.pad = max(self.fs - 2, 0)
+        self.backbone = _instantiate(cfg["features"]).to(device=self.device, dtype=self.dtype)
+        self.learned = any(p.requires_grad for p in self.backbone.parameters())
+        if self.learned:
+            raise ValueError(
+                "features: a learned backbone (ConvBackbone) needs end-to-end training through the image "
+                "pyramid, which this trainer does not implement yet; use features=hog or features=hog_rgbd"
+            )
+        self.sbin = int(self.backbone.sbin)
+        torch.manual_seed(self.seed)
+        self.root, ds = _dataset(cfg)
+        seg = _segmenter(cfg)
+        idx = _even_subset(len(ds), tc.get("num_frames"))
+        self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
+                  f"rank {self.ctx.rank}/{self.ctx.world}")
+        frames = _load_frames(ds, idx, seg, self.dtype)
+        # every rank builds all positives' points (clustering needs all), keeps its shard's images
+        pos = _positive_crops(frames, self.skeleton, tc, self.fs, self.sbin, self.dtype)
+        self.num_pos_all = int(pos["points"].shape[0])
+        mine = torch.tensor(D.shard(self.num_pos_all, self.ctx), dtype=torch.int64)
+        self.all_points = pos["points"]
+        self.pos_rgb, self.pos_depth = pos["rgb"][mine], pos["depth"][mine]
+        self.pos_points = pos["points"][mine]
+        self.pos_index = mine
+        self.box_px, self.cell_px = pos["box"], pos["cell"]
+        self.label_boxes = part_boxes(self.pos_points, self.box_px)
+        self.info(f"{self.num_pos_all} positives (crops {tuple(pos['rgb'].shape[-2:])}, part box {self.box_px:.1f} px)")
+        # negatives: empty scenes and the background strips of some positive frames (sharded)
+        nc = tc["negatives"]
+        negs = _negative_frames(self.root, seg, self.dtype, nc.get("max_frames"), self.info)
+        for f in [frames[i] for i in _even_subset(len(frames), int(nc.get("from_positive_frames", 0)))] if nc.get("from_positive_frames") else []:
+            vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
+            j = f["joints"][vis]
+            h, w = f["rgb"].shape[-2:]
+            margin = float(nc.get("margin_fraction", 0.25)) * float((j.amax(0) - j.amin(0)).max())
+            for (x1, y1, x2, y2) in background_boxes(h, w, torch.cat([j.amin(0), j.amax(0)]), int(nc.get("min_size", 48)), margin):
+                negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": f["depth"][:, y1:y2 + 1, x1:x2 + 1]})
+        negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
+        if not negs:
+            raise ValueError("data: no negative images (no ROOT/negatives and no background strips of positive frames)")
+        mine_n = D.shard(len(negs), self.ctx)
+        self.negs = [negs[i] for i in mine_n]
+        self.neg_ids = mine_n
+        self.num_neg_frames = len(negs)
+        self._neg_pyr: dict[int, Any] = {}
+        self.info(f"{len(negs)} negative images ({len(self.negs)} on this rank)")
+
+    def neg_pyramid(self, i: int):
+        if i in self._neg_pyr:
+            return self._neg_pyr[i]
+        n = self.negs[i]
+        p = _pyramid(self.backbone, n["rgb"][None], n["depth"][None], self.interval, self.pad, self.dtype, self.device)
+        if self.tc["negatives"].get("cache_pyramids", True):
+            self._neg_pyr[i] = p
+        return p
+
+    def pos_pyramids(self, batch: int):
+        """Pyramids of the warped positives, batch by batch, cut to the levels where a window
+        can overlap a label box with IoU > iou (cached when ``positives.cache_pyramids``)."""
+        from types import SimpleNamespace
+
+        pc = self.tc["positives"]
+        iou = float(pc.get("iou", 0.3))
+        # centred equal-shape squares: IoU = (small/large)^2, so the window side must lie within
+        # (sqrt(iou), 1/sqrt(iou)) x the label box side
+        lo, hi = self.box_px * math.sqrt(iou), self.box_px / math.sqrt(iou)
+        cache = getattr(self, "_pos_pyr", None)
+        if cache is None:
+            cache = self._pos_pyr = {}
+        for s in range(0, self.pos_rgb.shape[0], batch):
+            sl = slice(s, min(s + batch, self.pos_rgb.shape[0]))
+            if s in cache:
+                yield sl, cache[s]
+                continue
+            pyr = _pyramid(self.backbone, self.pos_rgb[sl], self.pos_depth[sl], self.interval, self.pad, self.dtype, self.device)
+            win = pyr.scales * self.fs
+            keep = ((win > lo) & (win < hi)).nonzero().flatten().tolist()
+            if not keep:
+                keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
+            a, b = keep[0], keep[-1] + 1
+            sub = SimpleNamespace(levels=pyr.levels[a:b], scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
+            if pc.get("cache_pyramids", True):
+                cache[s] = sub
+            yield sl, sub
+
+    # ---------------------------------------------------------------- stage 1
+    def stage1(self) -> None:
+        tc = self.tc
+        cl = tc["clusters"]
+        pt = cluster_part_types(self.all_points, list(self.skeleton.parents), self.cell_px, num_types=self.num_types,
+                                restarts=int(cl.get("restarts", 100)), iters=int(cl.get("iters", 100)),
+                                min_size=int(cl.get("min_size", 3)), seed=self.seed)
+        self.types_all = pt.types
+        self.pos_types = pt.types[self.pos_index]
+        co = cooccurrence(pt.types, list(self.skeleton.parents), self.num_types)
+        anchors0, _ = init_anchors(self.all_points, list(self.skeleton.parents), self.cell_px, pt.types, self.num_types)
+        self.info(f"types: {int(pt.valid.sum())} of {pt.valid.numel()} (part, type) clusters kept")
+        # positive windows at the label placement
+        t1 = time.perf_counter()
+        wins = []
+        for sl, pyr in self.pos_pyramids(int(tc["positives"].get("batch", 16))):
+            for j in range(sl.start, min(sl.stop, self.pos_rgb.shape[0])):
+                lv, cells = label_placement(self.pos_points[j], self.box_px, pyr.scales, pyr.padx, pyr.pady, self.fs)
+                level = pyr.levels[lv][j - sl.start]
+                h, w = level.shape[-2:]
+                cells[:, 0].clamp_(0, w - self.fs)
+                cells[:, 1].clamp_(0, h - self.fs)
+                wins.append(torch.stack([level[:, y:y + self.fs, x:x + self.fs] for x, y in cells.tolist()]).cpu())
+        pos_w = torch.stack(wins)
+        # random negative windows, spread over this rank's negative images
+        g = torch.Generator().manual_seed(self.seed + 17 + self.ctx.rank)
+        total = int(tc["negatives"].get("random_windows", 2000))
+        per = max(1, math.ceil(total / max(len(self.negs) * self.ctx.world, 1)))
+        neg_w = []
+        for i in range(len(self.negs)):
+            pyr = self.neg_pyramid(i)
+            lv, cells = random_placements([tuple(l.shape[-2:]) for l in pyr.levels], per, self.fs, g)
+            for l, (x, y) in zip(lv.tolist(), cells.tolist()):
+                neg_w.append(pyr.levels[l][0, :, y:y + self.fs, x:x + self.fs].cpu())
+        neg_w = torch.stack(neg_w)
+        if self.ctx.active:
+            pos_w = torch.cat(D.all_gather_objects(pos_w, self.ctx))
+            neg_w = torch.cat(D.all_gather_objects(neg_w, self.ctx))
+            order = torch.cat([torch.tensor(D.shard(self.num_pos_all, D.Context(r, self.ctx.world))) for r in range(self.ctx.world)])
+            types = pt.types[order]
+        else:
+            types = self.pos_types
+        s1 = tc["stage1"]
+        filters, _ = train_rigid_templates(pos_w.to(self.dtype), types, neg_w.to(self.dtype), self.num_types,
+                                           C=float(tc["sgd"]["C"]), pos_weight=float(tc["sgd"]["pos_weight"]),
+                                           steps=int(s1.get("steps", 300)), lr=float(s1.get("lr", 0.01)))
+        self.mixture = initial_mixture(list(self.skeleton.parents), anchors0, co, filters.to(self.dtype), sbin=self.sbin,
+                                       interval=self.interval, groups=dict(self.backbone.groups), skeleton=self.skeleton)
+        self.mixture.to(self.device)
+        self.info(f"stage 1 ({time.perf_counter() - t1:.1f} s): {filters.shape[0] * filters.shape[1]} rigid templates from {pos_w.shape[0]} positives, "
+                  f"{neg_w.shape[0]} random negative windows")
+
+    def from_published(self, path: str) -> None:
+        from dpm4d_torch.compat.pose_release import load_model
+
+        from dpm4d_torch.evaluation.run import resolve_path
+
+        m = load_model(str(resolve_path(path)))
+        mix = getattr(m, "mixture", m)
+        if mix.num_parts != self.skeleton.num_parts:
+            raise ValueError(f"train.init_from: {path} has {mix.num_parts} parts, model.skeleton {self.skeleton.name!r} "
+                             f"has {self.skeleton.num_parts}")
+        if mix.channels != self.backbone.channels or mix.sbin != self.sbin:
+            raise ValueError(f"train.init_from: {path} expects {mix.channels} channels at sbin {mix.sbin}; the features "
+                             f"give {self.backbone.channels} at sbin {self.sbin} (use features=hog)")
+        self.mixture = mix.to(device=self.device, dtype=self.dtype)
+        self.interval = int(mix.interval)
+        self.pos_types = None
+        self.info(f"starting from {path} ({mix.num_parts} parts, types latent)")
+
+    # ---------------------------------------------------------------- stage 2
+    def relabel(self) -> ExampleBank:
+        bank = ExampleBank(self.mixture.num_parts)
+        pc = self.tc["positives"]
+        for sl, pyr in self.pos_pyramids(int(pc.get("batch", 16))):
+            lb = self.label_boxes[sl].to(self.dtype)
+            ty = self.pos_types[sl] if self.pos_types is not None else None
+            res = latent_positives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, lb, ty,
+                                   iou=float(pc.get("iou", 0.3)), radius=self.tc.get("radius", 8))
+            for j, r in enumerate(res):
+                if r is None:
+                    continue
+                crops, local = crop_configurations(pyr.levels[r["level"]][j], r["cells"][None].to(pyr.levels[0].device), self.fs)
+                meta = torch.tensor([[int(self.pos_index[sl.start + j]), r["level"] + pyr.first, int(r["cells"][0, 0]), int(r["cells"][0, 1])]])
+                bank.add([c.cpu() for c in crops], local.cpu(), r["types"][None], meta)
+        return bank
+
+    def mine(self, cache: HardNegativeCache, r: int) -> int:
+        """Mine this round's share of the negative images (``negatives.per_round`` of them,
+        rotating through all; null: every image every round) into the cache."""
+        nc = self.tc["negatives"]
+        new = 0
+        n = len(self.negs)
+        k = nc.get("per_round")
+        todo = list(range(n)) if not k or k >= n else [(r * int(k) + j) % n for j in range(int(k))]
+        for i in todo:
+            pyr = self.neg_pyramid(i)
+            d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, float(nc.get("thresh", -1.0)),
+                               nc.get("max_per_image"), radius=self.tc.get("radius", 8))[0]
+            if len(d["scores"]) == 0:
+                continue
+            crops, local = [], []
+            for l in d["level"].unique().tolist():
+                sel = (d["level"] == l).nonzero().flatten()
+                c, loc = crop_configurations(pyr.levels[l][0], d["cells"][sel].to(pyr.levels[0].device), self.fs)
+                crops.append((sel, c, loc))
+            order = torch.cat([s for s, _, _ in crops])
+            flat_crops = [t.cpu() for _, c, _ in crops for t in c]
+            flat_local = torch.cat([loc.cpu() for _, _, loc in crops])
+            inv = torch.empty_like(order)
+            inv[order] = torch.arange(order.numel())
+            keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1]], 1)
+            payload = {"crop": [flat_crops[k] for k in inv.tolist()], "pos": flat_local[inv], "types": d["types"]}
+            new += cache.add(keys, d["scores"].to(torch.float64), payload)
+        return new
+
+    def rescore_cache(self, cache: HardNegativeCache) -> None:
+        if len(cache) == 0:
+            return
+        with torch.no_grad():
+            s = []
+            for a in range(0, len(cache), 256):
+                b = min(a + 256, len(cache))
+                s.append(score_batch(self.mixture, [t.to(self.device) for t in cache.payload["crop"][a:b]],
+                                     cache.payload["pos"][a:b], cache.payload["types"][a:b]).to(torch.float64).cpu())
+            cache.update_scores(torch.cat(s))
+
+    def scores_of(self, bank: ExampleBank) -> torch.Tensor:
+        with torch.no_grad():
+            out = []
+            for a in range(0, len(bank), 256):
+                idx = torch.arange(a, min(a + 256, len(bank)))
+                out.append(score_batch(self.mixture, [bank.crops[i].to(self.device) for i in idx.tolist()],
+                                       bank.positions[idx], bank.types[idx]).to(torch.float64).cpu())
+            return torch.cat(out) if out else torch.zeros(0, dtype=torch.float64)
+
+    # ---------------------------------------------------------------- checkpoints
+    def save_state(self, r: int, cache: HardNegativeCache, opt, gen: torch.Generator) -> None:
+        caches = D.all_gather_objects({"keys": cache.keys, "pos": cache.payload.get("pos"), "types": cache.payload.get("types"),
+                                       "scores": cache.scores, "gen": gen.get_state()}, self.ctx)
+        if not self.ctx.main:
+            return
+        state = {
+            "round": r,
+            "mixture": {k: v.detach().cpu().clone() for k, v in self.mixture.state_dict().items()},
+            "mixture_config": self.mixture.config(),
+            "optimizer": opt.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "caches": caches,
+            "pos_types": self.pos_types_all_ranks(),
+            "log": self.log,
+            "world": self.ctx.world,
+        }
+        _atomic_save(state, self.out / STATE_FILE)
+
+    def pos_types_all_ranks(self):
+        return getattr(self, "types_all", None)
+
+    def restore_cache(self, saved: dict, cache: HardNegativeCache) -> None:
+        if saved["keys"] is None or saved["keys"].shape[0] == 0:
+            return
+        crops = []
+        for k, pos in zip(saved["keys"].tolist(), saved["pos"]):
+            src, level, x, y = k
+            i = self.neg_ids.index(src)
+            pyr = self.neg_pyramid(i)
+            # the crop's top-left is the configuration's min cell; recover it from the root cell
+            lo = torch.tensor([x, y]) - pos[0]
+            h = int(pos[:, 1].max()) + self.fs
+            w = int(pos[:, 0].max()) + self.fs
+            crops.append(pyr.levels[level][0, :, int(lo[1]):int(lo[1]) + h, int(lo[0]):int(lo[0]) + w].detach().clone().cpu())
+        cache.add(saved["keys"], saved["scores"], {"crop": crops, "pos": saved["pos"], "types": saved["types"]})
+
+    # ---------------------------------------------------------------- the loop
+    def train(self) -> dict:
+        tc = self.tc
+        state_file = self.out / STATE_FILE
+        resume = bool(tc.get("resume", True)) and state_file.is_file()
+        saved = torch.load(state_file, weights_only=True) if resume else None
+        if saved is not None and int(saved.get("world", 1)) != self.ctx.world:
+            raise ValueError(f"{state_file}: written by {saved.get('world')} ranks, resuming with {self.ctx.world}")
+        if tc.get("init_from"):
+            self.from_published(str(tc["init_from"]))
+        elif saved is not None:
+            from dpm4d_torch.model.dpm import MixtureOfParts  # noqa: F401  (the state holds its tensors)
+
+            self.types_all = saved["pos_types"]
+            self.pos_types = self.types_all[self.pos_index]
+            self.mixture = self._mixture_from_state(saved)
+        else:
+            self.stage1()
+        self.mixture.to(self.device)
+        params = [p for p in self.mixture.parameters() if p.requires_grad]
+        opt = _instantiate(tc["optimizer"])(params)
+        gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
+        nc = tc["negatives"]
+        cache = HardNegativeCache(int(nc.get("cache_size", 4000)), margin=-1.0)
+        start = 0
+        if saved is not None:
+            opt.load_state_dict(saved["optimizer"])
+            torch.set_rng_state(saved["torch_rng"])
+            mine_state = saved["caches"][self.ctx.rank]
+            gen.set_state(mine_state["gen"])
+            self.restore_cache(mine_state, cache)
+            self.log = list(saved["log"])
+            start = int(saved["round"]) + 1
+            self.info(f"resumed after round {start - 1} from {state_file}")
+        scorer = D.wrap(D.Scorer(self.mixture), self.ctx, self.device)
+        sg = tc["sgd"]
+        settings = SGDSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
+                               pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
+        rounds = int(tc["rounds"])
+        from tqdm import tqdm
+
+        bar = tqdm(total=rounds, initial=start, desc="rounds", disable=not (self.ctx.main and tc.get("progress", True)))
+        bank = None
+        for r in range(start, rounds):
+            t_round = time.perf_counter()
+            bank = self.relabel()
+            t_rel = time.perf_counter() - t_round
+            new = self.mine(cache, r)
+            t_mine = time.perf_counter() - t_round - t_rel
+            n_pos = int(D.all_sum(len(bank), self.ctx))
+            n_neg = int(D.all_sum(len(cache), self.ctx))
+            inner = self.bar(settings.steps, f"sgd round {r}")
+
+            def score_fn(ip, ineg, bank=bank):
+                crops = [bank.crops[i].to(self.device) for i in ip.tolist()] + [cache.payload["crop"][i].to(self.device) for i in ineg.tolist()]
+                pos = torch.cat([bank.positions[ip], cache.payload["pos"][ineg] if ineg.numel() else bank.positions[:0]])
+                typ = torch.cat([bank.types[ip], cache.payload["types"][ineg] if ineg.numel() else bank.types[:0]])
+                s = score_batch(scorer, crops, pos, typ)
+                return s[: ip.numel()], s[ip.numel():]
+
+            def progress(step, loss, inner=inner):
+                inner.update(1)
+                inner.set_postfix(loss=f"{loss:.4f}")
+
+            stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
+                              after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
+            inner.close()
+            t_sgd = time.perf_counter() - t_round - t_rel - t_mine
+            self.rescore_cache(cache)
+            pos_scores = torch.cat(D.all_gather_objects(self.scores_of(bank), self.ctx))
+            neg_scores = torch.cat(D.all_gather_objects(cache.scores.clone(), self.ctx))
+            with torch.no_grad():
+                hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_scores).sum())
+                obj = float(regularizer(params)) + float(hinge)
+            kept = int(D.all_sum(cache.shrink(), self.ctx))
+            rec = {
+                "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
+                "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
+                "hard_negatives": n_neg, "cache_after_shrink": kept,
+                "pos_score_mean": float(pos_scores.mean()) if pos_scores.numel() else None,
+                "pos_score_p5": positive_threshold(pos_scores) if pos_scores.numel() else None,
+                "pos_score_min": float(pos_scores.min()) if pos_scores.numel() else None,
+                "neg_score_max": float(neg_scores.max()) if neg_scores.numel() else None,
+                "seconds": time.perf_counter() - t_round, "seconds_relabel": t_rel, "seconds_mine": t_mine,
+                "seconds_sgd": t_sgd, "peak_rss_mb": _peak_rss_mb(),
+            }
+            self.log.append(rec)
+            if self.ctx.main:
+                _atomic_text(self.out / "log.jsonl", "".join(json.dumps(x) + "\n" for x in self.log))
+            bar.update(1)
+            bar.set_postfix(obj=f"{obj:.3f}", neg=n_neg, pos=f"{rec['pos_score_mean']:.2f}" if pos_scores.numel() else "-")
+            self.info(f"round {r}: objective {obj:.4f}, {n_pos} positives (mean score {rec['pos_score_mean']}), "
+                      f"{n_neg} hard negatives ({rec['hard_negatives_new']} new, {kept} kept), {rec['seconds']:.1f} s")
+            self.save_state(r, cache, opt, gen)
+        bar.close()
+        if bank is None:
+            bank = self.relabel()
+        pos_scores = torch.cat(D.all_gather_objects(self.scores_of(bank), self.ctx))
+        thresh = positive_threshold(pos_scores, float(tc.get("thresh_percentile", 5.0))) if pos_scores.numel() else -1.0
+        self.mixture.thresh = float(thresh)
+        return {"thresh": thresh, "positives": int(pos_scores.numel())}
+
+    def _mixture_from_state(self, saved: dict):
+        from dpm4d_torch.model.dpm import MixtureOfParts
+
+        st, cf = saved["mixture"], saved["mixture_config"]
+        m = MixtureOfParts(cf["parents"], st["filters"], st["biases"], st["springs"], st["anchors"], st["filter_index"],
+                           st["root_bias_index"], st["bias_index"], st["def_index"], sbin=cf["sbin"], interval=cf["interval"],
+                           thresh=cf["thresh"], spring_layout=cf["spring_layout"],
+                           groups={k: tuple(v) for k, v in cf["groups"].items()}, skeleton=self.skeleton, meta=cf.get("meta"))
+        return m.to(device=self.device, dtype=self.dtype)
+
+    # ---------------------------------------------------------------- outputs
+    def write_outputs(self, summary: dict) -> None:
+        if not self.ctx.main:
+            return
+        from dpm4d_torch.model.checkpoint import save_checkpoint
+        from dpm4d_torch.model.dpm import DPMPoseEstimator
+
+        est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.tc.get("radius", 8))
+        extra = {"config": self.cfg, "skeleton": self.skeleton.name, "thresh": summary["thresh"],
+                 "rounds": len(self.log), "seconds": time.perf_counter() - self.t0}
+        save_checkpoint(self.out / "model.pt", est, extra)
+        try:
+            from dpm4d_torch.compat.pose_release import save_model
+        except ImportError:
+            save_model = None
+            self.info("compat.pose_release.save_model is not available: model.mat not written")
+        if save_model is not None:
+            try:
+                save_model(self.mixture, str(self.out / "model.mat"))
+            except Exception as e:  # the RGB-D / learned layouts may not fit the published format
+                self.info(f"model.mat not written: {e}")
+        _atomic_text(self.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(self.cfg)))
+        if self.tc.get("pictures", True):
+            self.pictures()
+
+    def pictures(self) -> None:
+        from dpm4d_torch.training.visualize import save_image, templates_picture, tree_picture
+
+        m = self.mixture
+        p, t = m.num_parts, m.num_types
+        f = m.filters.detach().cpu().to(torch.float64)[m.filter_index.cpu()]  # (P, T, C, fs, fs)
+        groups = {k: tuple(v) for k, v in m.groups.items() if k != "truncation"}
+        save_image(self.out / "templates.png", templates_picture(f, groups, bs=8))
+        parents = m.parents.tolist()
+        for k in range(min(4, t)):
+            types = [k] * p
+            anchors = torch.zeros(p, 2)
+            for i in range(1, p):
+                l = types[parents[i]]
+                row = m.def_index[i, l].cpu()
+                if int(row[types[i]]) < 0:
+                    ok = (row >= 0).nonzero().flatten()
+                    types[i] = int(ok[0]) if ok.numel() else types[i]
+                d = int(m.def_index[i, l, types[i]])
+                if d >= 0:
+                    anchors[i] = (m.anchors[d, :2].cpu() - 1).to(anchors.dtype)
+            tf = torch.stack([f[i, types[i]] for i in range(p)])
+            save_image(self.out / f"tree_type{k}.png", tree_picture(parents, anchors, tf, groups, bs=6))
+
+
+def _peak_rss_mb() -> float:
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except Exception:  # pragma: no cover
+        return float("nan")
+
+
+def run(cfg: Any) -> Path:
+    """Train the model ``cfg`` describes and write it to ``cfg.out_dir`` (see the module doc).
+
+    Args:
+        cfg: the composed config (``configs/train.yaml``): groups ``model``, ``features``,
+            ``data``, ``segmentation``, ``train``, and ``out_dir``.
+
+    Returns:
+        the path of ``model.pt``.
+    """
+    c = _plain(cfg)
+    if not isinstance(c, dict):
+        raise ValueError(f"cfg: expected a mapping, got {type(c).__name__}")
+    for key in ("model", "features", "data", "train"):
+        if key not in c or c[key] is None:
+            raise ValueError(f"cfg.{key}: missing (configs/train.yaml composes model, features, data, segmentation, train)")
+    if not c.get("out_dir"):
+        raise ValueError("cfg.out_dir: missing (train.py sets it from hydra.run.dir)")
+    out = Path(c["out_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = D.init(c["train"].get("distributed", {}).get("backend") if c["train"].get("distributed") else None)
+    # the same seed gives the same model: deterministic kernels (index_put with accumulation
+    # in the backward of the template gathers is otherwise order-dependent on CPU)
+    was_det = torch.are_deterministic_algorithms_enabled()
+    was_warn = torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        trainer = _Trainer(c, ctx)
+        trainer.setup()
+        summary = trainer.train()
+        trainer.write_outputs(summary)
+        trainer.info(f"done: thresh {summary['thresh']:.4f}, {summary['positives']} positives, "
+                     f"{time.perf_counter() - trainer.t0:.1f} s, peak RSS {_peak_rss_mb():.0f} MB")
+    finally:
+        torch.use_deterministic_algorithms(was_det, warn_only=was_warn)
+        D.shutdown(ctx)
+    return out / "model.pt"

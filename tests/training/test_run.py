@@ -1,0 +1,108 @@
+"""End-to-end training on a few stick-figure frames: it finds the person, is reproducible, resumes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+import yaml
+from omegaconf import OmegaConf
+
+from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.training.run import STATE_FILE, run
+
+try:
+    from .scenes import write_scenes
+except ImportError:  # run as a script
+    from scenes import write_scenes
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("stick")
+    joints = write_scenes(root, frames_per_subject=6, subjects=2, seed=0)
+    return root, joints
+
+
+VERBOSE = False
+
+
+def tiny_cfg(root, out, dtype="float32", rounds=2, **train):
+    tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    tc.update(dtype=dtype, rounds=rounds, num_frames=None, progress=False, verbose=VERBOSE, pictures=True)
+    tc["positives"].update(angles=[], crop_boxes=6, batch=12)
+    tc["clusters"].update(restarts=5)
+    tc["negatives"].update(min_size=28, random_windows=300, per_round=3, max_per_image=100, cache_size=500,
+                           from_positive_frames=6)
+    tc["stage1"].update(steps=60, lr=0.02)
+    tc["sgd"].update(steps=30, pos_batch=8, neg_batch=16)
+    tc.update(train)
+    return OmegaConf.create({
+        "model": {"skeleton": "dpm10", "num_types": 2, "filter_size": 5, "interval": 5},
+        "features": {"_target_": "dpm4d_torch.features.backbone.HogRGBDBackbone", "sbin": 4},
+        "data": {"root": str(root), "train_subjects": [1], "test_subjects": [2],
+                 "dataset": {"_target_": "dpm4d_torch.data.cad60.CAD60Dataset"}},
+        "segmentation": None, "train": tc, "out_dir": str(out),
+    })
+
+
+@pytest.fixture(scope="module")
+def trained(scenes, tmp_path_factory):
+    root, _ = scenes
+    out = tmp_path_factory.mktemp("run_a")
+    run(tiny_cfg(root, out))
+    return out
+
+
+def test_outputs_and_log(trained):
+    for name in ("model.pt", "config.yaml", "log.jsonl", "templates.png", "tree_type0.png", STATE_FILE):
+        assert (trained / name).is_file(), name
+    log = [json.loads(l) for l in (trained / "log.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in log] == [0, 1]
+    assert all(r["positives"] > 0 and "hard_negatives" in r and r["pos_score_mean"] is not None for r in log)
+
+
+def test_finds_the_person_on_held_out_frames(trained, scenes):
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    est, extra = load_checkpoint(trained / "model.pt")
+    assert extra["skeleton"] == "dpm10"
+    sk = load_skeleton("dpm10")
+    ds = CAD60Dataset(scenes[0], subjects=[2])
+    errs = []
+    for i in range(3):
+        it = ds[i]
+        dets = est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0]
+        assert dets, "no detection"
+        top = max(dets, key=lambda d: d.score)
+        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
+        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
+        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    # the person is ~80 px tall; parts land within a fifth of that on average
+    assert sum(errs) / len(errs) < 0.2, errs
+
+
+def test_same_seed_same_model_and_resume(trained, scenes, tmp_path):
+    root, _ = scenes
+    a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]
+    # a second run from scratch gives identical tensors
+    out_b = tmp_path / "b"
+    run(tiny_cfg(root, out_b))
+    b = torch.load(out_b / "model.pt", weights_only=True)["mixture"]["state"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # a run killed after round 0 (rounds=1) and resumed to 2 rounds gives the same model too
+    out_c = tmp_path / "c"
+    run(tiny_cfg(root, out_c, rounds=1))
+    run(tiny_cfg(root, out_c, rounds=2))
+    c = torch.load(out_c / "model.pt", weights_only=True)["mixture"]["state"]
+    assert all(torch.equal(a[k], c[k]) for k in a)
+    log = [json.loads(l) for l in (out_c / "log.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in log] == [0, 1]
+
+
+def test_bad_config_names_the_key(tmp_path):
+    with pytest.raises(ValueError, match="cfg.out_dir"):
+        run({"model": {}, "features": {}, "data": {}, "train": {}})
