@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import torch
 
-__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_canvas", "paste"]
+__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "paste"]
 
 _UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
 _VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
@@ -193,8 +193,47 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     return o
 
 
+_BAND_BYTES = 1 << 20  # float64 working set per band of canvas rows (cache-sized temporaries)
+
+
+def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
+    """HOG of every level from gradients produced band by band.
+
+    Args:
+        grad_fns: callables ``f(r0, r1) -> (dx, dy)`` giving ``(B_k, r1 − r0, CW − 2)`` float64
+            gradients of canvas-interior rows ``r0 .. r1 − 1`` (entry ``(i, j)`` is canvas pixel
+            ``(r0 + i + 1, j + 1)``); their batches are stacked (e.g. RGB then depth).
+        layout: the canvas layout.
+        dtype: dtype of the votes, normalisation and output.
+
+    Returns:
+        One ``(ΣB_k, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
+
+    The gradients, orientation bins and magnitudes of one band of rows at a time keep the
+    float64 temporaries small (they stay in cache); the result is the same as for the
+    whole canvas at once.
+    """
+    ch, cw = layout.canvas
+    rows = max(8, _BAND_BYTES // (8 * 4 * cw))
+    bins, mags = [], []
+    for fn in grad_fns:
+        ob, mg = None, None
+        for r0 in range(0, ch - 2, rows):
+            r1 = min(ch - 2, r0 + rows)
+            dx, dy = fn(r0, r1)
+            if ob is None:
+                ob = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=torch.long, device=dx.device)
+                mg = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=dtype, device=dx.device)
+            ob[:, r0:r1] = orientation_bins(dx, dy)
+            mg[:, r0:r1] = torch.sqrt(dx * dx + dy * dy)
+        bins.append(ob)
+        mags.append(mg)
+    return _votes_and_features(torch.cat(bins) if len(bins) > 1 else bins[0],
+                               torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
+
+
 def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
-    """HOG of every level from gradient canvases.
+    """HOG of every level from whole gradient canvases.
 
     Args:
         dx, dy: ``(B, CH − 2, CW − 2)`` float64 gradients of the canvas interior (entry
@@ -206,21 +245,24 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
     Returns:
         One ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
     """
-    B = dx.shape[0]
-    dev = dx.device
+    return hog_bands([lambda r0, r1: (dx[:, r0:r1], dy[:, r0:r1])], layout, dtype)
+
+
+def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list:
+    """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops."""
+    B = obin.shape[0]
+    dev = obin.device
     src, base, _, offs = _tables(layout, dev.type, dev.index)
     w = _weights(layout, dev.type, dev.index, dtype)
     sbin = layout.sbin
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
-    gx = dx.reshape(B, -1)[:, src]
-    gy = dy.reshape(B, -1)[:, src]
-    obin = orientation_bins(gx, gy)
-    mag = torch.sqrt(gx * gx + gy * gy).to(dtype)  # (B, N)
-    index = obin * ncell + base + (torch.arange(B, device=dev) * (18 * ncell))[:, None]
+    ob = obin.reshape(B, -1)[:, src]
+    mg = mag.reshape(B, -1)[:, src]  # (B, N)
+    index = ob * ncell + base + (torch.arange(B, device=dev) * (18 * ncell))[:, None]
     hist = torch.zeros(B * 18 * ncell + cwc + 2, dtype=dtype, device=dev)
     for k, off in enumerate(offs):
-        hist.index_add_(0, (index + off).reshape(-1), (mag * w[k]).reshape(-1))
+        hist.index_add_(0, (index + off).reshape(-1), (mg * w[k]).reshape(-1))
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
     feat = normalise(hist)
     out = []

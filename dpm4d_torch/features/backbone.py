@@ -153,10 +153,13 @@ class HogRGBDBackbone(Backbone):
         # (prepare_depth), so only the masking of step 2 runs per level.
         f64 = torch.float64
         layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin)
-        dx, dy = _hog.gradients(_atlas.paste([x.to(f64) for x in rgbs], layout))
-        ddx, ddy = _masked_gradients(_atlas.paste([d.to(f64) for d in depths], layout), self.depth_scale)
-        # One HOG pass over both: the gradient canvases are stacked on the batch axis.
-        feats = _atlas.hog_canvas(torch.cat([dx, ddx]), torch.cat([dy, ddy]), layout, dtype)
+        rgb_c = _atlas.paste([x.to(f64) for x in rgbs], layout)
+        dep_c = _atlas.paste([d.to(f64) for d in depths], layout)
+        # One HOG pass over both: RGB and depth are stacked on the batch axis.
+        feats = _atlas.hog_bands(
+            [lambda r0, r1: _hog.gradients(rgb_c[:, :, r0 : r1 + 2]),
+             lambda r0, r1: _masked_gradients(dep_c[:, :, r0 : r1 + 2], self.depth_scale)],
+            layout, dtype)
         B = rgbs[0].shape[0]
         return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
 

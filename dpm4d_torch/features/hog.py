@@ -132,8 +132,7 @@ def hog_levels(images: list[torch.Tensor], sbin: int, dtype: torch.dtype) -> lis
     """
     layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in images), int(sbin))
     canvas = _atlas.paste([x.to(torch.float64) for x in images], layout)
-    dx, dy = gradients(canvas)
-    return _atlas.hog_canvas(dx, dy, layout, dtype)
+    return _atlas.hog_bands([lambda r0, r1: gradients(canvas[:, :, r0 : r1 + 2])], layout, dtype)
 
 
 def hog(image: torch.Tensor, sbin: int) -> torch.Tensor:
