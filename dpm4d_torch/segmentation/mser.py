@@ -6,61 +6,68 @@ Pipeline, per frame (``foreground_mask``):
    stride ``k`` (nearest, no averaging across depth edges); the camera is scaled with them.
 2. **Floor removal** (``remove_floor``). A floor touches the person's feet at the same depth,
    so every extremal region containing the person would also contain the floor in front of
-   it. A RANSAC over planes through three valid points of the lower image half, restricted to
-   planes whose normal is within ``floor_max_tilt_deg`` of the camera's up axis (-y), keeps
-   the plane with the most inliers (``|distance| < floor_tol`` mm) **that has (almost) nothing
-   below it** (at most ``floor_max_below`` of the points lie more than ``3 floor_tol`` under
-   it: a floor is the lowest surface; a horizontal cut through a person or a table top is not).
-   If its inliers are at least ``floor_min_fraction`` of the valid pixels, it is refitted by
-   least squares and the pixels within ``floor_tol`` of it (or under it) are dropped.
-3. **8-bit image.** ``g = round(254 (clip(z, near, far) - near) / (far - near))``: near is dark,
-   one grey level is ``(far - near) / 254`` mm (29.9 mm with the defaults); pixels without a
-   reading (0) and floor pixels are 255 (the farthest level, so they never join a near
-   region); a 3x3 median removes isolated survivors.
-4. **MSER** (OpenCV, Matas et al. 2004) with ``delta`` (Δ of eq. 5, grey levels),
-   ``min_area``/``max_area`` (fractions of the image; ``max_area`` is T of eq. 6: regions
-   with ``|R| > T`` are removed) and ``max_variation`` (the stability threshold on eq. 5).
-5. **Person rule** for each region R (only dark regions, i.e. ``R`` is the connected component
-   of ``g <= L`` at its own level ``L = max g(R)``; regions at the hole level are dropped):
-   with ``z`` the median depth of R and the camera's ``fx, fy``: metric area
+   it. A RANSAC over planes through local triplets of valid points (a random pixel of the
+   lower image half and two within ``max(H, W) / 8`` of it), restricted to planes whose
+   normal is within ``floor_max_tilt_deg`` of the camera's up axis (-y), keeps the plane with
+   the most inliers (``|distance| < floor_tol`` mm) **that has (almost) nothing below it**
+   (at most ``floor_max_below`` of the points lie more than ``3 floor_tol`` under it: a floor
+   is the lowest surface; a horizontal cut through a person or a table top is not). If its
+   inliers are at least ``floor_min_fraction`` of the valid pixels, it is refitted by least
+   squares and the pixels within ``floor_tol`` of it (or under it) are dropped.
+3. **8-bit image.** ``g = round(254 (clip(z, near, far) - near) / (far - near))``: near is
+   dark, one grey level is ``(far - near) / 254`` mm (30.3 mm with the defaults); pixels
+   without a reading (0) and floor pixels are 255 (the farthest level, so they never join a
+   near region); a 3x3 median removes isolated survivors.
+4. **Extremal regions.** OpenCV's MSER (Matas et al. 2004) with ``delta`` (Δ of eq. 5, grey
+   levels), ``min_area``/``max_area`` (fractions of the image; ``max_area`` is T of eq. 6:
+   regions with ``|R| > T`` are removed) and ``max_variation``. OpenCV scores a region by
+   its growth since level ``L - Δ`` and only at levels where it grows, so a region that forms
+   quickly (noisy depth inside a person) and then stays constant up to a big merge (the
+   wall behind, or the hole level) — the most stable region of all by eq. 5 — is never
+   reported. So the components of ``g <= L`` at a few extra thresholds are added: ``L = 254``
+   and up to ``max_levels`` valleys of the grey-level histogram (depth layers separated by
+   empty space). All candidates are then treated alike (steps 5-6).
+5. **Person rule** for each region R (only dark regions: R is the connected component of
+   ``g <= L`` at its own level ``L = max g(R)``; regions at the hole level are dropped), with
+   ``z`` the median depth of R (from its grey levels) and the camera's ``fx, fy``: metric area
    ``|R| z² / (fx fy)`` in ``[min_person_area_m2, max_person_area_m2]``; bounding-box height
    ``h z / fy`` in ``[min_person_height, max_person_height]`` mm and width ``w z / fx``
-   ``<= max_person_width`` mm; depth compactness: 5-95 % depth range
-   ``<= max_depth_spread`` mm; with ``reject_corner_regions`` a region whose bounding box
-   touches two adjacent image borders (within 2.5 % of the image size) is dropped (wall pieces cut off by the floor removal
-   and the image corner — a person standing in a corner of the frame is lost with them);
-   a region filling more than ``max_fill_ratio`` of its bounding box is dropped (boxes,
-   cabinets, wall strips: people, with limbs and gaps, fill 0.2-0.6 of theirs).
-   Before the rule, a region is split at depth jumps (step 5b).
-5b. **Split at depth jumps** (``max_depth_jump``). A box in front of the legs, or furniture
-   touching the person in the image, joins the person's extremal region; the region is
-   split into the 4-connected parts left after removing its "cut" pixels (those with a
-   reading nearer by more than ``max_depth_jump`` mm within 2 pixels, and pixels without a
-   reading), and each part is judged by the person rule on its own; pieces too small to be
-   a person or an object (below ``min_person_area_m2``) that touch a kept part join it
-   (self-occlusion: an arm in front of the torso). Cut pixels of a kept
-   region next to its mask are given back afterwards (holes, and far-side pixels within
-   the part's depth range ± ``max_depth_jump``).
+   ``<= max_person_width`` mm; 5-95 % depth range ``<= max_depth_spread`` mm; area at most
+   ``max_fill_ratio`` of the bounding box (boxes, cabinets, wall strips fill 0.8-1; people,
+   with limbs and gaps, 0.2-0.6); with ``reject_corner_regions``, not touching two adjacent
+   image borders (within 2.5 % of the image size: wall pieces cut off by the floor removal
+   and an image corner — a person standing in a corner of the frame is lost with them).
+5b. **Split at depth jumps** (``max_depth_jump``; only regions containing a jump). A box in
+   front of the legs joins the person's extremal region. Jump pixels are those with a
+   reading nearer by more than ``max_depth_jump`` mm within 2 pixels along a row or column;
+   the region minus its jump pixels and its pixels without a reading falls apart into
+   4-connected parts, each judged by the person rule; pieces too small to be a person or an
+   object (metric area below ``min_person_area_m2``) that touch a kept part join it
+   (self-occlusion: an arm in front of the torso); an occluding box is larger and fails the
+   rule on its own. Cut pixels of a kept region next to the mask are given back afterwards
+   (holes, and far-side pixels within the part's depth range ± ``max_depth_jump``).
 6. **Most stable first.** Eq. 5's ``S = (|R_{L+Δ}| - |R|) / |R|`` is computed exactly for each
    candidate (flood fill of ``g <= L + Δ`` from R); candidates are taken in increasing S and a
    candidate overlapping one already taken (extremal regions nest) is dropped. The union of
    the kept regions is the mask (several people give several regions).
-7. **Holes.** Connected background components enclosed by the mask (not touching the image
-   border) made mostly (``>= 50 %``) of no-reading pixels are filled (Kinect holes on the
-   person); enclosed components with real depth (e.g. wall seen between arm and body) stay
-   background. At a reduced working resolution the mask is upsampled (nearest) and full-
-   resolution pixels whose depth is outside the kept regions' depth range (± ``2 delta``
-   levels) are removed.
+7. **Holes.** Background components enclosed by the mask made mostly (``>= 50 %``) of
+   no-reading pixels are filled (Kinect holes on the person); enclosed components with real
+   depth (e.g. wall seen between arm and body) stay background. At a reduced working
+   resolution the mask is upsampled (nearest) and full-resolution pixels whose depth is
+   outside the kept regions' depth range (± ``2 delta`` levels) are removed.
 
-Everything runs on CPU NumPy/OpenCV per frame (MSER is not batched); the tensors in and out
-are torch. Limitations (documented, tested where possible): a person touching the wall at the
-same depth, or sitting on a sofa, merges with it and is rejected or over-segmented.
+Everything runs on CPU NumPy/OpenCV per frame in float32 (MSER is not batched; float32 and
+float64 inputs give identical masks); the tensors in and out are torch. Where the paper is
+silent (the 8-bit mapping, the person rule, the floor, the extra thresholds) the choices
+above are ours. Known failures (seen on the synthetic set): a person touching furniture or a
+side wall at the same depth in the image merges with it (the region is then rejected or
+over-segmented); a person sitting on a sofa likewise.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import cv2
@@ -114,6 +121,10 @@ class MSERSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k}: expected a positive number, got {v!r}")
+        if isinstance(self.max_depth_jump, bool) or not isinstance(self.max_depth_jump, (int, float)) or not (
+            math.isfinite(self.max_depth_jump) and self.max_depth_jump >= 0
+        ):
+            raise ValueError(f"max_depth_jump: expected a non-negative number (mm; 0 = no split), got {self.max_depth_jump!r}")
         if self.far <= self.near:
             raise ValueError(f"far: must exceed near ({self.near}), got {self.far}")
         for k in ("min_area", "max_area", "floor_min_fraction", "floor_max_below", "max_fill_ratio"):
