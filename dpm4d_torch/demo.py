@@ -1,20 +1,22 @@
 """``python -m dpm4d_torch.demo``: the main job (``make demo``) on the embedded default data.
 
 Runs every stage of the pipeline that exists, in order, for real, and writes its outputs
-under ``outputs/demo`` (``--out DIR`` to change):
+under ``outputs/demo`` (``--out DIR`` to change), through ``python eval.py
++experiment=demo`` (``configs/experiment/demo.yaml``: small data, short training):
 
-1. ``generate``: the small synthetic RGB-D set (``data.synthetic.ensure_dataset`` through
-   ``configs/data/synthetic.yaml``, under ``OUT/data``);
-2. ``train``: the proposed 10-part RGB-D model, ``python train.py`` (writes
-   ``OUT/train/model.pt``);
-3. ``evaluate``: ``python eval.py`` on the test subject (Algorithm 1, PCK/APK/errors,
-   report.md, pictures under ``OUT/eval``);
-4. ``parse``: optionally (``--with-parse``) the published PARSE model on the same frames.
+1. ``generate``: the small synthetic RGB-D set (``data.synthetic.ensure_dataset``, under
+   ``OUT/data``; done by the run on first use);
+2. ``train``: the proposed 10-part RGB-D model (``training.run.run`` with the composed
+   ``train.yaml`` + the row's overrides; ``OUT/models/ours-<config hash>/model.pt``, reused
+   when the configuration is unchanged);
+3. ``evaluate``: Algorithm 1 on the test subject, PCK/APK/errors, ``OUT/run/report.md``
+   (the paper's table layout and the comparison with its numbers) and the pictures;
+4. ``parse`` (``--with-parse``): the published PARSE model on the same frames, a second
+   row of the same run (bar chart and qualitative rows of both models).
 
 Stages whose module is not in the package yet are skipped and named as such in
-``OUT/demo.md`` and on stdout; a stage that fails stops the demo with its error.
-The train/eval stages run the command-line entry points as subprocesses, so the demo
-also exercises ``train.py`` / ``eval.py`` exactly as a user would.
+``OUT/demo.md`` and on stdout; a stage that fails stops the demo with its error (the
+log is ``OUT/logs/eval.log``).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -74,83 +77,67 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     data_root = out / "data"
-    common = ["data=synthetic", f"data.root={data_root}"]
     ran: list[str] = []
     skipped: list[str] = []
-    lines = ["# dpm4d_torch demo", ""]
+    t0 = time.perf_counter()
 
-    def stage(name: str, needs: list[tuple[str, str | None]], files: list[str] = ()) -> bool:
+    def missing(name: str, needs: list[tuple[str, str | None]], files: list[str] = ()) -> list[str]:
         miss = _missing(needs) + [f for f in files if not (REPO_ROOT / f).is_file()]
         if miss:
             msg = f"{name}: skipped, not in the package yet: {', '.join(miss)}"
             print(msg, flush=True)
             skipped.append(msg)
-            return False
-        print(f"{name}: running", flush=True)
-        return True
+        return miss
 
-    t0 = time.perf_counter()
-    # 1. generate
-    if stage("generate", [("dpm4d_torch.data.synthetic", "ensure_dataset")]):
-        from omegaconf import OmegaConf
-
-        from dpm4d_torch.data.synthetic import ensure_dataset
-
-        gen = OmegaConf.to_container(OmegaConf.load(REPO_ROOT / "configs" / "data" / "synthetic.yaml").generate)
-        ensure_dataset(data_root, **gen)
-        ran.append(f"generate: synthetic set in {data_root} ({gen})")
-    have_data = (data_root / "data1").is_dir()
-
-    # 2. train
-    model = out / "train" / "model.pt"
-    if stage("train", [("dpm4d_torch.training.run", "run")], ["train.py"]):
-        if not have_data:
-            raise RuntimeError("train: the synthetic set is missing (the generate stage did not run)")
-        _cli("train.py", common + [f"hydra.run.dir={out / 'train'}"], out / "logs" / "train.log")
-        ran.append(f"train: {model}")
-
-    # 3. evaluate
-    if stage("evaluate", _EVAL_NEEDS, ["eval.py"]):
-        if not model.is_file():
-            msg = "evaluate: skipped, no trained model (the train stage did not run)"
-            print(msg)
-            skipped.append(msg)
-        else:
-            _cli(
-                "eval.py",
-                common + [f"checkpoint={model}", f"eval.num_workers={args.workers}", "eval.progress=false",
-                          f"hydra.run.dir={out / 'eval'}"],
-                out / "logs" / "eval.log",
-            )
-            ran.append(f"evaluate: {out / 'eval' / 'report.md'}")
-
-    # 4. the published PARSE model on the same frames
+    gen_missing = missing("generate", [("dpm4d_torch.data.synthetic", "ensure_dataset")])
+    train_missing = missing("train", [("dpm4d_torch.training.run", "run")])
+    eval_missing = missing("evaluate", _EVAL_NEEDS + [("dpm4d_torch.kinematics.lifting", "make_lifter"),
+                                                      ("dpm4d_torch.segmentation.mser", "MSERSegmenter")], ["eval.py"])
+    rows = ["ours"]
     if args.with_parse:
         pr = pose_release_dir()
-        mat = pr / "v1.4" / "PARSE_model.mat" if pr else None
-        if mat is None or not mat.is_file():
-            skipped.append("parse: skipped, ../shared/refdata/pose-release is absent")
-        elif stage("parse", _EVAL_NEEDS + [("dpm4d_torch.compat.pose_release", "load_model")], ["eval.py"]) and have_data:
-            _cli(
-                "eval.py",
-                common + [f"checkpoint={mat}", "model=dpm26_rgb", "features=hog", "segmentation.test=false",
-                          f"eval.num_workers={args.workers}", "eval.progress=false", f"hydra.run.dir={out / 'parse'}"],
-                out / "logs" / "parse.log",
-            )
-            ran.append(f"parse: {out / 'parse' / 'report.md'}")
+        if pr is None or not (pr / "v1.4" / "PARSE_model.mat").is_file():
+            skipped.append("parse: skipped, ../shared/refdata/pose-release/v1.4/PARSE_model.mat is absent")
+        elif not missing("parse", [("dpm4d_torch.compat.pose_release", "load_model")]):
+            rows.append("parse")
+    if gen_missing or train_missing or eval_missing:
+        if not gen_missing:
+            skipped.append("generate: not run on its own (the data is made by the experiment run, which cannot run)")
+    else:
+        print(f"generate + train + evaluate: python eval.py +experiment=demo (rows {rows})", flush=True)
+        _cli(
+            "eval.py",
+            ["+experiment=demo", f"data.root={data_root}", f"experiment.model_cache={out / 'models'}",
+             f"experiment.only=[{','.join(rows)}]", f"eval.num_workers={args.workers}", "eval.progress=false",
+             f"hydra.run.dir={out / 'run'}"],
+            out / "logs" / "eval.log",
+        )
+        summary = json.loads((out / "run" / "metrics.json").read_text())
+        ran.append(f"generate: synthetic set in {data_root}" + (" (present)" if (data_root / "synthetic.json").is_file() else ""))
+        for name, m in summary["rows"].items():
+            ck = m["model"]["checkpoint"]
+            if name == "ours":
+                ran.append(f"train: {ck}")
+            ran.append(f"evaluate {m['row']['label']}: {m['frames']} frames, {m['seconds_per_frame']:.2f} s per frame, "
+                       f"PCK@0.1 mean {_pct(m['pck@0.1']['mean'])}, APK@0.1 mean {_pct(m['apk@0.1']['mean'])}; "
+                       f"{out / 'run' / name / 'report.md'}")
 
+    lines = ["# dpm4d_torch demo", ""]
     lines += ["## Stages run", ""] + ([f"- {r}" for r in ran] or ["- none"]) + [""]
     lines += ["## Stages skipped", ""] + ([f"- {s}" for s in skipped] or ["- none"]) + [""]
-    for sub in ("eval", "parse"):
-        rep = out / sub / "report.md"
-        if rep.is_file():
-            lines += [f"## {sub}", "", rep.read_text(), ""]
+    rep = out / "run" / "report.md"
+    if ran and rep.is_file():
+        lines += ["## Report", "", f"(from {rep}; pictures beside it)", "", rep.read_text(), ""]
     lines.append(f"Total {time.perf_counter() - t0:.1f} s.")
     from dpm4d_torch.evaluation.run import atomic_write_text
 
     atomic_write_text(out / "demo.md", "\n".join(lines) + "\n")
     print(f"demo: {len(ran)} stage(s) run, {len(skipped)} skipped; summary in {out / 'demo.md'}")
     return 0
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None else f"{v:.1f} %"
 
 
 if __name__ == "__main__":

@@ -609,7 +609,9 @@ def evaluate_config(
     metrics["seconds_total"] = wall
     metrics["model"] = info
     metrics["config"] = _plain(cfg)
-    result = Evaluation(name=name, label=label or name, predictions=pred, metrics=metrics, out_dir=out_dir, rig=rig,
+    if label is None:
+        label = f"{skeleton.name} ({'RGB-D' if info['uses_depth'] else 'RGB'})"
+    result = Evaluation(name=name, label=label, predictions=pred, metrics=metrics, out_dir=out_dir, rig=rig,
                         report_alpha=float(ev.get("report_alpha", 0.1)))
     if write:
         write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
@@ -801,6 +803,7 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
 def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str] = ()) -> dict:
     """All rows of ``cfg.experiment``: train (or reuse) each model, evaluate, compare.
 
+    ``experiment.only`` (a list of row names, or null for all) selects rows.
     Writes per row ``OUT/<row>/metrics.json`` + ``report.md`` + pictures, and for the
     experiment ``OUT/metrics.json`` (``{"experiment": name, "rows": {row: metrics}}``),
     ``OUT/report.md`` (the table in the paper's layout, every row, and the comparison with
@@ -812,8 +815,16 @@ def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str]
     out = Path(cfg.out_dir)
     cache = resolve_path(exp.get("model_cache")) or out / "models"
     results: list[Evaluation] = []
+    only = _plain(exp.get("only"))
+    names = [str(r.name) for r in exp.rows]
+    if only is not None:
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            raise ValueError(f"experiment.only: unknown rows {unknown}; rows: {names}")
     for row in exp.rows:
         name = str(row.name)
+        if only is not None and name not in only:
+            continue
         eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
         ckpt = row.get("checkpoint")
         if ckpt is None:
