@@ -293,17 +293,22 @@ def normalise(hist: torch.Tensor) -> torch.Tensor:
     nrm = 1.0 / torch.sqrt(blk + _EPS)  # (B, hc−1, wc−1)
     oh, ow = hc - 2, wc - 2
     out = torch.empty(B, 32, oh, ow, dtype=hist.dtype, device=hist.device)
-    src = hist[:, :, 1 : hc - 1, 1 : wc - 1]
-    ssum = s[:, :, 1 : hc - 1, 1 : wc - 1]
-    sens = torch.zeros_like(src)
-    ins = torch.zeros_like(ssum)
+    src = hist[:, :, 1 : hc - 1, 1 : wc - 1].contiguous()
+    ssum = src[:, :9] + src[:, 9:]
+    sens, ins = out[:, 0:18], out[:, 18:27]
     for j, n in enumerate((nrm[:, 1:, 1:], nrm[:, :-1, 1:], nrm[:, 1:, :-1], nrm[:, :-1, :-1])):
         n = n.unsqueeze(1)
-        hs = torch.clamp(src * n, max=0.2)
-        sens += hs
-        ins += torch.clamp(ssum * n, max=0.2)
-        out[:, 27 + j] = _TEXTURE * hs.sum(1)
-    out[:, 0:18] = 0.5 * sens
-    out[:, 18:27] = 0.5 * ins
+        hs = (src * n).clamp_(max=0.2)
+        hi = (ssum * n).clamp_(max=0.2)
+        if j == 0:  # h1 + h2 + h3 + h4 in this order, as the reference
+            sens.copy_(hs)
+            ins.copy_(hi)
+        else:
+            sens += hs
+            ins += hi
+        torch.sum(hs, dim=1, out=out[:, 27 + j])
+    sens *= 0.5
+    ins *= 0.5
+    out[:, 27:31] *= _TEXTURE
     out[:, 31] = 0.0
     return out
