@@ -98,6 +98,10 @@ class LiftingSettings:
         swivel_prior: cost ``swivel_prior · (swivel / pi)²`` (tie-break towards the plain DH elbow).
         depth_search: mm; the shoulder/hip and hand/foot are also moved up to this far along
             their viewing rays (``depth_steps`` values), the limb fit correcting the lifted depth.
+        depth_prior: cost ``depth_prior · ((ds² + dh²) / depth_search²)`` of moving the ends.
+        scale_to_torso: scale the body's link lengths per frame by the observed torso length
+            (mid-shoulders to mid-hips, lifted) over the model's, clamped to [0.75, 1.33]
+            (1 where shoulders or hips are missing): for a body of unknown size.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
     """
 
@@ -118,6 +122,7 @@ class LiftingSettings:
     depth_search: float = 40.0
     depth_steps: int = 5
     depth_prior: float = 0.0
+    scale_to_torso: bool = False
     push_to_centre: bool = True
 
 
@@ -140,6 +145,7 @@ class LiftResult(NamedTuple):
             is ``root @ body.bases[l]`` with its origin moved to the output shoulder / hip,
             so ``apply_swivel(forward_kinematics(dh[l], q[:, l]), swivel[:, l])`` in that
             frame gives the output elbow / knee and hand / foot.
+        lengths: ``(B, 4, 2)`` the link lengths ``[a2, a3]`` used (mm).
     """
 
     joints_3d: torch.Tensor
@@ -151,6 +157,7 @@ class LiftResult(NamedTuple):
     cost: torch.Tensor
     reasons: list
     root: torch.Tensor
+    lengths: torch.Tensor
 
 
 # ---------------------------------------------------------------------------------- depth
@@ -312,6 +319,19 @@ def torso_frame(joints_3d: torch.Tensor, joint_order) -> tuple[torch.Tensor, tor
     root[:, :3, :3] = R
     root[:, :3, 3] = torch.nan_to_num(t, nan=0.0)
     return root, good
+
+
+def _torso_scale(joints_3d, body):
+    """``(B,)`` observed torso length / the model's (mid-shoulders to mid-hips), clamped; 1 if unknown."""
+    o = {n: i for i, n in enumerate(body.joint_order)}
+    J = joints_3d
+    sh = 0.5 * (J[:, o["LEFT_SHOULDER"]] + J[:, o["RIGHT_SHOULDER"]])
+    hp = 0.5 * (J[:, o["LEFT_HIP"]] + J[:, o["RIGHT_HIP"]])
+    t = (hp - sh).norm(dim=-1)
+    b = body.bases[:, :3, 3].to(J)
+    model = (0.5 * (b[2] + b[3]) - 0.5 * (b[0] + b[1])).norm()
+    scale = (t / model).clamp(0.75, 4.0 / 3.0)
+    return torch.where(torch.isfinite(t), scale, torch.ones_like(t))
 
 
 def _nanmean(x):
@@ -492,7 +512,10 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     ray_h = H0 / H0.norm(dim=-1, keepdim=True)
 
     # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
-    search = _Search(body, Rb, S0, H0, ray_s, ray_h, _Prep(joints_3d, lj, spec, depth, camera, mask, st), st)
+    lengths = body.limb_lengths.to(dt).to(dev).expand(B, 4, 2)
+    if st.scale_to_torso:
+        lengths = lengths * _torso_scale(joints_3d, body).view(B, 1, 1)
+    search = _Search(body, lengths, Rb, S0, H0, ray_s, ray_h, _Prep(joints_3d, lj, spec, depth, camera, mask, st), st)
     swl = search.swl
     t = torch.linspace(0, 1, st.swivel_steps, dtype=dt, device=dev)
     grid = swl[:, :1] + t * (swl[:, 1:] - swl[:, :1])  # (4, N)
@@ -553,7 +576,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
 
     reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
-    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root)
+    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths)
 
 
 _STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
@@ -595,12 +618,14 @@ class _Best(NamedTuple):
 class _Search:
     """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays."""
 
-    def __init__(self, body, Rb, S0, H0, ray_s, ray_h, prep, st):
+    def __init__(self, body, lengths, Rb, S0, H0, ray_s, ray_h, prep, st):
         dt, dev = S0.dtype, S0.device
         self.Rb, self.S0, self.H0, self.ray_s, self.ray_h, self.prep, self.st = Rb, S0, H0, ray_s, ray_h, prep, st
-        self.dh = body.dh_tables(dt, dev).unsqueeze(1)  # (4, 1, 6, 4): broadcasts over (B, 4, K)
+        dh = body.dh_tables(dt, dev).unsqueeze(0).repeat(lengths.shape[0], 1, 1, 1)  # (B, 4, 6, 4)
+        dh[:, :, 1, 2], dh[:, :, 2, 2] = lengths[..., 0], lengths[..., 1]
+        self.dh = dh.unsqueeze(2)  # (B, 4, 1, 6, 4): broadcasts over (B, 4, K)
         self.lim = body.limits.to(dt).to(dev)[:, None, :3]  # (4, 1, 3, 2)
-        self.len = body.limb_lengths.to(dt).to(dev)  # (4, 2)
+        self.len = lengths  # (B, 4, 2)
         self.swl = body.swivel_limits.to(dt).to(dev)  # (4, 2)
 
     def evaluate(self, phi, branch, ds, dh):
@@ -623,7 +648,7 @@ class _Search:
         reach = ok
         th1 = qs[0][..., 0] + self.dh[..., 0, 0]
         th2 = qs[0][..., 1] + self.dh[..., 1, 0]
-        a2 = self.len[:, :1]  # (4, 1)
+        a2 = self.len[..., :1]  # (B, 4, 1)
         eb = a2.unsqueeze(-1) * torch.stack(
             [torch.cos(th1) * torch.cos(th2), torch.sin(th1) * torch.cos(th2), torch.sin(th2)], -1)
         e0 = (Rb @ eb.unsqueeze(-1)).squeeze(-1)
@@ -703,12 +728,12 @@ def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body:
     Returns:
         ``(joints_3d (B, 15, 3), joints_2d (B, 15, 2), extras)`` with ``extras`` a dict of
         ``q (B, 4, 6)``, ``swivel (B, 4)``, ``inferred (B, 4)``, ``reachable (B, 4)``,
-        ``cost (B, 4)``, ``root (B, 4, 4)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
+        ``cost (B, 4)``, ``root (B, 4, 4)``, ``lengths (B, 4, 2)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
         ``joints_2d`` are replaced by the IK ones.
     """
     r = lift_pose(joints_2d, depth, camera, body, **kw)
     extras = {"q": r.q, "swivel": r.swivel, "inferred": r.inferred, "reachable": r.reachable,
-              "cost": r.cost, "reasons": r.reasons, "root": r.root}
+              "cost": r.cost, "reasons": r.reasons, "root": r.root, "lengths": r.lengths}
     return r.joints_3d, r.joints_2d, extras
 
 
@@ -718,13 +743,15 @@ class KinematicLifter:
     Holds a body model, the polisphere layout and settings, and optionally a
     :class:`~dpm4d_torch.kinematics.limb_lengths.LimbLengthEstimator` that is updated from every
     call's lifted shoulders/hands/hips/feet (for one subject's video; leave it ``None`` when
-    a batch mixes subjects) and supplies the link lengths.
+    a batch mixes subjects) and supplies the link lengths. Without an estimator and without
+    explicit ``settings``, the lengths are scaled per frame by the torso (``scale_to_torso``).
     """
 
-    def __init__(self, body: BodyModel | None = None, settings: LiftingSettings = LiftingSettings(),
+    def __init__(self, body: BodyModel | None = None, settings: LiftingSettings | None = None,
                  estimator: Any = None, spec: Any = None):
         self.body = load_body("default") if body is None else body
-        self.settings = settings
+        # without a length estimator the subject's size is unknown: scale lengths by the torso
+        self.settings = LiftingSettings(scale_to_torso=estimator is None) if settings is None else settings
         self.estimator = estimator
         self.spec = _default_spec(self.body) if spec is None else spec
 
@@ -746,7 +773,8 @@ def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicL
     Args:
         body: None (``configs/body/default.yaml``), a config name or YAML path, a mapping
             ``{name: ..., height: ...}``, or a :class:`BodyModel`.
-        settings: optional mapping of :class:`LiftingSettings` fields.
+        settings: optional mapping of :class:`LiftingSettings` fields; ``scale_to_torso``
+            defaults to True here (one body config for subjects of any size).
     """
     if body is None or isinstance(body, BodyModel):
         bm = load_body("default") if body is None else body
@@ -756,5 +784,10 @@ def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicL
         bm = load_body(body.get("name", "default"), height=body.get("height", None))
     else:
         raise ValueError(f"body: expected None, a name/path, a mapping or a BodyModel, got {type(body).__name__}")
-    st = LiftingSettings(**dict(settings)) if settings else LiftingSettings()
+    kw = {"scale_to_torso": True}
+    kw.update(dict(settings or {}))
+    try:
+        st = LiftingSettings(**kw)
+    except TypeError as e:
+        raise ValueError(f"settings: {e}") from None
     return KinematicLifter(bm, st)

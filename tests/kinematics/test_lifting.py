@@ -9,7 +9,7 @@ import torch
 
 from dpm4d_torch.benchmarks.kinematics import synthetic_scene
 from dpm4d_torch.geometry.camera import PinholeCamera
-from dpm4d_torch.kinematics.body import apply_swivel
+from dpm4d_torch.kinematics.body import apply_swivel, load_body
 from dpm4d_torch.kinematics.dh import forward_kinematics
 from dpm4d_torch.kinematics.lifting import (
     KinematicLifter,
@@ -265,14 +265,18 @@ def test_lifter_wrappers_and_length_tracking(scene64):
     sc = scene64
     j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert j3.shape == (2, 15, 3) and j2.shape == (2, 15, 2)
-    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root"} and len(ex["reasons"]) == 2
-    fast = {"swivel_steps": 5, "depth_steps": 1, "refine_steps": 1}
+    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root", "lengths"}
+    assert len(ex["reasons"]) == 2
+    assert make_lifter().settings.scale_to_torso  # one config for subjects of any size
+    fast = {"swivel_steps": 5, "depth_steps": 1, "refine_steps": 1, "scale_to_torso": False}
     lifter = make_lifter({"name": "default", "height": 1750.0}, settings=fast)
     assert isinstance(lifter, KinematicLifter)
     out = lifter(sc.joints_2d[:2], sc.depth[:2], sc.camera)
     torch.testing.assert_close(out[0], j3)
     with pytest.raises(ValueError, match="body"):
         make_lifter(3.5)
+    with pytest.raises(ValueError, match="settings"):
+        make_lifter(None, settings={"no_such_setting": 1})
     tracked = KinematicLifter(sc.body, FAST, estimator=LimbLengthEstimator(sc.body, min_frames=1), spec=sc.spec)
     j3t, _, _ = tracked(sc.joints_2d[:2], sc.depth[:2], sc.camera)
     assert tracked.estimator.count() == (4, 4) and j3t.shape == (2, 15, 3)
@@ -301,3 +305,23 @@ def test_on_the_synthetic_generator(generator_video, dtype):
     assert bool(res.inferred.all())
     err = (res.joints_3d[:, lj[:, 1]].double() - video.joints_3d[:, lj[:, 1]]).norm(dim=-1)
     assert err.median() <= 30.0
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_scale_to_torso_adapts_lengths(generator_video, dtype):
+    """A 1.72 m subject lifted with the default 1.75 m body: the per-frame torso scaling gives
+    lengths near the subject's and the IK elbows keep them."""
+    subject, rig, video = generator_video
+    cam = rig.rgb
+    body = load_body("default", height=2000.0)  # deliberately the wrong size
+    j2 = cam.project(video.joints_3d).to(dtype)
+    st = LiftingSettings(scale_to_torso=True, swivel_steps=7, depth_steps=3)
+    res = lift_pose(j2, video.depth.to(dtype), cam, body, spec=subject.spec, settings=st)
+    want = subject.body.limb_lengths.to(dtype)
+    rel = (res.lengths - want).abs() / want
+    assert rel.median() < 0.06 and bool((res.lengths < body.limb_lengths.to(dtype)).all())
+    lj = body.limb_joints
+    d = (res.joints_3d[:, lj[:, 1]] - res.joints_3d[:, lj[:, 0]]).norm(dim=-1)
+    ok = res.reachable
+    tol = 1e-6 if dtype == torch.float64 else 0.1
+    assert ((d - res.lengths[..., 0])[ok].abs() < tol).all()
