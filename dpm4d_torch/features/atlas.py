@@ -150,8 +150,8 @@ def _tables(layout: Layout, device_type: str, device_index):
 
 @lru_cache(maxsize=8)
 def _weights(layout: Layout, device_type: str, device_index, dtype: torch.dtype) -> torch.Tensor:
-    """``(N, 4)`` vote weights in ``dtype`` (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1))."""
-    return _tables(layout, device_type, device_index)[2].t().contiguous().to(dtype)
+    """``(4, N)`` vote weights in ``dtype`` (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1))."""
+    return _tables(layout, device_type, device_index)[2].to(dtype)
 
 
 def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
@@ -261,15 +261,13 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     ob = obin.reshape(B, -1)[:, src]
     mg = mag.reshape(B, -1)[:, src]  # (B, N)
     index = ob * ncell + base + (torch.arange(B, device=dev) * (18 * ncell))[:, None]
-    # One scatter of the 4 weighted votes of every pixel, kept apart by the corner they go
-    # to relative to the pixel's base cell (iy, ix), then shifted into place.
-    h4 = torch.zeros(B * 18 * ncell, 4, dtype=dtype, device=dev)
-    h4.index_add_(0, index.reshape(-1), (mg.unsqueeze(-1) * w).reshape(-1, 4))
-    h4 = h4.reshape(B, 18, chc, cwc, 4)
-    hist = h4[..., 0].clone()  # (iy, ix)
-    hist[..., :, 1:] += h4[..., :, :-1, 1]  # (iy, ix + 1)
-    hist[..., 1:, :] += h4[..., :-1, :, 2]  # (iy + 1, ix)
-    hist[..., 1:, 1:] += h4[..., :-1, :-1, 3]  # (iy + 1, ix + 1)
+    # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
+    # histogram: a 1-D target stays in cache, which a (cells, 4) one does not.
+    hist = torch.zeros(B * 18 * ncell + cwc + 2, dtype=dtype, device=dev)
+    index = index.reshape(-1)
+    for k, off in enumerate(offs):
+        hist.scatter_add_(0, index + off if off else index, (mg * w[k]).reshape(-1))
+    hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
     feat = normalise(hist)
     out = []
     for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
