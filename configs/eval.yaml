@@ -35,3 +35,9 @@ eval:
   pictures: true         # PR curves, qualitative grid, polisphere fits, bar chart
   qualitative_frames: 6  # frames in the qualitative grid
   seed: 0
+
+hydra:
+  run:
+    dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

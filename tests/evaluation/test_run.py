@@ -320,3 +320,20 @@ def test_evaluate_config_10_part_with_mser_and_kinematics(tiny_synthetic, tmp_pa
     # the depth the detector saw was segmented: background readings removed
     depth_seen = p.keep[0]["depth"]
     assert (depth_seen == 0).float().mean() > (ds[0]["depth"] == 0).float().mean()
+
+
+def test_load_estimator_published_mat_and_checkpoint(pose_release, tmp_path):
+    """A published .mat becomes an RGB estimator on the parse26 tree; a model.pt round-trips."""
+    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+
+    est, sk, info = R.load_estimator("shared:refdata/pose-release/v1.4/PARSE_model.mat")
+    assert sk.name == "parse26" and not est.uses_depth and info["kind"] == "pose-release .mat"
+    assert est.mixture.num_parts == 26
+    # PARSE parts give every CAD-60 joint but the torso (no torso part in the PARSE tree)
+    assert sk.joint_available["cad60"].tolist() == [True, True, False] + [True] * 12
+    built = build_estimator("dpm10", features="hog_rgbd")
+    save_checkpoint(tmp_path / "model.pt", built)
+    est2, sk2, info2 = R.load_estimator(tmp_path / "model.pt")
+    assert sk2.name == "dpm10" and est2.uses_depth and info2["kind"] == "model.pt"
+    with pytest.raises(ValueError, match="checkpoint"):
+        R.load_estimator(tmp_path / "missing.pt")
