@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dpm4d_torch._validation import check_depth, check_int
+from dpm4d_torch._validation import check_depth, check_int, check_positive
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
 from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients
@@ -128,9 +128,7 @@ class HogRGBDBackbone(Backbone):
                  fill_radius: int = 2) -> None:
         super().__init__()
         self.sbin = check_int(sbin, "sbin", minimum=1)
-        if not float(depth_scale) > 0:
-            raise ValueError(f"depth_scale: expected a positive number, got {depth_scale!r}")
-        self.depth_scale = float(depth_scale)
+        self.depth_scale = float(check_positive(depth_scale, "depth_scale"))
         self.fill_iterations = check_int(fill_iterations, "fill_iterations", minimum=0)
         self.fill_radius = check_int(fill_radius, "fill_radius", minimum=1)
         n = _hog.NUM_FEATURES

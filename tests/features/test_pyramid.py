@@ -102,6 +102,15 @@ class TestPyramid:
             assert a.shape[1] == 8 and a.dtype == dtype
             assert bool((a[0, 7, :3] == 1).all()) and bool((a[0, 7, 3:-3, 3:-3] == 0).all())
 
+    def test_gradients_flow_through_pyramid(self):
+        bb = ConvBackbone(sbin=4, channels=5, hidden=3).double()
+        im = (torch.rand(1, 3, 44, 40, dtype=torch.float64) * 255).requires_grad_()
+        dep = torch.rand(1, 1, 44, 40, dtype=torch.float64) * 3000 + 500
+        p = feature_pyramid(bb, im, dep, interval=2, pad=1)
+        sum(lv[:, :4].square().sum() for lv in p.levels).backward()
+        assert im.grad is not None and bool(im.grad.abs().sum() > 0)
+        assert all(q.grad is not None and bool(q.grad.abs().sum() > 0) for q in bb.parameters())
+
     def test_errors(self):
         bb = HogBackbone(4)
         with pytest.raises(ValueError, match="too small for a pyramid"):
