@@ -36,9 +36,20 @@ def render_scene(camera, cam_from_scene):
     return torch.where(torch.isinf(t), torch.zeros_like(t), t)
 
 
+@pytest.fixture(scope="module")
+def views():
+    """The analytic scene seen from the depth camera and from the RGB camera (rendered once)."""
+    depth_cam, rgb_cam, t = _rig()
+    return render_scene(depth_cam, torch.eye(4, dtype=torch.float64)), render_scene(rgb_cam, t)
+
+
+# half CAD-60 resolution keeps the tests fast on a shared machine; the geometry is the same
+SMALL = cad60_perspective().resized(160, 120)
+
+
 def _rig():
-    depth_cam = cad60_perspective()
-    rgb_cam = PinholeCamera(250.0, 252.0, 158.5, 121.0, 320, 240)
+    depth_cam = SMALL
+    rgb_cam = PinholeCamera(125.0, 126.0, 79.25, 60.5, 160, 120)
     t = make_transform(rotation_about_axis("y", 0.02) @ rotation_about_axis("x", -0.01),
                        torch.tensor([-25.0, 1.0, 2.0], dtype=torch.float64))
     return depth_cam, rgb_cam, t
@@ -56,30 +67,29 @@ def _edges(z, width=2):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_recovers_depth_seen_from_rgb_camera(dtype):
+def test_recovers_depth_seen_from_rgb_camera(views, dtype):
     depth_cam, rgb_cam, t = _rig()
-    z_depth = render_scene(depth_cam, torch.eye(4, dtype=torch.float64))
-    z_rgb = render_scene(rgb_cam, t)
+    z_depth, z_rgb = views
     assert (z_depth > 0).all() and (z_rgb > 0).all()
     reg = register_depth(z_depth.to(dtype)[None, None], depth_cam, rgb_cam, t.to(dtype))
-    assert reg.shape == (1, 1, 240, 320) and reg.dtype == dtype
+    assert reg.shape == (1, 1, 120, 160) and reg.dtype == dtype
     reg = reg[0, 0].double()
     # RGB pixels whose surface point the depth camera sees well inside its image
     p_rgb = rgb_cam.backproject(rgb_cam.pixel_grid(torch.float64), z_rgb)
     uv_d = depth_cam.project(p_rgb @ invert_transform(t)[:3, :3].T + invert_transform(t)[:3, 3])
-    seen = (uv_d[..., 0] > 1) & (uv_d[..., 0] < 318) & (uv_d[..., 1] > 1) & (uv_d[..., 1] < 238)
+    seen = (uv_d[..., 0] > 1) & (uv_d[..., 0] < 158) & (uv_d[..., 1] > 1) & (uv_d[..., 1] < 118)
     interior = ~_edges(z_rgb) & seen
     assert float(interior.double().mean()) > 0.6
     # coverage: the denser depth camera leaves (almost) no holes away from edges
     assert float((reg[interior] > 0).double().mean()) > 0.99
     both = interior & (reg > 0)
     err = (reg - z_rgb).abs()[both]
-    # a splatted point lies <= 0.71 px from the pixel centre; the wall slope is ~2.4 mm/px
-    assert float(err.max()) < 5.0
-    assert float(err.median()) < 1.5
+    # a splatted point lies <= 0.71 px from the pixel centre; the wall slope is ~4.8 mm/px
+    assert float(err.max()) < 8.0
+    assert float(err.median()) < 2.5
     # the box is in front of the wall in both views: near surface wins at the box
     box_px = (z_rgb < 2500) & interior
-    assert box_px.sum() > 1000 and float((reg[box_px] - z_rgb[box_px]).abs().max()) < 5.0
+    assert box_px.sum() > 250 and float((reg[box_px] - z_rgb[box_px]).abs().max()) < 5.0
 
 
 def test_zbuffer_nearest_wins_and_holes():
@@ -143,27 +153,27 @@ def test_matches_naive_loop_batched(dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_identity_rig_is_identity(dtype):
-    cam = cad60_perspective()
-    z = render_scene(cam, torch.eye(4, dtype=torch.float64)).to(dtype)[None, None]
-    z[..., 100:110, 50:70] = 0
+def test_identity_rig_is_identity(views, dtype):
+    cam = SMALL
+    z = views[0].to(dtype)[None, None].clone()
+    z[..., 50:55, 25:35] = 0
     out = register_depth(z, cam, cam, torch.eye(4, dtype=dtype))
     tol = 0 if dtype == torch.float64 else 1e-3
     torch.testing.assert_close(out, z, rtol=0, atol=tol)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_depth_to_points_round_trip(dtype):
-    cam = cad60_perspective()
-    z = render_scene(cam, torch.eye(4, dtype=torch.float64)).to(dtype)[None, None]
+def test_depth_to_points_round_trip(views, dtype):
+    cam = SMALL
+    z = views[0].to(dtype)[None, None]
     pts = depth_to_points(z, cam)
-    assert pts.shape == (1, 240, 320, 3)
+    assert pts.shape == (1, 120, 160, 3)
     uv = cam.project(pts)
     tol = 1e-3 if dtype == torch.float32 else 1e-9
     torch.testing.assert_close(uv[0], cam.pixel_grid(dtype), rtol=0, atol=tol)
     # affine rgb camera also works (CAD-60 model A)
     out = register_depth(z, cam, cad60_affine(), torch.eye(4, dtype=dtype))
-    assert out.shape == (1, 1, 240, 320) and (out > 0).float().mean() > 0.5
+    assert out.shape == (1, 1, 240, 320) and (out > 0).float().mean() > 0.1
 
 
 def test_bad_input():
