@@ -1,1 +1,9 @@
-"""features."""
+"""Features: what the part filters of equation 2 are applied to.
+
+- ``hog``: the reference's 32-d Felzenszwalb HOG (``hog``, ``gradients``, ``hog_levels``).
+- ``resample``: the reference's area-averaging ``resize`` and 5-tap ``reduce``.
+- ``depth``: depth HOG with hole filling/masking, hole-aware resampling.
+- ``atlas``: all pyramid levels of HOG in one batched canvas (used by the HOG backbones).
+- ``backbone``: ``Backbone`` and ``HogBackbone`` / ``HogRGBDBackbone`` / ``ConvBackbone``.
+- ``pyramid``: the padded ``feature_pyramid`` for any backbone.
+"""

@@ -28,7 +28,6 @@ import math
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 
 from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
