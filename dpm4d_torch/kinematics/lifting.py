@@ -98,6 +98,8 @@ class LiftingSettings:
         swivel_prior: cost ``swivel_prior · (swivel / pi)²`` (tie-break towards the plain DH elbow).
         depth_search: mm; the shoulder/hip and hand/foot are also moved up to this far along
             their viewing rays (``depth_steps`` values), the limb fit correcting the lifted depth.
+        base_depth_search: mm, the same for the shoulder / hip (often hidden in the torso's
+            silhouette, so less well lifted than the hand / foot).
         depth_prior: cost ``depth_prior · ((ds² + dh²) / depth_search²)`` of moving the ends.
         scale_to_torso: scale the body's link lengths per frame by the observed torso length
             (mid-shoulders to mid-hips, lifted) over the model's, clamped to [0.75, 1.33]
@@ -122,6 +124,7 @@ class LiftingSettings:
     depth_search: float = 40.0
     depth_steps: int = 5
     depth_prior: float = 0.0
+    base_depth_search: float = 80.0
     scale_to_torso: bool = False
     push_to_centre: bool = True
 
@@ -528,7 +531,8 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
                                    torch.arange(M, device=dev), torch.arange(M, device=dev), indexing="ij")
     phi = grid[:, P.flatten()].expand(B, 4, -1)
     branch = BR.flatten().expand(B, 4, -1)
-    ds, dh_ = d[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
+    bscale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
+    ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
     best = search.best(phi, branch, ds, dh_)
     any_adm = best.admissible
     three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
@@ -539,7 +543,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
         g3 = three if d.numel() > 1 else torch.zeros(1, dtype=dt, device=dev)
         F, A, C = torch.meshgrid(f, g3, g3, indexing="ij")
         phi2 = (best.phi.unsqueeze(-1) + F.flatten() * step).clamp(swl[:, :1], swl[:, 1:])
-        ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep
+        ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale
         dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep
         br2 = best.branch.unsqueeze(-1).expand_as(phi2)
         best = search.best(phi2, br2, ds2, dh2, any_adm)
