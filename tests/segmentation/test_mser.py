@@ -254,12 +254,18 @@ def test_segmenter_and_config(scenes):
         MSERSegmenter(wrong=3)
 
 
+@pytest.fixture(scope="module")
+def small_scene():
+    """A half-resolution scene (160x120): the torch registration in apply_mask stays fast."""
+    return render_person_scene(1, camera=cad60_perspective().resized(160, 120))
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_apply_mask_registered_and_through_registration(scenes, dtype):
-    sc = scenes[1]
+def test_apply_mask_registered_and_through_registration(small_scene, dtype):
+    sc = small_scene
     depth = _t(sc.depth, dtype)
     mask = _t(sc.mask, torch.bool)
-    rgb = torch.rand(1, 3, 240, 320, dtype=dtype, generator=torch.Generator().manual_seed(0)) * 255
+    rgb = torch.rand(1, 3, 120, 160, dtype=dtype, generator=torch.Generator().manual_seed(0)) * 255
     rgb_m, depth_m, rgb_mask = apply_mask(rgb, depth, mask)
     assert torch.equal(rgb_mask, mask)
     assert torch.equal(depth_m, torch.where(mask, depth, torch.zeros((), dtype=dtype)))
@@ -267,16 +273,16 @@ def test_apply_mask_registered_and_through_registration(scenes, dtype):
     # uint8 RGB too
     assert apply_mask(rgb.to(torch.uint8), depth, mask)[0].dtype == torch.uint8
     # an offset RGB camera: the mask reaches the RGB image through registration (Fig. 2 c)
-    rgb_cam = PinholeCamera(250.0, 250.0, 159.5, 119.5, 320, 240)
+    rgb_cam = PinholeCamera(125.0, 125.0, 79.5, 59.5, 160, 120)
     t = make_transform(rotation_about_axis("y", 0.01), torch.tensor([-25.0, 0.0, 0.0], dtype=torch.float64))
-    rig = CameraRig(rgb_cam, cad60_perspective(), t)
+    rig = CameraRig(rgb_cam, sc.camera, t)
     rgb_m, depth_m, rgb_mask = apply_mask(rgb, depth, mask, rig)
     reg = register_depth(depth_m, rig.depth, rig.rgb, rig.transform(dtype))
-    assert rgb_mask.shape == (1, 1, 240, 320)
+    assert rgb_mask.shape == (1, 1, 120, 160)
     assert (rgb_mask | ~(reg > 0)).all()  # every registered person pixel is in the RGB mask
     # the RGB mask is about as large as the person seen from the (wider) RGB camera
     ratio = float(rgb_mask.sum()) / float(mask.sum())
-    assert 0.6 < ratio < (250.0 / 285.0) ** 2 * 1.15
+    assert 0.6 < ratio < (125.0 / sc.camera.fx) ** 2 * 1.15
     assert torch.equal(rgb_m[rgb_mask.expand_as(rgb_m) == 0], torch.zeros(int((~rgb_mask).sum()) * 3, dtype=dtype))
 
 
