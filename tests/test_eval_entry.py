@@ -203,3 +203,19 @@ def test_experiment_run_reuses_models_by_hash(small_cad60, tmp_path):
     assert "Measured against the paper" in md and "78.04 /" in md  # the paper's DPM wrist APK
     assert json.loads((out / "metrics.json").read_text())["rows"]["ours"]["frames"] == 1
     assert (out / "bars.png").is_file() and (out / "qualitative.png").is_file()
+
+
+def test_table1_rows_share_models_across_segmentation_test():
+    """Table 1: rows differing only in segmentation.test share a training config (2 models, not 4)."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        # the command line wins over the experiment's common part, a row's own choice over both
+        cli = ["+experiment=table1", "model=dpm26_rgb", "segmentation.train=true"]
+        cfg = compose(config_name="eval", overrides=cli)
+        OmegaConf.set_struct(cfg, False)
+        cfg.out_dir = "unused"
+        pairs = [R.row_configs(cfg, row, _composer, cli) for row in cfg.experiment.rows]
+    hashes = [R.config_hash(t) for _, t in pairs]
+    assert hashes[0] == hashes[1] != hashes[2] == hashes[3]
+    assert [e.segmentation.test for e, _ in pairs] == [False, True, False, True]
+    assert [t.segmentation.train for _, t in pairs] == [False, False, True, True]
+    assert all(e.model.skeleton == t.model.skeleton == "parse26" for e, t in pairs)

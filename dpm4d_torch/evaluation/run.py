@@ -776,7 +776,9 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     """The eval config of an experiment row and, when it trains, its train config.
 
     Overrides in this order (later wins): the experiment's ``common``, the command line's
-    (:func:`split_overrides`), the row's ``overrides``; training adds the row's ``train``.
+    (:func:`split_overrides`), the row's ``overrides``; training adds the row's ``train``
+    and ignores ``segmentation.test`` (an evaluation switch), so rows differing only there
+    share one model.
     """
     exp = cfg.experiment
     common = list(_plain(exp.get("common", [])) or [])
@@ -788,8 +790,11 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     eval_cfg.eval = OmegaConf.merge(eval_cfg.eval, cfg.eval)  # the run's eval settings
     if row.get("checkpoint") is not None:
         return eval_cfg, None
-    train_over = [o for o in common + row_over if _override_key(o) in _TRAIN_GROUPS]
-    train_over = train_over + cli_train + list(_plain(row.get("train", [])) or [])
+    # segmentation.test is an evaluation switch: rows that differ only there (Table 1's
+    # rows 1/2 and 3/4) share one trained model
+    train_over = [o for o in common + cli_train + row_over
+                  if _override_key(o) in _TRAIN_GROUPS and o.split("=", 1)[0].lstrip("+~") != "segmentation.test"]
+    train_over = train_over + list(_plain(row.get("train", [])) or [])
     train_cfg = composer("train", train_over)
     # as train.py: without an explicit features=..., the model's own backbone
     from dpm4d_torch.training.run import features_for_model
