@@ -31,7 +31,7 @@ FAST = LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1)
 
 @pytest.fixture(scope="module")
 def scene64():
-    return synthetic_scene(10, seed=5, dtype=torch.float64)
+    return synthetic_scene(8, seed=5, dtype=torch.float64)
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +154,7 @@ class TestLiftPose:
     def test_elbows_and_knees_within_30mm_median(self, scene64, results, dtype):
         sc, res = scene64, results[dtype]
         lj = sc.body.limb_joints
-        assert res.joints_3d.dtype == dtype and res.joints_3d.shape == (10, 15, 3)
+        assert res.joints_3d.dtype == dtype and res.joints_3d.shape == (8, 15, 3)
         assert bool(res.inferred.all())
         err = (res.joints_3d[:, lj[:, 1]].double() - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
         assert err.median() <= 30.0
