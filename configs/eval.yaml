@@ -29,7 +29,9 @@ eval:
   alphas: [0.1, 0.2]     # PCK / APK thresholds, alpha * max(h, w) of the ground-truth box
   report_alpha: 0.1      # the alpha of the paper-layout table in report.md
   max_frames: null       # evaluate the first N test frames only (null: all)
-  lift_candidates: 20    # detections per frame given kinematics elbows/knees (for APK)
+  lift_candidates: 1     # detections per frame lifted to 3-D (IK elbows/knees); the rest get no
+                         # elbows/knees for APK (the paper lifts the final pose only; its tables
+                         # have no elbow/knee column). More costs lifting time per frame.
   dtype: float32         # float32 (fast) or float64 (the reference path)
   progress: true         # tqdm progress bar
   pictures: true         # PR curves, qualitative grid, polisphere fits, bar chart

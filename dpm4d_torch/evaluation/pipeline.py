@@ -181,7 +181,7 @@ def estimate_poses(
     segmenter: Callable[[torch.Tensor], torch.Tensor] | None = None,
     lifter: Lifter | None = None,
     thresh: float | None = None,
-    lift_candidates: int = 20,
+    lift_candidates: int = 1,
 ) -> FramePoses:
     """Algorithm 1, lines 8-12, for a batch of equal-size frames.
 
@@ -339,7 +339,7 @@ class PosePipeline(nn.Module):
         segmenter: Callable[[torch.Tensor], torch.Tensor] | None = None,
         lifter: Lifter | None = None,
         thresh: float | None = None,
-        lift_candidates: int = 20,
+        lift_candidates: int = 1,
     ) -> None:
         super().__init__()
         self.estimator = estimator

@@ -583,7 +583,7 @@ def evaluate_config(
         segmenter=build_segmenter(cfg, rig),
         lifter=build_lifter(cfg, skeleton),
         thresh=ev.get("thresh"),
-        lift_candidates=int(ev.get("lift_candidates", 20)),
+        lift_candidates=int(ev.get("lift_candidates", 1)),
     )
     loader = frame_loader(dataset, cfg)
     n_frames = len(loader.dataset)
