@@ -14,7 +14,9 @@ segmentation's own analytic scenes (``segmentation.scenes``) — then reports, o
   run) and the ratio of the two;
 * the stage split (floor RANSAC, MSER, the rest).
 
-Timings are wall clock on a possibly shared machine: read the ratios.
+Timings are wall clock (median and min) on a possibly shared machine, plus the process's
+CPU time (``time.process_time``), which leaves out the time the process waits for a core:
+read the ratios against the MSER baseline measured in the same run.
 """
 
 from __future__ import annotations
@@ -60,6 +62,13 @@ def _frames_scenes(args) -> tuple[list[np.ndarray], list[np.ndarray], object, st
     return [s.depth for s in sc], [s.mask for s in sc], cad60_perspective(), f"analytic scenes ({n} frames)"
 
 
+def _cpu_seconds(fn) -> float:
+    """CPU seconds of this process spent in one ``fn()`` (``time.process_time``)."""
+    t0 = time.process_time()
+    fn()
+    return time.process_time() - t0
+
+
 def main(argv: list[str] | None = None) -> int:
     from ..segmentation import mser as M
 
@@ -94,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     t_full: list[float] = []
     t_mser: list[float] = []
     t_floor: list[float] = []
+    c_full: list[float] = []
+    c_mser: list[float] = []
     for d, m in zip(depths, masks):
         dt = torch.from_numpy(d.astype(np.float32))[None, None]
         pred = M.foreground_mask(dt, cam, s)
@@ -105,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             t_full.append(median_seconds(lambda: M.foreground_mask(dt, cam, s), repeats=1, warmup=0))
             t_mser.append(median_seconds(lambda: mser.detectRegions(g), repeats=1, warmup=0))
             t_floor.append(median_seconds(lambda: M._floor_pixels(d, cam, s), repeats=1, warmup=0))
+            c_full.append(_cpu_seconds(lambda: M.foreground_mask(dt, cam, s)))
+            c_mser.append(_cpu_seconds(lambda: mser.detectRegions(g)))
     h, w = depths[0].shape
     med = [statistics.median(x) * 1e3 for x in (t_full, t_mser, t_floor)]
     best = [min(x) * 1e3 for x in (t_full, t_mser, t_floor)]
@@ -115,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  foreground_mask per frame: median {med[0]:.2f} ms, min {best[0]:.2f} ms (target <= 10 ms)")
     print(f"  baseline cv2 MSER detectRegions alone: median {med[1]:.2f} ms, min {best[1]:.2f} ms"
           f"  -> ratio full/MSER: median {med[0] / med[1]:.2f}, min {best[0] / best[1]:.2f}")
+    cf, cm = statistics.median(c_full) * 1e3, statistics.median(c_mser) * 1e3
+    print(f"  CPU time of this process (time.process_time, not counting time descheduled on a "
+          f"shared machine): foreground_mask median {cf:.2f} ms, cv2 MSER median {cm:.2f} ms, ratio {cf / cm:.2f}")
     print(f"  floor RANSAC: median {med[2]:.2f} ms; the rest (8-bit map, median, extra thresholds, "
           f"person rule, eq. 5, holes): {med[0] - med[1] - med[2]:.2f} ms")
     if tmp is not None:
