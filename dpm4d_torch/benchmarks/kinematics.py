@@ -3,6 +3,8 @@
 1. Closed-form IK (eqs. 9-16) of all four limbs of ``N`` frames (``4 N`` limbs, one batched
    call with per-limb DH tables), float32 and float64, median seconds over repeats; next to
    it, in the same run, batched FK of the same limbs as the baseline (ratio IK / FK).
+3. The same on the synthetic generator's videos (``--videos``): Kinect noise, room, the
+   subject's own link lengths vs. the default body scaled per frame by the torso.
 2. The lifting step on a synthetic scene (:func:`synthetic_scene`: the body model posed at
    random, rendered as polispheres): elbow and knee 3-D error (median, 75th and 90th
    percentile, mm) from the true 2-D shoulders, hands, hips, feet and the rendered depth,
@@ -84,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=1000, help="frames for the IK timing (4 limbs each)")
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--scene", type=int, default=24, help="frames of the lifting scene (0: skip)")
+    ap.add_argument("--videos", type=int, default=4, help="synthetic-generator videos for the lifting check (0: skip)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch intra-op threads (default 1: on the shared 2-core machine two threads "
                          "mostly measure contention; 0 leaves torch's default)")
@@ -126,7 +129,37 @@ def main(argv: list[str] | None = None) -> int:
             f"(arms {e[:, :2].median():.1f}, legs {e[:, 2:].median():.1f}); shoulders/hands/hips/feet median "
             f"{e_end.median():.1f} mm; {dt / args.scene * 1e3:.0f} ms per frame (one call)"
         )
+    if args.videos > 0:
+        _generator_check(args.videos)
     return 0
+
+
+def _generator_check(videos: int, frames: int = 6) -> None:
+    """Lifting on the synthetic generator's videos (Kinect noise model): the subject's own link
+    lengths vs. the default body with per-frame torso scaling."""
+    from dpm4d_torch.data import synthetic as sy
+    from dpm4d_torch.kinematics.body import load_body
+    from dpm4d_torch.kinematics.lifting import LiftingSettings, lift_pose
+
+    cfg = sy.load_generator_config()
+    rig = sy.make_rig(config=cfg)
+    cam = rig.rgb
+    acts = list(cfg["generator"]["activities"]) if "generator" in cfg else list(cfg["activities"])
+    default = load_body("default")
+    errs: dict[str, list[torch.Tensor]] = {"subject lengths": [], "default body, torso-scaled": []}
+    for k in range(videos):
+        subj = sy.make_subject(k + 1, 0, cfg)
+        v = sy.generate_video(subj, acts[k % len(acts)], frames, torch.Generator().manual_seed(k), rig, cfg)
+        j2, D, lj = cam.project(v.joints_3d), v.depth.double(), subj.body.limb_joints
+        for name, body, st in (("subject lengths", subj.body, LiftingSettings()),
+                               ("default body, torso-scaled", default, LiftingSettings(scale_to_torso=True))):
+            r = lift_pose(j2, D, cam, body, spec=subj.spec, mask=v.mask, settings=st)
+            errs[name].append((r.joints_3d[:, lj[:, 1]] - v.joints_3d[:, lj[:, 1]]).norm(dim=-1).flatten())
+    for name, e in errs.items():
+        e = torch.cat(e)
+        e = e[torch.isfinite(e)]
+        print(f"lifting, synthetic generator ({videos} videos x {frames} frames, Kinect noise), {name}: "
+              f"elbow/knee median {e.median():.1f} mm, q75 {e.quantile(0.75):.1f}, q90 {e.quantile(0.9):.1f}")
 
 
 if __name__ == "__main__":
