@@ -408,3 +408,14 @@ def test_config_instantiates(tmp_path):
     assert list(cfg.train_subjects) == [1, 2, 3] and list(cfg.test_subjects) == [4]
     ds = instantiate(cfg.dataset, root=str(tmp_path), subjects=[2])
     assert isinstance(ds, CAD60Dataset) and len(ds) == 1
+
+
+def test_dataloader_collates(tmp_path):
+    from torch.utils.data import DataLoader
+
+    _write_small(tmp_path, np.random.default_rng(8), subjects=(1,), videos=1, frames=3, rig=_small_rig())
+    ds = CAD60Dataset(tmp_path, subjects=[1])
+    batch = next(iter(DataLoader(ds, batch_size=3, shuffle=False)))
+    assert batch["rgb"].shape == (3, 3, 24, 32) and batch["depth"].shape == (3, 1, 24, 32)
+    assert batch["joints_2d"].shape == (3, 15, 2) and batch["visible"].dtype == torch.bool
+    assert batch["frame"].tolist() == [1, 2, 3] and len(batch["activity"]) == 3
