@@ -37,7 +37,7 @@ negatives:
   random_windows: 2000 # stage-1 random negative windows
   thresh: -1.0         # hard negatives: every root location scoring >= this
   max_per_image: 300   # the hardest ones per image and round
-  per_round: 6         # negative images mined per round (rotating through all); null: all
+  per_round: 4         # negative images mined per round (rotating through all); null: all
   cache_size: 3000     # bound of the hard-negative cache
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
 

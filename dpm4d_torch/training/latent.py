@@ -27,7 +27,7 @@ from dpm4d_torch.inference.detect import backtrack, detect_pyramid, pack_masks, 
 from dpm4d_torch.inference.message_passing import MessageTrace, pass_messages
 from dpm4d_torch.training.positives import overlap_masks
 
-__all__ = ["latent_positives", "hard_negatives", "MASKED"]
+__all__ = ["latent_positives", "hard_negatives", "specialise", "MASKED"]
 
 MASKED = -1e12
 
@@ -39,6 +39,46 @@ def _slice_trace(trace: MessageTrace, i: int) -> MessageTrace:
         best_loc=[None if v is None else v[i: i + 1] for v in trace.best_loc],
         stats=trace.stats,
     )
+
+
+def specialise(model, types: torch.Tensor):
+    """The one-type model of a fixed type assignment: same scores for that assignment.
+
+    With every part's type fixed (``types (P,)``), equation 2 only uses the filter of
+    ``(p, t_p)``, the root bias of ``t_0`` and, per child, the bias and spring of the pair
+    ``(t_parent, t_child)``. This builds a :class:`MixtureOfParts` with ``T = 1`` holding just
+    those (copies, no gradient), so constrained inference runs on ``P - 1`` distance
+    transforms instead of one per allowed type pair. Returns None when a pair of the
+    assignment is forbidden.
+    """
+    from dpm4d_torch.model.dpm import MixtureOfParts
+
+    t = [int(v) for v in types.tolist()]
+    par = [int(v) for v in model.parents.tolist()]
+    p = len(par)
+    fidx = torch.tensor([int(model.filter_index[i, t[i]]) for i in range(p)])
+    bias = [model.biases.detach()[int(model.root_bias_index[t[0]])]]
+    springs, anchors = [], []
+    bi = torch.full((p, 1, 1), -1, dtype=torch.int64)
+    di = torch.full((p, 1, 1), -1, dtype=torch.int64)
+    for i in range(1, p):
+        b = int(model.bias_index[i, t[par[i]], t[i]])
+        d = int(model.def_index[i, t[par[i]], t[i]])
+        if b < 0 or d < 0:
+            return None
+        bi[i, 0, 0] = len(bias)
+        di[i, 0, 0] = len(springs)
+        bias.append(model.biases.detach()[b])
+        springs.append(model.springs.detach()[d])
+        anchors.append(model.anchors[d])
+    dev = model.filters.device
+    return MixtureOfParts(
+        par, model.filters.detach()[fidx.to(dev)], torch.stack(bias),
+        torch.stack(springs) if springs else model.springs.detach()[:0],
+        torch.stack(anchors) if anchors else model.anchors[:0], torch.arange(p, device=dev)[:, None].cpu(),
+        torch.zeros(1, dtype=torch.int64), bi, di, sbin=model.sbin, interval=model.interval, thresh=model.thresh,
+        spring_layout="pair", groups=model.groups,
+    ).to(dev)
 
 
 @torch.no_grad()
@@ -71,6 +111,23 @@ def latent_positives(
     """
     check_tensor(label_boxes, "label_boxes", [levels[0].shape[0], model.num_parts, 4], floating=True)
     b = levels[0].shape[0]
+    if label_types is not None and model.num_types > 1:
+        check_tensor(label_types, "label_types", [b, model.num_parts], floating=False)
+        out: list[dict | None] = [None] * b
+        groups: dict[tuple, list[int]] = {}
+        for i in range(b):
+            groups.setdefault(tuple(int(v) for v in label_types[i].tolist()), []).append(i)
+        for key, idx in groups.items():
+            small = specialise(model, torch.tensor(key))
+            if small is None:
+                continue
+            sel = torch.tensor(idx, device=levels[0].device)
+            res = latent_positives(small, [lv[sel] for lv in levels], scales, padx, pady, label_boxes[idx], None, iou, radius)
+            for i, r in zip(idx, res):
+                if r is not None:
+                    r["types"] = torch.tensor(key, dtype=torch.int64)
+                out[i] = r
+        return out
     fs = model.filter_size
     shapes = [tuple(int(s) for s in lv.shape[-2:]) for lv in levels]
     per_image = [overlap_masks(label_boxes[i], shapes, scales, padx, pady, fs, iou) for i in range(b)]

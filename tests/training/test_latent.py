@@ -106,3 +106,24 @@ def test_latent_positive_over_levels_matches_brute_force(dtype, make_model):
     assert out["level"] == arg[0]
     again = _score(model, levels[out["level"]], out["cells"][None], types).detach()
     assert float(again) == pytest.approx(best, abs=tol)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_specialise_keeps_the_score_of_its_assignment(dtype, make_model):
+    from dpm4d_torch.training.latent import specialise
+
+    model = make_model(dtype, parents=(-1, 0, 1), t=3, seed=2)
+    level = _level(dtype, seed=8)
+    g = torch.Generator().manual_seed(0)
+    cells = torch.randint(0, 9, (5, 3, 2), generator=g)
+    for types in ([0, 2, 1], [1, 1, 0], [2, 0, 2]):
+        ty = torch.tensor(types)
+        small = specialise(model, ty)
+        assert small.num_types == 1
+        a = _score(model, level, cells, ty.expand(5, 3)).detach()
+        b = _score(small, level, cells, torch.zeros(5, 3, dtype=torch.long)).detach()
+        torch.testing.assert_close(a, b)
+    with torch.no_grad():
+        model.bias_index[2, 1, 0] = -1
+        model.def_index[2, 1, 0] = -1
+    assert specialise(model, torch.tensor([0, 1, 0])) is None
