@@ -28,7 +28,14 @@ def main(cfg: DictConfig) -> None:
     def composer(config_name: str, overrides: list[str]) -> DictConfig:
         return hydra.compose(config_name=config_name, overrides=list(overrides))
 
-    run(cfg, composer=composer, overrides=list(hc.overrides.task))
+    m = run(cfg, composer=composer, overrides=list(hc.overrides.task))
+    rows = m["rows"] if "rows" in m else {"model": m}
+    for name, r in rows.items():
+        pck = r.get("pck@0.1", {}).get("mean")
+        apk = r.get("apk@0.1", {}).get("mean")
+        print(f"{name}: {r['frames']} frames, {r['seconds_per_frame']:.3f} s/frame, "
+              f"PCK@0.1 mean {'n/a' if pck is None else f'{pck:.2f}'}, APK@0.1 mean {'n/a' if apk is None else f'{apk:.2f}'}")
+    print(f"metrics.json and report.md in {cfg.out_dir}")
 
 
 if __name__ == "__main__":
