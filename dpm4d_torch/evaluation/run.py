@@ -13,8 +13,12 @@ The library side of ``python eval.py``. One evaluation:
    millimetres (section 3), grouped head ... ankle by :mod:`dpm4d_torch.evaluation.metrics`;
 5. ``OUT/metrics.json``, ``OUT/report.md`` (the paper's table layout) and the pictures.
 
-With ``cfg.experiment`` (``+experiment=table1`` ...) it runs the experiment's rows instead
-(:mod:`dpm4d_torch.evaluation.experiment`)... see :func:`run`.
+With ``cfg.experiment`` (``+experiment=table1`` ...; ``configs/experiment/``) it runs the
+experiment's rows instead (:func:`run_experiment`): each row's train/eval configs composed
+from the experiment's overrides, its model trained by ``training.run.run`` unless one with
+the same config hash exists (:func:`train_or_reuse`), every row evaluated as above, then
+the table over the rows, the seconds per frame, the comparison with the paper's numbers
+(quoted in the YAML) and the two-model pictures.
 
 The library never imports hydra: ``eval.py`` passes a ``composer(config_name, overrides)``
 (hydra's compose API) for the experiments, and objects are built from ``_target_`` by the
@@ -48,6 +52,28 @@ __all__ = [
     "config_hash",
     "atomic_write_text",
     "Predictions",
+    "Evaluation",
+    "evaluate_config",
+    "evaluated_poses",
+    "metrics_dict",
+    "run_experiment",
+    "row_configs",
+    "train_or_reuse",
+    "split_overrides",
+    "load_estimator",
+    "build_test_set",
+    "build_segmenter",
+    "build_lifter",
+    "depth_lifter",
+    "frame_loader",
+    "paper_rows",
+    "comparison_markdown",
+    "polisphere_fits",
+    "write_pictures",
+    "write_evaluation",
+    "write_experiment_report",
+    "write_json",
+    "write_png",
 ]
 
 
