@@ -172,6 +172,16 @@ def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     return o
 
 
+def _orientation_fast(dx: torch.Tensor, dy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(bins, near)``: ``round(φ / 20°) mod 18`` and the mask of gradients near a boundary."""
+    t = torch.atan2(dy, dx + 0.0).mul_(9.0 / math.pi)  # (-9, 9]; + 0.0 turns -0 into +0
+    t += (t < 0).to(t.dtype) * 18.0  # [0, 18)
+    r = torch.round(t)  # 0..18
+    near = (t - r).abs_() > (0.5 - _BAND)
+    o = (r * (r < 17.5).to(r.dtype)).long()  # 18 -> 0 (float arithmetic: faster than remainder)
+    return o, near
+
+
 def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     """Orientation bins (0..17) identical to :func:`orientation_bins_scan`, fast.
 
@@ -181,11 +191,7 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     scan meets an exact tie) are decided by the literal scan. A zero gradient gives bin 0.
     Use float64 inputs for reference-exact bins.
     """
-    t = torch.atan2(dy, dx + 0.0).mul_(9.0 / math.pi)  # (-9, 9]; + 0.0 turns -0 into +0
-    t += (t < 0).to(t.dtype) * 18.0  # [0, 18)
-    r = torch.round(t)  # 0..18
-    near = (t - r).abs_() > (0.5 - _BAND)
-    o = (r * (r < 17.5).to(r.dtype)).long()  # 18 -> 0 (float arithmetic: faster than remainder)
+    o, near = _orientation_fast(dx, dy)
     idx = near.reshape(-1).nonzero().squeeze(1)
     if idx.numel():
         o = o.reshape(-1)
@@ -217,6 +223,8 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
     ch, cw = layout.canvas
     rows = max(8, _BAND_BYTES // (8 * 4 * cw))
     bins, mags = [], []
+    fix_idx, fix_dx, fix_dy = [], [], []  # near-boundary gradients, decided by one scan at the end
+    offset = 0
     for fn in grad_fns:
         ob, mg = None, None
         for r0 in range(0, ch - 2, rows):
@@ -225,12 +233,21 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
             if ob is None:
                 ob = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=torch.long, device=dx.device)
                 mg = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=dtype, device=dx.device)
-            ob[:, r0:r1] = orientation_bins(dx, dy)
+            o, near = _orientation_fast(dx, dy)
+            ob[:, r0:r1] = o
             mg[:, r0:r1] = torch.sqrt(dx * dx + dy * dy)
+            b, i, j = near.nonzero(as_tuple=True)
+            if b.numel():
+                fix_idx.append(((b + offset) * (ch - 2) + i + r0) * (cw - 2) + j)
+                fix_dx.append(dx[b, i, j])
+                fix_dy.append(dy[b, i, j])
+        offset += ob.shape[0]
         bins.append(ob)
         mags.append(mg)
-    return _votes_and_features(torch.cat(bins) if len(bins) > 1 else bins[0],
-                               torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
+    obin = torch.cat(bins) if len(bins) > 1 else bins[0]
+    if fix_idx:
+        obin.view(-1)[torch.cat(fix_idx)] = orientation_bins_scan(torch.cat(fix_dx), torch.cat(fix_dy))
+    return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
 
 
 def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
