@@ -259,6 +259,15 @@ def test_end_rotations_give_wrist_angles(scene64):
     res = lift_pose(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec,
                     end_rotations=frames[:, :, 6, :3, :3], settings=FAST)
     assert bool(torch.isfinite(res.q).all())
+    # the wrist angles (eqs. 12-16) reproduce the given hand/foot orientations exactly
+    assert bool(res.reachable.sum() >= 4)
+    body = sc.body
+    for l in range(4):
+        base = res.root @ body.bases[l]
+        F = apply_swivel(forward_kinematics(body.dh_tables()[l], res.q[:, l]), res.swivel[:, l])
+        R = (base[:, :3, :3].unsqueeze(1) @ F[..., :3, :3])[:, 6]
+        ok = res.reachable[:, l]
+        torch.testing.assert_close(R[ok], frames[ok, l, 6, :3, :3], atol=1e-9, rtol=0)
 
 
 def test_lifter_wrappers_and_length_tracking(scene64):
