@@ -21,7 +21,11 @@ Per frame (everything batched over frames and the four limbs):
    layout) and every sphere's front depth is compared with the observed depth at its
    projected centre (:func:`sphere_evidence_cost`): spheres in free space in front of the
    observed surface, or projecting onto background, cost much; spheres behind the observed
-   surface (occluded) cost little. The cheapest candidate is refined on a finer swivel grid.
+   surface (occluded) cost little, spheres on the surface earn a small reward. Because the
+   lifted shoulder/hip and hand/foot depths are uncertain (the joint lies an unknown
+   distance behind the visible surface), the search also moves each end along its viewing
+   ray (``base_depth_search`` / ``depth_search`` mm): one joint grid of branch x swivel x
+   base depth x end depth, then a finer grid around the cheapest candidate.
 5. **Output**: the 15 CAD-60 joints in 3-D (elbows/knees from IK) and their projections,
    the 24 joint angles, and per limb a flag and a reason string.
 
