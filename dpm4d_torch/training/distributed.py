@@ -102,7 +102,13 @@ class Scorer(nn.Module):
         self.mixture = mixture
         self.backbone = backbone
 
-    def forward(self, levels, image_index, level_index, positions, types):  # noqa: D102
+    def forward(self, levels, image_index, level_index, positions, types, rgb=None, depth=None, interval=5, pad=3):
+        """Scores ``(N,)``; with ``rgb (B, 3, H, W)`` (and ``depth``) the levels are first
+        computed by the backbone (end-to-end training, gradients to the backbone)."""
+        if rgb is not None:
+            from dpm4d_torch.features.pyramid import feature_pyramid
+
+            levels = feature_pyramid(self.backbone, rgb, depth, interval=interval, pad=pad).levels
         return self.mixture.score_configuration(levels, image_index, level_index, positions, types)
 
 

@@ -271,12 +271,9 @@ class _Trainer:
         self.interval = int(mc.get("interval", 5))
         self.pad = max(self.fs - 2, 0)
         self.backbone = _instantiate(cfg["features"]).to(device=self.device, dtype=self.dtype)
+        # a learned backbone (ConvBackbone) is trained end to end: no feature caches, examples
+        # are (image, level, cells, types) re-scored through the backbone at every step
         self.learned = any(p.requires_grad for p in self.backbone.parameters())
-        if self.learned:
-            raise ValueError(
-                "features: a learned backbone (ConvBackbone) needs end-to-end training through the image "
-                "pyramid, which this trainer does not implement yet; use features=hog or features=hog_rgbd"
-            )
         self.sbin = int(self.backbone.sbin)
         torch.manual_seed(self.seed)
         self.root, ds = _dataset(cfg)
@@ -307,6 +304,17 @@ class _Trainer:
             for (x1, y1, x2, y2) in background_boxes(h, w, torch.cat([j.amin(0), j.amax(0)]), int(nc.get("min_size", 48)), margin):
                 negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": f["depth"][:, y1:y2 + 1, x1:x2 + 1]})
         negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
+        if self.learned:  # person-free tiles of the positives' crop size, so they batch with them
+            side = int(self.pos_rgb.shape[-1])
+            tiles = []
+            for n in negs:
+                h, w = n["rgb"].shape[-2:]
+                if h < side or w < side:
+                    continue
+                for y in sorted({*range(0, h - side + 1, side), h - side}):
+                    for x in sorted({*range(0, w - side + 1, side), w - side}):
+                        tiles.append({"rgb": n["rgb"][:, y:y + side, x:x + side], "depth": n["depth"][:, y:y + side, x:x + side]})
+            negs = tiles
         if not negs:
             raise ValueError("data: no negative images (no ROOT/negatives and no background strips of positive frames)")
         mine_n = D.shard(len(negs), self.ctx)
@@ -321,7 +329,7 @@ class _Trainer:
             return self._neg_pyr[i]
         n = self.negs[i]
         p = _pyramid(self.backbone, n["rgb"][None], n["depth"][None], self.interval, self.pad, self.dtype, self.device)
-        if self.tc["negatives"].get("cache_pyramids", True):
+        if self.tc["negatives"].get("cache_pyramids", True) and not self.learned:
             self._neg_pyr[i] = p
         return p
 
@@ -350,7 +358,7 @@ class _Trainer:
                 keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
             a, b = keep[0], keep[-1] + 1
             sub = SimpleNamespace(levels=pyr.levels[a:b], scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
-            if pc.get("cache_pyramids", True):
+            if pc.get("cache_pyramids", True) and not self.learned:
                 cache[s] = sub
             yield sl, sub
 
@@ -436,6 +444,10 @@ class _Trainer:
             for j, r in enumerate(res):
                 if r is None:
                     continue
+                if self.learned:  # keep the configuration itself: image, absolute level and cells
+                    meta = torch.tensor([[sl.start + j, r["level"] + pyr.first, 0, 0]])
+                    bank.add([torch.zeros(0)], r["cells"][None], r["types"][None], meta)
+                    continue
                 crops, local = crop_configurations(pyr.levels[r["level"]][j], r["cells"][None].to(pyr.levels[0].device), self.fs)
                 meta = torch.tensor([[int(self.pos_index[sl.start + j]), r["level"] + pyr.first, int(r["cells"][0, 0]), int(r["cells"][0, 1])]])
                 bank.add([c.cpu() for c in crops], local.cpu(), r["types"][None], meta)
@@ -455,6 +467,11 @@ class _Trainer:
                                nc.get("max_per_image"), radius=self.tc.get("radius", 8))[0]
             if len(d["scores"]) == 0:
                 continue
+            keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1]], 1)
+            if self.learned:
+                payload = {"img": torch.full_like(d["level"], i), "level": d["level"], "cells": d["cells"], "types": d["types"]}
+                new += cache.add(keys, d["scores"].to(torch.float64), payload)
+                continue
             crops, local = [], []
             for l in d["level"].unique().tolist():
                 sel = (d["level"] == l).nonzero().flatten()
@@ -465,13 +482,42 @@ class _Trainer:
             flat_local = torch.cat([loc.cpu() for _, _, loc in crops])
             inv = torch.empty_like(order)
             inv[order] = torch.arange(order.numel())
-            keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1]], 1)
             payload = {"crop": [flat_crops[k] for k in inv.tolist()], "pos": flat_local[inv], "types": d["types"]}
             new += cache.add(keys, d["scores"].to(torch.float64), payload)
         return new
 
+    def image_scores(self, scorer, pos_bank, ip, cache, ineg) -> torch.Tensor:
+        """Learned backbone: scores of positives ``ip`` and cached negatives ``ineg`` through the
+        backbone (one pyramid of the batch's images, gradients to all parameters)."""
+        rgb = [self.pos_rgb[int(pos_bank.meta[i, 0])] for i in ip.tolist()]
+        dep = [self.pos_depth[int(pos_bank.meta[i, 0])] for i in ip.tolist()]
+        lev = [pos_bank.meta[ip, 1]]
+        cells = [pos_bank.positions[ip]]
+        types = [pos_bank.types[ip]]
+        if ineg.numel():
+            for i in ineg.tolist():
+                t = self.negs[int(cache.payload["img"][i])]
+                rgb.append(t["rgb"])
+                dep.append(t["depth"])
+            lev.append(cache.payload["level"][ineg])
+            cells.append(cache.payload["cells"][ineg])
+            types.append(cache.payload["types"][ineg])
+        n = len(rgb)
+        r = torch.stack(rgb).to(device=self.device, dtype=self.dtype)
+        d = torch.stack(dep).to(device=self.device, dtype=self.dtype) if self.backbone.uses_depth else None
+        return scorer(None, torch.arange(n, device=self.device), torch.cat(lev).to(self.device), torch.cat(cells).to(self.device),
+                      torch.cat(types).to(self.device), rgb=r, depth=d, interval=self.interval, pad=self.pad)
+
     def rescore_cache(self, cache: HardNegativeCache) -> None:
         if len(cache) == 0:
+            return
+        if self.learned:
+            empty = ExampleBank(self.mixture.num_parts)
+            with torch.no_grad():
+                s = [self.image_scores(D.Scorer(self.mixture, self.backbone), empty, torch.zeros(0, dtype=torch.int64), cache,
+                                       torch.arange(a, min(a + 32, len(cache)))).to(torch.float64).cpu()
+                     for a in range(0, len(cache), 32)]
+            cache.update_scores(torch.cat(s))
             return
         with torch.no_grad():
             s = []
@@ -482,6 +528,12 @@ class _Trainer:
             cache.update_scores(torch.cat(s))
 
     def scores_of(self, bank: ExampleBank) -> torch.Tensor:
+        if self.learned:
+            with torch.no_grad():
+                sc = D.Scorer(self.mixture, self.backbone)
+                out = [self.image_scores(sc, bank, torch.arange(a, min(a + 32, len(bank))), None, torch.zeros(0, dtype=torch.int64))
+                       .to(torch.float64).cpu() for a in range(0, len(bank), 32)]
+            return torch.cat(out) if out else torch.zeros(0, dtype=torch.float64)
         with torch.no_grad():
             out = []
             for a in range(0, len(bank), 256):
@@ -492,14 +544,19 @@ class _Trainer:
 
     # ---------------------------------------------------------------- checkpoints
     def save_state(self, r: int, cache: HardNegativeCache, opt, gen: torch.Generator) -> None:
-        caches = D.all_gather_objects({"keys": cache.keys, "pos": cache.payload.get("pos"), "types": cache.payload.get("types"),
-                                       "scores": cache.scores, "gen": gen.get_state()}, self.ctx)
+        if self.learned:
+            mine = {"keys": cache.keys, "payload": dict(cache.payload), "scores": cache.scores, "gen": gen.get_state()}
+        else:
+            mine = {"keys": cache.keys, "pos": cache.payload.get("pos"), "types": cache.payload.get("types"),
+                    "scores": cache.scores, "gen": gen.get_state()}
+        caches = D.all_gather_objects(mine, self.ctx)
         if not self.ctx.main:
             return
         state = {
             "round": r,
             "mixture": {k: v.detach().cpu().clone() for k, v in self.mixture.state_dict().items()},
             "mixture_config": self.mixture.config(),
+            "backbone": {k: v.detach().cpu().clone() for k, v in self.backbone.state_dict().items()},
             "optimizer": opt.state_dict(),
             "torch_rng": torch.get_rng_state(),
             "caches": caches,
@@ -514,6 +571,9 @@ class _Trainer:
 
     def restore_cache(self, saved: dict, cache: HardNegativeCache) -> None:
         if saved["keys"] is None or saved["keys"].shape[0] == 0:
+            return
+        if "payload" in saved:  # learned backbone: the configurations themselves
+            cache.add(saved["keys"], saved["scores"], saved["payload"])
             return
         crops = []
         for k, pos in zip(saved["keys"].tolist(), saved["pos"]):
@@ -543,10 +603,13 @@ class _Trainer:
             self.types_all = saved["pos_types"]
             self.pos_types = self.types_all[self.pos_index]
             self.mixture = self._mixture_from_state(saved)
+            self.backbone.load_state_dict(saved["backbone"])
         else:
             self.stage1()
         self.mixture.to(self.device)
         params = [p for p in self.mixture.parameters() if p.requires_grad]
+        if self.learned:
+            params += [p for p in self.backbone.parameters() if p.requires_grad]
         opt = _instantiate(tc["optimizer"])(params)
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
         nc = tc["negatives"]
@@ -561,7 +624,7 @@ class _Trainer:
             self.log = list(saved["log"])
             start = int(saved["round"]) + 1
             self.info(f"resumed after round {start - 1} from {state_file}")
-        scorer = D.wrap(D.Scorer(self.mixture), self.ctx, self.device)
+        scorer = D.wrap(D.Scorer(self.mixture, self.backbone if self.learned else None), self.ctx, self.device)
         sg = tc["sgd"]
         settings = SGDSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
                                pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
@@ -581,6 +644,9 @@ class _Trainer:
             inner = self.bar(settings.steps, f"sgd round {r}")
 
             def score_fn(ip, ineg, bank=bank):
+                if self.learned:
+                    s = self.image_scores(scorer, bank, ip, cache, ineg)
+                    return s[: ip.numel()], s[ip.numel():]
                 crops = [bank.crops[i].to(self.device) for i in ip.tolist()] + [cache.payload["crop"][i].to(self.device) for i in ineg.tolist()]
                 pos = torch.cat([bank.positions[ip], cache.payload["pos"][ineg] if ineg.numel() else bank.positions[:0]])
                 typ = torch.cat([bank.types[ip], cache.payload["types"][ineg] if ineg.numel() else bank.types[:0]])

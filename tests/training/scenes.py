@@ -61,8 +61,10 @@ def render(joints: np.ndarray, rng: np.random.Generator, person: bool = True) ->
     return rgb, depth.astype(np.uint16)
 
 
-def write_scenes(root: str | Path, frames_per_subject: int = 6, subjects: int = 2, seed: int = 0) -> list[np.ndarray]:
-    """Write the folder; returns the 2-D joints of every frame (subject-major order)."""
+def write_scenes(root: str | Path, frames_per_subject: int = 6, subjects: int = 2, seed: int = 0,
+                 empty: int = 0) -> list[np.ndarray]:
+    """Write the folder (and ``empty`` person-free frames in ``root/negatives``, the layout
+    ``data.negatives.NegativeFrames`` reads); returns the 2-D joints of every frame."""
     rng = np.random.default_rng(seed)
     cam = cad60_perspective().resized(W, H)
     rig = CameraRig(cam, cam)
@@ -76,4 +78,11 @@ def write_scenes(root: str | Path, frames_per_subject: int = 6, subjects: int = 
                 j3 = cam.backproject(torch.from_numpy(j2), z)
                 w.add_frame(s, f"{s:02d}00000001", "random", f, rgb, depth, j3.numpy())
                 out.append(j2)
+    if empty:
+        neg = Path(root) / "negatives"
+        neg.mkdir(parents=True, exist_ok=True)
+        for n in range(1, empty + 1):
+            rgb, depth = render(np.zeros((15, 2)), rng, person=False)
+            cv2.imwrite(str(neg / f"RGB_{n}.png"), rgb[:, :, ::-1])
+            cv2.imwrite(str(neg / f"Depth_{n}.png"), depth)
     return out

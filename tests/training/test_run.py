@@ -106,3 +106,24 @@ def test_same_seed_same_model_and_resume(trained, scenes, tmp_path):
 def test_bad_config_names_the_key(tmp_path):
     with pytest.raises(ValueError, match="cfg.out_dir"):
         run({"model": {}, "features": {}, "data": {}, "train": {}})
+
+
+def test_conv_backbone_is_trained_end_to_end(tmp_path):
+    from dpm4d_torch.features.backbone import ConvBackbone
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+
+    root = tmp_path / "stick"
+    write_scenes(root, frames_per_subject=3, subjects=1, seed=2, empty=2)
+    cfg = tiny_cfg(root, tmp_path / "conv", rounds=1)
+    cfg.features = {"_target_": "dpm4d_torch.features.backbone.ConvBackbone", "sbin": 4, "channels": 8, "hidden": 4,
+                    "seed": 0}
+    cfg.train.sgd.steps = 6
+    cfg.train.stage1.steps = 10
+    run(cfg)
+    est, _ = load_checkpoint(tmp_path / "conv" / "model.pt")
+    start = ConvBackbone(sbin=4, channels=8, hidden=4, seed=0).state_dict()
+    got = est.backbone.state_dict()
+    # the backbone's weights moved: gradients of the latent-SVM loss reached them
+    assert any(not torch.equal(start[k], got[k].to(start[k].dtype)) for k in start)
+    log = [json.loads(l) for l in (tmp_path / "conv" / "log.jsonl").read_text().splitlines()]
+    assert log[0]["positives"] > 0
