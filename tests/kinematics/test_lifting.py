@@ -334,3 +334,61 @@ def test_scale_to_torso_adapts_lengths(generator_video, dtype):
     ok = res.reachable
     tol = 1e-6 if dtype == torch.float64 else 0.1
     assert ((d - res.lengths[..., 0])[ok].abs() < tol).all()
+
+
+def _naive_sphere_cost(c, r, depth, cam, mask, st):
+    out = torch.zeros(c.shape[:3], dtype=torch.float64)
+    H, W = depth.shape[-2:]
+    for b in range(c.shape[0]):
+        for k in range(c.shape[1]):
+            for s in range(c.shape[2]):
+                x, y, z = c[b, k, s].tolist()
+                rad = float(r[b, k, s])
+                if z <= 0:
+                    out[b, k, s] = st.hole_cost
+                    continue
+                u, v = round(cam.fx * x / z + cam.cx), round(cam.fy * y / z + cam.cy)
+                if not (0 <= u < W and 0 <= v < H):
+                    out[b, k, s] = st.hole_cost
+                    continue
+                D = float(depth[b, 0, v, u])
+                if D <= 0:
+                    out[b, k, s] = st.hole_cost
+                    continue
+                if mask is not None and not bool(mask[b, 0, v, u]):
+                    out[b, k, s] = st.background_cost
+                    continue
+                e = D - z * (1 - rad / math.sqrt(x * x + y * y + z * z))
+                cost = min(max(e, 0.0), st.free_cap) / st.free_scale
+                cost += st.occluded_weight * min(max(-e - st.occluded_free, 0.0), st.free_cap) / st.free_scale
+                cost -= st.surface_bonus * math.exp(-0.5 * (e / st.tolerance) ** 2)
+                out[b, k, s] = cost
+    return out
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_sphere_evidence_cost_matches_naive_loop(dtype):
+    gen = torch.Generator().manual_seed(11)
+    cam = PinholeCamera(300.0, 300.0, 20.0, 15.0, 40, 30)
+    c = torch.randn(2, 3, 7, 3, generator=gen, dtype=torch.float64) * torch.tensor([300.0, 300.0, 200.0])
+    c[..., 2] += 2000.0
+    c[0, 0, 0, 2] = -10.0  # behind the camera
+    r = 20 + 40 * torch.rand(2, 3, 7, generator=gen, dtype=torch.float64)
+    depth = 1500 + 1000 * torch.rand(2, 1, 30, 40, generator=gen, dtype=torch.float64)
+    depth[torch.rand(depth.shape, generator=gen) < 0.2] = 0.0
+    mask = torch.rand(2, 1, 30, 40, generator=gen) < 0.7
+    st = LiftingSettings()
+    for m in (None, mask):
+        got = sphere_evidence_cost(c.to(dtype), r.to(dtype), depth.to(dtype), cam, m, st)
+        want = _naive_sphere_cost(c.to(dtype).double(), r.to(dtype).double(), depth.to(dtype).double(), cam, m, st)
+        torch.testing.assert_close(got.double(), want, atol=1e-9 if dtype == torch.float64 else 2e-3, rtol=0)
+
+
+def test_lift_pose_batched_equals_looped(scene64):
+    sc = scene64
+    res = lift_pose(sc.joints_2d[:3], sc.depth[:3], sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    for b in range(3):
+        one = lift_pose(sc.joints_2d[b : b + 1], sc.depth[b : b + 1], sc.camera, sc.body, spec=sc.spec, settings=FAST)
+        torch.testing.assert_close(one.joints_3d[0], res.joints_3d[b], equal_nan=True)
+        torch.testing.assert_close(one.q[0], res.q[b], equal_nan=True)
+        assert one.reasons[0] == res.reasons[b]
