@@ -117,11 +117,40 @@ def _dense(table, src: int, device_type: str, device_index, dtype: torch.dtype) 
     return m.to(device=device, dtype=dtype)
 
 
+@lru_cache(maxsize=1024)
+def _windows(table, src: int, device_type: str, device_index, dtype: torch.dtype):
+    """The table as windows of ``T`` consecutive sources: ``(D,)`` starts and ``(T, D)`` weights.
+
+    Output ``d`` reads sources ``start[d] .. start[d] + T − 1`` in ascending order (the
+    reference's order); positions it does not use carry weight 0 — before its first term they
+    add ``0·s = 0`` to 0, after its last term ``+ 0`` — so the sums are bit-identical.
+    """
+    T = max(len(r) for r in table)
+    start = torch.zeros(len(table), dtype=torch.long)
+    wts = torch.zeros(T, len(table), dtype=torch.float64)
+    for d, row in enumerate(table):
+        s0 = min(row[0][0], src - T)
+        start[d] = s0
+        for s, w in row:
+            wts[s - s0, d] = w
+    device = torch.device(device_type, device_index) if device_index is not None else torch.device(device_type)
+    return start.to(device), wts.to(device=device, dtype=dtype)
+
+
 def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
     """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``."""
     dev = x.device
     if len(table) == x.shape[dim]:
         return x  # S == D: one term of weight 1.0 per sample, i.e. an exact copy
+    if exact and dim == -1:
+        # Columns: gather windows of T consecutive samples once (a view, then one copy)
+        # instead of T scattered column gathers.
+        start, wts = _windows(table, x.shape[-1], dev.type, dev.index, x.dtype)
+        sel = x.unfold(-1, wts.shape[0], 1).index_select(-2, start)  # (..., D, T)
+        out = sel[..., 0] * wts[0]
+        for t in range(1, wts.shape[0]):
+            out += sel[..., t] * wts[t]
+        return out
     if exact:
         idx, wts = _padded(table, dev.type, dev.index, x.dtype)
         # Term by term in the reference's order: out = ((0 + w0·s0) + w1·s1) + ...;
