@@ -26,6 +26,7 @@ def _stages(est, rgb, thresh):
     from dpm4d_torch.inference.message_passing import pass_messages
 
     t = {}
+    c0 = time.process_time()
     t0 = time.perf_counter()
     pyr = est.pyramid(rgb)
     t1 = time.perf_counter()
@@ -37,7 +38,8 @@ def _stages(est, rgb, thresh):
     for d in dets:
         part_boxes(d["cells"], d["level"], pyr.scales, pyr.padx, pyr.pady, est.mixture.filter_size)
     t4 = time.perf_counter()
-    t.update(pyramid=t1 - t0, convolution=t2 - t1, messages=t3 - t2, backtrack=t4 - t3, total=t4 - t0)
+    t.update(pyramid=t1 - t0, convolution=t2 - t1, messages=t3 - t2, backtrack=t4 - t3, total=t4 - t0,
+             cpu=time.process_time() - c0)
     return t, trace.stats
 
 
@@ -47,7 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--radius", type=int, default=6)
     ap.add_argument("--batch-repeats", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     args = ap.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     import cv2
 
     from dpm4d_torch.compat.pose_release import load_model
@@ -65,9 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     thresh = -1.0
     names = sorted(p.name for p in (root / "v1.4" / "images").glob("*.jpg"))
     print(f"v1.4 PARSE, {args.dtype}, radius {args.radius}, torch threads {torch.get_num_threads()}, "
-          f"medians over {args.repeats} repeats (machine shared: figures as measured)")
+          f"medians over {args.repeats} repeats (machine shared: figures as measured; wall seconds per "
+          f"stage, 'cpu' = process CPU seconds of the whole detection)")
     print(f"{'image':12s} {'size':>9s} {'pyramid':>8s} {'conv':>8s} {'messages':>8s} {'backtrk':>8s} "
-          f"{'total':>8s} {'ref':>6s} {'fallback':>9s} top-equal")
+          f"{'total':>8s} {'cpu':>7s} {'ref':>6s} {'fallback':>9s} top-equal")
     per_image = []
     with torch.no_grad():
         for n in names:
@@ -86,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             fb = (stats.fallback_x + stats.fallback_y) / max(1, 2 * stats.outputs)
             ref = REFERENCE_SECONDS.get(n)
             print(f"{n:12s} {im.shape[0]:4d}x{im.shape[1]:<4d} {med['pyramid']:8.3f} {med['convolution']:8.3f} "
-                  f"{med['messages']:8.3f} {med['backtrack']:8.3f} {med['total']:8.3f} "
+                  f"{med['messages']:8.3f} {med['backtrack']:8.3f} {med['total']:8.3f} {med['cpu']:7.3f} "
                   f"{(f'{ref:.2f}' if ref else '-'):>6s} {fb:9.2e} {same}")
         med_img = statistics.median(per_image)
         print(f"median per image: {med_img:.3f} s  (target <= 0.15 s; reference 1.9-2.9 s, "
