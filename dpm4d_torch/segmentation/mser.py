@@ -270,7 +270,6 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     step = (s.far - s.near) / 254.0
     jump = _far_side_of_jumps(depth, s.max_depth_jump) if s.max_depth_jump > 0 else None
     cut = (jump | (depth <= 0)) if jump is not None else None
-    cands = []  # (S, -area, pts, lo, hi)
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
     seen: set[tuple[int, int, int]] = set()
 
@@ -303,6 +302,10 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
         nz = np.flatnonzero(hist)
         return s.near + nz[0] * step, s.near + nz[-1] * step
 
+    # eq. 5 for every dark extremal region first (flood fills are cheap), then the person
+    # rule in order of stability: a region already wholly inside the mask (a nested,
+    # less stable one) is not judged again
+    regs = []
     for pts, box in zip(regions, boxes):
         xs, ys = pts[:, 0], pts[:, 1]
         vals = g[ys, xs]
@@ -314,32 +317,32 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
         if key in seen:
             continue
         seen.add(key)
-        if jump is None or not jump[ys, xs].any():
-            rng_ = person_like(pts, tuple(int(v) for v in box))
-            kept = [] if rng_ is None else [(pts, rng_)]
-        else:
-            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
-        if not kept:
-            continue
         # dark extremal region check and eq. 5, by flood fill from the region's darkest pixel
         area = len(pts)
         a_l = _flood_area(g, ff_mask, key[:2], int(vals[k]), level)
         if abs(a_l - area) > 0.02 * area + 2:
             continue  # not the component of g <= L: a bright (inverted-pass) region
         a_d = _flood_area(g, ff_mask, key[:2], int(vals[k]), min(level + s.delta, 254))
-        stability = (a_d - area) / area
-        for part, (lo, hi) in kept:
-            cands.append((stability, -len(part), part, lo, hi, pts))
-    cands.sort(key=lambda c: (c[0], c[1]))
+        regs.append(((a_d - area) / area, -area, pts, box))
+    regs.sort(key=lambda r: (r[0], r[1]))
     mask = np.zeros((h, w), dtype=bool)
     parents = np.zeros((h, w), dtype=bool)
     ranges = []
-    for _, _, part, lo, hi, parent in cands:
-        if mask[part[:, 1], part[:, 0]].any():
+    for _, _, pts, box in regs:
+        xs, ys = pts[:, 0], pts[:, 1]
+        if mask[ys, xs].all():
             continue
-        mask[part[:, 1], part[:, 0]] = True
-        parents[parent[:, 1], parent[:, 0]] = True
-        ranges.append((lo, hi))
+        if jump is None or not jump[ys, xs].any():
+            rng_ = person_like(pts, tuple(int(v) for v in box))
+            kept = [] if rng_ is None else [(pts, rng_)]
+        else:
+            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
+        for part, (lo, hi) in sorted(kept, key=lambda kp: -len(kp[0])):
+            if mask[part[:, 1], part[:, 0]].any():
+                continue
+            mask[part[:, 1], part[:, 0]] = True
+            parents[ys, xs] = True
+            ranges.append((lo, hi))
     if cut is not None and ranges:
         # give back the cut pixels of the kept regions next to the mask: holes the median
         # filled, and far-side pixels at the person's own depth (the person behind an edge)
