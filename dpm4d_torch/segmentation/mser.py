@@ -47,9 +47,10 @@ Pipeline, per frame (``foreground_mask``):
    rule on its own. Cut pixels of a kept region next to the mask are given back afterwards
    (holes, and far-side pixels within the part's depth range ± ``max_depth_jump``).
 6. **Most stable first.** Eq. 5's ``S = (|R_{L+Δ}| - |R|) / |R|`` is computed exactly for each
-   candidate (flood fill of ``g <= L + Δ`` from R); candidates are taken in increasing S and a
-   candidate overlapping one already taken (extremal regions nest) is dropped. The union of
-   the kept regions is the mask (several people give several regions).
+   dark region (flood fill of ``g <= L + Δ`` from R); regions are judged (steps 5, 5b) in
+   increasing S, a region already wholly inside the mask is skipped, and a kept part
+   overlapping the mask is dropped (extremal regions nest). The union of the kept parts is
+   the mask (several people give several parts).
 7. **Holes.** Background components enclosed by the mask made mostly (``>= 50 %``) of
    no-reading pixels are filled (Kinect holes on the person); enclosed components with real
    depth (e.g. wall seen between arm and body) stay background. At a reduced working
