@@ -86,19 +86,17 @@ def test_finds_the_person_on_held_out_frames(trained, scenes):
 
 
 def test_same_seed_same_model_and_resume(trained, scenes, tmp_path):
+    """A run killed after round 0 (rounds=1) and resumed to 2 rounds, in a fresh out dir,
+    gives bit-identical tensors to the uninterrupted run: same seed, same model; resume exact."""
     root, _ = scenes
     a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]
-    # a second run from scratch gives identical tensors
-    out_b = tmp_path / "b"
-    run(tiny_cfg(root, out_b))
-    b = torch.load(out_b / "model.pt", weights_only=True)["mixture"]["state"]
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    # a run killed after round 0 (rounds=1) and resumed to 2 rounds gives the same model too
     out_c = tmp_path / "c"
     run(tiny_cfg(root, out_c, rounds=1))
+    first = torch.load(out_c / "model.pt", weights_only=True)["mixture"]["state"]
+    assert not torch.equal(first["filters"], a["filters"])  # round 1 still changes the model
     run(tiny_cfg(root, out_c, rounds=2))
     c = torch.load(out_c / "model.pt", weights_only=True)["mixture"]["state"]
-    assert all(torch.equal(a[k], c[k]) for k in a)
+    assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a)
     log = [json.loads(l) for l in (out_c / "log.jsonl").read_text().splitlines()]
     assert [r["round"] for r in log] == [0, 1]
 
@@ -127,3 +125,29 @@ def test_conv_backbone_is_trained_end_to_end(tmp_path):
     assert any(not torch.equal(start[k], got[k].to(start[k].dtype)) for k in start)
     log = [json.loads(l) for l in (tmp_path / "conv" / "log.jsonl").read_text().splitlines()]
     assert log[0]["positives"] > 0
+
+
+def test_fine_tune_published_parse_model(tmp_path, pose_release):
+    from dpm4d_torch.compat.pose_release import load_model
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+
+    mat = pose_release / "v1.4" / "PARSE_model.mat"
+    if not mat.is_file():
+        pytest.skip(f"{mat} is absent")
+    root = tmp_path / "stick"
+    write_scenes(root, frames_per_subject=2, subjects=1, seed=3)
+    cfg = tiny_cfg(root, tmp_path / "ft", rounds=1, init_from=str(mat))
+    cfg.model = {"skeleton": "parse26", "num_types": 6, "filter_size": 5, "interval": 5}
+    cfg.features = {"_target_": "dpm4d_torch.features.backbone.HogBackbone", "sbin": 4}
+    cfg.train.sgd.steps = 5
+    cfg.train.negatives.per_round = 1
+    run(cfg)
+    est, extra = load_checkpoint(tmp_path / "ft" / "model.pt")
+    start = load_model(mat)
+    assert est.mixture.num_parts == 26 and est.mixture.filters.shape == start.filters.shape
+    assert torch.equal(est.mixture.def_index, start.def_index)  # the published layout is kept
+    assert not torch.equal(est.mixture.filters.double(), start.filters.double())  # and fine-tuned
+    assert (est.mixture.springs[:, [0, 2]] >= 0.01 - 1e-7).all()
+    assert (tmp_path / "ft" / "model.mat").is_file()
+    again = load_model(tmp_path / "ft" / "model.mat")
+    torch.testing.assert_close(again.filters.double(), est.mixture.filters.double())
