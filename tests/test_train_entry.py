@@ -1,0 +1,54 @@
+"""train.py's configuration: every group composes and instantiates; features follow the model."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from dpm4d_torch.paths import CONFIG_DIR, REPO_ROOT
+from dpm4d_torch.training.run import _instantiate, features_for_model
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+@pytest.mark.parametrize("model,features", [("dpm10_rgbd", "HogRGBDBackbone"), ("dpm26_rgb", "HogBackbone"),
+                                            ("dpm14_rgb", "HogBackbone")])
+def test_features_follow_the_model_unless_given(model, features):
+    cfg = _compose([f"model={model}"])
+    f = features_for_model(cfg, explicit=False)
+    assert f["_target_"].endswith(features)
+    bb = _instantiate(f)
+    assert type(bb).__name__ == features
+    # an explicit choice wins
+    cfg2 = _compose([f"model={model}", "features=conv"])
+    assert features_for_model(cfg2, explicit=True)["_target_"].endswith("ConvBackbone")
+
+
+def test_every_group_composes():
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    cfg = _compose(["data=cad60", "data.root=/nonexistent", "data.train_subjects=[1,2,3]"])
+    for g in ("model", "features", "data", "segmentation", "train"):
+        assert cfg.get(g) is not None, g
+    assert load_skeleton(cfg.model.skeleton).num_parts == 10
+    assert cfg.train.sgd.C == 0.002 and cfg.train.sgd.pos_weight == 2.0
+    opt = _instantiate(cfg.train.optimizer)
+    import torch
+
+    assert isinstance(opt([torch.zeros(1, requires_grad=True)]), torch.optim.Optimizer)
+    seg = {k: v for k, v in OmegaConf.to_container(cfg.segmentation).items() if k not in ("train", "test")}
+    assert callable(_instantiate(seg))
+
+
+def test_train_py_prints_its_config():
+    out = subprocess.run([sys.executable, str(REPO_ROOT / "train.py"), "--cfg", "job", "model=dpm26_rgb",
+                          "hydra.run.dir=/tmp/unused"], capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "skeleton: parse26" in out.stdout and "rounds:" in out.stdout
