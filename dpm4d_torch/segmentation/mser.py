@@ -33,8 +33,8 @@ Pipeline, per frame (``foreground_mask``):
    ``|R| z² / (fx fy)`` in ``[min_person_area_m2, max_person_area_m2]``; bounding-box height
    ``h z / fy`` in ``[min_person_height, max_person_height]`` mm and width ``w z / fx``
    ``<= max_person_width`` mm; 5-95 % depth range ``<= max_depth_spread`` mm; area at most
-   ``max_fill_ratio`` of the bounding box (boxes, cabinets, wall strips fill 0.8-1; people,
-   with limbs and gaps, 0.2-0.6); with ``reject_corner_regions``, not touching two adjacent
+   ``max_fill_ratio`` of the bounding box, also after a 5x5 opening (boxes, cabinets, wall
+   strips fill 0.8-1, a thin visible edge aside; people, with limbs and gaps, 0.2-0.6); with ``reject_corner_regions``, not touching two adjacent
    image borders (within 2.5 % of the image size: wall pieces cut off by the floor removal
    and an image corner — a person standing in a corner of the frame is lost with them).
 5b. **Split at depth jumps** (``max_depth_jump``; only regions containing a jump). A box in
@@ -296,7 +296,7 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
             return None
         if s.reject_corner_regions and (bx <= mx or bx + bw >= w - mx) and (by <= my or by + bh >= h - my):
             return None  # touches two adjacent image borders: a wall/corner piece, not a person
-        if len(pts) > s.max_fill_ratio * bw * bh:
+        if len(pts) > s.max_fill_ratio * bw * bh or _opened_fill(pts, box) > s.max_fill_ratio:
             return None  # fills its bounding box like a box, cabinet or wall strip
         if (q95 - q5) * step > s.max_depth_spread:
             return None
@@ -361,6 +361,19 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     if s.fill_holes and mask.any():
         mask = _fill_holes(mask, depth <= 0)
     return mask, ranges
+
+
+def _opened_fill(pts: np.ndarray, box) -> float:
+    """Fill ratio (area / bounding box) of a part after a 5x5 opening: thin appendages (a
+    box's visible top edge, a one-pixel bridge) do not make a box look person-like."""
+    bx, by, bw, bh = (int(v) for v in box)
+    local = np.zeros((bh, bw), np.uint8)
+    local[pts[:, 1] - by, pts[:, 0] - bx] = 1
+    opened = cv2.morphologyEx(local, cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+    rows, cols = np.flatnonzero(opened.any(1)), np.flatnonzero(opened.any(0))
+    if len(rows) == 0:
+        return 0.0
+    return float(opened.sum()) / float((rows[-1] - rows[0] + 1) * (cols[-1] - cols[0] + 1))
 
 
 def _far_side_of_jumps(depth: np.ndarray, jump: float) -> np.ndarray:
