@@ -86,12 +86,12 @@ def pad_features(feat: torch.Tensor, pady: int, padx: int, truncation_channels: 
     py, px = pady + 1, padx + 1
     B, C, h, w = feat.shape
     out = feat.new_zeros(B, C, h + 2 * py, w + 2 * px)
+    if truncation_channels:
+        border = feat.new_ones(h + 2 * py, w + 2 * px)
+        border[py : py + h, px : px + w] = 0.0
+        for t in truncation_channels:
+            out[:, t] = border
     out[:, :, py : py + h, px : px + w] = feat
-    for t in truncation_channels:
-        out[:, t, :py] = 1.0
-        out[:, t, py + h :] = 1.0
-        out[:, t, :, :px] = 1.0
-        out[:, t, :, px + w :] = 1.0
     return out
 
 
