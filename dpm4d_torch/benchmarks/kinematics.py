@@ -119,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         sc = synthetic_scene(args.scene, seed=1)
         lj = sc.body.limb_joints
         t0 = time.perf_counter()
-        res = lift_pose(sc.joints_2d, sc.depth, sc.camera, sc.body, spec=sc.spec)
+        j2 = sc.joints_2d.clone()
+        j2[:, lj[:, 1]] = float("nan")  # a model without elbow/knee parts
+        res = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec)
         dt = time.perf_counter() - t0
         e = (res.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
         e_end = (res.joints_3d[:, lj[:, [0, 2]].flatten()] - sc.joints_3d[:, lj[:, [0, 2]].flatten()]).norm(dim=-1)
@@ -151,6 +153,7 @@ def _generator_check(videos: int, frames: int = 6) -> None:
         subj = sy.make_subject(k + 1, 0, cfg)
         v = sy.generate_video(subj, acts[k % len(acts)], frames, torch.Generator().manual_seed(k), rig, cfg)
         j2, D, lj = cam.project(v.joints_3d), v.depth.double(), subj.body.limb_joints
+        j2[:, lj[:, 1]] = float("nan")  # elbows/knees from IK only
         for name, body, st in (("subject lengths", subj.body, LiftingSettings()),
                                ("default body, torso-scaled", default, LiftingSettings(scale_to_torso=True))):
             r = lift_pose(j2, D, cam, body, spec=subj.spec, mask=v.mask, settings=st)

@@ -108,6 +108,10 @@ class LiftingSettings:
         scale_to_torso: scale the body's link lengths per frame by the observed torso length
             (mid-shoulders to mid-hips, lifted) over the model's, clamped to [0.75, 1.33]
             (1 where shoulders or hips are missing): for a body of unknown size.
+        detected_weight, detected_sigma, detected_cap: where ``joints_2d`` also holds a
+            detected elbow/knee (a model with those parts), a candidate costs
+            ``detected_weight · min(reprojection distance / detected_sigma px, detected_cap)``;
+            0 turns this evidence off.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
     """
 
@@ -130,6 +134,9 @@ class LiftingSettings:
     depth_prior: float = 0.0
     base_depth_search: float = 80.0
     scale_to_torso: bool = False
+    detected_weight: float = 2.0
+    detected_sigma: float = 5.0
+    detected_cap: float = 10.0
     push_to_centre: bool = True
 
 
@@ -448,8 +455,9 @@ def lift_pose(
 
     Args:
         joints_2d: ``(B, 15, 2)`` 0-based pixels in CAD-60 order (``body.joint_order``),
-            NaN where a joint was not detected. Only HEAD, NECK, TORSO, shoulders, hands,
-            hips and feet are used; elbows/knees are inferred.
+            NaN where a joint was not detected. HEAD, NECK, TORSO, shoulders, hands, hips
+            and feet are lifted; elbows/knees are inferred by IK (a detected elbow/knee, when
+            given, is one more piece of evidence for the choice, see ``detected_weight``).
         depth: ``(B, 1, H, W)`` mm registered to ``camera``'s image (0 = no reading), same dtype.
         camera: the image's camera (``geometry.camera.PinholeCamera``: ``project``,
             ``backproject``, ``contains``, ``fx, fy, cx, cy``).
@@ -522,7 +530,9 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     lengths = body.limb_lengths.to(dt).to(dev).expand(B, 4, 2)
     if st.scale_to_torso:
         lengths = lengths * _torso_scale(joints_3d, body).view(B, 1, 1)
-    search = _Search(body, lengths, Rb, S0, H0, ray_s, ray_h, _Prep(joints_3d, lj, spec, depth, camera, mask, st), st)
+    mid_2d = joints_2d[:, lj[:, 1]] if st.detected_weight > 0 else None  # detected elbows/knees, if any
+    prep = _Prep(joints_3d, lj, spec, depth, camera, mask, st, mid_2d)
+    search = _Search(body, lengths, Rb, S0, H0, ray_s, ray_h, prep, st)
     swl = search.swl
     t = torch.linspace(0, 1, st.swivel_steps, dtype=dt, device=dev)
     grid = swl[:, :1] + t * (swl[:, 1:] - swl[:, :1])  # (4, N)
@@ -663,7 +673,7 @@ class _Search:
         axis = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
         E = S + _rotate_about(e0, axis, phi)
         adm = adm & (phi >= self.swl[:, :1] - 1e-9) & (phi <= self.swl[:, 1:] + 1e-9)
-        cost = self.prep.cost(S, E, H) + self.st.swivel_prior * (phi / math.pi) ** 2
+        cost = self.prep.cost(S, E, H) + self.prep.detected_cost(E) + self.st.swivel_prior * (phi / math.pi) ** 2
         if self.st.depth_search > 0:
             cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
         return cost, E, S, H, q, reach, adm
@@ -690,11 +700,24 @@ class _Search:
 class _Prep:
     """The frame-constant parts of the candidate scoring: one polisphere sub-layout per limb."""
 
-    def __init__(self, joints_3d, lj, spec, depth, camera, mask, st):
+    def __init__(self, joints_3d, lj, spec, depth, camera, mask, st, mid_2d=None):
         self.base = torch.nan_to_num(joints_3d, nan=0.0)
         self.lj = lj
         self.specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
         self.depth, self.camera, self.mask, self.st = depth, camera, mask, st
+        self.mid_2d = None
+        if mid_2d is not None and bool(torch.isfinite(mid_2d).all(-1).any()):
+            self.mid_2d = mid_2d  # (B, 4, 2) px, NaN where not detected
+
+    def detected_cost(self, E: torch.Tensor) -> torch.Tensor:
+        """``(B, 4, K)``: ``detected_weight · min(|project(E) - detected| / detected_sigma, detected_cap)``."""
+        st = self.st
+        if self.mid_2d is None:
+            return torch.zeros(E.shape[:3], dtype=E.dtype, device=E.device)
+        uv = self.camera.project(E)
+        d = (uv - self.mid_2d.unsqueeze(2)).norm(dim=-1) / st.detected_sigma
+        c = st.detected_weight * d.clamp_max(st.detected_cap)
+        return torch.where(torch.isfinite(c), c, torch.zeros_like(c))
 
     def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
         """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""

@@ -38,10 +38,18 @@ def scene64():
 def results(scene64):
     """lift_pose on the scene in both dtypes (computed once: the search is the slow part)."""
     out = {}
+    sc = scene64
+    j2 = _ends_only(sc.joints_2d, sc.body)
     for dt in DTYPES:
-        sc = scene64
-        out[dt] = lift_pose(sc.joints_2d.to(dt), sc.depth.to(dt), sc.camera, sc.body, spec=sc.spec)
+        out[dt] = lift_pose(j2.to(dt), sc.depth.to(dt), sc.camera, sc.body, spec=sc.spec)
     return out
+
+
+def _ends_only(joints_2d, body):
+    """The 2-D input of a model without elbow/knee parts: those joints NaN."""
+    j2 = joints_2d.clone()
+    j2[:, body.limb_joints[:, 1]] = float("nan")
+    return j2
 
 
 def _naive_robust_depth(depth, pixels, window, band, qnt):
@@ -308,7 +316,7 @@ def test_on_the_synthetic_generator(generator_video, dtype):
     """True 2-D ends + the generator's noisy Kinect depth: elbows/knees within 30 mm (median)."""
     subject, rig, video = generator_video
     cam = rig.rgb
-    j2 = cam.project(video.joints_3d).to(dtype)
+    j2 = _ends_only(cam.project(video.joints_3d), subject.body).to(dtype)
     res = lift_pose(j2, video.depth.to(dtype), cam, subject.body, spec=subject.spec, mask=video.mask)
     lj = subject.body.limb_joints
     assert bool(res.inferred.all())
@@ -323,7 +331,7 @@ def test_scale_to_torso_adapts_lengths(generator_video, dtype):
     subject, rig, video = generator_video
     cam = rig.rgb
     body = load_body("default", height=2000.0)  # deliberately the wrong size
-    j2 = cam.project(video.joints_3d).to(dtype)
+    j2 = _ends_only(cam.project(video.joints_3d), body).to(dtype)
     st = LiftingSettings(scale_to_torso=True, swivel_steps=7, depth_steps=3)
     res = lift_pose(j2, video.depth.to(dtype), cam, body, spec=subject.spec, settings=st)
     want = subject.body.limb_lengths.to(dtype)
@@ -392,3 +400,22 @@ def test_lift_pose_batched_equals_looped(scene64):
         torch.testing.assert_close(one.joints_3d[0], res.joints_3d[b], equal_nan=True)
         torch.testing.assert_close(one.q[0], res.q[b], equal_nan=True)
         assert one.reasons[0] == res.reasons[b]
+
+
+def test_detected_elbows_are_used_as_evidence(scene64):
+    """With the elbows/knees also detected in 2-D (a 14-part model), the IK choice follows them."""
+    sc = scene64
+    lj = sc.body.limb_joints
+    j2 = sc.joints_2d.clone()
+    j2[:, lj[:, 1]] = float("nan")
+    st = LiftingSettings(swivel_steps=13, depth_steps=3)
+    blind = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec, settings=st)
+    seen = lift_pose(sc.joints_2d, sc.depth, sc.camera, sc.body, spec=sc.spec, settings=st)
+    off = lift_pose(sc.joints_2d, sc.depth, sc.camera, sc.body, spec=sc.spec,
+                    settings=LiftingSettings(swivel_steps=13, depth_steps=3, detected_weight=0.0))
+    torch.testing.assert_close(off.joints_3d, blind.joints_3d, equal_nan=True)  # weight 0: ignored
+
+    def err(r):
+        return (r.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1).median()
+
+    assert err(seen) < 0.8 * err(blind)
