@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any, Mapping, NamedTuple
 
 import torch
+from torch import nn
 
 from dpm4d_torch._validation import check_depth, check_finite, check_tensor
 from dpm4d_torch.kinematics.body import LIMBS, BodyModel, axis_angle_matrix, load_body
@@ -768,8 +769,11 @@ def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body:
     return r.joints_3d, r.joints_2d, extras
 
 
-class KinematicLifter:
+class KinematicLifter(nn.Module):
     """A configured lifter: ``lifter(joints_2d, depth, camera) -> (joints_3d, joints_2d, extras)``.
+
+    The thin ``nn.Module`` twin of :func:`lift_joints` (it holds the body, the polisphere
+    layout, the settings and an optional length estimator; no parameters).
 
     Holds a body model, the polisphere layout and settings, and optionally a
     :class:`~dpm4d_torch.kinematics.limb_lengths.LimbLengthEstimator` that is updated from every
@@ -780,13 +784,14 @@ class KinematicLifter:
 
     def __init__(self, body: BodyModel | None = None, settings: LiftingSettings | None = None,
                  estimator: Any = None, spec: Any = None):
+        super().__init__()
         self.body = load_body("default") if body is None else body
         # without a length estimator the subject's size is unknown: scale lengths by the torso
         self.settings = LiftingSettings(scale_to_torso=estimator is None) if settings is None else settings
         self.estimator = estimator
         self.spec = _default_spec(self.body) if spec is None else spec
 
-    def __call__(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None):
+    def forward(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None):
         """Lift one batch; ``depth`` is cast to ``joints_2d``'s dtype (the pipeline may mix them)."""
         if isinstance(depth, torch.Tensor) and isinstance(joints_2d, torch.Tensor) and joints_2d.is_floating_point():
             depth = depth.to(joints_2d.dtype)
