@@ -89,21 +89,30 @@ def round_half_away(x: torch.Tensor) -> torch.Tensor:
     return torch.sign(x) * torch.floor(torch.abs(x) + 0.5)
 
 
-def _lloyd(x: torch.Tensor, centers: torch.Tensor, iters: int) -> tuple[torch.Tensor, torch.Tensor, float]:
-    labels = torch.cdist(x, centers).argmin(1)
+def _lloyd_batched(x: torch.Tensor, centers: torch.Tensor, iters: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Lloyd iterations of R restarts at once: ``x (N, D)``, ``centers (R, K, D)``.
+
+    Each restart stops changing once its assignment is stable (its iterations are the
+    sequential algorithm's); an empty cluster keeps its centre. Returns labels ``(R, N)``,
+    centres ``(R, K, D)`` and total squared distances ``(R,)``.
+    """
+    r, k, _ = centers.shape
+    xb = x[None].expand(r, -1, -1)
+    labels = torch.cdist(xb, centers).argmin(2)
+    active = torch.ones(r, dtype=torch.bool, device=x.device)
     for _ in range(iters):
-        new = centers.clone()
-        for k in range(centers.shape[0]):
-            m = labels == k
-            if bool(m.any()):
-                new[k] = x[m].mean(0)
-        new_labels = torch.cdist(x, new).argmin(1)
-        centers = new
-        if bool((new_labels == labels).all()):
-            labels = new_labels
+        onehot = torch.nn.functional.one_hot(labels, k).to(x.dtype)  # (R, N, K)
+        counts = onehot.sum(1)  # (R, K)
+        sums = onehot.transpose(1, 2) @ x  # (R, K, D)
+        new = torch.where(counts[..., None] > 0, sums / counts.clamp(min=1)[..., None], centers)
+        centers = torch.where(active[:, None, None], new, centers)
+        new_labels = torch.cdist(xb, centers).argmin(2)
+        changed = (new_labels != labels).any(1)
+        labels = torch.where(active[:, None], new_labels, labels)
+        active = active & changed
+        if not bool(active.any()):
             break
-        labels = new_labels
-    dist = float(((x - centers[labels]) ** 2).sum())
+    dist = ((x[None] - torch.gather(centers, 1, labels[..., None].expand(-1, -1, x.shape[1]))) ** 2).sum((1, 2))
     return labels, centers, dist
 
 
@@ -119,8 +128,9 @@ def kmeans(
     """k-means with random restarts; keep the restart with the lowest total distance.
 
     Each restart starts from ``k`` distinct data points chosen with ``generator`` and runs
-    Lloyd iterations until the assignment stops changing (at most ``iters``). Ties in the
-    assignment go to the lowest centre index. Clusters with fewer than ``min_size``
+    Lloyd iterations until the assignment stops changing (at most ``iters``); all restarts
+    run batched. Ties in the assignment go to the lowest centre index, ties between
+    restarts to the earliest. Clusters with fewer than ``min_size``
     members are then dropped and their members moved to the nearest kept centre
     (v1.4 behaviour; ``min_size=0`` keeps all).
 
@@ -145,13 +155,10 @@ def kmeans(
     xd = x.detach().to(torch.float64)
     n = xd.shape[0]
     kk = min(k, n)
-    best = None
-    for _ in range(int(restarts)):
-        idx = torch.randperm(n, generator=generator)[:kk].to(xd.device)
-        labels, centers, dist = _lloyd(xd, xd[idx].clone(), int(iters))
-        if best is None or dist < best[2]:
-            best = (labels, centers, dist)
-    labels, centers, dist = best
+    seeds = torch.stack([torch.randperm(n, generator=generator)[:kk] for _ in range(int(restarts))]).to(xd.device)
+    all_labels, all_centers, all_dist = _lloyd_batched(xd, xd[seeds].clone(), int(iters))
+    j = int(torch.argmin(all_dist))  # the first restart of the lowest total distance
+    labels, centers, dist = all_labels[j], all_centers[j], float(all_dist[j])
     full = torch.full((k, xd.shape[1]), float("nan"), dtype=torch.float64, device=xd.device)
     full[:kk] = centers
     counts = torch.bincount(labels, minlength=k)

@@ -159,3 +159,31 @@ def test_parents_errors():
         cl.part_offsets(torch.zeros(2, 3, 2), [-1, 0], 1.0)
     with pytest.raises(ValueError, match="cell"):
         cl.part_offsets(torch.zeros(2, 3, 2), [-1, 0, 1], 0.0)
+
+
+def _naive_lloyd(x, centers, iters):
+    labels = torch.cdist(x, centers).argmin(1)
+    for _ in range(iters):
+        new = centers.clone()
+        for k in range(centers.shape[0]):
+            m = labels == k
+            if m.any():
+                new[k] = x[m].mean(0)
+        nl = torch.cdist(x, new).argmin(1)
+        centers = new
+        if torch.equal(nl, labels):
+            break
+        labels = nl
+    return labels, centers
+
+
+def test_batched_lloyd_matches_naive_loop():
+    g = torch.Generator().manual_seed(7)
+    x = torch.randn(50, 2, generator=g, dtype=torch.float64)
+    seeds = torch.stack([torch.randperm(50, generator=g)[:4] for _ in range(6)])
+    labels, centers, dist = cl._lloyd_batched(x, x[seeds].clone(), 100)
+    for r in range(6):
+        nl, nc = _naive_lloyd(x, x[seeds[r]].clone(), 100)
+        assert torch.equal(labels[r], nl)
+        torch.testing.assert_close(centers[r], nc)
+        assert float(dist[r]) == pytest.approx(_naive_total_distance(x, nl, nc), rel=1e-9)
