@@ -113,6 +113,9 @@ class LiftingSettings:
             detected elbow/knee (a model with those parts), a candidate costs
             ``detected_weight · min(reprojection distance / detected_sigma px, detected_cap)``;
             0 turns this evidence off.
+        mirrored_labels: the input's LEFT_/RIGHT_ joints name the image side, not the
+            person's (NITE's mirrored convention, FORMAT.md caveat); they are swapped for the
+            solve (the body model's LEFT is the person's left) and swapped back in the output.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
     """
 
@@ -135,6 +138,7 @@ class LiftingSettings:
     depth_prior: float = 0.0
     base_depth_search: float = 80.0
     scale_to_torso: bool = False
+    mirrored_labels: bool = False
     detected_weight: float = 2.0
     detected_sigma: float = 5.0
     detected_cap: float = 10.0
@@ -491,7 +495,27 @@ def lift_pose(
         if n not in body.joint_order:
             raise ValueError(f"body: joint_order lacks {n}")
     spec = _default_spec(body) if spec is None else spec
-    return _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, settings)
+    if not settings.mirrored_labels:
+        return _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, settings)
+    # labels name the image side (NITE's mirrored convention): swap LEFT/RIGHT around the solve
+    jperm = _mirror_permutation(body.joint_order).to(joints_2d.device)
+    lperm = torch.tensor([1, 0, 3, 2], device=joints_2d.device)
+    er = None if end_rotations is None else end_rotations[:, lperm]
+    r = _lift_pose(joints_2d[:, jperm], depth, camera, body, mask, spec, er, settings)
+    return LiftResult(
+        r.joints_3d[:, jperm], r.joints_2d[:, jperm], r.q[:, lperm], r.swivel[:, lperm], r.inferred[:, lperm],
+        r.reachable[:, lperm], r.cost[:, lperm], [[row[i] for i in (1, 0, 3, 2)] for row in r.reasons], r.root,
+        r.lengths[:, lperm],
+    )
+
+
+def _mirror_permutation(names) -> torch.Tensor:
+    """Index mapping each joint to its LEFT_/RIGHT_ twin (itself for the midline joints)."""
+    out = []
+    for n in names:
+        twin = "RIGHT_" + n[5:] if n.startswith("LEFT_") else "LEFT_" + n[6:] if n.startswith("RIGHT_") else n
+        out.append(names.index(twin))
+    return torch.tensor(out)
 
 
 def _rotate_about(v, axis, angle):

@@ -419,3 +419,19 @@ def test_detected_elbows_are_used_as_evidence(scene64):
         return (r.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1).median()
 
     assert err(seen) < 0.8 * err(blind)
+
+
+def test_mirrored_labels_round_trip(scene64):
+    """Input labelled the mirrored way (LEFT = image side) + mirrored_labels gives the same
+    body, in the input's labelling."""
+    from dpm4d_torch.kinematics.lifting import _mirror_permutation
+
+    sc = scene64
+    perm = _mirror_permutation(sc.body.joint_order)
+    assert sorted(perm.tolist()) == list(range(15)) and bool((perm[perm] == torch.arange(15)).all())
+    j2 = _ends_only(sc.joints_2d[:2], sc.body)
+    plain = lift_pose(j2, sc.depth[:2], sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    mirrored = lift_pose(j2[:, perm], sc.depth[:2], sc.camera, sc.body, spec=sc.spec,
+                         settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, mirrored_labels=True))
+    torch.testing.assert_close(mirrored.joints_3d, plain.joints_3d[:, perm], equal_nan=True)
+    torch.testing.assert_close(mirrored.q, plain.q[:, [1, 0, 3, 2]], equal_nan=True)
