@@ -33,7 +33,7 @@ from typing import Any
 import torch
 import yaml
 
-from dpm4d_torch._validation import check_finite, check_positive, check_tensor, check_transform
+from dpm4d_torch._validation import check_finite, check_int, check_positive, check_tensor, check_transform
 from dpm4d_torch.kinematics.dh import _forward_kinematics
 from dpm4d_torch.paths import CONFIG_DIR
 
@@ -255,7 +255,7 @@ class BodyModel:
         self, n: int, generator: torch.Generator | None = None, dtype: torch.dtype = torch.float64, natural: bool = True
     ) -> torch.Tensor:
         """Random limb angles ``(n, 4, 6)`` rad, uniform in the natural ranges (or the limits)."""
-        check_positive(n, "n")
+        n = check_int(n, "n", minimum=1)
         r = (self.natural if natural else self.limits).to(dtype)
         u = torch.rand(n, 4, 6, generator=generator, dtype=dtype)
         return r[..., 0] + u * (r[..., 1] - r[..., 0])
@@ -264,7 +264,7 @@ class BodyModel:
         self, n: int, generator: torch.Generator | None = None, dtype: torch.dtype = torch.float64, natural: bool = True
     ) -> torch.Tensor:
         """Random swivel angles ``(n, 4)`` rad, uniform in the natural ranges (or the limits)."""
-        check_positive(n, "n")
+        n = check_int(n, "n", minimum=1)
         r = (self.swivel_natural if natural else self.swivel_limits).to(dtype)
         u = torch.rand(n, 4, generator=generator, dtype=dtype)
         return r[:, 0] + u * (r[:, 1] - r[:, 0])

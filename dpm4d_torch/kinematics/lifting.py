@@ -297,6 +297,9 @@ def _lift_points(pixels, depth, camera, radii, window, band, near_quantile):
 def torso_frame(joints_3d: torch.Tensor, joint_order) -> tuple[torch.Tensor, torch.Tensor]:
     """The torso pose ``(B, 4, 4)`` (body-model torso frame) from lifted shoulders and hips.
 
+    The paper's trunk is "modelled using 4 points (hips and shoulders)" (§2.4); this is the
+    frame those four points fix, the base of the four DH limbs (§2.5.1).
+
     x = the person's left: ``(LS - RS) + (LH - RH)`` (whichever pairs are present), y =
     towards the feet (mid-hips minus mid-shoulders, orthogonalised), z = x × y; origin =
     the TORSO joint if present, else the mean of the present shoulders and hips.
@@ -371,6 +374,9 @@ def sphere_evidence_cost(
     settings: LiftingSettings = LiftingSettings(),
 ) -> torch.Tensor:
     """How badly each sphere disagrees with the observed depth (lower is better).
+
+    The polisphere limb (paper §2.4, Fig. 4) as evidence for the IK solution (§2.5): spheres
+    belong on the observed surface, not in free space in front of it.
 
     For a sphere ``(c, r)`` projecting to pixel ``p`` with observed depth ``D`` (nearest
     pixel) and front depth ``z_f = c_z (1 - r / |c|)``, let ``e = D - z_f``:
