@@ -74,21 +74,30 @@ def make_layout(sizes: tuple[tuple[int, int], ...], sbin: int, gap: int = 0) -> 
         sh = -(-max(h, hc * sbin) // sbin) + space
         sw = -(-max(w, wc * sbin) // sbin) + space
         slots.append((sh, sw))
-    total = sum(a * b for a, b in slots)
-    width = max(max(sw for _, sw in slots), int(math.ceil(math.sqrt(total * 1.25))))
     order = sorted(range(len(sizes)), key=lambda i: (-slots[i][0], i))
-    origins = [None] * len(sizes)
-    x = y = shelf_h = 0
-    for i in order:
-        sh, sw = slots[i]
-        if x + sw > width:
-            y += shelf_h
-            x = shelf_h = 0
-        origins[i] = ((y + space) * sbin, (x + space) * sbin)
-        x += sw
-        shelf_h = max(shelf_h, sh)
-    ch = (y + shelf_h + space) * sbin
-    cw = (width + space) * sbin
+
+    def shelf(width: int):
+        origins = [None] * len(sizes)
+        x = y = shelf_h = used_w = 0
+        for i in order:
+            sh, sw = slots[i]
+            if x + sw > width and x > 0:
+                y += shelf_h
+                x = shelf_h = 0
+            origins[i] = ((y + space) * sbin, (x + space) * sbin)
+            x += sw
+            used_w = max(used_w, x)
+            shelf_h = max(shelf_h, sh)
+        return origins, (y + shelf_h + space) * sbin, (used_w + space) * sbin
+
+    # The smallest canvas over a range of shelf widths (the layout is cached per size list).
+    lo, hi = max(sw for _, sw in slots), sum(sw for _, sw in slots)
+    best = None
+    for width in sorted({lo, hi} | {lo + (hi - lo) * k // 48 for k in range(49)}):
+        origins, ch, cw = shelf(width)
+        if best is None or ch * cw < best[1] * best[2]:
+            best = (origins, ch, cw)
+    origins, ch, cw = best
     return Layout(tuple(sizes), cells, tuple(origins), (ch, cw), sbin)
 
 
