@@ -222,7 +222,9 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     shifted = torch.gather(sp, 2, cols[:, None, :].expand(n, l, w + 2 * radius))
     dj = (dc[:, None] + radius - torch.arange(k, device=dev)).to(dt)  # d of candidate j
     pen = a[:, None] * dj * dj + b[:, None] * dj  # (N, K)
-    vals, jbest = (shifted.unfold(2, k, 1) - pen[:, None, None, :]).max(dim=-1)
+    # windows (N, L, K, W): candidate j of output c is shifted[..., j + c]; reducing over the
+    # middle dim keeps the inner loop contiguous (faster than a reduction over a short last dim)
+    vals, jbest = (shifted.unfold(2, w, 1) - pen[:, None, :, None]).max(dim=2)
     args = jbest.add_((torch.arange(w, device=dev)[None, :] + (e - radius)[:, None])[:, None, :])
     # certificate: outside the window the penalty is at least q_out, the line max bounds s
     if certify:
