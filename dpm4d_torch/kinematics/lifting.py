@@ -116,6 +116,9 @@ class LiftingSettings:
         mirrored_labels: the input's LEFT_/RIGHT_ joints name the image side, not the
             person's (NITE's mirrored convention, FORMAT.md caveat); they are swapped for the
             solve (the body model's LEFT is the person's left) and swapped back in the output.
+        retry_window, implausible: an end lifted more than ``implausible · (a2 + a3)`` from
+            its base is lifted again with a ``retry_window`` window (the near mode then finds
+            the limb the pixel just missed); kept where that brings it within that distance.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
     """
 
@@ -139,6 +142,8 @@ class LiftingSettings:
     base_depth_search: float = 80.0
     scale_to_torso: bool = False
     mirrored_labels: bool = False
+    retry_window: int = 15
+    implausible: float = 1.3
     detected_weight: float = 2.0
     detected_sigma: float = 5.0
     detected_cap: float = 10.0
@@ -180,7 +185,7 @@ class LiftResult(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------- depth
-def _robust_depth(depth, pixels, window, band, near_quantile):
+def _robust_depth(depth, pixels, window, band, near_quantile, mask=None):
     B, _, H, W = depth.shape
     N = pixels.shape[1]
     r = window // 2
@@ -196,6 +201,8 @@ def _robust_depth(depth, pixels, window, band, near_quantile):
     idx = (v.clamp(0, H - 1) * W + u.clamp(0, W - 1)).reshape(B, -1)
     vals = torch.gather(depth.reshape(B, -1), 1, idx).reshape(B, N, -1)
     valid = inside & (vals > 0)
+    if mask is not None:
+        valid = valid & torch.gather(mask.reshape(B, -1), 1, idx).reshape(B, N, -1)
     inf = torch.full_like(vals, float("inf"))
     s, _ = torch.sort(torch.where(valid, vals, inf), dim=-1)
     n = valid.sum(-1)
@@ -207,7 +214,8 @@ def _robust_depth(depth, pixels, window, band, near_quantile):
 
 
 def robust_depth(
-    depth: torch.Tensor, pixels: torch.Tensor, window: int = 5, band: float = 150.0, near_quantile: float = 0.1
+    depth: torch.Tensor, pixels: torch.Tensor, window: int = 5, band: float = 150.0, near_quantile: float = 0.1,
+    mask: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """A hole-tolerant depth at each pixel: the median of the near mode of a window.
 
@@ -220,6 +228,7 @@ def robust_depth(
         depth: ``(B, 1, H, W)`` mm, 0 = no reading.
         pixels: ``(B, N, 2)`` 0-based ``(u, v)``, same dtype; NaN rows allowed.
         window: odd window side, pixels. band: mm. near_quantile: in [0, 1].
+        mask: ``(B, 1, H, W)`` bool foreground, or None; readings outside it are ignored.
 
     Returns:
         ``(B, N)`` mm; 0 where the window has no valid reading, the pixel is NaN, or the
@@ -233,7 +242,9 @@ def robust_depth(
         raise ValueError(f"window: expected an odd positive int, got {window!r}")
     if not 0.0 <= float(near_quantile) <= 1.0:
         raise ValueError(f"near_quantile: expected a value in [0, 1], got {near_quantile}")
-    return _robust_depth(depth, pixels, window, float(band), float(near_quantile))
+    if mask is not None:
+        check_tensor(mask, "mask", list(depth.shape), dtypes=[torch.bool])
+    return _robust_depth(depth, pixels, window, float(band), float(near_quantile), mask)
 
 
 def _unit_rays(camera, pixels):
@@ -275,12 +286,12 @@ def lift_points(
     return _lift_points(pixels, depth, camera, radii, window, float(band), float(near_quantile))
 
 
-def _lift_points(pixels, depth, camera, radii, window, band, near_quantile):
+def _lift_points(pixels, depth, camera, radii, window, band, near_quantile, mask=None):
     finite = torch.isfinite(pixels).all(-1)
     safe = torch.where(finite.unsqueeze(-1), pixels, torch.zeros_like(pixels))
     inside = camera.contains(safe) & finite
     z = _robust_depth(depth, torch.where(inside.unsqueeze(-1), safe, torch.full_like(safe, float("nan"))),
-                      window, band, near_quantile)
+                      window, band, near_quantile, mask)
     status = torch.zeros(pixels.shape[:2], dtype=torch.long, device=pixels.device)
     status = torch.where(z <= 0, torch.full_like(status, 3), status)
     status = torch.where(~inside, torch.full_like(status, 2), status)
@@ -540,11 +551,25 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     lift_ids = [i for i, n in enumerate(names) if n in _LIFTED]
     radii = torch.tensor([body.surface_offset.get(names[i], 0.0) if st.push_to_centre else 0.0
                           for i in lift_ids], dtype=dt, device=dev)
-    pts, status, _ = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band, st.near_quantile)
+    pts, status, _ = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band, st.near_quantile,
+                                  mask)
     joints_3d = torch.full((B, J, 3), nan, dtype=dt, device=dev)
     joints_3d[:, lift_ids] = pts
     jstatus = torch.full((B, J), 1, dtype=torch.long, device=dev)
     jstatus[:, lift_ids] = status
+    if st.retry_window > st.window:
+        # an end lifted far out of reach (the part's pixel missed the thin limb): retry it with
+        # a wider window, keep the retry where it brings the end back within reach
+        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
+        far = ((joints_3d[:, lj[:, 2]] - joints_3d[:, lj[:, 0]]).norm(dim=-1)
+               > st.implausible * body.limb_lengths.to(dt).to(dev).sum(-1))  # NaN compares False
+        if bool(far.any()):
+            p2, s2, _ = _lift_points(joints_2d[:, lj[:, 2]], depth, camera, radii[ends], st.retry_window, st.band,
+                                     st.near_quantile, mask)
+            ok2 = (s2 == 0) & ((p2 - joints_3d[:, lj[:, 0]]).norm(dim=-1)
+                               <= st.implausible * body.limb_lengths.to(dt).to(dev).sum(-1))
+            use = far & ok2
+            joints_3d[:, lj[:, 2]] = torch.where(use.unsqueeze(-1), p2, joints_3d[:, lj[:, 2]])
 
     # 2. torso frame -> limb base frames
     root, _ = torso_frame(joints_3d, names)

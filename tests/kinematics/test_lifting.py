@@ -435,3 +435,43 @@ def test_mirrored_labels_round_trip(scene64):
                          settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, mirrored_labels=True))
     torch.testing.assert_close(mirrored.joints_3d, plain.joints_3d[:, perm], equal_nan=True)
     torch.testing.assert_close(mirrored.q, plain.q[:, [1, 0, 3, 2]], equal_nan=True)
+
+
+def test_hand_pixel_off_the_limb_recovered_by_wider_window(scene64):
+    """A hand detected a few pixels off the thin forearm, onto the far background."""
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    j2 = _ends_only(sc.joints_2d[:1], sc.body)
+    depth = sc.depth[:1].clone()
+    depth[depth == 0] = 6000.0  # a back wall instead of holes
+    hand = j2[0, o["LEFT_HAND"]].clone()
+    shifted = None
+    for du in range(4, 12):  # move the pixel sideways until the 5x5 window sees only the wall
+        cand = hand + torch.tensor([float(du), 0.0], dtype=hand.dtype)
+        z = robust_depth(depth, cand.view(1, 1, 2))
+        if z.item() == 6000.0:
+            shifted = cand
+            break
+    assert shifted is not None
+    j2[0, o["LEFT_HAND"]] = shifted
+    no_retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
+                         settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, retry_window=1))
+    retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    assert not bool(no_retry.reachable[0, 0])
+
+    def hand_err(r):
+        return (r.joints_3d[0, o["LEFT_HAND"]] - sc.joints_3d[0, o["LEFT_HAND"]]).norm()
+
+    assert hand_err(no_retry) > 1000.0  # lifted onto the wall
+    assert hand_err(retry) < 200.0  # the pixel is off sideways by a few cm; its depth is the hand's again
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_robust_depth_mask(dtype):
+    depth = torch.full((1, 1, 9, 9), 3000.0, dtype=dtype)
+    depth[0, 0, :, :4] = 2000.0  # a nearer surface on the left, not the person
+    mask = torch.zeros(1, 1, 9, 9, dtype=torch.bool)
+    mask[0, 0, :, 4:] = True
+    pix = torch.tensor([[[4.0, 4.0]]], dtype=dtype)
+    assert robust_depth(depth, pix).item() == 2000.0
+    assert robust_depth(depth, pix, mask=mask).item() == 3000.0
