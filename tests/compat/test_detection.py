@@ -47,12 +47,16 @@ def test_detect_fast_oracle_float64(rows64, oracle, pose_release):
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_detect_fast_dtype_same_top(rows64, parse14, oracle, dtype):
-    rows = rows64 if dtype == torch.float64 else detect_fast(oracle["image"], copy.deepcopy(parse14).float(), -1.0, dtype=dtype)
+def test_detect_fast_dtype_same_top(pose_release, oracle, dtype):
+    """float32 gives the float64 answer (v1.4 BUFFY: the PARSE case is in
+    tests/inference/test_detect.py, all 872 rows)."""
+    model = load_model(pose_release / "v1.4" / "BUFFY_model.mat")
+    ref = nms(detect_fast(oracle["image"], model, -1.0), 0.1)
+    rows = detect_fast(oracle["image"], copy.deepcopy(model).to(dtype), -1.0, dtype=dtype)
     top = nms(rows, 0.1)
-    ref = oracle["nms_top"]
-    assert np.abs(top[0, :-1] - ref[:-1]).max() <= 1e-6  # same boxes and types
-    assert abs(top[0, -1] - ref[-1]) <= (1e-6 if dtype == torch.float64 else 1e-4)
+    assert top.shape == ref.shape and top.shape[0] >= 1
+    assert np.abs(top[:, :-1] - ref[:, :-1]).max() <= 1e-6  # same boxes and types
+    assert np.abs(top[:, -1] - ref[:, -1]).max() <= (1e-9 if dtype == torch.float64 else 1e-4)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -63,6 +67,8 @@ def test_v13_models_run(pose_release, name, dtype):
     est = model.to_estimator()
     assert est.nms_variant == "v1.3"
     im = _image(pose_release, "v1.3", "im0111.jpg")
+    if name == "PARSE":  # interval 10, sbin 4: a smaller image keeps the test fast
+        im = cv2.resize(im, (87, 100), interpolation=cv2.INTER_AREA)
     rgb = torch.from_numpy(im).permute(2, 0, 1)[None].to(dtype)
     dets = est.detect(rgb, None, -1.0)
     assert len(dets) == 1 and len(dets[0]) >= 1

@@ -181,7 +181,7 @@ class TestEstimator:
             assert best.boxes.shape == (10, 4) and best.joints.shape == (10, 2) and best.types.shape == (10,)
             assert torch.allclose(best.joints, (best.boxes[:, :2] + best.boxes[:, 2:]) / 2)
             s = est.score_configuration(pyr, torch.tensor([b]), torch.tensor([best.level]), best.cells[None], best.types[None])
-            assert abs(float(s) - best.score) <= (1e-9 if dtype == torch.float64 else 1e-3)
+            assert abs(float(s.detach()) - best.score) <= (1e-9 if dtype == torch.float64 else 1e-3)
         raw = est.detect_raw(rgb, None, -1e9)
         assert float(raw[0].scores.max()) == pytest.approx(dets[0][0].score)
 
