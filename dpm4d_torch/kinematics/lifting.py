@@ -93,6 +93,7 @@ class LiftingSettings:
         occluded_free: mm a sphere may lie hidden behind the observed surface at no cost.
         surface_bonus: reward ``surface_bonus · exp(-e² / 2 tolerance²)`` for a sphere on the surface.
         refine_steps: samples of the fine grid around the best coarse candidate.
+        refine_rounds: fine grids, each half the size of the one before.
         free_scale: mm; a sphere ``e`` mm in front of the observed surface costs
             ``min(e, free_cap) / free_scale``.
         free_cap: mm, saturation of the free-space and occlusion costs.
@@ -127,6 +128,7 @@ class LiftingSettings:
     near_quantile: float = 0.1
     swivel_steps: int = 13
     refine_steps: int = 9
+    refine_rounds: int = 1
     free_scale: float = 50.0
     free_cap: float = 300.0
     occluded_weight: float = 0.1
@@ -606,17 +608,20 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     best = search.best(phi, branch, ds, dh_)
     any_adm = best.admissible
     three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
-    # stage C: fine grid around the best: swivel +- one coarse step, depth +- half a depth step
+    # stage C: finer grids around the best: swivel +- one (then half, ...) coarse step, depth
+    # +- half (then a quarter, ...) of a depth step; refine_rounds rounds
     dstep = (d[1] - d[0]) / 2 if d.numel() > 1 else torch.zeros((), dtype=dt, device=dev)
     if st.refine_steps > 1:
         f = torch.linspace(-1, 1, st.refine_steps, dtype=dt, device=dev)
         g3 = three if d.numel() > 1 else torch.zeros(1, dtype=dt, device=dev)
         F, A, C = torch.meshgrid(f, g3, g3, indexing="ij")
-        phi2 = (best.phi.unsqueeze(-1) + F.flatten() * step).clamp(swl[:, :1], swl[:, 1:])
-        ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale
-        dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep
-        br2 = best.branch.unsqueeze(-1).expand_as(phi2)
-        best = search.best(phi2, br2, ds2, dh2, any_adm)
+        for r in range(max(st.refine_rounds, 1)):
+            shrink = 0.5 ** r
+            phi2 = (best.phi.unsqueeze(-1) + F.flatten() * step * shrink).clamp(swl[:, :1], swl[:, 1:])
+            ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale * shrink
+            dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep * shrink
+            br2 = best.branch.unsqueeze(-1).expand_as(phi2)
+            best = search.best(phi2, br2, ds2, dh2, any_adm)
     reach_ok = best.reach
     phi_b = torch.where(reach_ok, best.phi, torch.zeros_like(best.phi))
     q123, Eb, cbest = best.q, best.E, best.cost

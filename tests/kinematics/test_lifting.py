@@ -332,7 +332,7 @@ def test_scale_to_torso_adapts_lengths(generator_video, dtype):
     cam = rig.rgb
     body = load_body("default", height=2000.0)  # deliberately the wrong size
     j2 = _ends_only(cam.project(video.joints_3d), body).to(dtype)
-    st = LiftingSettings(scale_to_torso=True, swivel_steps=7, depth_steps=3)
+    st = LiftingSettings(scale_to_torso=True, swivel_steps=7, depth_steps=3, refine_rounds=2)
     res = lift_pose(j2, video.depth.to(dtype), cam, body, spec=subject.spec, settings=st)
     want = subject.body.limb_lengths.to(dtype)
     rel = (res.lengths - want).abs() / want
