@@ -202,7 +202,22 @@ class DTStats:
     fallback_y: int = 0
 
 
+_WINDOW_ELEMS = 1 << 20  # candidate elements per block of maps (keeps the window in cache)
+
+
 def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool):
+    """Blocks of maps through :func:`_dt1d_window_block` (same results, less memory traffic)."""
+    n, l, w = s.shape
+    per_map = max(1, l * w * (2 * radius + 1))
+    step = max(1, _WINDOW_ELEMS // per_map)
+    if n <= step:
+        return _dt1d_window_block(s, a, b, off, radius, certify)
+    outs = [_dt1d_window_block(s[i : i + step], a[i : i + step], b[i : i + step], off[i : i + step], radius, certify)
+            for i in range(0, n, step)]
+    return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs]), sum(o[2] for o in outs)
+
+
+def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool):
     """Certified windowed 1-D pass along the last dim of one level, same grid as the input.
 
     s (N, L, W) (-inf = no candidate); a, b (N,) spring; off (N,) long. Returns values

@@ -159,3 +159,18 @@ class TestPackedDistanceTransform:
             packed_distance_transform(torch.zeros(1, 4, 3), torch.zeros(1, 4), torch.zeros(1, 2), cv)
         with pytest.raises(ValueError, match="radius"):
             packed_distance_transform(torch.zeros(1, 3, 3), torch.zeros(1, 4), torch.zeros(1, 2), cv, radius=-1)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_blocked_equals_unblocked(monkeypatch, dtype):
+    import dpm4d_torch.inference.distance_transform as dtm
+
+    g = torch.Generator().manual_seed(5)
+    cv = PackedCanvas((9, 5), (8, 4))
+    s = (torch.randn(7, cv.rows, cv.cols, generator=g, dtype=torch.float64) * 2).to(dtype)
+    w = _random_springs(7, g, dtype)
+    off = torch.randint(-3, 4, (7, 2), generator=g)
+    v0, a0 = packed_distance_transform(s, w, off, cv, radius=2)
+    monkeypatch.setattr(dtm, "_WINDOW_ELEMS", 50)  # forces blocks of one or two maps
+    v1, a1 = packed_distance_transform(s, w, off, cv, radius=2)
+    assert torch.equal(v0, v1) and torch.equal(a0, a1)
