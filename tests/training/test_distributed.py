@@ -51,6 +51,7 @@ def test_shard_round_robin():
     assert a == [0, 2, 4, 6] and b == [1, 3, 5] and D.shard(3, D.Context()) == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_two_ranks_end_identical(tmp_path):
     root = tmp_path / "stick"
     write_scenes(root, frames_per_subject=4, subjects=1, seed=1)

@@ -31,18 +31,18 @@ def test_initial_mixture_rest_position_and_forbidden_pairs(dtype):
     # at the rest positions (0-based child = parent + anchor0) there is no deformation cost
     cells = torch.tensor([[[5, 2], [5, 6], [3, 9]]])
     types = torch.tensor([[1, 1, 0]])
-    s = m.score_configuration([level], z, z, cells, types)
+    s = m.score_configuration([level], z, z, cells, types).detach()
     app = sum(float((filters[p, types[0, p]] * level[0, :, cells[0, p, 1]:cells[0, p, 1] + 3, cells[0, p, 0]:cells[0, p, 0] + 3]).sum())
               for p in range(3))
     assert float(s) == pytest.approx(app, abs=1e-4)
     # one cell away: cost 0.01
     cells2 = cells.clone()
     cells2[0, 2, 0] += 1
-    s2 = m.score_configuration([level], z, z, cells2, types)
+    s2 = m.score_configuration([level], z, z, cells2, types).detach()
     app2 = app - float((filters[2, 0] * level[0, :, 9:12, 3:6]).sum()) + float((filters[2, 0] * level[0, :, 9:12, 4:7]).sum())
     assert float(s2) == pytest.approx(app2 - 0.01, abs=1e-4)
     # forbidden pair
-    s3 = m.score_configuration([level], z, z, cells, torch.tensor([[1, 1, 1]]))
+    s3 = m.score_configuration([level], z, z, cells, torch.tensor([[1, 1, 1]])).detach()
     assert float(s3) < FORBIDDEN / 2
 
 

@@ -127,6 +127,7 @@ def test_conv_backbone_is_trained_end_to_end(tmp_path):
     assert log[0]["positives"] > 0
 
 
+@pytest.mark.slow
 def test_fine_tune_published_parse_model(tmp_path, pose_release):
     from dpm4d_torch.compat.pose_release import load_model
     from dpm4d_torch.model.checkpoint import load_checkpoint
