@@ -43,6 +43,7 @@ y down, z forward).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,7 @@ __all__ = [
     "lift_joints",
     "KinematicLifter",
     "make_lifter",
+    "load_lifting_settings",
 ]
 
 #: Polisphere parts scored for each limb (names of polisphere.PART_NAMES).
@@ -869,8 +871,9 @@ def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicL
     Args:
         body: None (``configs/body/default.yaml``), a config name or YAML path, a mapping
             ``{name: ..., height: ...}``, or a :class:`BodyModel`.
-        settings: optional mapping of :class:`LiftingSettings` fields; ``scale_to_torso``
-            defaults to True here (one body config for subjects of any size).
+        settings: optional mapping of :class:`LiftingSettings` fields overriding
+            ``configs/body/lifting.yaml`` (where ``scale_to_torso`` is true: one body config
+            for subjects of any size).
     """
     if body is None or isinstance(body, BodyModel):
         bm = load_body("default") if body is None else body
@@ -880,10 +883,34 @@ def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicL
         bm = load_body(body.get("name", "default"), height=body.get("height", None))
     else:
         raise ValueError(f"body: expected None, a name/path, a mapping or a BodyModel, got {type(body).__name__}")
-    kw = {"scale_to_torso": True}
+    kw = dataclasses.asdict(load_lifting_settings())
     kw.update(dict(settings or {}))
     try:
         st = LiftingSettings(**kw)
     except TypeError as e:
         raise ValueError(f"settings: {e}") from None
     return KinematicLifter(bm, st)
+
+
+def load_lifting_settings(path: str | Path | None = None) -> LiftingSettings:
+    """:class:`LiftingSettings` from a YAML mapping (default ``configs/body/lifting.yaml``).
+
+    Raises:
+        ValueError: no such file, not YAML, or a key that is not a setting (named with the file).
+    """
+    import yaml
+
+    p = CONFIG_DIR / "body" / "lifting.yaml" if path is None else Path(path)
+    if not p.is_file():
+        raise ValueError(f"path: no lifting settings file {p}")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{p}: expected a mapping of settings")
+    fields = {f.name for f in dataclasses.fields(LiftingSettings)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise ValueError(f"{p}: unknown lifting settings {unknown}")
+    return LiftingSettings(**data)

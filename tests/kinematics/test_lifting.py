@@ -475,3 +475,21 @@ def test_robust_depth_mask(dtype):
     pix = torch.tensor([[[4.0, 4.0]]], dtype=dtype)
     assert robust_depth(depth, pix).item() == 2000.0
     assert robust_depth(depth, pix, mask=mask).item() == 3000.0
+
+
+def test_lifting_settings_file(tmp_path):
+    import dataclasses
+
+    from dpm4d_torch.kinematics.lifting import load_lifting_settings
+
+    st = load_lifting_settings()
+    defaults = LiftingSettings()
+    diff = {f.name for f in dataclasses.fields(st) if getattr(st, f.name) != getattr(defaults, f.name)}
+    assert diff == {"scale_to_torso"}  # the file documents the code's defaults
+    assert make_lifter().settings == st
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("window: 5\nno_such: 1\n")
+    with pytest.raises(ValueError, match="no_such"):
+        load_lifting_settings(bad)
+    with pytest.raises(ValueError, match="no lifting settings"):
+        load_lifting_settings(tmp_path / "missing.yaml")
