@@ -30,6 +30,7 @@ child type), some pairs forbidden) and ``"child_type"`` (v1.3: one spring per ch
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import torch
@@ -354,9 +355,6 @@ def mixture_from_skeleton(
 
 
 # ---------------------------------------------------------------------------- estimator
-
-
-from dataclasses import dataclass, field  # noqa: E402
 
 
 @dataclass
