@@ -125,6 +125,7 @@ def small_cad60(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_eval_py_subprocess(small_cad60, tmp_path):
     """python eval.py data=cad60 ... checkpoint=model.pt writes metrics.json and report.md."""
     from dpm4d_torch.evaluation.report import parse_paper_table
@@ -161,6 +162,7 @@ def test_eval_py_subprocess(small_cad60, tmp_path):
     assert (out / "qualitative.png").is_file() and (out / "pr_curves.png").is_file()
 
 
+@pytest.mark.slow
 def test_experiment_run_reuses_models_by_hash(small_cad60, tmp_path):
     """+experiment=table2 end to end: models found under their config hash are reused (not
     trained), both rows evaluated, the paper-layout table and the comparison written."""

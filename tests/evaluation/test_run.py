@@ -297,6 +297,7 @@ def test_evaluate_config_writes_metrics_report_pictures(tiny_synthetic, tmp_path
     assert res.predictions.frames == 2
 
 
+@pytest.mark.slow
 def test_evaluate_config_10_part_with_mser_and_kinematics(tiny_synthetic, tmp_path):
     """The proposed pipeline: MSER on the depth, a 10-part RGB-D model, elbows/knees from IK."""
     from dpm4d_torch.data.cad60 import CAD60Dataset
