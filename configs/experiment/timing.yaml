@@ -22,3 +22,7 @@ experiment:
   paper:
     source: "Martinez et al. (VISIGRAPP 2017), section 3.3"
     seconds_per_frame: {dpm: 9.21, ours: 7.26}
+
+# the paper timed 99 frames; the run's eval settings apply to every row
+eval:
+  max_frames: 99
