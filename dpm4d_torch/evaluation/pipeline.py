@@ -150,6 +150,15 @@ def align_depth(depth: torch.Tensor, rig: Any, out_size: tuple[int, int]) -> tor
     )
 
 
+def _model_thresh(estimator: Any) -> float | None:
+    """The model's own threshold: ``estimator.thresh`` or ``estimator.mixture.thresh``."""
+    for obj in (estimator, getattr(estimator, "mixture", None)):
+        v = getattr(obj, "thresh", None)
+        if v is not None:
+            return float(v)
+    return None
+
+
 def _uses_depth(estimator: Any) -> bool:
     v = getattr(estimator, "uses_depth", None)
     if v is None:
@@ -218,7 +227,7 @@ def estimate_poses(
             depth, mask = segment_depth(depth, segmenter)
         depth = align_depth(depth, rig, (H, W))
     if thresh is None:
-        thresh = float(getattr(estimator, "thresh", getattr(getattr(estimator, "model", None), "thresh", -1.0)))
+        thresh = _model_thresh(estimator)
     use_depth = _uses_depth(estimator)
     if use_depth and depth is None:
         raise ValueError("depth: the estimator uses depth (an RGB-D backbone) but depth is None")

@@ -149,6 +149,17 @@ class TestEstimatePoses:
         assert (poses.candidates_3d[1][:2, :, 2] == 2500.0).all() and torch.isnan(poses.candidates_3d[1][2]).all()
         torch.testing.assert_close(poses.candidates_3d[0][0], poses.joints_3d[0])
 
+    def test_default_threshold_is_the_models(self, dtype):
+        class Mixture:
+            thresh = 0.72
+
+        sk = load_skeleton("dpm10")
+        est = FakeEstimator([[]], [[]])
+        del est.thresh
+        est.mixture = Mixture()  # as DPMPoseEstimator: the threshold lives on the mixture
+        estimate_poses(est, torch.zeros((1, 3, 8, 8), dtype=dtype), torch.ones((1, 1, 8, 8), dtype=dtype), sk)
+        assert est.calls[0][2] == 0.72
+
     def test_module_equals_function(self, dtype):
         sk = load_skeleton("dpm10")
         gt = _gt_joints(2, dtype)
