@@ -89,9 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name, skeleton, features, rgbd in (("26-part RGB", "parse26", "hog", False), ("10-part RGB-D", "dpm10", "hog_rgbd", True)):
         est = _random_estimator(skeleton, features, seed=7).to(dtype)
-        thr = _set_threshold(est, rgb, depth, args.detections)
         lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
+        # the threshold from the depth the detector will see (segmented for the RGB-D model)
+        seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype)) if rgbd else depth
+        thr = _set_threshold(est, rgb, seen, args.detections)
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
             return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
