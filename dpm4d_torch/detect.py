@@ -20,11 +20,12 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from dpm4d_torch.io import atomic_write_bytes
 
 __all__ = ["main", "load_estimator", "read_image", "read_depth", "draw_overlay"]
 
@@ -73,18 +74,6 @@ def read_depth(path: str | os.PathLike, shape: tuple[int, int]) -> np.ndarray:
     if d.shape != tuple(shape):
         raise ValueError(f"--depth: {p} is {d.shape[0]} x {d.shape[1]}, its image is {shape[0]} x {shape[1]}")
     return d.astype(np.float64)
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def draw_overlay(rgb: np.ndarray, detections: list[dict], parents: list[int]) -> np.ndarray:
@@ -166,8 +155,8 @@ def run(args) -> dict:
             ok, buf = cv2.imencode(".png", draw_overlay(im, rec, parents))
             if not ok:
                 raise ValueError(f"--overlay: could not encode the overlay of {img_path}")
-            _atomic_write_bytes(overlay / (Path(img_path).stem + ".png"), buf.tobytes())
-    _atomic_write_bytes(out_path, json.dumps(doc, indent=1).encode())
+            atomic_write_bytes(overlay / (Path(img_path).stem + ".png"), buf.tobytes())
+    atomic_write_bytes(out_path, json.dumps(doc, indent=1).encode())
     return doc
 
 

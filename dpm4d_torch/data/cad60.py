@@ -34,7 +34,6 @@ import math
 import os
 import re
 import struct
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +46,7 @@ from torch.utils.data import Dataset
 
 from ..geometry.camera import CameraRig, cad60_rig, load_rig
 from ..geometry.rigid import _transform_points
+from ..io import atomic_write_bytes, atomic_write_png
 
 __all__ = [
     "JOINT_NAMES",
@@ -265,24 +265,6 @@ def _read_png(path: Path, kind: str, width: int, height: int) -> np.ndarray:
     return img
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_png(path: Path, img: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError(f"{path}: PNG encoding failed")
-    _atomic_write_bytes(path, buf.tobytes())
 
 
 # --- the dataset ------------------------------------------------------------------------------
@@ -661,13 +643,13 @@ class CAD60Writer:
         if frame in vid["lines"]:
             raise ValueError(f"frame: frame {frame} of video {video_id} added twice")
         folder = self.root / f"data{subject}" / video_id
-        _write_png(folder / f"RGB_{frame}.png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
-        _write_png(folder / f"Depth_{frame}.png", np.ascontiguousarray(depth))
+        atomic_write_png(folder / f"RGB_{frame}.png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
+        atomic_write_png(folder / f"Depth_{frame}.png", np.ascontiguousarray(depth))
         if mask is not None:
             m = _as_numpy(mask, "mask")
             if m.shape != depth.shape:
                 raise ValueError(f"mask: expected shape {depth.shape} (the depth image's), got {m.shape}")
-            _write_png(folder / f"Mask_{frame}.png", np.where(m > 0, 255, 0).astype(np.uint8))
+            atomic_write_png(folder / f"Mask_{frame}.png", np.where(m > 0, 255, 0).astype(np.uint8))
         ori_file = ori * _FLIP_Y[:, None] * _FLIP_Y[None, :]
         vid["lines"][frame] = format_skeleton_line(frame, joints * _FLIP_Y, conf, ori_file, ori_conf)
 
@@ -679,8 +661,8 @@ class CAD60Writer:
         for (s, vid), info in self._videos.items():
             by_subject.setdefault(s, []).append((vid, info["activity"]))
             lines = [info["lines"][f] for f in sorted(info["lines"])]
-            _atomic_write_bytes(self.root / f"data{s}" / f"{vid}.txt", ("\n".join(lines + ["END"]) + "\n").encode())
+            atomic_write_bytes(self.root / f"data{s}" / f"{vid}.txt", ("\n".join(lines + ["END"]) + "\n").encode())
         for s, vids in by_subject.items():
             text = "".join(f"{v},{a},\n" for v, a in vids) + "END\n"
-            _atomic_write_bytes(self.root / f"data{s}" / "activityLabel.txt", text.encode())
+            atomic_write_bytes(self.root / f"data{s}" / "activityLabel.txt", text.encode())
         self._closed = True

@@ -61,11 +61,11 @@ from typing import Any, Mapping, Sequence
 import cv2
 import numpy as np
 import torch
-import yaml
 
 from ..geometry.camera import CameraRig, PinholeCamera, cad60_perspective
 from ..kinematics import polisphere as ps
 from ..kinematics.body import LIMBS, BodyModel
+from ..io import atomic_write_json, atomic_write_png, load_yaml
 from ..paths import CONFIG_DIR
 
 __all__ = [
@@ -109,10 +109,7 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
     p = Path(path) if path is not None else _CONFIG
     if not p.is_file():
         raise ValueError(f"path: no such file: {p}")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: invalid YAML: {e}") from None
+    data = load_yaml(p)
     for key in ("generator", "polisphere"):
         if not isinstance(data, dict) or not isinstance(data.get(key), dict):
             raise ValueError(f"{p}: missing the {key!r} block")
@@ -121,10 +118,7 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
     bp = Path(name) if str(name).endswith((".yaml", ".yml")) else CONFIG_DIR / "body" / f"{name}.yaml"
     if not bp.is_file():
         raise ValueError(f"{p}: generator.body: no such body config {bp}")
-    try:
-        body = yaml.safe_load(bp.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{bp}: invalid YAML: {e}") from None
+    body = load_yaml(bp)
     return {"generator": gen, "polisphere": data["polisphere"], "body": body}
 
 
@@ -1054,35 +1048,6 @@ def _video_id(subject: int, seed: int, video: int) -> str:
     return f"{subject:02d}{seed % 10000:04d}{video:04d}"
 
 
-def _write_png_atomic(path: Path, img: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError(f"{path}: PNG encoding failed")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=True)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _check_count(v: object, name: str, minimum: int) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ValueError(f"{name}: expected an int >= {minimum}, got {v!r}")
@@ -1180,8 +1145,8 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
             vid = generate_video(make_subject(1, seed, cfg), activities[0], cnt, g, rig, cfg, person=False)
             for i in range(cnt):
                 n += 1
-                _write_png_atomic(neg / f"RGB_{n}.png", cv2.cvtColor(vid.rgb[i].permute(1, 2, 0).numpy(), cv2.COLOR_RGB2BGR))
-                _write_png_atomic(neg / f"Depth_{n}.png", vid.depth[i, 0].numpy().astype(np.uint16))
+                atomic_write_png(neg / f"RGB_{n}.png", cv2.cvtColor(vid.rgb[i].permute(1, 2, 0).numpy(), cv2.COLOR_RGB2BGR))
+                atomic_write_png(neg / f"Depth_{n}.png", vid.depth[i, 0].numpy().astype(np.uint16))
             r += 1
 
 
@@ -1228,7 +1193,7 @@ def ensure_dataset(
     tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
     try:
         generate_dataset(tmp, subjects, videos, frames, seed, empty_frames, unregistered, cfg, progress)
-        _write_json_atomic(tmp / MANIFEST, {"generator": "dpm4d_torch.data.synthetic", "params": params})
+        atomic_write_json(tmp / MANIFEST, {"generator": "dpm4d_torch.data.synthetic", "params": params}, sort_keys=True)
         old = None
         if root.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))

@@ -27,7 +27,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from dpm4d_torch._validation import check_tensor
-from dpm4d_torch.evaluation._atomic import atomic_write_bytes
+from dpm4d_torch.io import atomic_write_bytes
 from dpm4d_torch.evaluation.metrics import GROUPS, PRCurve
 
 __all__ = [

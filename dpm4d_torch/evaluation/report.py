@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from dpm4d_torch.evaluation._atomic import atomic_replace_dir, atomic_write_bytes, atomic_write_text
+from dpm4d_torch.io import atomic_replace_dir, atomic_write_bytes, atomic_write_text
 
 __all__ = ["PAPER_COLUMNS", "KEYPOINT_ROWS", "paper_table", "parse_paper_table", "write_report"]
 

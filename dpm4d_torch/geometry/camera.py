@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Union
@@ -31,6 +30,7 @@ from typing import Any, Union
 import torch
 
 from .._validation import check_last_dim, check_tensor
+from ..io import atomic_write_json
 
 __all__ = [
     "PinholeCamera",
@@ -407,19 +407,7 @@ def save_rig(path: str | os.PathLike, rig: CameraRig) -> Path:
     """
     if not isinstance(rig, CameraRig):
         raise ValueError(f"rig: expected a CameraRig, got {type(rig).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(rig.to_dict(), f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_json(path, rig.to_dict())
 
 
 def load_rig(path: str | os.PathLike) -> CameraRig:

@@ -31,10 +31,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 
 from dpm4d_torch._validation import check_finite, check_int, check_positive, check_tensor, check_transform
 from dpm4d_torch.kinematics.dh import _forward_kinematics
+from dpm4d_torch.io import load_yaml
 from dpm4d_torch.paths import CONFIG_DIR
 
 __all__ = ["LIMBS", "BodyModel", "load_body", "axis_angle_matrix", "apply_swivel"]
@@ -436,8 +436,5 @@ def load_body(name_or_path: str | Path = "default", height: float | None = None)
         p = CONFIG_DIR / "body" / f"{name_or_path}.yaml"
     if not p.is_file():
         raise ValueError(f"name_or_path: no body config {p}")
-    try:
-        cfg = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML: {e}") from None
+    cfg = load_yaml(p)
     return BodyModel.from_config(cfg, height=height, where=str(p))

@@ -898,15 +898,12 @@ def load_lifting_settings(path: str | Path | None = None) -> LiftingSettings:
     Raises:
         ValueError: no such file, not YAML, or a key that is not a setting (named with the file).
     """
-    import yaml
+    from dpm4d_torch.io import load_yaml
 
     p = CONFIG_DIR / "body" / "lifting.yaml" if path is None else Path(path)
     if not p.is_file():
         raise ValueError(f"path: no lifting settings file {p}")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML: {e}") from None
+    data = load_yaml(p) or {}
     if not isinstance(data, dict):
         raise ValueError(f"{p}: expected a mapping of settings")
     fields = {f.name for f in dataclasses.fields(LiftingSettings)}

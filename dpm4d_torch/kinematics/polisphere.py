@@ -353,15 +353,12 @@ def load_polisphere_spec(
     """
     from pathlib import Path
 
-    import yaml
+    from ..io import load_yaml
 
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"path: no such file: {p}")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: invalid YAML: {e}") from None
+    data = load_yaml(p)
     if key is not None:
         if not isinstance(data, Mapping) or key not in data:
             raise ValueError(f"{p}: no {key!r} block")

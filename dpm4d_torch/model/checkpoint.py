@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import inspect
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 
 from dpm4d_torch._validation import check_file
+from dpm4d_torch.io import atomic_path
 
 __all__ = ["save_checkpoint", "load_checkpoint", "FORMAT"]
 
@@ -91,15 +91,8 @@ def save_checkpoint(path: str | os.PathLike, estimator, extra: dict | None = Non
         "skeleton": getattr(estimator.skeleton, "name", estimator.skeleton if isinstance(estimator.skeleton, str) else None),
         "extra": _plain(extra or {}, "extra"),
     }
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=str(p.parent))
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         torch.save(blob, tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def load_checkpoint(path: str | os.PathLike):

@@ -18,7 +18,6 @@ or ``pa``/``obj``, plus ``traintime``; numbers are written as MATLAB doubles.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ import scipy.io as sio
 import torch
 
 from dpm4d_torch._validation import check_file
+from dpm4d_torch.io import atomic_path
 from dpm4d_torch.model.dpm import MixtureOfParts, tree_depths
 
 __all__ = ["load_model", "save_model", "model_from_struct"]
@@ -340,14 +340,5 @@ def save_model(model: MixtureOfParts, path: str | Path) -> None:
     if meta.get("traintime") is not None:
         tt = np.asarray(meta["traintime"], dtype=np.float64).ravel()
         out["traintime"] = tt.reshape(1, -1) if tt.size != 1 else np.float64(tt[0])
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=str(p.parent) if str(p.parent) else ".")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as fh:
-            sio.savemat(fh, out, do_compression=True, oned_as="row")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        sio.savemat(fh, out, do_compression=True, oned_as="row")
