@@ -205,26 +205,38 @@ class DTStats:
 _WINDOW_ELEMS = 1 << 20  # candidate elements per block of maps (keeps the window in cache)
 
 
-def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool):
-    """Blocks of maps through :func:`_dt1d_window_block` (same results, less memory traffic)."""
-    n, l, w = s.shape
-    per_map = max(1, l * w * (2 * radius + 1))
-    step = max(1, _WINDOW_ELEMS // per_map)
-    if n <= step:
-        return _dt1d_window_block(s, a, b, off, radius, certify)
-    outs = [_dt1d_window_block(s[i : i + step], a[i : i + step], b[i : i + step], off[i : i + step], radius, certify)
-            for i in range(0, n, step)]
-    return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs]), sum(o[2] for o in outs)
+def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
+                 axis: int = 2):
+    """Blocks of maps through :func:`_dt1d_window_block` (same results, less memory traffic).
+
+    ``axis`` 2: lines along the last dim (x pass); 1: lines along dim 1 (y pass, no transpose).
+    """
+    n, h, w = s.shape
+    k = 2 * radius + 1
+    per_map = max(1, h * w * k)
+    step = max(1, min(n, _WINDOW_ELEMS // per_map))
+    buf = s.new_empty(step * per_map)  # candidate block, reused (no allocation per block)
+    vals = s.new_empty(n, h, w)
+    args = torch.empty(n, h, w, dtype=torch.long, device=s.device)
+    nf = 0
+    for i in range(0, n, step):
+        sl = slice(i, i + step)
+        nf += _dt1d_window_block(s[sl], a[sl], b[sl], off[sl], radius, certify, axis, buf, vals[sl], args[sl])
+    return vals, args, nf
 
 
-def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool):
-    """Certified windowed 1-D pass along the last dim of one level, same grid as the input.
+def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
+                       axis: int, buf: torch.Tensor, vals: torch.Tensor, args: torch.Tensor) -> int:
+    """Certified windowed 1-D pass of one level, same grid as the input.
 
-    s (N, L, W) (-inf = no candidate); a, b (N,) spring; off (N,) long. Returns values
-    (N, L, W), argmax (N, L, W) long positions along the last dim, and the fallback count.
+    s (N, H, W) (-inf = no candidate), lines along ``axis`` (2: rows, the x pass; 1: columns,
+    the y pass); a, b (N,) spring; off (N,) long. Writes values (N, H, W) into ``vals`` and the
+    argmax (N, H, W, long positions along ``axis``) into ``args``; returns the fallback count.
+    ``buf``: scratch of at least N·H·W·K elements for the candidates.
     out(c) = max_x s(x) - a d² - b d with d = c + off - x.
     """
-    n, l, w = s.shape
+    n, h, w = s.shape
+    length = s.shape[axis]
     dev, dt = s.device, s.dtype
     k = 2 * radius + 1
     convex = a > 0
@@ -232,46 +244,59 @@ def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: t
     dc = torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))).long()
     e = off - dc  # candidate x = c + e + j - radius, j in [0, K)
     pad = radius + int(e.abs().max())
-    sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
-    cols = (e - radius + pad)[:, None] + torch.arange(w + 2 * radius, device=dev)
-    shifted = torch.gather(sp, 2, cols[:, None, :].expand(n, l, w + 2 * radius))
     dj = (dc[:, None] + radius - torch.arange(k, device=dev)).to(dt)  # d of candidate j
     pen = a[:, None] * dj * dj + b[:, None] * dj  # (N, K)
-    # windows (N, L, K, W): candidate j of output c is shifted[..., j + c]; reducing over the
-    # middle dim keeps the inner loop contiguous (faster than a reduction over a short last dim)
-    vals, jbest = (shifted.unfold(2, w, 1) - pen[:, None, :, None]).max(dim=2)
-    args = jbest.add_((torch.arange(w, device=dev)[None, :] + (e - radius)[:, None])[:, None, :])
+    lines = (e - radius + pad)[:, None] + torch.arange(length + 2 * radius, device=dev)  # (N, length + 2r)
+    if axis == 2:
+        sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
+        shifted = torch.gather(sp, 2, lines[:, None, :].expand(n, h, w + 2 * radius))
+        # windows (N, H, K, W): candidate j of output c is shifted[..., j + c]; reducing over
+        # the middle dim keeps the inner loop contiguous
+        cand = torch.sub(shifted.unfold(2, w, 1), pen[:, None, :, None], out=buf[: n * h * k * w].view(n, h, k, w))
+        torch.max(cand, dim=2, out=(vals, args))
+        pos = torch.arange(w, device=dev)[None, None, :]
+    else:
+        sp = torch.nn.functional.pad(s, (0, 0, pad, pad), value=float("-inf"))
+        shifted = torch.gather(sp, 1, lines[:, :, None].expand(n, h + 2 * radius, w)).contiguous()
+        # windows (N, K, H, W): candidate j of output row c is shifted[:, j + c, :]
+        win = shifted.as_strided((n, k, h, w), (shifted.stride(0), w, w, 1))
+        cand = torch.sub(win, pen[:, :, None, None], out=buf[: n * k * h * w].view(n, k, h, w))
+        torch.max(cand, dim=1, out=(vals, args))
+        pos = torch.arange(h, device=dev)[None, :, None]
+    shape = (n, 1, 1)
+    args.add_(pos + (e - radius).view(shape))
     # certificate: outside the window the penalty is at least q_out, the line max bounds s
     if certify:
         lo, hi = (dc - radius - 1).to(dt), (dc + radius + 1).to(dt)
-        q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi)  # (N,)
-        smax = s.amax(dim=-1, keepdim=True)  # (N, L, 1)
+        q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi).view(shape)  # (N, 1, 1)
+        smax = s.amax(dim=axis, keepdim=True)  # line max
         finite = torch.isfinite(smax)
         sm = torch.where(finite, smax, torch.zeros_like(smax))
-        thr = sm - q_out[:, None, None]
-        thr = thr + 8 * torch.finfo(dt).eps * (sm.abs() + q_out.abs()[:, None, None] + 1)
+        thr = sm - q_out
+        thr = thr + 8 * torch.finfo(dt).eps * (sm.abs() + q_out.abs() + 1)
         # a line with nothing on it (-inf) needs no search: NaN makes the test false
         thr = torch.where(finite, thr, torch.full_like(thr, float("nan")))
-        thr = torch.where(convex[:, None, None], thr, torch.full_like(thr, float("inf")))
+        thr = torch.where(convex.view(shape), thr, torch.full_like(thr, float("inf")))
         fail = vals <= thr
     else:
         fail = torch.ones_like(vals, dtype=torch.bool)
-    ni, li, ci = fail.nonzero(as_tuple=True)
+    ni, yi, xi = fail.nonzero(as_tuple=True)
     nf = int(ni.numel())
     if nf:
-        x = torch.arange(w, device=dev, dtype=dt)
-        chunk = max(1, _CHUNK_ELEMS // w)
+        x = torch.arange(length, device=dev, dtype=dt)
+        chunk = max(1, _CHUNK_ELEMS // length)
         bvs, bxs = [], []
         for i0 in range(0, nf, chunk):
-            n_, l_, c_ = ni[i0 : i0 + chunk], li[i0 : i0 + chunk], ci[i0 : i0 + chunk]
+            n_, y_, x_ = ni[i0 : i0 + chunk], yi[i0 : i0 + chunk], xi[i0 : i0 + chunk]
+            c_, line = (x_, s[n_, y_, :]) if axis == 2 else (y_, s[n_, :, x_])
             d = c_.to(dt)[:, None] + off[n_].to(dt)[:, None] - x[None, :]
-            fv = s[n_, l_, :] - (a[n_, None] * d * d + b[n_, None] * d)
+            fv = line - (a[n_, None] * d * d + b[n_, None] * d)
             bv, bx = fv.max(dim=-1)
             bvs.append(bv)
             bxs.append(bx)
-        vals.index_put_((ni, li, ci), torch.cat(bvs))
-        args.index_put_((ni, li, ci), torch.cat(bxs))
-    return vals, args, nf
+        vals.index_put_((ni, yi, xi), torch.cat(bvs))
+        args.index_put_((ni, yi, xi), torch.cat(bxs))
+    return nf
 
 
 def packed_distance_transform(
@@ -328,10 +353,9 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
             argmax[:, prev_end:r0] = 0
         s = score[:, r0 : r0 + h, :w]
         tx, ax, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
-        ty, ay, f2 = _dt1d_window(tx.transpose(1, 2).contiguous(), a2, b2, offsets[:, 1], radius, certify)
-        iy = ay.transpose(1, 2)  # (N, h, w) winning row in the level
-        ix = torch.gather(ax, 1, iy)
-        values[:, r0 : r0 + h, :w] = ty.transpose(1, 2)
+        ty, iy, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
+        ix = torch.gather(ax, 1, iy)  # iy (N, h, w): winning row in the level
+        values[:, r0 : r0 + h, :w] = ty
         argmax[:, r0 : r0 + h, :w] = (iy + r0) * cols + ix
         if w < cols:
             values[:, r0 : r0 + h, w:] = float("-inf")

@@ -121,23 +121,33 @@ def pass_messages(
         vals, args = packed_distance_transform(maps.reshape(b * nt, r, c), w, off, canvas, radius=radius, stats=stats)
         vals = vals.view(b, nt, rc)
         args = args.view(b, nt, rc)
-        # append the "forbidden" entry: -1e10 everywhere, identity location
-        vals = torch.cat([vals, vals.new_full((b, 1, rc), -1e10)], dim=1)
-        args = torch.cat([args, ident.expand(b, 1, rc)], dim=1)
         kid_t = torch.tensor(kids, device=dev, dtype=torch.long)
-        tab = table.to(dev)
+        nk = len(kids)
+        tab = table.to(dev)  # (nk, T_l, T_k), -1 forbidden
         forb = tab < 0
-        tab = torch.where(forb, torch.full_like(tab, nt), tab)  # (nk, T, T)
         bidx = model.bias_index[kid_t]  # (nk, T, T)
         bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[bidx.clamp(min=0)])
-        cand = vals[:, tab] + bias[None, :, :, :, None]  # (B, nk, T_l, T_k, RC)
-        # the -1e10 of a forbidden pair is not added to anything (bias 0 there)
-        msg, kbest = cand.max(dim=3)  # (B, nk, T_l, RC)
-        nk = len(kids)
+        # running max over child types k (ties keep the lowest k, as a max over k would);
+        # a forbidden pair scores -1e10 (nothing added to it) at the parent's own cell
+        msg = kbest = None
+        for k in range(t):
+            fk = forb[:, :, k]  # (nk, T_l)
+            cand = vals[:, tab[:, :, k].clamp(min=0)]  # (B, nk, T_l, RC)
+            if bool(fk.any()):
+                cand.masked_fill_(fk[None, :, :, None], -1e10)
+            cand.add_(bias[None, :, :, k, None])
+            if msg is None:
+                msg = cand
+                kbest = torch.zeros(cand.shape, dtype=torch.long, device=dev)
+            else:
+                better = cand > msg
+                kbest.masked_fill_(better, k)
+                torch.maximum(msg, cand, out=msg)
         # triple chosen per (B, kid, parent type l, cell): tab[kid, l, kbest]
         chosen = tab[torch.arange(nk, device=dev)[None, :, None, None], torch.arange(t, device=dev)[None, None, :, None], kbest]
-        # its winning child cell: args[b, chosen, cell]
-        loc = torch.gather(args, 1, chosen.reshape(b, nk * t, rc)).view(b, nk, t, rc)
+        # its winning child cell: args[b, chosen, cell]; a forbidden pair stays at the cell
+        loc = torch.gather(args, 1, chosen.clamp(min=0).reshape(b, nk * t, rc)).view(b, nk, t, rc)
+        loc = torch.where(chosen < 0, ident, loc)
         for a, kid in enumerate(kids):
             best_type[kid] = kbest[:, a]
             best_loc[kid] = loc[:, a]
