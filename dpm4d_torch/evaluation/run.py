@@ -82,19 +82,11 @@ __all__ = [
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``;
+    ``dpm4d_torch.io.atomic_write_text``), creating the folder."""
+    from dpm4d_torch.io import atomic_write_text as _write
+
+    return _write(path, text)
 
 
 def _plain(node: Any) -> Any:
@@ -952,27 +944,15 @@ def comparison_markdown(measured: dict[str, dict], paper: dict, labels: dict[str
 
 
 def write_png(path: str | os.PathLike, image: torch.Tensor) -> Path:
-    """``(3, H, W)`` float 0..255 RGB (or ``(H, W)`` grey) as a PNG, atomically."""
-    import cv2
+    """``(3, H, W)`` float 0..255 RGB (or ``(H, W)`` grey) as a PNG, atomically
+    (``dpm4d_torch.io.atomic_write_png``)."""
     import numpy as np
+
+    from dpm4d_torch.io import atomic_write_png
 
     img = image.detach().to(torch.float64).clamp(0, 255).round().to(torch.uint8)
     arr = img.permute(1, 2, 0).numpy()[..., ::-1] if img.dim() == 3 else img.numpy()
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
-    if not ok:
-        raise ValueError(f"{path}: PNG encoding failed")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_png(path, np.ascontiguousarray(arr))
 
 
 def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | None, list[int]]:
