@@ -206,34 +206,16 @@ _WINDOW_ELEMS = 1 << 20  # candidate elements per block of maps (keeps the windo
 
 
 def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
-                 axis: int = 2):
-    """Blocks of maps through :func:`_dt1d_window_block` (same results, less memory traffic).
-
-    ``axis`` 2: lines along the last dim (x pass); 1: lines along dim 1 (y pass, no transpose).
-    """
-    n, h, w = s.shape
-    k = 2 * radius + 1
-    per_map = max(1, h * w * k)
-    step = max(1, min(n, _WINDOW_ELEMS // per_map))
-    buf = s.new_empty(step * per_map)  # candidate block, reused (no allocation per block)
-    vals = s.new_empty(n, h, w)
-    args = torch.empty(n, h, w, dtype=torch.long, device=s.device)
-    nf = 0
-    for i in range(0, n, step):
-        sl = slice(i, i + step)
-        nf += _dt1d_window_block(s[sl], a[sl], b[sl], off[sl], radius, certify, axis, buf, vals[sl], args[sl])
-    return vals, args, nf
-
-
-def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
-                       axis: int, buf: torch.Tensor, vals: torch.Tensor, args: torch.Tensor) -> int:
+                 axis: int = 2, valid: torch.Tensor | None = None):
     """Certified windowed 1-D pass of one level, same grid as the input.
 
     s (N, H, W) (-inf = no candidate), lines along ``axis`` (2: rows, the x pass; 1: columns,
-    the y pass); a, b (N,) spring; off (N,) long. Writes values (N, H, W) into ``vals`` and the
-    argmax (N, H, W, long positions along ``axis``) into ``args``; returns the fallback count.
-    ``buf``: scratch of at least N·H·W·K elements for the candidates.
-    out(c) = max_x s(x) - a d² - b d with d = c + off - x.
+    the y pass, no transpose); a, b (N,) spring; off (N,) long. Returns values (N, H, W),
+    argmax (N, H, W) long positions along ``axis``, and the fallback count.
+    out(c) = max_x s(x) - a d² - b d with d = c + off - x. The window search runs in blocks of
+    maps (:data:`_WINDOW_ELEMS` candidates, less memory traffic); certificate and fallback
+    once per level. ``valid`` (H, W) bool: only these outputs are certified / recomputed (the
+    others are left as the window gave them).
     """
     n, h, w = s.shape
     length = s.shape[axis]
@@ -247,22 +229,32 @@ def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: t
     dj = (dc[:, None] + radius - torch.arange(k, device=dev)).to(dt)  # d of candidate j
     pen = a[:, None] * dj * dj + b[:, None] * dj  # (N, K)
     lines = (e - radius + pad)[:, None] + torch.arange(length + 2 * radius, device=dev)  # (N, length + 2r)
+    vals = s.new_empty(n, h, w)
+    args = torch.empty(n, h, w, dtype=torch.long, device=dev)
+    per_map = max(1, h * w * k)
+    step = max(1, min(n, _WINDOW_ELEMS // per_map))
+    buf = s.new_empty(step * per_map)  # candidate block, reused (no allocation per block)
     if axis == 2:
         sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
-        shifted = torch.gather(sp, 2, lines[:, None, :].expand(n, h, w + 2 * radius))
-        # windows (N, H, K, W): candidate j of output c is shifted[..., j + c]; reducing over
-        # the middle dim keeps the inner loop contiguous
-        cand = torch.sub(shifted.unfold(2, w, 1), pen[:, None, :, None], out=buf[: n * h * k * w].view(n, h, k, w))
-        torch.max(cand, dim=2, out=(vals, args))
-        pos = torch.arange(w, device=dev)[None, None, :]
     else:
         sp = torch.nn.functional.pad(s, (0, 0, pad, pad), value=float("-inf"))
-        shifted = torch.gather(sp, 1, lines[:, :, None].expand(n, h + 2 * radius, w)).contiguous()
-        # windows (N, K, H, W): candidate j of output row c is shifted[:, j + c, :]
-        win = shifted.as_strided((n, k, h, w), (shifted.stride(0), w, w, 1))
-        cand = torch.sub(win, pen[:, :, None, None], out=buf[: n * k * h * w].view(n, k, h, w))
-        torch.max(cand, dim=1, out=(vals, args))
-        pos = torch.arange(h, device=dev)[None, :, None]
+    for i0 in range(0, n, step):
+        i1 = min(n, i0 + step)
+        m = i1 - i0
+        if axis == 2:
+            shifted = torch.gather(sp[i0:i1], 2, lines[i0:i1, None, :].expand(m, h, w + 2 * radius))
+            # windows (m, H, K, W): candidate j of output c is shifted[..., j + c]; reducing
+            # over the middle dim keeps the inner loop contiguous
+            cand = torch.sub(shifted.unfold(2, w, 1), pen[i0:i1, None, :, None], out=buf[: m * per_map].view(m, h, k, w))
+            torch.max(cand, dim=2, out=(vals[i0:i1], args[i0:i1]))
+        else:
+            shifted = torch.gather(sp[i0:i1], 1, lines[i0:i1, :, None].expand(m, h + 2 * radius, w))
+            # windows (m, K, H, W): candidate j of output row c is shifted[:, j + c, :]
+            win = shifted.as_strided((m, k, h, w), (shifted.stride(0), w, w, 1))
+            cand = torch.sub(win, pen[i0:i1, :, None, None], out=buf[: m * per_map].view(m, k, h, w))
+            torch.max(cand, dim=1, out=(vals[i0:i1], args[i0:i1]))
+    pos = torch.arange(length, device=dev)
+    pos = pos[None, None, :] if axis == 2 else pos[None, :, None]
     shape = (n, 1, 1)
     args.add_(pos + (e - radius).view(shape))
     # certificate: outside the window the penalty is at least q_out, the line max bounds s
@@ -278,8 +270,10 @@ def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: t
         thr = torch.where(finite, thr, torch.full_like(thr, float("nan")))
         thr = torch.where(convex.view(shape), thr, torch.full_like(thr, float("inf")))
         fail = vals <= thr
+        if valid is not None:
+            fail &= valid
     else:
-        fail = torch.ones_like(vals, dtype=torch.bool)
+        fail = torch.ones_like(vals, dtype=torch.bool) if valid is None else valid.expand(n, h, w)
     ni, yi, xi = fail.nonzero(as_tuple=True)
     nf = int(ni.numel())
     if nf:
@@ -296,7 +290,9 @@ def _dt1d_window_block(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: t
             bxs.append(bx)
         vals.index_put_((ni, yi, xi), torch.cat(bvs))
         args.index_put_((ni, yi, xi), torch.cat(bxs))
-    return nf
+    return vals, args, nf
+
+
 
 
 def packed_distance_transform(
@@ -340,27 +336,73 @@ def packed_distance_transform(
     return _packed_dt(score, springs, offsets, canvas, int(radius), certify, stats)
 
 
+_GROUP_EFFICIENCY = 0.8  # least share of real cells in a slab of several levels
+_GROUP_CELLS = 1000  # levels of at most this many cells are grouped (per-call overhead dominates)
+
+
+def _level_groups(canvas: PackedCanvas) -> list[list[int]]:
+    """Consecutive small levels processed together (fewer, larger calls): a group's x slab
+    stacks its levels' rows (width: the widest), its y slab puts them side by side (height: the
+    tallest); a level joins while both slabs stay at least ``_GROUP_EFFICIENCY`` real cells."""
+    groups: list[list[int]] = []
+    for l, (h, w) in enumerate(zip(canvas.heights, canvas.widths)):
+        g = groups[-1] if groups else None
+        if g is not None and h * w <= _GROUP_CELLS and all(canvas.heights[i] * canvas.widths[i] <= _GROUP_CELLS for i in g):
+            hs = [canvas.heights[i] for i in g] + [h]
+            ws = [canvas.widths[i] for i in g] + [w]
+            cells = sum(x * y for x, y in zip(hs, ws))
+            if cells >= _GROUP_EFFICIENCY * sum(hs) * max(ws) and cells >= _GROUP_EFFICIENCY * sum(ws) * max(hs):
+                g.append(l)
+                continue
+        groups.append([l])
+    return groups
+
+
 def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
     n, rows, cols = score.shape
-    values = score.new_empty(n, rows, cols)
-    argmax = torch.empty(n, rows, cols, dtype=torch.long, device=score.device)
+    dev = score.device
+    ninf = float("-inf")
+    values = score.new_full((n, rows, cols), ninf)
+    argmax = torch.zeros(n, rows, cols, dtype=torch.long, device=dev)
     a1, b1, a2, b2 = springs.unbind(1)
     fx = fy = 0
-    prev_end = 0
-    for r0, h, w in zip(canvas.row0, canvas.heights, canvas.widths):
-        if r0 > prev_end:  # gap rows
-            values[:, prev_end:r0] = float("-inf")
-            argmax[:, prev_end:r0] = 0
-        s = score[:, r0 : r0 + h, :w]
-        tx, ax, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
-        ty, iy, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
-        ix = torch.gather(ax, 1, iy)  # iy (N, h, w): winning row in the level
-        values[:, r0 : r0 + h, :w] = ty
-        argmax[:, r0 : r0 + h, :w] = (iy + r0) * cols + ix
-        if w < cols:
-            values[:, r0 : r0 + h, w:] = float("-inf")
-            argmax[:, r0 : r0 + h, w:] = 0
-        prev_end = r0 + h
+    for g in _level_groups(canvas):
+        if len(g) == 1:
+            (l,) = g
+            r0, h, w = canvas.row0[l], canvas.heights[l], canvas.widths[l]
+            s = score[:, r0 : r0 + h, :w]
+            tx, ax, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
+            ty, iy, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
+            ix = torch.gather(ax, 1, iy)  # iy (N, h, w): winning row in the level
+            values[:, r0 : r0 + h, :w] = ty
+            argmax[:, r0 : r0 + h, :w] = (iy + r0) * cols + ix
+            fx += f1
+            fy += f2
+            continue
+        hs = [canvas.heights[l] for l in g]
+        ws = [canvas.widths[l] for l in g]
+        r0s = [canvas.row0[l] for l in g]
+        hmax, wmax = max(hs), max(ws)
+        # x slab (N, sum h, wmax): the levels' rows stacked, -inf right of each level
+        xs = torch.cat([score[:, r0 : r0 + h, :wmax] for r0, h in zip(r0s, hs)], dim=1)
+        vx = torch.cat([(torch.arange(wmax, device=dev) < w).expand(h, wmax) for h, w in zip(hs, ws)], dim=0)
+        xs = xs.masked_fill(~vx, ninf)
+        tx, ax, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], radius, certify, valid=vx)
+        # y slab (N, hmax, sum w): the levels side by side, -inf below each level
+        ro = [0]
+        for h in hs[:-1]:
+            ro.append(ro[-1] + h)
+        ys = torch.cat([torch.nn.functional.pad(tx[:, o : o + h, :w], (0, 0, 0, hmax - h), value=ninf)
+                        for o, h, w in zip(ro, hs, ws)], dim=2)
+        vy = torch.cat([(torch.arange(hmax, device=dev) < h)[:, None].expand(hmax, w) for h, w in zip(hs, ws)], dim=1)
+        ty, iy, f2 = _dt1d_window(ys, a2, b2, offsets[:, 1], radius, certify, axis=1, valid=vy)
+        c0 = 0
+        for o, r0, h, w in zip(ro, r0s, hs, ws):
+            iyl = iy[:, :h, c0 : c0 + w].clamp(0, h - 1)  # (only an all -inf column can leave it)
+            ixl = torch.gather(ax[:, o : o + h, :w], 1, iyl)
+            values[:, r0 : r0 + h, :w] = ty[:, :h, c0 : c0 + w]
+            argmax[:, r0 : r0 + h, :w] = (iyl + r0) * cols + ixl
+            c0 += w
         fx += f1
         fy += f2
     if stats is not None:
