@@ -16,8 +16,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# One torch/OpenMP thread per process: the suite starts worker processes (DataLoader workers,
+# a 2-rank DDP run, eval.py subprocesses) and on 2 cores oversubscribed OpenMP threads spin
+# each other to a crawl; single-threaded runs are fast and give the same numbers.
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q tests
 
 demo: $(STAMP)
 	$(PY) -m dpm4d_torch.demo
