@@ -18,14 +18,13 @@ Images are float ``(H, W)`` in [0, 1] (grey) or uint8 ``(H, W, 3)`` (the tree).
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from dpm4d_torch._validation import check_positive, check_tensor
+from dpm4d_torch.io import atomic_write_png
 
 __all__ = ["glyph_stencils", "hog_glyphs", "template_picture", "templates_picture", "tree_layout", "tree_picture", "save_image"]
 
@@ -205,8 +204,6 @@ def save_image(path: str | Path, image: torch.Tensor | np.ndarray) -> Path:
         path: destination ``.png``.
         image: float ``(H, W)`` in [0, 1], or uint8 ``(H, W)`` / ``(H, W, 3)`` RGB.
     """
-    import cv2
-
     path = Path(path)
     if isinstance(image, torch.Tensor):
         image = image.detach().cpu().numpy()
@@ -214,14 +211,4 @@ def save_image(path: str | Path, image: torch.Tensor | np.ndarray) -> Path:
         image = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
     if image.ndim == 3:
         image = image[..., ::-1]  # RGB -> BGR for OpenCV
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=path.suffix or ".png", dir=path.parent)
-    os.close(fd)
-    try:
-        if not cv2.imwrite(tmp, np.ascontiguousarray(image)):
-            raise ValueError(f"path: could not write an image to {path}")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return atomic_write_png(path, np.ascontiguousarray(image))
