@@ -240,11 +240,13 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
             r1 = min(ch - 2, r0 + rows)
             dx, dy = fn(r0, r1)
             if ob is None:
-                ob = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=torch.long, device=dx.device)
+                ob = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=torch.uint8, device=dx.device)  # bins 0..17
                 mg = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=dtype, device=dx.device)
             o, near = _orientation_fast(dx, dy)
             ob[:, r0:r1] = o
-            mg[:, r0:r1] = torch.sqrt(dx * dx + dy * dy)
+            m2 = dx * dx
+            m2 += dy * dy  # two roundings, as dx * dx + dy * dy
+            mg[:, r0:r1] = m2.sqrt_()
             b, i, j = near.nonzero(as_tuple=True)
             if b.numel():
                 fix_idx.append(((b + offset) * (ch - 2) + i + r0) * (cw - 2) + j)
@@ -255,7 +257,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
         mags.append(mg)
     obin = torch.cat(bins) if len(bins) > 1 else bins[0]
     if fix_idx:
-        obin.view(-1)[torch.cat(fix_idx)] = orientation_bins_scan(torch.cat(fix_dx), torch.cat(fix_dy))
+        obin.view(-1)[torch.cat(fix_idx)] = orientation_bins_scan(torch.cat(fix_dx), torch.cat(fix_dy)).to(obin.dtype)
     return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
 
 
@@ -275,6 +277,13 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
     return hog_bands([lambda r0, r1: (dx[:, r0:r1], dy[:, r0:r1])], layout, dtype)
 
 
+def _batch_base(base: torch.Tensor, B: int, stride: int) -> torch.Tensor:
+    """``(B, N)``: ``base + b·stride`` (the flat histogram offset of each voting pixel of batch ``b``)."""
+    if B == 1:
+        return base.unsqueeze(0)
+    return base.unsqueeze(0) + torch.arange(B, device=base.device).unsqueeze(1) * stride
+
+
 def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list:
     """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops."""
     B = obin.shape[0]
@@ -284,15 +293,20 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     sbin = layout.sbin
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
-    ob = obin.reshape(B, -1)[:, src]
-    mg = mag.reshape(B, -1)[:, src]  # (B, N)
-    index = ob * ncell + base + (torch.arange(B, device=dev) * (18 * ncell))[:, None]
+    ob = torch.index_select(obin.reshape(B, -1), 1, src).long()  # (B, N)
+    mg = torch.index_select(mag.reshape(B, -1), 1, src)
+    index = ob.mul_(ncell).add_(_batch_base(base, B, 18 * ncell)).reshape(-1)
     # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
-    # histogram: a 1-D target stays in cache, which a (cells, 4) one does not.
+    # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and
+    # value buffers are reused from corner to corner (same values, same order).
     hist = torch.zeros(B * 18 * ncell + cwc + 2, dtype=dtype, device=dev)
-    index = index.reshape(-1)
+    vals = torch.empty_like(mg)
+    prev = 0
     for k, off in enumerate(offs):
-        hist.scatter_add_(0, index + off if off else index, (mg * w[k]).reshape(-1))
+        if off != prev:
+            index += off - prev
+            prev = off
+        hist.scatter_add_(0, index, torch.mul(mg, w[k], out=vals).reshape(-1))
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
     feat = normalise(hist)
     out = []
@@ -320,16 +334,21 @@ def normalise(hist: torch.Tensor) -> torch.Tensor:
     src = hist[:, :, 1 : hc - 1, 1 : wc - 1].contiguous()
     ssum = src[:, :9] + src[:, 9:]
     sens, ins = out[:, 0:18], out[:, 18:27]
+    # One pair of scratch buffers for the four normalisers (same operations and order as
+    # allocating each product afresh, without the allocations).
+    hs = torch.empty_like(src)
+    hi = torch.empty_like(ssum)
     for j, n in enumerate((nrm[:, 1:, 1:], nrm[:, :-1, 1:], nrm[:, 1:, :-1], nrm[:, :-1, :-1])):
         n = n.unsqueeze(1)
-        hs = (src * n).clamp_(max=0.2)
-        hi = (ssum * n).clamp_(max=0.2)
         if j == 0:  # h1 + h2 + h3 + h4 in this order, as the reference
-            sens.copy_(hs)
-            ins.copy_(hi)
-        else:
-            sens += hs
-            ins += hi
+            torch.mul(src, n, out=sens).clamp_(max=0.2)
+            torch.mul(ssum, n, out=ins).clamp_(max=0.2)
+            torch.sum(sens, dim=1, out=out[:, 27])
+            continue
+        torch.mul(src, n, out=hs).clamp_(max=0.2)
+        torch.mul(ssum, n, out=hi).clamp_(max=0.2)
+        sens += hs
+        ins += hi
         torch.sum(hs, dim=1, out=out[:, 27 + j])
     sens *= 0.5
     ins *= 0.5

@@ -86,16 +86,19 @@ def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return dx[:, 0], dy[:, 0]
     v = dx * dx
     v += dy * dy  # two roundings, as the reference (no fused multiply-add)
-    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best.
-    # (float arithmetic on small integers is exact and vectorises better than masked fills)
+    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best (a tie
+    # keeps the earlier channel). Selecting with ``where`` picks the very same values as a
+    # gather of the chosen channel, without the index tensor.
     best = v[:, 0]
-    choice = torch.zeros_like(best)
-    for c in range(1, image.shape[1]):
-        take = (v[:, c] > best).to(v.dtype)
-        choice += take * (c - choice)
-        best = torch.maximum(best, v[:, c])
-    choice = choice.long().unsqueeze(1)
-    return torch.gather(dx, 1, choice)[:, 0], torch.gather(dy, 1, choice)[:, 0]
+    gx, gy = dx[:, 0], dy[:, 0]
+    last = image.shape[1] - 1
+    for c in range(1, last + 1):
+        take = v[:, c] > best
+        gx = torch.where(take, dx[:, c], gx)
+        gy = torch.where(take, dy[:, c], gy)
+        if c < last:
+            best = torch.maximum(best, v[:, c])
+    return gx, gy
 
 
 def hog_from_gradients(
