@@ -137,6 +137,11 @@ def _windows(table, src: int, device_type: str, device_index, dtype: torch.dtype
     return start.to(device), wts.to(device=device, dtype=dtype)
 
 
+def _needs_graph(x: torch.Tensor) -> bool:
+    """Whether autograd records ops on ``x`` (then no ``out=`` buffers: they do not differentiate)."""
+    return x.requires_grad and torch.is_grad_enabled()
+
+
 def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
     """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``."""
     dev = x.device
@@ -148,8 +153,13 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
         start, wts = _windows(table, x.shape[-1], dev.type, dev.index, x.dtype)
         sel = x.unfold(-1, wts.shape[0], 1).index_select(-2, start)  # (..., D, T)
         out = sel[..., 0] * wts[0]
+        if _needs_graph(x):
+            for t in range(1, wts.shape[0]):
+                out = out + sel[..., t] * wts[t]
+            return out
+        tmp = torch.empty_like(out)  # one product buffer for all terms (same values)
         for t in range(1, wts.shape[0]):
-            out += sel[..., t] * wts[t]
+            out += torch.mul(sel[..., t], wts[t], out=tmp)
         return out
     if exact:
         idx, wts = _padded(table, dev.type, dev.index, x.dtype)
@@ -157,8 +167,13 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
         # padded terms add w = 0 times a finite sample, i.e. exactly 0.
         w = wts.unsqueeze(-1) if dim == -2 else wts  # (T, D, 1) for rows, (T, D) for columns
         out = x.index_select(dim, idx[0]).mul_(w[0])
+        if _needs_graph(x):
+            for t in range(1, idx.shape[0]):
+                out = out + x.index_select(dim, idx[t]).mul_(w[t])
+            return out
+        tmp = torch.empty_like(out)
         for t in range(1, idx.shape[0]):
-            out += x.index_select(dim, idx[t]).mul_(w[t])
+            out += torch.index_select(x, dim, idx[t], out=tmp).mul_(w[t])
         return out
     m = _dense(table, x.shape[dim], dev.type, dev.index, x.dtype)  # (S, D)
     return torch.matmul(m.t(), x) if dim == -2 else torch.matmul(x, m)
@@ -197,6 +212,49 @@ def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
 
     The same numbers as :func:`reduce_table` term by term (no gather: the taps are regular).
     """
+    if _needs_graph(x):
+        return _reduce_axis_graph(x, dim)
+    S = x.shape[dim]
+    D = _cround(S / 2)
+    if dim == -1:
+        s = lambda a, b, st=1: x[..., a:b:st]  # noqa: E731
+        o = lambda a, b: out[..., a:b]  # noqa: E731
+    else:
+        s = lambda a, b, st=1: x[..., a:b:st, :]  # noqa: E731
+        o = lambda a, b: out[..., a:b, :]  # noqa: E731
+    shape = list(x.shape)
+    shape[dim] = D
+    out = x.new_empty(shape)
+
+    def taps(d0: int, d1: int, terms) -> None:
+        """``out[d0:d1] = ((t0 + t1) + t2) + ...`` with ``t = w·slice``, in the listed order."""
+        dst = o(d0, d1)
+        (a, b, st), w = terms[0]
+        torch.mul(s(a, b, st), w, out=dst)
+        tmp = torch.empty_like(dst)
+        for (a, b, st), w in terms[1:]:
+            dst += torch.mul(s(a, b, st), w, out=tmp)
+
+    taps(0, 1, [((0, 1, 1), 0.6875), ((1, 2, 1), 0.25), ((2, 3, 1), 0.0625)])
+    m = D - 3  # middle outputs d = 1 .. D-3, centre c = 2d
+    if m > 0:
+        e = 2 * m + 1
+        taps(1, 1 + m, [((0, e - 2, 2), 0.0625), ((1, e - 1, 2), 0.25), ((2, e, 2), 0.375),
+                        ((3, e + 1, 2), 0.25), ((4, e + 2, 2), 0.0625)])
+    c = 2 * (D - 2)
+    if 2 * D <= S:
+        taps(D - 2, D - 1, [((c - 2, c - 1, 1), 0.0625), ((c - 1, c, 1), 0.25), ((c, c + 1, 1), 0.375),
+                            ((c + 1, c + 2, 1), 0.25), ((c + 2, c + 3, 1), 0.0625)])
+    else:
+        taps(D - 2, D - 1, [((c + 1, c + 2, 1), 0.3125), ((c, c + 1, 1), 0.375), ((c - 1, c, 1), 0.25),
+                            ((c - 2, c - 1, 1), 0.0625)])
+    c = 2 * (D - 1)
+    taps(D - 1, D, [((c, c + 1, 1), 0.6875), ((c - 1, c, 1), 0.25), ((c - 2, c - 1, 1), 0.0625)])
+    return out
+
+
+def _reduce_axis_graph(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """As :func:`_reduce_axis` (same numbers), out of plain differentiable ops (for autograd)."""
     S = x.shape[dim]
     D = _cround(S / 2)
     if dim == -1:
