@@ -182,13 +182,15 @@ def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
 
 
 def _orientation_fast(dx: torch.Tensor, dy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(bins, near)``: ``round(φ / 20°) mod 18`` and the mask of gradients near a boundary."""
+    """``(bins, near)``: ``round(φ / 20°) mod 18`` (as floats 0..17) and the mask of gradients near a boundary.
+
+    Away from the band, ``round(t) mod 18`` of ``t = φ / 20°`` in ``(-9, 9]`` is the bin of
+    ``t`` taken into ``[0, 18)`` first; inside it the caller's scan decides anyway.
+    """
     t = torch.atan2(dy, dx + 0.0).mul_(9.0 / math.pi)  # (-9, 9]; + 0.0 turns -0 into +0
-    t += (t < 0).to(t.dtype) * 18.0  # [0, 18)
-    r = torch.round(t)  # 0..18
-    near = (t - r).abs_() > (0.5 - _BAND)
-    o = (r * (r < 17.5).to(r.dtype)).long()  # 18 -> 0 (float arithmetic: faster than remainder)
-    return o, near
+    r = torch.round(t)  # -9..9
+    near = t.sub_(r).abs_() > (0.5 - _BAND)
+    return r.remainder_(18.0), near  # 0..17 (exact on small integers)
 
 
 def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
@@ -201,6 +203,7 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     Use float64 inputs for reference-exact bins.
     """
     o, near = _orientation_fast(dx, dy)
+    o = o.long()
     idx = near.reshape(-1).nonzero().squeeze(1)
     if idx.numel():
         o = o.reshape(-1)

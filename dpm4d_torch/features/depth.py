@@ -68,13 +68,61 @@ def _box_sum(x: torch.Tensor, radius: int) -> torch.Tensor:
     return b
 
 
+_SPARSE_FILL = 0.25  # at most this fraction of holes: window sums at the holes only
+
+
+def _hole_sums(dv: torch.Tensor, holes: torch.Tensor, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Window sums of :func:`_box_sum` of ``dv = cat([d, v])`` at the pixels ``holes`` only.
+
+    ``holes``: flat indices ``(b·H + y)·W + x`` into ``(B, H, W)``. Returns ``(num, den)`` at
+    those pixels, each term added in :func:`_box_sum`'s order (columns of a row first, then
+    the rows), so the sums are bit-identical to the dense ones.
+    """
+    B, _, H, W = dv.shape
+    k = 2 * radius + 1
+    p = F.pad(dv, (radius, radius, radius, radius))  # (B, 2, Hp, Wp)
+    Hp, Wp = H + 2 * radius, W + 2 * radius
+    b = torch.div(holes, H * W, rounding_mode="floor")
+    yx = holes - b * (H * W)
+    y = torch.div(yx, W, rounding_mode="floor")
+    x = yx - y * W
+    base = (b * 2 * Hp + y) * Wp + x  # padded (b, channel 0, y, x): the window's top-left
+    flat = p.reshape(-1)
+    out = []
+    for ch in range(2):
+        at = base + ch * (Hp * Wp)
+        total = None
+        for oy in range(k):
+            row = flat[at + oy * Wp]
+            for ox in range(1, k):
+                row = row + flat[at + (oy * Wp + ox)]
+            total = row if total is None else total + row
+        out.append(total)
+    return out[0], out[1]
+
+
 def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Fill without checks."""
     v = (depth > 0).to(depth.dtype)
     d = depth * v
+    B, _, H, W = depth.shape
     for _ in range(iterations):
         if bool(v.min() > 0):
             break
+        if not (depth.requires_grad and torch.is_grad_enabled()):
+            holes = (v.reshape(-1) == 0).nonzero().squeeze(1)
+            if holes.numel() <= _SPARSE_FILL * v.numel():
+                # Few holes: the same sums and update at the holes only (elsewhere grow = 0
+                # and the dense update adds exactly 0).
+                num, den = _hole_sums(torch.cat([d, v], dim=1), holes, radius)
+                grow = (den > 0).to(d.dtype)
+                if not bool(grow.any()):
+                    break
+                d = d.clone()
+                v = v.clone()
+                d.view(-1)[holes] = d.view(-1)[holes] + grow * (num / (den + (den == 0).to(den.dtype)))
+                v.view(-1)[holes] = v.view(-1)[holes] + grow
+                continue
         # Window sums: a hole amid equal (integer mm) depths gets exactly that depth.
         sums = _box_sum(torch.cat([d, v], dim=1), radius)
         num, den = sums[:, :1], sums[:, 1:]

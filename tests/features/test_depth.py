@@ -132,3 +132,20 @@ def test_float32_matches_float64():
     f32 = depth_hog(d.float(), 4)
     assert f32.dtype == torch.float32
     torch.testing.assert_close(f32.double(), f64, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("frac,iterations,radius", [(0.05, 4, 2), (0.2, 2, 1), (0.1, 6, 3), (0.6, 4, 2)])
+def test_sparse_fill_equals_dense_fill(monkeypatch, dtype, frac, iterations, radius):
+    """The window sums at the holes only (few holes) give bit-identical fills to the dense sums."""
+    import dpm4d_torch.features.depth as depth_mod
+
+    g = torch.Generator().manual_seed(7)
+    d = (torch.rand(2, 1, 37, 45, generator=g, dtype=torch.float64) * 3000 + 400.37).to(dtype)
+    d[torch.rand(d.shape, generator=g) < frac] = 0
+    d[1, :, :12, -15:] = 0  # a large hole that outlives the iterations
+    monkeypatch.setattr(depth_mod, "_SPARSE_FILL", 1.0)
+    sparse = fill_holes(d, iterations, radius)
+    monkeypatch.setattr(depth_mod, "_SPARSE_FILL", -1.0)
+    dense = fill_holes(d, iterations, radius)
+    assert torch.equal(sparse[0], dense[0]) and torch.equal(sparse[1], dense[1])
