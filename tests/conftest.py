@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 
 from dpm4d_torch.paths import pose_release_dir, shared_dir
 
@@ -34,3 +35,13 @@ def oracle(pose_release: Path) -> dict:
     if not f.is_file():
         pytest.skip(f"oracle file {f} is absent")
     return sio.loadmat(str(f), mat_dtype=True, squeeze_me=True, struct_as_record=False)
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread for a test module of image-sized element-wise kernels (on 2 cores,
+    two threads thrash when anything else runs); restored afterwards."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

@@ -21,13 +21,7 @@ from dpm4d_torch.kinematics import polisphere as ps
 DTYPES = [torch.float32, torch.float64]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Image-sized element-wise kernels: one thread (the shared 2-core machine thrashes with two)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 TINY = dict(subjects=2, videos=1, frames=3, seed=5, empty_frames=2)
 
 

@@ -14,13 +14,7 @@ from dpm4d_torch.paths import CONFIG_DIR
 DTYPES = [torch.float32, torch.float64]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Image-sized element-wise kernels: one thread (the shared 2-core machine thrashes with two)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 # CAD-60 order (FORMAT.md), given explicitly so the test states what it checks.
 NAMES = (
