@@ -41,6 +41,15 @@ class MessageTrace:
     best_loc: list
     stats: DTStats = field(default_factory=DTStats)
 
+    def image(self, i: int) -> "MessageTrace":
+        """The trace of image ``i`` of the batch alone (a batch of one; views, no copies)."""
+        return MessageTrace(
+            root_score=self.root_score[i : i + 1],
+            best_type=[None if v is None else v[i : i + 1] for v in self.best_type],
+            best_loc=[None if v is None else v[i : i + 1] for v in self.best_loc],
+            stats=self.stats,
+        )
+
 
 def _schedule(model) -> list[tuple[list[int], list[tuple[int, int, int]], torch.Tensor]]:
     """Per tree depth (deepest first): kids, unique (kid, child type, spring) triples, and the

@@ -24,21 +24,12 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.inference.detect import backtrack, detect_pyramid, pack_masks, part_responses
-from dpm4d_torch.inference.message_passing import MessageTrace, pass_messages
+from dpm4d_torch.inference.message_passing import pass_messages
 from dpm4d_torch.training.positives import overlap_masks
 
 __all__ = ["latent_positives", "hard_negatives", "specialise", "MASKED"]
 
 MASKED = -1e12
-
-
-def _slice_trace(trace: MessageTrace, i: int) -> MessageTrace:
-    return MessageTrace(
-        root_score=trace.root_score[i: i + 1],
-        best_type=[None if v is None else v[i: i + 1] for v in trace.best_type],
-        best_loc=[None if v is None else v[i: i + 1] for v in trace.best_loc],
-        stats=trace.stats,
-    )
 
 
 def specialise(model, types: torch.Tensor):
@@ -163,7 +154,7 @@ def latent_positives(
         if not best > -1e9:  # nothing allowed, or only through a forbidden pair
             out.append(None)
             continue
-        d = backtrack(model, _slice_trace(trace, i), canvas, best)[0]
+        d = backtrack(model, trace.image(i), canvas, best)[0]
         j = int(torch.argmax(d["scores"]))
         lk = int(d["level"][j])
         cells = d["cells"][j].cpu() + torch.tensor(offsets[lk])
