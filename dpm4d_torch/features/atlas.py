@@ -215,13 +215,39 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
 _BAND_BYTES = 1 << 20  # float64 working set per band of canvas rows (cache-sized temporaries)
 
 
+def _orient_band(gx: torch.Tensor, gy: torch.Tensor, out: torch.Tensor, ws) -> torch.Tensor:
+    """Bins of :func:`_orientation_fast` written into ``out`` (uint8); returns the flat indices of the band's near gradients.
+
+    ``gx`` (a workspace buffer) gets ``+ 0.0`` in place (``-0`` becomes ``+0``). The same
+    operations as :func:`_orientation_fast` in scratch buffers; ``round(t) mod 18`` as
+    ``r + 18·(r < 0)`` (``r`` in −9..9, exact), without the slow floating ``remainder``.
+    """
+    shape, dt, dev = gx.shape, gx.dtype, gx.device
+    gx += 0.0
+    t = ws.get("t", shape, dt, dev)
+    r = ws.get("r", shape, dt, dev)
+    torch.atan2(gy, gx, out=t)
+    t *= 9.0 / math.pi  # (-9, 9]
+    torch.round(t, out=r)  # -9..9
+    t -= r
+    t.abs_()
+    near = ws.get("near", shape, torch.bool, dev)
+    torch.gt(t, 0.5 - _BAND, out=near)
+    torch.lt(r, 0.0, out=t)  # 1.0 where r < 0
+    r.add_(t, alpha=18.0)  # 0..17, exact on small integers
+    out.copy_(r)
+    return near.view(-1).nonzero().squeeze(1)
+
+
 def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
     """HOG of every level from gradients produced band by band.
 
     Args:
-        grad_fns: callables ``f(r0, r1) -> (dx, dy)`` giving ``(B_k, r1 − r0, CW − 2)`` float64
-            gradients of canvas-interior rows ``r0 .. r1 − 1`` (entry ``(i, j)`` is canvas pixel
-            ``(r0 + i + 1, j + 1)``); their batches are stacked (e.g. RGB then depth).
+        grad_fns: callables ``f(r0, r1, ws) -> (gx, gy, m2)`` giving ``(B_k, r1 − r0, CW − 2)``
+            float64 gradients of canvas-interior rows ``r0 .. r1 − 1`` (entry ``(i, j)`` is canvas
+            pixel ``(r0 + i + 1, j + 1)``) and ``m2 = gx·gx + gy·gy``, as contiguous scratch
+            tensors (``ws``, a :class:`dpm4d_torch.features.hog.Workspace`, which this function
+            overwrites; see ``hog._gradients_sq``); their batches are stacked (e.g. RGB then depth).
         layout: the canvas layout.
         dtype: dtype of the votes, normalisation and output.
 
@@ -229,11 +255,15 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
         One ``(ΣB_k, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
 
     The gradients, orientation bins and magnitudes of one band of rows at a time keep the
-    float64 temporaries small (they stay in cache); the result is the same as for the
-    whole canvas at once.
+    float64 temporaries small (they stay in cache, in buffers reused from band to band); the
+    result is the same as for the whole canvas at once.
     """
+    from dpm4d_torch.features.hog import Workspace
+
     ch, cw = layout.canvas
+    w = cw - 2
     rows = max(8, _BAND_BYTES // (8 * 4 * cw))
+    ws = Workspace()
     bins, mags = [], []
     fix_idx, fix_dx, fix_dy = [], [], []  # near-boundary gradients, decided by one scan at the end
     offset = 0
@@ -241,20 +271,22 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
         ob, mg = None, None
         for r0 in range(0, ch - 2, rows):
             r1 = min(ch - 2, r0 + rows)
-            dx, dy = fn(r0, r1)
+            gx, gy, m2 = fn(r0, r1, ws)
+            B = gx.shape[0]
             if ob is None:
-                ob = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=torch.uint8, device=dx.device)  # bins 0..17
-                mg = torch.empty(dx.shape[0], ch - 2, cw - 2, dtype=dtype, device=dx.device)
-            o, near = _orientation_fast(dx, dy)
-            ob[:, r0:r1] = o
-            m2 = dx * dx
-            m2 += dy * dy  # two roundings, as dx * dx + dy * dy
+                ob = torch.empty(B, ch - 2, w, dtype=torch.uint8, device=gx.device)  # bins 0..17
+                mg = torch.empty(B, ch - 2, w, dtype=dtype, device=gx.device)
+            idx = _orient_band(gx, gy, ob[:, r0:r1], ws)
             mg[:, r0:r1] = m2.sqrt_()
-            b, i, j = near.nonzero(as_tuple=True)
-            if b.numel():
-                fix_idx.append(((b + offset) * (ch - 2) + i + r0) * (cw - 2) + j)
-                fix_dx.append(dx[b, i, j])
-                fix_dy.append(dy[b, i, j])
+            if idx.numel():
+                fix_dx.append(gx.view(-1)[idx])
+                fix_dy.append(gy.view(-1)[idx])
+                hw = (r1 - r0) * w
+                if B == 1:
+                    fix_idx.append(idx + (offset * (ch - 2) + r0) * w)
+                else:
+                    b = torch.div(idx, hw, rounding_mode="floor")
+                    fix_idx.append(idx + ((b + offset) * (ch - 2) + r0) * w - b * hw)
         offset += ob.shape[0]
         bins.append(ob)
         mags.append(mg)
@@ -277,7 +309,16 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
     Returns:
         One ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
     """
-    return hog_bands([lambda r0, r1: (dx[:, r0:r1], dy[:, r0:r1])], layout, dtype)
+
+    def band(r0: int, r1: int, ws):
+        x, y = dx[:, r0:r1], dy[:, r0:r1]
+        gx = ws.get("gx", x.shape, x.dtype, x.device).copy_(x)
+        gy = ws.get("gy", y.shape, y.dtype, y.device).copy_(y)
+        m2 = torch.mul(gx, gx, out=ws.get("m2", x.shape, x.dtype, x.device))
+        m2 += torch.mul(gy, gy, out=ws.get("v2", x.shape, x.dtype, x.device))
+        return gx, gy, m2
+
+    return hog_bands([band], layout, dtype)
 
 
 def _batch_base(base: torch.Tensor, B: int, stride: int) -> torch.Tensor:

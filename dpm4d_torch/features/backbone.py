@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from dpm4d_torch._validation import check_depth, check_int, check_positive
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
-from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients
+from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients_sq
 
 __all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
 
@@ -155,8 +155,8 @@ class HogRGBDBackbone(Backbone):
         dep_c = _atlas.paste([d.to(f64) for d in depths], layout)
         # One HOG pass over both: RGB and depth are stacked on the batch axis.
         feats = _atlas.hog_bands(
-            [lambda r0, r1: _hog.gradients(rgb_c[:, :, r0 : r1 + 2]),
-             lambda r0, r1: _masked_gradients(dep_c[:, :, r0 : r1 + 2], self.depth_scale)],
+            [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
+             lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
             layout, dtype)
         B = rgbs[0].shape[0]
         return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]

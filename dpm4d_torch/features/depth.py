@@ -164,6 +164,28 @@ def _masked_gradients(filled: torch.Tensor, depth_scale: float) -> tuple[torch.T
     return dx * okx.to(dx.dtype), dy * oky.to(dy.dtype)
 
 
+def _masked_gradients_sq(filled: torch.Tensor, depth_scale: float, ws) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`_masked_gradients` and ``m2 = dx·dx + dy·dy`` in workspace buffers (band kernel).
+
+    The same operations (a product with the 0/1 mask instead of with the bool mask cast to
+    the dtype: the same numbers), into scratch tensors of ``ws``
+    (:class:`dpm4d_torch.features.hog.Workspace`). ``(B, 1, H, W)`` -> three ``(B, H − 2, W − 2)``.
+    """
+    B, _, H, W = filled.shape
+    h, w = H - 2, W - 2
+    dt, dev = filled.dtype, filled.device
+    s = torch.mul(filled[:, 0], depth_scale, out=ws.get("ds", (B, H, W), dt, dev))
+    dx = torch.sub(s[:, 1:-1, 2:], s[:, 1:-1, :-2], out=ws.get("dx", (B, h, w), dt, dev))
+    dy = torch.sub(s[:, 2:, 1:-1], s[:, :-2, 1:-1], out=ws.get("dy", (B, h, w), dt, dev))
+    k = torch.gt(filled[:, 0], 0.0, out=s)  # 1.0 where known (s is no longer needed)
+    ok = ws.get("ok", (B, h, w), dt, dev)
+    dx *= torch.mul(k[:, 1:-1, :-2], k[:, 1:-1, 2:], out=ok)
+    dy *= torch.mul(k[:, :-2, 1:-1], k[:, 2:, 1:-1], out=ok)
+    m2 = torch.mul(dx, dx, out=ws.get("v", (B, h, w), dt, dev))
+    m2 += torch.mul(dy, dy, out=ok)
+    return dx, dy, m2
+
+
 def _depth_gradients(depth, depth_scale, iterations, radius):
     """Steps 1-3 without checks."""
     filled, _ = _fill_holes(depth, iterations, radius)

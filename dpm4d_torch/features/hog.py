@@ -62,6 +62,66 @@ def _check(image: object, name: str, sbin: object, channels=(1, 3)) -> int:
     return sbin
 
 
+class Workspace:
+    """Reusable scratch buffers by name (band-by-band kernels reuse them instead of allocating).
+
+    ``get(name, shape, dtype)`` returns a contiguous tensor of that shape, a view of the first
+    elements of one flat buffer per name that grows as needed. Values are not preserved.
+    """
+
+    def __init__(self) -> None:
+        self._bufs: dict = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+        n = math.prod(shape)
+        key = (name, dtype, device)
+        buf = self._bufs.get(key)
+        if buf is None or buf.numel() < n:
+            buf = torch.empty(max(n, 1), dtype=dtype, device=device)
+            self._bufs[key] = buf
+        return buf[:n].view(shape)
+
+
+def _gradients_sq(
+    image: torch.Tensor, ws: Workspace | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(dx, dy, m2)`` of :func:`gradients` plus ``m2 = dx·dx + dy·dy`` (two roundings).
+
+    For C = 3, ``m2`` is the largest ``dx² + dy²`` over the channels, i.e. that of the chosen
+    channel. The chosen channel is selected with ``lerp(a, b, w)`` for ``w`` in {0, 1}, which is
+    exactly ``a`` or ``b`` (``0·(b − a)`` added to ``a``, resp. to ``b``; a signed zero may turn
+    into ``+0``, which changes no orientation bin: see ``atlas._orientation_fast``), an order of
+    magnitude faster on CPU than ``torch.where``. The results live in ``ws`` (when given) and
+    are overwritten by the next call with the same workspace. Not differentiable.
+    """
+    ws = ws or Workspace()
+    B, C, H, W = image.shape
+    h, w = H - 2, W - 2
+    dt, dev = image.dtype, image.device
+    dx = ws.get("dx", (B, C, h, w), dt, dev)
+    dy = ws.get("dy", (B, C, h, w), dt, dev)
+    torch.sub(image[:, :, 1:-1, 2:], image[:, :, 1:-1, :-2], out=dx)
+    torch.sub(image[:, :, 2:, 1:-1], image[:, :, :-2, 1:-1], out=dy)
+    v = ws.get("v", (B, C, h, w), dt, dev)
+    t = ws.get("v2", (B, C, h, w), dt, dev)
+    torch.mul(dx, dx, out=v)
+    v += torch.mul(dy, dy, out=t)  # two roundings, as the reference (no fused multiply-add)
+    if C == 1:
+        return dx[:, 0], dy[:, 0], v[:, 0]
+    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best.
+    gx = ws.get("gx", (B, h, w), dt, dev)
+    gy = ws.get("gy", (B, h, w), dt, dev)
+    best = ws.get("best", (B, h, w), dt, dev)
+    take = ws.get("take", (B, h, w), dt, dev)
+    for c in range(1, C):
+        prev = best if c > 1 else v[:, 0]
+        torch.gt(v[:, c], prev, out=take)  # 1.0 / 0.0
+        torch.lerp(gx if c > 1 else dx[:, 0], dx[:, c], take, out=gx)
+        torch.lerp(gy if c > 1 else dy[:, 0], dy[:, c], take, out=gy)
+        torch.maximum(prev, v[:, c], out=best)
+    return gx, gy, best
+
+
 def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Centred-difference gradients of the interior pixels, strongest channel per pixel.
 
@@ -78,26 +138,12 @@ def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     The differences are taken as two shifted slices: the same numbers as
     ``kornia.filters.filter2d`` with the ``[-1, 0, 1]`` kernel and ``padding="valid"`` (the
     tests check that they are bit-identical), an order of magnitude faster in float64 on
-    CPU, where that convolution has no fast kernel.
+    CPU, where that convolution has no fast kernel. Differentiable for C = 1 only (the
+    channel choice is a discrete selection).
     """
-    dx = image[:, :, 1:-1, 2:] - image[:, :, 1:-1, :-2]
-    dy = image[:, :, 2:, 1:-1] - image[:, :, :-2, 1:-1]
     if image.shape[1] == 1:
-        return dx[:, 0], dy[:, 0]
-    v = dx * dx
-    v += dy * dy  # two roundings, as the reference (no fused multiply-add)
-    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best (a tie
-    # keeps the earlier channel). Selecting with ``where`` picks the very same values as a
-    # gather of the chosen channel, without the index tensor.
-    best = v[:, 0]
-    gx, gy = dx[:, 0], dy[:, 0]
-    last = image.shape[1] - 1
-    for c in range(1, last + 1):
-        take = v[:, c] > best
-        gx = torch.where(take, dx[:, c], gx)
-        gy = torch.where(take, dy[:, c], gy)
-        if c < last:
-            best = torch.maximum(best, v[:, c])
+        return image[:, 0, 1:-1, 2:] - image[:, 0, 1:-1, :-2], image[:, 0, 2:, 1:-1] - image[:, 0, :-2, 1:-1]
+    gx, gy, _ = _gradients_sq(image)
     return gx, gy
 
 
@@ -135,7 +181,7 @@ def hog_levels(images: list[torch.Tensor], sbin: int, dtype: torch.dtype) -> lis
     """
     layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in images), int(sbin))
     canvas = _atlas.paste([x.to(torch.float64) for x in images], layout)
-    return _atlas.hog_bands([lambda r0, r1: gradients(canvas[:, :, r0 : r1 + 2])], layout, dtype)
+    return _atlas.hog_bands([lambda r0, r1, ws: _gradients_sq(canvas[:, :, r0 : r1 + 2], ws)], layout, dtype)
 
 
 def hog(image: torch.Tensor, sbin: int) -> torch.Tensor:

@@ -193,3 +193,63 @@ class TestOrientation:
         dy[10000:12000] = torch.randint(-255, 256, (2000,), generator=g).double()
         dx, dy = dx.to(dtype), dy.to(dtype)
         torch.testing.assert_close(orientation_bins(dx, dy), orientation_bins_scan(dx, dy), rtol=0, atol=0)
+
+
+def _where_gradients(image: torch.Tensor):
+    """The plain ``torch.where`` channel choice (strict R, G, B scan) and ``dx² + dy²``, as a reference."""
+    dx = image[:, :, 1:-1, 2:] - image[:, :, 1:-1, :-2]
+    dy = image[:, :, 2:, 1:-1] - image[:, :, :-2, 1:-1]
+    v = dx * dx
+    v += dy * dy
+    best, gx, gy = v[:, 0], dx[:, 0], dy[:, 0]
+    for c in range(1, image.shape[1]):
+        take = v[:, c] > best
+        gx = torch.where(take, dx[:, c], gx)
+        gy = torch.where(take, dy[:, c], gy)
+        best = torch.where(take, v[:, c], best)
+    m2 = gx * gx
+    m2 += gy * gy
+    return gx, gy, m2
+
+
+class TestGradientKernel:
+    """The lerp-selected band kernel equals the plain where-selection on adversarial inputs."""
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_equals_where_selection(self, dtype):
+        from dpm4d_torch.features.hog import Workspace, _gradients_sq
+
+        g = torch.Generator().manual_seed(21)
+        im = torch.randint(0, 256, (2, 3, 31, 37), generator=g).to(torch.float64)
+        im[:, 1, 4:12] = im[:, 0, 4:12]  # R = G: exact ties of v (the earlier channel wins)
+        im[:, 2, 4:12, ::2] = im[:, 0, 4:12, ::2]  # R = G = B at some pixels
+        im[:, 1, 14:20] = 255.0 - im[:, 0, 14:20]  # G = −R gradients: same v, opposite sign
+        im[:, :, 22:25] = 0.0  # zero gradients
+        im[:, 0, 26:] = -0.0  # signed zeros
+        im[1] = im[1] * 1e-150 + torch.rand(3, 31, 37, generator=g, dtype=torch.float64) * 1e-160  # tiny
+        im = im.to(dtype)
+        ws = Workspace()
+        gx, gy, m2 = _gradients_sq(im, ws)
+        rx, ry, rm = _where_gradients(im)
+        # == treats -0 and +0 as equal; the kernel may turn a -0 into +0 (no bin depends on it).
+        assert bool((gx == rx).all()) and bool((gy == ry).all()) and torch.equal(m2, rm)
+        # A second call of another size with the same workspace gives the same answers.
+        _gradients_sq(im[:, :, :9, :11], ws)
+        gx2, gy2, m22 = _gradients_sq(im, ws)
+        assert bool((gx2 == rx).all()) and bool((gy2 == ry).all()) and torch.equal(m22, rm)
+        ox, oy = gradients(im)
+        assert bool((ox == rx).all()) and bool((oy == ry).all())
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_depth_kernel_equals_masked_gradients(self, dtype):
+        from dpm4d_torch.features.depth import _masked_gradients, _masked_gradients_sq
+        from dpm4d_torch.features.hog import Workspace
+
+        g = torch.Generator().manual_seed(22)
+        d = (torch.rand(2, 1, 29, 33, generator=g, dtype=torch.float64) * 3000).round().to(dtype)
+        d[d < 600] = 0  # holes
+        d[:, :, 5:9] = d[:, :, 5:6]  # flat rows
+        dx, dy, m2 = _masked_gradients_sq(d, 0.25, Workspace())
+        rx, ry = _masked_gradients(d, 0.25)
+        assert torch.equal(dx, rx) and torch.equal(dy, ry)
+        assert torch.equal(m2, rx * rx + ry * ry)
