@@ -30,3 +30,13 @@ detected_weight: 2.0      # evidence of detected 2-D elbows/knees, where the mod
 detected_sigma: 5.0
 detected_cap: 10.0
 push_to_centre: true
+# Temporal smoothing of the elbow/knee choice over a video (LiftingSettings.temporal_*): acts
+# only where the frames come with video keys in time order (evaluation.run.evaluate passes
+# (subject, video) to the pipeline); single frames and keyless calls are solved alone.
+# Transition cost temporal_weight * min(|dv|^2 / temporal_sigma^2, temporal_cap), v = elbow
+# (knee) minus shoulder (hip), mm. Off: temporal_weight 0 (eval.py +kinematics.settings.temporal_weight=0).
+# Chosen on the synthetic generator's videos (16 videos x 20 frames, torso-scaled default body,
+# true ends): elbow/knee median 33.2 -> 30.1 mm (w 1: 30.6, 4: worse than 2).
+temporal_weight: 2.0
+temporal_sigma: 40.0
+temporal_cap: 4.0

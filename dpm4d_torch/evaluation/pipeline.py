@@ -166,8 +166,8 @@ def _uses_depth(estimator: Any) -> bool:
     return bool(v)
 
 
-def _lift(lifter: Lifter, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any):
-    out = lifter(joints_2d, depth, camera)
+def _lift(lifter: Lifter, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, **kw: Any):
+    out = lifter(joints_2d, depth, camera, **kw)
     if not isinstance(out, tuple) or len(out) not in (2, 3):
         raise ValueError("lifter: expected (joints_3d, joints_2d) or (joints_3d, joints_2d, extras)")
     j3, j2 = out[0], out[1]
@@ -191,6 +191,7 @@ def estimate_poses(
     lifter: Lifter | None = None,
     thresh: float | None = None,
     lift_candidates: int = 1,
+    sequence: Sequence[Any] | None = None,
 ) -> FramePoses:
     """Algorithm 1, lines 8-12, for a batch of equal-size frames.
 
@@ -211,12 +212,19 @@ def estimate_poses(
         thresh: detection threshold on the score of eq. 2 (``None``: the model's own).
         lift_candidates: how many of each frame's best detections are lifted (so that APK
             sees kinematics elbows/knees for them too); the best one always is.
+        sequence: ``B`` hashable keys naming each frame's video (e.g. ``(subject, video)``),
+            frames in time order, or ``None``. Passed on (as ``sequence=``, one key per
+            lifted row, ``None`` for the rows below the best detection) to a lifter that
+            declares ``accepts_sequence`` (``kinematics.lifting.KinematicLifter``: temporal
+            smoothing of the elbow/knee choice); other lifters never see it.
 
     Returns:
         :class:`FramePoses`.
     """
     rgb = check_image(rgb, "rgb", channels=3)
     B, _, H, W = rgb.shape
+    if sequence is not None and len(sequence) != B:
+        raise ValueError(f"sequence: expected {B} keys (one per frame), got {len(sequence)}")
     mask = None
     if depth is not None:
         depth = check_depth(depth, "depth")
@@ -278,7 +286,10 @@ def estimate_poses(
         if flat:
             j2 = torch.cat(flat)
             owner_t = torch.tensor(owner)
-            j3, j2_filled, ex = _lift(lifter, j2, depth[owner_t], rig.rgb)
+            kw = {}
+            if sequence is not None and getattr(lifter, "accepts_sequence", False):
+                kw["sequence"] = [sequence[b] if r == 0 else None for b, r in zip(owner, rows)]
+            j3, j2_filled, ex = _lift(lifter, j2, depth[owner_t], rig.rgb, **kw)
             for n, (b, r) in enumerate(zip(owner, rows)):
                 candidates[b][r] = j2_filled[n].to(rgb.dtype)
                 candidates_3d[b][r] = j3[n].to(rgb.dtype)
@@ -338,6 +349,9 @@ class PosePipeline(nn.Module):
     Thin wrapper of :func:`estimate_poses`; see there for shapes and units.
     """
 
+    #: ``evaluation.run.evaluate`` passes ``sequence=`` (video keys) to pipelines that declare this
+    accepts_sequence = True
+
     def __init__(
         self,
         estimator: Any,
@@ -360,7 +374,8 @@ class PosePipeline(nn.Module):
         self.thresh = thresh
         self.lift_candidates = lift_candidates
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> FramePoses:  # noqa: D102
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None,
+                sequence: Sequence[Any] | None = None) -> FramePoses:  # noqa: D102
         return estimate_poses(
             self.estimator,
             rgb,
@@ -372,4 +387,5 @@ class PosePipeline(nn.Module):
             lifter=self.lifter,
             thresh=self.thresh,
             lift_candidates=self.lift_candidates,
+            sequence=sequence,
         )

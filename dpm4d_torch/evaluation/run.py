@@ -282,6 +282,17 @@ class Predictions:
         return int(self.pred_2d.shape[0])
 
 
+def _sequence_keys(batch: dict, n: int) -> list | None:
+    """``(subject, video)`` per frame of a collated batch (its ``video`` list), else None."""
+    videos = batch.get("video")
+    if not isinstance(videos, (list, tuple)) or len(videos) != n:
+        return None
+    subjects = batch.get("subject")
+    if not isinstance(subjects, (list, tuple)) or len(subjects) != n:
+        subjects = [None] * n
+    return [(str(s), str(v)) for s, v in zip(subjects, videos)]
+
+
 def evaluate(
     pipeline: Callable[[torch.Tensor, torch.Tensor | None], FramePoses],
     batches: Iterable[list[dict] | dict],
@@ -295,7 +306,10 @@ def evaluate(
 
     Args:
         pipeline: ``(rgb (B, 3, H, W), depth (B, 1, H, W) | None) -> FramePoses``
-            (a :class:`~dpm4d_torch.evaluation.pipeline.PosePipeline`).
+            (a :class:`~dpm4d_torch.evaluation.pipeline.PosePipeline`). One that declares
+            ``accepts_sequence`` also gets ``sequence=`` the ``(subject, video)`` key of each
+            frame (from the batch's ``video`` / ``subject`` lists; frames come in dataset
+            order), for the lifter's temporal smoothing.
         batches: what a ``DataLoader`` with :func:`collate_frames` yields (lists of
             equal-size batches), or single batch dicts.
         dtype: the dtype the images are given to the pipeline in.
@@ -319,8 +333,12 @@ def evaluate(
             for batch in group if isinstance(group, list) else [group]:
                 rgb = batch["rgb"].to(dtype)
                 depth = batch["depth"].to(dtype) if batch.get("depth") is not None else None
+                seq = _sequence_keys(batch, rgb.shape[0])
                 t0 = time.perf_counter()
-                poses = pipeline(rgb, depth)
+                if seq is not None and getattr(pipeline, "accepts_sequence", False):
+                    poses = pipeline(rgb, depth, sequence=seq)  # frames in video order: temporal lifting
+                else:
+                    poses = pipeline(rgb, depth)
                 seconds += time.perf_counter() - t0
                 B = rgb.shape[0]
                 if batch.get("joints_2d") is None:

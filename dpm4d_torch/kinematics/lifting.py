@@ -27,14 +27,25 @@ Per frame (everything batched over frames and the four limbs):
    ray (``base_depth_search`` / ``depth_search`` mm): one joint grid of branch x swivel x
    base depth x end depth, then a finer grid around the cheapest candidate.
 5. **Output**: the 15 CAD-60 joints in 3-D (elbows/knees from IK) and their projections,
-   the 24 joint angles, and per limb a flag and a reason string.
+   the 24 joint angles with a mask of which of them the input determines, and per limb a
+   flag and a reason string.
+
+**Video** (``sequence`` keys, frames in time order, ``temporal_weight > 0``): the branch x
+swivel choice of one video's frames is made jointly, a Viterbi over the coarse candidates
+(:func:`smooth_choices`) with a robust cost on the change of the elbow/knee relative to the
+shoulder/hip between frames; :class:`KinematicLifter` carries the last frame's choice into
+its next call. The evaluation pipeline passes ``(subject, video)`` keys.
 
 A limb whose shoulder/hip or hand/foot is missing (NaN), outside the image, or has no valid
 depth around it is **not inferred**: its elbow/knee and angles are NaN and the reason says
 why. A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
-shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred. The wrist
-angles q4..q6 need the hand's orientation, which 2-D parts do not give: they are NaN unless
-``end_rotations`` are passed.
+shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred.
+
+**The 24 angles** (``q (B, 4, 6)``, ``q_determined (B, 4, 6)``): q1..q3 of every inferred
+limb come from IK. The wrist/ankle angles q4..q6 need the hand's / foot's orientation, which
+2-D parts do not give: they are NaN and marked not determined (no rest value is made up),
+unless ``end_rotations`` (all three) or ``end_directions`` (a hand-tip / toe direction: q4 and
+q5; the roll q6 stays NaN) are passed.
 
 Units and frames: pixels 0-based (x right, y down); depth mm (0 = no reading), registered
 to the camera that ``camera`` describes; 3-D points mm in that camera's frame (x right,
@@ -47,7 +58,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Hashable, Mapping, NamedTuple, Sequence
 
 import torch
 from torch import nn
@@ -65,6 +76,7 @@ __all__ = [
     "torso_frame",
     "sphere_evidence_cost",
     "lift_pose",
+    "smooth_choices",
     "lift_joints",
     "KinematicLifter",
     "make_lifter",
@@ -123,6 +135,14 @@ class LiftingSettings:
             its base is lifted again with a ``retry_window`` window (the near mode then finds
             the limb the pixel just missed); kept where that brings it within that distance.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
+        temporal_weight, temporal_sigma, temporal_cap: temporal smoothing of the elbow/knee
+            choice over a video (used only where ``lift_pose`` is given ``sequence``): the
+            branch x swivel choice of consecutive frames of one sequence is made jointly
+            (:func:`smooth_choices`, a Viterbi over the coarse candidates) with the
+            transition cost ``temporal_weight · min(|v_t - v_{t-1}|² / temporal_sigma², temporal_cap)``,
+            ``v`` the elbow/knee minus the shoulder/hip (mm, camera frame); the fine grid
+            then adds the same term towards the neighbours' choices. 0 turns it off (the
+            default 2.0, sigma 40 mm, cap 4: chosen on the synthetic generator's videos).
     """
 
     window: int = 5
@@ -152,6 +172,9 @@ class LiftingSettings:
     detected_sigma: float = 5.0
     detected_cap: float = 10.0
     push_to_centre: bool = True
+    temporal_weight: float = 2.0
+    temporal_sigma: float = 40.0
+    temporal_cap: float = 4.0
 
 
 class LiftResult(NamedTuple):
@@ -174,6 +197,11 @@ class LiftResult(NamedTuple):
             so ``apply_swivel(forward_kinematics(dh[l], q[:, l]), swivel[:, l])`` in that
             frame gives the output elbow / knee and hand / foot.
         lengths: ``(B, 4, 2)`` the link lengths ``[a2, a3]`` used (mm).
+        q_determined: ``(B, 4, 6)`` bool, which of the 24 angles ``q`` the input determines:
+            q1..q3 where the limb is inferred; q4, q5 only where ``end_rotations`` or
+            ``end_directions`` were given (finite); q6 only with ``end_rotations``. An angle
+            not determined is NaN in ``q`` (never a made-up value): 2-D parts fix the
+            elbow/knee, not the wrist/ankle.
     """
 
     joints_3d: torch.Tensor
@@ -186,6 +214,7 @@ class LiftResult(NamedTuple):
     reasons: list
     root: torch.Tensor
     lengths: torch.Tensor
+    q_determined: torch.Tensor
 
 
 # ---------------------------------------------------------------------------------- depth
@@ -475,7 +504,10 @@ def lift_pose(
     mask: torch.Tensor | None = None,
     spec: Any = None,
     end_rotations: torch.Tensor | None = None,
+    end_directions: torch.Tensor | None = None,
     settings: LiftingSettings = LiftingSettings(),
+    sequence: Sequence[Hashable | None] | None = None,
+    previous: torch.Tensor | None = None,
 ) -> LiftResult:
     """Algorithm 1 lines 11-12: 3-D joints through depth, elbows and knees by DH IK.
 
@@ -495,7 +527,20 @@ def lift_pose(
             layout with the body's radii).
         end_rotations: ``(B, 4, 3, 3)`` hand/foot orientations ⁰R₆ in the camera frame, or
             None (then q4..q6 are NaN).
+        end_directions: ``(B, 4, 3)`` the hand/foot pointing directions in the camera frame
+            (e.g. wrist -> hand tip; frame 6's z axis, which is the forearm / shin direction
+            for a straight wrist / ankle), any length, NaN rows where unknown; or None. They
+            determine q4 and q5 (the wrist's flexion and deviation); q6, the roll about that
+            direction, stays NaN. Not together with ``end_rotations``.
         settings: :class:`LiftingSettings`.
+        sequence: ``B`` hashable keys (e.g. ``(subject, video)``) or None per row, the rows
+            in time order: rows with the same key are consecutive frames of one video and,
+            where ``settings.temporal_weight > 0``, their elbow/knee choices are smoothed
+            jointly (:func:`smooth_choices`); None rows (and ``sequence=None``) are solved
+            alone.
+        previous: ``(4, 3)`` mm, the elbow/knee minus shoulder/hip of each limb in the frame
+            just before the first keyed row of ``sequence`` (NaN where unknown), or None:
+            carries the smoothing across calls (:class:`KinematicLifter` does this).
 
     Returns:
         :class:`LiftResult`.
@@ -512,21 +557,42 @@ def lift_pose(
         check_tensor(mask, "mask", list(depth.shape), dtypes=[torch.bool])
     if end_rotations is not None:
         check_tensor(end_rotations, "end_rotations", [depth.shape[0], 4, 3, 3], floating=True)
+    if end_directions is not None:
+        if end_rotations is not None:
+            raise ValueError("end_directions: give end_rotations (all three wrist angles) or end_directions, not both")
+        check_tensor(end_directions, "end_directions", [depth.shape[0], 4, 3], floating=True)
+        if bool(torch.isinf(end_directions).any()):
+            raise ValueError("end_directions: contains infinite values (use NaN rows for unknown directions)")
+    if sequence is not None:
+        sequence = list(sequence)
+        if len(sequence) != depth.shape[0]:
+            raise ValueError(f"sequence: expected {depth.shape[0]} keys (one per row), got {len(sequence)}")
+    if previous is not None:
+        previous = check_tensor(previous, "previous", [4, 3], floating=True)
+        if bool(torch.isinf(previous).any()):
+            raise ValueError("previous: contains infinite values (use NaN where unknown)")
     for n in ("HEAD", "NECK", "TORSO"):
         if n not in body.joint_order:
             raise ValueError(f"body: joint_order lacks {n}")
     spec = _default_spec(body) if spec is None else spec
+    temporal = None
+    if sequence is not None and settings.temporal_weight > 0:
+        temporal = (sequence, previous)
     if not settings.mirrored_labels:
-        return _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, settings)
+        return _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_directions, settings,
+                          temporal)
     # labels name the image side (NITE's mirrored convention): swap LEFT/RIGHT around the solve
     jperm = _mirror_permutation(body.joint_order).to(joints_2d.device)
     lperm = torch.tensor([1, 0, 3, 2], device=joints_2d.device)
     er = None if end_rotations is None else end_rotations[:, lperm]
-    r = _lift_pose(joints_2d[:, jperm], depth, camera, body, mask, spec, er, settings)
+    ed = None if end_directions is None else end_directions[:, lperm]
+    if temporal is not None and previous is not None:
+        temporal = (sequence, previous[lperm.to(previous.device)])
+    r = _lift_pose(joints_2d[:, jperm], depth, camera, body, mask, spec, er, ed, settings, temporal)
     return LiftResult(
         r.joints_3d[:, jperm], r.joints_2d[:, jperm], r.q[:, lperm], r.swivel[:, lperm], r.inferred[:, lperm],
         r.reachable[:, lperm], r.cost[:, lperm], [[row[i] for i in (1, 0, 3, 2)] for row in r.reasons], r.root,
-        r.lengths[:, lperm],
+        r.lengths[:, lperm], r.q_determined[:, lperm],
     )
 
 
@@ -544,7 +610,7 @@ def _rotate_about(v, axis, angle):
     return (axis_angle_matrix(axis, angle) @ v.unsqueeze(-1)).squeeze(-1)
 
 
-def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
+def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_directions, st, temporal=None):
     B, J, _ = joints_2d.shape
     dt, dev = depth.dtype, depth.device
     names = body.joint_order
@@ -607,8 +673,12 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     branch = BR.flatten().expand(B, 4, -1)
     bscale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
     ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
-    best = search.best(phi, branch, ds, dh_)
+    chooser = None
+    if temporal is not None:
+        chooser = _TemporalChooser(temporal[0], temporal[1], inferred, N, M * M, st)
+    best = search.best(phi, branch, ds, dh_, index=chooser)
     any_adm = best.admissible
+    refine_extra = None if chooser is None else chooser.neighbour_cost
     three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
     # stage C: finer grids around the best: swivel +- one (then half, ...) coarse step, depth
     # +- half (then a quarter, ...) of a depth step; refine_rounds rounds
@@ -623,7 +693,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
             ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale * shrink
             dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep * shrink
             br2 = best.branch.unsqueeze(-1).expand_as(phi2)
-            best = search.best(phi2, br2, ds2, dh2, any_adm)
+            best = search.best(phi2, br2, ds2, dh2, any_adm, extra=refine_extra)
     reach_ok = best.reach
     phi_b = torch.where(reach_ok, best.phi, torch.zeros_like(best.phi))
     q123, Eb, cbest = best.q, best.E, best.cost
@@ -642,6 +712,29 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
         q456 = _orientation_ik(dhb, q123.reshape(B * 4, 3), R06.reshape(B * 4, 3, 3),
                                torch.ones(B * 4, dtype=dt, device=dev))
         q = torch.cat([q123, q456.reshape(B, 4, 3)], -1)
+    det = torch.zeros(B, 4, 6, dtype=torch.bool, device=dev)
+    det[..., :3] = True
+    if end_rotations is not None:
+        det[..., 3:] = True
+    if end_directions is not None:
+        # the pointing direction is frame 6's z axis, which only q4, q5 move (Z-Y-Z wrist):
+        # any rotation with that z column gives them; its roll (q6) is not determined
+        axis = best.H - best.S
+        axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        Rs = axis_angle_matrix(axis, -phi_b)
+        dvec = end_directions.to(dt)
+        dn = dvec.norm(dim=-1, keepdim=True)
+        dok = torch.isfinite(dvec).all(-1) & (dn.squeeze(-1) > 1e-9)
+        dvec = torch.where(dok.unsqueeze(-1), dvec / dn.clamp_min(1e-9), torch.zeros_like(dvec))
+        z = (Rb.transpose(-1, -2) @ Rs @ dvec.unsqueeze(-1)).squeeze(-1)
+        R06 = _frame_with_z(z)
+        dhb = body.dh_tables(dt, dev).unsqueeze(0).expand(B, 4, 6, 4).reshape(B * 4, 6, 4)
+        q456 = _orientation_ik(dhb, q123.reshape(B * 4, 3), R06.reshape(B * 4, 3, 3),
+                               torch.ones(B * 4, dtype=dt, device=dev)).reshape(B, 4, 3)
+        q45 = torch.where(dok.unsqueeze(-1), q456[..., :2], torch.full_like(q456[..., :2], nan))
+        q = torch.cat([q123, q45, torch.full_like(q123[..., :1], nan)], -1)
+        det[..., 3:5] = dok.unsqueeze(-1)
+    det = det & inferred.unsqueeze(-1)
 
     inf_m = inferred.unsqueeze(-1)
     Eb = torch.where(inf_m, Eb, torch.full_like(Eb, nan))
@@ -657,7 +750,20 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, st):
     out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
 
     reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
-    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths)
+    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
+
+
+def _frame_with_z(z):
+    """A rotation ``(..., 3, 3)`` whose third column is the unit vector ``z (..., 3)``."""
+    ex = torch.zeros_like(z)
+    ex[..., 0] = 1.0
+    ey = torch.zeros_like(z)
+    ey[..., 1] = 1.0
+    helper = torch.where((z[..., :1].abs() < 0.9), ex, ey)
+    y = torch.linalg.cross(z, helper, dim=-1)
+    y = y / y.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    x = torch.linalg.cross(y, z, dim=-1)
+    return torch.stack([x, y, z], -1)
 
 
 _STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
@@ -741,15 +847,18 @@ class _Search:
             cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
         return cost, E, S, H, q, reach, adm
 
-    def best(self, phi, branch, ds, dh, any_adm=None) -> _Best:
+    def best(self, phi, branch, ds, dh, any_adm=None, extra=None, index=None) -> _Best:
         """The cheapest candidate; ``any_adm (B, 4)``: False where the limits are relaxed
-        (default: where no candidate given here is within them)."""
+        (default: where no candidate given here is within them). ``extra(S, E) -> (B, 4, K)``
+        adds a cost; ``index(cost, E, S) -> (B, 4, 1)`` picks the candidate instead of the
+        argmin (the temporal smoothing)."""
         cost, E, S, H, q, reach, adm = self.evaluate(phi, branch, ds, dh)
+        total = cost if extra is None else cost + extra(S, E)
         if any_adm is None:
             any_adm = adm.any(-1)
         adm = adm | ~any_adm.unsqueeze(-1)
-        cost = torch.where(adm, cost, torch.full_like(cost, float("inf")))
-        k = cost.argmin(-1, keepdim=True)
+        total = torch.where(adm, total, torch.full_like(total, float("inf")))
+        k = total.argmin(-1, keepdim=True) if index is None else index(total, E, S)
 
         def pick(x):
             if x.dim() == 3:
@@ -758,6 +867,147 @@ class _Search:
 
         return _Best(pick(phi), pick(branch), pick(ds), pick(dh), pick(cost), pick(E), pick(S), pick(H), pick(q),
                      pick(reach), any_adm)
+
+
+# ---------------------------------------------------------------------------------- temporal
+def _transition(a, b, weight, sigma, cap):
+    """``weight · min(|a - b|² / sigma², cap)`` over the last dim; 0 where either is NaN."""
+    c = weight * (((a - b) ** 2).sum(-1) / (sigma * sigma)).clamp_max(cap)
+    return torch.where(torch.isnan(c), torch.zeros_like(c), c)
+
+
+def _chain_links(sequence) -> list[int]:
+    """``pred[t]``: the last earlier row with the same non-None key, else -1."""
+    last: dict = {}
+    pred = []
+    for t, key in enumerate(sequence):
+        if key is None:
+            pred.append(-1)
+            continue
+        pred.append(last.get(key, -1))
+        last[key] = t
+    return pred
+
+
+def smooth_choices(
+    unary: torch.Tensor,
+    offsets: torch.Tensor,
+    pred: Sequence[int] | torch.Tensor,
+    weight: float,
+    sigma: float,
+    cap: float = float("inf"),
+) -> torch.Tensor:
+    """Jointly chosen candidates over video frames (Viterbi): the temporal smoothing of the
+    elbow/knee choice.
+
+    Minimises, per limb, ``sum_t unary[t, k_t] + sum_{t: pred[t] >= 0} w · min(|offsets[t, k_t]
+    - offsets[pred[t], k_pred]|² / sigma², cap)`` exactly (dynamic programming along each
+    chain of rows linked by ``pred``). A transition with a NaN offset costs 0 (the chain is
+    cut there for that limb, e.g. a limb not inferred).
+
+    Args:
+        unary: ``(T, L, K)`` cost of candidate ``k`` of limb ``l`` in row ``t`` (``inf``:
+            excluded; each row needs a finite one), floating.
+        offsets: ``(T, L, K, 3)`` mm, what the transition compares (in :func:`lift_pose`: the
+            elbow/knee minus the shoulder/hip, camera frame), same dtype; NaN allowed.
+        pred: ``T`` ints, the previous row (earlier, ``< t``) of row ``t``'s chain, or -1;
+            each row is the predecessor of at most one row (chains, not trees).
+        weight, sigma (mm), cap: the transition cost (``weight >= 0``, ``sigma > 0``).
+
+    Returns:
+        ``(T, L)`` int64 chosen candidates (the argmin of ``unary`` where ``weight == 0`` or
+        no row is linked).
+    """
+    check_tensor(unary, "unary", ["T", "L", "K"], floating=True)
+    check_tensor(offsets, "offsets", list(unary.shape) + [3], floating=True)
+    if offsets.dtype != unary.dtype:
+        raise ValueError(f"offsets: dtype {offsets.dtype} differs from unary's {unary.dtype}")
+    T = unary.shape[0]
+    pred = [int(p) for p in (pred.tolist() if isinstance(pred, torch.Tensor) else pred)]
+    if len(pred) != T:
+        raise ValueError(f"pred: expected {T} entries, got {len(pred)}")
+    if any(not -1 <= p < t for t, p in enumerate(pred)):
+        raise ValueError("pred: every entry must be -1 or an earlier row")
+    linked = [p for p in pred if p >= 0]
+    if len(linked) != len(set(linked)):
+        raise ValueError("pred: a row is the predecessor of several rows (chains only)")
+    if not float(weight) >= 0 or not float(sigma) > 0:
+        raise ValueError(f"weight, sigma: expected weight >= 0 and sigma > 0, got {weight}, {sigma}")
+    return _smooth_choices(unary, offsets, pred, float(weight), float(sigma), float(cap))
+
+
+def _smooth_choices(unary, offsets, pred, weight, sigma, cap):
+    T, L, K = unary.shape
+    u = torch.where(torch.isnan(unary), torch.full_like(unary, float("inf")), unary)
+    D = u.clone()
+    back = torch.zeros((T, L, K), dtype=torch.long, device=unary.device)
+    for t in range(T):
+        p = pred[t]
+        if p < 0:
+            continue
+        tr = _transition(offsets[p].unsqueeze(2), offsets[t].unsqueeze(1), weight, sigma, cap)  # (L, Kp, Kt)
+        m, arg = (D[p].unsqueeze(-1) + tr).min(1)
+        D[t] = u[t] + m
+        back[t] = arg
+    has_succ = set(p for p in pred if p >= 0)
+    out = torch.zeros((T, L), dtype=torch.long, device=unary.device)
+    for t in reversed(range(T)):
+        if t in has_succ:
+            continue
+        k = D[t].argmin(-1)  # (L,)
+        r = t
+        while True:
+            out[r] = k
+            if pred[r] < 0:
+                break
+            k = torch.gather(back[r], 1, k.unsqueeze(-1)).squeeze(-1)
+            r = pred[r]
+    return out
+
+
+class _TemporalChooser:
+    """Stage A's choice for keyed rows: the Viterbi over the (swivel x branch) states, each
+    state's cost the cheapest of its end-depth corrections; then the neighbours' choices
+    as a cost for the fine grid."""
+
+    def __init__(self, sequence, previous, inferred, n_swivel, inner, st):
+        self.pred = _chain_links(sequence)
+        self.succ = [-1] * len(self.pred)
+        for t, p in enumerate(self.pred):
+            if p >= 0:
+                self.succ[p] = t
+        self.first = next((t for t, k in enumerate(sequence) if k is not None), None)
+        self.previous, self.inferred = previous, inferred
+        self.states, self.inner, self.st = 2 * n_swivel, inner, st
+        self.prev_off = self.next_off = None
+
+    def _tr(self, a, b):
+        st = self.st
+        return _transition(a, b, st.temporal_weight, st.temporal_sigma, st.temporal_cap)
+
+    def __call__(self, cost, E, S):
+        B = cost.shape[0]
+        U = cost.reshape(B, 4, self.states, self.inner)
+        u, j = U.min(-1)  # (B, 4, states): each state's best end-depth correction
+        V = (E - S).reshape(B, 4, self.states, self.inner, 3)
+        V = torch.gather(V, 3, j[..., None, None].expand(B, 4, self.states, 1, 3)).squeeze(3)
+        V = torch.where(self.inferred[..., None, None], V, torch.full_like(V, float("nan")))
+        if self.previous is not None and self.first is not None:
+            u = u.clone()
+            u[self.first] = u[self.first] + self._tr(self.previous.to(V).unsqueeze(1), V[self.first])
+        k = _smooth_choices(u, V, self.pred, self.st.temporal_weight, self.st.temporal_sigma, self.st.temporal_cap)
+        chosen = torch.gather(V, 2, k[..., None, None].expand(B, 4, 1, 3)).squeeze(2)  # (B, 4, 3)
+        nanv = torch.full_like(chosen[0], float("nan"))
+        prev = [chosen[p] if p >= 0 else nanv for p in self.pred]
+        if self.previous is not None and self.first is not None:
+            prev[self.first] = self.previous.to(chosen)
+        self.prev_off = torch.stack(prev)
+        self.next_off = torch.stack([chosen[n] if n >= 0 else nanv for n in self.succ])
+        return (k * self.inner + torch.gather(j, 2, k.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)
+
+    def neighbour_cost(self, S, E):
+        v = E - S  # (B, 4, K, 3)
+        return self._tr(self.prev_off.unsqueeze(2), v) + self._tr(self.next_off.unsqueeze(2), v)
 
 
 class _Prep:
@@ -822,12 +1072,15 @@ def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body:
     Returns:
         ``(joints_3d (B, 15, 3), joints_2d (B, 15, 2), extras)`` with ``extras`` a dict of
         ``q (B, 4, 6)``, ``swivel (B, 4)``, ``inferred (B, 4)``, ``reachable (B, 4)``,
-        ``cost (B, 4)``, ``root (B, 4, 4)``, ``lengths (B, 4, 2)`` and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
+        ``cost (B, 4)``, ``root (B, 4, 4)``, ``lengths (B, 4, 2)``, ``q_determined (B, 4, 6)``
+        (which angles of ``q`` the input determines; the others are NaN, see
+        :class:`LiftResult`) and ``reasons`` (B lists of 4 strings). Detected elbows/knees in
         ``joints_2d`` are replaced by the IK ones.
     """
     r = lift_pose(joints_2d, depth, camera, body, **kw)
     extras = {"q": r.q, "swivel": r.swivel, "inferred": r.inferred, "reachable": r.reachable,
-              "cost": r.cost, "reasons": r.reasons, "root": r.root, "lengths": r.lengths}
+              "cost": r.cost, "reasons": r.reasons, "root": r.root, "lengths": r.lengths,
+              "q_determined": r.q_determined}
     return r.joints_3d, r.joints_2d, extras
 
 
@@ -842,7 +1095,17 @@ class KinematicLifter(nn.Module):
     call's lifted shoulders/hands/hips/feet (for one subject's video; leave it ``None`` when
     a batch mixes subjects) and supplies the link lengths. Without an estimator and without
     explicit ``settings``, the lengths are scaled per frame by the torso (``scale_to_torso``).
+
+    Video path: called with ``sequence`` (one key per row, rows in time order, e.g.
+    ``(subject, video)``; ``evaluation.pipeline`` passes them because ``accepts_sequence``)
+    and ``settings.temporal_weight > 0``, the elbow/knee choices of each sequence's frames
+    are smoothed jointly within the call (:func:`smooth_choices`) and, across calls, towards
+    the last keyed frame of the previous call when the key continues (an online carry:
+    earlier calls are not revisited). :meth:`reset` forgets the carry.
     """
+
+    #: the evaluation pipeline passes ``sequence=`` to lifters that declare this
+    accepts_sequence = True
 
     def __init__(self, body: BodyModel | None = None, settings: LiftingSettings | None = None,
                  estimator: Any = None, spec: Any = None):
@@ -852,9 +1115,20 @@ class KinematicLifter(nn.Module):
         self.settings = LiftingSettings(scale_to_torso=estimator is None) if settings is None else settings
         self.estimator = estimator
         self.spec = _default_spec(self.body) if spec is None else spec
+        self._carry: tuple | None = None  # (key, (4, 3) elbow/knee - shoulder/hip of its last frame)
 
-    def forward(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None):
-        """Lift one batch; ``depth`` is cast to ``joints_2d``'s dtype (the pipeline may mix them)."""
+    def reset(self) -> None:
+        """Forget the temporal carry (and the length estimator's frames, if any)."""
+        self._carry = None
+        if self.estimator is not None:
+            self.estimator.reset()
+
+    def forward(self, joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, mask: torch.Tensor | None = None,
+                sequence: Sequence[Hashable | None] | None = None):
+        """Lift one batch; ``depth`` is cast to ``joints_2d``'s dtype (the pipeline may mix them).
+
+        ``sequence``: None, or one key per row (None for rows outside any video chain), see
+        :func:`lift_pose`."""
         if isinstance(depth, torch.Tensor) and isinstance(joints_2d, torch.Tensor) and joints_2d.is_floating_point():
             depth = depth.to(joints_2d.dtype)
         body = self.body
@@ -862,7 +1136,20 @@ class KinematicLifter(nn.Module):
             pts = lift_pose(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings)
             self.estimator.update(pts.joints_3d)
             body = body.with_limb_lengths(self.estimator.lengths())
-        return lift_joints(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings)
+        previous = None
+        keys = None if sequence is None or self.settings.temporal_weight <= 0 else list(sequence)
+        if keys is not None:
+            first = next((k for k in keys if k is not None), None)
+            if first is not None and self._carry is not None and self._carry[0] == first:
+                previous = self._carry[1].to(joints_2d.dtype)
+        out = lift_joints(joints_2d, depth, camera, body, spec=self.spec, mask=mask, settings=self.settings,
+                          sequence=keys, previous=previous)
+        if keys is not None:
+            last = max((t for t, k in enumerate(keys) if k is not None), default=None)
+            if last is not None:
+                lj = body.limb_joints.to(out[0].device)
+                self._carry = (keys[last], (out[0][last, lj[:, 1]] - out[0][last, lj[:, 0]]).detach())
+        return out
 
 
 def make_lifter(body: Any = None, settings: Mapping | None = None) -> KinematicLifter:

@@ -276,13 +276,59 @@ def test_end_rotations_give_wrist_angles(scene64):
         R = (base[:, :3, :3].unsqueeze(1) @ F[..., :3, :3])[:, 6]
         ok = res.reachable[:, l]
         torch.testing.assert_close(R[ok], frames[ok, l, 6, :3, :3], atol=1e-9, rtol=0)
+    assert torch.equal(res.q_determined, res.inferred.unsqueeze(-1).expand(2, 4, 6))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_wrist_angles_are_nan_and_marked_undetermined_without_orientations(results, dtype):
+    # 2-D parts fix the elbow/knee, not the wrist/ankle: q4..q6 NaN, q_determined says so
+    res = results[dtype]
+    det = res.q_determined
+    assert det.shape == (8, 4, 6) and det.dtype == torch.bool
+    assert torch.equal(det[..., :3], res.inferred.unsqueeze(-1).expand(8, 4, 3))
+    assert not det[..., 3:].any()
+    assert torch.equal(torch.isfinite(res.q), det)  # every angle not determined is NaN, never made up
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_end_directions_give_q4_q5_not_q6(scene64, dtype):
+    sc = scene64
+    body = sc.body
+    frames = body.limb_frames(sc.root[:2], sc.q[:2], sc.swivel[:2])
+    z6 = frames[:, :, 6, :3, 2] * torch.tensor([[3.0], [0.5], [1.0], [250.0]], dtype=torch.float64)  # any length
+    z6[1, 2] = float("nan")  # unknown for one limb
+    res = lift_pose(sc.joints_2d[:2].to(dtype), sc.depth[:2].to(dtype), sc.camera, body, spec=sc.spec,
+                    end_directions=z6.to(dtype), settings=FAST)
+    known = torch.ones(2, 4, dtype=torch.bool)
+    known[1, 2] = False
+    want = torch.zeros(2, 4, 6, dtype=torch.bool)
+    want[..., :3] = True
+    want[..., 3] = want[..., 4] = known
+    assert torch.equal(res.q_determined, want & res.inferred.unsqueeze(-1))
+    assert torch.equal(torch.isfinite(res.q), res.q_determined)
+    # the recovered q4, q5 point frame 6's z axis along the given direction (q6 = roll: any value)
+    tol = 1e-9 if dtype == torch.float64 else 2e-5
+    for l in range(4):
+        q = res.q[:, l].double().nan_to_num(0.0)
+        base = res.root.double() @ body.bases[l]
+        F = apply_swivel(forward_kinematics(body.dh_tables()[l], q), res.swivel[:, l].double())
+        z = (base[:, :3, :3] @ F[:, 6, :3, :3])[..., 2]
+        ok = res.reachable[:, l] & known[:, l]
+        d = z6[:, l] / z6[:, l].norm(dim=-1, keepdim=True)
+        torch.testing.assert_close(z[ok], d[ok], atol=tol, rtol=0)
+    with pytest.raises(ValueError, match="end_directions"):
+        lift_pose(sc.joints_2d[:2], sc.depth[:2], sc.camera, body, spec=sc.spec, settings=FAST,
+                  end_directions=z6, end_rotations=frames[:, :, 6, :3, :3])
+    with pytest.raises(ValueError, match="end_directions"):
+        lift_pose(sc.joints_2d[:2], sc.depth[:2], sc.camera, body, spec=sc.spec, settings=FAST,
+                  end_directions=z6[:, :3])
 
 
 def test_lifter_wrappers_and_length_tracking(scene64):
     sc = scene64
     j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert j3.shape == (2, 15, 3) and j2.shape == (2, 15, 2)
-    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root", "lengths"}
+    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root", "lengths", "q_determined"}
     assert len(ex["reasons"]) == 2
     assert make_lifter().settings.scale_to_torso  # one config for subjects of any size
     fast = {"swivel_steps": 5, "depth_steps": 1, "refine_steps": 1, "scale_to_torso": False}
