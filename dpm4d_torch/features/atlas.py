@@ -32,9 +32,16 @@ _EPS = 1e-4
 _TEXTURE = 0.2357
 # Orientation: pixels whose angle lies within this fraction of a 20° bin of a bin boundary
 # are decided by the reference's full scan. The 4-decimal unit vectors move the true
-# boundaries by < 1e-3 of a bin from the ideal (k + ½)·20°, and atan2 errs by ~1e-15 rad
-# (float64), so outside the band the bin is unambiguous.
-_BAND = 0.02
+# boundaries by at most 2.4e-4 of a bin from the ideal (k + ½)·20° (boundaries 1/2, 7/8,
+# 10/11, 16/17; tests/features/test_hog.py computes them), and atan2 errs by ~1e-15 rad
+# (float64), so outside the band the bin is unambiguous (a margin of 20x).
+_BAND = 0.005
+# Exactly vertical gradients (dx = ±0) with |dy| >= 2^24 · (smallest normal of the dtype)
+# tie between the unit vectors 4 and 5 (resp. 13 and 14), whose dot products are the same
+# rounded vv[4]·dy, strictly above the others (all normal, >= 12 % apart): the reference's
+# strict scan keeps the first, bin 4 (dy > 0) or 13. Tinier dy go through the scan (their
+# rounded products can tie earlier).
+_VERTICAL_MIN_DY_TINY = 2.0**24
 
 
 def _cround(x: float) -> int:
@@ -198,8 +205,9 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
 
     The bin of a gradient pointing at angle φ (from +x towards +y, in [0, 2π)) is
     ``round(φ / 20°) mod 18`` away from bin boundaries; gradients within ``_BAND`` of a
-    boundary (among them every exactly vertical one, ``dx == 0``, where the reference's
-    scan meets an exact tie) are decided by the literal scan. A zero gradient gives bin 0.
+    boundary are decided by the literal scan, except exactly vertical ones (``dx == 0``,
+    where the scan meets an exact tie of unit vectors 4 and 5), whose bin follows from the
+    sign of ``dy`` (see ``_near_bins``). A zero gradient gives bin 0.
     Use float64 inputs for reference-exact bins.
     """
     o, near = _orientation_fast(dx, dy)
@@ -207,7 +215,7 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     idx = near.reshape(-1).nonzero().squeeze(1)
     if idx.numel():
         o = o.reshape(-1)
-        o[idx] = orientation_bins_scan(dx.reshape(-1)[idx], dy.reshape(-1)[idx])
+        o[idx] = _near_bins(dx.reshape(-1)[idx], dy.reshape(-1)[idx])
         o = o.reshape(dx.shape)
     return o
 
@@ -237,6 +245,24 @@ def _orient_band(gx: torch.Tensor, gy: torch.Tensor, out: torch.Tensor, ws) -> t
     r.add_(t, alpha=18.0)  # 0..17, exact on small integers
     out.copy_(r)
     return near.view(-1).nonzero().squeeze(1)
+
+
+def _near_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    """:func:`orientation_bins_scan` of 1-D near-boundary float64 gradients, vertical ones settled directly.
+
+    ``dx == 0`` with ``|dy| >= 2^24 · finfo.tiny``: bin 4 if ``dy > 0`` else 13 (the scan's
+    first-wins tie of unit vectors 4/5, 13/14); all others go through the literal scan.
+    """
+    vert = (dx == 0) & (dy.abs() >= torch.finfo(dy.dtype).tiny * _VERTICAL_MIN_DY_TINY)
+    iv = vert.nonzero().squeeze(1)
+    if iv.numel() == 0:
+        return orientation_bins_scan(dx, dy)
+    out = torch.empty(dx.shape, dtype=torch.long, device=dx.device)
+    out[iv] = (dy[iv] < 0).long() * 9 + 4
+    io = (~vert).nonzero().squeeze(1)
+    if io.numel():
+        out[io] = orientation_bins_scan(dx[io], dy[io])
+    return out
 
 
 def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
@@ -292,7 +318,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
         mags.append(mg)
     obin = torch.cat(bins) if len(bins) > 1 else bins[0]
     if fix_idx:
-        obin.view(-1)[torch.cat(fix_idx)] = orientation_bins_scan(torch.cat(fix_dx), torch.cat(fix_dy)).to(obin.dtype)
+        obin.view(-1)[torch.cat(fix_idx)] = _near_bins(torch.cat(fix_dx), torch.cat(fix_dy)).to(obin.dtype)
     return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
 
 

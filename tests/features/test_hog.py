@@ -253,3 +253,44 @@ class TestGradientKernel:
         rx, ry = _masked_gradients(d, 0.25)
         assert torch.equal(dx, rx) and torch.equal(dy, ry)
         assert torch.equal(m2, rx * rx + ry * ry)
+
+
+class TestOrientationBand:
+    def test_band_covers_true_boundaries(self):
+        """The scan's true bin boundaries (4-decimal unit vectors) lie well inside the fast path's band."""
+        from dpm4d_torch.features import atlas
+
+        uu = np.array(_UU + tuple(-u for u in _UU))
+        vv = np.array(_VV + tuple(-v for v in _VV))
+        worst = 0.0
+        for k in range(18):
+            lo, hi = (k + 0.4) * math.pi / 9, (k + 0.6) * math.pi / 9
+            for _ in range(60):  # bisection on the argmax of the 18 dot products
+                mid = 0.5 * (lo + hi)
+                if int(np.argmax(uu * math.cos(mid) + vv * math.sin(mid))) == k:
+                    lo = mid
+                else:
+                    hi = mid
+            worst = max(worst, abs(lo * 9 / math.pi - (k + 0.5)))
+        assert 2e-4 < worst < 0.1 * atlas._BAND
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_vertical_and_band_edges_equal_scan(self, dtype):
+        from dpm4d_torch.features.atlas import _BAND, _near_bins, orientation_bins, orientation_bins_scan
+
+        g = torch.Generator().manual_seed(23)
+        fi = torch.finfo(dtype)
+        mags = torch.tensor([fi.tiny * 2.0**k for k in (-20, -5, 0, 5, 23, 24, 25, 40)] + [1e-3, 1.0, 255.0, 1e30],
+                            dtype=torch.float64)
+        dy = torch.cat([mags, -mags, torch.randn(500, generator=g, dtype=torch.float64) * 100])
+        dy = dy[dy.abs() <= fi.max].to(dtype)
+        for zero in (0.0, -0.0):
+            dx = torch.full_like(dy, zero)
+            assert torch.equal(_near_bins(dx, dy), orientation_bins_scan(dx, dy))
+            assert torch.equal(orientation_bins(dx, dy), orientation_bins_scan(dx, dy))
+        # Angles just inside and just outside the band around every boundary and centre.
+        k = torch.arange(36, dtype=torch.float64).repeat_interleave(8)
+        off = torch.tensor([-1.02, -0.98, -0.5, -1e-3, 1e-3, 0.5, 0.98, 1.02], dtype=torch.float64).repeat(36)
+        ang = (k * 0.5 + off * _BAND) * (math.pi / 9)
+        dx, dy = (77 * torch.cos(ang)).to(dtype), (77 * torch.sin(ang)).to(dtype)
+        assert torch.equal(orientation_bins(dx, dy), orientation_bins_scan(dx, dy))
