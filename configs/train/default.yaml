@@ -39,6 +39,8 @@ negatives:
   max_per_image: 300   # the hardest ones per image and round
   per_round: 4         # negative images mined per round (rotating through all); null: all
   cache_size: 3000     # bound of the hard-negative cache
+  evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
+                       # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
 
 stage1:
@@ -48,11 +50,22 @@ stage1:
 sgd:
   C: 0.002
   pos_weight: 2.0
+  solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised to
+                       # convergence by full-batch steps over all positives and cached negatives (fixed
+                       # backbones); minibatch: `steps` minibatch steps (always for a learned backbone)
+  max_steps: 300       # full_batch: the most steps per round (cosine learning-rate decay over them)
+  tol: 0.001           # full_batch: stop when the best objective improved < tol (relative) over `window` steps
+  window: 25
   steps: 150           # minibatch steps per round
   pos_batch: 16
   neg_batch: 32
 
-optimizer:
+full_batch_optimizer:  # sgd.solver=full_batch: a fresh one every round
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 0.003
+
+optimizer:             # sgd.solver=minibatch (and learned backbones)
   _target_: torch.optim.Adam
   _partial_: true
   lr: 0.002

@@ -18,7 +18,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-__all__ = ["Context", "init", "shard", "all_gather_objects", "all_sum", "Scorer", "wrap", "shutdown"]
+__all__ = ["Context", "init", "shard", "all_gather_objects", "all_sum", "all_sum_tensor", "Scorer", "wrap", "shutdown"]
 
 
 @dataclass
@@ -87,6 +87,15 @@ def all_sum(value: float | int, ctx: Context) -> float:
     t = torch.tensor([float(value)], dtype=torch.float64)
     dist.all_reduce(t)
     return float(t.item())
+
+
+def all_sum_tensor(t: torch.Tensor, ctx: Context) -> torch.Tensor:
+    """Sum of a tensor over ranks (a new tensor; ``t`` itself in one process)."""
+    if not ctx.active:
+        return t
+    out = t.detach().clone()
+    dist.all_reduce(out)
+    return out
 
 
 class Scorer(nn.Module):

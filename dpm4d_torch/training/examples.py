@@ -20,7 +20,7 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 
-__all__ = ["crop_configurations", "ExampleBank", "pad_crops", "score_batch"]
+__all__ = ["crop_configurations", "ExampleBank", "LinearExamples", "pad_crops", "score_batch"]
 
 
 def crop_configurations(level: torch.Tensor, cells: torch.Tensor, filter_size: int) -> tuple[list[torch.Tensor], torch.Tensor]:
@@ -149,3 +149,87 @@ class ExampleBank:
         b.types = state["types"]
         b.meta = state["meta"]
         return b
+
+
+class LinearExamples:
+    """A fixed set of configurations, scored as the linear function of the parameters it is.
+
+    With the configurations (positions, types) and the features fixed (a fixed backbone),
+    the score of equation 2 is linear in the model's parameters:
+
+        S_i = Σ_p <x_ip, F[f_ip]> + Σ_p b[β_ip] - Σ_{p>0} <w[δ_ip], (dx², dx, dy², dy)_ip>
+
+    This keeps, once per round, every example's window features ``x_ip`` grouped by
+    template, the bias and spring indices and the deformation features, so that the
+    scores of the *whole* set cost one matrix-vector product per template instead of a
+    gather of the windows from the crops per call. :meth:`scores` gives the same values
+    as ``model.score_configuration`` on the crops (tested), differentiable in
+    ``model.filters``, ``model.biases`` and ``model.springs``.
+
+    Args:
+        model: :class:`dpm4d_torch.model.dpm.MixtureOfParts` (its index tables are read once).
+        crops: N feature crops ``(C, h_i, w_i)`` (as :class:`ExampleBank`).
+        positions: ``(N, P, 2)`` int64 local top-left cells.
+        types: ``(N, P)`` int64 (no forbidden pair).
+        chunk: examples per gather.
+    """
+
+    def __init__(self, model, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor, chunk: int = 256):
+        n = len(crops)
+        p = model.num_parts
+        check_tensor(positions, "positions", [n, p, 2], floating=False, nonempty=False)
+        check_tensor(types, "types", [n, p], floating=False, nonempty=False)
+        dev = model.filters.device
+        dt = model.filters.dtype
+        fs = model.filter_size
+        self.n, self.num_parts = n, p
+        positions, types = positions.to(dev), types.to(dev)
+        fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
+        ar = torch.arange(fs, device=dev)
+        nf = model.filters.shape[0]
+        rows: list[list[torch.Tensor]] = [[] for _ in range(nf)]
+        owner: list[list[torch.Tensor]] = [[] for _ in range(nf)]
+        for a in range(0, n, chunk):
+            b = min(a + chunk, n)
+            lv = pad_crops([c.to(device=dev, dtype=dt) for c in crops[a:b]])
+            pos = positions[a:b]
+            ys = pos[..., 1, None] + ar
+            xs = pos[..., 0, None] + ar
+            img = torch.arange(b - a, device=dev)
+            win = lv[img[:, None, None, None], :, ys[:, :, :, None], xs[:, :, None, :]]  # (n, P, fs, fs, C)
+            win = win.permute(0, 1, 4, 2, 3).reshape(b - a, p, -1)
+            f = fid[a:b]
+            for k in f.unique().tolist():
+                ii, pp = (f == k).nonzero(as_tuple=True)
+                rows[k].append(win[ii, pp])
+                owner[k].append(ii + a)
+        self.groups = [(k, torch.cat(rows[k]), torch.cat(owner[k])) for k in range(nf) if rows[k]]
+        self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
+        if p > 1:
+            child = torch.arange(1, p, device=dev)
+            par = model.parents[1:]
+            tl, tk = types[:, par], types[:, 1:]
+            self.bias_idx = model.bias_index[child[None, :], tl, tk]
+            self.def_idx = model.def_index[child[None, :], tl, tk]
+            if n and bool((self.bias_idx < 0).any() or (self.def_idx < 0).any()):
+                raise ValueError("types: an example uses a forbidden (parent type, child type) pair")
+            anc = model.anchors[self.def_idx]
+            dx = (positions[:, par, 0] + anc[..., 0] - 1 - positions[:, 1:, 0]).to(dt)
+            dy = (positions[:, par, 1] + anc[..., 1] - 1 - positions[:, 1:, 1]).to(dt)
+            self.def_feat = torch.stack([dx * dx, dx, dy * dy, dy], -1)  # (N, P-1, 4)
+        else:
+            self.bias_idx = self.def_idx = None
+        self.device, self.dtype = dev, dt
+
+    def __len__(self) -> int:
+        return self.n
+
+    def scores(self, model) -> torch.Tensor:
+        """``(N,)`` scores under ``model``'s current parameters (differentiable)."""
+        s = model.biases[self.root_bias]
+        if self.bias_idx is not None:
+            s = s + model.biases[self.bias_idx].sum(1) - (model.springs[self.def_idx] * self.def_feat).sum((1, 2))
+        flat = model.filters.reshape(model.filters.shape[0], -1)
+        for k, x, e in self.groups:
+            s = s.index_add(0, e, x @ flat[k])
+        return s

@@ -23,7 +23,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_tensor
-from dpm4d_torch.inference.detect import backtrack, detect_pyramid, pack_masks, part_responses
+from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
 from dpm4d_torch.inference.message_passing import pass_messages
 from dpm4d_torch.training.positives import overlap_masks
 
@@ -183,12 +183,25 @@ def hard_negatives(
     Returns:
         per image ``{"scores": (D,), "level": (D,), "cells": (D, P, 2), "types": (D, P)}``.
     """
-    dets = detect_pyramid(model, levels, scales, padx, pady, thresh, radius=radius)
+    check_tensor(scales, "scales", [len(levels)], floating=True)
+    resp, canvas = part_responses(model, levels)
+    trace = pass_messages(model, resp, canvas, radius=radius)
+    valid = canvas.valid(trace.root_score.device)
     out = []
-    for d in dets:
-        idx = torch.arange(len(d))
-        if max_per_image is not None and len(d) > max_per_image:
-            idx = torch.sort(torch.sort(-d.scores, stable=True).indices[:max_per_image]).values
-        out.append({"scores": d.scores[idx].cpu(), "level": d.level[idx].cpu(), "cells": d.cells[idx].cpu(),
-                    "types": d.types[idx].cpu()})
+    for i in range(levels[0].shape[0]):
+        # backtrack only the root cells that can be among the max_per_image best (a model near
+        # the SVM optimum scores thousands of cells at the margin; backtracking them all costs
+        # far more than the pass): the threshold is raised to the max_per_image-th best score,
+        # which keeps every cell of the top max_per_image (ties included) and so gives the same
+        # selection as backtracking all of them
+        t = float(thresh)
+        best = trace.root_score[i].amax(0)[valid]
+        if max_per_image is not None and best.numel() > max_per_image:
+            t = max(t, float(torch.topk(best, int(max_per_image)).values[-1]))
+        d = backtrack(model, trace.image(i), canvas, t)[0]
+        idx = torch.arange(d["scores"].numel())
+        if max_per_image is not None and idx.numel() > max_per_image:
+            idx = torch.sort(torch.sort(-d["scores"], stable=True).indices[:max_per_image]).values
+        out.append({"scores": d["scores"][idx].cpu(), "level": d["level"][idx].cpu(), "cells": d["cells"][idx].cpu(),
+                    "types": d["types"][idx].cpu()})
     return out

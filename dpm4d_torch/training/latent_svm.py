@@ -23,6 +23,7 @@ counts, so the average is too.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -37,6 +38,8 @@ __all__ = [
     "project_springs_",
     "SGDSettings",
     "sgd_round",
+    "FullBatchSettings",
+    "full_batch_round",
     "positive_threshold",
 ]
 
@@ -173,6 +176,119 @@ def sgd_round(
         if progress is not None:
             progress(step, float(loss.detach()))
     return {"loss": total / max(int(settings.steps), 1), "steps": int(settings.steps)}
+
+
+@dataclass
+class FullBatchSettings:
+    """Settings of :func:`full_batch_round` (``train.sgd``).
+
+    Attributes:
+        C, pos_weight: the SVM's constants.
+        max_steps: the most full-batch steps per round (the learning rate follows a cosine
+            from its initial value to 0 over them).
+        tol: stop when the best objective improved by less than ``tol`` (relative) over the
+            last ``window`` steps.
+        window: see ``tol``.
+    """
+
+    C: float = 0.002
+    pos_weight: float = 2.0
+    max_steps: int = 300
+    tol: float = 1e-3
+    window: int = 25
+
+
+def full_batch_round(
+    score_fn: Callable[[], torch.Tensor],
+    labels: torch.Tensor,
+    params: list[torch.Tensor],
+    optimizer: torch.optim.Optimizer,
+    num_pos: int,
+    num_neg: int,
+    settings: FullBatchSettings,
+    *,
+    all_sum: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    after_step: Callable[[], None] | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> dict:
+    """Minimise the round's objective ``J(w)`` on its fixed example set, to convergence.
+
+    With the latent configurations fixed, ``J`` is convex in ``w`` (every score is linear
+    in ``w``), and every step here is a (sub)gradient step of the exact ``J`` over all
+    examples (no sampling): the reference solves the same problem to a 5 % duality gap,
+    minibatch steps that see the cache less than once per round leave the templates at
+    the size of one step. The learning rate of ``optimizer`` decays by a cosine over
+    ``settings.max_steps``; the round stops early when the best ``J`` improved by less than
+    ``settings.tol`` (relative) over ``settings.window`` steps, and the parameters are set
+    to the best iterate seen (after the projection of ``after_step``).
+
+    Args:
+        score_fn: ``score_fn() -> (N,)`` scores of this rank's examples, differentiable in
+            ``params``.
+        labels: ``(N,)`` +1 (positive) / -1 (negative), this rank's.
+        params: the regularised parameters (``½‖w‖²``), all trainable.
+        optimizer: a fresh ``torch.optim`` optimiser over ``params``.
+        num_pos, num_neg: global counts (all ranks).
+        settings: :class:`FullBatchSettings`.
+        all_sum: sums a tensor over ranks (distributed; applied to the hinge and to the
+            gradients); None in one process.
+        after_step: called after every step (the spring projection).
+        progress: ``progress(step, objective)``.
+
+    Returns:
+        ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm}``.
+    """
+    labels = check_tensor(labels, "labels", ["N"], floating=True, nonempty=False)
+    if num_pos + num_neg == 0:
+        raise ValueError("num_pos, num_neg: no examples to train on")
+    check_positive(settings.max_steps, "settings.max_steps")
+    norm = settings.C * (settings.pos_weight * num_pos + num_neg)
+    weight = torch.where(labels > 0, settings.pos_weight, 1.0).to(labels.dtype)
+    base = [g["lr"] for g in optimizer.param_groups]
+    best, best_w, start, hist = math.inf, None, None, []
+    steps = 0
+    for step in range(int(settings.max_steps) + 1):
+        optimizer.zero_grad(set_to_none=True)
+        s = score_fn()
+        hinge = settings.C * (weight.to(s.dtype) * torch.relu(1 - labels.to(s.dtype) * s)).sum()
+        with torch.no_grad():
+            h_all = all_sum(hinge.detach().clone()) if all_sum is not None else hinge.detach()
+            j = float(regularizer(params)) + float(h_all)
+        if start is None:
+            start = j
+        if j < best:
+            best = j
+            best_w = [p.detach().clone() for p in params]
+        hist.append(best)
+        if progress is not None:
+            progress(step, j)
+        if step == int(settings.max_steps):
+            break
+        if len(hist) > settings.window and hist[-1 - settings.window] - best <= settings.tol * abs(best):
+            break
+        g = 0.5 * (1.0 + math.cos(math.pi * step / int(settings.max_steps)))
+        for grp, lr in zip(optimizer.param_groups, base):
+            grp["lr"] = lr * g
+        loss = hinge / norm
+        loss.backward()
+        if all_sum is not None:
+            for p in params:
+                if p.grad is not None:
+                    p.grad.copy_(all_sum(p.grad))
+        with torch.no_grad():  # the regulariser's gradient, once (not once per rank)
+            for p in params:
+                q = torch.where(torch.isfinite(p) & (p.abs() < 1e9), p, torch.zeros_like(p))
+                p.grad = q / norm if p.grad is None else p.grad + q / norm
+        optimizer.step()
+        steps += 1
+        if after_step is not None:
+            after_step()
+    for grp, lr in zip(optimizer.param_groups, base):
+        grp["lr"] = lr
+    with torch.no_grad():
+        for p, w in zip(params, best_w):
+            p.copy_(w)
+    return {"objective": best, "objective_start": start, "steps": steps, "loss": best / norm}
 
 
 def positive_threshold(pos_scores: torch.Tensor, percentile: float = 5.0) -> float:

@@ -111,14 +111,22 @@ class HardNegativeCache:
         scores = check_tensor(scores, "scores", [len(self)], floating=True, nonempty=False)
         self.scores = scores.detach().to(torch.float64).cpu().clone()
 
-    def shrink(self, tol: float = 1e-3) -> int:
+    def shrink(self, tol: float = 1e-3, evict_easy: bool = True) -> int:
         """Evict the easy entries (score < margin - tol), then keep the ``capacity`` hardest.
+
+        With ``evict_easy=False`` the easy entries stay while there is room (only the
+        ``capacity`` bound applies, the easiest go first): after a round solved to
+        convergence the support vectors sit *at* the margin, and an entry just outside it
+        is a constraint the next round's model may violate again.
 
         Ties in score keep the earlier entry. Returns the number of entries left.
         """
         if len(self) == 0:
             return 0
-        keep = (self.scores >= self.margin - tol).nonzero().flatten()
+        if evict_easy:
+            keep = (self.scores >= self.margin - tol).nonzero().flatten()
+        else:
+            keep = torch.arange(len(self))
         if keep.numel() > self.capacity:
             order = torch.sort(-self.scores[keep], stable=True).indices[: self.capacity]
             keep = torch.sort(keep[order]).values

@@ -48,10 +48,18 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
-from dpm4d_torch.training.examples import ExampleBank, crop_configurations, score_batch
+from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_configurations, score_batch
 from dpm4d_torch.training.initial_model import initial_mixture
 from dpm4d_torch.training.latent import hard_negatives, latent_positives
-from dpm4d_torch.training.latent_svm import SGDSettings, positive_threshold, project_springs_, regularizer, sgd_round
+from dpm4d_torch.training.latent_svm import (
+    FullBatchSettings,
+    SGDSettings,
+    full_batch_round,
+    positive_threshold,
+    project_springs_,
+    regularizer,
+    sgd_round,
+)
 from dpm4d_torch.training.negatives import HardNegativeCache, random_placements
 from dpm4d_torch.training.positives import (
     background_boxes,
@@ -628,6 +636,13 @@ class _Trainer:
         sg = tc["sgd"]
         settings = SGDSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
                                pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
+        solver = str(sg.get("solver", "minibatch"))
+        if solver not in ("full_batch", "minibatch"):
+            raise ValueError(f"train.sgd.solver: expected 'full_batch' or 'minibatch', got {solver!r}")
+        # a learned backbone changes the features at every step: no fixed linear example set
+        full_batch = solver == "full_batch" and not self.learned
+        fb = FullBatchSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
+                               tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 25)))
         rounds = int(tc["rounds"])
         from tqdm import tqdm
 
@@ -641,7 +656,7 @@ class _Trainer:
             t_mine = time.perf_counter() - t_round - t_rel
             n_pos = int(D.all_sum(len(bank), self.ctx))
             n_neg = int(D.all_sum(len(cache), self.ctx))
-            inner = self.bar(settings.steps, f"sgd round {r}")
+            inner = self.bar(fb.max_steps + 1 if full_batch else settings.steps, f"sgd round {r}")
 
             def score_fn(ip, ineg, bank=bank):
                 if self.learned:
@@ -657,8 +672,11 @@ class _Trainer:
                 inner.update(1)
                 inner.set_postfix(loss=f"{loss:.4f}")
 
-            stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
-                              after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
+            if full_batch:
+                stats = self.solve_round(bank, cache, params, n_pos, n_neg, fb, progress)
+            else:
+                stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
+                                  after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
             inner.close()
             t_sgd = time.perf_counter() - t_round - t_rel - t_mine
             self.rescore_cache(cache)
@@ -667,7 +685,7 @@ class _Trainer:
             with torch.no_grad():
                 hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_scores).sum())
                 obj = float(regularizer(params)) + float(hinge)
-            kept = int(D.all_sum(cache.shrink(), self.ctx))
+            kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
@@ -694,6 +712,22 @@ class _Trainer:
         thresh = positive_threshold(pos_scores, float(tc.get("thresh_percentile", 5.0))) if pos_scores.numel() else -1.0
         self.mixture.thresh = float(thresh)
         return {"thresh": thresh, "positives": int(pos_scores.numel())}
+
+    def solve_round(self, bank: ExampleBank, cache: HardNegativeCache, params, n_pos: int, n_neg: int,
+                    fb: FullBatchSettings, progress) -> dict:
+        """The round's objective on its fixed examples (this rank's positives and cached
+        negatives), minimised to convergence by full-batch steps (:func:`full_batch_round`)
+        through the linear form of the score (:class:`LinearExamples`)."""
+        crops = list(bank.crops) + (list(cache.payload["crop"]) if len(cache) else [])
+        pos = torch.cat([bank.positions, cache.payload["pos"]]) if len(cache) else bank.positions
+        typ = torch.cat([bank.types, cache.payload["types"]]) if len(cache) else bank.types
+        with torch.no_grad():
+            lin = LinearExamples(self.mixture, crops, pos, typ)
+        labels = torch.cat([torch.ones(len(bank)), -torch.ones(len(cache))]).to(device=self.device, dtype=self.dtype)
+        opt = _instantiate(self.tc["full_batch_optimizer"])(params)
+        red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
+        return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
+                                after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
 
     def _mixture_from_state(self, saved: dict):
         from dpm4d_torch.model.dpm import MixtureOfParts
