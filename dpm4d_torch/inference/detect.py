@@ -6,7 +6,8 @@ Stages (each a function, timed separately by ``python -m dpm4d_torch.bench detec
    (appearance term of eq. 2), packed into one canvas of response maps;
 2. :func:`dpm4d_torch.inference.message_passing.pass_messages` — eqs. 3-4, leaves to root;
 3. :func:`backtrack` — every root cell over the threshold (every level, every image) is
-   traced back through the stored arg-max types and cells;
+   traced back, tree depth by tree depth, through the stored best types and the arg-max
+   cells recovered at the visited cells only;
 4. :func:`part_boxes` — part boxes in image pixels.
 
 :func:`detect_pyramid` runs all four.
@@ -27,7 +28,7 @@ import torch
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.inference.convolution import filter_responses
 from dpm4d_torch.inference.distance_transform import PackedCanvas
-from dpm4d_torch.inference.message_passing import MessageTrace, pass_messages
+from dpm4d_torch.inference.message_passing import MessageTrace, child_cells, pass_messages
 
 __all__ = ["RawDetections", "part_responses", "backtrack", "part_boxes", "detect_pyramid", "pack_masks"]
 
@@ -143,11 +144,15 @@ def backtrack(
     locs = torch.zeros(loc.numel(), p, dtype=torch.long, device=dev)
     types[:, 0] = rtype[bi, ri, ci]
     locs[:, 0] = loc
-    parents = model.parents.tolist()
-    for kid in range(1, p):  # parents precede children
-        par = parents[kid]
-        types[:, kid] = trace.best_type[kid][bi, types[:, par], locs[:, par]]
-        locs[:, kid] = trace.best_loc[kid][bi, types[:, par], locs[:, par]]
+    parents = model.parents
+    nd = loc.numel()
+    for kids in model.levels_by_depth()[1:]:  # parents precede children
+        kq = torch.tensor(kids, dtype=torch.long, device=dev).repeat_interleave(nd)
+        dq = torch.arange(nd, device=dev).repeat(len(kids))
+        par = parents.to(dev)[kq]
+        ct, cc = child_cells(model, trace, canvas, kq, bi[dq], types[dq, par], locs[dq, par])
+        types[dq, kq] = ct
+        locs[dq, kq] = cc
     scores = best[bi, ri, ci]
     rows = locs // c
     level = rlev[rows[:, 0]]

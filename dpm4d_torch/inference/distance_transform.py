@@ -39,7 +39,14 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 
-__all__ = ["distance_transform", "packed_distance_transform", "PackedCanvas", "DTStats"]
+__all__ = [
+    "distance_transform",
+    "packed_distance_transform",
+    "packed_distance_transform_values",
+    "packed_argmax_at",
+    "PackedCanvas",
+    "DTStats",
+]
 
 _CHUNK_ELEMS = 1 << 24  # elements of one brute-force block (memory bound)
 
@@ -202,97 +209,304 @@ class DTStats:
     fallback_y: int = 0
 
 
-_WINDOW_ELEMS = 1 << 20  # candidate elements per block of maps (keeps the window in cache)
+_WINDOW_ELEMS = 1 << 22  # outputs per block of maps in the window search (bounds the temporaries)
+
+
+def _window(a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int):
+    """Window of a 1-D pass with springs ``a, b`` and offsets ``off`` (all ``(N,)``).
+
+    Returns ``convex (N,)`` bool (``a > 0``), ``dc (N,)`` long, the rounded rest offset of
+    ``q(d) = a d² + b d`` (the window is ``d`` in ``[dc - r, dc + r]``), ``e = off - dc``
+    (candidate ``j`` of output ``c`` sits at ``c + e + j - r``) and ``pen (N, K)``, the
+    penalty ``q`` of candidate ``j`` (``d = dc + r - j``), computed as every other path does.
+    """
+    k = 2 * radius + 1
+    convex = a > 0
+    dc = torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))).long()
+    dj = (dc[:, None] + radius - torch.arange(k, device=a.device)).to(a.dtype)
+    pen = a[:, None] * dj * dj + b[:, None] * dj
+    return convex, dc, off - dc, pen
+
+
+def _certificate(a, b, dc, radius: int, convex, line_max: torch.Tensor) -> torch.Tensor:
+    """Threshold a window maximum must exceed to be the maximum of its whole line.
+
+    Outside the window the penalty is at least ``q_out = min(q(dc - r - 1), q(dc + r + 1))``
+    (convex ``q``) and the score at most the line maximum, so no outside candidate reaches
+    ``line_max - q_out``; a relative margin covers the rounding of both sides. A line with
+    nothing on it (-inf) needs no search (NaN: the test is false); a non-convex spring
+    never certifies (+inf). All arguments broadcast against ``line_max``.
+    """
+    dt = line_max.dtype
+    lo, hi = (dc - radius - 1).to(dt), (dc + radius + 1).to(dt)
+    q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi)
+    finite = torch.isfinite(line_max)
+    sm = torch.where(finite, line_max, torch.zeros_like(line_max))
+    thr = sm - q_out
+    thr = thr + 8 * torch.finfo(dt).eps * (sm.abs() + q_out.abs() + 1)
+    thr = torch.where(finite, thr, torch.full_like(thr, float("nan")))
+    return torch.where(convex, thr, torch.full_like(thr, float("inf")))
 
 
 def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
                  axis: int = 2, valid: torch.Tensor | None = None):
-    """Certified windowed 1-D pass of one level, same grid as the input.
+    """Certified windowed 1-D pass of one level, values only, same grid as the input.
 
     s (N, H, W) (-inf = no candidate), lines along ``axis`` (2: rows, the x pass; 1: columns,
-    the y pass, no transpose); a, b (N,) spring; off (N,) long. Returns values (N, H, W),
-    argmax (N, H, W) long positions along ``axis``, and the fallback count.
-    out(c) = max_x s(x) - a d² - b d with d = c + off - x. The window search runs in blocks of
-    maps (:data:`_WINDOW_ELEMS` candidates, less memory traffic); certificate and fallback
-    once per level. ``valid`` (H, W) bool: only these outputs are certified / recomputed (the
-    others are left as the window gave them).
+    the y pass); a, b (N,) spring; off (N,) long. out(c) = max_x s(x) - a d² - b d with
+    d = c + off - x. The window is searched as a running maximum over its K shifted copies
+    of the line (two elementwise operations per candidate, no index bookkeeping: the arg-max
+    is recovered later, only where backtracking needs it, by :func:`packed_argmax_at`).
+    ``valid`` (H, W) bool: only these outputs are certified / recomputed.
+
+    Returns values (N, H, W), the line maxima (``s.amax(axis, keepdim=True)``, which the
+    certificate used) and the fallback count.
     """
     n, h, w = s.shape
     length = s.shape[axis]
-    dev, dt = s.device, s.dtype
+    dev = s.device
     k = 2 * radius + 1
-    convex = a > 0
-    # rounded rest offset of q(d) = a d² + b d; the window is d in [dc - r, dc + r]
-    dc = torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))).long()
-    e = off - dc  # candidate x = c + e + j - radius, j in [0, K)
+    convex, dc, e, pen = _window(a, b, off, radius)
     pad = radius + int(e.abs().max())
-    dj = (dc[:, None] + radius - torch.arange(k, device=dev)).to(dt)  # d of candidate j
-    pen = a[:, None] * dj * dj + b[:, None] * dj  # (N, K)
     lines = (e - radius + pad)[:, None] + torch.arange(length + 2 * radius, device=dev)  # (N, length + 2r)
-    vals = s.new_empty(n, h, w)
-    args = torch.empty(n, h, w, dtype=torch.long, device=dev)
-    per_map = max(1, h * w * k)
-    step = max(1, min(n, _WINDOW_ELEMS // per_map))
-    buf = s.new_empty(step * per_map)  # candidate block, reused (no allocation per block)
     if axis == 2:
         sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
+        shifted = torch.gather(sp, 2, lines[:, None, :].expand(n, h, w + 2 * radius))
     else:
         sp = torch.nn.functional.pad(s, (0, 0, pad, pad), value=float("-inf"))
+        shifted = torch.gather(sp, 1, lines[:, :, None].expand(n, h + 2 * radius, w))
+    vals = s.new_empty(n, h, w)
+    step = max(1, min(n, _WINDOW_ELEMS // max(1, h * w)))
+    tmp = s.new_empty(min(n, step), h, w)
     for i0 in range(0, n, step):
         i1 = min(n, i0 + step)
-        m = i1 - i0
-        if axis == 2:
-            shifted = torch.gather(sp[i0:i1], 2, lines[i0:i1, None, :].expand(m, h, w + 2 * radius))
-            # windows (m, H, K, W): candidate j of output c is shifted[..., j + c]; reducing
-            # over the middle dim keeps the inner loop contiguous
-            cand = torch.sub(shifted.unfold(2, w, 1), pen[i0:i1, None, :, None], out=buf[: m * per_map].view(m, h, k, w))
-            torch.max(cand, dim=2, out=(vals[i0:i1], args[i0:i1]))
-        else:
-            shifted = torch.gather(sp[i0:i1], 1, lines[i0:i1, :, None].expand(m, h + 2 * radius, w))
-            # windows (m, K, H, W): candidate j of output row c is shifted[:, j + c, :]
-            win = shifted.as_strided((m, k, h, w), (shifted.stride(0), w, w, 1))
-            cand = torch.sub(win, pen[i0:i1, :, None, None], out=buf[: m * per_map].view(m, k, h, w))
-            torch.max(cand, dim=1, out=(vals[i0:i1], args[i0:i1]))
-    pos = torch.arange(length, device=dev)
-    pos = pos[None, None, :] if axis == 2 else pos[None, :, None]
+        sh, v, t, p = shifted[i0:i1], vals[i0:i1], tmp[: i1 - i0], pen[i0:i1]
+        for j in range(k):
+            # candidate j of every output: the line shifted by j
+            cand = sh[:, :, j : j + w] if axis == 2 else sh[:, j : j + h, :]
+            pj = p[:, j, None, None]
+            if j == 0:
+                torch.sub(cand, pj, out=v)
+            else:
+                torch.sub(cand, pj, out=t)
+                torch.maximum(v, t, out=v)
+    line_max = s.amax(dim=axis, keepdim=True)
     shape = (n, 1, 1)
-    args.add_(pos + (e - radius).view(shape))
-    # certificate: outside the window the penalty is at least q_out, the line max bounds s
+    # the outputs to search exhaustively: first the lines holding any (a line minimum at or
+    # below the line's threshold), then the outputs inside those lines
+    vm = vals if valid is None else vals.masked_fill(~valid, float("inf"))
     if certify:
-        lo, hi = (dc - radius - 1).to(dt), (dc + radius + 1).to(dt)
-        q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi).view(shape)  # (N, 1, 1)
-        smax = s.amax(dim=axis, keepdim=True)  # line max
-        finite = torch.isfinite(smax)
-        sm = torch.where(finite, smax, torch.zeros_like(smax))
-        thr = sm - q_out
-        thr = thr + 8 * torch.finfo(dt).eps * (sm.abs() + q_out.abs() + 1)
-        # a line with nothing on it (-inf) needs no search: NaN makes the test false
-        thr = torch.where(finite, thr, torch.full_like(thr, float("nan")))
-        thr = torch.where(convex.view(shape), thr, torch.full_like(thr, float("inf")))
-        fail = vals <= thr
-        if valid is not None:
-            fail &= valid
+        # (+inf, never certified, becomes the largest float: the +inf of invalid outputs stays above it)
+        thr = _certificate(a.view(shape), b.view(shape), dc.view(shape), radius, convex.view(shape), line_max)
+        thr = thr.clamp(max=torch.finfo(s.dtype).max)
+        ln, lk = (vm.amin(dim=axis, keepdim=True) <= thr).squeeze(axis).nonzero(as_tuple=True)
     else:
-        fail = torch.ones_like(vals, dtype=torch.bool) if valid is None else valid.expand(n, h, w)
-    ni, yi, xi = fail.nonzero(as_tuple=True)
-    nf = int(ni.numel())
-    if nf:
-        x = torch.arange(length, device=dev, dtype=dt)
+        thr = torch.full_like(line_max, torch.finfo(s.dtype).max)
+        ln, lk = torch.ones(line_max.squeeze(axis).shape, dtype=torch.bool, device=dev).nonzero(as_tuple=True)
+    nf = 0
+    if ln.numel():
+        if axis == 2:
+            lv, ls, lt = vm[ln, lk, :], s[ln, lk, :], thr[ln, lk, 0]
+        else:
+            lv, ls, lt = vm[ln, :, lk], s[ln, :, lk], thr[ln, 0, lk]
+        li, pos = (lv <= lt[:, None]).nonzero(as_tuple=True)
+        nf = int(li.numel())
+        x = torch.arange(length, device=dev, dtype=s.dtype)
         chunk = max(1, _CHUNK_ELEMS // length)
-        bvs, bxs = [], []
+        out = []
         for i0 in range(0, nf, chunk):
-            n_, y_, x_ = ni[i0 : i0 + chunk], yi[i0 : i0 + chunk], xi[i0 : i0 + chunk]
-            c_, line = (x_, s[n_, y_, :]) if axis == 2 else (y_, s[n_, :, x_])
-            d = c_.to(dt)[:, None] + off[n_].to(dt)[:, None] - x[None, :]
-            fv = line - (a[n_, None] * d * d + b[n_, None] * d)
-            bv, bx = fv.max(dim=-1)
-            bvs.append(bv)
-            bxs.append(bx)
-        vals.index_put_((ni, yi, xi), torch.cat(bvs))
-        args.index_put_((ni, yi, xi), torch.cat(bxs))
-    return vals, args, nf
+            l_, c_ = li[i0 : i0 + chunk], pos[i0 : i0 + chunk]
+            n_ = ln[l_]
+            d = c_.to(s.dtype)[:, None] + off[n_].to(s.dtype)[:, None] - x[None, :]
+            out.append((ls[l_] - (a[n_, None] * d * d + b[n_, None] * d)).amax(dim=-1))
+        if nf:
+            ni = ln[li]
+            yi, xi = (lk[li], pos) if axis == 2 else (pos, lk[li])
+            vals.index_put_((ni, yi, xi), torch.cat(out))
+    return vals, line_max, nf
 
 
+def _row_exhaustive(score, maps, rows, cols, width, a, b, off):
+    """Exhaustive x pass at single outputs (Q,) (see :func:`_row_argmax_at`): ``(value, column)``."""
+    ncol = score.shape[-1]
+    x = torch.arange(ncol, device=score.device)
+    vals, args = [], []
+    step = max(1, _CHUNK_ELEMS // ncol)
+    for i0 in range(0, int(maps.numel()), step):
+        f = slice(i0, i0 + step)
+        d = (cols[f, None] + off[f, None] - x[None, :]).to(score.dtype)
+        fv = score[maps[f], rows[f], :] - (a[f, None] * d * d + b[f, None] * d)
+        v, c = fv.masked_fill(x[None, :] >= width[f, None], float("-inf")).max(dim=1)
+        vals.append(v)
+        args.append(c)
+    if not vals:
+        return score.new_empty(0), torch.empty(0, dtype=torch.long, device=score.device)
+    return torch.cat(vals), torch.cat(args)
+
+
+def _row_argmax_at(score, maps, rows, cols, width, a, b, off, radius: int, certify: bool, row_max):
+    """The x pass at single outputs, with its arg-max (the lowest column among ties).
+
+    score (M, R, C) packed maps; per query (Q,): ``maps`` map index, ``rows`` canvas row,
+    ``cols`` output column, ``width`` its level's width, spring ``a, b``, offset ``off``;
+    ``row_max (M, R)`` the row maxima of ``score``. Same window, same candidate values and
+    same certificate as :func:`_dt1d_window`, exhaustive over the row where it fails.
+    Returns ``(value (Q,), column (Q,))``.
+    """
+    q = maps.numel()
+    ncol = score.shape[-1]
+    convex, dc, e, pen = _window(a, b, off, radius)
+    xc = cols[:, None] + (e - radius)[:, None] + torch.arange(2 * radius + 1, device=score.device)  # (Q, K)
+    inside = (xc >= 0) & (xc < width[:, None])
+    cand = (score[maps[:, None], rows[:, None], xc.clamp(0, ncol - 1)] - pen).masked_fill(~inside, float("-inf"))
+    val, j = cand.max(dim=1)
+    col = torch.gather(xc, 1, j[:, None])[:, 0]
+    if certify:
+        fail = val <= _certificate(a, b, dc, radius, convex, row_max[maps, rows])
+    else:
+        fail = torch.ones(q, dtype=torch.bool, device=score.device)
+    (fi,) = fail.nonzero(as_tuple=True)
+    if fi.numel():
+        val[fi], col[fi] = _row_exhaustive(score, maps[fi], rows[fi], cols[fi], width[fi], a[fi], b[fi], off[fi])
+    return val, col.clamp(min=0).minimum(width - 1)
+
+
+def packed_argmax_at(
+    score: torch.Tensor,
+    maps: torch.Tensor,
+    cells: torch.Tensor,
+    springs: torch.Tensor,
+    offsets: torch.Tensor,
+    canvas: PackedCanvas,
+    radius: int | None = 6,
+    col_max: torch.Tensor | None = None,
+    row_max: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Value and arg-max of the packed distance transform at single outputs (eq. 4).
+
+    The message pass needs only the values of every output; backtracking needs the
+    winning child cell of a few. This computes, for each query, exactly what
+    :func:`packed_distance_transform` computes at that output (same candidates, same
+    float operations, the same certificate and the same exhaustive fallback), with the
+    arg-max: the lowest row among ties of the y pass, then the lowest column in that row.
+
+    Args:
+        score: ``(M, R, C)`` packed child score maps.
+        maps: ``(Q,)`` int64 map of each query.
+        cells: ``(Q,)`` int64 flat canvas cell ``row * C + col`` of each output.
+        springs: ``(Q, 4)`` ``(w1, w2, w3, w4)`` of each query, ``score``'s dtype.
+        offsets: ``(Q, 2)`` int64 ``(ox, oy)`` = anchor − 1.
+        canvas: the layout.
+        radius: window half-width (``None``: exhaustive).
+        col_max: optional ``(Q,)`` maximum over the output's level column of the x pass
+            (returned by the values pass, :func:`packed_distance_transform_values`); without
+            it the y pass searches the whole column.
+        row_max: optional ``(M, R)`` row maxima of ``score`` (computed when absent).
+
+    Returns:
+        ``(values (Q,), argmax (Q,))``: the transform at each output and the flat canvas
+        cell of its winning child cell (always inside the output's level).
+    """
+    dev = score.device
+    ncol = canvas.cols
+    certify = radius is not None
+    radius = 0 if radius is None else int(radius)
+    if row_max is None:
+        row_max = score.amax(dim=-1)
+    q = int(cells.numel())
+    row, col = cells // ncol, cells % ncol
+    lev = canvas.row_level(dev)[row]
+    r0 = torch.tensor(canvas.row0, device=dev)[lev]
+    hl = torch.tensor(canvas.heights, device=dev)[lev]
+    wl = torch.tensor(canvas.widths, device=dev)[lev]
+    yy = row - r0
+    a1, b1, a2, b2 = springs.unbind(1)
+    ox, oy = offsets.unbind(1)
+    k = 2 * radius + 1
+    ar = torch.arange(k, device=dev)
+    convex, dc, e, pen = _window(a2, b2, oy, radius)
+    yc = yy[:, None] + (e - radius)[:, None] + ar  # window rows in the level (Q, K)
+    inside = (yc >= 0) & (yc < hl[:, None])
+    rows = r0[:, None] + yc.clamp(min=0).minimum(hl[:, None] - 1)  # (Q, K) canvas rows
+    # the x pass at the K window rows of every query: (Q, K rows, K columns)
+    cx, dcx, ex, penx = _window(a1, b1, ox, radius)
+    xc = col[:, None] + (ex - radius)[:, None] + ar  # (Q, K)
+    inx = (xc >= 0) & (xc < wl[:, None])
+    sv = score[maps[:, None, None], rows[:, :, None], xc.clamp(0, ncol - 1)[:, None, :]]
+    tx, j = (sv - penx[:, None, :]).masked_fill(~inx[:, None, :], float("-inf")).max(dim=2)  # (Q, K)
+    tcol = torch.gather(xc, 1, j)
+    if certify:
+        failx = tx <= _certificate(a1[:, None], b1[:, None], dcx[:, None], radius, cx[:, None], row_max[maps[:, None], rows])
+        failx &= inside
+    else:
+        failx = inside
+    fq, fk = failx.nonzero(as_tuple=True)
+    if fq.numel():
+        tx[fq, fk], tcol[fq, fk] = _row_exhaustive(score, maps[fq], rows[fq, fk], col[fq], wl[fq], a1[fq], b1[fq], ox[fq])
+    tcol = tcol.clamp(min=0).minimum(wl[:, None] - 1)
+    cand = tx.masked_fill(~inside, float("-inf")) - pen
+    val, i = cand.max(dim=1)
+    best_row = torch.gather(yc, 1, i[:, None])[:, 0]
+    best_col = torch.gather(tcol, 1, i[:, None])[:, 0]
+    if certify and col_max is not None:
+        fail = val <= _certificate(a2, b2, dc, radius, convex, col_max)
+    else:
+        fail = torch.ones(q, dtype=torch.bool, device=dev)
+    (fi,) = fail.nonzero(as_tuple=True)
+    if fi.numel():  # exhaustive y pass: the x pass at every row of the output's level column
+
+        def rep(x, n):
+            return x.repeat_interleave(n)
+
+        hmax = int(hl[fi].max())
+        n = int(fi.numel())
+        ys = torch.arange(hmax, device=dev).expand(n, hmax)
+        ok = ys < hl[fi, None]
+        txf, tcf = _row_argmax_at(score, rep(maps[fi], hmax), (r0[fi, None] + ys.minimum(hl[fi, None] - 1)).reshape(-1),
+                                  rep(col[fi], hmax), rep(wl[fi], hmax), rep(a1[fi], hmax), rep(b1[fi], hmax),
+                                  rep(ox[fi], hmax), radius, certify, row_max)
+        d = (yy[fi, None] + oy[fi, None] - ys).to(score.dtype)
+        cf = txf.view(n, hmax).masked_fill(~ok, float("-inf")) - (a2[fi, None] * d * d + b2[fi, None] * d)
+        val[fi], iy = cf.max(dim=1)
+        best_row[fi] = iy
+        best_col[fi] = torch.gather(tcf.view(n, hmax), 1, iy[:, None])[:, 0]
+    best_row = best_row.clamp(min=0).minimum(hl - 1)
+    return val, (r0 + best_row) * ncol + best_col
+
+
+def _check_packed(score, springs, offsets, canvas, radius):
+    score = check_tensor(score, "score", ["N", canvas.rows, canvas.cols], floating=True)
+    n = score.shape[0]
+    springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
+    offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
+    if radius is not None and (int(radius) != radius or radius < 0):
+        raise ValueError(f"radius: expected a non-negative integer or None, got {radius}")
+    return score, springs, offsets
+
+
+def packed_distance_transform_values(
+    score: torch.Tensor,
+    springs: torch.Tensor,
+    offsets: torch.Tensor,
+    canvas: PackedCanvas,
+    radius: int | None = 6,
+    stats: DTStats | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Values of the exact packed distance transform (eq. 4), without the arg-max.
+
+    What message passing needs: :func:`packed_distance_transform`'s values, at a fraction
+    of its cost; :func:`packed_argmax_at` recovers the arg-max of any output afterwards.
+
+    Args: as :func:`packed_distance_transform`.
+
+    Returns:
+        ``(values, col_max)``: ``values (N, R, C)`` (-inf outside the levels) and
+        ``col_max (N, L, C)``, per level the maximum over each column of the x pass (the
+        y pass's certificate; -inf beyond a level's width), for :func:`packed_argmax_at`.
+    """
+    score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
+    certify = radius is not None
+    return _packed_dt(score, springs, offsets, canvas, 0 if radius is None else int(radius), certify, stats)
 
 
 def packed_distance_transform(
@@ -307,7 +521,9 @@ def packed_distance_transform(
 
     Same definition as :func:`distance_transform` with ``step = 1`` and the output grid
     equal to the input grid, applied independently to every level of the canvas (the
-    search never leaves a level; each level is processed on its own cells only).
+    search never leaves a level; each level is processed on its own cells only). The
+    values come from :func:`packed_distance_transform_values`, the arg-max of every output
+    from :func:`packed_argmax_at` (inference itself only asks for the few it backtracks).
 
     Args:
         score: ``(N, R, C)`` packed score maps (see :class:`PackedCanvas`), float32 or
@@ -324,16 +540,21 @@ def packed_distance_transform(
         ``argmax (N, R, C)`` int64 flat canvas index ``row * C + col`` of the winning child
         cell (0 outside the levels).
     """
-    score = check_tensor(score, "score", ["N", canvas.rows, canvas.cols], floating=True)
-    n = score.shape[0]
-    springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
-    offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
-    certify = radius is not None
-    if radius is None:  # exhaustive search of every output
-        radius = 0
-    elif int(radius) != radius or radius < 0:
-        raise ValueError(f"radius: expected a non-negative integer or None, got {radius}")
-    return _packed_dt(score, springs, offsets, canvas, int(radius), certify, stats)
+    score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
+    values, col_max = packed_distance_transform_values(score, springs, offsets, canvas, radius, stats)
+    n, rows, cols = score.shape
+    dev = score.device
+    valid = canvas.valid(dev).reshape(-1)
+    cells = valid.nonzero(as_tuple=True)[0]
+    nc = int(cells.numel())
+    maps = torch.arange(n, device=dev).repeat_interleave(nc)
+    cell = cells.repeat(n)
+    lev = canvas.row_level(dev)[cell // cols]
+    _, arg = packed_argmax_at(score, maps, cell, springs[maps], offsets[maps], canvas, radius,
+                              col_max=col_max[maps, lev, cell % cols])
+    argmax = torch.zeros(n, rows * cols, dtype=torch.long, device=dev)
+    argmax[:, cells] = arg.view(n, nc)
+    return values, argmax.view(n, rows, cols)
 
 
 _GROUP_EFFICIENCY = 0.8  # least share of real cells in a slab of several levels
@@ -363,7 +584,7 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
     dev = score.device
     ninf = float("-inf")
     values = score.new_full((n, rows, cols), ninf)
-    argmax = torch.zeros(n, rows, cols, dtype=torch.long, device=dev)
+    col_max = score.new_full((n, canvas.num_levels, cols), ninf)
     a1, b1, a2, b2 = springs.unbind(1)
     fx = fy = 0
     for g in _level_groups(canvas):
@@ -371,11 +592,10 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
             (l,) = g
             r0, h, w = canvas.row0[l], canvas.heights[l], canvas.widths[l]
             s = score[:, r0 : r0 + h, :w]
-            tx, ax, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
-            ty, iy, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
-            ix = torch.gather(ax, 1, iy)  # iy (N, h, w): winning row in the level
+            tx, _, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
+            ty, cm, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
             values[:, r0 : r0 + h, :w] = ty
-            argmax[:, r0 : r0 + h, :w] = (iy + r0) * cols + ix
+            col_max[:, l, :w] = cm[:, 0]
             fx += f1
             fy += f2
             continue
@@ -387,7 +607,7 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
         xs = torch.cat([score[:, r0 : r0 + h, :wmax] for r0, h in zip(r0s, hs)], dim=1)
         vx = torch.cat([(torch.arange(wmax, device=dev) < w).expand(h, wmax) for h, w in zip(hs, ws)], dim=0)
         xs = xs.masked_fill(~vx, ninf)
-        tx, ax, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], radius, certify, valid=vx)
+        tx, _, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], radius, certify, valid=vx)
         # y slab (N, hmax, sum w): the levels side by side, -inf below each level
         ro = [0]
         for h in hs[:-1]:
@@ -395,13 +615,11 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
         ys = torch.cat([torch.nn.functional.pad(tx[:, o : o + h, :w], (0, 0, 0, hmax - h), value=ninf)
                         for o, h, w in zip(ro, hs, ws)], dim=2)
         vy = torch.cat([(torch.arange(hmax, device=dev) < h)[:, None].expand(hmax, w) for h, w in zip(hs, ws)], dim=1)
-        ty, iy, f2 = _dt1d_window(ys, a2, b2, offsets[:, 1], radius, certify, axis=1, valid=vy)
+        ty, cm, f2 = _dt1d_window(ys, a2, b2, offsets[:, 1], radius, certify, axis=1, valid=vy)
         c0 = 0
-        for o, r0, h, w in zip(ro, r0s, hs, ws):
-            iyl = iy[:, :h, c0 : c0 + w].clamp(0, h - 1)  # (only an all -inf column can leave it)
-            ixl = torch.gather(ax[:, o : o + h, :w], 1, iyl)
+        for l, r0, h, w in zip(g, r0s, hs, ws):
             values[:, r0 : r0 + h, :w] = ty[:, :h, c0 : c0 + w]
-            argmax[:, r0 : r0 + h, :w] = (iyl + r0) * cols + ixl
+            col_max[:, l, :w] = cm[:, 0, c0 : c0 + w]
             c0 += w
         fx += f1
         fy += f2
@@ -409,4 +627,4 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
         stats.outputs += n * sum(h * w for h, w in zip(canvas.heights, canvas.widths))
         stats.fallback_x += fx
         stats.fallback_y += fy
-    return values, argmax
+    return values, col_max

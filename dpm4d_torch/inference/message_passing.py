@@ -8,8 +8,9 @@ For a child part i with parent j (eq. 4), for each parent type l:
 
     m_i(l, p) = max_k [ b_i^{l,k} + max_{p_i} ( score_i(k, p_i) − w_i^{l,k} · ψ(p, p_i) ) ]
 
-(−1e10 for a forbidden pair), remembering the arg-max child type and location; a part's
-score (eq. 3) is its filter response plus the messages of its children.
+(−1e10 for a forbidden pair), remembering the arg-max child type k; a part's score (eq. 3)
+is its filter response plus the messages of its children. The arg-max child location is
+not stored: backtracking asks :func:`child_cells` for it at the few cells it visits.
 """
 
 from __future__ import annotations
@@ -18,35 +19,54 @@ from dataclasses import dataclass, field
 
 import torch
 
-from dpm4d_torch.inference.distance_transform import DTStats, PackedCanvas, packed_distance_transform
+from dpm4d_torch.inference.distance_transform import (
+    DTStats,
+    PackedCanvas,
+    packed_argmax_at,
+    packed_distance_transform_values,
+)
 
-__all__ = ["MessageTrace", "pass_messages"]
+__all__ = ["MessageTrace", "pass_messages", "child_cells"]
 
 
 @dataclass
 class MessageTrace:
-    """Arg-max bookkeeping of :func:`pass_messages` for backtracking.
+    """What backtracking needs from :func:`pass_messages`.
+
+    The pass computes the messages' values only; the winning child cell of a (parent type,
+    parent cell) is recovered on demand by :func:`child_cells` from the child's score map
+    (the exact window search of that one output, see
+    :func:`dpm4d_torch.inference.distance_transform.packed_argmax_at`).
 
     Attributes:
         root_score: ``(B, T, R, C)`` score of the whole tree per root type and root cell
             (root bias included), -inf outside the levels.
-        best_type: per part i > 0, ``(B, T, R*C)`` int64 best child type for each parent
-            type and parent cell (entry 0 is ``None``).
-        best_loc: per part i > 0, ``(B, T, R*C)`` int64 flat canvas cell of the child.
+        score: ``(B, P, T, R, C)`` score of every part's subtree (eq. 3: its response plus
+            its children's messages) per type and cell.
+        best_type: per part i > 0, ``(B, T, R*C)`` uint8 best child type for each parent
+            type and parent cell (lowest type among ties; entry 0 is ``None``).
+        col_max: per part i > 0, ``(B, T, T, L, C)`` per (parent type, child type) and level
+            the column maxima of the distance transform's x pass (its y certificate).
+        radius: the distance-transform window used (``None``: exhaustive).
         stats: distance-transform fallback counts.
     """
 
     root_score: torch.Tensor
+    score: torch.Tensor
     best_type: list
-    best_loc: list
+    col_max: list
+    radius: int | None = 6
     stats: DTStats = field(default_factory=DTStats)
 
     def image(self, i: int) -> "MessageTrace":
         """The trace of image ``i`` of the batch alone (a batch of one; views, no copies)."""
+        sl = slice(i, i + 1)
         return MessageTrace(
-            root_score=self.root_score[i : i + 1],
-            best_type=[None if v is None else v[i : i + 1] for v in self.best_type],
-            best_loc=[None if v is None else v[i : i + 1] for v in self.best_loc],
+            root_score=self.root_score[sl],
+            score=self.score[sl],
+            best_type=[None if v is None else v[sl] for v in self.best_type],
+            col_max=[None if v is None else v[sl] for v in self.col_max],
+            radius=self.radius,
             stats=self.stats,
         )
 
@@ -106,6 +126,8 @@ def pass_messages(
         :class:`MessageTrace`.
     """
     b, p, t, r, c = responses.shape
+    if t > 255:
+        raise ValueError(f"responses: at most 255 types per part are supported, got {t}")
     dt = responses.dtype
     dev = responses.device
     score = responses.clone()
@@ -116,52 +138,119 @@ def pass_messages(
     anchors = model.anchors
     stats = DTStats()
     best_type: list = [None] * p
-    best_loc: list = [None] * p
+    col_max: list = [None] * p
     rc = r * c
-    ident = torch.arange(rc, device=dev)
+    nl = canvas.num_levels
     for kids, triples, table in _schedule(model):
         nt = len(triples)
         tc = torch.tensor([x[0] for x in triples], device=dev, dtype=torch.long)
         tk = torch.tensor([x[1] for x in triples], device=dev, dtype=torch.long)
         td = torch.tensor([x[2] for x in triples], device=dev, dtype=torch.long)
-        maps = score[:, tc, tk]  # (B, nt, R, C)
+        maps = score.view(b, p * t, r, c).index_select(1, tc * t + tk)  # (B, nt, R, C)
         w = springs[td].repeat(b, 1)
         off = (anchors[td, :2] - 1).repeat(b, 1)
-        vals, args = packed_distance_transform(maps.reshape(b * nt, r, c), w, off, canvas, radius=radius, stats=stats)
+        vals, cmax = packed_distance_transform_values(maps.reshape(b * nt, r, c), w, off, canvas, radius=radius,
+                                                      stats=stats)
         vals = vals.view(b, nt, rc)
-        args = args.view(b, nt, rc)
+        cmax = cmax.view(b, nt, nl, c)
         kid_t = torch.tensor(kids, device=dev, dtype=torch.long)
         nk = len(kids)
         tab = table.to(dev)  # (nk, T_l, T_k), -1 forbidden
         forb = tab < 0
+        tabc = tab.clamp(min=0)
         bidx = model.bias_index[kid_t]  # (nk, T, T)
         bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[bidx.clamp(min=0)])
-        # running max over child types k (ties keep the lowest k, as a max over k would);
-        # a forbidden pair scores -1e10 (nothing added to it) at the parent's own cell
-        msg = kbest = None
+        # running max over child types k; the best type is the last k that was strictly
+        # better than the running max, i.e. the lowest k among ties (kept as k·[cand > msg]
+        # maxima in the score dtype: float compares and maxima are the cheap kernels)
+        msg = kbest = better = None
         for k in range(t):
-            fk = forb[:, :, k]  # (nk, T_l)
-            cand = vals[:, tab[:, :, k].clamp(min=0)]  # (B, nk, T_l, RC)
-            if bool(fk.any()):
-                cand.masked_fill_(fk[None, :, :, None], -1e10)
-            cand.add_(bias[None, :, :, k, None])
+            fk = forb[:, :, k].reshape(-1)  # (nk * T_l,)
+            cand = vals.index_select(1, tabc[:, :, k].reshape(-1))  # (B, nk * T_l, RC)
+            if bool(fk.any()):  # a forbidden pair scores -1e10 (nothing added to it)
+                cand.masked_fill_(fk[None, :, None], -1e10)
+            cand.add_(bias[:, :, k].reshape(-1)[None, :, None])
             if msg is None:
                 msg = cand
-                kbest = torch.zeros(cand.shape, dtype=torch.long, device=dev)
+                kbest = torch.zeros_like(cand)
+                better = torch.empty_like(cand)
             else:
-                better = cand > msg
-                kbest.masked_fill_(better, k)
+                torch.gt(cand, msg, out=better)
+                better.mul_(k)
+                torch.maximum(kbest, better, out=kbest)
                 torch.maximum(msg, cand, out=msg)
-        # triple chosen per (B, kid, parent type l, cell): tab[kid, l, kbest]
-        chosen = tab[torch.arange(nk, device=dev)[None, :, None, None], torch.arange(t, device=dev)[None, None, :, None], kbest]
-        # its winning child cell: args[b, chosen, cell]; a forbidden pair stays at the cell
-        loc = torch.gather(args, 1, chosen.clamp(min=0).reshape(b, nk * t, rc)).view(b, nk, t, rc)
-        loc = torch.where(chosen < 0, ident, loc)
+        msg = msg.view(b, nk, t, r, c)
+        kbest = kbest.to(torch.uint8).view(b, nk, t, rc)
         for a, kid in enumerate(kids):
             best_type[kid] = kbest[:, a]
-            best_loc[kid] = loc[:, a]
+            col_max[kid] = cmax[:, tabc[a]]  # (B, T_l, T_k, L, C)
             par = int(model.parents[kid])
-            score[:, par] = score[:, par] + msg[:, a].view(b, t, r, c)
+            score[:, par] = score[:, par] + msg[:, a]
     root_b = biases[model.root_bias_index]  # (T,)
     root = score[:, 0] + root_b[None, :, None, None]
-    return MessageTrace(root_score=root, best_type=best_type, best_loc=best_loc, stats=stats)
+    return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, radius=radius,
+                        stats=stats)
+
+
+def child_cells(model, trace: MessageTrace, canvas, kids, bi, parent_type, parent_cell):
+    """Best type and cell of children given their parents' type and cell (backtracking).
+
+    The type is the pass's ``best_type``; the cell is the arg-max of that (parent type,
+    child type) distance transform at the parent's cell, computed exactly for these outputs
+    only (:func:`packed_argmax_at`, same window and certificate as the pass). A forbidden
+    pair keeps the parent's cell, as the reference.
+
+    Args:
+        model: the :class:`MixtureOfParts` that produced ``trace``.
+        trace: output of :func:`pass_messages`.
+        canvas: the response canvas.
+        kids: ``(Q,)`` int64 child part of each query.
+        bi: ``(Q,)`` int64 image in the batch.
+        parent_type: ``(Q,)`` int64 type of the parent.
+        parent_cell: ``(Q,)`` int64 flat canvas cell ``row * C + col`` of the parent.
+
+    Returns:
+        ``(child_type (Q,), child_cell (Q,))`` int64.
+    """
+    dev = parent_cell.device
+    q = int(kids.numel())
+    ctype = torch.empty(q, dtype=torch.long, device=dev)
+    for kid in torch.unique(kids).tolist():
+        sel = kids == kid
+        ctype[sel] = trace.best_type[kid][bi[sel], parent_type[sel], parent_cell[sel]].long()
+    d = model.def_index[kids, parent_type, ctype]
+    cell = parent_cell.clone()
+    (qi,) = (d >= 0).nonzero(as_tuple=True)
+    if qi.numel() == 0:
+        return ctype, cell
+    b, p, t, r, c = trace.score.shape
+    # detections that share a parent configuration share the answer: search each once
+    key = (((bi[qi] * p + kids[qi]) * t + parent_type[qi]) * t + ctype[qi]) * (r * c) + parent_cell[qi]
+    key, inv = torch.unique(key, return_inverse=True)
+    pc = key % (r * c)
+    rest = key // (r * c)
+    tq, rest = rest % t, rest // t
+    lq, rest = rest % t, rest // t
+    kq, bq = rest % p, rest // p
+    dq = model.def_index[kq, lq, tq]
+    lev = canvas.row_level(dev)[pc // c]
+    cmax = torch.empty(key.numel(), dtype=trace.score.dtype, device=dev)
+    for kid in torch.unique(kq).tolist():
+        sel = kq == kid
+        cmax[sel] = trace.col_max[kid][bq[sel], lq[sel], tq[sel], lev[sel], pc[sel] % c]
+    maps = (bq * p + kq) * t + tq
+    scores = trace.score.reshape(b * p * t, r, c)
+    _, found = packed_argmax_at(scores, maps, pc, model.springs.to(scores.dtype)[dq], model.anchors[dq, :2] - 1,
+                                canvas, trace.radius, col_max=cmax, row_max=_row_max(trace))
+    cell[qi] = found[inv]
+    return ctype, cell
+
+
+def _row_max(trace: MessageTrace) -> torch.Tensor:
+    """``(B * P * T, R)`` row maxima of the part scores (the x certificate), cached on the trace."""
+    rm = getattr(trace, "_row_max", None)
+    if rm is None:
+        b, p, t, r, c = trace.score.shape
+        rm = trace.score.reshape(b * p * t, r, c).amax(dim=-1)
+        trace._row_max = rm
+    return rm
