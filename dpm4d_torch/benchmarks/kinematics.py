@@ -1,10 +1,12 @@
-"""Kinematics benchmark: ``python -m dpm4d_torch.bench kinematics [--frames N] [--repeats R] [--scene N] [--threads T]``.
+"""Kinematics benchmark: ``python -m dpm4d_torch.bench kinematics [--frames N] [--repeats R] [--scene N] [--threads T] [--temporal V]``.
 
 1. Closed-form IK (eqs. 9-16) of all four limbs of ``N`` frames (``4 N`` limbs, one batched
    call with per-limb DH tables), float32 and float64, median seconds over repeats; next to
    it, in the same run, batched FK of the same limbs as the baseline (ratio IK / FK).
 3. The same on the synthetic generator's videos (``--videos``): Kinect noise, room, the
    subject's own link lengths vs. the default body scaled per frame by the torso.
+4. With and without the temporal smoothing of the elbow/knee choice over a video
+   (``--temporal`` videos of ``--temporal-frames``): whole video per call and in calls of 4.
 2. The lifting step on a synthetic scene (:func:`synthetic_scene`: the body model posed at
    random, rendered as polispheres): elbow and knee 3-D error (median, 75th and 90th
    percentile, mm) from the true 2-D shoulders, hands, hips, feet and the rendered depth,
@@ -87,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--scene", type=int, default=24, help="frames of the lifting scene (0: skip)")
     ap.add_argument("--videos", type=int, default=4, help="synthetic-generator videos for the lifting check (0: skip)")
+    ap.add_argument("--temporal", type=int, default=16,
+                    help="synthetic-generator videos for the with/without temporal smoothing check (0: skip)")
+    ap.add_argument("--temporal-frames", type=int, default=20, help="frames per video of that check")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch intra-op threads (default 1: on the shared 2-core machine two threads "
                          "mostly measure contention; 0 leaves torch's default)")
@@ -133,7 +138,63 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.videos > 0:
         _generator_check(args.videos)
+    if args.temporal > 0:
+        _temporal_check(args.temporal, args.temporal_frames)
     return 0
+
+
+def _temporal_check(videos: int, frames: int, chunk: int = 4, first: int = 40) -> None:
+    """Elbow/knee error with and without the temporal smoothing (``LiftingSettings.temporal_*``)
+    on the synthetic generator's videos: the pipeline's settings (``configs/body/lifting.yaml``,
+    default body scaled by the torso), true 2-D ends, Kinect noise; the whole video in one call
+    (a Viterbi over all frames) and in calls of ``chunk`` frames (the evaluation's batch size:
+    Viterbi per call plus the carry of :class:`KinematicLifter`). Videos ``first ..
+    first + videos - 1`` (subject ``k + 1``, seed ``k``): held out from the videos the
+    smoothing's settings were chosen on (0-7 and 3-18)."""
+    import dataclasses
+
+    from dpm4d_torch.data import synthetic as sy
+    from dpm4d_torch.kinematics.body import load_body
+    from dpm4d_torch.kinematics.lifting import KinematicLifter, lift_pose, load_lifting_settings
+
+    cfg = sy.load_generator_config()
+    rig = sy.make_rig(config=cfg)
+    cam = rig.rgb
+    acts = list(cfg["generator"]["activities"]) if "generator" in cfg else list(cfg["activities"])
+    body = load_body("default")
+    base = load_lifting_settings()
+    runs = {"per frame (no smoothing)": [], "smoothed, whole video per call": [],
+            f"smoothed, {chunk} frames per call + carry": []}
+    jitter = {k: [] for k in runs}
+    for k in range(first, first + videos):
+        subj = sy.make_subject(k + 1, 0, cfg)
+        v = sy.generate_video(subj, acts[k % len(acts)], frames, torch.Generator().manual_seed(k), rig, cfg)
+        j2, D, lj = cam.project(v.joints_3d), v.depth.double(), subj.body.limb_joints
+        j2[:, lj[:, 1]] = float("nan")  # elbows/knees from IK only
+        keys = [(k, "video")] * frames
+        off = dataclasses.replace(base, temporal_weight=0.0)
+        outs = {
+            "per frame (no smoothing)": lift_pose(j2, D, cam, body, spec=subj.spec, mask=v.mask, settings=off),
+            "smoothed, whole video per call": lift_pose(j2, D, cam, body, spec=subj.spec, mask=v.mask, settings=base,
+                                                        sequence=keys),
+        }
+        lifter = KinematicLifter(body, base, spec=subj.spec)
+        parts = [lifter(j2[s:s + chunk], D[s:s + chunk], cam, mask=v.mask[s:s + chunk], sequence=keys[s:s + chunk])
+                 for s in range(0, frames, chunk)]
+        outs[f"smoothed, {chunk} frames per call + carry"] = (
+            torch.cat([p[0] for p in parts]), torch.cat([p[2]["swivel"] for p in parts]))
+        for name, r in outs.items():
+            j3, sw = (r.joints_3d, r.swivel) if hasattr(r, "joints_3d") else r
+            runs[name].append((j3[:, lj[:, 1]] - v.joints_3d[:, lj[:, 1]]).norm(dim=-1).flatten())
+            jitter[name].append((sw[1:] - sw[:-1]).abs().flatten())
+    for name, e in runs.items():
+        e = torch.cat(e)
+        e = e[torch.isfinite(e)]
+        j = torch.cat(jitter[name])
+        j = j[torch.isfinite(j)]
+        print(f"lifting, synthetic generator ({videos} videos x {frames} frames), {name}: elbow/knee median "
+              f"{e.median():.1f} mm, mean {e.mean():.1f}, q75 {e.quantile(0.75):.1f}, q90 {e.quantile(0.9):.1f}; "
+              f"swivel change {j.mean() * 57.29578:.1f} deg/frame")
 
 
 def _generator_check(videos: int, frames: int = 6) -> None:

@@ -150,6 +150,24 @@ def test_interleaved_sequences_are_smoothed_apart(videos):
     torch.testing.assert_close(both.joints_3d[1::2], b.joints_3d, equal_nan=True)
 
 
+def test_mirrored_labels_keep_the_smoothing(videos):
+    from dpm4d_torch.kinematics.lifting import _mirror_permutation
+
+    cam, vids = videos
+    subj, v, j2 = vids[2]
+    body = load_body("default")
+    perm = _mirror_permutation(body.joint_order)
+    D = v.depth[:5].double()
+    st = dataclasses.replace(FAST, scale_to_torso=True)
+    prev = torch.tensor([[200.0, 50.0, 0.0], [-200.0, 50.0, 0.0], [0.0, 400.0, 0.0], [0.0, 400.0, -50.0]],
+                        dtype=torch.float64)  # per limb, in the caller's labelling
+    plain = lift_pose(j2[:5], D, cam, body, spec=subj.spec, settings=st, sequence=["v"] * 5, previous=prev)
+    mirrored = lift_pose(j2[:5, perm], D, cam, body, spec=subj.spec, settings=dataclasses.replace(st, mirrored_labels=True),
+                         sequence=["v"] * 5, previous=prev[[1, 0, 3, 2]])
+    torch.testing.assert_close(mirrored.joints_3d, plain.joints_3d[:, perm], equal_nan=True)
+    torch.testing.assert_close(mirrored.q_determined, plain.q_determined[:, [1, 0, 3, 2]])
+
+
 def test_lifter_carries_the_choice_across_calls(videos):
     cam, vids = videos
     subj, v, j2 = vids[0]
