@@ -583,7 +583,12 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
     n, rows, cols = score.shape
     dev = score.device
     ninf = float("-inf")
-    values = score.new_full((n, rows, cols), ninf)
+    # every level cell is written below: only the cells outside the levels are filled here
+    values = score.new_empty((n, rows, cols))
+    for r0, h, w in zip(canvas.row0, canvas.heights, canvas.widths):
+        values[:, r0 : r0 + h, w:] = ninf
+    for r0, r1 in zip([h + r0 for r0, h in zip(canvas.row0, canvas.heights)], list(canvas.row0[1:]) + [rows]):
+        values[:, r0:r1] = ninf  # gap rows
     col_max = score.new_full((n, canvas.num_levels, cols), ninf)
     a1, b1, a2, b2 = springs.unbind(1)
     fx = fy = 0

@@ -167,9 +167,9 @@ def pass_messages(
         for k in range(t):
             fk = forb[:, :, k].reshape(-1)  # (nk * T_l,)
             cand = vals.index_select(1, tabc[:, :, k].reshape(-1))  # (B, nk * T_l, RC)
-            if bool(fk.any()):  # a forbidden pair scores -1e10 (nothing added to it)
-                cand.masked_fill_(fk[None, :, None], -1e10)
             cand.add_(bias[:, :, k].reshape(-1)[None, :, None])
+            if bool(fk.any()):  # a forbidden pair scores -1e10 (its bias is not added)
+                cand.index_fill_(1, fk.nonzero(as_tuple=True)[0], -1e10)
             if msg is None:
                 msg = cand
                 kbest = torch.zeros_like(cand)
@@ -185,7 +185,7 @@ def pass_messages(
             best_type[kid] = kbest[:, a]
             col_max[kid] = cmax[:, tabc[a]]  # (B, T_l, T_k, L, C)
             par = int(model.parents[kid])
-            score[:, par] = score[:, par] + msg[:, a]
+            score[:, par] += msg[:, a]
     root_b = biases[model.root_bias_index]  # (T,)
     root = score[:, 0] + root_b[None, :, None, None]
     return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, radius=radius,

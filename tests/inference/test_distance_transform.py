@@ -10,7 +10,9 @@ from dpm4d_torch.inference.distance_transform import (
     DTStats,
     PackedCanvas,
     distance_transform,
+    packed_argmax_at,
     packed_distance_transform,
+    packed_distance_transform_values,
 )
 
 DTYPES = [torch.float32, torch.float64]
@@ -174,3 +176,38 @@ def test_blocked_equals_unblocked(monkeypatch, dtype):
     monkeypatch.setattr(dtm, "_WINDOW_ELEMS", 50)  # forces blocks of one or two maps
     v1, a1 = packed_distance_transform(s, w, off, cv, radius=2)
     assert torch.equal(v0, v1) and torch.equal(a0, a1)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("radius", [1, 3])
+def test_argmax_at_matches_values_pass(dtype, radius):
+    """The on-demand arg-max search returns, bit for bit, the value the values-only pass
+    computed at that output, and a winner that scores it; also with empty (-inf) regions,
+    weak springs (many certificate failures) and a non-convex spring (always exhaustive)."""
+    g = torch.Generator().manual_seed(11)
+    hs, ws = (15, 9, 4, 3), (12, 8, 4, 2)
+    cv = PackedCanvas(hs, ws)
+    n = 5
+    s = cv.pack([(torch.randn(n, h, w, generator=g, dtype=torch.float64) * 3).to(dtype) for h, w in zip(hs, ws)])
+    s[1, 2:6, 3:9] = float("-inf")  # a hole (constrained inference masks cells like this)
+    w = _random_springs(n, g, dtype)
+    w[2, :] = torch.tensor([0.001, 0.0, 0.002, 0.0], dtype=dtype)  # weak: the window rarely certifies
+    w[3, 2] = -0.05  # non-convex along y
+    off = torch.randint(-3, 4, (n, 2), generator=g)
+    vals, col_max = packed_distance_transform_values(s, w, off, cv, radius=radius)
+    cells = cv.valid().reshape(-1).nonzero(as_tuple=True)[0]
+    maps = torch.arange(n).repeat_interleave(cells.numel())
+    cell = cells.repeat(n)
+    lev = cv.row_level()[cell // cv.cols]
+    for cm in (col_max[maps, lev, cell % cv.cols], None):
+        v, arg = packed_argmax_at(s, maps, cell, w[maps], off[maps], cv, radius, col_max=cm)
+        assert torch.equal(v, vals.reshape(n, -1)[maps, cell])
+        # the winner's own candidate value is the output's value, and it lies in the same level
+        r, c = arg // cv.cols, arg % cv.cols
+        assert torch.equal(cv.row_level()[r], lev)
+        dx = (cell % cv.cols + off[maps, 0] - c).to(dtype)
+        dy = (cell // cv.cols - r + off[maps, 1]).to(dtype)
+        a1, b1, a2, b2 = w[maps].unbind(1)
+        own = (s[maps, r, c] - (a1 * dx * dx + b1 * dx)) - (a2 * dy * dy + b2 * dy)
+        fin = torch.isfinite(v)
+        assert torch.equal(own[fin], v[fin])
