@@ -23,6 +23,7 @@ base_depth_search: 80.0   # shoulder/hip likewise
 depth_steps: 5
 depth_prior: 0.0
 scale_to_torso: true
+torso_length: image       # scale_to_torso's torso: min(lifted 3-D, image length at the torso's depth); "3d": lifted only
 mirrored_labels: false    # true for NITE labels that name the image side
 retry_window: 15
 implausible: 1.3

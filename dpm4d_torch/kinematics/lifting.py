@@ -124,6 +124,11 @@ class LiftingSettings:
         scale_to_torso: scale the body's link lengths per frame by the observed torso length
             (mid-shoulders to mid-hips, lifted) over the model's, clamped to [0.75, 1.33]
             (1 where shoulders or hips are missing): for a body of unknown size.
+        torso_length: how ``scale_to_torso`` measures the observed torso: ``"3d"`` the lifted
+            mid-shoulders -> mid-hips distance; ``"image"`` (default) the smaller of that and
+            the 2-D segment back-projected at the torso's median lifted depth (robust to a
+            shoulder or hip lifted off the body, e.g. behind crossed arms, which lengthens the
+            3-D segment only).
         detected_weight, detected_sigma, detected_cap: where ``joints_2d`` also holds a
             detected elbow/knee (a model with those parts), a candidate costs
             ``detected_weight · min(reprojection distance / detected_sigma px, detected_cap)``;
@@ -165,6 +170,7 @@ class LiftingSettings:
     depth_prior: float = 0.0
     base_depth_search: float = 80.0
     scale_to_torso: bool = False
+    torso_length: str = "image"
     mirrored_labels: bool = False
     retry_window: int = 15
     implausible: float = 1.3
@@ -400,6 +406,27 @@ def _torso_scale(joints_3d, body):
     return torch.where(torch.isfinite(t), scale, torch.ones_like(t))
 
 
+def _torso_scale_image(joints_3d, joints_2d, camera, body):
+    """``(B,)`` like :func:`_torso_scale` but with the observed torso length the smaller of the
+    lifted 3-D one and the image one: the 2-D mid-shoulders -> mid-hips segment back-projected
+    at the median depth of the lifted shoulders, hips and TORSO. A shoulder or hip lifted off
+    the body (behind crossed arms the near mode is the forearm) lengthens the 3-D segment, not
+    the image one; 1 where the 2-D segment or every depth is missing."""
+    o = {n: i for i, n in enumerate(body.joint_order)}
+    sh2 = 0.5 * (joints_2d[:, o["LEFT_SHOULDER"]] + joints_2d[:, o["RIGHT_SHOULDER"]])
+    hp2 = 0.5 * (joints_2d[:, o["LEFT_HIP"]] + joints_2d[:, o["RIGHT_HIP"]])
+    ids = [o[n] for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP", "TORSO")]
+    zr = torch.nanmedian(joints_3d[:, ids, 2], dim=1).values
+    ok = torch.isfinite(zr) & torch.isfinite(sh2).all(-1) & torch.isfinite(hp2).all(-1)
+    zs = torch.where(ok, zr, torch.ones_like(zr))
+    a = camera.backproject(torch.where(ok.unsqueeze(-1), sh2, torch.zeros_like(sh2)), zs)
+    b = camera.backproject(torch.where(ok.unsqueeze(-1), hp2, torch.zeros_like(hp2)), zs)
+    bb = body.bases[:, :3, 3].to(joints_3d)
+    model = (0.5 * (bb[2] + bb[3]) - 0.5 * (bb[0] + bb[1])).norm()
+    scale = torch.minimum(((b - a).norm(dim=-1) / model).clamp(0.75, 4.0 / 3.0), _torso_scale(joints_3d, body))
+    return torch.where(ok, scale, _torso_scale(joints_3d, body))
+
+
 def _nanmean(x):
     """Mean over dim 1 of ``(B, K, 3)`` ignoring rows with NaN; NaN where none."""
     m = torch.isfinite(x).all(-1, keepdim=True)
@@ -574,6 +601,8 @@ def lift_pose(
     for n in ("HEAD", "NECK", "TORSO"):
         if n not in body.joint_order:
             raise ValueError(f"body: joint_order lacks {n}")
+    if settings.torso_length not in ("3d", "image"):
+        raise ValueError(f"settings.torso_length: expected '3d' or 'image', got {settings.torso_length!r}")
     spec = _default_spec(body) if spec is None else spec
     temporal = None
     if sequence is not None and settings.temporal_weight > 0:
@@ -655,7 +684,11 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
     lengths = body.limb_lengths.to(dt).to(dev).expand(B, 4, 2)
     if st.scale_to_torso:
-        lengths = lengths * _torso_scale(joints_3d, body).view(B, 1, 1)
+        if st.torso_length == "image":
+            scale = _torso_scale_image(joints_3d, joints_2d, camera, body)
+        else:
+            scale = _torso_scale(joints_3d, body)
+        lengths = lengths * scale.view(B, 1, 1)
     mid_2d = joints_2d[:, lj[:, 1]] if st.detected_weight > 0 else None  # detected elbows/knees, if any
     prep = _Prep(joints_3d, lj, spec, depth, camera, mask, st, mid_2d)
     search = _Search(body, lengths, Rb, S0, H0, ray_s, ray_h, prep, st)

@@ -539,3 +539,29 @@ def test_lifting_settings_file(tmp_path):
         load_lifting_settings(bad)
     with pytest.raises(ValueError, match="no lifting settings"):
         load_lifting_settings(tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_torso_scale_from_the_image_survives_shoulders_lifted_off_the_body(scene64, dtype):
+    # an occluder 300 mm in front of both shoulders (crossed arms): the lifted 3-D torso is too
+    # long, the image-plane one is not
+    sc = scene64
+    body = sc.body
+    o = {n: i for i, n in enumerate(body.joint_order)}
+    depth = sc.depth[:4].clone()
+    for b in range(4):
+        for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER"):
+            u, v = sc.joints_2d[b, o[n]].round().long().tolist()
+            patch = depth[b, 0, v - 6 : v + 7, u - 6 : u + 7]
+            depth[b, 0, v - 6 : v + 7, u - 6 : u + 7] = torch.where(patch > 0, patch - 300.0, patch)
+    j2 = _ends_only(sc.joints_2d[:4], body).to(dtype)
+    scales = {}
+    for mode in ("3d", "image"):
+        st = LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, scale_to_torso=True, torso_length=mode)
+        res = lift_pose(j2, depth.to(dtype), sc.camera, body, spec=sc.spec, settings=st)
+        scales[mode] = (res.lengths / body.limb_lengths.to(dtype)).double()  # the body's own size: 1 is right
+    assert float(scales["3d"].min()) > 1.06  # inflated by the lifted shoulders (measured 1.08-1.10)
+    assert float((scales["image"] - 1).abs().max()) < 0.03  # measured <= 0.008
+    with pytest.raises(ValueError, match="torso_length"):
+        lift_pose(j2, depth.to(dtype), sc.camera, body, spec=sc.spec,
+                  settings=LiftingSettings(scale_to_torso=True, torso_length="2d"))
