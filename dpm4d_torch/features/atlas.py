@@ -122,52 +122,69 @@ def paste(levels: list[torch.Tensor], layout: Layout, offset: int = 0) -> torch.
     return out
 
 
-@lru_cache(maxsize=64)
-def _tables(layout: Layout, device_type: str, device_index):
-    """Per voting pixel: source index in the canvas interior, base cell index, 4 weights."""
+@lru_cache(maxsize=16)
+def _canvas_tables(layout: Layout, device_type: str, device_index, dtype: torch.dtype):
+    """Vote tables over every canvas-interior pixel (raster order): cell index and 4 weights.
+
+    Returns ``(base, w, offs, reps)``: ``base`` ``(N,)`` int64, the histogram cell of the
+    pixel's ``(iy, ix)`` corner (0 for pixels that vote nothing); ``w`` ``(4, N)`` in ``dtype``,
+    the reference's bilinear weights of the four corners, computed per level from the
+    level-relative pixel as the reference does, and 0 for pixels that vote nothing (gaps,
+    level borders, pixels past ``cells·sbin − 2``); ``offs`` the corner offsets in the flat
+    histogram; ``reps`` the replications (clamped reads) as ``(axis, dst0, dst1, src, lo, hi)``:
+    interior rows (axis 0) or columns (axis 1) ``dst0 .. dst1 − 1`` take the values of
+    ``src``, over the other axis' range ``lo .. hi − 1``.
+    """
     sbin = layout.sbin
     ch, cw = layout.canvas
     cwc = cw // sbin
-    src, base, w = [], [], []
+    n = (ch - 2) * (cw - 2)
+    # Non-voting pixels add their (zero-weight) votes to the first cell of the canvas' last
+    # cell row, a margin no level's normalisation reads (nor do its +1 / +CWC neighbours: the
+    # next row is cell row 0 of the next orientation plane, also margin), so that even a
+    # non-finite magnitude there could not reach a level.
+    base = torch.full((n,), (ch // sbin - 1) * cwc, dtype=torch.long)
+    w = torch.zeros(4, n, dtype=torch.float64)
+    reps = []
     for (h, wd), (hc, wc), (oy, ox) in zip(layout.sizes, layout.cells, layout.origins):
 
-        def axis(n_cells: int, size: int, origin: int):
-            p = torch.arange(1, n_cells * sbin - 1, dtype=torch.float64)
-            read = torch.clamp(p, max=size - 2) + origin - 1  # canvas-interior index of the clamped read
+        def axis(n_cells: int, origin: int):
+            p = torch.arange(1, n_cells * sbin - 1, dtype=torch.float64)  # level-relative pixel
             pp = (p + 0.5) / sbin - 0.5
             fl = torch.floor(pp)
             f0 = pp - fl  # weight to cell fl + 1
             f1 = 1.0 - f0  # weight to cell fl
-            cell = fl + origin // sbin
-            return read.long(), cell.long(), f0, f1
+            return (fl + origin // sbin).long(), f0, f1
 
-        ry, cy, y0, y1 = axis(hc, h, oy)
-        rx, cx, x0, x1 = axis(wc, wd, ox)
-        src.append((ry[:, None] * (cw - 2) + rx[None, :]).reshape(-1))
-        base.append((cy[:, None] * cwc + cx[None, :]).reshape(-1))
+        # Voting pixel p (1 .. cells·sbin − 2) sits at canvas-interior index origin − 1 + p.
+        cy, y0, y1 = axis(hc, oy)
+        cx, x0, x1 = axis(wc, ox)
+        rows = torch.arange(oy, oy + hc * sbin - 2)
+        cols = torch.arange(ox, ox + wc * sbin - 2)
+        pix = (rows[:, None] * (cw - 2) + cols[None, :]).reshape(-1)
+        base[pix] = (cy[:, None] * cwc + cx[None, :]).reshape(-1)
         # The reference's vote: vx1·vy1·v to (iy, ix), vx0·vy1·v to (iy, ix+1), ...
-        w.append(
-            torch.stack(
-                [
-                    (x1[None, :] * y1[:, None]).reshape(-1),
-                    (x0[None, :] * y1[:, None]).reshape(-1),
-                    (x1[None, :] * y0[:, None]).reshape(-1),
-                    (x0[None, :] * y0[:, None]).reshape(-1),
-                ]
-            )
-        )
+        w[0, pix] = (x1[None, :] * y1[:, None]).reshape(-1)
+        w[1, pix] = (x0[None, :] * y1[:, None]).reshape(-1)
+        w[2, pix] = (x1[None, :] * y0[:, None]).reshape(-1)
+        w[3, pix] = (x0[None, :] * y0[:, None]).reshape(-1)
+        # Clamped reads: pixels p > size − 2 read pixel size − 2 (index origin + size − 3).
+        if hc * sbin - 2 > h - 2:
+            reps.append((0, oy + h - 2, oy + hc * sbin - 2, oy + h - 3, ox, ox + wc * sbin - 2))
+        if wc * sbin - 2 > wd - 2:
+            reps.append((1, ox + wd - 2, ox + wc * sbin - 2, ox + wd - 3, oy, oy + hc * sbin - 2))
     dev = torch.device(device_type, device_index) if device_index is not None else torch.device(device_type)
-    src = torch.cat(src).to(dev)
-    base = torch.cat(base).to(dev)
-    w = torch.cat(w, dim=1).to(dev)
     offs = (0, 1, cwc, cwc + 1)
-    return src, base, w, offs
+    return base.to(dev), w.to(device=dev, dtype=dtype), offs, tuple(reps)
 
 
-@lru_cache(maxsize=8)
-def _weights(layout: Layout, device_type: str, device_index, dtype: torch.dtype) -> torch.Tensor:
-    """``(4, N)`` vote weights in ``dtype`` (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1))."""
-    return _tables(layout, device_type, device_index)[2].to(dtype)
+def _replicate(x: torch.Tensor, reps) -> None:
+    """Apply the clamped-read replications of :func:`_canvas_tables` to ``(B, CH − 2, CW − 2)`` in place."""
+    for ax, d0, d1, src, lo, hi in reps:
+        if ax == 0:
+            x[:, d0:d1, lo:hi] = x[:, src : src + 1, lo:hi]
+        else:
+            x[:, lo:hi, d0:d1] = x[:, lo:hi, src : src + 1]
 
 
 def orientation_bins_scan(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
@@ -355,16 +372,24 @@ def _batch_base(base: torch.Tensor, B: int, stride: int) -> torch.Tensor:
 
 
 def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list:
-    """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops."""
+    """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops.
+
+    Every canvas-interior pixel votes, in raster order; pixels that the reference does not
+    count carry weight 0 and add an exact ``+0`` (magnitudes are finite and ``>= +0``), so
+    every cell receives its level's votes in the reference's (raster) order. ``obin`` and
+    ``mag`` (the band kernel's canvases) are modified: the clamped reads past a level's last
+    interior pixel are materialised by replication first.
+    """
     B = obin.shape[0]
     dev = obin.device
-    src, base, _, offs = _tables(layout, dev.type, dev.index)
-    w = _weights(layout, dev.type, dev.index, dtype)
+    base, w, offs, reps = _canvas_tables(layout, dev.type, dev.index, dtype)
+    _replicate(obin, reps)
+    _replicate(mag, reps)
     sbin = layout.sbin
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
-    ob = torch.index_select(obin.reshape(B, -1), 1, src).long()  # (B, N)
-    mg = torch.index_select(mag.reshape(B, -1), 1, src)
+    ob = obin.reshape(B, -1).long()  # (B, N)
+    mg = mag.reshape(B, -1)
     index = ob.mul_(ncell).add_(_batch_base(base, B, 18 * ncell)).reshape(-1)
     # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
     # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and

@@ -71,34 +71,51 @@ def _box_sum(x: torch.Tensor, radius: int) -> torch.Tensor:
 _SPARSE_FILL = 0.25  # at most this fraction of holes: window sums at the holes only
 
 
-def _hole_sums(dv: torch.Tensor, holes: torch.Tensor, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Window sums of :func:`_box_sum` of ``dv = cat([d, v])`` at the pixels ``holes`` only.
+def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iterations: int,
+                 radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The remaining ``iterations`` of :func:`_fill_holes` at the holes only (few holes).
 
-    ``holes``: flat indices ``(b·H + y)·W + x`` into ``(B, H, W)``. Returns ``(num, den)`` at
-    those pixels, each term added in :func:`_box_sum`'s order (columns of a row first, then
-    the rows), so the sums are bit-identical to the dense ones.
+    The same window sums as :func:`_box_sum`, in its order: the row sums of every window
+    (columns in order) densely, as its first pass, then at the holes only the sum of the
+    window's ``2r + 1`` row sums in order; the same update, on one zero-padded
+    ``(B, 2, H + 2r, W + 2r)`` copy of ``(d, v)`` updated in place. Bit-identical to the dense
+    rounds. ``holes``: flat indices ``(b·H + y)·W + x`` of the missing pixels. Returns
+    ``(d, v)`` ``(B, 1, H, W)``.
     """
-    B, _, H, W = dv.shape
+    B, _, H, W = d.shape
     k = 2 * radius + 1
-    p = F.pad(dv, (radius, radius, radius, radius))  # (B, 2, Hp, Wp)
     Hp, Wp = H + 2 * radius, W + 2 * radius
+    p = F.pad(torch.cat([d, v], dim=1), (radius, radius, radius, radius))  # (B, 2, Hp, Wp)
+    flat = p.view(-1)
+    rows = torch.empty(B, 2, Hp, W, dtype=d.dtype, device=d.device)  # window row sums
+    dev = d.device
+    offs = (torch.arange(2, device=dev)[:, None] * Hp + torch.arange(k, device=dev)[None, :]).reshape(-1) * W
     b = torch.div(holes, H * W, rounding_mode="floor")
     yx = holes - b * (H * W)
     y = torch.div(yx, W, rounding_mode="floor")
     x = yx - y * W
-    base = (b * 2 * Hp + y) * Wp + x  # padded (b, channel 0, y, x): the window's top-left
-    flat = p.reshape(-1)
-    out = []
-    for ch in range(2):
-        at = base + ch * (Hp * Wp)
-        total = None
-        for oy in range(k):
-            row = flat[at + oy * Wp]
-            for ox in range(1, k):
-                row = row + flat[at + (oy * Wp + ox)]
-            total = row if total is None else total + row
-        out.append(total)
-    return out[0], out[1]
+    at = (b * 2 * Hp + y) * W + x  # rows[b, 0, y, x]: the window's first row sum
+    centre = (b * 2 * Hp + y + radius) * Wp + x + radius  # p[b, 0, y + r, x + r]
+    for _ in range(iterations):
+        torch.add(p[..., 0:W], p[..., 1 : 1 + W], out=rows)
+        for o in range(2, k):
+            rows += p[..., o : o + W]
+        vals = rows.view(-1)[at[:, None] + offs[None, :]].view(-1, 2, k)
+        tot = vals[..., 0]
+        for oy in range(1, k):
+            tot = tot + vals[..., oy]
+        num, den = tot[:, 0], tot[:, 1]
+        grow = (den > 0).to(d.dtype)
+        if not bool(grow.any()):
+            break
+        flat[centre] = flat[centre] + grow * (num / (den + (den == 0).to(den.dtype)))
+        flat[centre + Hp * Wp] = flat[centre + Hp * Wp] + grow
+        left = (grow == 0).nonzero().squeeze(1)  # still missing: the next round's holes
+        if left.numel() == 0:
+            break
+        at, centre = at[left], centre[left]
+    inner = p[:, :, radius : radius + H, radius : radius + W]
+    return inner[:, :1].contiguous(), inner[:, 1:].contiguous()
 
 
 def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -106,23 +123,16 @@ def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torc
     v = (depth > 0).to(depth.dtype)
     d = depth * v
     B, _, H, W = depth.shape
-    for _ in range(iterations):
+    for it in range(iterations):
         if bool(v.min() > 0):
             break
         if not (depth.requires_grad and torch.is_grad_enabled()):
             holes = (v.reshape(-1) == 0).nonzero().squeeze(1)
             if holes.numel() <= _SPARSE_FILL * v.numel():
                 # Few holes: the same sums and update at the holes only (elsewhere grow = 0
-                # and the dense update adds exactly 0).
-                num, den = _hole_sums(torch.cat([d, v], dim=1), holes, radius)
-                grow = (den > 0).to(d.dtype)
-                if not bool(grow.any()):
-                    break
-                d = d.clone()
-                v = v.clone()
-                d.view(-1)[holes] = d.view(-1)[holes] + grow * (num / (den + (den == 0).to(den.dtype)))
-                v.view(-1)[holes] = v.view(-1)[holes] + grow
-                continue
+                # and the dense update adds exactly 0), for all remaining rounds.
+                d, v = _sparse_fill(d, v, holes, iterations - it, radius)
+                break
         # Window sums: a hole amid equal (integer mm) depths gets exactly that depth.
         sums = _box_sum(torch.cat([d, v], dim=1), radius)
         num, den = sums[:, :1], sums[:, 1:]

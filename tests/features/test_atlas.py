@@ -44,3 +44,27 @@ def test_hog_levels_equal_looped(dtype):
     for im, f in zip(ims, many):
         assert f.dtype == dtype and f.is_contiguous()
         torch.testing.assert_close(f, hog(im, 4), **tol)
+
+
+@pytest.mark.parametrize("sbin", [4, 5])
+def test_non_voting_pixels_reach_no_level(sbin):
+    """Pixels that vote nothing (gaps, borders) add exact zeros into margin cells only: even
+    non-finite magnitudes there leave every level's features unchanged."""
+    from dpm4d_torch.features import atlas
+
+    g = torch.Generator().manual_seed(3)
+    sizes = ((40, 52), (35, 45), (22, 30), (17, 23), (15, 14))
+    lay = make_layout(sizes, sbin)
+    ch, cw = lay.canvas
+    obin = torch.randint(0, 18, (2, ch - 2, cw - 2), generator=g).to(torch.uint8)
+    mag = torch.rand(2, ch - 2, cw - 2, generator=g, dtype=torch.float64) * 100
+    base, w, _, reps = atlas._canvas_tables(lay, "cpu", None, torch.float64)
+    dead = (w == 0).all(0).view(ch - 2, cw - 2)
+    for _, d0, d1, src, lo, hi in reps:  # replicated positions are overwritten, not read
+        assert d1 > d0 >= src + 1
+    want = atlas._votes_and_features(obin.clone(), mag.clone(), lay, torch.float64)
+    poisoned = mag.clone()
+    poisoned[:, dead] = float("inf")
+    got = atlas._votes_and_features(obin.clone(), poisoned, lay, torch.float64)
+    for a, b in zip(want, got):
+        assert torch.equal(a, b)

@@ -149,3 +149,20 @@ def test_sparse_fill_equals_dense_fill(monkeypatch, dtype, frac, iterations, rad
     monkeypatch.setattr(depth_mod, "_SPARSE_FILL", -1.0)
     dense = fill_holes(d, iterations, radius)
     assert torch.equal(sparse[0], dense[0]) and torch.equal(sparse[1], dense[1])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_fill_switching_dense_to_sparse_mid_way(monkeypatch, dtype):
+    """Dense rounds first, then the sparse rounds on the padded copy: the same fill as all dense."""
+    import dpm4d_torch.features.depth as depth_mod
+
+    g = torch.Generator().manual_seed(8)
+    d = (torch.rand(1, 1, 41, 53, generator=g, dtype=torch.float64) * 2000 + 500.5).to(dtype)
+    d[torch.rand(d.shape, generator=g) < 0.7] = 0
+    d[:, :, 25:, :20] = 0
+    monkeypatch.setattr(depth_mod, "_SPARSE_FILL", 0.3)
+    mixed = fill_holes(d, 5, 1)
+    monkeypatch.setattr(depth_mod, "_SPARSE_FILL", -1.0)
+    dense = fill_holes(d, 5, 1)
+    assert torch.equal(mixed[0], dense[0]) and torch.equal(mixed[1], dense[1])
+    assert bool((~mixed[1]).any())  # some holes outlive the rounds
