@@ -129,6 +129,9 @@ class LiftingSettings:
             the 2-D segment back-projected at the torso's median lifted depth (robust to a
             shoulder or hip lifted off the body, e.g. behind crossed arms, which lengthens the
             3-D segment only).
+        torso_band: mm; a shoulder whose lifted surface lies further than this from the
+            torso's (median of the TORSO and hip surface depths) is lifted again from the
+            readings within the band (an arm across or ahead of the chest hid it); 0: off.
         detected_weight, detected_sigma, detected_cap: where ``joints_2d`` also holds a
             detected elbow/knee (a model with those parts), a candidate costs
             ``detected_weight · min(reprojection distance / detected_sigma px, detected_cap)``;
@@ -171,6 +174,7 @@ class LiftingSettings:
     base_depth_search: float = 80.0
     scale_to_torso: bool = False
     torso_length: str = "image"
+    torso_band: float = 150.0
     mirrored_labels: bool = False
     retry_window: int = 15
     implausible: float = 1.3
@@ -224,7 +228,7 @@ class LiftResult(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------- depth
-def _robust_depth(depth, pixels, window, band, near_quantile, mask=None):
+def _robust_depth(depth, pixels, window, band, near_quantile, mask=None, zrange=None):
     B, _, H, W = depth.shape
     N = pixels.shape[1]
     r = window // 2
@@ -242,6 +246,8 @@ def _robust_depth(depth, pixels, window, band, near_quantile, mask=None):
     valid = inside & (vals > 0)
     if mask is not None:
         valid = valid & torch.gather(mask.reshape(B, -1), 1, idx).reshape(B, N, -1)
+    if zrange is not None:  # (B, N) each: only readings within [lo, hi] mm count
+        valid = valid & (vals >= zrange[0].unsqueeze(-1)) & (vals <= zrange[1].unsqueeze(-1))
     inf = torch.full_like(vals, float("inf"))
     s, _ = torch.sort(torch.where(valid, vals, inf), dim=-1)
     n = valid.sum(-1)
@@ -650,8 +656,10 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     lift_ids = [i for i, n in enumerate(names) if n in _LIFTED]
     radii = torch.tensor([body.surface_offset.get(names[i], 0.0) if st.push_to_centre else 0.0
                           for i in lift_ids], dtype=dt, device=dev)
-    pts, status, _ = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band, st.near_quantile,
-                                  mask)
+    pts, status, zsurf = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band,
+                                      st.near_quantile, mask)
+    if st.torso_band > 0:
+        pts = _shoulders_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st)
     joints_3d = torch.full((B, J, 3), nan, dtype=dt, device=dev)
     joints_3d[:, lift_ids] = pts
     jstatus = torch.full((B, J), 1, dtype=torch.long, device=dev)
@@ -784,6 +792,35 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
 
     reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
+
+
+def _shoulders_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st):
+    """Shoulders whose surface depth lies more than ``torso_band`` mm from the torso's (the
+    median of the TORSO and hip surface depths) are lifted again from the readings within
+    that band only, in a ``max(window, retry_window)`` window: in front of the torso they
+    were an arm held across or ahead of the chest (the near mode of the pixel), and the
+    shoulder lies on the torso. Kept where such readings exist; the rest is unchanged."""
+    pos = {names[j]: k for k, j in enumerate(lift_ids)}
+    ref_ids = [pos[n] for n in ("TORSO", "LEFT_HIP", "RIGHT_HIP") if n in pos]
+    sh_ids = [pos[n] for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER") if n in pos]
+    if not ref_ids or not sh_ids:
+        return pts
+    zr = zsurf[:, ref_ids]
+    ref = torch.nanmedian(torch.where(zr > 0, zr, torch.full_like(zr, float("nan"))), dim=1).values  # (B,)
+    zs = zsurf[:, sh_ids]
+    off = (status[:, sh_ids] == 0) & torch.isfinite(ref).unsqueeze(-1) & ((zs - ref.unsqueeze(-1)).abs() > st.torso_band)
+    if not bool(off.any()):
+        return pts
+    refs = torch.nan_to_num(ref, nan=0.0).unsqueeze(-1).expand_as(zs)
+    pix = joints_2d[:, [lift_ids[k] for k in sh_ids]]
+    z2 = _robust_depth(depth, pix, max(st.window, st.retry_window), st.band, st.near_quantile, mask,
+                       (refs - st.torso_band, refs + st.torso_band))
+    use = off & (z2 > 0)
+    p2 = camera.backproject(torch.nan_to_num(pix, nan=0.0), torch.where(use, z2, torch.ones_like(z2)))
+    p2 = p2 + radii[sh_ids].to(p2).view(1, -1, 1) * _unit_rays(camera, torch.nan_to_num(pix, nan=0.0))
+    out = pts.clone()
+    out[:, sh_ids] = torch.where(use.unsqueeze(-1), p2, pts[:, sh_ids])
+    return out
 
 
 def _frame_with_z(z):

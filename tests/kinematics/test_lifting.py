@@ -557,7 +557,8 @@ def test_torso_scale_from_the_image_survives_shoulders_lifted_off_the_body(scene
     j2 = _ends_only(sc.joints_2d[:4], body).to(dtype)
     scales = {}
     for mode in ("3d", "image"):
-        st = LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, scale_to_torso=True, torso_length=mode)
+        st = LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, scale_to_torso=True, torso_length=mode,
+                             torso_band=0.0)  # keep the shoulders lifted off the body
         res = lift_pose(j2, depth.to(dtype), sc.camera, body, spec=sc.spec, settings=st)
         scales[mode] = (res.lengths / body.limb_lengths.to(dtype)).double()  # the body's own size: 1 is right
     assert float(scales["3d"].min()) > 1.06  # inflated by the lifted shoulders (measured 1.08-1.10)
@@ -565,3 +566,32 @@ def test_torso_scale_from_the_image_survives_shoulders_lifted_off_the_body(scene
     with pytest.raises(ValueError, match="torso_length"):
         lift_pose(j2, depth.to(dtype), sc.camera, body, spec=sc.spec,
                   settings=LiftingSettings(scale_to_torso=True, torso_length="2d"))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_shoulder_hidden_behind_an_arm_is_lifted_on_the_torso(scene64, dtype):
+    # something 400 mm in front of each shoulder (an arm across the chest) fills the lifting
+    # window: the near mode is the occluder; torso_band re-lifts from the torso's depth band
+    sc = scene64
+    body = sc.body
+    o = {n: i for i, n in enumerate(body.joint_order)}
+    sh = [o["LEFT_SHOULDER"], o["RIGHT_SHOULDER"]]
+    depth = sc.depth[:4].clone()
+    for b in range(4):
+        for j in sh:
+            u, v = sc.joints_2d[b, j].round().long().tolist()
+            depth[b, 0, v - 4 : v + 5, u - 4 : u + 5] = float(sc.joints_3d[b, j, 2]) - 400.0
+    j2 = _ends_only(sc.joints_2d[:4], body).to(dtype)
+    err = {}
+    for band in (0.0, 150.0):
+        st = LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, torso_band=band)
+        res = lift_pose(j2, depth.to(dtype), sc.camera, body, spec=sc.spec, settings=st)
+        err[band] = (res.joints_3d[:, sh].double() - sc.joints_3d[:4, sh]).norm(dim=-1)
+    # without an occluder nothing changes (and that is the reference)
+    plain = [lift_pose(j2, sc.depth[:4].to(dtype), sc.camera, body, spec=sc.spec,
+                       settings=LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, torso_band=band))
+             for band in (0.0, 150.0)]
+    torch.testing.assert_close(plain[0].joints_3d, plain[1].joints_3d, equal_nan=True)
+    clean = (plain[0].joints_3d[:, sh].double() - sc.joints_3d[:4, sh]).norm(dim=-1)  # measured 26-85 mm
+    assert float(err[0.0].min()) > 150.0  # on the occluder
+    assert bool((err[150.0] <= clean + 20.0).all())  # back on the torso: measured <= clean + 7 mm
