@@ -115,6 +115,21 @@ class HogBackbone(Backbone):
     def level_features(self, rgbs, depths, dtype):
         return _hog.hog_levels(rgbs, self.sbin, dtype)
 
+    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype):
+        """Features of all levels packed in one canvas (``features/atlas.py``; the pyramid's fast path).
+
+        Args:
+            rgb_canvas: ``(B, 3, CH, CW)`` float64, the levels at ``layout.origins``, 0 elsewhere.
+            depth_canvas: ignored.
+            layout: the :class:`dpm4d_torch.features.atlas.Layout` (``sbin`` = this backbone's).
+            dtype: dtype of the results.
+
+        Returns:
+            One ``(B, 32, h_l, w_l)`` tensor per level, as :meth:`level_features`.
+        """
+        return _atlas.hog_bands([lambda r0, r1, ws: _hog._gradients_sq(rgb_canvas[:, :, r0 : r1 + 2], ws)], layout,
+                                dtype)
+
 
 class HogRGBDBackbone(Backbone):
     """RGB HOG ⊕ depth HOG on the same cell grid, 64 channels (φ_rgb, φ_depth of equation 2).
@@ -153,12 +168,28 @@ class HogRGBDBackbone(Backbone):
         layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin)
         rgb_c = _atlas.paste([x.to(f64) for x in rgbs], layout)
         dep_c = _atlas.paste([d.to(f64) for d in depths], layout)
+        return self.canvas_features(rgb_c, dep_c, layout, dtype)
+
+    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype):
+        """Features of all levels packed in one canvas (``features/atlas.py``; the pyramid's fast path).
+
+        Args:
+            rgb_canvas: ``(B, 3, CH, CW)`` float64, the levels at ``layout.origins``, 0 elsewhere.
+            depth_canvas: ``(B, 1, CH, CW)`` float64 mm, already filled (:meth:`prepare_depth`),
+                0 in holes and gaps.
+            layout: the :class:`dpm4d_torch.features.atlas.Layout` (``sbin`` = this backbone's).
+            dtype: dtype of the results.
+
+        Returns:
+            One ``(B, 64, h_l, w_l)`` tensor per level, as :meth:`level_features`.
+        """
+        rgb_c, dep_c = rgb_canvas, depth_canvas
         # One HOG pass over both: RGB and depth are stacked on the batch axis.
         feats = _atlas.hog_bands(
             [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
              lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
             layout, dtype)
-        B = rgbs[0].shape[0]
+        B = rgb_c.shape[0]
         return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
 
 

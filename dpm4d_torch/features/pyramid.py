@@ -32,7 +32,8 @@ import torch
 from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
 
-__all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "pad_features", "PyramidBuilder"]
+__all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "level_sizes", "pad_features",
+           "PyramidBuilder"]
 
 
 @dataclass
@@ -159,6 +160,13 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
         # image (one call for all channels) and divided at each level.
         v0 = (dep0 > 0).to(dep0.dtype)
         img0 = torch.cat([img0, dep0 * v0, v0], dim=1)
+    trunc = list(backbone.truncation_channels)
+    scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
+    if getattr(backbone, "canvas_features", None) is not None and not (img0.requires_grad and torch.is_grad_enabled()):
+        feats = _canvas_pyramid(backbone, img0, C, dep0 is not None, n, interval, imscale, rgb.dtype)
+        levels = [pad_features(f, pady, padx, trunc) for f in feats]
+        return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
+                              interval=interval, sbin=sbin)
     images: list = [None] * n
     for i in range(min(interval, n)):
         img = _rs._resize(img0, imscale[i])
@@ -174,11 +182,50 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
             depths.append(num / (den + (den <= 0).to(den.dtype)))  # 0 where nothing valid contributes
             images[k] = x[:, :C]
     feats = backbone.level_features(images, depths, rgb.dtype)
-    trunc = list(backbone.truncation_channels)
     levels = [pad_features(f, pady, padx, trunc) for f in feats]
-    scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
     return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                           interval=interval, sbin=sbin)
+
+
+def level_sizes(height: int, width: int, n: int, interval: int) -> list[tuple[int, int]]:
+    """``(H_l, W_l)`` of the ``n`` pyramid levels: C-round(size·sc^−i), then halved (C-round) per octave."""
+    imscale = level_image_scales(n, interval)
+    sizes: list = [None] * n
+    for i in range(min(interval, n)):
+        sz = _rs.resize_size(height, width, imscale[i])
+        sizes[i] = sz
+        for j in range(i + interval, n, interval):
+            sz = _rs.reduce_size(*sz)
+            sizes[j] = sz
+    return sizes
+
+
+def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype) -> list[torch.Tensor]:
+    """Levels resampled straight into the backbone's canvas (``features/atlas.py``), then its features.
+
+    ``img0``: ``(B, C [+ 2], H, W)`` (the depth pair ``(d·v, v)`` appended when ``with_depth``).
+    Each level's final (column) pass writes into its slot of one zero canvas, and each
+    reduce reads the previous level there: the same numbers as resampling level by level
+    and pasting (no per-level images, no copies). The depth canvas is ``num / den`` over the
+    whole canvas at once (0 in the gaps, as where no valid reading contributes).
+    """
+    from dpm4d_torch.features import atlas as _atlas
+
+    H, W = int(img0.shape[-2]), int(img0.shape[-1])
+    sizes = level_sizes(H, W, n, interval)
+    layout = _atlas.make_layout(tuple(sizes), int(backbone.sbin))
+    ch, cw = layout.canvas
+    canvas = img0.new_zeros(img0.shape[0], img0.shape[1], ch, cw)
+    views = [canvas[:, :, oy : oy + h, ox : ox + w] for (h, w), (oy, ox) in zip(layout.sizes, layout.origins)]
+    for i in range(min(interval, n)):
+        prev = _rs._resize(img0, imscale[i], out=views[i])
+        for j in range(i + interval, n, interval):
+            prev = _rs._reduce(prev, out=views[j])
+    dep_c = None
+    if with_depth:
+        num, den = canvas[:, C : C + 1], canvas[:, C + 1 : C + 2]
+        dep_c = num / (den + (den <= 0).to(den.dtype))  # 0 where nothing valid contributes
+    return backbone.canvas_features(canvas[:, :C], dep_c, layout, dtype)
 
 
 class PyramidBuilder(torch.nn.Module):

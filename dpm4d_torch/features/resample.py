@@ -142,17 +142,24 @@ def _needs_graph(x: torch.Tensor) -> bool:
     return x.requires_grad and torch.is_grad_enabled()
 
 
-def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
-    """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``."""
+def _apply(x: torch.Tensor, table, dim: int, exact: bool, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Apply a 1-D pass along ``dim`` (-2: rows, -1: columns) of ``(B, C, H, W)``.
+
+    ``out``: optional destination of the result's shape (e.g. a view into a canvas); only
+    for the column pass without autograd. Without it, ``S == D`` returns ``x`` itself.
+    """
     dev = x.device
     if len(table) == x.shape[dim]:
-        return x  # S == D: one term of weight 1.0 per sample, i.e. an exact copy
+        # S == D: one term of weight 1.0 per sample, i.e. an exact copy
+        return x if out is None else out.copy_(x)
+    if out is not None:
+        assert dim == -1 and not _needs_graph(x)
     if exact and dim == -1:
         # Columns: gather windows of T consecutive samples once (a view, then one copy)
         # instead of T scattered column gathers.
         start, wts = _windows(table, x.shape[-1], dev.type, dev.index, x.dtype)
         sel = x.unfold(-1, wts.shape[0], 1).index_select(-2, start)  # (..., D, T)
-        out = sel[..., 0] * wts[0]
+        out = sel[..., 0] * wts[0] if out is None else torch.mul(sel[..., 0], wts[0], out=out)
         if _needs_graph(x):
             for t in range(1, wts.shape[0]):
                 out = out + sel[..., t] * wts[t]
@@ -176,12 +183,14 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool) -> torch.Tensor:
             out += torch.index_select(x, dim, idx[t], out=tmp).mul_(w[t])
         return out
     m = _dense(table, x.shape[dim], dev.type, dev.index, x.dtype)  # (S, D)
-    return torch.matmul(m.t(), x) if dim == -2 else torch.matmul(x, m)
+    if dim == -2:
+        return torch.matmul(m.t(), x)
+    return torch.matmul(x, m) if out is None else out.copy_(torch.matmul(x, m))
 
 
-def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool) -> torch.Tensor:
-    """Rows (H) pass first, then columns (W), on ``(B, C, H, W)``."""
-    return _apply(_apply(x, rows_table, -2, exact), cols_table, -1, exact)
+def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Rows (H) pass first, then columns (W), on ``(B, C, H, W)`` (into ``out`` if given)."""
+    return _apply(_apply(x, rows_table, -2, exact), cols_table, -1, exact, out)
 
 
 def check_scale(image: torch.Tensor, name: str, scale: object) -> float:
@@ -200,19 +209,21 @@ def _is_exact(x: torch.Tensor, exact: bool | None) -> bool:
     return x.dtype == torch.float64 if exact is None else bool(exact)
 
 
-def _resize(x: torch.Tensor, scale: float, exact: bool | None = None) -> torch.Tensor:
-    """:func:`resize` without checks."""
+def _resize(x: torch.Tensor, scale: float, exact: bool | None = None, out: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`resize` without checks; ``out``: optional destination (no autograd), e.g. a canvas view."""
     H, W = x.shape[-2:]
     h, w = resize_size(H, W, scale)
-    return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact))
+    return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact), out)
 
 
-def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
+def _reduce_axis(x: torch.Tensor, dim: int, out: torch.Tensor | None = None) -> torch.Tensor:
     """The 5-tap pass along ``dim`` with strided slices, each sum in the reference's order.
 
     The same numbers as :func:`reduce_table` term by term (no gather: the taps are regular).
+    ``out``: optional destination of the result's shape (no autograd).
     """
     if _needs_graph(x):
+        assert out is None
         return _reduce_axis_graph(x, dim)
     S = x.shape[dim]
     D = _cround(S / 2)
@@ -224,7 +235,8 @@ def _reduce_axis(x: torch.Tensor, dim: int) -> torch.Tensor:
         o = lambda a, b: out[..., a:b, :]  # noqa: E731
     shape = list(x.shape)
     shape[dim] = D
-    out = x.new_empty(shape)
+    if out is None:
+        out = x.new_empty(shape)
 
     def taps(d0: int, d1: int, terms) -> None:
         """``out[d0:d1] = ((t0 + t1) + t2) + ...`` with ``t = w·slice``, in the listed order."""
@@ -278,9 +290,10 @@ def _reduce_axis_graph(x: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat(parts, dim=dim)
 
 
-def _reduce(x: torch.Tensor, exact: bool | None = None) -> torch.Tensor:
-    """:func:`reduce` without checks (rows first; strided slices, exact in every dtype's order)."""
-    return _reduce_axis(_reduce_axis(x, -2), -1)
+def _reduce(x: torch.Tensor, exact: bool | None = None, out: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`reduce` without checks (rows first; strided slices, exact in every dtype's order);
+    ``out``: optional destination (no autograd), e.g. a canvas view."""
+    return _reduce_axis(_reduce_axis(x, -2), -1, out)
 
 
 def resize(image: torch.Tensor, scale: float, *, exact: bool | None = None) -> torch.Tensor:
