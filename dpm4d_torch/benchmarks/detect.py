@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench detect")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--radius", type=int, default=6)
+    ap.add_argument("--radius", default="6,8", help="window radius: R (both passes) or RX,RY")
     ap.add_argument("--batch-repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     args = ap.parse_args(argv)
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     model = load_model(root / "v1.4" / "PARSE_model.mat")
     est64 = load_model(root / "v1.4" / "PARSE_model.mat").to_estimator()
     est = model.to(dtype).to_estimator()
-    est.radius = args.radius
+    est.radius = tuple(int(v) for v in args.radius.split(",")) if "," in args.radius else int(args.radius)
     thresh = -1.0
     names = sorted(p.name for p in (root / "v1.4" / "images").glob("*.jpg"))
     print(f"v1.4 PARSE, {args.dtype}, radius {args.radius}, torch threads {torch.get_num_threads()}, "

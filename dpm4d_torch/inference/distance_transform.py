@@ -44,6 +44,7 @@ __all__ = [
     "packed_distance_transform",
     "packed_distance_transform_values",
     "packed_argmax_at",
+    "window_radii",
     "PackedCanvas",
     "DTStats",
 ]
@@ -378,7 +379,7 @@ def packed_argmax_at(
     springs: torch.Tensor,
     offsets: torch.Tensor,
     canvas: PackedCanvas,
-    radius: int | None = 6,
+    radius: int | tuple[int, int] | None = 6,
     col_max: torch.Tensor | None = None,
     row_max: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -397,7 +398,7 @@ def packed_argmax_at(
         springs: ``(Q, 4)`` ``(w1, w2, w3, w4)`` of each query, ``score``'s dtype.
         offsets: ``(Q, 2)`` int64 ``(ox, oy)`` = anchor − 1.
         canvas: the layout.
-        radius: window half-width (``None``: exhaustive).
+        radius: window half-width, an int or ``(rx, ry)`` per pass (``None``: exhaustive).
         col_max: optional ``(Q,)`` maximum over the output's level column of the x pass
             (returned by the values pass, :func:`packed_distance_transform_values`); without
             it the y pass searches the whole column.
@@ -409,8 +410,9 @@ def packed_argmax_at(
     """
     dev = score.device
     ncol = canvas.cols
-    certify = radius is not None
-    radius = 0 if radius is None else int(radius)
+    radii = window_radii(radius)
+    certify = radii is not None
+    rx, ry = radii or (0, 0)
     if row_max is None:
         row_max = score.amax(dim=-1)
     q = int(cells.numel())
@@ -422,21 +424,20 @@ def packed_argmax_at(
     yy = row - r0
     a1, b1, a2, b2 = springs.unbind(1)
     ox, oy = offsets.unbind(1)
-    k = 2 * radius + 1
-    ar = torch.arange(k, device=dev)
-    convex, dc, e, pen = _window(a2, b2, oy, radius)
-    yc = yy[:, None] + (e - radius)[:, None] + ar  # window rows in the level (Q, K)
+    k = 2 * ry + 1
+    convex, dc, e, pen = _window(a2, b2, oy, ry)
+    yc = yy[:, None] + (e - ry)[:, None] + torch.arange(k, device=dev)  # window rows in the level (Q, K)
     inside = (yc >= 0) & (yc < hl[:, None])
     rows = r0[:, None] + yc.clamp(min=0).minimum(hl[:, None] - 1)  # (Q, K) canvas rows
-    # the x pass at the K window rows of every query: (Q, K rows, K columns)
-    cx, dcx, ex, penx = _window(a1, b1, ox, radius)
-    xc = col[:, None] + (ex - radius)[:, None] + ar  # (Q, K)
+    # the x pass at the K window rows of every query: (Q, K rows, Kx columns)
+    cx, dcx, ex, penx = _window(a1, b1, ox, rx)
+    xc = col[:, None] + (ex - rx)[:, None] + torch.arange(2 * rx + 1, device=dev)  # (Q, Kx)
     inx = (xc >= 0) & (xc < wl[:, None])
     sv = score[maps[:, None, None], rows[:, :, None], xc.clamp(0, ncol - 1)[:, None, :]]
     tx, j = (sv - penx[:, None, :]).masked_fill(~inx[:, None, :], float("-inf")).max(dim=2)  # (Q, K)
     tcol = torch.gather(xc, 1, j)
     if certify:
-        failx = tx <= _certificate(a1[:, None], b1[:, None], dcx[:, None], radius, cx[:, None], row_max[maps[:, None], rows])
+        failx = tx <= _certificate(a1[:, None], b1[:, None], dcx[:, None], rx, cx[:, None], row_max[maps[:, None], rows])
         failx &= inside
     else:
         failx = inside
@@ -449,7 +450,7 @@ def packed_argmax_at(
     best_row = torch.gather(yc, 1, i[:, None])[:, 0]
     best_col = torch.gather(tcol, 1, i[:, None])[:, 0]
     if certify and col_max is not None:
-        fail = val <= _certificate(a2, b2, dc, radius, convex, col_max)
+        fail = val <= _certificate(a2, b2, dc, ry, convex, col_max)
     else:
         fail = torch.ones(q, dtype=torch.bool, device=dev)
     (fi,) = fail.nonzero(as_tuple=True)
@@ -464,7 +465,7 @@ def packed_argmax_at(
         ok = ys < hl[fi, None]
         txf, tcf = _row_argmax_at(score, rep(maps[fi], hmax), (r0[fi, None] + ys.minimum(hl[fi, None] - 1)).reshape(-1),
                                   rep(col[fi], hmax), rep(wl[fi], hmax), rep(a1[fi], hmax), rep(b1[fi], hmax),
-                                  rep(ox[fi], hmax), radius, certify, row_max)
+                                  rep(ox[fi], hmax), rx, certify, row_max)
         d = (yy[fi, None] + oy[fi, None] - ys).to(score.dtype)
         cf = txf.view(n, hmax).masked_fill(~ok, float("-inf")) - (a2[fi, None] * d * d + b2[fi, None] * d)
         val[fi], iy = cf.max(dim=1)
@@ -474,13 +475,23 @@ def packed_argmax_at(
     return val, (r0 + best_row) * ncol + best_col
 
 
+def window_radii(radius) -> tuple[int, int] | None:
+    """Normalise a window radius: an int (both passes), a pair ``(rx, ry)`` (x pass, y pass)
+    or ``None`` (exhaustive); raises ``ValueError`` naming ``radius`` otherwise."""
+    if radius is None:
+        return None
+    pair = tuple(radius) if isinstance(radius, (tuple, list)) else (radius, radius)
+    if len(pair) != 2 or any(isinstance(r, bool) or int(r) != r or r < 0 for r in pair):
+        raise ValueError(f"radius: expected a non-negative integer, a pair (rx, ry) of them, or None, got {radius}")
+    return int(pair[0]), int(pair[1])
+
+
 def _check_packed(score, springs, offsets, canvas, radius):
     score = check_tensor(score, "score", ["N", canvas.rows, canvas.cols], floating=True)
     n = score.shape[0]
     springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
     offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
-    if radius is not None and (int(radius) != radius or radius < 0):
-        raise ValueError(f"radius: expected a non-negative integer or None, got {radius}")
+    window_radii(radius)
     return score, springs, offsets
 
 
@@ -489,7 +500,7 @@ def packed_distance_transform_values(
     springs: torch.Tensor,
     offsets: torch.Tensor,
     canvas: PackedCanvas,
-    radius: int | None = 6,
+    radius: int | tuple[int, int] | None = 6,
     stats: DTStats | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Values of the exact packed distance transform (eq. 4), without the arg-max.
@@ -505,8 +516,8 @@ def packed_distance_transform_values(
         y pass's certificate; -inf beyond a level's width), for :func:`packed_argmax_at`.
     """
     score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
-    certify = radius is not None
-    return _packed_dt(score, springs, offsets, canvas, 0 if radius is None else int(radius), certify, stats)
+    radii = window_radii(radius)
+    return _packed_dt(score, springs, offsets, canvas, radii or (0, 0), radii is not None, stats)
 
 
 def packed_distance_transform(
@@ -514,7 +525,7 @@ def packed_distance_transform(
     springs: torch.Tensor,
     offsets: torch.Tensor,
     canvas: PackedCanvas,
-    radius: int | None = 6,
+    radius: int | tuple[int, int] | None = 6,
     stats: DTStats | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Exact distance transform of packed maps, windowed with certificate (eq. 4).
@@ -531,8 +542,9 @@ def packed_distance_transform(
         springs: ``(N, 4)`` ``(w1, w2, w3, w4)``.
         offsets: ``(N, 2)`` integer ``(ox, oy)`` = anchor − 1.
         canvas: the layout.
-        radius: search window half-width in cells before the exactness certificate;
-            ``None`` searches everything (exhaustive).
+        radius: search window half-width in cells before the exactness certificate, one
+            int or ``(rx, ry)`` for the x and the y pass; ``None`` searches everything
+            (exhaustive).
         stats: optional :class:`DTStats` that receives the fallback counts.
 
     Returns:
@@ -579,7 +591,8 @@ def _level_groups(canvas: PackedCanvas) -> list[list[int]]:
     return groups
 
 
-def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
+def _packed_dt(score, springs, offsets, canvas, radii, certify, stats):
+    rx, ry = radii
     n, rows, cols = score.shape
     dev = score.device
     ninf = float("-inf")
@@ -597,8 +610,8 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
             (l,) = g
             r0, h, w = canvas.row0[l], canvas.heights[l], canvas.widths[l]
             s = score[:, r0 : r0 + h, :w]
-            tx, _, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], radius, certify)  # along x: (N, h, w)
-            ty, cm, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], radius, certify, axis=1)  # along y
+            tx, _, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], rx, certify)  # along x: (N, h, w)
+            ty, cm, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], ry, certify, axis=1)  # along y
             values[:, r0 : r0 + h, :w] = ty
             col_max[:, l, :w] = cm[:, 0]
             fx += f1
@@ -612,7 +625,7 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
         xs = torch.cat([score[:, r0 : r0 + h, :wmax] for r0, h in zip(r0s, hs)], dim=1)
         vx = torch.cat([(torch.arange(wmax, device=dev) < w).expand(h, wmax) for h, w in zip(hs, ws)], dim=0)
         xs = xs.masked_fill(~vx, ninf)
-        tx, _, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], radius, certify, valid=vx)
+        tx, _, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], rx, certify, valid=vx)
         # y slab (N, hmax, sum w): the levels side by side, -inf below each level
         ro = [0]
         for h in hs[:-1]:
@@ -620,7 +633,7 @@ def _packed_dt(score, springs, offsets, canvas, radius, certify, stats):
         ys = torch.cat([torch.nn.functional.pad(tx[:, o : o + h, :w], (0, 0, 0, hmax - h), value=ninf)
                         for o, h, w in zip(ro, hs, ws)], dim=2)
         vy = torch.cat([(torch.arange(hmax, device=dev) < h)[:, None].expand(hmax, w) for h, w in zip(hs, ws)], dim=1)
-        ty, cm, f2 = _dt1d_window(ys, a2, b2, offsets[:, 1], radius, certify, axis=1, valid=vy)
+        ty, cm, f2 = _dt1d_window(ys, a2, b2, offsets[:, 1], ry, certify, axis=1, valid=vy)
         c0 = 0
         for l, r0, h, w in zip(g, r0s, hs, ws):
             values[:, r0 : r0 + h, :w] = ty[:, :h, c0 : c0 + w]

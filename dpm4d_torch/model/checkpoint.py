@@ -7,7 +7,7 @@ back with ``torch.load(weights_only=True)`` (no pickled classes). Layout::
      "mixture": {"state": {name: tensor}, "config": MixtureOfParts.config()},
      "backbone": {"name": "hog" | "hog_rgbd" | "conv" | class name, "kwargs": {...},
                   "state": {name: tensor}},
-     "estimator": {"radius": int | None, "nms_overlap": float, "nms_variant": str},
+     "estimator": {"radius": [rx, ry] | int | None, "nms_overlap": float, "nms_variant": str},
      "skeleton": name | None, "extra": {...}}
 
 Writes are atomic (temporary file in the same folder, then ``os.replace``).
@@ -84,7 +84,7 @@ def save_checkpoint(path: str | os.PathLike, estimator, extra: dict | None = Non
         },
         "backbone": _backbone_spec(estimator.backbone),
         "estimator": {
-            "radius": estimator.radius,
+            "radius": None if estimator.radius is None else [int(r) for r in estimator.radius],
             "nms_overlap": float(estimator.nms_overlap),
             "nms_variant": str(estimator.nms_variant),
         },

@@ -387,7 +387,10 @@ class DPMPoseEstimator(nn.Module):
             must match the mixture's).
         mixture: the :class:`MixtureOfParts`.
         skeleton: optional skeleton (default ``mixture.skeleton``).
-        radius: distance-transform window before the exactness certificate.
+        radius: distance-transform window before the exactness certificate: one int for
+            both passes or ``(rx, ry)`` (default ``(6, 8)``: the y pass runs on the x pass's
+            smoother output, where a wider window saves more fallbacks than it costs);
+            ``None`` searches exhaustively. Exact in every case.
         nms_overlap: NMS threshold (0.1 as the reference demo).
         nms_variant: ``"v1.4"`` or ``"v1.3"`` (default from the model's origin).
     """
@@ -398,7 +401,7 @@ class DPMPoseEstimator(nn.Module):
         mixture: MixtureOfParts,
         skeleton: Any = None,
         *,
-        radius: int | None = 6,
+        radius: int | tuple[int, int] | None = (6, 8),
         nms_overlap: float = 0.1,
         nms_variant: str | None = None,
     ) -> None:
@@ -410,7 +413,9 @@ class DPMPoseEstimator(nn.Module):
         self.backbone = backbone
         self.mixture = mixture
         self.skeleton = skeleton if skeleton is not None else mixture.skeleton
-        self.radius = radius
+        from dpm4d_torch.inference.distance_transform import window_radii
+
+        self.radius = window_radii(radius)
         self.nms_overlap = float(nms_overlap)
         if nms_variant is None:
             nms_variant = "v1.3" if str(mixture.meta.get("format", "")).endswith("v1.3") else "v1.4"

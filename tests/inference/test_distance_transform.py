@@ -115,7 +115,7 @@ class TestPackedCanvas:
 
 class TestPackedDistanceTransform:
     @pytest.mark.parametrize("dtype", DTYPES)
-    @pytest.mark.parametrize("radius", [None, 0, 2, 8])
+    @pytest.mark.parametrize("radius", [None, 0, 2, 8, (1, 3), (4, 0)])
     @pytest.mark.parametrize("gap", [0, 2])
     def test_equals_exhaustive_per_level(self, dtype, radius, gap):
         g = torch.Generator().manual_seed(7)
@@ -161,6 +161,9 @@ class TestPackedDistanceTransform:
             packed_distance_transform(torch.zeros(1, 4, 3), torch.zeros(1, 4), torch.zeros(1, 2), cv)
         with pytest.raises(ValueError, match="radius"):
             packed_distance_transform(torch.zeros(1, 3, 3), torch.zeros(1, 4), torch.zeros(1, 2), cv, radius=-1)
+        for bad in ((2,), (2, -1), (2, 1.5), (1, 2, 3)):
+            with pytest.raises(ValueError, match="radius"):
+                packed_distance_transform(torch.zeros(1, 3, 3), torch.zeros(1, 4), torch.zeros(1, 2), cv, radius=bad)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -179,7 +182,7 @@ def test_blocked_equals_unblocked(monkeypatch, dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("radius", [1, 3])
+@pytest.mark.parametrize("radius", [1, 3, (2, 4)])
 def test_argmax_at_matches_values_pass(dtype, radius):
     """The on-demand arg-max search returns, bit for bit, the value the values-only pass
     computed at that output, and a winner that scores it; also with empty (-inf) regions,
