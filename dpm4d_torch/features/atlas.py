@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
 import torch
 
 __all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "paste"]
@@ -97,13 +98,35 @@ def make_layout(sizes: tuple[tuple[int, int], ...], sbin: int, gap: int = 0) -> 
             shelf_h = max(shelf_h, sh)
         return origins, (y + shelf_h + space) * sbin, (used_w + space) * sbin
 
-    # The smallest canvas over a range of shelf widths (the layout is cached per size list).
+    def skyline(width: int, order):
+        # Bottom-left skyline packing in cell units: each slot goes where its top is lowest
+        # (then leftmost) above the slots placed so far.
+        hgt = np.zeros(width, dtype=np.int64)
+        origins = [None] * len(sizes)
+        for i in order:
+            sh, sw = slots[i]
+            if sw > width:
+                return None
+            tops = np.lib.stride_tricks.sliding_window_view(hgt, sw).max(axis=1)
+            x = int(np.argmin(tops))
+            y = int(tops[x])
+            hgt[x : x + sw] = y + sh
+            origins[i] = ((y + space) * sbin, (x + space) * sbin)
+        used = int(np.nonzero(hgt)[0].max()) + 1
+        return origins, (int(hgt.max()) + space) * sbin, (used + space) * sbin
+
+    # The smallest canvas over a range of widths, shelf and skyline packings (the layout is
+    # cached per size list; every candidate keeps the slots disjoint with their margins).
     lo, hi = max(sw for _, sw in slots), sum(sw for _, sw in slots)
+    widths = sorted({lo, hi} | {lo + (hi - lo) * k // 24 for k in range(25)})
+    orders = [order, sorted(range(len(sizes)), key=lambda i: (-slots[i][1], i)),
+              sorted(range(len(sizes)), key=lambda i: (-slots[i][0] * slots[i][1], i))]
     best = None
-    for width in sorted({lo, hi} | {lo + (hi - lo) * k // 48 for k in range(49)}):
-        origins, ch, cw = shelf(width)
-        if best is None or ch * cw < best[1] * best[2]:
-            best = (origins, ch, cw)
+    for width in widths:
+        cands = [shelf(width)] + [skyline(width, o) for o in orders]
+        for c in cands:
+            if c is not None and (best is None or c[1] * c[2] < best[1] * best[2]):
+                best = c
     origins, ch, cw = best
     return Layout(tuple(sizes), cells, tuple(origins), (ch, cw), sbin)
 
