@@ -24,10 +24,11 @@ depth_steps: 5
 depth_prior: 0.0
 scale_to_torso: true
 torso_length: image       # scale_to_torso's torso: min(lifted 3-D, image length at the torso's depth); "3d": lifted only
-torso_band: 150.0         # a shoulder lifted > this (mm) off the torso's depth (an arm across/ahead of the chest) is
-                          # re-lifted from the readings within the band; 0: off. Generator videos 0-39 / 40-71, true
-                          # ends, smoothing on: elbow/knee > 100 mm 7.3% -> 1.2% / 6.8% -> 2.2% (100: 1.1% / 1.4%,
-                          # 250: 2.1% / 2.3%); 150 leaves room for a turned torso's shoulders (~175 sin(yaw) mm)
+torso_band: 150.0         # a shoulder/hip lifted > this (mm) off the torso's depth (an arm across/ahead of the chest,
+                          # a hand before the hip) is re-lifted from the readings within the band; 0: off. Generator
+                          # videos 0-39 / 40-71, true ends, smoothing on: elbow/knee > 100 mm 7.3% -> 1.1% / 6.8% -> 1.8%
+                          # (shoulders only, band 100: 1.1% / 1.4%, 150: 1.2% / 2.2%, 250: 2.1% / 2.3%); 150 leaves room
+                          # for a turned torso's shoulders (~175 sin(yaw) mm)
 mirrored_labels: false    # true for NITE labels that name the image side
 retry_window: 15
 implausible: 1.3

@@ -129,9 +129,10 @@ class LiftingSettings:
             the 2-D segment back-projected at the torso's median lifted depth (robust to a
             shoulder or hip lifted off the body, e.g. behind crossed arms, which lengthens the
             3-D segment only).
-        torso_band: mm; a shoulder whose lifted surface lies further than this from the
-            torso's (median of the TORSO and hip surface depths) is lifted again from the
-            readings within the band (an arm across or ahead of the chest hid it); 0: off.
+        torso_band: mm; a shoulder or hip whose lifted surface lies further than this from
+            the torso's (median of the TORSO, shoulder and hip surface depths) is lifted again
+            from the readings within the band (an arm across or ahead of the chest, a hand
+            before the hip hid it); 0: off.
         detected_weight, detected_sigma, detected_cap: where ``joints_2d`` also holds a
             detected elbow/knee (a model with those parts), a candidate costs
             ``detected_weight · min(reprojection distance / detected_sigma px, detected_cap)``;
@@ -659,7 +660,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     pts, status, zsurf = _lift_points(joints_2d[:, lift_ids], depth, camera, radii, st.window, st.band,
                                       st.near_quantile, mask)
     if st.torso_band > 0:
-        pts = _shoulders_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st)
+        pts = _corners_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st)
     joints_3d = torch.full((B, J, 3), nan, dtype=dt, device=dev)
     joints_3d[:, lift_ids] = pts
     jstatus = torch.full((B, J), 1, dtype=torch.long, device=dev)
@@ -794,15 +795,17 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
 
 
-def _shoulders_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st):
-    """Shoulders whose surface depth lies more than ``torso_band`` mm from the torso's (the
-    median of the TORSO and hip surface depths) are lifted again from the readings within
-    that band only, in a ``max(window, retry_window)`` window: in front of the torso they
-    were an arm held across or ahead of the chest (the near mode of the pixel), and the
-    shoulder lies on the torso. Kept where such readings exist; the rest is unchanged."""
+def _corners_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st):
+    """Shoulders and hips whose surface depth lies more than ``torso_band`` mm from the
+    torso's (the median of the TORSO, shoulder and hip surface depths: robust to two of the
+    five being off) are lifted again from the readings within that band only, in a
+    ``max(window, retry_window)`` window: in front of the torso they were an arm held across
+    or ahead of the chest or a hand before the hip (the near mode of the pixel), and the
+    joint lies on the torso. Kept where such readings exist; the rest is unchanged."""
     pos = {names[j]: k for k, j in enumerate(lift_ids)}
-    ref_ids = [pos[n] for n in ("TORSO", "LEFT_HIP", "RIGHT_HIP") if n in pos]
-    sh_ids = [pos[n] for n in ("LEFT_SHOULDER", "RIGHT_SHOULDER") if n in pos]
+    corners = ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP")
+    ref_ids = [pos[n] for n in ("TORSO",) + corners if n in pos]
+    sh_ids = [pos[n] for n in corners if n in pos]
     if not ref_ids or not sh_ids:
         return pts
     zr = zsurf[:, ref_ids]

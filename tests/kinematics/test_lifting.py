@@ -569,13 +569,15 @@ def test_torso_scale_from_the_image_survives_shoulders_lifted_off_the_body(scene
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_shoulder_hidden_behind_an_arm_is_lifted_on_the_torso(scene64, dtype):
-    # something 400 mm in front of each shoulder (an arm across the chest) fills the lifting
-    # window: the near mode is the occluder; torso_band re-lifts from the torso's depth band
+@pytest.mark.parametrize("corners", [("LEFT_SHOULDER", "RIGHT_SHOULDER"), ("LEFT_HIP", "RIGHT_HIP")])
+def test_shoulder_hidden_behind_an_arm_is_lifted_on_the_torso(scene64, dtype, corners):
+    # something 400 mm in front of each shoulder (an arm across the chest) or hip (a hand)
+    # fills the lifting window: the near mode is the occluder; torso_band re-lifts from the
+    # torso's depth band
     sc = scene64
     body = sc.body
     o = {n: i for i, n in enumerate(body.joint_order)}
-    sh = [o["LEFT_SHOULDER"], o["RIGHT_SHOULDER"]]
+    sh = [o[n] for n in corners]
     depth = sc.depth[:4].clone()
     for b in range(4):
         for j in sh:
@@ -592,6 +594,6 @@ def test_shoulder_hidden_behind_an_arm_is_lifted_on_the_torso(scene64, dtype):
                        settings=LiftingSettings(swivel_steps=3, depth_steps=1, refine_steps=1, torso_band=band))
              for band in (0.0, 150.0)]
     torch.testing.assert_close(plain[0].joints_3d, plain[1].joints_3d, equal_nan=True)
-    clean = (plain[0].joints_3d[:, sh].double() - sc.joints_3d[:4, sh]).norm(dim=-1)  # measured 26-85 mm
+    clean = (plain[0].joints_3d[:, sh].double() - sc.joints_3d[:4, sh]).norm(dim=-1)
     assert float(err[0.0].min()) > 150.0  # on the occluder
-    assert bool((err[150.0] <= clean + 20.0).all())  # back on the torso: measured <= clean + 7 mm
+    assert bool((err[150.0] <= clean + 25.0).all())  # back on the torso: measured <= clean + 7 (shoulders), 18 mm (hips)
