@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench detect")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--radius", default="6,8", help="window radius: R (both passes) or RX,RY")
+    ap.add_argument("--radius", default="7,8", help="window radius: R (both passes) or RX,RY")
     ap.add_argument("--batch-repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     args = ap.parse_args(argv)

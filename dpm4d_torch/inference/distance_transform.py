@@ -312,14 +312,15 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
             lv, ls, lt = vm[ln, :, lk], s[ln, :, lk], thr[ln, 0, lk]
         li, pos = (lv <= lt[:, None]).nonzero(as_tuple=True)
         nf = int(li.numel())
-        x = torch.arange(length, device=dev, dtype=s.dtype)
+        # penalty table per map over every offset a line can hold, in reverse order, so
+        # that the candidates x = 0 .. L-1 of output c are the contiguous run from L-1-c
+        dt = (off[:, None] + (length - 1) - torch.arange(2 * length - 1, device=dev)).to(s.dtype)
+        runs = (a[:, None] * dt * dt + b[:, None] * dt).unfold(1, length, 1)  # (N, L, L)
         chunk = max(1, _CHUNK_ELEMS // length)
         out = []
         for i0 in range(0, nf, chunk):
             l_, c_ = li[i0 : i0 + chunk], pos[i0 : i0 + chunk]
-            n_ = ln[l_]
-            d = c_.to(s.dtype)[:, None] + off[n_].to(s.dtype)[:, None] - x[None, :]
-            out.append((ls[l_] - (a[n_, None] * d * d + b[n_, None] * d)).amax(dim=-1))
+            out.append((ls[l_] - runs[ln[l_], length - 1 - c_]).amax(dim=-1))
         if nf:
             ni = ln[li]
             yi, xi = (lk[li], pos) if axis == 2 else (pos, lk[li])

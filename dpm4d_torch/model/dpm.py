@@ -388,7 +388,7 @@ class DPMPoseEstimator(nn.Module):
         mixture: the :class:`MixtureOfParts`.
         skeleton: optional skeleton (default ``mixture.skeleton``).
         radius: distance-transform window before the exactness certificate: one int for
-            both passes or ``(rx, ry)`` (default ``(6, 8)``: the y pass runs on the x pass's
+            both passes or ``(rx, ry)`` (default ``(7, 8)``: the y pass runs on the x pass's
             smoother output, where a wider window saves more fallbacks than it costs);
             ``None`` searches exhaustively. Exact in every case.
         nms_overlap: NMS threshold (0.1 as the reference demo).
@@ -401,7 +401,7 @@ class DPMPoseEstimator(nn.Module):
         mixture: MixtureOfParts,
         skeleton: Any = None,
         *,
-        radius: int | tuple[int, int] | None = (6, 8),
+        radius: int | tuple[int, int] | None = (7, 8),
         nms_overlap: float = 0.1,
         nms_variant: str | None = None,
     ) -> None:
