@@ -305,7 +305,8 @@ def _near_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
+def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int, int] | None = None,
+              groups: int = 1) -> list[torch.Tensor]:
     """HOG of every level from gradients produced band by band.
 
     Args:
@@ -316,9 +317,15 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
             overwrites; see ``hog._gradients_sq``); their batches are stacked (e.g. RGB then depth).
         layout: the canvas layout.
         dtype: dtype of the votes, normalisation and output.
+        pad: ``(pady, padx)``: return the levels padded as ``pyramid.pad_features`` does
+            (``pady + 1`` / ``padx + 1`` cells of zeros, the truncation channels 1 there), in
+            one copy from the feature canvas.
+        groups: with ``pad``, the stacked batch ``ΣB_k = groups·B`` is split into ``groups``
+            blocks put side by side on the channel axis (RGB-D: ``(B, 64, …)``).
 
     Returns:
-        One ``(ΣB_k, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
+        One ``(ΣB_k, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous (with ``pad``:
+        ``(B, 32·groups, hc_l − 2 + 2·(pady+1), wc_l − 2 + 2·(padx+1))``).
 
     The gradients, orientation bins and magnitudes of one band of rows at a time keep the
     float64 temporaries small (they stay in cache, in buffers reused from band to band); the
@@ -359,7 +366,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype) -> list[torch.
     obin = torch.cat(bins) if len(bins) > 1 else bins[0]
     if fix_idx:
         obin.view(-1)[torch.cat(fix_idx)] = _near_bins(torch.cat(fix_dx), torch.cat(fix_dy)).to(obin.dtype)
-    return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype)
+    return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype, pad, groups)
 
 
 def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
@@ -394,7 +401,8 @@ def _batch_base(base: torch.Tensor, B: int, stride: int) -> torch.Tensor:
     return base.unsqueeze(0) + torch.arange(B, device=base.device).unsqueeze(1) * stride
 
 
-def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list:
+def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype,
+                        pad: tuple[int, int] | None = None, groups: int = 1) -> list:
     """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops.
 
     Every canvas-interior pixel votes, in raster order; pixels that the reference does not
@@ -428,9 +436,23 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
     feat = normalise(hist)
     out = []
+    if pad is not None:
+        py, px = pad[0] + 1, pad[1] + 1
+        bo = B // groups
     for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
         cy, cx = oy // sbin, ox // sbin  # histogram cell (1, 1) of the level is atlas (cy+1, cx+1) -> feat (cy, cx)
-        out.append(feat[:, :, cy : cy + hc - 2, cx : cx + wc - 2].contiguous())
+        crop = feat[:, :, cy : cy + hc - 2, cx : cx + wc - 2]
+        if pad is None:
+            out.append(crop.contiguous())
+            continue
+        # As pyramid.pad_features of the channel-stacked crops: zeros, the truncation
+        # channels 1 in the padding, the features (truncation 0) inside.
+        h, w = hc - 2, wc - 2
+        o = feat.new_zeros(bo, 32 * groups, h + 2 * py, w + 2 * px)
+        o[:, 31::32] = 1.0
+        for g in range(groups):
+            o[:, 32 * g : 32 * (g + 1), py : py + h, px : px + w] = crop[g * bo : (g + 1) * bo]
+        out.append(o)
     return out
 
 

@@ -115,7 +115,7 @@ class HogBackbone(Backbone):
     def level_features(self, rgbs, depths, dtype):
         return _hog.hog_levels(rgbs, self.sbin, dtype)
 
-    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype):
+    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype, pad=None):
         """Features of all levels packed in one canvas (``features/atlas.py``; the pyramid's fast path).
 
         Args:
@@ -123,12 +123,15 @@ class HogBackbone(Backbone):
             depth_canvas: ignored.
             layout: the :class:`dpm4d_torch.features.atlas.Layout` (``sbin`` = this backbone's).
             dtype: dtype of the results.
+            pad: ``(pady, padx)``: return the levels already padded as
+                ``pyramid.pad_features`` with this backbone's truncation channels.
 
         Returns:
-            One ``(B, 32, h_l, w_l)`` tensor per level, as :meth:`level_features`.
+            One ``(B, 32, h_l, w_l)`` tensor per level, as :meth:`level_features` (padded
+            with ``pad``).
         """
         return _atlas.hog_bands([lambda r0, r1, ws: _hog._gradients_sq(rgb_canvas[:, :, r0 : r1 + 2], ws)], layout,
-                                dtype)
+                                dtype, pad)
 
 
 class HogRGBDBackbone(Backbone):
@@ -170,7 +173,7 @@ class HogRGBDBackbone(Backbone):
         dep_c = _atlas.paste([d.to(f64) for d in depths], layout)
         return self.canvas_features(rgb_c, dep_c, layout, dtype)
 
-    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype):
+    def canvas_features(self, rgb_canvas, depth_canvas, layout, dtype, pad=None):
         """Features of all levels packed in one canvas (``features/atlas.py``; the pyramid's fast path).
 
         Args:
@@ -179,16 +182,21 @@ class HogRGBDBackbone(Backbone):
                 0 in holes and gaps.
             layout: the :class:`dpm4d_torch.features.atlas.Layout` (``sbin`` = this backbone's).
             dtype: dtype of the results.
+            pad: ``(pady, padx)``: return the levels already padded as
+                ``pyramid.pad_features`` with this backbone's truncation channels (31, 63).
 
         Returns:
-            One ``(B, 64, h_l, w_l)`` tensor per level, as :meth:`level_features`.
+            One ``(B, 64, h_l, w_l)`` tensor per level, as :meth:`level_features` (padded
+            with ``pad``).
         """
         rgb_c, dep_c = rgb_canvas, depth_canvas
         # One HOG pass over both: RGB and depth are stacked on the batch axis.
         feats = _atlas.hog_bands(
             [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
              lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
-            layout, dtype)
+            layout, dtype, pad, groups=2)
+        if pad is not None:
+            return feats
         B = rgb_c.shape[0]
         return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
 

@@ -163,8 +163,7 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
     trunc = list(backbone.truncation_channels)
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
     if getattr(backbone, "canvas_features", None) is not None and not (img0.requires_grad and torch.is_grad_enabled()):
-        feats = _canvas_pyramid(backbone, img0, C, dep0 is not None, n, interval, imscale, rgb.dtype)
-        levels = [pad_features(f, pady, padx, trunc) for f in feats]
+        levels = _canvas_pyramid(backbone, img0, C, dep0 is not None, n, interval, imscale, rgb.dtype, (pady, padx))
         return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                               interval=interval, sbin=sbin)
     images: list = [None] * n
@@ -200,8 +199,8 @@ def level_sizes(height: int, width: int, n: int, interval: int) -> list[tuple[in
     return sizes
 
 
-def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype) -> list[torch.Tensor]:
-    """Levels resampled straight into the backbone's canvas (``features/atlas.py``), then its features.
+def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype, pad) -> list[torch.Tensor]:
+    """Levels resampled straight into the backbone's canvas (``features/atlas.py``), then its padded features.
 
     ``img0``: ``(B, C [+ 2], H, W)`` (the depth pair ``(d·v, v)`` appended when ``with_depth``).
     Each level's final (column) pass writes into its slot of one zero canvas, and each
@@ -225,7 +224,7 @@ def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype) 
     if with_depth:
         num, den = canvas[:, C : C + 1], canvas[:, C + 1 : C + 2]
         dep_c = num / (den + (den <= 0).to(den.dtype))  # 0 where nothing valid contributes
-    return backbone.canvas_features(canvas[:, :C], dep_c, layout, dtype)
+    return backbone.canvas_features(canvas[:, :C], dep_c, layout, dtype, pad=pad)
 
 
 class PyramidBuilder(torch.nn.Module):
