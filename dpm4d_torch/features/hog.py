@@ -89,36 +89,42 @@ def _gradients_sq(
 
     For C = 3, ``m2`` is the largest ``dx² + dy²`` over the channels, i.e. that of the chosen
     channel. The chosen channel is selected with ``lerp(a, b, w)`` for ``w`` in {0, 1}, which is
-    exactly ``a`` or ``b`` (``0·(b − a)`` added to ``a``, resp. to ``b``; a signed zero may turn
-    into ``+0``, which changes no orientation bin: see ``atlas._orientation_fast``), an order of
-    magnitude faster on CPU than ``torch.where``. The results live in ``ws`` (when given) and
+    exactly ``a`` or ``b`` (``0·(b − a)`` added to ``a``, resp. to ``b``, for finite ``b − a``; a
+    signed zero may turn into ``+0``, which changes no orientation bin: see
+    ``atlas._orientation_fast``), an order of magnitude faster on CPU than ``torch.where``.
+    Channels are processed one at a time (cache-sized temporaries). The results live in ``ws`` (when given) and
     are overwritten by the next call with the same workspace. Not differentiable.
     """
     ws = ws or Workspace()
     B, C, H, W = image.shape
     h, w = H - 2, W - 2
     dt, dev = image.dtype, image.device
-    dx = ws.get("dx", (B, C, h, w), dt, dev)
-    dy = ws.get("dy", (B, C, h, w), dt, dev)
-    torch.sub(image[:, :, 1:-1, 2:], image[:, :, 1:-1, :-2], out=dx)
-    torch.sub(image[:, :, 2:, 1:-1], image[:, :, :-2, 1:-1], out=dy)
-    v = ws.get("v", (B, C, h, w), dt, dev)
-    t = ws.get("v2", (B, C, h, w), dt, dev)
-    torch.mul(dx, dx, out=v)
-    v += torch.mul(dy, dy, out=t)  # two roundings, as the reference (no fused multiply-add)
-    if C == 1:
-        return dx[:, 0], dy[:, 0], v[:, 0]
-    # Strict scan R, G, B: channel c replaces the best so far only if v_c > best.
+    # Channel by channel (small temporaries that stay in cache): channel 0 straight into the
+    # running choice, then each further channel replaces it where its v is strictly larger
+    # (the strict scan R, G, B).
     gx = ws.get("gx", (B, h, w), dt, dev)
     gy = ws.get("gy", (B, h, w), dt, dev)
     best = ws.get("best", (B, h, w), dt, dev)
+    t = ws.get("v2", (B, h, w), dt, dev)
+    torch.sub(image[:, 0, 1:-1, 2:], image[:, 0, 1:-1, :-2], out=gx)
+    torch.sub(image[:, 0, 2:, 1:-1], image[:, 0, :-2, 1:-1], out=gy)
+    torch.mul(gx, gx, out=best)
+    best += torch.mul(gy, gy, out=t)  # two roundings, as the reference (no fused multiply-add)
+    if C == 1:
+        return gx, gy, best
+    dx = ws.get("dx", (B, h, w), dt, dev)
+    dy = ws.get("dy", (B, h, w), dt, dev)
+    v = ws.get("v", (B, h, w), dt, dev)
     take = ws.get("take", (B, h, w), dt, dev)
     for c in range(1, C):
-        prev = best if c > 1 else v[:, 0]
-        torch.gt(v[:, c], prev, out=take)  # 1.0 / 0.0
-        torch.lerp(gx if c > 1 else dx[:, 0], dx[:, c], take, out=gx)
-        torch.lerp(gy if c > 1 else dy[:, 0], dy[:, c], take, out=gy)
-        torch.maximum(prev, v[:, c], out=best)
+        torch.sub(image[:, c, 1:-1, 2:], image[:, c, 1:-1, :-2], out=dx)
+        torch.sub(image[:, c, 2:, 1:-1], image[:, c, :-2, 1:-1], out=dy)
+        torch.mul(dx, dx, out=v)
+        v += torch.mul(dy, dy, out=t)
+        torch.gt(v, best, out=take)  # 1.0 / 0.0
+        torch.lerp(gx, dx, take, out=gx)
+        torch.lerp(gy, dy, take, out=gy)
+        torch.maximum(best, v, out=best)
     return gx, gy, best
 
 
