@@ -419,9 +419,9 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     sbin = layout.sbin
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
-    ob = obin.reshape(B, -1).long()  # (B, N)
     mg = mag.reshape(B, -1)
-    index = ob.mul_(ncell).add_(_batch_base(base, B, 18 * ncell)).reshape(-1)
+    # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
+    index = torch.add(_batch_base(base, B, 18 * ncell), obin.reshape(B, -1), alpha=ncell).reshape(-1)
     # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
     # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and
     # value buffers are reused from corner to corner (same values, same order).
