@@ -154,6 +154,22 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool, out: torch.Tensor | No
         return x if out is None else out.copy_(x)
     if out is not None:
         assert dim == -1 and not _needs_graph(x)
+    if exact and dim == -1 and not _needs_graph(x):
+        # Columns as rows of the transposed image: T gathers of whole contiguous rows (fast
+        # copies) instead of scattered column gathers; the terms in the reference's order
+        # (padded terms of weight 0 at the end add exactly 0), written through the transposed
+        # view of the result.
+        idx, wts = _padded(table, dev.type, dev.index, x.dtype)
+        xt = x.transpose(-1, -2).contiguous()  # (..., W, H)
+        if out is None:
+            out = x.new_empty(x.shape[:-1] + (len(table),))
+        o = out.transpose(-1, -2)  # (..., D, H) view
+        w = wts.unsqueeze(-1)  # (T, D, 1)
+        torch.mul(xt.index_select(-2, idx[0]), w[0], out=o)
+        tmp = xt.new_empty(o.shape)
+        for t in range(1, idx.shape[0]):
+            o += torch.index_select(xt, -2, idx[t], out=tmp).mul_(w[t])
+        return out
     if exact and dim == -1:
         # Columns: gather windows of T consecutive samples once (a view, then one copy)
         # instead of T scattered column gathers.
