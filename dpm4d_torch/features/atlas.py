@@ -340,15 +340,24 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
     bins, mags = [], []
     fix_idx, fix_dx, fix_dy = [], [], []  # near-boundary gradients, decided by one scan at the end
     offset = 0
-    for fn in grad_fns:
+    whole = None  # one (ΣB_k, ...) bin / magnitude canvas pair when every fn has the first one's batch
+    for k, fn in enumerate(grad_fns):
         ob, mg = None, None
         for r0 in range(0, ch - 2, rows):
             r1 = min(ch - 2, r0 + rows)
             gx, gy, m2 = fn(r0, r1, ws)
             B = gx.shape[0]
             if ob is None:
-                ob = torch.empty(B, ch - 2, w, dtype=torch.uint8, device=gx.device)  # bins 0..17
-                mg = torch.empty(B, ch - 2, w, dtype=dtype, device=gx.device)
+                if k == 0:
+                    n = B * len(grad_fns)
+                    whole = (torch.empty(n, ch - 2, w, dtype=torch.uint8, device=gx.device),  # bins 0..17
+                             torch.empty(n, ch - 2, w, dtype=dtype, device=gx.device))
+                if whole is not None and offset + B <= whole[0].shape[0]:
+                    ob, mg = whole[0][offset : offset + B], whole[1][offset : offset + B]
+                else:
+                    whole = None
+                    ob = torch.empty(B, ch - 2, w, dtype=torch.uint8, device=gx.device)
+                    mg = torch.empty(B, ch - 2, w, dtype=dtype, device=gx.device)
             idx = _orient_band(gx, gy, ob[:, r0:r1], ws)
             mg[:, r0:r1] = m2.sqrt_()
             if idx.numel():
@@ -363,10 +372,14 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
         offset += ob.shape[0]
         bins.append(ob)
         mags.append(mg)
-    obin = torch.cat(bins) if len(bins) > 1 else bins[0]
+    if whole is not None and offset == whole[0].shape[0]:
+        obin, mag = whole
+    else:
+        obin = torch.cat(bins) if len(bins) > 1 else bins[0]
+        mag = torch.cat(mags) if len(mags) > 1 else mags[0]
     if fix_idx:
         obin.view(-1)[torch.cat(fix_idx)] = _near_bins(torch.cat(fix_dx), torch.cat(fix_dy)).to(obin.dtype)
-    return _votes_and_features(obin, torch.cat(mags) if len(mags) > 1 else mags[0], layout, dtype, pad, groups)
+    return _votes_and_features(obin, mag, layout, dtype, pad, groups)
 
 
 def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:

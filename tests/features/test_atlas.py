@@ -68,3 +68,21 @@ def test_non_voting_pixels_reach_no_level(sbin):
     got = atlas._votes_and_features(obin.clone(), poisoned, lay, torch.float64)
     for a, b in zip(want, got):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("batches", [(2, 2), (1, 3), (3, 1)])
+def test_hog_bands_stacked_equals_separate(batches):
+    """Several gradient sources (e.g. RGB then depth) stacked on the batch axis, equal or not."""
+    from dpm4d_torch.features import atlas
+    from dpm4d_torch.features.hog import _gradients_sq
+
+    g = torch.Generator().manual_seed(5)
+    sizes = ((40, 52), (30, 39), (17, 23))
+    lay = make_layout(sizes, 4)
+    ch, cw = lay.canvas
+    canv = [(torch.rand(b, 3, ch, cw, generator=g, dtype=torch.float64) * 255).round() for b in batches]
+    fns = [lambda r0, r1, ws, c=c: _gradients_sq(c[:, :, r0 : r1 + 2], ws) for c in canv]
+    both = atlas.hog_bands(fns, lay, torch.float32)
+    alone = [atlas.hog_bands([f], lay, torch.float32) for f in fns]
+    for lvl, f in enumerate(both):
+        assert torch.equal(f, torch.cat([a[lvl] for a in alone]))
