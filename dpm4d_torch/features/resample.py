@@ -264,16 +264,15 @@ def _reduce_axis(x: torch.Tensor, dim: int, out: torch.Tensor | None = None) -> 
             dst += torch.mul(s(a, b, st), w, out=tmp)
 
     taps(0, 1, [((0, 1, 1), 0.6875), ((1, 2, 1), 0.25), ((2, 3, 1), 0.0625)])
-    m = D - 3  # middle outputs d = 1 .. D-3, centre c = 2d
+    # Middle outputs d = 1 .. D-3 (centre c = 2d) with the 5-tap sum from c − 2; when
+    # 2D <= S, output D-2 is the same 5-tap sum in the same order, so it joins them.
+    m = D - 2 if 2 * D <= S else D - 3
     if m > 0:
         e = 2 * m + 1
         taps(1, 1 + m, [((0, e - 2, 2), 0.0625), ((1, e - 1, 2), 0.25), ((2, e, 2), 0.375),
                         ((3, e + 1, 2), 0.25), ((4, e + 2, 2), 0.0625)])
     c = 2 * (D - 2)
-    if 2 * D <= S:
-        taps(D - 2, D - 1, [((c - 2, c - 1, 1), 0.0625), ((c - 1, c, 1), 0.25), ((c, c + 1, 1), 0.375),
-                            ((c + 1, c + 2, 1), 0.25), ((c + 2, c + 3, 1), 0.0625)])
-    else:
+    if 2 * D > S:  # output D-2: the one-sided 4-tap sum
         taps(D - 2, D - 1, [((c + 1, c + 2, 1), 0.3125), ((c, c + 1, 1), 0.375), ((c - 1, c, 1), 0.25),
                             ((c - 2, c - 1, 1), 0.0625)])
     c = 2 * (D - 1)
