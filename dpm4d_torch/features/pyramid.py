@@ -140,6 +140,11 @@ def feature_pyramid(backbone, rgb: torch.Tensor, depth: torch.Tensor | None = No
     return _pyramid(backbone, rgb, depth, interval, pady, padx)
 
 
+_CANVAS_FAST_PATH = True
+"""Whether backbones with ``canvas_features`` (the HOG ones) take the canvas fast path (tests
+compare it with the generic path)."""
+
+
 def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
     H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
     sbin = int(backbone.sbin)
@@ -162,7 +167,8 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
         img0 = torch.cat([img0, dep0 * v0, v0], dim=1)
     trunc = list(backbone.truncation_channels)
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
-    if getattr(backbone, "canvas_features", None) is not None and not (img0.requires_grad and torch.is_grad_enabled()):
+    if (_CANVAS_FAST_PATH and getattr(backbone, "canvas_features", None) is not None
+            and not (img0.requires_grad and torch.is_grad_enabled())):
         levels = _canvas_pyramid(backbone, img0, C, dep0 is not None, n, interval, imscale, rgb.dtype, (pady, padx))
         return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                               interval=interval, sbin=sbin)

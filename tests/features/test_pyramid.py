@@ -125,3 +125,29 @@ class TestPyramid:
             feature_pyramid(HogRGBDBackbone(4), torch.zeros(1, 3, 40, 40), None, interval=5, pad=3)
         with pytest.raises(ValueError, match="depth"):
             feature_pyramid(HogRGBDBackbone(4), torch.zeros(1, 3, 40, 40), torch.zeros(1, 1, 40, 41), interval=5, pad=3)
+
+
+class TestCanvasFastPath:
+    """The HOG pyramids' fast path (levels resampled into the atlas canvas, padded straight
+    from the feature canvas) gives bit-identical levels to the generic path (resample level by
+    level, ``backbone.level_features``, ``pad_features``)."""
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("rgbd", [False, True])
+    def test_equals_generic_path(self, monkeypatch, dtype, rgbd):
+        from dpm4d_torch.features import pyramid as pm
+
+        g = torch.Generator().manual_seed(12)
+        rgb = (torch.rand(2, 3, 75, 91, generator=g, dtype=torch.float64) * 255).round()
+        rgb[:, :, 20:30] = rgb[:, :, 20:21]  # flat rows: ties
+        depth = (1500 + torch.rand(2, 1, 75, 91, generator=g, dtype=torch.float64) * 900).round()
+        depth[torch.rand(depth.shape, generator=g) < 0.1] = 0
+        depth[:, :, :25, -30:] = 0  # a hole that outlives the fill
+        bb = HogRGBDBackbone(4) if rgbd else HogBackbone(4)
+        fast = feature_pyramid(bb, rgb.to(dtype), depth.to(dtype), interval=3, pad=(2, 3))
+        monkeypatch.setattr(pm, "_CANVAS_FAST_PATH", False)
+        slow = feature_pyramid(bb, rgb.to(dtype), depth.to(dtype), interval=3, pad=(2, 3))
+        assert len(fast) == len(slow) > 3
+        for a, b in zip(fast.levels, slow.levels):
+            assert a.dtype == dtype and a.is_contiguous() and torch.equal(a, b)
+        assert torch.equal(fast.scales, slow.scales)

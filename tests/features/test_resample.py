@@ -145,3 +145,24 @@ class TestReduce:
             reduce(torch.zeros(1, 3, 4, 10))
         with pytest.raises(ValueError, match="image.*NaN"):
             reduce(torch.full((1, 3, 10, 10), float("inf")))
+
+
+@pytest.mark.parametrize("size,scale", [((37, 53), 0.87), ((240, 320), 0.5743), ((31, 29), 0.33), ((16, 50), 0.999)])
+def test_exact_column_paths_agree(size, scale):
+    """The exact column pass as row gathers of the transposed image (no autograd), the windowed
+    gathers (autograd) and writing into a strided destination give the same numbers."""
+    from dpm4d_torch.features import resample as rs
+
+    g = torch.Generator().manual_seed(9)
+    x = torch.rand(2, 3, *size, generator=g, dtype=torch.float64) * 255
+    plain = rs._resize(x, scale)
+    with torch.enable_grad():
+        graph = rs._resize(x.clone().requires_grad_(True), scale)
+    assert torch.equal(plain, graph.detach())
+    h, w = rs.resize_size(*size, scale)
+    canvas = torch.zeros(2, 3, h + 5, w + 7, dtype=torch.float64)
+    rs._resize(x, scale, out=canvas[:, :, 2 : 2 + h, 3 : 3 + w])
+    assert torch.equal(canvas[:, :, 2 : 2 + h, 3 : 3 + w], plain)
+    outside = torch.ones_like(canvas, dtype=torch.bool)
+    outside[:, :, 2 : 2 + h, 3 : 3 + w] = False
+    assert float(canvas[outside].abs().max()) == 0.0  # nothing written outside the slot
