@@ -19,13 +19,61 @@ in the output dtype.
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import torch
 
-__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "paste"]
+__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "paste",
+           "clear_scratch"]
+
+# Per-thread scratch memory reused from call to call: the large temporaries of a pyramid
+# (canvases, bins, vote indices, histograms) would otherwise be fresh allocations each time,
+# whose page mapping costs as much as the work on them. Nothing returned to a caller lives
+# there. ``clear_scratch()`` releases it.
+_TLS = threading.local()
+_CANVAS_CACHE = 2  # zeroed canvases kept per thread (one per recent layout and shape)
+_CANVAS_MAX_BYTES = 1 << 26
+
+
+def _workspace():
+    ws = getattr(_TLS, "ws", None)
+    if ws is None:
+        from dpm4d_torch.features.hog import Workspace
+
+        ws = _TLS.ws = Workspace()
+    return ws
+
+
+def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A ``shape`` canvas for ``layout`` that is 0 outside the level slots (this thread's scratch).
+
+    The caller overwrites every level slot (``origins``, ``sizes``) and nothing else; then the
+    gaps are still the zeros of the first use and need no clearing. Large canvases (over
+    64 MiB) are fresh zeros each time.
+    """
+    if math.prod(shape) * torch.empty((), dtype=dtype).element_size() > _CANVAS_MAX_BYTES:
+        return torch.zeros(shape, dtype=dtype, device=device)
+    cache = getattr(_TLS, "canvases", None)
+    if cache is None:
+        cache = _TLS.canvases = OrderedDict()
+    key = (layout, tuple(shape), dtype, str(device))
+    t = cache.get(key)
+    if t is None:
+        t = cache[key] = torch.zeros(shape, dtype=dtype, device=device)
+        while len(cache) > _CANVAS_CACHE:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return t
+
+
+def clear_scratch() -> None:
+    """Release this thread's reusable scratch memory of the feature pyramids."""
+    _TLS.__dict__.clear()
 
 _UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
 _VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
@@ -331,12 +379,10 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
     float64 temporaries small (they stay in cache, in buffers reused from band to band); the
     result is the same as for the whole canvas at once.
     """
-    from dpm4d_torch.features.hog import Workspace
-
     ch, cw = layout.canvas
     w = cw - 2
     rows = max(8, _BAND_BYTES // (8 * 4 * cw))
-    ws = Workspace()
+    ws = _workspace()
     bins, mags = [], []
     fix_idx, fix_dx, fix_dy = [], [], []  # near-boundary gradients, decided by one scan at the end
     offset = 0
@@ -350,8 +396,8 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
             if ob is None:
                 if k == 0:
                     n = B * len(grad_fns)
-                    whole = (torch.empty(n, ch - 2, w, dtype=torch.uint8, device=gx.device),  # bins 0..17
-                             torch.empty(n, ch - 2, w, dtype=dtype, device=gx.device))
+                    whole = (ws.get("obin", (n, ch - 2, w), torch.uint8, gx.device),  # bins 0..17
+                             ws.get("mag", (n, ch - 2, w), dtype, gx.device))
                 if whole is not None and offset + B <= whole[0].shape[0]:
                     ob, mg = whole[0][offset : offset + B], whole[1][offset : offset + B]
                 else:
@@ -434,12 +480,14 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     ncell = chc * cwc
     mg = mag.reshape(B, -1)
     # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
-    index = torch.add(_batch_base(base, B, 18 * ncell), obin.reshape(B, -1), alpha=ncell).reshape(-1)
+    index = torch.add(_batch_base(base, B, 18 * ncell), obin.reshape(B, -1), alpha=ncell,
+                      out=_workspace().get("index", (B, base.numel()), torch.long, dev)).reshape(-1)
     # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
     # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and
     # value buffers are reused from corner to corner (same values, same order).
-    hist = torch.zeros(B * 18 * ncell + cwc + 2, dtype=dtype, device=dev)
-    vals = torch.empty_like(mg)
+    ws = _workspace()
+    hist = ws.get("hist", (B * 18 * ncell + cwc + 2,), dtype, dev).zero_()
+    vals = ws.get("vals", tuple(mg.shape), dtype, dev)
     prev = 0
     for k, off in enumerate(offs):
         if off != prev:
@@ -456,7 +504,7 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
         cy, cx = oy // sbin, ox // sbin  # histogram cell (1, 1) of the level is atlas (cy+1, cx+1) -> feat (cy, cx)
         crop = feat[:, :, cy : cy + hc - 2, cx : cx + wc - 2]
         if pad is None:
-            out.append(crop.contiguous())
+            out.append(crop.clone(memory_format=torch.contiguous_format))
             continue
         # As pyramid.pad_features of the channel-stacked crops: zeros, the truncation
         # channels 1 in the padding, the features (truncation 0) inside.

@@ -220,7 +220,7 @@ def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype, 
     sizes = level_sizes(H, W, n, interval)
     layout = _atlas.make_layout(tuple(sizes), int(backbone.sbin))
     ch, cw = layout.canvas
-    canvas = img0.new_zeros(img0.shape[0], img0.shape[1], ch, cw)
+    canvas = _atlas.zero_canvas(layout, (img0.shape[0], img0.shape[1], ch, cw), img0.dtype, img0.device)
     views = [canvas[:, :, oy : oy + h, ox : ox + w] for (h, w), (oy, ox) in zip(layout.sizes, layout.origins)]
     for i in range(min(interval, n)):
         prev = _rs._resize(img0, imscale[i], out=views[i])

@@ -151,3 +151,26 @@ class TestCanvasFastPath:
         for a, b in zip(fast.levels, slow.levels):
             assert a.dtype == dtype and a.is_contiguous() and torch.equal(a, b)
         assert torch.equal(fast.scales, slow.scales)
+
+
+@pytest.mark.parametrize("rgbd", [False, True])
+def test_scratch_reuse_leaves_no_trace(rgbd):
+    """Pyramids computed after others of the same size (reused per-thread scratch and canvases)
+    equal those computed from a clean state, and returned levels never alias the scratch."""
+    from dpm4d_torch.features.atlas import clear_scratch
+
+    g = torch.Generator().manual_seed(13)
+    ims = [(torch.rand(1, 3, 64, 80, generator=g) * 255).round() for _ in range(2)]
+    deps = [(1000 + torch.rand(1, 1, 64, 80, generator=g) * 500).round() for _ in range(2)]
+    deps[0][:, :, :20] = 0
+    bb = HogRGBDBackbone(4) if rgbd else HogBackbone(4)
+    clear_scratch()
+    want = [l.clone() for l in feature_pyramid(bb, ims[1], deps[1], interval=4, pad=2).levels]
+    clear_scratch()
+    first = feature_pyramid(bb, ims[0], deps[0], interval=4, pad=2).levels
+    keep = [l.clone() for l in first]
+    got = feature_pyramid(bb, ims[1], deps[1], interval=4, pad=2).levels
+    for a, b in zip(got, want):
+        assert torch.equal(a, b)
+    for a, b in zip(first, keep):  # the second call did not write into the first one's levels
+        assert torch.equal(a, b)
