@@ -31,13 +31,14 @@ clusters:
 
 negatives:
   max_frames: null     # person-free frames used (ROOT/negatives), null: all
+  segmented: true      # segmentation.train applies to the negatives too; false: their raw depth (walls, furniture)
   from_positive_frames: 10   # background strips of this many positive frames
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows
   thresh: -1.0         # hard negatives: every root location scoring >= this
   max_per_image: 300   # the hardest ones per image and round
-  per_round: 4         # negative images mined per round (rotating through all); null: all
+  per_round: null      # negative images mined per round (rotating through all); null: all (the reference)
   cache_size: 3000     # bound of the hard-negative cache
   evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
                        # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
@@ -53,9 +54,11 @@ sgd:
   solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised to
                        # convergence by full-batch steps over all positives and cached negatives (fixed
                        # backbones); minibatch: `steps` minibatch steps (always for a learned backbone)
-  max_steps: 300       # full_batch: the most steps per round (cosine learning-rate decay over them)
-  tol: 0.001           # full_batch: stop when the best objective improved < tol (relative) over `window` steps
-  window: 25
+  max_steps: 300       # full_batch: the most steps per round
+  tol: 0.001           # full_batch: a plateau = `window` steps in which the best objective improved < tol (relative);
+  window: 10           #   then the learning rate x `decay`, restarting from the best iterate,
+  decay: 0.5
+  min_lr_factor: 0.05  #   until it is below this fraction of the initial one
   steps: 150           # minibatch steps per round
   pos_batch: 16
   neg_batch: 32

@@ -1,4 +1,4 @@
-"""The latent structural SVM objective of the mixture-of-parts model, minimised by minibatch SGD.
+"""The latent structural SVM objective of the mixture-of-parts model, minimised by (sub)gradient steps.
 
 With the latent configurations fixed (the best labelled-overlapping configuration of
 every positive, the cached hard negatives; fmp-reference "Training"), training
@@ -9,8 +9,11 @@ minimises the primal
 where ``S`` is the score of a configuration (the paper's equation 2, given by the
 model's differentiable ``score_configuration``), ``C = 0.002`` and ``pos_weight = 2``
 as in the reference. The reference uses dual coordinate descent stopped at a 5 %
-duality gap; we minimise the same primal by minibatch SGD (``torch.optim``), which
-also trains a learned backbone through the score. Every step minimises an unbiased
+duality gap; we minimise the same primal with ``torch.optim`` optimisers, in two ways:
+:func:`full_batch_round` takes steps of the exact objective over the round's whole
+fixed example set until it converges (fixed backbones, the default), and
+:func:`sgd_round` takes minibatch steps (which also trains a learned backbone through
+the score). Every minibatch step of :func:`sgd_round` minimises an unbiased
 minibatch estimate of ``J / (C · (pos_weight·N_pos + N_neg))`` (same minimiser, a
 learning-rate scale that does not depend on the data size), and afterwards
 projects the springs onto the concave set: weights of dx² and dy² ≥ 0.01
@@ -184,18 +187,22 @@ class FullBatchSettings:
 
     Attributes:
         C, pos_weight: the SVM's constants.
-        max_steps: the most full-batch steps per round (the learning rate follows a cosine
-            from its initial value to 0 over them).
-        tol: stop when the best objective improved by less than ``tol`` (relative) over the
-            last ``window`` steps.
-        window: see ``tol``.
+        max_steps: the most full-batch steps per round.
+        tol, window: a plateau is ``window`` steps in which the best objective improved by
+            less than ``tol`` (relative); at a plateau the learning rate is multiplied by
+            ``decay`` and the parameters return to the best iterate.
+        decay: see ``tol``.
+        min_lr_factor: the round ends when the learning rate has decayed below this
+            fraction of the optimiser's initial one.
     """
 
     C: float = 0.002
     pos_weight: float = 2.0
     max_steps: int = 300
     tol: float = 1e-3
-    window: int = 25
+    window: int = 10
+    decay: float = 0.5
+    min_lr_factor: float = 0.05
 
 
 def full_batch_round(
@@ -217,10 +224,11 @@ def full_batch_round(
     in ``w``), and every step here is a (sub)gradient step of the exact ``J`` over all
     examples (no sampling): the reference solves the same problem to a 5 % duality gap,
     minibatch steps that see the cache less than once per round leave the templates at
-    the size of one step. The learning rate of ``optimizer`` decays by a cosine over
-    ``settings.max_steps``; the round stops early when the best ``J`` improved by less than
-    ``settings.tol`` (relative) over ``settings.window`` steps, and the parameters are set
-    to the best iterate seen (after the projection of ``after_step``).
+    the size of one step. The learning rate of ``optimizer`` is decayed at plateaus of the
+    objective (``settings``: no relative improvement of ``tol`` in ``window`` steps:
+    multiply by ``decay`` and restart from the best iterate) until it falls below
+    ``min_lr_factor`` of its initial value or ``max_steps`` steps were taken. The
+    parameters end at the best iterate seen (after the projection of ``after_step``).
 
     Args:
         score_fn: ``score_fn() -> (N,)`` scores of this rank's examples, differentiable in
@@ -236,17 +244,23 @@ def full_batch_round(
         progress: ``progress(step, objective)``.
 
     Returns:
-        ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm}``.
+        ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm,
+        "decays": number of learning-rate decays}``.
     """
     labels = check_tensor(labels, "labels", ["N"], floating=True, nonempty=False)
     if num_pos + num_neg == 0:
         raise ValueError("num_pos, num_neg: no examples to train on")
     check_positive(settings.max_steps, "settings.max_steps")
+    check_positive(settings.window, "settings.window")
+    if not 0 < settings.decay < 1:
+        raise ValueError(f"settings.decay: expected a value in (0, 1), got {settings.decay}")
     norm = settings.C * (settings.pos_weight * num_pos + num_neg)
     weight = torch.where(labels > 0, settings.pos_weight, 1.0).to(labels.dtype)
     base = [g["lr"] for g in optimizer.param_groups]
-    best, best_w, start, hist = math.inf, None, None, []
-    steps = 0
+    best, best_w, start = math.inf, None, None
+    factor, decays, steps = 1.0, 0, 0
+    mark = math.inf  # the best objective at the start of the current window
+    since = 0
     for step in range(int(settings.max_steps) + 1):
         optimizer.zero_grad(set_to_none=True)
         s = score_fn()
@@ -255,20 +269,30 @@ def full_batch_round(
             h_all = all_sum(hinge.detach().clone()) if all_sum is not None else hinge.detach()
             j = float(regularizer(params)) + float(h_all)
         if start is None:
-            start = j
+            start = mark = j
         if j < best:
             best = j
             best_w = [p.detach().clone() for p in params]
-        hist.append(best)
         if progress is not None:
             progress(step, j)
         if step == int(settings.max_steps):
             break
-        if len(hist) > settings.window and hist[-1 - settings.window] - best <= settings.tol * abs(best):
-            break
-        g = 0.5 * (1.0 + math.cos(math.pi * step / int(settings.max_steps)))
-        for grp, lr in zip(optimizer.param_groups, base):
-            grp["lr"] = lr * g
+        since += 1
+        if since >= settings.window:
+            if mark - best <= settings.tol * abs(best):  # a plateau: smaller steps from the best point
+                factor *= settings.decay
+                decays += 1
+                if factor < settings.min_lr_factor:
+                    break
+                with torch.no_grad():
+                    for p, w in zip(params, best_w):
+                        p.copy_(w)
+                for grp, lr in zip(optimizer.param_groups, base):
+                    grp["lr"] = lr * factor
+                optimizer.zero_grad(set_to_none=True)
+                s = score_fn()
+                hinge = settings.C * (weight.to(s.dtype) * torch.relu(1 - labels.to(s.dtype) * s)).sum()
+            mark, since = best, 0
         loss = hinge / norm
         loss.backward()
         if all_sum is not None:
@@ -288,7 +312,7 @@ def full_batch_round(
     with torch.no_grad():
         for p, w in zip(params, best_w):
             p.copy_(w)
-    return {"objective": best, "objective_start": start, "steps": steps, "loss": best / norm}
+    return {"objective": best, "objective_start": start, "steps": steps, "loss": best / norm, "decays": decays}
 
 
 def positive_threshold(pos_scores: torch.Tensor, percentile: float = 5.0) -> float:

@@ -16,8 +16,10 @@ The stages of the reference training (fmp-reference "Training"; paper section 2.
    (:mod:`.initial_model`).
 4. **Stage 2**, ``train.rounds`` rounds of: latent positives re-inferred (types fixed, IoU >
    0.3; :mod:`.latent`), hard negatives mined (root locations ≥ -1) into the bounded cache
-   (:mod:`.negatives`), minibatch SGD on the latent-SVM objective through
-   ``score_configuration`` with the springs projected (:mod:`.latent_svm`), cache shrunk.
+   (:mod:`.negatives`), the latent-SVM objective minimised on the round's fixed examples
+   with the springs projected (:mod:`.latent_svm`: full-batch steps to convergence through
+   the linear form of ``score_configuration``, or minibatch SGD for a learned backbone;
+   ``docs/training.md``, "The solver"), cache shrunk.
    A checkpoint with optimiser and RNG state is written atomically after every round, and
    a killed run resumes from it.
 5. ``thresh`` = the 5th percentile of the positives' scores; outputs in ``cfg.out_dir``:
@@ -303,14 +305,18 @@ class _Trainer:
         self.info(f"{self.num_pos_all} positives (crops {tuple(pos['rgb'].shape[-2:])}, part box {self.box_px:.1f} px)")
         # negatives: empty scenes and the background strips of some positive frames (sharded)
         nc = tc["negatives"]
-        negs = _negative_frames(self.root, seg, self.dtype, nc.get("max_frames"), self.info)
+        # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
+        # furniture), so that depth texture alone does not separate them from the people
+        neg_seg = seg if bool(nc.get("segmented", True)) else None
+        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info)
         for f in [frames[i] for i in _even_subset(len(frames), int(nc.get("from_positive_frames", 0)))] if nc.get("from_positive_frames") else []:
             vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
             j = f["joints"][vis]
             h, w = f["rgb"].shape[-2:]
+            depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
             margin = float(nc.get("margin_fraction", 0.25)) * float((j.amax(0) - j.amin(0)).max())
             for (x1, y1, x2, y2) in background_boxes(h, w, torch.cat([j.amin(0), j.amax(0)]), int(nc.get("min_size", 48)), margin):
-                negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": f["depth"][:, y1:y2 + 1, x1:x2 + 1]})
+                negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": depth[:, y1:y2 + 1, x1:x2 + 1]})
         negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
         if self.learned:  # person-free tiles of the positives' crop size, so they batch with them
             side = int(self.pos_rgb.shape[-1])
@@ -642,7 +648,8 @@ class _Trainer:
         # a learned backbone changes the features at every step: no fixed linear example set
         full_batch = solver == "full_batch" and not self.learned
         fb = FullBatchSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
-                               tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 25)))
+                               tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 10)),
+                               decay=float(sg.get("decay", 0.5)), min_lr_factor=float(sg.get("min_lr_factor", 0.05)))
         rounds = int(tc["rounds"])
         from tqdm import tqdm
 
@@ -653,6 +660,10 @@ class _Trainer:
             bank = self.relabel()
             t_rel = time.perf_counter() - t_round
             new = self.mine(cache, r)
+            if full_batch and len(cache) > cache.capacity:
+                # the bound holds for what is solved too: the cache_size hardest (all scores are
+                # the current model's: the new ones just mined, the others rescored last round)
+                cache.shrink(evict_easy=False)
             t_mine = time.perf_counter() - t_round - t_rel
             n_pos = int(D.all_sum(len(bank), self.ctx))
             n_neg = int(D.all_sum(len(cache), self.ctx))

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from dpm4d_torch.training.examples import ExampleBank, crop_configurations, pad_crops
+from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_configurations, pad_crops
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -41,3 +41,31 @@ def test_pad_crops_and_errors():
         crop_configurations(torch.zeros(2, 5, 5), torch.tensor([[[3, 0]]]), 3)
     with pytest.raises(ValueError, match="crops"):
         pad_crops([])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_linear_examples_equal_score_configuration(dtype, make_model):
+    model = make_model(dtype)
+    g = torch.Generator().manual_seed(2)
+    with torch.no_grad():  # non-trivial biases and springs, so every term of the score counts
+        model.biases.copy_(torch.randn(model.biases.shape, generator=g, dtype=torch.float64).to(dtype))
+        model.springs.copy_(torch.rand(model.springs.shape, generator=g, dtype=torch.float64).to(dtype) * 0.2)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    d = 11
+    cells = torch.stack([torch.randint(0, 24 - 3 + 1, (d, 3), generator=g),
+                         torch.randint(0, 20 - 3 + 1, (d, 3), generator=g)], dim=-1)
+    types = torch.randint(0, 2, (d, 3), generator=g)
+    full = model.score_configuration([level], torch.zeros(d, dtype=torch.long), torch.zeros(d, dtype=torch.long), cells, types)
+    crops, local = crop_configurations(level[0], cells, 3)
+    lin = LinearExamples(model, crops, local, types, chunk=4)
+    got = lin.scores(model)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got, full, rtol=tol, atol=tol)
+    # the same gradients as the score itself (it is the same linear function)
+    w = torch.randn(d, generator=g, dtype=torch.float64).to(dtype)
+    ga = torch.autograd.grad((got * w).sum(), [model.filters, model.biases, model.springs])
+    gb = torch.autograd.grad((full * w).sum(), [model.filters, model.biases, model.springs])
+    for a, b in zip(ga, gb):
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+    with pytest.raises(ValueError, match="positions"):
+        LinearExamples(model, crops, local[:2], types)

@@ -79,6 +79,13 @@ def test_hard_negatives_match_brute_force(dtype, make_model):
     top = hard_negatives(model, [level], scales, PAD, PAD, thresh=float(res["scores"].median()), max_per_image=5)[0]
     assert len(top["scores"]) == 5
     assert float(top["scores"].min()) >= float(torch.sort(res["scores"], descending=True).values[4]) - tol
+    # only the best root cells are backtracked, but the selection is that of all of them: the
+    # top max_per_image in reference row order, with their configurations
+    for k in (1, 5, 17):
+        top = hard_negatives(model, [level], scales, PAD, PAD, thresh=float("-inf"), max_per_image=k, radius=None)[0]
+        want = torch.sort(torch.sort(-res["scores"], stable=True).indices[:k]).values
+        torch.testing.assert_close(top["scores"], res["scores"][want])
+        assert torch.equal(top["cells"], res["cells"][want]) and torch.equal(top["types"], res["types"][want])
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -98,3 +98,39 @@ def test_positive_threshold(dtype):
     s = torch.arange(101, dtype=dtype)
     assert ls.positive_threshold(s) == pytest.approx(5.0)
     assert ls.positive_threshold(torch.tensor([1.0, 3.0], dtype=dtype), 50) == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_full_batch_round_reaches_the_svm_optimum(dtype):
+    xp, xn = _toy(dtype)
+    C, pw = 0.05, 2.0
+    theta = torch.zeros(3, dtype=dtype, requires_grad=True)
+    x = torch.cat([xp, xn])
+    labels = torch.cat([torch.ones(40), -torch.ones(80)]).to(dtype)
+    calls = []
+    st = ls.full_batch_round(lambda: x @ theta[:2] + theta[2], labels, [theta], torch.optim.Adam([theta], lr=0.05), 40, 80,
+                             ls.FullBatchSettings(C=C, pos_weight=pw, max_steps=1000, tol=1e-4, window=10, min_lr_factor=1e-3),
+                             after_step=lambda: calls.append(1))
+    xpn, xnn = xp.double().numpy(), xn.double().numpy()
+    best = scipy.optimize.minimize(_full_objective, np.zeros(3), args=(xpn, xnn, C, pw), method="Nelder-Mead",
+                                   options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 20000})
+    got = _full_objective(theta.detach().double().numpy(), xpn, xnn, C, pw)
+    assert got <= best.fun * 1.01 + 1e-6
+    assert st["objective"] == pytest.approx(got, rel=1e-4) and st["objective_start"] > got
+    assert len(calls) == st["steps"] and 0 < st["steps"] < 1000 and st["decays"] > 0
+    acc = ((xp @ theta[:2] + theta[2] > 0).double().mean() + (xn @ theta[:2] + theta[2] < 0).double().mean()) / 2
+    assert float(acc) > 0.95
+
+
+def test_full_batch_round_stops_early_and_is_deterministic():
+    xp, xn = _toy(torch.float64)
+    x = torch.cat([xp, xn])
+    labels = torch.cat([torch.ones(40), -torch.ones(80)]).double()
+    out = []
+    for _ in range(2):
+        theta = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+        st = ls.full_batch_round(lambda: x @ theta[:2] + theta[2], labels, [theta], torch.optim.Adam([theta], lr=0.05), 40, 80,
+                                 ls.FullBatchSettings(C=0.05, max_steps=5000, tol=1e-3, window=10))
+        assert st["steps"] < 5000  # the relative-decrease rule ends it
+        out.append(theta.detach().clone())
+    assert torch.equal(out[0], out[1])

@@ -37,6 +37,17 @@ class TestHardNegativeCache:
         assert c.keys[:, 0].tolist() == [1, 3, 5]
         assert c.payload["cells"][:, 0].tolist() == [10, 30, 50]
 
+    def test_shrink_keeps_easy_while_there_is_room(self, dtype):
+        c = HardNegativeCache(capacity=4)
+        keys = [[i, 0] for i in range(6)]
+        scores = [-2.0, 0.3, -0.99, 1.5, -1.2, -5.0]
+        c.add(*_entries(keys, scores, dtype))
+        # over capacity: the easiest two (-5, -2) go, the easy -1.2 stays
+        assert c.shrink(evict_easy=False) == 4
+        assert c.keys[:, 0].tolist() == [1, 2, 3, 4]
+        assert c.shrink(evict_easy=False) == 4  # under the bound nothing more goes
+        assert c.shrink() == 3  # the default still evicts the easy ones
+
     def test_shrink_is_naive_equivalent(self, dtype):
         g = torch.Generator().manual_seed(0)
         s = torch.randn(50, generator=g, dtype=torch.float64) * 2
