@@ -405,7 +405,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
                     ob = torch.empty(B, ch - 2, w, dtype=torch.uint8, device=gx.device)
                     mg = torch.empty(B, ch - 2, w, dtype=dtype, device=gx.device)
             idx = _orient_band(gx, gy, ob[:, r0:r1], ws)
-            mg[:, r0:r1] = m2.sqrt_()
+            torch.sqrt(m2, out=mg[:, r0:r1])  # in float64, rounded once to the output dtype
             if idx.numel():
                 fix_dx.append(gx.view(-1)[idx])
                 fix_dy.append(gy.view(-1)[idx])
