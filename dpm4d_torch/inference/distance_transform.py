@@ -27,7 +27,14 @@ Two implementations:
   offset), so it scores at most ``max(line) - q_out``. An output whose window maximum
   exceeds that bound (with a relative float margin) is exact; every other output is
   recomputed by exhaustive search of its line (the exact fallback). The result therefore
-  equals the unbounded search.
+  equals the unbounded search. It is built from two halves that inference uses apart:
+  :func:`packed_distance_transform_values` (values only: the window is a running maximum
+  over its shifted lines, two elementwise operations per candidate and no index
+  bookkeeping, which is what message passing runs for every output), and
+  :func:`packed_argmax_at` (the same window, candidates, certificate and fallback at single
+  outputs, with the arg-max: backtracking asks it only for the cells it visits). Both
+  compute every candidate with the same float operations, so their values agree bit for bit.
+  The window radius can differ per pass, ``(rx, ry)``.
 """
 
 from __future__ import annotations
