@@ -1,19 +1,21 @@
 """Batched HOG over many images of different sizes at once (all levels of a pyramid).
 
-The levels are packed into one canvas (shelf packing; every level starts on a cell
-boundary, with at least ``gap`` pixels and one cell of empty space around it), so that the
-gradients, the orientation bins, the bilinear votes and the block normalisation run as a
-handful of large tensor operations instead of a few dozen small ones per level. The votes
-of each level land in its own cells of one shared cell grid; votes that the reference drops
-(to cells outside a level's grid) land in the empty cells between levels, which are never
-read. Each level's answer is exactly that of :func:`dpm4d_torch.features.hog.hog` on it
-(same per-pixel arithmetic; only the order in which a cell's votes are summed differs, at
-the 1e-16 level).
+The levels are packed into one canvas (the smallest of shelf and skyline packings; every
+level starts on a cell boundary, with at least ``gap`` pixels and one cell of empty space
+around it), so that the gradients, the orientation bins, the bilinear votes and the block
+normalisation run as a handful of large tensor operations instead of a few dozen small ones
+per level. Gradients, bins and magnitudes are computed band by band of canvas rows in
+reused scratch buffers; then every canvas pixel votes, in raster order, with zero weight
+where the reference counts no vote. The votes of each level land in its own cells of one
+shared cell grid; votes that the reference drops (to cells outside a level's grid) land in
+the empty cells between levels, which are never read. Each level's answer is that of
+:func:`dpm4d_torch.features.hog.hog` on it (same per-pixel arithmetic, each cell's votes
+summed in the same raster order).
 
 Precision: everything that decides a discrete choice (gradients, channel choice, the
 orientation bin) runs in float64 whatever the requested output dtype, so a float32 pyramid
-picks the same bins as the float64 reference; magnitudes, votes and normalisation then run
-in the output dtype.
+picks the same bins as the float64 reference; magnitudes (rounded once from float64),
+votes and normalisation then run in the output dtype.
 """
 
 from __future__ import annotations
@@ -118,10 +120,11 @@ class Layout:
 
 @lru_cache(maxsize=64)
 def make_layout(sizes: tuple[tuple[int, int], ...], sbin: int, gap: int = 0) -> Layout:
-    """Shelf-pack levels of the given sizes (each needs C-round(size/sbin) >= 3).
+    """Pack levels of the given sizes into one canvas (each needs C-round(size/sbin) >= 3).
 
     A level's slot is its image or its virtual cell grid, whichever is larger, plus one
-    empty cell of margin before it and at least ``max(gap, 1 cell)`` pixels after it.
+    empty cell of margin before it and at least ``max(gap, 1 cell)`` pixels after it. The
+    smallest canvas among shelf and bottom-left skyline packings over a range of widths wins.
     """
     cells = tuple((_cround(h / sbin), _cround(w / sbin)) for h, w in sizes)
     space = max(1, -(-gap // sbin))  # empty cells between slots
