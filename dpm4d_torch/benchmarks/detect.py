@@ -75,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'image':12s} {'size':>9s} {'pyramid':>8s} {'conv':>8s} {'messages':>8s} {'backtrk':>8s} "
           f"{'total':>8s} {'cpu':>7s} {'ref':>6s} {'fallback':>9s} top-equal")
     per_image = []
+    from dpm4d_torch.inference.kernels import compiled_enabled, warm_up
+
+    warm_up(est.radius, dtype)  # compiles the window kernel (DPM4D_COMPILE=0: the eager loop)
+    print(f"window kernel: {'compiled' if compiled_enabled() else 'eager'}")
     with torch.no_grad():
         for n in names:
             im = cv2.imread(str(root / "v1.4" / "images" / n))[:, :, ::-1].copy()

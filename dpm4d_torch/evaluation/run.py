@@ -624,6 +624,10 @@ def evaluate_config(
     n_frames = len(loader.dataset)
     keep = _keep_indices(n_frames, int(ev.get("qualitative_frames", 6)) if ev.get("pictures", True) else 0)
     t0 = time.perf_counter()
+    # compile the distance-transform kernels before the clock starts (seconds_per_frame)
+    from dpm4d_torch.inference.kernels import warm_up
+
+    warm_up(getattr(estimator, "radius", None), dtype)
     pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames)
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:

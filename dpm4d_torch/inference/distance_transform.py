@@ -45,6 +45,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_tensor
+from dpm4d_torch.inference.kernels import window_max
 
 __all__ = [
     "distance_transform",
@@ -217,9 +218,6 @@ class DTStats:
     fallback_y: int = 0
 
 
-_WINDOW_ELEMS = 1 << 22  # outputs per block of maps in the window search (bounds the temporaries)
-
-
 def _window(a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int):
     """Window of a 1-D pass with springs ``a, b`` and offsets ``off`` (all ``(N,)``).
 
@@ -263,8 +261,8 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     s (N, H, W) (-inf = no candidate), lines along ``axis`` (2: rows, the x pass; 1: columns,
     the y pass); a, b (N,) spring; off (N,) long. out(c) = max_x s(x) - a d² - b d with
     d = c + off - x. The window is searched as a running maximum over its K shifted copies
-    of the line (two elementwise operations per candidate, no index bookkeeping: the arg-max
-    is recovered later, only where backtracking needs it, by :func:`packed_argmax_at`).
+    of the line (:func:`dpm4d_torch.inference.kernels.window_max`, no index bookkeeping: the
+    arg-max is recovered later, only where backtracking needs it, by :func:`packed_argmax_at`).
     ``valid`` (H, W) bool: only these outputs are certified / recomputed.
 
     Returns values (N, H, W), the line maxima (``s.amax(axis, keepdim=True)``, which the
@@ -283,21 +281,7 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     else:
         sp = torch.nn.functional.pad(s, (0, 0, pad, pad), value=float("-inf"))
         shifted = torch.gather(sp, 1, lines[:, :, None].expand(n, h + 2 * radius, w))
-    vals = s.new_empty(n, h, w)
-    step = max(1, min(n, _WINDOW_ELEMS // max(1, h * w)))
-    tmp = s.new_empty(min(n, step), h, w)
-    for i0 in range(0, n, step):
-        i1 = min(n, i0 + step)
-        sh, v, t, p = shifted[i0:i1], vals[i0:i1], tmp[: i1 - i0], pen[i0:i1]
-        for j in range(k):
-            # candidate j of every output: the line shifted by j
-            cand = sh[:, :, j : j + w] if axis == 2 else sh[:, j : j + h, :]
-            pj = p[:, j, None, None]
-            if j == 0:
-                torch.sub(cand, pj, out=v)
-            else:
-                torch.sub(cand, pj, out=t)
-                torch.maximum(v, t, out=v)
+    vals = window_max(shifted, pen, length, axis)
     line_max = s.amax(dim=axis, keepdim=True)
     shape = (n, 1, 1)
     # the outputs to search exhaustively: first the lines holding any (a line minimum at or

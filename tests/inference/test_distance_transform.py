@@ -168,7 +168,7 @@ class TestPackedDistanceTransform:
 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_blocked_equals_unblocked(monkeypatch, dtype):
-    import dpm4d_torch.inference.distance_transform as dtm
+    import dpm4d_torch.inference.kernels as kernels
 
     g = torch.Generator().manual_seed(5)
     cv = PackedCanvas((9, 5), (8, 4))
@@ -176,7 +176,8 @@ def test_blocked_equals_unblocked(monkeypatch, dtype):
     w = _random_springs(7, g, dtype)
     off = torch.randint(-3, 4, (7, 2), generator=g)
     v0, a0 = packed_distance_transform(s, w, off, cv, radius=2)
-    monkeypatch.setattr(dtm, "_WINDOW_ELEMS", 50)  # forces blocks of one or two maps
+    monkeypatch.setitem(kernels._state, "enabled", False)  # the eager loop and its blocks
+    monkeypatch.setattr(kernels, "_BLOCK_ELEMS", 50)  # forces blocks of one or two maps
     v1, a1 = packed_distance_transform(s, w, off, cv, radius=2)
     assert torch.equal(v0, v1) and torch.equal(a0, a1)
 

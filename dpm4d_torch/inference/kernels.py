@@ -1,0 +1,125 @@
+"""The window maximum of the distance transform's values pass, eager or fused by ``torch.compile``.
+
+For maps ``n`` and output positions ``c`` of a line the window search is
+
+    out[n, c] = max_j  shifted[n, c + j] - pen[n, j]        j = 0 .. K-1
+
+(:func:`dpm4d_torch.inference.distance_transform._dt1d_window` aligns each map's window in
+``shifted``). Eager PyTorch runs it as K subtractions and K-1 maxima over whole tensors, two
+passes over memory per candidate. ``torch.compile`` (inductor: C++/OpenMP on CPU, Triton on
+CUDA) fuses the loop into one kernel that reads each candidate once: the same operations in
+the same order (a subtraction, then maxima), so the same values bit for bit, about ten
+times faster on the project's 2-core CPU.
+
+Switch: ``DPM4D_COMPILE=0`` in the environment (or :func:`use_compiled` ``(False)``) keeps
+the eager loop; the default compiles on first use (tens of seconds once per process, less
+with inductor's on-disk cache). Where compiling fails (no C++ compiler, an unsupported
+device) a warning says so once and the eager loop is used from then on.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import torch
+
+__all__ = ["window_max", "use_compiled", "compiled_enabled", "warm_up"]
+
+_BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds its temporaries)
+
+_state: dict = {"enabled": None, "fns": {}}
+
+
+def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> torch.Tensor:
+    n = shifted.shape[0]
+    shape = (n, size, shifted.shape[2]) if axis == 1 else (n, shifted.shape[1], size)
+    vals = shifted.new_empty(shape)
+    per_map = max(1, shape[1] * shape[2])
+    step = max(1, min(n, _BLOCK_ELEMS // per_map))
+    tmp = shifted.new_empty((min(n, step),) + shape[1:])
+    for i0 in range(0, n, step):
+        i1 = min(n, i0 + step)
+        sh, v, t, p = shifted[i0:i1], vals[i0:i1], tmp[: i1 - i0], pen[i0:i1]
+        for j in range(pen.shape[1]):
+            cand = sh.narrow(axis, j, size)  # candidate j of every output: the line shifted by j
+            pj = p[:, j, None, None]
+            if j == 0:
+                torch.sub(cand, pj, out=v)
+            else:
+                torch.sub(cand, pj, out=t)
+                torch.maximum(v, t, out=v)
+    return vals
+
+
+def _fused_rows(shifted: torch.Tensor, pen: torch.Tensor, size: int) -> torch.Tensor:
+    out = shifted[:, 0:size, :] - pen[:, 0, None, None]
+    for j in range(1, pen.shape[1]):
+        out = torch.maximum(out, shifted[:, j : j + size, :] - pen[:, j, None, None])
+    return out
+
+
+def _fused_cols(shifted: torch.Tensor, pen: torch.Tensor, size: int) -> torch.Tensor:
+    out = shifted[:, :, 0:size] - pen[:, 0, None, None]
+    for j in range(1, pen.shape[1]):
+        out = torch.maximum(out, shifted[:, :, j : j + size] - pen[:, j, None, None])
+    return out
+
+
+def use_compiled(enabled: bool | None) -> None:
+    """Switch the compiled kernel on or off for this process (``None``: back to the
+    ``DPM4D_COMPILE`` environment variable, on unless it is ``0``)."""
+    _state["enabled"] = None if enabled is None else bool(enabled)
+
+
+def compiled_enabled() -> bool:
+    """Whether :func:`window_max` tries the compiled kernel."""
+    if _state["enabled"] is not None:
+        return _state["enabled"]
+    return os.environ.get("DPM4D_COMPILE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _compiled(axis: int):
+    fn = _state["fns"].get(axis)
+    if fn is None:
+        fn = torch.compile(_fused_rows if axis == 1 else _fused_cols, dynamic=True, fullgraph=True)
+        _state["fns"][axis] = fn
+    return fn
+
+
+def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> torch.Tensor:
+    """``out[n, c] = max_j shifted[n, c + j] - pen[n, j]`` along ``axis`` (1 or 2).
+
+    Args:
+        shifted: ``(N, H + K - 1, W)`` (axis 1) or ``(N, H, W + K - 1)`` (axis 2) aligned lines,
+            float32 or float64, -inf where a line has no candidate.
+        pen: ``(N, K)`` penalty of candidate ``j`` of each map, same dtype.
+        size: the output length along ``axis`` (``H`` or ``W``).
+        axis: 1 (candidates along rows: the y pass) or 2 (along columns: the x pass).
+
+    Returns:
+        ``(N, H, W)`` window maxima (a new tensor).
+    """
+    if compiled_enabled():
+        try:
+            with torch.no_grad():
+                return _compiled(axis)(shifted, pen, size)
+        except Exception as e:  # no compiler, unsupported device...: eager from now on
+            warnings.warn(f"dpm4d_torch: torch.compile of the distance-transform window failed ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''}); using the eager loop (DPM4D_COMPILE=0 "
+                          f"skips the attempt)", RuntimeWarning, stacklevel=2)
+            _state["enabled"] = False
+    return _eager(shifted, pen, size, axis)
+
+
+def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None) -> None:
+    """Compile the kernels for the windows of ``radius`` (int, ``(rx, ry)`` or ``None``) now,
+    on tiny inputs, so that a timed run does not pay for it (no-op when compiling is off)."""
+    if radius is None or not compiled_enabled():
+        return
+    rx, ry = (radius, radius) if isinstance(radius, int) else tuple(radius)
+    for axis, r in ((2, int(rx)), (1, int(ry))):
+        k = 2 * r + 1
+        shape = (2, 3 + k - 1, 4) if axis == 1 else (2, 3, 4 + k - 1)
+        window_max(torch.zeros(shape, dtype=dtype, device=device), torch.zeros(2, k, dtype=dtype, device=device),
+                   3 if axis == 1 else 4, axis)

@@ -1,0 +1,97 @@
+"""The compiled window kernel gives the eager loop's values bit for bit, and falls back cleanly."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import dpm4d_torch.inference.kernels as kernels
+
+DTYPES = [torch.float32, torch.float64]
+
+# inductor's own use of a deprecated torch.jit decorator, not ours
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
+
+
+def _naive(shifted, pen, size, axis):
+    out = []
+    for j in range(pen.shape[1]):
+        out.append(shifted.narrow(axis, j, size) - pen[:, j, None, None])
+    return torch.stack(out).amax(dim=0)
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    """The compiled kernel, or a skip naming why this machine cannot compile it."""
+    kernels.use_compiled(True)
+    x = torch.zeros(1, 3, 2)
+    try:
+        kernels._compiled(1)(x, torch.zeros(1, 2), 2)
+    except Exception as e:  # no C++ toolchain here: nothing to compare
+        kernels.use_compiled(None)
+        pytest.skip(f"torch.compile is unavailable on this machine ({type(e).__name__})")
+    yield
+    kernels.use_compiled(None)
+
+
+def _case(seed, dtype, n, h, w, k, axis):
+    g = torch.Generator().manual_seed(seed)
+    shape = (n, h + k - 1, w) if axis == 1 else (n, h, w + k - 1)
+    shifted = (torch.randn(shape, generator=g, dtype=torch.float64) * 3).to(dtype)
+    shifted[0, ..., :2] = float("-inf")  # empty stretches, as padding makes them
+    pen = (torch.rand(n, k, generator=g, dtype=torch.float64) - 0.2).to(dtype)
+    return shifted, pen
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("axis", [1, 2])
+def test_compiled_equals_eager(compiled, dtype, axis):
+    k = 17 if axis == 1 else 15  # the default radii's windows (a new K compiles a new kernel)
+    for seed, (n, h, w) in enumerate([(7, 9, 11), (3, 20, 4), (1, 1, 1)]):
+        shifted, pen = _case(seed, dtype, n, h, w, k, axis)
+        size = h if axis == 1 else w
+        got = kernels.window_max(shifted, pen, size, axis)
+        kernels.use_compiled(False)
+        ref = kernels.window_max(shifted, pen, size, axis)
+        kernels.use_compiled(True)
+        assert got.shape == (n, h, w)
+        assert torch.equal(got, ref)
+        assert torch.equal(ref, _naive(shifted, pen, size, axis))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_eager_blocks(monkeypatch, dtype):
+    monkeypatch.setitem(kernels._state, "enabled", False)
+    shifted, pen = _case(4, dtype, 9, 6, 5, 5, 2)
+    whole = kernels.window_max(shifted, pen, 5, 2)
+    monkeypatch.setattr(kernels, "_BLOCK_ELEMS", 40)  # one map per block
+    assert torch.equal(kernels.window_max(shifted, pen, 5, 2), whole)
+    assert torch.equal(whole, _naive(shifted, pen, 5, 2))
+
+
+def test_failed_compile_warns_and_falls_back(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("no compiler in this test")
+
+    monkeypatch.setitem(kernels._state, "enabled", True)
+    monkeypatch.setitem(kernels._state, "fns", {1: broken, 2: broken})
+    shifted, pen = _case(1, torch.float32, 2, 4, 3, 3, 1)
+    with pytest.warns(RuntimeWarning, match="eager loop"):
+        got = kernels.window_max(shifted, pen, 4, 1)
+    assert torch.equal(got, _naive(shifted, pen, 4, 1))
+    assert kernels.compiled_enabled() is False  # no second attempt
+
+
+def test_environment_switch(monkeypatch):
+    monkeypatch.setitem(kernels._state, "enabled", None)
+    monkeypatch.setenv("DPM4D_COMPILE", "0")
+    assert kernels.compiled_enabled() is False
+    monkeypatch.setenv("DPM4D_COMPILE", "1")
+    assert kernels.compiled_enabled() is True
+
+
+def test_warm_up(compiled):
+    kernels.warm_up((7, 8), torch.float32)  # the default windows: compiled, no error
+    kernels.warm_up(None, torch.float32)  # exhaustive search: nothing to compile
+    with pytest.raises(ValueError):
+        kernels.warm_up((7,), torch.float32)
