@@ -456,13 +456,6 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
     return hog_bands([band], layout, dtype)
 
 
-def _batch_base(base: torch.Tensor, B: int, stride: int) -> torch.Tensor:
-    """``(B, N)``: ``base + b·stride`` (the flat histogram offset of each voting pixel of batch ``b``)."""
-    if B == 1:
-        return base.unsqueeze(0)
-    return base.unsqueeze(0) + torch.arange(B, device=base.device).unsqueeze(1) * stride
-
-
 def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype,
                         pad: tuple[int, int] | None = None, groups: int = 1) -> list:
     """Bilinear votes of the voting pixels into the shared cell grid, normalisation, crops.
@@ -483,8 +476,13 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     ncell = chc * cwc
     mg = mag.reshape(B, -1)
     # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
-    index = torch.add(_batch_base(base, B, 18 * ncell), obin.reshape(B, -1), alpha=ncell,
-                      out=_workspace().get("index", (B, base.numel()), torch.long, dev)).reshape(-1)
+    index = _workspace().get("index", (B, base.numel()), torch.long, dev)
+    ob = obin.reshape(B, -1)
+    for b in range(B):  # base + ncell·bin (+ the batch's offset), integers: exact
+        torch.add(base, ob[b], alpha=ncell, out=index[b])
+        if b:
+            index[b] += b * 18 * ncell
+    index = index.view(-1)
     # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
     # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and
     # value buffers are reused from corner to corner (same values, same order).
