@@ -20,6 +20,11 @@ follows the same resize/reduce chain as the image and each level's depth is thei
 (0 where no valid reading contributes), so holes never bleed into valid depth as zeros.
 Levels 0..interval−1 equal ``depth.resize_depth`` of the prepared depth; the reduced levels
 weight each reading by its validity mass along the whole chain.
+
+Fast path (HOG backbones, which define ``canvas_features``; not under autograd): the
+levels are resampled straight into their slots of the atlas canvas
+(``features/atlas.py``) and come back already padded; the same numbers as the generic path
+(resample level by level, ``level_features``, :func:`pad_features`), which the tests check.
 """
 
 from __future__ import annotations
