@@ -235,16 +235,22 @@ def _window(a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int):
 
 
 def _certificate(a, b, dc, radius: int, convex, line_max: torch.Tensor) -> torch.Tensor:
+    """:func:`_certificate_span` of the window ``d`` in ``[dc - r, dc + r]``."""
+    return _certificate_span(a, b, dc - radius - 1, dc + radius + 1, convex, line_max)
+
+
+def _certificate_span(a, b, d_below, d_above, convex, line_max: torch.Tensor) -> torch.Tensor:
     """Threshold a window maximum must exceed to be the maximum of its whole line.
 
-    Outside the window the penalty is at least ``q_out = min(q(dc - r - 1), q(dc + r + 1))``
+    The window holds the spring offsets ``d`` in ``(d_below, d_above)`` around the rest
+    offset; outside, the penalty is at least ``q_out = min(q(d_below), q(d_above))``
     (convex ``q``) and the score at most the line maximum, so no outside candidate reaches
     ``line_max - q_out``; a relative margin covers the rounding of both sides. A line with
     nothing on it (-inf) needs no search (NaN: the test is false); a non-convex spring
     never certifies (+inf). All arguments broadcast against ``line_max``.
     """
     dt = line_max.dtype
-    lo, hi = (dc - radius - 1).to(dt), (dc + radius + 1).to(dt)
+    lo, hi = d_below.to(dt), d_above.to(dt)
     q_out = torch.minimum(a * lo * lo + b * lo, a * hi * hi + b * hi)
     finite = torch.isfinite(line_max)
     sm = torch.where(finite, line_max, torch.zeros_like(line_max))
@@ -271,16 +277,18 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     n, h, w = s.shape
     length = s.shape[axis]
     dev = s.device
-    k = 2 * radius + 1
-    convex, dc, e, pen = _window(a, b, off, radius)
-    pad = radius + int(e.abs().max())
-    lines = (e - radius + pad)[:, None] + torch.arange(length + 2 * radius, device=dev)  # (N, length + 2r)
-    if axis == 2:
-        sp = torch.nn.functional.pad(s, (pad, pad), value=float("-inf"))
-        shifted = torch.gather(sp, 2, lines[:, None, :].expand(n, h, w + 2 * radius))
-    else:
-        sp = torch.nn.functional.pad(s, (0, 0, pad, pad), value=float("-inf"))
-        shifted = torch.gather(sp, 1, lines[:, :, None].expand(n, h + 2 * radius, w))
+    convex, dc, e, _ = _window(a, b, off, radius)
+    # one window for every map, candidates x = c + t for t in [lo, hi]: each map's own
+    # window (t in [e - r, e + r]) and whatever the other maps' rest offsets add beside it;
+    # all are real candidates (exact either way), and a shared window needs no per-map
+    # alignment of the lines, only their padding
+    lo, hi = int(e.min()) - radius, int(e.max()) + radius
+    t = torch.arange(lo, hi + 1, device=dev)
+    d = (off[:, None] - t[None, :]).to(s.dtype)  # the spring's offset of candidate t
+    pen = a[:, None] * d * d + b[:, None] * d  # as every other path computes it
+    pl, pr = max(0, -lo), max(0, hi)
+    sp = torch.nn.functional.pad(s, (pl, pr) if axis == 2 else (0, 0, pl, pr), value=float("-inf"))
+    shifted = sp.narrow(axis, lo + pl, length + hi - lo)
     vals = window_max(shifted, pen, length, axis)
     line_max = s.amax(dim=axis, keepdim=True)
     shape = (n, 1, 1)
@@ -289,7 +297,9 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     vm = vals if valid is None else vals.masked_fill(~valid, float("inf"))
     if certify:
         # (+inf, never certified, becomes the largest float: the +inf of invalid outputs stays above it)
-        thr = _certificate(a.view(shape), b.view(shape), dc.view(shape), radius, convex.view(shape), line_max)
+        # outside the shared window: d < off - hi or d > off - lo (the rest offset lies inside)
+        thr = _certificate_span(a.view(shape), b.view(shape), (off - hi - 1).view(shape), (off - lo + 1).view(shape),
+                                convex.view(shape), line_max)
         thr = thr.clamp(max=torch.finfo(s.dtype).max)
         ln, lk = (vm.amin(dim=axis, keepdim=True) <= thr).squeeze(axis).nonzero(as_tuple=True)
     else:
