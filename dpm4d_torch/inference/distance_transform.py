@@ -45,7 +45,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_tensor
-from dpm4d_torch.inference.kernels import window_max
+from dpm4d_torch.inference.kernels import window_max, window_size
 
 __all__ = [
     "distance_transform",
@@ -283,6 +283,8 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     # all are real candidates (exact either way), and a shared window needs no per-map
     # alignment of the lines, only their padding
     lo, hi = int(e.min()) - radius, int(e.max()) + radius
+    grow = window_size(hi - lo + 1) - (hi - lo + 1)  # the compiled kernel's lengths come in steps
+    lo, hi = lo - grow // 2, hi + grow - grow // 2
     t = torch.arange(lo, hi + 1, device=dev)
     d = (off[:, None] - t[None, :]).to(s.dtype)  # the spring's offset of candidate t
     pen = a[:, None] * d * d + b[:, None] * d  # as every other path computes it

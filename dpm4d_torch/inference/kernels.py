@@ -24,7 +24,7 @@ import warnings
 
 import torch
 
-__all__ = ["window_max", "use_compiled", "compiled_enabled", "warm_up"]
+__all__ = ["window_max", "window_size", "use_compiled", "compiled_enabled", "warm_up"]
 
 _BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds its temporaries)
 
@@ -87,6 +87,18 @@ def _compiled(axis: int):
     return fn
 
 
+_SIZE_STEP = 32  # compiled windows come in multiples of this many candidates
+
+
+def window_size(k: int) -> int:
+    """The window length to use for ``k`` candidates: ``k`` for the eager loop; for the
+    compiled kernel ``k`` rounded up to a multiple of 32, because its loop over candidates
+    is unrolled and every new length compiles a new kernel (the caller widens its window
+    by real candidates, which keeps the search exact; in the fused loop they cost little
+    and the wider window leaves next to nothing for the exhaustive fallback)."""
+    return -(-int(k) // _SIZE_STEP) * _SIZE_STEP if compiled_enabled() else int(k)
+
+
 def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> torch.Tensor:
     """``out[n, c] = max_j shifted[n, c + j] - pen[n, j]`` along ``axis`` (1 or 2).
 
@@ -119,7 +131,13 @@ def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | s
         return
     rx, ry = (radius, radius) if isinstance(radius, int) else tuple(radius)
     for axis, r in ((2, int(rx)), (1, int(ry))):
-        k = 2 * r + 1
-        shape = (2, 3 + k - 1, 4) if axis == 1 else (2, 3, 4 + k - 1)
-        window_max(torch.zeros(shape, dtype=dtype, device=device), torch.zeros(2, k, dtype=dtype, device=device),
-                   3 if axis == 1 else 4, axis)
+        # a level call's window spans 2r + 1 plus the spread of its maps' rest offsets
+        # (up to 8 cells in the published models; wider spreads compile when they occur)
+        for k in sorted({window_size(2 * r + 1 + spread) for spread in range(0, 9)}):
+            _warm(axis, k, dtype, device)
+
+
+def _warm(axis: int, k: int, dtype, device) -> None:
+    shape = (2, 3 + k - 1, 4) if axis == 1 else (2, 3, 4 + k - 1)
+    window_max(torch.zeros(shape, dtype=dtype, device=device), torch.zeros(2, k, dtype=dtype, device=device),
+               3 if axis == 1 else 4, axis)

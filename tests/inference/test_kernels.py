@@ -95,3 +95,27 @@ def test_warm_up(compiled):
     kernels.warm_up(None, torch.float32)  # exhaustive search: nothing to compile
     with pytest.raises(ValueError):
         kernels.warm_up((7,), torch.float32)
+
+
+def test_window_size(monkeypatch):
+    monkeypatch.setitem(kernels._state, "enabled", True)
+    assert [kernels.window_size(k) for k in (1, 15, 32, 33)] == [32, 32, 32, 64]
+    monkeypatch.setitem(kernels._state, "enabled", False)
+    assert [kernels.window_size(k) for k in (1, 15, 33)] == [1, 15, 33]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_distance_transform_compiled_equals_exhaustive(compiled, dtype):
+    """With the compiled kernel (windows widened to its lengths) the packed transform still
+    equals the exhaustive search, values and arg-max."""
+    from dpm4d_torch.inference.distance_transform import PackedCanvas, packed_distance_transform
+
+    g = torch.Generator().manual_seed(2)
+    cv = PackedCanvas((30, 7, 3), (40, 6, 2))
+    s = cv.pack([(torch.randn(5, h, w, generator=g, dtype=torch.float64) * 2).to(dtype) for h, w in zip(cv.heights, cv.widths)])
+    w = (torch.rand(5, 4, generator=g, dtype=torch.float64) * 0.05 + torch.tensor([0.002, -0.02, 0.002, -0.02], dtype=torch.float64)).to(dtype)
+    off = torch.randint(-5, 6, (5, 2), generator=g)
+    v, a = packed_distance_transform(s, w, off, cv, radius=(7, 8))
+    ve, ae = packed_distance_transform(s, w, off, cv, radius=None)
+    assert torch.equal(v, ve)
+    assert torch.equal(a, ae)
