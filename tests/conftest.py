@@ -11,9 +11,9 @@ import torch
 from dpm4d_torch.paths import pose_release_dir, shared_dir
 
 # The suite runs the eager window loop (compiling it costs tens of seconds in every process,
-# eval.py subprocesses included); tests/inference/test_kernels.py switches the compiled
-# kernel on and checks it against the eager loop.
-os.environ.setdefault("DPM4D_COMPILE", "0")
+# eval.py subprocesses included) whatever the caller's environment says;
+# tests/inference/test_kernels.py switches the compiled kernel on and checks it.
+os.environ["DPM4D_COMPILE"] = "0"
 
 
 @pytest.fixture(scope="session")

@@ -11,10 +11,12 @@ CUDA) fuses the loop into one kernel that reads each candidate once: the same op
 the same order (a subtraction, then maxima), so the same values bit for bit, about ten
 times faster on the project's 2-core CPU.
 
-Switch: ``DPM4D_COMPILE=0`` in the environment (or :func:`use_compiled` ``(False)``) keeps
-the eager loop; the default compiles on first use (tens of seconds once per process, less
-with inductor's on-disk cache). Where compiling fails (no C++ compiler, an unsupported
-device) a warning says so once and the eager loop is used from then on.
+Switch: ``DPM4D_COMPILE=1`` in the environment (or :func:`use_compiled` ``(True)``)
+compiles on first use; the default is the eager loop, because compiling costs 10-35 s per
+process on the project's 2-core machine, more than a few images gain: worth it for long
+runs (training, evaluating many frames, the benchmarks, which report it). Where compiling
+fails (no C++ compiler, an unsupported device) a warning says so once and the eager loop
+is used from then on.
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def _fused_cols(shifted: torch.Tensor, pen: torch.Tensor, size: int) -> torch.Te
 
 def use_compiled(enabled: bool | None) -> None:
     """Switch the compiled kernel on or off for this process (``None``: back to the
-    ``DPM4D_COMPILE`` environment variable, on unless it is ``0``)."""
+    ``DPM4D_COMPILE`` environment variable, off unless it is ``1``)."""
     _state["enabled"] = None if enabled is None else bool(enabled)
 
 
@@ -76,7 +78,7 @@ def compiled_enabled() -> bool:
     """Whether :func:`window_max` tries the compiled kernel."""
     if _state["enabled"] is not None:
         return _state["enabled"]
-    return os.environ.get("DPM4D_COMPILE", "1").strip().lower() not in ("0", "false", "no", "off")
+    return os.environ.get("DPM4D_COMPILE", "0").strip().lower() in ("1", "true", "yes", "on")
 
 
 def _compiled(axis: int):

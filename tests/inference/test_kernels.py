@@ -88,6 +88,8 @@ def test_environment_switch(monkeypatch):
     assert kernels.compiled_enabled() is False
     monkeypatch.setenv("DPM4D_COMPILE", "1")
     assert kernels.compiled_enabled() is True
+    monkeypatch.delenv("DPM4D_COMPILE")
+    assert kernels.compiled_enabled() is False  # eager unless asked
 
 
 def test_warm_up(compiled):
