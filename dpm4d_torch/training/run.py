@@ -467,9 +467,11 @@ class _Trainer:
                 bank.add([c.cpu() for c in crops], local.cpu(), r["types"][None], meta)
         return bank
 
-    def mine(self, cache: HardNegativeCache, r: int) -> int:
+    def mine(self, cache: HardNegativeCache, r: int, bound: bool = False) -> int:
         """Mine this round's share of the negative images (``negatives.per_round`` of them,
-        rotating through all; null: every image every round) into the cache."""
+        rotating through all; null: every image every round) into the cache. With ``bound``
+        the cache is cut to its ``cache_size`` hardest after every image (the same entries as
+        one cut at the end, as all scores are the current model's; memory stays at the bound)."""
         nc = self.tc["negatives"]
         new = 0
         n = len(self.negs)
@@ -498,6 +500,8 @@ class _Trainer:
             inv[order] = torch.arange(order.numel())
             payload = {"crop": [flat_crops[k] for k in inv.tolist()], "pos": flat_local[inv], "types": d["types"]}
             new += cache.add(keys, d["scores"].to(torch.float64), payload)
+            if bound and len(cache) > cache.capacity:
+                cache.shrink(evict_easy=False)
         return new
 
     def image_scores(self, scorer, pos_bank, ip, cache, ineg) -> torch.Tensor:
@@ -659,7 +663,7 @@ class _Trainer:
             t_round = time.perf_counter()
             bank = self.relabel()
             t_rel = time.perf_counter() - t_round
-            new = self.mine(cache, r)
+            new = self.mine(cache, r, bound=full_batch)
             if full_batch and len(cache) > cache.capacity:
                 # the bound holds for what is solved too: the cache_size hardest (all scores are
                 # the current model's: the new ones just mined, the others rescored last round)
