@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
     use_compiled(not args.eager)
     t0 = time.perf_counter()
-    warm_up(est.radius, dtype)
+    warm_up(est.radius, dtype, num_types=est.mixture.num_types)
     print(f"window kernel: {'compiled (one-time compile ' + format(time.perf_counter() - t0, '.1f') + ' s, not in the figures)' if compiled_enabled() else 'eager'}")
     with torch.no_grad():
         for n in names:

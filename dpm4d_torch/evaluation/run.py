@@ -627,7 +627,8 @@ def evaluate_config(
     # compile the distance-transform kernels before the clock starts (seconds_per_frame)
     from dpm4d_torch.inference.kernels import warm_up
 
-    warm_up(getattr(estimator, "radius", None), dtype)
+    mixture = getattr(estimator, "mixture", None)
+    warm_up(getattr(estimator, "radius", None), dtype, num_types=getattr(mixture, "num_types", None))
     pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames)
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:

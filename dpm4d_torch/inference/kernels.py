@@ -1,4 +1,5 @@
-"""The window maximum of the distance transform's values pass, eager or fused by ``torch.compile``.
+"""Inner loops of message passing, eager or fused by ``torch.compile``: the window maximum
+of the distance transform's values pass, and the best child type of every message.
 
 For maps ``n`` and output positions ``c`` of a line the window search is
 
@@ -26,7 +27,7 @@ import warnings
 
 import torch
 
-__all__ = ["window_max", "window_size", "use_compiled", "compiled_enabled", "warm_up"]
+__all__ = ["window_max", "window_size", "best_child", "use_compiled", "compiled_enabled", "warm_up"]
 
 _BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds its temporaries)
 
@@ -68,6 +69,68 @@ def _fused_cols(shifted: torch.Tensor, pen: torch.Tensor, size: int) -> torch.Te
     return out
 
 
+def _best_child_eager(vals, idx, bias, forb):
+    msg = kbest = better = None
+    for k in range(idx.shape[1]):
+        fk = forb[:, k]
+        cand = vals.index_select(1, idx[:, k])  # (B, M, RC)
+        cand.add_(bias[:, k, None])
+        if bool(fk.any()):  # a forbidden pair scores -1e10 (its bias is not added)
+            cand.index_fill_(1, fk.nonzero(as_tuple=True)[0], -1e10)
+        if msg is None:
+            msg = cand
+            kbest = torch.zeros_like(cand)
+            better = torch.empty_like(cand)
+        else:
+            # k·[cand > msg] maxima in the score dtype: float compares and maxima are the cheap kernels
+            torch.gt(cand, msg, out=better)
+            better.mul_(k)
+            torch.maximum(kbest, better, out=kbest)
+            torch.maximum(msg, cand, out=msg)
+    return msg, kbest
+
+
+def _best_child_fused(vals, idx, bias, forb):
+    msg = torch.where(forb[:, 0, None], -1e10, vals[:, idx[:, 0]] + bias[:, 0, None])
+    kbest = torch.zeros_like(msg)
+    for k in range(1, idx.shape[1]):
+        cand = torch.where(forb[:, k, None], -1e10, vals[:, idx[:, k]] + bias[:, k, None])
+        kbest = torch.where(cand > msg, float(k), kbest)
+        msg = torch.maximum(msg, cand)
+    return msg, kbest
+
+
+def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor):
+    """Messages of equation 4: the best child type of every (parent type, cell).
+
+    ``msg[b, m, x] = max_k vals[b, idx[m, k], x] + bias[m, k]`` (``-1e10`` where ``forb[m, k]``,
+    a forbidden pair: no bias added), and the arg-max ``k``, the lowest among ties.
+
+    Args:
+        vals: ``(B, N, RC)`` distance-transform values of the N triples.
+        idx: ``(M, T)`` int64 triple of each (kid, parent type) row ``m`` and child type.
+        bias: ``(M, T)`` pair biases (any value where forbidden), ``vals``' dtype.
+        forb: ``(M, T)`` bool forbidden pairs.
+
+    Returns:
+        ``(msg, kbest)``, both ``(B, M, RC)`` in ``vals``' dtype (``kbest`` integer-valued).
+    """
+    if compiled_enabled():
+        try:
+            with torch.no_grad():
+                return _compiled("best_child")(vals, idx, bias, forb)
+        except Exception as e:
+            _give_up(e)
+    return _best_child_eager(vals, idx, bias, forb)
+
+
+def _give_up(e: Exception) -> None:
+    warnings.warn(f"dpm4d_torch: torch.compile of a message-passing kernel failed ({type(e).__name__}: "
+                  f"{str(e).splitlines()[0] if str(e) else ''}); using the eager loops (DPM4D_COMPILE=0 "
+                  f"skips the attempt)", RuntimeWarning, stacklevel=3)
+    _state["enabled"] = False
+
+
 def use_compiled(enabled: bool | None) -> None:
     """Switch the compiled kernel on or off for this process (``None``: back to the
     ``DPM4D_COMPILE`` environment variable, off unless it is ``1``)."""
@@ -81,11 +144,14 @@ def compiled_enabled() -> bool:
     return os.environ.get("DPM4D_COMPILE", "0").strip().lower() in ("1", "true", "yes", "on")
 
 
-def _compiled(axis: int):
-    fn = _state["fns"].get(axis)
+_FUSED = {1: _fused_rows, 2: _fused_cols, "best_child": _best_child_fused}
+
+
+def _compiled(key):
+    fn = _state["fns"].get(key)
     if fn is None:
-        fn = torch.compile(_fused_rows if axis == 1 else _fused_cols, dynamic=True, fullgraph=True)
-        _state["fns"][axis] = fn
+        fn = torch.compile(_FUSED[key], dynamic=True, fullgraph=True)
+        _state["fns"][key] = fn
     return fn
 
 
@@ -119,17 +185,22 @@ def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -
             with torch.no_grad():
                 return _compiled(axis)(shifted, pen, size)
         except Exception as e:  # no compiler, unsupported device...: eager from now on
-            warnings.warn(f"dpm4d_torch: torch.compile of the distance-transform window failed ({type(e).__name__}: "
-                          f"{str(e).splitlines()[0] if str(e) else ''}); using the eager loop (DPM4D_COMPILE=0 "
-                          f"skips the attempt)", RuntimeWarning, stacklevel=2)
-            _state["enabled"] = False
+            _give_up(e)
     return _eager(shifted, pen, size, axis)
 
 
-def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None) -> None:
-    """Compile the kernels for the windows of ``radius`` (int, ``(rx, ry)`` or ``None``) now,
-    on tiny inputs, so that a timed run does not pay for it (no-op when compiling is off)."""
-    if radius is None or not compiled_enabled():
+def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None,
+            num_types: int | None = None) -> None:
+    """Compile the kernels for the windows of ``radius`` (int, ``(rx, ry)`` or ``None``) and,
+    given ``num_types``, the best-child kernel, now, on tiny inputs, so that a timed run does
+    not pay for it (no-op when compiling is off)."""
+    if not compiled_enabled():
+        return
+    if num_types:
+        t = int(num_types)
+        best_child(torch.zeros(1, 2, 3, dtype=dtype, device=device), torch.zeros(2, t, dtype=torch.long, device=device),
+                   torch.zeros(2, t, dtype=dtype, device=device), torch.zeros(2, t, dtype=torch.bool, device=device))
+    if radius is None:
         return
     rx, ry = (radius, radius) if isinstance(radius, int) else tuple(radius)
     for axis, r in ((2, int(rx)), (1, int(ry))):

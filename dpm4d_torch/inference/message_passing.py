@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from dpm4d_torch.inference.kernels import best_child
 from dpm4d_torch.inference.distance_transform import (
     DTStats,
     PackedCanvas,
@@ -161,24 +162,8 @@ def pass_messages(
         bidx = model.bias_index[kid_t]  # (nk, T, T)
         bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[bidx.clamp(min=0)])
         # running max over child types k; the best type is the last k that was strictly
-        # better than the running max, i.e. the lowest k among ties (kept as k·[cand > msg]
-        # maxima in the score dtype: float compares and maxima are the cheap kernels)
-        msg = kbest = better = None
-        for k in range(t):
-            fk = forb[:, :, k].reshape(-1)  # (nk * T_l,)
-            cand = vals.index_select(1, tabc[:, :, k].reshape(-1))  # (B, nk * T_l, RC)
-            cand.add_(bias[:, :, k].reshape(-1)[None, :, None])
-            if bool(fk.any()):  # a forbidden pair scores -1e10 (its bias is not added)
-                cand.index_fill_(1, fk.nonzero(as_tuple=True)[0], -1e10)
-            if msg is None:
-                msg = cand
-                kbest = torch.zeros_like(cand)
-                better = torch.empty_like(cand)
-            else:
-                torch.gt(cand, msg, out=better)
-                better.mul_(k)
-                torch.maximum(kbest, better, out=kbest)
-                torch.maximum(msg, cand, out=msg)
+        # better than the running max, i.e. the lowest k among ties
+        msg, kbest = best_child(vals, tabc.reshape(nk * t, t), bias.reshape(nk * t, t), forb.reshape(nk * t, t))
         msg = msg.view(b, nk, t, r, c)
         kbest = kbest.to(torch.uint8).view(b, nk, t, rc)
         for a, kid in enumerate(kids):

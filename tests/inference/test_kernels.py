@@ -93,7 +93,7 @@ def test_environment_switch(monkeypatch):
 
 
 def test_warm_up(compiled):
-    kernels.warm_up((7, 8), torch.float32)  # the default windows: compiled, no error
+    kernels.warm_up((7, 8), torch.float32, num_types=4)  # the default windows: compiled, no error
     kernels.warm_up(None, torch.float32)  # exhaustive search: nothing to compile
     with pytest.raises(ValueError):
         kernels.warm_up((7,), torch.float32)
@@ -121,3 +121,25 @@ def test_distance_transform_compiled_equals_exhaustive(compiled, dtype):
     ve, ae = packed_distance_transform(s, w, off, cv, radius=None)
     assert torch.equal(v, ve)
     assert torch.equal(a, ae)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_best_child_compiled_equals_eager(compiled, dtype):
+    g = torch.Generator().manual_seed(9)
+    b, n, rc, m, t = 2, 7, 13, 5, 4
+    vals = torch.randint(-3, 3, (b, n, rc), generator=g).to(dtype)  # small integers: many exact ties
+    idx = torch.randint(0, n, (m, t), generator=g)
+    bias = torch.randint(-1, 2, (m, t), generator=g).to(dtype)
+    forb = torch.rand(m, t, generator=g) < 0.3
+    forb[0] = True  # a row with every pair forbidden
+    msg, kb = kernels.best_child(vals, idx, bias, forb)
+    kernels.use_compiled(False)
+    msg0, kb0 = kernels.best_child(vals, idx, bias, forb)
+    kernels.use_compiled(True)
+    assert torch.equal(msg, msg0) and torch.equal(kb, kb0)
+    # against the definition: max over k, lowest k among ties
+    cand = torch.where(forb[None, :, :, None], torch.tensor(-1e10, dtype=dtype),
+                       vals[:, idx] + bias[None, :, :, None])  # (B, M, T, RC)
+    best = cand.amax(dim=2)
+    first = (cand == best[:, :, None]).to(torch.int64).argmax(dim=2)
+    assert torch.equal(msg0, best) and torch.equal(kb0.long(), first)
