@@ -261,7 +261,7 @@ def _certificate_span(a, b, d_below, d_above, convex, line_max: torch.Tensor) ->
 
 
 def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int, certify: bool,
-                 axis: int = 2, valid: torch.Tensor | None = None):
+                 axis: int = 2, valid: torch.Tensor | None = None, source: torch.Tensor | None = None):
     """Certified windowed 1-D pass of one level, values only, same grid as the input.
 
     s (N, H, W) (-inf = no candidate), lines along ``axis`` (2: rows, the x pass; 1: columns,
@@ -269,12 +269,14 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     d = c + off - x. The window is searched as a running maximum over its K shifted copies
     of the line (:func:`dpm4d_torch.inference.kernels.window_max`, no index bookkeeping: the
     arg-max is recovered later, only where backtracking needs it, by :func:`packed_argmax_at`).
-    ``valid`` (H, W) bool: only these outputs are certified / recomputed.
+    ``valid`` (H, W) bool: only these outputs are certified / recomputed. ``source`` (N,)
+    long: map n reads ``s[source[n]]`` (several springs on one map; ``s`` is then (M, H, W)).
 
     Returns values (N, H, W), the line maxima (``s.amax(axis, keepdim=True)``, which the
     certificate used) and the fallback count.
     """
-    n, h, w = s.shape
+    _, h, w = s.shape
+    n = s.shape[0] if source is None else int(source.numel())
     length = s.shape[axis]
     dev = s.device
     convex, dc, e, _ = _window(a, b, off, radius)
@@ -291,8 +293,10 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
     pl, pr = max(0, -lo), max(0, hi)
     sp = torch.nn.functional.pad(s, (pl, pr) if axis == 2 else (0, 0, pl, pr), value=float("-inf"))
     shifted = sp.narrow(axis, lo + pl, length + hi - lo)
-    vals = window_max(shifted, pen, length, axis)
+    vals = window_max(shifted, pen, length, axis, index=source)
     line_max = s.amax(dim=axis, keepdim=True)
+    if source is not None:
+        line_max = line_max.index_select(0, source)
     shape = (n, 1, 1)
     # the outputs to search exhaustively: first the lines holding any (a line minimum at or
     # below the line's threshold), then the outputs inside those lines
@@ -309,10 +313,11 @@ def _dt1d_window(s: torch.Tensor, a: torch.Tensor, b: torch.Tensor, off: torch.T
         ln, lk = torch.ones(line_max.squeeze(axis).shape, dtype=torch.bool, device=dev).nonzero(as_tuple=True)
     nf = 0
     if ln.numel():
+        sn = ln if source is None else source[ln]
         if axis == 2:
-            lv, ls, lt = vm[ln, lk, :], s[ln, lk, :], thr[ln, lk, 0]
+            lv, ls, lt = vm[ln, lk, :], s[sn, lk, :], thr[ln, lk, 0]
         else:
-            lv, ls, lt = vm[ln, :, lk], s[ln, :, lk], thr[ln, 0, lk]
+            lv, ls, lt = vm[ln, :, lk], s[sn, :, lk], thr[ln, 0, lk]
         li, pos = (lv <= lt[:, None]).nonzero(as_tuple=True)
         nf = int(li.numel())
         # penalty table per map over every offset a line can hold, in reverse order, so
@@ -506,22 +511,35 @@ def packed_distance_transform_values(
     canvas: PackedCanvas,
     radius: int | tuple[int, int] | None = 6,
     stats: DTStats | None = None,
+    source: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Values of the exact packed distance transform (eq. 4), without the arg-max.
 
     What message passing needs: :func:`packed_distance_transform`'s values, at a fraction
     of its cost; :func:`packed_argmax_at` recovers the arg-max of any output afterwards.
 
-    Args: as :func:`packed_distance_transform`.
+    Args: as :func:`packed_distance_transform`, and
+        source: optional ``(N,)`` int64: transform ``n`` uses the map ``score[source[n]]``
+            (``score`` is then ``(M, R, C)``; several springs on one map are not copied).
 
     Returns:
         ``(values, col_max)``: ``values (N, R, C)`` (-inf outside the levels) and
         ``col_max (N, L, C)``, per level the maximum over each column of the x pass (the
         y pass's certificate; -inf beyond a level's width), for :func:`packed_argmax_at`.
     """
-    score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
+    if source is None:
+        score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
+    else:
+        score = check_tensor(score, "score", ["M", canvas.rows, canvas.cols], floating=True)
+        source = check_tensor(source, "source", ["N"], dtypes=(torch.int64,))
+        if source.numel() and (int(source.min()) < 0 or int(source.max()) >= score.shape[0]):
+            raise ValueError(f"source: map indices must lie in [0, {score.shape[0]})")
+        n = int(source.numel())
+        springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
+        offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
+        window_radii(radius)
     radii = window_radii(radius)
-    return _packed_dt(score, springs, offsets, canvas, radii or (0, 0), radii is not None, stats)
+    return _packed_dt(score, springs, offsets, canvas, radii or (0, 0), radii is not None, stats, source)
 
 
 def packed_distance_transform(
@@ -595,9 +613,10 @@ def _level_groups(canvas: PackedCanvas) -> list[list[int]]:
     return groups
 
 
-def _packed_dt(score, springs, offsets, canvas, radii, certify, stats):
+def _packed_dt(score, springs, offsets, canvas, radii, certify, stats, source=None):
     rx, ry = radii
-    n, rows, cols = score.shape
+    _, rows, cols = score.shape
+    n = score.shape[0] if source is None else int(source.numel())
     dev = score.device
     ninf = float("-inf")
     # every level cell is written below: only the cells outside the levels are filled here
@@ -614,7 +633,7 @@ def _packed_dt(score, springs, offsets, canvas, radii, certify, stats):
             (l,) = g
             r0, h, w = canvas.row0[l], canvas.heights[l], canvas.widths[l]
             s = score[:, r0 : r0 + h, :w]
-            tx, _, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], rx, certify)  # along x: (N, h, w)
+            tx, _, f1 = _dt1d_window(s, a1, b1, offsets[:, 0], rx, certify, source=source)  # along x: (N, h, w)
             ty, cm, f2 = _dt1d_window(tx, a2, b2, offsets[:, 1], ry, certify, axis=1)  # along y
             values[:, r0 : r0 + h, :w] = ty
             col_max[:, l, :w] = cm[:, 0]
@@ -629,7 +648,7 @@ def _packed_dt(score, springs, offsets, canvas, radii, certify, stats):
         xs = torch.cat([score[:, r0 : r0 + h, :wmax] for r0, h in zip(r0s, hs)], dim=1)
         vx = torch.cat([(torch.arange(wmax, device=dev) < w).expand(h, wmax) for h, w in zip(hs, ws)], dim=0)
         xs = xs.masked_fill(~vx, ninf)
-        tx, _, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], rx, certify, valid=vx)
+        tx, _, f1 = _dt1d_window(xs, a1, b1, offsets[:, 0], rx, certify, valid=vx, source=source)
         # y slab (N, hmax, sum w): the levels side by side, -inf below each level
         ro = [0]
         for h in hs[:-1]:

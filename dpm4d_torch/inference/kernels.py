@@ -34,8 +34,8 @@ _BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds it
 _state: dict = {"enabled": None, "fns": {}}
 
 
-def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> torch.Tensor:
-    n = shifted.shape[0]
+def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int, index=None) -> torch.Tensor:
+    n = shifted.shape[0] if index is None else int(index.numel())
     shape = (n, size, shifted.shape[2]) if axis == 1 else (n, shifted.shape[1], size)
     vals = shifted.new_empty(shape)
     per_map = max(1, shape[1] * shape[2])
@@ -43,7 +43,8 @@ def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> to
     tmp = shifted.new_empty((min(n, step),) + shape[1:])
     for i0 in range(0, n, step):
         i1 = min(n, i0 + step)
-        sh, v, t, p = shifted[i0:i1], vals[i0:i1], tmp[: i1 - i0], pen[i0:i1]
+        sh = shifted[i0:i1] if index is None else shifted.index_select(0, index[i0:i1])
+        v, t, p = vals[i0:i1], tmp[: i1 - i0], pen[i0:i1]
         for j in range(pen.shape[1]):
             cand = sh.narrow(axis, j, size)  # candidate j of every output: the line shifted by j
             pj = p[:, j, None, None]
@@ -53,6 +54,10 @@ def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> to
                 torch.sub(cand, pj, out=t)
                 torch.maximum(v, t, out=v)
     return vals
+
+
+def _fused_cols_indexed(shifted: torch.Tensor, pen: torch.Tensor, size: int, index: torch.Tensor) -> torch.Tensor:
+    return _fused_cols(shifted[index], pen, size)
 
 
 def _fused_rows(shifted: torch.Tensor, pen: torch.Tensor, size: int) -> torch.Tensor:
@@ -144,7 +149,7 @@ def compiled_enabled() -> bool:
     return os.environ.get("DPM4D_COMPILE", "0").strip().lower() in ("1", "true", "yes", "on")
 
 
-_FUSED = {1: _fused_rows, 2: _fused_cols, "best_child": _best_child_fused}
+_FUSED = {1: _fused_rows, 2: _fused_cols, "2i": _fused_cols_indexed, "best_child": _best_child_fused}
 
 
 def _compiled(key):
@@ -167,8 +172,10 @@ def window_size(k: int) -> int:
     return -(-int(k) // _SIZE_STEP) * _SIZE_STEP if compiled_enabled() else int(k)
 
 
-def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -> torch.Tensor:
-    """``out[n, c] = max_j shifted[n, c + j] - pen[n, j]`` along ``axis`` (1 or 2).
+def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int,
+               index: torch.Tensor | None = None) -> torch.Tensor:
+    """``out[n, c] = max_j shifted[n, c + j] - pen[n, j]`` along ``axis`` (1 or 2); with
+    ``index`` (N,) int64, line ``n`` is ``shifted[index[n]]`` (axis 2 only).
 
     Args:
         shifted: ``(N, H + K - 1, W)`` (axis 1) or ``(N, H, W + K - 1)`` (axis 2) aligned lines,
@@ -180,13 +187,17 @@ def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int) -
     Returns:
         ``(N, H, W)`` window maxima (a new tensor).
     """
+    if index is not None and axis != 2:
+        raise ValueError("index: only the x pass (axis 2) reads its lines through an index")
     if compiled_enabled():
         try:
             with torch.no_grad():
-                return _compiled(axis)(shifted, pen, size)
+                if index is None:
+                    return _compiled(axis)(shifted, pen, size)
+                return _compiled("2i")(shifted, pen, size, index)
         except Exception as e:  # no compiler, unsupported device...: eager from now on
             _give_up(e)
-    return _eager(shifted, pen, size, axis)
+    return _eager(shifted, pen, size, axis, index)
 
 
 def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | str | None = None,
@@ -212,5 +223,7 @@ def warm_up(radius, dtype: torch.dtype = torch.float32, device: torch.device | s
 
 def _warm(axis: int, k: int, dtype, device) -> None:
     shape = (2, 3 + k - 1, 4) if axis == 1 else (2, 3, 4 + k - 1)
-    window_max(torch.zeros(shape, dtype=dtype, device=device), torch.zeros(2, k, dtype=dtype, device=device),
-               3 if axis == 1 else 4, axis)
+    x, pen = torch.zeros(shape, dtype=dtype, device=device), torch.zeros(2, k, dtype=dtype, device=device)
+    window_max(x, pen, 3 if axis == 1 else 4, axis)
+    if axis == 2:  # message passing's x pass reads shared maps through an index
+        window_max(x, pen, 4, axis, index=torch.tensor([1, 0], device=device))

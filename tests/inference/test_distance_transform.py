@@ -215,3 +215,21 @@ def test_argmax_at_matches_values_pass(dtype, radius):
         own = (s[maps, r, c] - (a1 * dx * dx + b1 * dx)) - (a2 * dy * dy + b2 * dy)
         fin = torch.isfinite(v)
         assert torch.equal(own[fin], v[fin])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_values_with_source_index(dtype):
+    """Several springs on shared maps through ``source`` give the values of the copied maps."""
+    g = torch.Generator().manual_seed(13)
+    cv = PackedCanvas((10, 6, 3), (9, 5, 2))
+    maps = cv.pack([(torch.randn(3, h, w, generator=g, dtype=torch.float64) * 2).to(dtype) for h, w in zip(cv.heights, cv.widths)])
+    source = torch.tensor([2, 0, 2, 1, 0, 2])
+    w = _random_springs(6, g, dtype)
+    off = torch.randint(-3, 4, (6, 2), generator=g)
+    st1, st2 = DTStats(), DTStats()
+    v1, c1 = packed_distance_transform_values(maps, w, off, cv, radius=2, stats=st1, source=source)
+    v2, c2 = packed_distance_transform_values(maps[source], w, off, cv, radius=2, stats=st2)
+    assert torch.equal(v1, v2) and torch.equal(c1, c2)
+    assert (st1.fallback_x, st1.fallback_y) == (st2.fallback_x, st2.fallback_y)
+    with pytest.raises(ValueError, match="source"):
+        packed_distance_transform_values(maps, w, off, cv, source=torch.tensor([0, 1, 2, 3, 0, 0]))

@@ -57,6 +57,10 @@ def test_compiled_equals_eager(compiled, dtype, axis):
         assert got.shape == (n, h, w)
         assert torch.equal(got, ref)
         assert torch.equal(ref, _naive(shifted, pen, size, axis))
+        if axis == 2:  # lines read through an index (shared maps)
+            index = torch.arange(n).flip(0).repeat(2)
+            got_i = kernels.window_max(shifted, pen.repeat(2, 1), size, axis, index=index)
+            assert torch.equal(got_i, _naive(shifted[index], pen.repeat(2, 1), size, axis))
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
