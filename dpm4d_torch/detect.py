@@ -169,11 +169,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--depth", nargs="*", default=None, help="one depth image (mm) per image, RGB-D models")
     ap.add_argument("--thresh", type=float, default=None, help="root score threshold (default: the model's)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--compile", action="store_true",
+                    help="fuse the message-passing loops with torch.compile (same output; pays off from a few dozen "
+                         "images, compiling takes 10-35 s; also DPM4D_COMPILE=1)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.compile:
+        from dpm4d_torch.inference.kernels import use_compiled
+
+        use_compiled(True)
     try:
         run(args)
     except ValueError as e:

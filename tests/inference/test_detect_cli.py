@@ -69,3 +69,16 @@ def test_rgbd_needs_depth(tmp_path, pose_release):
     doc = json.loads((tmp_path / "o.json").read_text())
     assert len(doc["images"][0]["detections"]) >= 1
     assert main([str(ck), str(img), str(img), "--out", str(tmp_path / "o.json"), "--depth", str(depth)]) == 2
+
+
+def test_compile_flag_switches_the_kernels_on(tmp_path, buffy, pose_release, monkeypatch):
+    import dpm4d_torch.inference.kernels as kernels
+
+    calls = []
+    monkeypatch.setattr(kernels, "use_compiled", lambda on: calls.append(on))  # record, do not compile here
+    img = pose_release / "v1.4" / "images" / "im0111.jpg"
+    assert main([str(buffy), str(img), "--out", str(tmp_path / "a.json"), "--compile"]) == 0
+    assert calls == [True]
+    assert main([str(buffy), str(img), "--out", str(tmp_path / "b.json")]) == 0
+    assert calls == [True]
+    assert (tmp_path / "a.json").read_text() == (tmp_path / "b.json").read_text()
