@@ -33,6 +33,8 @@ eval:
                          # elbows/knees for APK (the paper lifts the final pose only; its tables
                          # have no elbow/knee column). More costs lifting time per frame.
   dtype: float32         # float32 (fast) or float64 (the reference path)
+  compile: null          # true: fuse the message-passing loops with torch.compile (same numbers;
+                         # 10-35 s once per run, worth it from a few dozen frames); null: DPM4D_COMPILE
   progress: true         # tqdm progress bar
   pictures: true         # PR curves, qualitative grid, polisphere fits, bar chart
   qualitative_frames: 6  # frames in the qualitative grid

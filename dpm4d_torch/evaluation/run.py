@@ -624,9 +624,12 @@ def evaluate_config(
     n_frames = len(loader.dataset)
     keep = _keep_indices(n_frames, int(ev.get("qualitative_frames", 6)) if ev.get("pictures", True) else 0)
     t0 = time.perf_counter()
-    # compile the distance-transform kernels before the clock starts (seconds_per_frame)
-    from dpm4d_torch.inference.kernels import warm_up
+    # eval.compile: the fused message-passing loops, compiled before the clock starts
+    # (seconds_per_frame)
+    from dpm4d_torch.inference.kernels import use_compiled, warm_up
 
+    if ev.get("compile") is not None:
+        use_compiled(bool(ev.get("compile")))
     mixture = getattr(estimator, "mixture", None)
     warm_up(getattr(estimator, "radius", None), dtype, num_types=getattr(mixture, "num_types", None))
     pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames)
