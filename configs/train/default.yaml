@@ -39,7 +39,8 @@ negatives:
   thresh: -1.0         # hard negatives: every root location scoring >= this
   max_per_image: 300   # the hardest ones per image and round
   per_round: null      # negative images mined per round (rotating through all); null: all (the reference)
-  cache_size: 3000     # bound of the hard-negative cache
+  cache_size: 12000    # bound of the hard-negative cache (3000 held ~2 % of the cells the model scored >= -1:
+                       # every round chased new ones, and the 26-part RGB model scored all background above the people)
   evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
                        # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
