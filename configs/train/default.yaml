@@ -7,6 +7,8 @@ init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuni
 num_frames: 60         # train on at most this many frames (evenly spaced); null: all
 rounds: 4              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache)
 radius: 8              # distance-transform window (exact either way)
+compile: null          # true: fuse inference's message-passing loops with torch.compile (same model;
+                       # ~10-35 s of compiling per process); null: the DPM4D_COMPILE environment variable
 thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
 progress: true         # tqdm bars
 verbose: true

@@ -839,6 +839,13 @@ def run(cfg: Any) -> Path:
     was_det = torch.are_deterministic_algorithms_enabled()
     was_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    # train.compile: the fused message-passing loops of inference (bit-identical answers, so
+    # the same seed still gives the same model); null leaves DPM4D_COMPILE in charge
+    from dpm4d_torch.inference import kernels
+
+    was_compiled = kernels._state["enabled"]
+    if c["train"].get("compile") is not None:
+        kernels.use_compiled(bool(c["train"]["compile"]))
     try:
         trainer = _Trainer(c, ctx)
         trainer.setup()
@@ -848,5 +855,6 @@ def run(cfg: Any) -> Path:
                      f"{time.perf_counter() - trainer.t0:.1f} s, peak RSS {_peak_rss_mb():.0f} MB")
     finally:
         torch.use_deterministic_algorithms(was_det, warn_only=was_warn)
+        kernels.use_compiled(was_compiled)
         D.shutdown(ctx)
     return out / "model.pt"

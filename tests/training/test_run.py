@@ -152,3 +152,28 @@ def test_fine_tune_published_parse_model(tmp_path, pose_release):
     assert (tmp_path / "ft" / "model.mat").is_file()
     again = load_model(tmp_path / "ft" / "model.mat")
     torch.testing.assert_close(again.filters.double(), est.mixture.filters.double())
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
+def test_compiled_inference_trains_the_same_model(trained, scenes, tmp_path):
+    """train.compile=true (inference's fused loops) gives the eager run's model bit for bit,
+    and leaves the process's compile switch as it found it."""
+    import warnings
+
+    import dpm4d_torch.inference.kernels as kernels
+
+    kernels.use_compiled(True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kernels.window_max(torch.zeros(1, 3, 2), torch.zeros(1, 2), 2, 1)  # a failed compile switches it off
+    ok = kernels.compiled_enabled()
+    kernels.use_compiled(None)
+    if not ok:
+        pytest.skip("torch.compile is unavailable on this machine (no C++ toolchain?)")
+    root, _ = scenes
+    before = kernels._state["enabled"]
+    run(tiny_cfg(root, tmp_path / "compiled", compile=True))
+    assert kernels._state["enabled"] == before
+    a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]
+    b = torch.load(tmp_path / "compiled" / "model.pt", weights_only=True)["mixture"]["state"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
