@@ -122,8 +122,7 @@ def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: 
     """
     if compiled_enabled():
         try:
-            with torch.no_grad():
-                return _compiled("best_child")(vals, idx, bias, forb)
+            return _run("best_child", vals, idx, bias, forb)
         except Exception as e:
             _give_up(e)
     return _best_child_eager(vals, idx, bias, forb)
@@ -150,6 +149,17 @@ def compiled_enabled() -> bool:
 
 
 _FUSED = {1: _fused_rows, 2: _fused_cols, "2i": _fused_cols_indexed, "best_child": _best_child_fused}
+
+
+# Variants one kernel may need in a process: dtypes x window lengths x dynamo's size-1
+# specialisations (a level one cell high, a batch of one). Dynamo's default of 8 is hit in
+# long runs (training), where fullgraph=True makes it a hard failure.
+_RECOMPILE_LIMIT = 64
+
+
+def _run(key, *args):
+    with torch.no_grad(), torch._dynamo.config.patch(recompile_limit=_RECOMPILE_LIMIT):
+        return _compiled(key)(*args)
 
 
 def _compiled(key):
@@ -191,10 +201,9 @@ def window_max(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int,
         raise ValueError("index: only the x pass (axis 2) reads its lines through an index")
     if compiled_enabled():
         try:
-            with torch.no_grad():
-                if index is None:
-                    return _compiled(axis)(shifted, pen, size)
-                return _compiled("2i")(shifted, pen, size, index)
+            if index is None:
+                return _run(axis, shifted, pen, size)
+            return _run("2i", shifted, pen, size, index)
         except Exception as e:  # no compiler, unsupported device...: eager from now on
             _give_up(e)
     return _eager(shifted, pen, size, axis, index)

@@ -172,7 +172,11 @@ def test_compiled_inference_trains_the_same_model(trained, scenes, tmp_path):
         pytest.skip("torch.compile is unavailable on this machine (no C++ toolchain?)")
     root, _ = scenes
     before = kernels._state["enabled"]
-    run(tiny_cfg(root, tmp_path / "compiled", compile=True))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        run(tiny_cfg(root, tmp_path / "compiled", compile=True))
+    fell_back = [str(w.message) for w in seen if "torch.compile" in str(w.message)]
+    assert not fell_back, fell_back  # the compiled kernels really ran, all the way
     assert kernels._state["enabled"] == before
     a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]
     b = torch.load(tmp_path / "compiled" / "model.pt", weights_only=True)["mixture"]["state"]
