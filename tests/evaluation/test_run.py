@@ -12,6 +12,7 @@ from omegaconf import OmegaConf
 
 from dpm4d_torch.evaluation import run as R
 from dpm4d_torch.evaluation.pipeline import FramePoses
+from dpm4d_torch.model.dpm import Detection
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -211,18 +212,6 @@ def test_evaluated_pose_must_overlap_box():
 
 
 # ------------------------------------------------------------------ end to end, fake estimator
-from dataclasses import dataclass as _dc
-
-
-@_dc
-class _Det:
-    score: float
-    boxes: torch.Tensor
-    joints: torch.Tensor
-    types: torch.Tensor
-    level: int = 0
-
-
 class OracleEstimator:
     """detect() returns, frame by frame in dataset order, the true part points + an offset."""
 
@@ -240,7 +229,7 @@ class OracleEstimator:
         for _ in range(rgb.shape[0]):
             p = (self.parts[self.n] + self.offset).to(rgb.dtype)
             self.n += 1
-            out.append([_Det(1.0, torch.cat([p - 8, p + 8], 1), p, torch.zeros(p.shape[0], dtype=torch.long))])
+            out.append([Detection(1.0, torch.cat([p - 8, p + 8], 1), p, torch.zeros(p.shape[0], dtype=torch.long), 0)])
         return out
 
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass
 
 import pytest
 import torch
 
 from dpm4d_torch.kinematics.body import load_body
+from dpm4d_torch.model.dpm import Detection
 from dpm4d_torch.kinematics.lifting import (
     KinematicLifter,
     LiftingSettings,
@@ -194,15 +194,6 @@ def test_lifter_carries_the_choice_across_calls(videos):
 
 
 # ------------------------------------------------------------------------------ pipeline
-@dataclass
-class _Det:
-    score: float
-    boxes: torch.Tensor
-    joints: torch.Tensor
-    types: torch.Tensor
-    level: int = 0
-
-
 class _Estimator:
     uses_depth = True
     thresh = -1.0
@@ -211,7 +202,7 @@ class _Estimator:
         self.parts = parts  # (B, D, P, 2) per call, D detections with decreasing scores
 
     def detect(self, rgb, depth, thresh):
-        return [[_Det(float(3 - d), torch.zeros(p.shape[0], 4), p.clone(), torch.zeros(p.shape[0], dtype=torch.long))
+        return [[Detection(float(3 - d), torch.zeros(p.shape[0], 4), p.clone(), torch.zeros(p.shape[0], dtype=torch.long), 0)
                  for d, p in enumerate(frame)] for frame in self.parts[: rgb.shape[0]]]
 
 
