@@ -495,13 +495,17 @@ def window_radii(radius) -> tuple[int, int] | None:
     return int(pair[0]), int(pair[1])
 
 
-def _check_packed(score, springs, offsets, canvas, radius):
-    score = check_tensor(score, "score", ["N", canvas.rows, canvas.cols], floating=True)
-    n = score.shape[0]
+def _check_packed(score, springs, offsets, canvas, radius, source=None):
+    """Validated ``(score, springs, offsets, source)`` and the normalised radii."""
+    score = check_tensor(score, "score", ["N" if source is None else "M", canvas.rows, canvas.cols], floating=True)
+    if source is not None:
+        source = check_tensor(source, "source", ["N"], dtypes=(torch.int64,))
+        if source.numel() and (int(source.min()) < 0 or int(source.max()) >= score.shape[0]):
+            raise ValueError(f"source: map indices must lie in [0, {score.shape[0]})")
+    n = score.shape[0] if source is None else int(source.numel())
     springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
     offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
-    window_radii(radius)
-    return score, springs, offsets
+    return score, springs, offsets, source, window_radii(radius)
 
 
 def packed_distance_transform_values(
@@ -527,18 +531,7 @@ def packed_distance_transform_values(
         ``col_max (N, L, C)``, per level the maximum over each column of the x pass (the
         y pass's certificate; -inf beyond a level's width), for :func:`packed_argmax_at`.
     """
-    if source is None:
-        score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
-    else:
-        score = check_tensor(score, "score", ["M", canvas.rows, canvas.cols], floating=True)
-        source = check_tensor(source, "source", ["N"], dtypes=(torch.int64,))
-        if source.numel() and (int(source.min()) < 0 or int(source.max()) >= score.shape[0]):
-            raise ValueError(f"source: map indices must lie in [0, {score.shape[0]})")
-        n = int(source.numel())
-        springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
-        offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
-        window_radii(radius)
-    radii = window_radii(radius)
+    score, springs, offsets, source, radii = _check_packed(score, springs, offsets, canvas, radius, source)
     return _packed_dt(score, springs, offsets, canvas, radii or (0, 0), radii is not None, stats, source)
 
 
@@ -574,8 +567,8 @@ def packed_distance_transform(
         ``argmax (N, R, C)`` int64 flat canvas index ``row * C + col`` of the winning child
         cell (0 outside the levels).
     """
-    score, springs, offsets = _check_packed(score, springs, offsets, canvas, radius)
-    values, col_max = packed_distance_transform_values(score, springs, offsets, canvas, radius, stats)
+    score, springs, offsets, _, radii = _check_packed(score, springs, offsets, canvas, radius)
+    values, col_max = _packed_dt(score, springs, offsets, canvas, radii or (0, 0), radii is not None, stats)
     n, rows, cols = score.shape
     dev = score.device
     valid = canvas.valid(dev).reshape(-1)
