@@ -14,6 +14,7 @@ weights (same answers to the dtype's rounding, much faster).
 from __future__ import annotations
 
 import math
+import threading
 from functools import lru_cache
 
 import torch
@@ -206,7 +207,74 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool, out: torch.Tensor | No
 
 def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool, out: torch.Tensor | None = None) -> torch.Tensor:
     """Rows (H) pass first, then columns (W), on ``(B, C, H, W)`` (into ``out`` if given)."""
+    if exact and not _needs_graph(x) and len(rows_table) != x.shape[-2] and len(cols_table) != x.shape[-1]:
+        return _separable_rows(x, rows_table, cols_table, out)
     return _apply(_apply(x, rows_table, -2, exact), cols_table, -1, exact, out)
+
+
+# Per-thread scratch of the exact passes (the pyramid resizes the same frame sizes again and
+# again; fresh temporaries of a few MB each would cost page mapping every time).
+_TLS = threading.local()
+
+
+def _scratch(name: str, shape: tuple[int, ...], x: torch.Tensor) -> torch.Tensor:
+    ws = getattr(_TLS, "ws", None)
+    if ws is None:
+        from dpm4d_torch.features.hog import Workspace
+
+        ws = _TLS.ws = Workspace()
+    return ws.get(name, shape, x.dtype, x.device)
+
+
+@lru_cache(maxsize=1024)
+def _flat_rows(table, planes: int, src: int, device_type: str, device_index, dtype: torch.dtype):
+    """The padded table (:func:`_padded`) over ``planes`` stacked ``src``-row planes.
+
+    Returns ``(idx, wts)``: ``(T, planes·D)`` int64 row indices into the ``(planes·src, L)``
+    view and ``(T, planes·D, 1)`` weights (the same weight for every plane).
+    """
+    idx, wts = _padded(table, device_type, device_index, dtype)
+    T, D = idx.shape
+    base = torch.arange(planes, device=idx.device)[None, :, None] * src
+    fidx = (base + idx[:, None, :]).reshape(T, planes * D)
+    fw = wts[:, None, :].expand(T, planes, D).reshape(T, planes * D, 1).contiguous()
+    return fidx, fw
+
+
+def _rows_pass(x2: torch.Tensor, table, planes: int, name: str) -> torch.Tensor:
+    """``(planes·S, L)`` rows -> ``(planes·D, L)``: every output row the terms of ``table`` in order.
+
+    ``out = ((w0·s0) + w1·s1) + ...`` (padded terms of weight 0 at the end add exactly 0), as
+    :func:`_apply`'s exact row pass, through whole-row gathers of the 2-D view (plain row
+    copies) into scratch buffers.
+    """
+    S = x2.shape[0] // planes
+    idx, wts = _flat_rows(table, planes, S, x2.device.type, x2.device.index, x2.dtype)
+    N, L = idx.shape[1], x2.shape[1]
+    acc = torch.index_select(x2, 0, idx[0], out=_scratch(name, (N, L), x2)).mul_(wts[0])
+    if idx.shape[0] > 1:
+        tmp = _scratch("tmp", (N, L), x2)
+        for t in range(1, idx.shape[0]):
+            acc += torch.index_select(x2, 0, idx[t], out=tmp).mul_(wts[t])
+    return acc
+
+
+def _separable_rows(x: torch.Tensor, rows_table, cols_table, out: torch.Tensor | None) -> torch.Tensor:
+    """The exact separable pass (no autograd; both axes resampled) as two row passes.
+
+    Rows of the ``(B·C·H, W)`` view, then one transpose and the columns as rows of the
+    ``(B·C·W, h)`` view, then one transposed copy into ``out`` (e.g. a canvas slot): per
+    output sample the same products and sums, in the same order, as :func:`_apply`'s exact
+    passes.
+    """
+    B, C, H, W = x.shape
+    P, h, w = B * C, len(rows_table), len(cols_table)
+    y = _rows_pass(x.reshape(P * H, W), rows_table, P, "rows")  # (P·h, W)
+    yt = _scratch("yt", (P, W, h), x).copy_(y.view(P, h, W).transpose(1, 2))
+    z = _rows_pass(yt.view(P * W, h), cols_table, P, "cols")  # (P·w, h)
+    if out is None:
+        out = x.new_empty(B, C, h, w)
+    return out.copy_(z.view(B, C, w, h).transpose(-1, -2))
 
 
 def check_scale(image: torch.Tensor, name: str, scale: object) -> float:

@@ -149,13 +149,16 @@ class TestReduce:
 
 @pytest.mark.parametrize("size,scale", [((37, 53), 0.87), ((240, 320), 0.5743), ((31, 29), 0.33), ((16, 50), 0.999)])
 def test_exact_column_paths_agree(size, scale):
-    """The exact column pass as row gathers of the transposed image (no autograd), the windowed
+    """The exact passes as row gathers of flat 2-D views (no autograd, ``_separable_rows``), the
+    per-axis passes of ``_apply`` (column pass through the transposed image), the windowed
     gathers (autograd) and writing into a strided destination give the same numbers."""
     from dpm4d_torch.features import resample as rs
 
     g = torch.Generator().manual_seed(9)
     x = torch.rand(2, 3, *size, generator=g, dtype=torch.float64) * 255
     plain = rs._resize(x, scale)
+    rt, ct = rs.resize_table(size[0], plain.shape[-2]), rs.resize_table(size[1], plain.shape[-1])
+    assert torch.equal(plain, rs._apply(rs._apply(x, rt, -2, True), ct, -1, True))
     with torch.enable_grad():
         graph = rs._resize(x.clone().requires_grad_(True), scale)
     assert torch.equal(plain, graph.detach())
