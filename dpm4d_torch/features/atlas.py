@@ -311,7 +311,7 @@ def orientation_bins(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     return o
 
 
-_BAND_BYTES = 1 << 20  # float64 working set per band of canvas rows (cache-sized temporaries)
+_BAND_BYTES = 1 << 20  # float64 working set per band of canvas rows and thread (cache-sized temporaries)
 
 
 def _orient_band(gx: torch.Tensor, gy: torch.Tensor, out: torch.Tensor, ws) -> torch.Tensor:
@@ -384,7 +384,9 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
     """
     ch, cw = layout.canvas
     w = cw - 2
-    rows = max(8, _BAND_BYTES // (8 * 4 * cw))
+    # With T torch threads a band is T times larger: torch splits an elementwise op over its
+    # threads only from 32768 elements on, which a 1-thread band (~31k) stays under.
+    rows = max(8, _BAND_BYTES * max(1, torch.get_num_threads()) // (8 * 4 * cw))
     ws = _workspace()
     bins, mags = [], []
     fix_idx, fix_dx, fix_dy = [], [], []  # near-boundary gradients, decided by one scan at the end

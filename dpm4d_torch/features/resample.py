@@ -300,11 +300,14 @@ def _resize(x: torch.Tensor, scale: float, exact: bool | None = None, out: torch
     return _separable(x, resize_table(H, h), resize_table(W, w), _is_exact(x, exact), out)
 
 
-def _reduce_axis(x: torch.Tensor, dim: int, out: torch.Tensor | None = None) -> torch.Tensor:
+def _reduce_axis(x: torch.Tensor, dim: int, out: torch.Tensor | None = None, scratch: str | None = None) -> torch.Tensor:
     """The 5-tap pass along ``dim`` with strided slices, each sum in the reference's order.
 
     The same numbers as :func:`reduce_table` term by term (no gather: the taps are regular).
-    ``out``: optional destination of the result's shape (no autograd).
+    ``out``: optional destination of the result's shape (no autograd); ``scratch``: without
+    ``out``, the result goes to this thread's scratch buffer of that name (for intermediates).
+    The two end outputs (d = 0 and D − 1, the same 3-tap weights mirrored) are one strided
+    pair per term.
     """
     if _needs_graph(x):
         assert out is None
@@ -313,38 +316,40 @@ def _reduce_axis(x: torch.Tensor, dim: int, out: torch.Tensor | None = None) -> 
     D = _cround(S / 2)
     if dim == -1:
         s = lambda a, b, st=1: x[..., a:b:st]  # noqa: E731
-        o = lambda a, b: out[..., a:b]  # noqa: E731
+        o = lambda a, b, st=1: out[..., a:b:st]  # noqa: E731
     else:
         s = lambda a, b, st=1: x[..., a:b:st, :]  # noqa: E731
-        o = lambda a, b: out[..., a:b, :]  # noqa: E731
+        o = lambda a, b, st=1: out[..., a:b:st, :]  # noqa: E731
     shape = list(x.shape)
     shape[dim] = D
     if out is None:
-        out = x.new_empty(shape)
+        out = x.new_empty(shape) if scratch is None else _scratch(scratch, tuple(shape), x)
 
-    def taps(d0: int, d1: int, terms) -> None:
-        """``out[d0:d1] = ((t0 + t1) + t2) + ...`` with ``t = w·slice``, in the listed order."""
-        dst = o(d0, d1)
+    def taps(dst: torch.Tensor, terms) -> None:
+        """``dst = ((t0 + t1) + t2) + ...`` with ``t = w·slice``, in the listed order."""
         (a, b, st), w = terms[0]
         torch.mul(s(a, b, st), w, out=dst)
-        tmp = torch.empty_like(dst)
+        tmp = _scratch("taps", tuple(dst.shape), x)
         for (a, b, st), w in terms[1:]:
             dst += torch.mul(s(a, b, st), w, out=tmp)
 
-    taps(0, 1, [((0, 1, 1), 0.6875), ((1, 2, 1), 0.25), ((2, 3, 1), 0.0625)])
+    c = 2 * (D - 1)
+    if D > 3:  # outputs 0 and D-1: sources (0, c), (1, c-1), (2, c-2) as pairs with steps c, c-2, c-4
+        taps(o(0, D, D - 1), [((0, c + 1, c), 0.6875), ((1, c, c - 2), 0.25), ((2, c - 1, c - 4), 0.0625)])
+    else:
+        taps(o(0, 1), [((0, 1, 1), 0.6875), ((1, 2, 1), 0.25), ((2, 3, 1), 0.0625)])
+        taps(o(D - 1, D), [((c, c + 1, 1), 0.6875), ((c - 1, c, 1), 0.25), ((c - 2, c - 1, 1), 0.0625)])
     # Middle outputs d = 1 .. D-3 (centre c = 2d) with the 5-tap sum from c − 2; when
     # 2D <= S, output D-2 is the same 5-tap sum in the same order, so it joins them.
     m = D - 2 if 2 * D <= S else D - 3
     if m > 0:
         e = 2 * m + 1
-        taps(1, 1 + m, [((0, e - 2, 2), 0.0625), ((1, e - 1, 2), 0.25), ((2, e, 2), 0.375),
-                        ((3, e + 1, 2), 0.25), ((4, e + 2, 2), 0.0625)])
+        taps(o(1, 1 + m), [((0, e - 2, 2), 0.0625), ((1, e - 1, 2), 0.25), ((2, e, 2), 0.375),
+                           ((3, e + 1, 2), 0.25), ((4, e + 2, 2), 0.0625)])
     c = 2 * (D - 2)
     if 2 * D > S:  # output D-2: the one-sided 4-tap sum
-        taps(D - 2, D - 1, [((c + 1, c + 2, 1), 0.3125), ((c, c + 1, 1), 0.375), ((c - 1, c, 1), 0.25),
-                            ((c - 2, c - 1, 1), 0.0625)])
-    c = 2 * (D - 1)
-    taps(D - 1, D, [((c, c + 1, 1), 0.6875), ((c - 1, c, 1), 0.25), ((c - 2, c - 1, 1), 0.0625)])
+        taps(o(D - 2, D - 1), [((c + 1, c + 2, 1), 0.3125), ((c, c + 1, 1), 0.375), ((c - 1, c, 1), 0.25),
+                               ((c - 2, c - 1, 1), 0.0625)])
     return out
 
 
@@ -376,7 +381,8 @@ def _reduce_axis_graph(x: torch.Tensor, dim: int) -> torch.Tensor:
 def _reduce(x: torch.Tensor, exact: bool | None = None, out: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`reduce` without checks (rows first; strided slices, exact in every dtype's order);
     ``out``: optional destination (no autograd), e.g. a canvas view."""
-    return _reduce_axis(_reduce_axis(x, -2), -1, out)
+    rows = _reduce_axis(x, -2, scratch=None if _needs_graph(x) else "reduced_rows")
+    return _reduce_axis(rows, -1, out)
 
 
 def resize(image: torch.Tensor, scale: float, *, exact: bool | None = None) -> torch.Tensor:
