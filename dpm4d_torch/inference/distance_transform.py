@@ -45,6 +45,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_tensor
+from dpm4d_torch.inference import native
 from dpm4d_torch.inference.kernels import window_max, window_size
 
 __all__ = [
@@ -504,6 +505,8 @@ def _check_packed(score, springs, offsets, canvas, radius, source=None):
             raise ValueError(f"source: map indices must lie in [0, {score.shape[0]})")
     n = score.shape[0] if source is None else int(source.numel())
     springs = check_tensor(springs, "springs", [n, 4], floating=True).to(score.dtype)
+    if not bool(torch.isfinite(springs).all()):
+        raise ValueError("springs: expected finite values (w1, w2, w3, w4), got inf or NaN")
     offsets = check_tensor(offsets, "offsets", [n, 2]).round().long()
     return score, springs, offsets, source, window_radii(radius)
 
@@ -606,7 +609,37 @@ def _level_groups(canvas: PackedCanvas) -> list[list[int]]:
     return groups
 
 
+def _packed_dt_native(score, springs, offsets, canvas, radii, stats, source):
+    """:func:`_packed_dt` through the C kernel (:mod:`dpm4d_torch.inference.native`): each
+    map's own window (the one :func:`packed_argmax_at` searches) over every level in one
+    call per pass, the same certificate per line, the exhaustive search where it fails,
+    every candidate computed with the same float operations: the same values."""
+    rx, ry = radii
+    a1, b1, a2, b2 = springs.unbind(1)
+    _, dcx, _, _ = _window(a1, b1, offsets[:, 0], 0)
+    _, dcy, _, _ = _window(a2, b2, offsets[:, 1], 0)
+    res = native.pass_x(score, source, canvas, a1, b1, offsets[:, 0], dcx, rx)
+    if res is None:  # a NaN in a level: the tensor code's maximum propagates it
+        return None
+    tx, fx = res
+    ty, cmax, fy = native.pass_y(tx, canvas, a2, b2, offsets[:, 1], dcy, ry)
+    if stats is not None:
+        n = score.shape[0] if source is None else int(source.numel())
+        stats.outputs += n * sum(h * w for h, w in zip(canvas.heights, canvas.widths))
+        stats.fallback_x += fx
+        stats.fallback_y += fy
+    return ty, cmax
+
+
 def _packed_dt(score, springs, offsets, canvas, radii, certify, stats, source=None):
+    if certify and native.usable(score):
+        res = _packed_dt_native(score, springs, offsets, canvas, radii, stats, source)
+        if res is not None:
+            return res
+    if source is not None and int(source.numel()) < score.shape[0]:
+        # the tensor code pads every map it is given: only the ones read
+        uniq, source = torch.unique(source, return_inverse=True)
+        score = score.index_select(0, uniq)
     rx, ry = radii
     _, rows, cols = score.shape
     n = score.shape[0] if source is None else int(source.numel())

@@ -1,0 +1,240 @@
+"""The distance transform's window passes as a small C kernel for CPU tensors.
+
+Message passing spends most of its time in the windowed 1-D passes of the distance
+transform (``distance_transform._dt1d_window``). As tensor code each pass pads its maps,
+searches one window shared by all maps of a call (wide enough for every map's rest
+offset) and copies the result into the canvas, level group by level group. The C kernel in
+``window_dt.c`` does the same arithmetic (one subtraction and one comparison per
+candidate, in the tensor dtype, so the same values bit for bit) with each map's own
+window, the level bounds as loop bounds and the canvas written in place, over every level
+of a tree depth in one call; it also returns the line maxima and minima the exactness
+certificate needs.
+
+It is compiled once per machine with the system C compiler (``$CC``, else ``cc``; about a
+second) into ``$DPM4D_CACHE`` (default ``~/.cache/dpm4d_torch``), loaded with ctypes and
+called on the tensors' data pointers, maps split over ``torch.get_num_threads()`` threads
+(ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or :func:`use_native` ``(False)``) turns
+it off; where no compiler works a warning says so once and the tensor code runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import torch
+
+__all__ = ["native_enabled", "use_native", "pass_x", "pass_y", "library_path"]
+
+_SOURCE = Path(__file__).with_name("window_dt.c")
+_HEADERS = [Path(__file__).with_name("window_dt_impl.h")]
+# no -ffast-math: subtraction and comparison stay IEEE; -ffp-contract=off for good measure
+_FLAGS = ["-O3", "-std=gnu99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-Wno-psabi"]
+_NATIVE_ARCH = ["-march=native"]
+
+_state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0}
+
+
+def use_native(enabled: bool | None) -> None:
+    """Switch the C kernel on or off for this process (``None``: back to ``DPM4D_NATIVE``,
+    on unless it is ``0``)."""
+    _state["enabled"] = None if enabled is None else bool(enabled)
+
+
+def native_enabled() -> bool:
+    """Whether the window passes try the C kernel (and it has not failed to build)."""
+    if _state["failed"]:
+        return False
+    if _state["enabled"] is not None:
+        return _state["enabled"]
+    return os.environ.get("DPM4D_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("DPM4D_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "dpm4d_torch"
+
+
+def _cpu_tag() -> str:
+    # -march=native code is only valid on a CPU with the same features
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC)")
+    return cc
+
+
+def library_path() -> Path:
+    """Where the compiled kernel for this source, compiler, flags and CPU lives."""
+    src = b"".join(p.read_bytes() for p in [_SOURCE, *_HEADERS])
+    cc = _compiler()
+    key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(_FLAGS + _NATIVE_ARCH).encode(),
+                                     _cpu_tag().encode(), platform.machine().encode()])).hexdigest()[:16]
+    return _cache_dir() / f"window_dt_{key}{'.dll' if sys.platform == 'win32' else '.so'}"
+
+
+def _build() -> ctypes.CDLL:
+    path = library_path()
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
+        os.close(fd)
+        try:
+            for arch in (_NATIVE_ARCH, []):  # a compiler without -march=native still gets SSE2 code
+                cmd = [_compiler(), *_FLAGS, *arch, str(_SOURCE), "-o", tmp, "-lm"]
+                res = subprocess.run(cmd, capture_output=True, text=True)
+                if res.returncode == 0:
+                    break
+            else:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {res.stderr.strip()[:500]}")
+            os.replace(tmp, path)  # atomic: concurrent builders each install a whole file
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    lib = ctypes.CDLL(str(path))
+    i64, ptr = ctypes.c_int64, ctypes.c_void_p
+    for suf in ("f32", "f64"):
+        fx = getattr(lib, f"dt_pass_x_{suf}")
+        fx.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64,
+                       ctypes.c_float if suf == "f32" else ctypes.c_double, ptr, ptr]
+        fx.restype = ctypes.c_int
+        fy = getattr(lib, f"dt_pass_y_{suf}")
+        fy.argtypes = [ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64,
+                       ctypes.c_float if suf == "f32" else ctypes.c_double, ptr, ptr, ptr]
+        fy.restype = ctypes.c_int
+    return lib
+
+
+def _lib() -> ctypes.CDLL | None:
+    if _state["lib"] is None and not _state["failed"]:
+        try:
+            _state["lib"] = _build()
+        except Exception as e:  # no compiler, read-only cache, ...: the tensor code from now on
+            _state["failed"] = True
+            warnings.warn(f"dpm4d_torch: the C window kernel could not be built ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''}); using the tensor code "
+                          f"(DPM4D_NATIVE=0 skips the attempt)", RuntimeWarning, stacklevel=3)
+    return _state["lib"]
+
+
+def usable(t: torch.Tensor) -> bool:
+    """Whether the kernel can take this tensor (enabled, built, CPU float32/float64)."""
+    return (native_enabled() and t.device.type == "cpu" and t.dtype in (torch.float32, torch.float64)
+            and _lib() is not None)
+
+
+def _run_split(fn, n: int, args_before, args_after) -> int:
+    """Call ``fn(*args_before, n0, n1, *args_after)`` over ``[0, n)`` split across
+    ``torch.get_num_threads()`` threads; returns the largest status code."""
+    threads = max(1, min(torch.get_num_threads(), n))
+    if threads == 1:
+        return _check(fn(*args_before, 0, n, *args_after))
+    if _state["pool"] is None or _state["pool_size"] != threads:
+        if _state["pool"] is not None:
+            _state["pool"].shutdown(wait=True)
+        _state["pool"] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dpm4d-dt")
+        _state["pool_size"] = threads
+    bounds = [n * i // threads for i in range(threads + 1)]
+    futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+    return max(_check(f.result()) for f in futs)
+
+
+def _check(rc: int) -> int:
+    if rc == 1:
+        raise MemoryError("dpm4d_torch native window kernel: out of memory for its line buffers")
+    return rc
+
+
+def _geometry(canvas) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    return tuple(torch.tensor(v, dtype=torch.int64) for v in (canvas.row0, canvas.heights, canvas.widths))
+
+
+def _springs(a, b, off, dc, dtype):
+    return (a.to(dtype).contiguous(), b.to(dtype).contiguous(), off.to(torch.int64).contiguous(),
+            dc.to(torch.int64).contiguous())
+
+
+def pass_x(score: torch.Tensor, source: torch.Tensor | None, canvas, a: torch.Tensor, b: torch.Tensor,
+           off: torch.Tensor, dc: torch.Tensor, radius: int) -> tuple[torch.Tensor, int] | None:
+    """Exact x pass (along the rows of every level) of the packed distance transform.
+
+    Args:
+        score: ``(M, R, C)`` packed maps (float32/float64, CPU; cells outside the levels ignored).
+        source: ``(N,)`` int64 map of each transform, or ``None`` (``N = M``, the identity).
+        canvas: the :class:`~dpm4d_torch.inference.distance_transform.PackedCanvas`.
+        a, b: ``(N,)`` the spring ``a d² + b d``; off: ``(N,)`` int64 offset (output ``c``
+            with candidate ``x`` has ``d = c + off - x``); dc: ``(N,)`` int64 rounded rest
+            offset (the window is ``d`` in ``[dc - radius, dc + radius]``).
+        radius: window half-width; outputs the certificate cannot vouch for are searched
+            over their whole line.
+
+    Returns:
+        ``(values (N, R, C), fallbacks)``: -inf outside the levels; the number of outputs
+        searched exhaustively. ``None`` when a level line of ``score`` holds a NaN (the
+        kernel's maximum would drop it: the caller runs the tensor code).
+    """
+    lib = _lib()
+    score = score.contiguous()
+    n = score.shape[0] if source is None else int(source.numel())
+    r, c = score.shape[1:]
+    dt = score.dtype
+    out = torch.empty((n, r, c), dtype=dt)
+    nfall = torch.zeros(n, dtype=torch.int64)
+    if n == 0:
+        return out, 0
+    row0, hs, ws = _geometry(canvas)
+    src = None if source is None else source.to(torch.int64).contiguous()
+    a, b, off, dc = _springs(a, b, off, dc, dt)
+    fn = lib.dt_pass_x_f32 if dt == torch.float32 else lib.dt_pass_x_f64
+    rc = _run_split(fn, n, (score.data_ptr(), None if src is None else src.data_ptr()),
+               (r, c, canvas.num_levels, row0.data_ptr(), hs.data_ptr(), ws.data_ptr(), a.data_ptr(), b.data_ptr(),
+                off.data_ptr(), dc.data_ptr(), int(radius), 8 * torch.finfo(dt).eps, out.data_ptr(), nfall.data_ptr()))
+    if rc == 2:
+        return None
+    return out, int(nfall.sum())
+
+
+def pass_y(score: torch.Tensor, canvas, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, dc: torch.Tensor,
+           radius: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Exact y pass (along the columns of every level): as :func:`pass_x` with ``score``
+    ``(N, R, C)``; returns ``(values (N, R, C), col_max (N, L, C), fallbacks)``, ``col_max``
+    the maximum of each level column of ``score`` (-inf beyond the level's width)."""
+    lib = _lib()
+    score = score.contiguous()
+    n, r, c = score.shape
+    dt = score.dtype
+    nl = canvas.num_levels
+    out = torch.empty((n, r, c), dtype=dt)
+    cmax = torch.empty((n, nl, c), dtype=dt)
+    nfall = torch.zeros(n, dtype=torch.int64)
+    if n == 0:
+        return out, cmax, 0
+    row0, hs, ws = _geometry(canvas)
+    a, b, off, dc = _springs(a, b, off, dc, dt)
+    fn = lib.dt_pass_y_f32 if dt == torch.float32 else lib.dt_pass_y_f64
+    _run_split(fn, n, (score.data_ptr(),),
+               (r, c, nl, row0.data_ptr(), hs.data_ptr(), ws.data_ptr(), a.data_ptr(), b.data_ptr(), off.data_ptr(),
+                dc.data_ptr(), int(radius), 8 * torch.finfo(dt).eps, out.data_ptr(), cmax.data_ptr(), nfall.data_ptr()))
+    return out, cmax, int(nfall.sum())

@@ -1,0 +1,50 @@
+/* Exact windowed 1-D passes of the packed distance transform (values only), CPU tensors.
+ *
+ * What dpm4d_torch.inference.distance_transform's values pass computes: for transform n (a
+ * spring a d^2 + b d and an offset on one score map) and an output c of a line (a row for the
+ * x pass, a column for the y pass) of one pyramid level,
+ *
+ *     out[n, c] = max_x  line[x] - q(d),   d = c + off - x,   x over the whole line,
+ *
+ * searched first in the window d in [dc - r, dc + r] around the spring's rest offset dc, then
+ * certified line by line (a convex spring costs at least q_out outside the window, so an
+ * output above max(line) - q_out is exact); the outputs the certificate cannot vouch for
+ * are searched over their whole line. Each transform has its own window, the level bounds
+ * are loop bounds (no padded copies of whole maps), every level of the canvas is done in one
+ * call. Every candidate is computed with the tensor code's float operations (q as
+ * (a*d)*d + b*d, then one subtraction; no contraction), so the values are the tensor code's
+ * bit for bit.
+ *
+ * Canvas layout (PackedCanvas): maps are R x C, level l covers rows row0[l] .. row0[l]+h[l]-1
+ * and columns 0 .. w[l]-1. Outputs outside every level are written -inf.
+ *
+ * The body, for float and for double, is window_dt_impl.h.
+ *
+ * Compiled at first use by dpm4d_torch.inference.native (cc -O3, no fast-math) and called
+ * through ctypes on tensor data pointers; the caller splits maps [n0, n1) over threads.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* One register block: 64 bytes (16 floats, 8 doubles). The window loop keeps a block of
+   running maxima in vector registers and streams the K candidates through it; lines are
+   copied into -inf padded buffers first so that no block needs a bounds test. */
+#define VBYTES 64
+
+#define T float
+#define I int32_t
+#define SUF f32
+#include "window_dt_impl.h"
+#undef T
+#undef I
+#undef SUF
+
+#define T double
+#define I int64_t
+#define SUF f64
+#include "window_dt_impl.h"
+#undef T
+#undef I
+#undef SUF

@@ -1,0 +1,138 @@
+"""The C window kernel of the distance transform against the tensor code and exhaustive search."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import torch
+
+from dpm4d_torch.inference import native
+from dpm4d_torch.inference.distance_transform import (
+    DTStats,
+    PackedCanvas,
+    distance_transform,
+    packed_distance_transform_values,
+)
+
+DTYPES = [torch.float32, torch.float64]
+
+
+@pytest.fixture
+def kernel(monkeypatch):
+    monkeypatch.setitem(native._state, "enabled", True)
+    if not native.native_enabled() or native._lib() is None:
+        pytest.skip("the C window kernel could not be built here (no compiler)")
+    return native
+
+
+def _both(monkeypatch, *args, **kw):
+    out = {}
+    for mode in (True, False):
+        monkeypatch.setitem(native._state, "enabled", mode)
+        st = DTStats()
+        v, c = packed_distance_transform_values(*args, stats=st, **kw)
+        out[mode] = (v, c, st)
+    return out[True], out[False]
+
+
+def _case(dtype, seed=3, n=9, m=4):
+    """Levels of several shapes with a gap, maps shared through ``source``, a hole, garbage
+    (NaN) outside the levels, springs of every kind: stiff, weak (rest offsets far outside
+    the map), zero and negative quadratic terms (non-convex: always exhaustive)."""
+    g = torch.Generator().manual_seed(seed)
+    cv = PackedCanvas((21, 14, 6, 2, 1), (19, 33, 5, 2, 1), gap=1)
+    s = (torch.randn(m, cv.rows, cv.cols, generator=g, dtype=torch.float64) * 3).to(dtype)
+    s[:, ~cv.valid()] = float("nan")  # outside the levels: never read
+    s[1, 3:9, 2:12] = float("-inf")
+    source = torch.randint(0, m, (n,), generator=g)
+    w = torch.rand(n, 4, generator=g, dtype=torch.float64) * 0.2
+    w[:, 1] -= 0.1
+    w[:, 3] -= 0.1
+    w[0] = torch.tensor([0.0005, 0.2, 0.0004, -0.3], dtype=torch.float64)  # rest offsets ~200 cells away
+    w[1, 0] = -0.02
+    w[2, 2] = 0.0
+    off = torch.randint(-5, 6, (n, 2), generator=g)
+    return s, w.to(dtype), off, cv, source
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("radius", [0, 1, 4, (7, 8), (2, 11)])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_kernel_equals_tensor_code_bit_for_bit(kernel, monkeypatch, dtype, radius, threads):
+    s, w, off, cv, source = _case(dtype)
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        (v1, c1, st1), (v2, c2, st2) = _both(monkeypatch, s, w, off, cv, radius=radius, source=source)
+    finally:
+        torch.set_num_threads(old)
+    assert torch.equal(v1, v2)
+    assert torch.equal(c1, c2)
+    assert st1.outputs == st2.outputs and st1.fallback_x > 0 and st1.fallback_y > 0
+    # and both are the unbounded search, level by level
+    for l, (r0, h, wl) in enumerate(zip(cv.row0, cv.heights, cv.widths)):
+        ref, _, _ = distance_transform(s[source, r0 : r0 + h, :wl], w, off)
+        assert torch.equal(v1[:, r0 : r0 + h, :wl], ref)
+    assert torch.isinf(v1[:, ~cv.valid()]).all()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_nan_in_a_level_runs_the_tensor_code(kernel, monkeypatch, dtype):
+    s, w, off, cv, source = _case(dtype)
+    s[source[3], 5, 4] = float("nan")
+    (v1, c1, _), (v2, c2, _) = _both(monkeypatch, s, w, off, cv, radius=3, source=source)
+    assert torch.isnan(v1).any()
+    torch.testing.assert_close(v1, v2, rtol=0, atol=0, equal_nan=True)
+    torch.testing.assert_close(c1, c2, rtol=0, atol=0, equal_nan=True)
+
+
+def test_non_finite_springs_are_refused(kernel):
+    s, w, off, cv, source = _case(torch.float64)
+    w[4, 1] = float("inf")
+    with pytest.raises(ValueError, match="springs"):
+        packed_distance_transform_values(s, w, off, cv, radius=3, source=source)
+
+
+def test_failed_build_warns_once_and_falls_back(monkeypatch, tmp_path):
+    s, w, off, cv, source = _case(torch.float32)
+    monkeypatch.setitem(native._state, "enabled", False)
+    ref, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+    monkeypatch.setitem(native._state, "enabled", True)
+    monkeypatch.setitem(native._state, "lib", None)
+    monkeypatch.setitem(native._state, "failed", False)
+    monkeypatch.setenv("DPM4D_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    with pytest.warns(RuntimeWarning, match="C window kernel could not be built"):
+        v, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+    assert torch.equal(v, ref) and not native.native_enabled()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once: no second warning
+        packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+
+
+def test_build_is_cached_and_atomic(kernel, monkeypatch, tmp_path):
+    monkeypatch.setenv("DPM4D_CACHE", str(tmp_path))
+    monkeypatch.setitem(native._state, "lib", None)
+    path = native.library_path()
+    assert not path.exists()
+    assert native._lib() is not None and path.is_file()
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left behind
+
+    def no_compiler(*a, **k):
+        raise AssertionError("a cached kernel must not be compiled again")
+
+    monkeypatch.setattr(native.subprocess, "run", no_compiler)
+    monkeypatch.setitem(native._state, "lib", None)
+    assert native._lib() is not None
+
+
+def test_environment_switch(monkeypatch):
+    monkeypatch.setitem(native._state, "enabled", None)
+    monkeypatch.setitem(native._state, "failed", False)
+    monkeypatch.setenv("DPM4D_NATIVE", "0")
+    assert not native.native_enabled()
+    monkeypatch.setenv("DPM4D_NATIVE", "1")
+    assert native.native_enabled()
+    native.use_native(False)
+    assert not native.native_enabled()
