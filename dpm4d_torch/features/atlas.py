@@ -480,25 +480,20 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
     index = _workspace().get("index", (B, base.numel()), torch.long, dev)
     ob = obin.reshape(B, -1)
-    for b in range(B):  # base + ncell·bin (+ the batch's offset), integers: exact
+    for b in range(B):  # base + ncell·bin, integers: exact
         torch.add(base, ob[b], alpha=ncell, out=index[b])
-        if b:
-            index[b] += b * 18 * ncell
-    index = index.view(-1)
-    # Four 1-D scatters (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)) into one flat
-    # histogram: a 1-D target stays in cache, which a (cells, 4) one does not. The index and
-    # value buffers are reused from corner to corner (same values, same order).
+    # Four 1-D scatters per batch row (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1))
+    # into one flat histogram: a 1-D target stays in cache, which a (cells, 4) one does not.
+    # The corner's and the batch row's offsets shift the target (a view of the histogram
+    # from that offset on) instead of the index: the same additions in the same order.
     ws = _workspace()
     hist = ws.get("hist", (B * 18 * ncell + cwc + 2,), dtype, dev).zero_()
-    vals = ws.get("vals", tuple(mg.shape), dtype, dev)
-    prev = 0
+    vals = ws.get("vals", (base.numel(),), dtype, dev)
     for k, off in enumerate(offs):
-        if off != prev:
-            index += off - prev
-            prev = off
-        hist.scatter_add_(0, index, torch.mul(mg, w[k], out=vals).reshape(-1))
+        for b in range(B):
+            hist[b * 18 * ncell + off :].scatter_add_(0, index[b], torch.mul(mg[b], w[k], out=vals))
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
-    feat = normalise(hist)
+    feat = normalise(hist, out=ws.get("feat", (B, 32, chc - 2, cwc - 2), dtype, dev))  # cropped and copied below
     out = []
     if pad is not None:
         py, px = pad[0] + 1, pad[1] + 1
@@ -520,28 +515,34 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     return out
 
 
-def normalise(hist: torch.Tensor) -> torch.Tensor:
+def normalise(hist: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
     """Block normalisation and truncation: ``(B, 18, hc, wc)`` histograms -> ``(B, 32, hc − 2, wc − 2)``.
 
     Cell energy ``E = Σ_{o<9} (h_o + h_{o+9})²``; block normalisers ``n = 1/sqrt(ΣE + 1e-4)``
     over the 2×2 blocks starting at (r, c), (r−1, c), (r, c−1), (r−1, c−1) of histogram cell
     (r, c) (n1..n4); 18 sensitive ``0.5·Σ_j min(h·n_j, 0.2)``, 9 insensitive likewise with
     ``h_o + h_{o+9}``, 4 texture ``0.2357·Σ_o min(h_o·n_j, 0.2)``, truncation 0.
+    ``out``: optional contiguous destination of the result's shape (e.g. scratch).
     """
     B, _, hc, wc = hist.shape
-    s = hist[:, :9] + hist[:, 9:]
-    energy = (s * s).sum(1)
+    ws = _workspace()
+    dt, dev = hist.dtype, hist.device
+    s = torch.add(hist[:, :9], hist[:, 9:], out=ws.get("n_s", (B, 9, hc, wc), dt, dev))
+    energy = torch.mul(s, s, out=ws.get("n_s2", (B, 9, hc, wc), dt, dev)).sum(1)
     blk = energy[:, :-1, :-1] + energy[:, 1:, :-1] + energy[:, :-1, 1:] + energy[:, 1:, 1:]
     nrm = 1.0 / torch.sqrt(blk + _EPS)  # (B, hc−1, wc−1)
     oh, ow = hc - 2, wc - 2
-    out = torch.empty(B, 32, oh, ow, dtype=hist.dtype, device=hist.device)
-    src = hist[:, :, 1 : hc - 1, 1 : wc - 1].contiguous()
-    ssum = src[:, :9] + src[:, 9:]
+    if out is None:
+        out = torch.empty(B, 32, oh, ow, dtype=dt, device=dev)
+    # The interior cells read in place (strided views: the same values as contiguous
+    # copies), their h_o + h_{o+9} the interior of s.
+    src = hist[:, :, 1 : hc - 1, 1 : wc - 1]
+    ssum = s[:, :, 1 : hc - 1, 1 : wc - 1]
     sens, ins = out[:, 0:18], out[:, 18:27]
     # One pair of scratch buffers for the four normalisers (same operations and order as
     # allocating each product afresh, without the allocations).
-    hs = torch.empty_like(src)
-    hi = torch.empty_like(ssum)
+    hs = ws.get("n_hs", (B, 18, oh, ow), dt, dev)
+    hi = ws.get("n_hi", (B, 9, oh, ow), dt, dev)
     for j, n in enumerate((nrm[:, 1:, 1:], nrm[:, :-1, 1:], nrm[:, 1:, :-1], nrm[:, :-1, :-1])):
         n = n.unsqueeze(1)
         if j == 0:  # h1 + h2 + h3 + h4 in this order, as the reference
