@@ -69,6 +69,7 @@ def _box_sum(x: torch.Tensor, radius: int) -> torch.Tensor:
 
 
 _SPARSE_FILL = 0.25  # at most this fraction of holes: window sums at the holes only
+_GATHER_COST = 3  # a gathered window pixel costs about this many dense row-sum additions
 
 
 def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iterations: int,
@@ -76,8 +77,9 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
     """The remaining ``iterations`` of :func:`_fill_holes` at the holes only (few holes).
 
     The same window sums as :func:`_box_sum`, in its order: the row sums of every window
-    (columns in order) densely, as its first pass, then at the holes only the sum of the
-    window's ``2r + 1`` row sums in order; the same update, on one zero-padded
+    (columns in order) densely, as its first pass (or, once few holes are left, of the holes'
+    windows only, from their pixels), then at the holes only the sum of the window's
+    ``2r + 1`` row sums in order; the same update, on one zero-padded
     ``(B, 2, H + 2r, W + 2r)`` copy of ``(d, v)`` updated in place. Bit-identical to the dense
     rounds. ``holes``: flat indices ``(b·H + y)·W + x`` of the missing pixels. Returns
     ``(d, v)`` ``(B, 1, H, W)``.
@@ -87,7 +89,7 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
     Hp, Wp = H + 2 * radius, W + 2 * radius
     p = F.pad(torch.cat([d, v], dim=1), (radius, radius, radius, radius))  # (B, 2, Hp, Wp)
     flat = p.view(-1)
-    rows = torch.empty(B, 2, Hp, W, dtype=d.dtype, device=d.device)  # window row sums
+    rows = None  # window row sums (B, 2, Hp, W), dense rounds only
     dev = d.device
     offs = (torch.arange(2, device=dev)[:, None] * Hp + torch.arange(k, device=dev)[None, :]).reshape(-1) * W
     b = torch.div(holes, H * W, rounding_mode="floor")
@@ -95,12 +97,26 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
     y = torch.div(yx, W, rounding_mode="floor")
     x = yx - y * W
     at = (b * 2 * Hp + y) * W + x  # rows[b, 0, y, x]: the window's first row sum
-    centre = (b * 2 * Hp + y + radius) * Wp + x + radius  # p[b, 0, y + r, x + r]
+    corner = (b * 2 * Hp + y) * Wp + x  # p[b, 0, y, x]: the window's first pixel
+    centre = corner + radius * Wp + radius  # p[b, 0, y + r, x + r]
+    # (channel, row, column) offsets of a window's pixels in the flat padded copy
+    woffs = ((torch.arange(2, device=dev)[:, None, None] * Hp + torch.arange(k, device=dev)[None, :, None]) * Wp
+             + torch.arange(k, device=dev)[None, None, :]).reshape(-1)
     for _ in range(iterations):
-        torch.add(p[..., 0:W], p[..., 1 : 1 + W], out=rows)
-        for o in range(2, k):
-            rows += p[..., o : o + W]
-        vals = rows.view(-1)[at[:, None] + offs[None, :]].view(-1, 2, k)
+        if at.numel() * k * k * _GATHER_COST < Hp * W * (k - 1):
+            # Few holes left: their windows' row sums from the windows' own pixels (a gather
+            # costs ~3 dense adds), the same sums in the same order as the dense pass.
+            g = flat[corner[:, None] + woffs[None, :]].view(-1, 2, k, k)
+            vals = g[..., 0] + g[..., 1]
+            for o in range(2, k):
+                vals = vals + g[..., o]
+        else:
+            if rows is None:
+                rows = torch.empty(B, 2, Hp, W, dtype=d.dtype, device=d.device)
+            torch.add(p[..., 0:W], p[..., 1 : 1 + W], out=rows)
+            for o in range(2, k):
+                rows += p[..., o : o + W]
+            vals = rows.view(-1)[at[:, None] + offs[None, :]].view(-1, 2, k)
         tot = vals[..., 0]
         for oy in range(1, k):
             tot = tot + vals[..., oy]
@@ -113,7 +129,7 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
         left = (grow == 0).nonzero().squeeze(1)  # still missing: the next round's holes
         if left.numel() == 0:
             break
-        at, centre = at[left], centre[left]
+        at, corner, centre = at[left], corner[left], centre[left]
     inner = p[:, :, radius : radius + H, radius : radius + W]
     return inner[:, :1].contiguous(), inner[:, 1:].contiguous()
 

@@ -234,7 +234,9 @@ def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype, 
     dep_c = None
     if with_depth:
         num, den = canvas[:, C : C + 1], canvas[:, C + 1 : C + 2]
-        dep_c = num / (den + (den <= 0).to(den.dtype))  # 0 where nothing valid contributes
+        # 0 where nothing valid contributes (den = 0 there, and num an exact +0): the same
+        # numbers as num / (den + (den <= 0)), in fewer passes
+        dep_c = torch.div(num, den).masked_fill_(den <= 0, 0.0)
     return backbone.canvas_features(canvas[:, :C], dep_c, layout, dtype, pad=pad)
 
 

@@ -136,9 +136,13 @@ def test_float32_matches_float64():
 
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("frac,iterations,radius", [(0.05, 4, 2), (0.2, 2, 1), (0.1, 6, 3), (0.6, 4, 2)])
-def test_sparse_fill_equals_dense_fill(monkeypatch, dtype, frac, iterations, radius):
-    """The window sums at the holes only (few holes) give bit-identical fills to the dense sums."""
+@pytest.mark.parametrize("gather_cost", [0.0, 3, 1e9])
+def test_sparse_fill_equals_dense_fill(monkeypatch, dtype, frac, iterations, radius, gather_cost):
+    """The window sums at the holes only (few holes) give bit-identical fills to the dense sums,
+    with the row sums dense or gathered from the holes' windows (``_GATHER_COST`` 1e9 / 0)."""
     import dpm4d_torch.features.depth as depth_mod
+
+    monkeypatch.setattr(depth_mod, "_GATHER_COST", gather_cost)
 
     g = torch.Generator().manual_seed(7)
     d = (torch.rand(2, 1, 37, 45, generator=g, dtype=torch.float64) * 3000 + 400.37).to(dtype)
