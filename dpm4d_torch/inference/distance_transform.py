@@ -618,11 +618,11 @@ def _packed_dt_native(score, springs, offsets, canvas, radii, stats, source):
     a1, b1, a2, b2 = springs.unbind(1)
     _, dcx, _, _ = _window(a1, b1, offsets[:, 0], 0)
     _, dcy, _, _ = _window(a2, b2, offsets[:, 1], 0)
-    res = native.pass_x(score, source, canvas, a1, b1, offsets[:, 0], dcx, rx)
+    res = native.distance_transform_passes(score, source, canvas, (a1, b1, offsets[:, 0], dcx),
+                                           (a2, b2, offsets[:, 1], dcy), (rx, ry))
     if res is None:  # a NaN in a level: the tensor code's maximum propagates it
         return None
-    tx, fx = res
-    ty, cmax, fy = native.pass_y(tx, canvas, a2, b2, offsets[:, 1], dcy, ry)
+    ty, cmax, fx, fy = res
     if stats is not None:
         n = score.shape[0] if source is None else int(source.numel())
         stats.outputs += n * sum(h * w for h, w in zip(canvas.heights, canvas.widths))

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["native_enabled", "use_native", "pass_x", "pass_y", "library_path"]
+__all__ = ["native_enabled", "use_native", "distance_transform_passes", "library_path"]
 
 _SOURCE = Path(__file__).with_name("window_dt.c")
 _HEADERS = [Path(__file__).with_name("window_dt_impl.h")]
@@ -116,14 +116,11 @@ def _build() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     i64, ptr = ctypes.c_int64, ctypes.c_void_p
     for suf in ("f32", "f64"):
-        fx = getattr(lib, f"dt_pass_x_{suf}")
-        fx.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64,
-                       ctypes.c_float if suf == "f32" else ctypes.c_double, ptr, ptr]
-        fx.restype = ctypes.c_int
-        fy = getattr(lib, f"dt_pass_y_{suf}")
-        fy.argtypes = [ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64,
-                       ctypes.c_float if suf == "f32" else ctypes.c_double, ptr, ptr, ptr]
-        fy.restype = ctypes.c_int
+        fn = getattr(lib, f"dt_passes_{suf}")
+        real = ctypes.c_float if suf == "f32" else ctypes.c_double
+        fn.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, i64,
+                       real, ptr, ptr, ptr, ptr]
+        fn.restype = ctypes.c_int
     return lib
 
 
@@ -176,65 +173,50 @@ def _springs(a, b, off, dc, dtype):
             dc.to(torch.int64).contiguous())
 
 
-def pass_x(score: torch.Tensor, source: torch.Tensor | None, canvas, a: torch.Tensor, b: torch.Tensor,
-           off: torch.Tensor, dc: torch.Tensor, radius: int) -> tuple[torch.Tensor, int] | None:
-    """Exact x pass (along the rows of every level) of the packed distance transform.
+def distance_transform_passes(score: torch.Tensor, source: torch.Tensor | None, canvas, springs_x, springs_y,
+                              radii: tuple[int, int]):
+    """Both exact passes of the packed distance transform, map by map (the x pass of a map
+    stays in the thread's cache for its y pass).
 
     Args:
         score: ``(M, R, C)`` packed maps (float32/float64, CPU; cells outside the levels ignored).
         source: ``(N,)`` int64 map of each transform, or ``None`` (``N = M``, the identity).
         canvas: the :class:`~dpm4d_torch.inference.distance_transform.PackedCanvas`.
-        a, b: ``(N,)`` the spring ``a d² + b d``; off: ``(N,)`` int64 offset (output ``c``
-            with candidate ``x`` has ``d = c + off - x``); dc: ``(N,)`` int64 rounded rest
-            offset (the window is ``d`` in ``[dc - radius, dc + radius]``).
-        radius: window half-width; outputs the certificate cannot vouch for are searched
-            over their whole line.
+        springs_x, springs_y: per pass ``(a, b, off, dc)``, each ``(N,)``: the spring
+            ``a d² + b d``, the int64 offset (output ``c`` with candidate ``x`` has
+            ``d = c + off - x``) and the int64 rounded rest offset (the window is ``d`` in
+            ``[dc - r, dc + r]``).
+        radii: ``(rx, ry)`` window half-widths; outputs the certificate cannot vouch for are
+            searched over their whole line.
 
     Returns:
-        ``(values (N, R, C), fallbacks)``: -inf outside the levels; the number of outputs
-        searched exhaustively. ``None`` when a level line of ``score`` holds a NaN (the
-        kernel's maximum would drop it: the caller runs the tensor code).
+        ``(values (N, R, C), col_max (N, L, C), fallbacks_x, fallbacks_y)``: -inf outside the
+        levels; per level the maxima of the x pass's columns (-inf beyond the level's width);
+        the numbers of outputs searched exhaustively. ``None`` when a level line of ``score``
+        holds a NaN (the kernel's maximum would drop it: the caller runs the tensor code).
     """
     lib = _lib()
     score = score.contiguous()
     n = score.shape[0] if source is None else int(source.numel())
     r, c = score.shape[1:]
     dt = score.dtype
-    out = torch.empty((n, r, c), dtype=dt)
-    nfall = torch.zeros(n, dtype=torch.int64)
-    if n == 0:
-        return out, 0
-    row0, hs, ws = _geometry(canvas)
-    src = None if source is None else source.to(torch.int64).contiguous()
-    a, b, off, dc = _springs(a, b, off, dc, dt)
-    fn = lib.dt_pass_x_f32 if dt == torch.float32 else lib.dt_pass_x_f64
-    rc = _run_split(fn, n, (score.data_ptr(), None if src is None else src.data_ptr()),
-               (r, c, canvas.num_levels, row0.data_ptr(), hs.data_ptr(), ws.data_ptr(), a.data_ptr(), b.data_ptr(),
-                off.data_ptr(), dc.data_ptr(), int(radius), 8 * torch.finfo(dt).eps, out.data_ptr(), nfall.data_ptr()))
-    if rc == 2:
-        return None
-    return out, int(nfall.sum())
-
-
-def pass_y(score: torch.Tensor, canvas, a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, dc: torch.Tensor,
-           radius: int) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """Exact y pass (along the columns of every level): as :func:`pass_x` with ``score``
-    ``(N, R, C)``; returns ``(values (N, R, C), col_max (N, L, C), fallbacks)``, ``col_max``
-    the maximum of each level column of ``score`` (-inf beyond the level's width)."""
-    lib = _lib()
-    score = score.contiguous()
-    n, r, c = score.shape
-    dt = score.dtype
     nl = canvas.num_levels
     out = torch.empty((n, r, c), dtype=dt)
     cmax = torch.empty((n, nl, c), dtype=dt)
-    nfall = torch.zeros(n, dtype=torch.int64)
+    nfx = torch.zeros(n, dtype=torch.int64)
+    nfy = torch.zeros(n, dtype=torch.int64)
     if n == 0:
-        return out, cmax, 0
+        return out, cmax, 0, 0
     row0, hs, ws = _geometry(canvas)
-    a, b, off, dc = _springs(a, b, off, dc, dt)
-    fn = lib.dt_pass_y_f32 if dt == torch.float32 else lib.dt_pass_y_f64
-    _run_split(fn, n, (score.data_ptr(),),
-               (r, c, nl, row0.data_ptr(), hs.data_ptr(), ws.data_ptr(), a.data_ptr(), b.data_ptr(), off.data_ptr(),
-                dc.data_ptr(), int(radius), 8 * torch.finfo(dt).eps, out.data_ptr(), cmax.data_ptr(), nfall.data_ptr()))
-    return out, cmax, int(nfall.sum())
+    src = None if source is None else source.to(torch.int64).contiguous()
+    ax, bx, ox, dx = _springs(*springs_x, dt)
+    ay, by, oy, dy = _springs(*springs_y, dt)
+    fn = lib.dt_passes_f32 if dt == torch.float32 else lib.dt_passes_f64
+    rc = _run_split(fn, n, (score.data_ptr(), None if src is None else src.data_ptr()),
+                    (r, c, nl, row0.data_ptr(), hs.data_ptr(), ws.data_ptr(),
+                     ax.data_ptr(), bx.data_ptr(), ox.data_ptr(), dx.data_ptr(), int(radii[0]),
+                     ay.data_ptr(), by.data_ptr(), oy.data_ptr(), dy.data_ptr(), int(radii[1]),
+                     8 * torch.finfo(dt).eps, out.data_ptr(), cmax.data_ptr(), nfx.data_ptr(), nfy.data_ptr()))
+    if rc == 2:
+        return None
+    return out, cmax, int(nfx.sum()), int(nfy.sum())

@@ -33,6 +33,12 @@
    copied into -inf padded buffers first so that no block needs a bounds test. */
 #define VBYTES 64
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#define HW_MAX_f32(v, a) _mm512_max_ps((__m512)(v), (__m512)(a))
+#define HW_MAX_f64(v, a) _mm512_max_pd((__m512d)(v), (__m512d)(a))
+#endif
+
 #define T float
 #define I int32_t
 #define SUF f32

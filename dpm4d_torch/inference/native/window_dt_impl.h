@@ -11,10 +11,15 @@ typedef I FN(ivec) __attribute__((vector_size(VBYTES)));
 #define VEC FN(vec)
 #define IVEC FN(ivec)
 
-/* v where v > a, else a (torch.maximum for non-NaN values), as a compare and a select */
+/* v where v > a, else a (torch.maximum for non-NaN values): the x86 max instruction has
+   exactly these semantics; elsewhere a compare and a select */
 static inline VEC FN(vmax)(VEC v, VEC a) {
+#if defined(__AVX512F__)
+    return (VEC)CAT(HW_MAX, SUF)(v, a);
+#else
     IVEC m = (IVEC)(v > a);
     return (VEC)(((IVEC)v & m) | ((IVEC)a & ~m));
+#endif
 }
 static inline VEC FN(vmin)(VEC v, VEC a) {
     IVEC m = (IVEC)(v < a);
@@ -35,11 +40,20 @@ static inline void FN(fill)(T *p, int64_t n, T x) {
     for (int64_t i = 0; i < n; ++i) p[i] = x;
 }
 
-/* one block of NV outputs: out[c] = max_j in[c + j * stride] - pen[j] */
+/* one block of NV outputs: out[c] = max_j in[c + j * stride] - pen[j], in four independent
+   chains of maxima (a maximum's latency would otherwise bound the loop; the maximum is
+   exact, so their order does not change the result) */
 static inline VEC FN(block_max)(const T *restrict in, int64_t stride, const T *restrict pen, int64_t K) {
-    VEC a = FN(vfill)(-INFINITY);
-    for (int64_t j = 0; j < K; ++j) a = FN(vmax)(FN(vload)(in + j * stride) - pen[j], a);
-    return a;
+    VEC a0 = FN(vfill)(-INFINITY), a1 = a0, a2 = a0, a3 = a0;
+    int64_t j = 0;
+    for (; j + 4 <= K; j += 4) {
+        a0 = FN(vmax)(FN(vload)(in + j * stride) - pen[j], a0);
+        a1 = FN(vmax)(FN(vload)(in + (j + 1) * stride) - pen[j + 1], a1);
+        a2 = FN(vmax)(FN(vload)(in + (j + 2) * stride) - pen[j + 2], a2);
+        a3 = FN(vmax)(FN(vload)(in + (j + 3) * stride) - pen[j + 3], a3);
+    }
+    for (; j < K; ++j) a0 = FN(vmax)(FN(vload)(in + j * stride) - pen[j], a0);
+    return FN(vmax)(FN(vmax)(a0, a1), FN(vmax)(a2, a3));
 }
 
 /* maximum of p[0..n) (-inf when empty); *nan set when a NaN is among them */
@@ -95,149 +109,173 @@ static inline T FN(exhaustive)(const T *p, int64_t step, int64_t n, int64_t c, i
     return m;
 }
 
-/* x pass: lines are the rows of each level. s: (M, R, C), transform n reads map src[n] (src
-   NULL: map n); per transform the spring a[n], b[n], offset off[n], rounded rest offset dc[n];
-   window radius r. out: (N, R, C), -inf outside the levels; nfall[n]: outputs searched
-   exhaustively. Returns 0, 1 when out of memory, 2 when an input line holds a NaN (the caller
-   then runs the tensor code, whose maximum propagates NaN where this one would drop it). */
-int FN(dt_pass_x)(const T *s, const int64_t *src, int64_t n0, int64_t n1, int64_t R, int64_t C, int64_t L,
-                  const int64_t *row0, const int64_t *hs, const int64_t *ws, const T *a, const T *b,
-                  const int64_t *off, const int64_t *dc, int64_t r, T eps8, T *out, int64_t *nfall) {
-    const int64_t cp = FN(round_up)(C), K = 2 * r + 1;
-    /* buf[i] = column i + start of the row (-inf outside the level), i < cp + K - 1 */
-    T *buf = (T *)malloc(sizeof(T) * (size_t)(cp + K));
-    T *ob = (T *)malloc(sizeof(T) * (size_t)cp);
-    T *pn = (T *)malloc(sizeof(T) * (size_t)K);
-    if (!buf || !ob || !pn) {
-        free(buf), free(ob), free(pn);
-        return 1;
-    }
-    int nan = 0;
-    for (int64_t n = n0; n < n1; ++n) {
-        const T *sm = s + (src ? src[n] : n) * R * C;
-        T *om = out + n * R * C;
-        T q_out;
-        int convex;
-        FN(window)(a[n], b[n], dc[n], r, pn, &q_out, &convex);
-        const int64_t st = off[n] - dc[n] - r;
-        int64_t nf = 0;
-        FN(fill)(om, R * C, -INFINITY);
-        for (int64_t l = 0; l < L; ++l) {
-            const int64_t w = ws[l], wp = FN(round_up)(w), nb = wp + K - 1;
-            int64_t i0 = -st, i1 = w - st; /* the part of buf that holds level columns */
-            i0 = i0 < 0 ? 0 : (i0 > nb ? nb : i0);
-            i1 = i1 < i0 ? i0 : (i1 > nb ? nb : i1);
-            FN(fill)(buf, i0, -INFINITY);
-            FN(fill)(buf + i1, nb - i1, -INFINITY);
-            for (int64_t y = 0; y < hs[l]; ++y) {
-                const T *line = sm + (row0[l] + y) * C;
-                if (i1 > i0) memcpy(buf + i0, line + i0 + st, sizeof(T) * (size_t)(i1 - i0));
-                VEC mn = FN(vfill)(INFINITY);
-                for (int64_t c = 0; c < wp; c += NV) {
-                    const VEC v = FN(block_max)(buf + c, 1, pn, K);
-                    memcpy(ob + c, &v, sizeof v);
-                }
-                FN(fill)(ob + w, wp - w, INFINITY);
-                for (int64_t c = 0; c < wp; c += NV) mn = FN(vmin)(FN(vload)(ob + c), mn);
-                T m = INFINITY;
-                for (int i = 0; i < NV; ++i) m = mn[i] < m ? mn[i] : m;
-                const T thr = FN(threshold)(FN(line_max)(line, w, &nan), q_out, convex, eps8);
-                if (m <= thr) {
-                    for (int64_t c = 0; c < w; ++c) {
-                        if (ob[c] <= thr) {
-                            ob[c] = FN(exhaustive)(line, 1, w, c, off[n], a[n], b[n]);
-                            ++nf;
-                        }
-                    }
-                }
-                memcpy(om + (row0[l] + y) * C, ob, sizeof(T) * (size_t)w);
-            }
-        }
-        nfall[n] = nf;
-    }
-    free(buf), free(ob), free(pn);
-    return nan ? 2 : 0;
+/* Scratch of one thread: the x pass of one map (R x C) and the line buffers. */
+typedef struct {
+    T *tx, *buf, *ob, *pn, *mx, *mn;
+} FN(scratch);
+
+static void FN(scratch_free)(FN(scratch) *w) {
+    free(w->tx), free(w->buf), free(w->ob), free(w->pn), free(w->mx), free(w->mn);
 }
 
-/* y pass: lines are the columns of each level. s, out: (N, R, C); springs as the x pass;
-   cmax: (N, L, C) the maximum of each level column of s (-inf beyond the level's width),
-   which backtracking's certificate reuses. Returns 0, or 1 when out of memory. */
-int FN(dt_pass_y)(const T *s, int64_t n0, int64_t n1, int64_t R, int64_t C, int64_t L, const int64_t *row0,
-                  const int64_t *hs, const int64_t *ws, const T *a, const T *b, const int64_t *off,
-                  const int64_t *dc, int64_t r, T eps8, T *out, T *cmax, int64_t *nfall) {
-    const int64_t cp = FN(round_up)(C), K = 2 * r + 1;
-    int64_t hmax = 0;
-    for (int64_t l = 0; l < L; ++l) hmax = hs[l] > hmax ? hs[l] : hmax;
-    /* the level padded with -inf: row i of buf is level row i + start, row stride wp */
-    T *buf = (T *)malloc(sizeof(T) * (size_t)((hmax + K) * cp));
-    T *mx = (T *)malloc(sizeof(T) * (size_t)cp);
-    T *mn = (T *)malloc(sizeof(T) * (size_t)cp);
-    T *ob = (T *)malloc(sizeof(T) * (size_t)cp);
-    T *pn = (T *)malloc(sizeof(T) * (size_t)K);
-    if (!buf || !mx || !mn || !ob || !pn) {
-        free(buf), free(mx), free(mn), free(ob), free(pn);
+static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t hmax, int64_t K) {
+    const int64_t cp = FN(round_up)(C);
+    w->tx = (T *)malloc(sizeof(T) * (size_t)(R * C));
+    w->buf = (T *)malloc(sizeof(T) * (size_t)((hmax + K) * cp + cp + K));
+    w->ob = (T *)malloc(sizeof(T) * (size_t)cp);
+    w->pn = (T *)malloc(sizeof(T) * (size_t)K);
+    w->mx = (T *)malloc(sizeof(T) * (size_t)cp);
+    w->mn = (T *)malloc(sizeof(T) * (size_t)cp);
+    if (!w->tx || !w->buf || !w->ob || !w->pn || !w->mx || !w->mn) {
+        FN(scratch_free)(w);
         return 1;
     }
-    for (int64_t n = n0; n < n1; ++n) {
-        const T *sm = s + n * R * C;
-        T *om = out + n * R * C;
-        T q_out;
-        int convex;
-        FN(window)(a[n], b[n], dc[n], r, pn, &q_out, &convex);
-        const int64_t st = off[n] - dc[n] - r;
-        int64_t nf = 0;
-        FN(fill)(om, R * C, -INFINITY);
-        for (int64_t l = 0; l < L; ++l) {
-            const int64_t w = ws[l], h = hs[l], wp = FN(round_up)(w), nr = h + K - 1;
-            const T *sl = sm + row0[l] * C;
-            T *ol = om + row0[l] * C;
-            int64_t i0 = -st, i1 = h - st; /* the rows of buf that hold level rows */
-            i0 = i0 < 0 ? 0 : (i0 > nr ? nr : i0);
-            i1 = i1 < i0 ? i0 : (i1 > nr ? nr : i1);
-            FN(fill)(buf, i0 * wp, -INFINITY);
-            FN(fill)(buf + i1 * wp, (nr - i1) * wp, -INFINITY);
-            for (int64_t i = i0; i < i1; ++i) {
-                memcpy(buf + i * wp, sl + (i + st) * C, sizeof(T) * (size_t)w);
-                FN(fill)(buf + i * wp + w, wp - w, -INFINITY);
+    return 0;
+}
+
+/* x pass of one map: lines are the rows of each level of sm (R x C); writes the level cells
+   of tx (row stride C). Returns the number of outputs searched exhaustively. */
+static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t L, const int64_t *row0,
+                          const int64_t *hs, const int64_t *ws, T a, T b, int64_t off, int64_t dc, int64_t r,
+                          T eps8, int *nan) {
+    const int64_t K = 2 * r + 1;
+    T q_out, *buf = w->buf, *ob = w->ob, *pn = w->pn;
+    int convex;
+    FN(window)(a, b, dc, r, pn, &q_out, &convex);
+    const int64_t st = off - dc - r;
+    int64_t nf = 0;
+    for (int64_t l = 0; l < L; ++l) {
+        const int64_t wl = ws[l], wp = FN(round_up)(wl), nb = wp + K - 1;
+        /* buf[i] = column i + st of the row (-inf outside the level) */
+        int64_t i0 = -st, i1 = wl - st;
+        i0 = i0 < 0 ? 0 : (i0 > nb ? nb : i0);
+        i1 = i1 < i0 ? i0 : (i1 > nb ? nb : i1);
+        FN(fill)(buf, i0, -INFINITY);
+        FN(fill)(buf + i1, nb - i1, -INFINITY);
+        for (int64_t y = 0; y < hs[l]; ++y) {
+            const T *line = sm + (row0[l] + y) * C;
+            if (i1 > i0) memcpy(buf + i0, line + i0 + st, sizeof(T) * (size_t)(i1 - i0));
+            for (int64_t c = 0; c < wp; c += NV) {
+                const VEC v = FN(block_max)(buf + c, 1, pn, K);
+                memcpy(ob + c, &v, sizeof v);
             }
-            FN(fill)(mx, wp, -INFINITY);
-            FN(fill)(mn, wp, INFINITY);
-            for (int64_t y = 0; y < h; ++y) {
-                const T *in = sl + y * C;
-                int64_t c = 0;
-                for (; c + NV <= w; c += NV) {
-                    const VEC v = FN(vmax)(FN(vload)(in + c), FN(vload)(mx + c));
-                    memcpy(mx + c, &v, sizeof v);
-                }
-                for (; c < w; ++c) mx[c] = in[c] > mx[c] ? in[c] : mx[c];
-            }
-            for (int64_t y = 0; y < h; ++y) {
-                for (int64_t c = 0; c < wp; c += NV) {
-                    const VEC v = FN(block_max)(buf + y * wp + c, wp, pn, K);
-                    memcpy(ob + c, &v, sizeof v);
-                    const VEC m = FN(vmin)(v, FN(vload)(mn + c));
-                    memcpy(mn + c, &m, sizeof m);
-                }
-                memcpy(ol + y * C, ob, sizeof(T) * (size_t)w);
-            }
-            for (int64_t c = 0; c < w; ++c) {
-                const T thr = FN(threshold)(mx[c], q_out, convex, eps8);
-                if (!(mn[c] <= thr)) continue;
-                for (int64_t y = 0; y < h; ++y) {
-                    if (ol[y * C + c] <= thr) {
-                        ol[y * C + c] = FN(exhaustive)(sl + c, C, h, y, off[n], a[n], b[n]);
+            FN(fill)(ob + wl, wp - wl, INFINITY); /* the minimum over the level's columns only */
+            VEC mn = FN(vfill)(INFINITY);
+            for (int64_t c = 0; c < wp; c += NV) mn = FN(vmin)(FN(vload)(ob + c), mn);
+            T m = INFINITY;
+            for (int i = 0; i < NV; ++i) m = mn[i] < m ? mn[i] : m;
+            const T thr = FN(threshold)(FN(line_max)(line, wl, nan), q_out, convex, eps8);
+            if (m <= thr) {
+                for (int64_t c = 0; c < wl; ++c) {
+                    if (ob[c] <= thr) {
+                        ob[c] = FN(exhaustive)(line, 1, wl, c, off, a, b);
                         ++nf;
                     }
                 }
             }
-            T *cx = cmax + (n * L + l) * C;
-            memcpy(cx, mx, sizeof(T) * (size_t)w);
-            FN(fill)(cx + w, C - w, -INFINITY);
+            memcpy(tx + (row0[l] + y) * C, ob, sizeof(T) * (size_t)wl);
         }
-        nfall[n] = nf;
     }
-    free(buf), free(mx), free(mn), free(ob), free(pn);
-    return 0;
+    return nf;
+}
+
+/* y pass of one map: lines are the columns of each level of tx; writes the level cells of om
+   and, per level, the column maxima of tx into cm (L x C, -inf beyond the level's width). */
+static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, int64_t L, const int64_t *row0,
+                          const int64_t *hs, const int64_t *ws, T a, T b, int64_t off, int64_t dc, int64_t r,
+                          T eps8) {
+    const int64_t K = 2 * r + 1;
+    T q_out, *buf = w->buf, *ob = w->ob, *pn = w->pn, *mx = w->mx, *mn = w->mn;
+    int convex;
+    FN(window)(a, b, dc, r, pn, &q_out, &convex);
+    const int64_t st = off - dc - r;
+    int64_t nf = 0;
+    for (int64_t l = 0; l < L; ++l) {
+        const int64_t wl = ws[l], h = hs[l], wp = FN(round_up)(wl), nr = h + K - 1;
+        const T *sl = tx + row0[l] * C;
+        T *ol = om + row0[l] * C;
+        /* row i of buf is level row i + st (-inf outside the level), row stride wp */
+        int64_t i0 = -st, i1 = h - st;
+        i0 = i0 < 0 ? 0 : (i0 > nr ? nr : i0);
+        i1 = i1 < i0 ? i0 : (i1 > nr ? nr : i1);
+        FN(fill)(buf, i0 * wp, -INFINITY);
+        FN(fill)(buf + i1 * wp, (nr - i1) * wp, -INFINITY);
+        for (int64_t i = i0; i < i1; ++i) {
+            memcpy(buf + i * wp, sl + (i + st) * C, sizeof(T) * (size_t)wl);
+            FN(fill)(buf + i * wp + wl, wp - wl, -INFINITY);
+        }
+        FN(fill)(mx, wp, -INFINITY);
+        FN(fill)(mn, wp, INFINITY);
+        for (int64_t y = 0; y < h; ++y) {
+            const T *in = sl + y * C;
+            int64_t c = 0;
+            for (; c + NV <= wl; c += NV) {
+                const VEC v = FN(vmax)(FN(vload)(in + c), FN(vload)(mx + c));
+                memcpy(mx + c, &v, sizeof v);
+            }
+            for (; c < wl; ++c) mx[c] = in[c] > mx[c] ? in[c] : mx[c];
+        }
+        for (int64_t y = 0; y < h; ++y) {
+            for (int64_t c = 0; c < wp; c += NV) {
+                const VEC v = FN(block_max)(buf + y * wp + c, wp, pn, K);
+                memcpy(ob + c, &v, sizeof v);
+                const VEC m = FN(vmin)(v, FN(vload)(mn + c));
+                memcpy(mn + c, &m, sizeof m);
+            }
+            memcpy(ol + y * C, ob, sizeof(T) * (size_t)wl);
+        }
+        for (int64_t c = 0; c < wl; ++c) {
+            const T thr = FN(threshold)(mx[c], q_out, convex, eps8);
+            if (!(mn[c] <= thr)) continue;
+            for (int64_t y = 0; y < h; ++y) {
+                if (ol[y * C + c] <= thr) {
+                    ol[y * C + c] = FN(exhaustive)(sl + c, C, h, y, off, a, b);
+                    ++nf;
+                }
+            }
+        }
+        T *cx = cm + l * C;
+        memcpy(cx, mx, sizeof(T) * (size_t)wl);
+        FN(fill)(cx + wl, C - wl, -INFINITY);
+    }
+    return nf;
+}
+
+/* The distance transform of maps [n0, n1): the x pass of a map into thread scratch, then its
+   y pass into out, so the intermediate never leaves the cache. s: (M, R, C), transform n reads
+   map src[n] (src NULL: map n); per transform n the x spring ax, bx, offset offx, rounded rest
+   offset dcx (window radius rx), and the same for y. out: (N, R, C), -inf outside the levels;
+   cmax: (N, L, C) the y pass's column maxima; nfx, nfy: (N,) outputs searched exhaustively.
+   Returns 0, 1 when out of memory, 2 when an input line holds a NaN (the caller then runs the
+   tensor code, whose maximum propagates NaN where this one would drop it). */
+int FN(dt_passes)(const T *s, const int64_t *src, int64_t n0, int64_t n1, int64_t R, int64_t C, int64_t L,
+                  const int64_t *row0, const int64_t *hs, const int64_t *ws, const T *ax, const T *bx,
+                  const int64_t *offx, const int64_t *dcx, int64_t rx, const T *ay, const T *by,
+                  const int64_t *offy, const int64_t *dcy, int64_t ry, T eps8, T *out, T *cmax, int64_t *nfx,
+                  int64_t *nfy) {
+    int64_t hmax = 0;
+    for (int64_t l = 0; l < L; ++l) hmax = hs[l] > hmax ? hs[l] : hmax;
+    FN(scratch) w;
+    const int64_t kmax = 2 * (rx > ry ? rx : ry) + 1;
+    if (FN(scratch_alloc)(&w, R, C, hmax, kmax)) return 1;
+    int nan = 0;
+    for (int64_t n = n0; n < n1; ++n) {
+        const T *sm = s + (src ? src[n] : n) * R * C;
+        T *om = out + n * R * C;
+        nfx[n] = FN(x_pass)(sm, w.tx, &w, C, L, row0, hs, ws, ax[n], bx[n], offx[n], dcx[n], rx, eps8, &nan);
+        nfy[n] = FN(y_pass)(w.tx, om, cmax + n * L * C, &w, C, L, row0, hs, ws, ay[n], by[n], offy[n], dcy[n], ry,
+                            eps8);
+        /* -inf outside the levels: right of each level and the rows between them */
+        int64_t next = 0;
+        for (int64_t l = 0; l < L; ++l) {
+            FN(fill)(om + next * C, (row0[l] - next) * C, -INFINITY);
+            for (int64_t y = 0; y < hs[l]; ++y) FN(fill)(om + (row0[l] + y) * C + ws[l], C - ws[l], -INFINITY);
+            next = row0[l] + hs[l];
+        }
+        FN(fill)(om + next * C, (R - next) * C, -INFINITY);
+    }
+    FN(scratch_free)(&w);
+    return nan ? 2 : 0;
 }
 
 #undef VEC
