@@ -37,6 +37,10 @@
 #include <immintrin.h>
 #define HW_MAX_f32(v, a) _mm512_max_ps((__m512)(v), (__m512)(a))
 #define HW_MAX_f64(v, a) _mm512_max_pd((__m512d)(v), (__m512d)(a))
+#define HW_REDUCE_MAX_f32(v) _mm512_reduce_max_ps((__m512)(v))
+#define HW_REDUCE_MAX_f64(v) _mm512_reduce_max_pd((__m512d)(v))
+#define HW_REDUCE_MIN_f32(v) _mm512_reduce_min_ps((__m512)(v))
+#define HW_REDUCE_MIN_f64(v) _mm512_reduce_min_pd((__m512d)(v))
 #endif
 
 #define T float

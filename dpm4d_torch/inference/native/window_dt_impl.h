@@ -56,26 +56,43 @@ static inline VEC FN(block_max)(const T *restrict in, int64_t stride, const T *r
     return FN(vmax)(FN(vmax)(a0, a1), FN(vmax)(a2, a3));
 }
 
-/* maximum of p[0..n) (-inf when empty); *nan set when a NaN is among them */
-static inline T FN(line_max)(const T *p, int64_t n, int *nan) {
+/* the largest / smallest lane */
+static inline T FN(hmax)(VEC v) {
+#if defined(__AVX512F__)
+    return CAT(HW_REDUCE_MAX, SUF)(v);
+#else
+    T m = v[0];
+    for (int i = 1; i < NV; ++i) m = v[i] > m ? v[i] : m;
+    return m;
+#endif
+}
+static inline T FN(hmin)(VEC v) {
+#if defined(__AVX512F__)
+    return CAT(HW_REDUCE_MIN, SUF)(v);
+#else
+    T m = v[0];
+    for (int i = 1; i < NV; ++i) m = v[i] < m ? v[i] : m;
+    return m;
+#endif
+}
+
+/* maximum of p[0..n) (-inf when empty); lanes of *bad set where a NaN is among them (the
+   caller reduces that once per map) */
+static inline T FN(line_max)(const T *p, int64_t n, IVEC *bad) {
     VEC a = FN(vfill)(-INFINITY);
-    IVEC bad = (IVEC)(a != a);
     int64_t c = 0;
     for (; c + NV <= n; c += NV) {
         const VEC v = FN(vload)(p + c);
         a = FN(vmax)(v, a);
-        bad |= (IVEC)(v != v);
+        *bad |= (IVEC)(v != v);
     }
-    T m = -INFINITY;
-    for (int i = 0; i < NV; ++i) {
-        m = a[i] > m ? a[i] : m;
-        if (bad[i]) *nan = 1;
+    if (c < n) { /* the tail in a -inf padded vector */
+        VEC v = FN(vfill)(-INFINITY);
+        memcpy(&v, p + c, sizeof(T) * (size_t)(n - c));
+        a = FN(vmax)(v, a);
+        *bad |= (IVEC)(v != v);
     }
-    for (; c < n; ++c) {
-        m = p[c] > m ? p[c] : m;
-        if (p[c] != p[c]) *nan = 1;
-    }
-    return m;
+    return FN(hmax)(a);
 }
 
 /* The window of a map: candidates j = 0 .. 2r of output c at c + start + j, spring offset
@@ -144,6 +161,7 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
     FN(window)(a, b, dc, r, pn, &q_out, &convex);
     const int64_t st = off - dc - r;
     int64_t nf = 0;
+    IVEC bad = (IVEC)(FN(vfill)(0) != FN(vfill)(0));
     for (int64_t l = 0; l < L; ++l) {
         const int64_t wl = ws[l], wp = FN(round_up)(wl), nb = wp + K - 1;
         /* buf[i] = column i + st of the row (-inf outside the level) */
@@ -162,9 +180,8 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
             FN(fill)(ob + wl, wp - wl, INFINITY); /* the minimum over the level's columns only */
             VEC mn = FN(vfill)(INFINITY);
             for (int64_t c = 0; c < wp; c += NV) mn = FN(vmin)(FN(vload)(ob + c), mn);
-            T m = INFINITY;
-            for (int i = 0; i < NV; ++i) m = mn[i] < m ? mn[i] : m;
-            const T thr = FN(threshold)(FN(line_max)(line, wl, nan), q_out, convex, eps8);
+            const T m = FN(hmin)(mn);
+            const T thr = FN(threshold)(FN(line_max)(line, wl, &bad), q_out, convex, eps8);
             if (m <= thr) {
                 for (int64_t c = 0; c < wl; ++c) {
                     if (ob[c] <= thr) {
@@ -176,6 +193,8 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
             memcpy(tx + (row0[l] + y) * C, ob, sizeof(T) * (size_t)wl);
         }
     }
+    for (int i = 0; i < NV; ++i)
+        if (bad[i]) *nan = 1;
     return nf;
 }
 
