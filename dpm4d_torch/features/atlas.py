@@ -252,6 +252,12 @@ def _canvas_tables(layout: Layout, device_type: str, device_index, dtype: torch.
     return base.to(dev), w.to(device=dev, dtype=dtype), offs, tuple(reps)
 
 
+@lru_cache(maxsize=16)
+def _base32(layout: Layout, device_type: str, device_index) -> torch.Tensor:
+    """:func:`_canvas_tables`' ``base`` as int32."""
+    return _canvas_tables(layout, device_type, device_index, torch.float64)[0].to(torch.int32)
+
+
 def _replicate(x: torch.Tensor, reps) -> None:
     """Apply the clamped-read replications of :func:`_canvas_tables` to ``(B, CH − 2, CW − 2)`` in place."""
     for ax, d0, d1, src, lo, hi in reps:
@@ -480,8 +486,17 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
     index = _workspace().get("index", (B, base.numel()), torch.long, dev)
     ob = obin.reshape(B, -1)
-    for b in range(B):  # base + ncell·bin, integers: exact
-        torch.add(base, ob[b], alpha=ncell, out=index[b])
+    if 18 * ncell < 2**31:
+        # base + ncell·bin in int32 (exact: below 2^31), widened once: faster than promoting
+        # the uint8 bins inside an int64 add
+        base32 = _base32(layout, dev.type, dev.index)
+        i32 = _workspace().get("index32", (base.numel(),), torch.int32, dev)
+        for b in range(B):
+            torch.add(base32, i32.copy_(ob[b]), alpha=ncell, out=i32)
+            index[b].copy_(i32)
+    else:
+        for b in range(B):  # base + ncell·bin, integers: exact
+            torch.add(base, ob[b], alpha=ncell, out=index[b])
     # Four 1-D scatters per batch row (corners (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1))
     # into one flat histogram: a 1-D target stays in cache, which a (cells, 4) one does not.
     # The corner's and the batch row's offsets shift the target (a view of the histogram

@@ -158,18 +158,23 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
     # HOG backbones make discrete choices (orientation bins) that need the levels in the
     # reference's float64 arithmetic whatever the output dtype; learned ones resample in
     # their own dtype so that gradients flow.
-    if getattr(backbone, "exact_levels", False):
-        img0 = rgb.to(torch.float64)
-        dep0 = depth.to(torch.float64) if depth is not None else None
-    else:
-        img0, dep0 = rgb, depth
-    C = img0.shape[1]
-    if dep0 is not None:
-        dep0 = backbone.prepare_depth(dep0).to(img0.dtype)  # e.g. hole filling, once at full resolution
+    dt = torch.float64 if getattr(backbone, "exact_levels", False) else rgb.dtype
+    graph = torch.is_grad_enabled() and (rgb.requires_grad or (depth is not None and depth.requires_grad))
+    C = int(rgb.shape[1])
+    img0, dep0 = rgb, None
+    if depth is not None:
+        dep0 = backbone.prepare_depth(depth.to(dt)).to(dt)  # e.g. hole filling, once at full resolution
         # Hole-aware resampling: the channels (depth·valid, valid) are resampled with the
         # image (one call for all channels) and divided at each level.
-        v0 = (dep0 > 0).to(dep0.dtype)
-        img0 = torch.cat([img0, dep0 * v0, v0], dim=1)
+        if graph:
+            v0 = (dep0 > 0).to(dt)
+            img0 = torch.cat([rgb.to(dt), dep0 * v0, v0], dim=1)
+        else:  # the same channels written in place (no conversion or concatenation copies)
+            img0 = torch.empty(rgb.shape[0], C + 2, H, W, dtype=dt, device=rgb.device)
+            img0[:, :C] = rgb
+            v0 = torch.gt(dep0, 0.0, out=img0[:, C + 1 : C + 2])
+            torch.mul(dep0, v0, out=img0[:, C : C + 1])
+    img0 = img0.to(dt)
     trunc = list(backbone.truncation_channels)
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
     if (_CANVAS_FAST_PATH and getattr(backbone, "canvas_features", None) is not None
