@@ -425,6 +425,11 @@ def packed_argmax_at(
     rx, ry = radii or (0, 0)
     if row_max is None:
         row_max = score.amax(dim=-1)
+    if native.usable(score):
+        _, dcx, _, _ = _window(springs[:, 0], springs[:, 1], offsets[:, 0], 0)
+        _, dcy, _, _ = _window(springs[:, 2], springs[:, 3], offsets[:, 1], 0)
+        return native.argmax_at(score, maps, cells, springs, offsets, torch.stack([dcx, dcy], 1), canvas, radii,
+                                col_max, row_max)
     q = int(cells.numel())
     row, col = cells // ncol, cells % ncol
     lev = canvas.row_level(dev)[row]

@@ -136,3 +136,36 @@ def test_environment_switch(monkeypatch):
     assert native.native_enabled()
     native.use_native(False)
     assert not native.native_enabled()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("radius", [None, 1, (3, 2), (7, 8)])
+@pytest.mark.parametrize("with_col_max", [True, False])
+def test_argmax_at_equals_tensor_code(kernel, monkeypatch, dtype, radius, with_col_max):
+    """Value and arg-max at single outputs, kernel == tensor code exactly, tie rules included:
+    small-integer scores (many exact ties), a hole, a level with nothing finite."""
+    from dpm4d_torch.inference.distance_transform import packed_argmax_at
+
+    s, w, off, cv, source = _case(dtype, seed=5)
+    s = s.round()  # ties everywhere
+    s[:, ~cv.valid()] = float("-inf")
+    s[2, cv.row0[2] : cv.row0[2] + cv.heights[2]] = float("-inf")  # a level with no finite cell in map 2
+    w = w.abs().round(decimals=1)  # springs of one decimal: tied candidate values
+    w[1, 0] = -0.1
+    monkeypatch.setitem(native._state, "enabled", False)
+    vals, col_max = packed_distance_transform_values(s, w, off, cv, radius=radius, source=source)
+    cells = cv.valid().reshape(-1).nonzero(as_tuple=True)[0]
+    n = int(source.numel())
+    q = torch.arange(n).repeat_interleave(cells.numel())
+    cell = cells.repeat(n)
+    lev = cv.row_level()[cell // cv.cols]
+    cm = col_max[q, lev, cell % cv.cols] if with_col_max else None
+    out = {}
+    for mode in (True, False):
+        monkeypatch.setitem(native._state, "enabled", mode)
+        out[mode] = packed_argmax_at(s, source[q], cell, w[q], off[q], cv, radius, col_max=cm)
+    assert torch.equal(out[True][0], out[False][0])
+    assert torch.equal(out[True][1], out[False][1])
+    fin = torch.isfinite(out[False][0])
+    assert not fin.all()  # the empty level is exercised
+    assert torch.equal(out[True][0], vals.reshape(n, -1)[q, cell])

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["native_enabled", "use_native", "distance_transform_passes", "library_path"]
+__all__ = ["native_enabled", "use_native", "distance_transform_passes", "argmax_at", "library_path"]
 
 _SOURCE = Path(__file__).with_name("window_dt.c")
 _HEADERS = [Path(__file__).with_name("window_dt_impl.h")]
@@ -121,6 +121,10 @@ def _build() -> ctypes.CDLL:
         fn.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, ptr, ptr, i64, ptr, ptr, ptr, ptr, i64,
                        real, ptr, ptr, ptr, ptr]
         fn.restype = ctypes.c_int
+        fa = getattr(lib, f"dt_argmax_at_{suf}")
+        fa.argtypes = [ptr, i64, i64, ptr, ptr, ptr, ptr, i64, i64, ptr, ptr, ptr, ptr, ptr, i64, i64, ctypes.c_int,
+                       ptr, ptr, real, ptr, ptr]
+        fa.restype = ctypes.c_int
     return lib
 
 
@@ -220,3 +224,42 @@ def distance_transform_passes(score: torch.Tensor, source: torch.Tensor | None, 
     if rc == 2:
         return None
     return out, cmax, int(nfx.sum()), int(nfy.sum())
+
+
+def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, springs: torch.Tensor,
+              offsets: torch.Tensor, rest: torch.Tensor, canvas, radii: tuple[int, int] | None,
+              col_max: torch.Tensor | None, row_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`~dpm4d_torch.inference.distance_transform.packed_argmax_at` in the kernel: value
+    and arg-max (flat canvas cell; ties to the lowest row, then the lowest column) of the
+    transform at single outputs.
+
+    Args: as ``packed_argmax_at`` (``score (M, R, C)``, ``maps, cells (Q,)`` int64,
+    ``springs (Q, 4)``, ``offsets (Q, 2)`` int64), and ``rest (Q, 2)`` int64 the rounded rest
+    offsets of the x and y springs, ``radii`` ``(rx, ry)`` or ``None`` (exhaustive),
+    ``col_max (Q,)`` or ``None``, ``row_max (M, R)``.
+    """
+    lib = _lib()
+    score = score.contiguous()
+    dt = score.dtype
+    q = int(cells.numel())
+    val = torch.empty(q, dtype=dt)
+    arg = torch.empty(q, dtype=torch.int64)
+    if q == 0:
+        return val, arg
+    row0, hs, ws = _geometry(canvas)
+    rlev = canvas.row_level().contiguous()
+    maps = maps.to(torch.int64).contiguous()
+    cells = cells.to(torch.int64).contiguous()
+    springs = springs.to(dt).contiguous()
+    offsets = offsets.to(torch.int64).contiguous()
+    rest = rest.to(torch.int64).contiguous()
+    row_max = row_max.to(dt).contiguous()
+    cm = None if col_max is None else col_max.to(dt).contiguous()
+    rx, ry = radii if radii is not None else (0, 0)
+    fn = lib.dt_argmax_at_f32 if dt == torch.float32 else lib.dt_argmax_at_f64
+    _run_split(fn, q, (score.data_ptr(), score.shape[1], score.shape[2], rlev.data_ptr(), row0.data_ptr(),
+                       hs.data_ptr(), ws.data_ptr()),
+               (maps.data_ptr(), cells.data_ptr(), springs.data_ptr(), offsets.data_ptr(), rest.data_ptr(), rx, ry,
+                int(radii is not None), None if cm is None else cm.data_ptr(), row_max.data_ptr(),
+                8 * torch.finfo(dt).eps, val.data_ptr(), arg.data_ptr()))
+    return val, arg

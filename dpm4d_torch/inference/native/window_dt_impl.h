@@ -107,11 +107,12 @@ static inline void FN(window)(T a, T b, int64_t dc, int64_t r, T *pen, T *q_out,
     *q_out = lo < hi ? lo : hi;
     *convex = a > 0;
 }
-/* the value an output of a line with maximum mx must exceed to need no search (NaN for an
-   empty line: nothing to search; +inf for a non-convex spring: always search) */
+/* the value an output of a line with maximum mx must exceed to need no search (+inf for a
+   non-convex spring: always search; else NaN for an empty line: nothing to search), in the
+   order of the tensor code's _certificate */
 static inline T FN(threshold)(T mx, T q_out, int convex, T eps8) {
-    if (!(mx > -INFINITY)) return NAN;
     if (!convex) return INFINITY;
+    if (!(mx > -INFINITY)) return NAN;
     const T am = mx < 0 ? -mx : mx, aq = q_out < 0 ? -q_out : q_out;
     return (mx - q_out) + eps8 * ((am + aq) + 1);
 }
@@ -295,6 +296,95 @@ int FN(dt_passes)(const T *s, const int64_t *src, int64_t n0, int64_t n1, int64_
     }
     FN(scratch_free)(&w);
     return nan ? 2 : 0;
+}
+
+/* The x pass at one output (column col of a level row srow of width w), with its arg-max:
+   the lowest column among ties. The window first, certified by the row maximum rmax; the
+   whole row where the certificate fails (only if `search`). As packed_argmax_at's tensor
+   code: with no finite candidate the arg-max is the window's first column (clamped). */
+static inline T FN(x_at)(const T *srow, int64_t w, int64_t col, T a, T b, int64_t off, int64_t dc, int64_t r,
+                         const T *pen, T q_out, int convex, int certify, T rmax, int search, T eps8, int64_t *arg) {
+    const int64_t x0 = col + off - dc - r;
+    T best = -INFINITY;
+    int64_t bx = x0;
+    if (certify) {
+        for (int64_t j = 0; j <= 2 * r; ++j) {
+            const int64_t x = x0 + j;
+            if (x < 0 || x >= w) continue;
+            const T v = srow[x] - pen[j];
+            if (v > best) best = v, bx = x;
+        }
+    }
+    if (search && (!certify || best <= FN(threshold)(rmax, q_out, convex, eps8))) {
+        best = -INFINITY, bx = 0;
+        for (int64_t x = 0; x < w; ++x) {
+            const T v = srow[x] - FN(spring)(a, b, (T)(col + off - x));
+            if (v > best) best = v, bx = x;
+        }
+    }
+    *arg = bx < 0 ? 0 : (bx > w - 1 ? w - 1 : bx);
+    return best;
+}
+
+/* Value and arg-max of the distance transform at single outputs (packed_argmax_at): query q
+   reads map maps[q] of s (M, R, C) at the flat canvas cell cells[q] with springs (Q, 4) and
+   offsets (Q, 2) and rounded rest offsets dcs (Q, 2); rmax (M, R) row maxima of s; cmax (Q,) the column maximum of the x pass
+   at the output's level column (NULL: the y pass searches the whole column); rlev (R,) the
+   level of each canvas row. Ties go to the lowest row, then the lowest column. */
+int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, const int64_t *row0, const int64_t *hs,
+                     const int64_t *ws, int64_t q0, int64_t q1, const int64_t *maps, const int64_t *cells,
+                     const T *springs, const int64_t *offsets, const int64_t *dcs, int64_t rx, int64_t ry,
+                     int certify, const T *cmax, const T *rmax, T eps8, T *val, int64_t *arg) {
+    const int64_t kx = 2 * rx + 1, ky = 2 * ry + 1;
+    T *penx = (T *)malloc(sizeof(T) * (size_t)kx), *peny = (T *)malloc(sizeof(T) * (size_t)ky);
+    if (!penx || !peny) {
+        free(penx), free(peny);
+        return 1;
+    }
+    (void)R;
+    for (int64_t q = q0; q < q1; ++q) {
+        const int64_t m = maps[q], row = cells[q] / C, col = cells[q] % C, l = rlev[row];
+        const int64_t r0 = row0[l], h = hs[l], w = ws[l], y = row - r0;
+        const T a1 = springs[4 * q], b1 = springs[4 * q + 1], a2 = springs[4 * q + 2], b2 = springs[4 * q + 3];
+        const int64_t ox = offsets[2 * q], oy = offsets[2 * q + 1];
+        T qx, qy;
+        int cvx, cvy;
+        const int64_t dcx = dcs[2 * q], dcy = dcs[2 * q + 1];
+        FN(window)(a1, b1, dcx, rx, penx, &qx, &cvx);
+        FN(window)(a2, b2, dcy, ry, peny, &qy, &cvy);
+        const T *sm = s + m * R * C, *rm = rmax + m * R;
+        T best = -INFINITY;
+        int64_t brow = 0, bcol = 0;
+        if (certify) {
+            const int64_t y0 = y + oy - dcy - ry;
+            for (int64_t k = 0; k < ky; ++k) {
+                const int64_t yc = y0 + k;
+                const int inside = yc >= 0 && yc < h;
+                if (!inside && k > 0) continue; /* (candidate 0 names the arg-max when nothing is finite) */
+                const int64_t rr = r0 + (yc < 0 ? 0 : (yc > h - 1 ? h - 1 : yc));
+                int64_t tc;
+                const T tx = FN(x_at)(sm + rr * C, w, col, a1, b1, ox, dcx, rx, penx, qx, cvx, 1, rm[rr], inside, eps8, &tc);
+                const T v = inside ? tx - peny[k] : -INFINITY;
+                if (k == 0 || v > best) best = v, brow = yc, bcol = tc;
+            }
+        }
+        if (!certify || !cmax || best <= FN(threshold)(cmax[q], qy, cvy, eps8)) {
+            /* the whole level column: the x pass at every row */
+            best = -INFINITY, brow = 0, bcol = 0;
+            for (int64_t yc = 0; yc < h; ++yc) {
+                int64_t tc;
+                const T tx = FN(x_at)(sm + (r0 + yc) * C, w, col, a1, b1, ox, dcx, rx, penx, qx, cvx, certify,
+                                      rm[r0 + yc], 1, eps8, &tc);
+                const T v = tx - FN(spring)(a2, b2, (T)(y + oy - yc));
+                if (yc == 0 || v > best) best = v, brow = yc, bcol = tc;
+            }
+        }
+        brow = brow < 0 ? 0 : (brow > h - 1 ? h - 1 : brow);
+        val[q] = best;
+        arg[q] = (r0 + brow) * C + bcol;
+    }
+    free(penx), free(peny);
+    return 0;
 }
 
 #undef VEC
