@@ -67,19 +67,33 @@ class Workspace:
 
     ``get(name, shape, dtype)`` returns a contiguous tensor of that shape, a view of the first
     elements of one flat buffer per name that grows as needed. Values are not preserved.
+    The views are kept too (the band loops ask for the same few shapes over and over; making
+    a view costs more than the lookup), so callers must not resize what they get.
     """
+
+    _MAX_VIEWS = 512
 
     def __init__(self) -> None:
         self._bufs: dict = {}
+        self._views: dict = {}
 
     def get(self, name: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+        vkey = (name, tuple(shape), dtype, device)
+        v = self._views.get(vkey)
+        if v is not None:
+            return v
         n = math.prod(shape)
         key = (name, dtype, device)
         buf = self._bufs.get(key)
         if buf is None or buf.numel() < n:
             buf = torch.empty(max(n, 1), dtype=dtype, device=device)
             self._bufs[key] = buf
-        return buf[:n].view(shape)
+            # views of the replaced buffer would keep it alive
+            self._views = {k: t for k, t in self._views.items() if k[0] != name or k[2] != dtype or k[3] != device}
+        if len(self._views) >= self._MAX_VIEWS:
+            self._views.clear()
+        v = self._views[vkey] = buf[:n].view(shape)
+        return v
 
 
 def _gradients_sq(
