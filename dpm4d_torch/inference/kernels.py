@@ -120,6 +120,12 @@ def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: 
     Returns:
         ``(msg, kbest)``, both ``(B, M, RC)`` in ``vals``' dtype (``kbest`` integer-valued).
     """
+    from dpm4d_torch.inference import native
+
+    if native.usable(vals):
+        res = native.best_child(vals, idx, bias, forb)
+        if res is not None:
+            return res
     if compiled_enabled():
         try:
             return _run("best_child", vals, idx, bias, forb)

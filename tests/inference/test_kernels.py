@@ -22,16 +22,22 @@ def _naive(shifted, pen, size, axis):
 
 @pytest.fixture(scope="module")
 def compiled():
-    """The compiled kernel, or a skip naming why this machine cannot compile it."""
+    """The compiled kernel (the C kernel of dpm4d_torch.inference.native, which takes
+    precedence on CPU, switched off), or a skip naming why this machine cannot compile it."""
+    from dpm4d_torch.inference import native
+
+    native.use_native(False)
     kernels.use_compiled(True)
     x = torch.zeros(1, 3, 2)
     try:
         kernels._compiled(1)(x, torch.zeros(1, 2), 2)
     except Exception as e:  # no C++ toolchain here: nothing to compare
         kernels.use_compiled(None)
+        native.use_native(None)
         pytest.skip(f"torch.compile is unavailable on this machine ({type(e).__name__})")
     yield
     kernels.use_compiled(None)
+    native.use_native(None)
 
 
 def _case(seed, dtype, n, h, w, k, axis):

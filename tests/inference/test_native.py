@@ -169,3 +169,31 @@ def test_argmax_at_equals_tensor_code(kernel, monkeypatch, dtype, radius, with_c
     fin = torch.isfinite(out[False][0])
     assert not fin.all()  # the empty level is exercised
     assert torch.equal(out[True][0], vals.reshape(n, -1)[q, cell])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_best_child_equals_tensor_code(kernel, monkeypatch, dtype):
+    from dpm4d_torch.inference import kernels
+
+    g = torch.Generator().manual_seed(9)
+    b, n, rc, m, t = 2, 7, 37, 5, 4  # 37: vector blocks and a scalar tail
+    vals = torch.randint(-3, 3, (b, n, rc), generator=g).to(dtype)  # small integers: many exact ties
+    vals[0, 2, 5] = float("-inf")
+    idx = torch.randint(0, n, (m, t), generator=g)
+    bias = torch.randint(-1, 2, (m, t), generator=g).to(dtype)
+    forb = torch.rand(m, t, generator=g) < 0.3
+    forb[0] = True  # a row with every pair forbidden
+    out = {}
+    for mode in (True, False):
+        monkeypatch.setitem(native._state, "enabled", mode)
+        out[mode] = kernels.best_child(vals, idx, bias, forb)
+    assert torch.equal(out[True][0], out[False][0]) and torch.equal(out[True][1], out[False][1])
+    cand = torch.where(forb[None, :, :, None], torch.tensor(-1e10, dtype=dtype), vals[:, idx] + bias[None, :, :, None])
+    first = (cand == cand.amax(dim=2, keepdim=True)).to(torch.int64).argmax(dim=2)
+    assert torch.equal(out[True][1].long(), first)
+    vals[1, 3, 36] = float("nan")  # NaN: the tensor code's maximum propagates it
+    monkeypatch.setitem(native._state, "enabled", True)
+    msg, _ = kernels.best_child(vals, idx, bias, forb)
+    monkeypatch.setitem(native._state, "enabled", False)
+    msg0, _ = kernels.best_child(vals, idx, bias, forb)
+    torch.testing.assert_close(msg, msg0, rtol=0, atol=0, equal_nan=True)

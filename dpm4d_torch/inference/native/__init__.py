@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["native_enabled", "use_native", "distance_transform_passes", "argmax_at", "library_path"]
+__all__ = ["native_enabled", "use_native", "distance_transform_passes", "argmax_at", "best_child", "library_path"]
 
 _SOURCE = Path(__file__).with_name("window_dt.c")
 _HEADERS = [Path(__file__).with_name("window_dt_impl.h")]
@@ -125,6 +125,9 @@ def _build() -> ctypes.CDLL:
         fa.argtypes = [ptr, i64, i64, ptr, ptr, ptr, ptr, i64, i64, ptr, ptr, ptr, ptr, ptr, i64, i64, ctypes.c_int,
                        ptr, ptr, real, ptr, ptr]
         fa.restype = ctypes.c_int
+        fb = getattr(lib, f"best_child_{suf}")
+        fb.argtypes = [ptr, i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, ptr, ptr]
+        fb.restype = ctypes.c_int
     return lib
 
 
@@ -263,3 +266,24 @@ def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, spri
                 int(radii is not None), None if cm is None else cm.data_ptr(), row_max.data_ptr(),
                 8 * torch.finfo(dt).eps, val.data_ptr(), arg.data_ptr()))
     return val, arg
+
+
+def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor):
+    """:func:`dpm4d_torch.inference.kernels.best_child` in the kernel (same arguments, same
+    results bit for bit); ``None`` when a value is NaN (the tensor code propagates it)."""
+    lib = _lib()
+    vals = vals.contiguous()
+    b, n, rc = vals.shape
+    m, t = idx.shape
+    dt = vals.dtype
+    msg = torch.empty((b, m, rc), dtype=dt)
+    kbest = torch.empty((b, m, rc), dtype=dt)
+    if b * m == 0:
+        return msg, kbest
+    idx = idx.to(torch.int64).contiguous()
+    bias = bias.to(dt).contiguous()
+    forb = forb.to(torch.uint8).contiguous()
+    fn = lib.best_child_f32 if dt == torch.float32 else lib.best_child_f64
+    rc_ = _run_split(fn, b * m, (vals.data_ptr(), n, rc, idx.data_ptr(), bias.data_ptr(), forb.data_ptr(), m, t),
+                     (msg.data_ptr(), kbest.data_ptr()))
+    return None if rc_ == 2 else (msg, kbest)

@@ -387,6 +387,51 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
     return 0;
 }
 
+/* The messages of equation 4 (kernels.best_child): for rows j = b * M + m in [j0, j1),
+   msg[j, x] = max_k vals[b, idx[m, k], x] + bias[m, k] (-1e10 where forb[m, k]: no bias), and
+   kbest[j, x] the arg-max k, the lowest among ties (a later k must be strictly better), both
+   in T. vals: (B, N, RC). Returns 0, or 2 when a value is NaN (the tensor code propagates it). */
+int FN(best_child)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias, const uint8_t *forb,
+                   int64_t M, int64_t Tk, int64_t j0, int64_t j1, T *msg, T *kbest) {
+    const T forbidden = (T)(-1e10);
+    IVEC bad = (IVEC)(FN(vfill)(0) != FN(vfill)(0));
+    int nan = 0;
+    for (int64_t j = j0; j < j1; ++j) {
+        const int64_t b = j / M, m = j % M;
+        T *o = msg + j * RC, *kb = kbest + j * RC;
+        int64_t x = 0;
+        for (; x + NV <= RC; x += NV) {
+            VEC best = forb[m * Tk] ? FN(vfill)(forbidden) : FN(vload)(vals + (b * N + idx[m * Tk]) * RC + x) + bias[m * Tk];
+            VEC kv = FN(vfill)(0);
+            bad |= (IVEC)(best != best);
+            for (int64_t k = 1; k < Tk; ++k) {
+                const VEC c = forb[m * Tk + k] ? FN(vfill)(forbidden)
+                                               : FN(vload)(vals + (b * N + idx[m * Tk + k]) * RC + x) + bias[m * Tk + k];
+                const IVEC better = (IVEC)(c > best);
+                bad |= (IVEC)(c != c);
+                best = FN(vmax)(c, best);
+                kv = (VEC)(((IVEC)FN(vfill)((T)k) & better) | ((IVEC)kv & ~better));
+            }
+            memcpy(o + x, &best, sizeof best);
+            memcpy(kb + x, &kv, sizeof kv);
+        }
+        for (; x < RC; ++x) {
+            T best = forb[m * Tk] ? forbidden : vals[(b * N + idx[m * Tk]) * RC + x] + bias[m * Tk], kv = 0;
+            if (best != best) nan = 1;
+            for (int64_t k = 1; k < Tk; ++k) {
+                const T c = forb[m * Tk + k] ? forbidden : vals[(b * N + idx[m * Tk + k]) * RC + x] + bias[m * Tk + k];
+                if (c != c) nan = 1;
+                if (c > best) best = c, kv = (T)k;
+            }
+            o[x] = best;
+            kb[x] = kv;
+        }
+    }
+    for (int i = 0; i < NV; ++i)
+        if (bad[i]) nan = 1;
+    return nan ? 2 : 0;
+}
+
 #undef VEC
 #undef IVEC
 #undef NV
