@@ -17,3 +17,30 @@ def median_seconds(fn: Callable[[], object], repeats: int = 7, warmup: int = 1) 
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+KERNELS = ("native", "compiled", "eager")
+KERNEL_HELP = ("inner loops of message passing: native (the C kernel of dpm4d_torch.inference.native, the "
+               "default), compiled (torch.compile of the tensor loops, compiled before the clock starts) or eager")
+
+
+def select_kernel(name: str, radius=None, dtype=None, num_types: int | None = None) -> str:
+    """Switch message passing's inner loops to ``name`` (see :data:`KERNELS`) for this
+    process, compiling first where that is the choice; returns what runs, for the printout."""
+    from dpm4d_torch.inference import native
+    from dpm4d_torch.inference.kernels import compiled_enabled, use_compiled, warm_up
+
+    native.use_native(name == "native")
+    use_compiled(name == "compiled")
+    if name == "native":
+        t0 = time.perf_counter()
+        ok = native._lib() is not None
+        return (f"C kernel (dpm4d_torch.inference.native; loaded in {time.perf_counter() - t0:.2f} s)" if ok
+                else "C kernel unavailable (no compiler): eager tensor loops")
+    if name == "compiled":
+        t0 = time.perf_counter()
+        warm_up(radius, dtype, num_types=num_types)
+        if compiled_enabled():
+            return f"torch.compile (one-time compile {time.perf_counter() - t0:.1f} s, not in the figures)"
+        return "torch.compile unavailable: eager tensor loops"
+    return "eager tensor loops"

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import torch
 
-from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, median_seconds, select_kernel
 
 REFERENCE_SECONDS = {"im0110.jpg": 2.29, "im0111.jpg": 1.95, "im0124.jpg": 2.91}
 
@@ -50,8 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--radius", default="7,8", help="window radius: R (both passes) or RX,RY")
     ap.add_argument("--batch-repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
-    ap.add_argument("--eager", action="store_true",
-                    help="the eager window loop (default: the torch.compile kernel, compiled before the clock starts)")
+    ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
     args = ap.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -77,12 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'image':12s} {'size':>9s} {'pyramid':>8s} {'conv':>8s} {'messages':>8s} {'backtrk':>8s} "
           f"{'total':>8s} {'cpu':>7s} {'ref':>6s} {'fallback':>9s} top-equal")
     per_image = []
-    from dpm4d_torch.inference.kernels import compiled_enabled, use_compiled, warm_up
-
-    use_compiled(not args.eager)
-    t0 = time.perf_counter()
-    warm_up(est.radius, dtype, num_types=est.mixture.num_types)
-    print(f"window kernel: {'compiled (one-time compile ' + format(time.perf_counter() - t0, '.1f') + ' s, not in the figures)' if compiled_enabled() else 'eager'}")
+    print("message-passing loops: " + select_kernel(args.kernel, est.radius, dtype, est.mixture.num_types))
     with torch.no_grad():
         for n in names:
             im = cv2.imread(str(root / "v1.4" / "images" / n))[:, :, ::-1].copy()

@@ -26,7 +26,7 @@ import sys
 
 import torch
 
-from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, median_seconds, select_kernel
 
 
 def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
@@ -73,12 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
-    ap.add_argument("--eager", action="store_true",
-                    help="the eager window loop (default: the torch.compile kernel, compiled by an untimed first run)")
+    ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
     args = ap.parse_args(argv)
-    from dpm4d_torch.inference.kernels import use_compiled
-
-    use_compiled(not args.eager)
+    kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
@@ -120,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
           f"median of {args.repeats} (untrained, shaped models with random templates), "
-          f"window kernel {'eager' if args.eager else 'compiled'}")
+          f"message-passing loops: {kernel}")
     for name, t, n, thr, lifted, stages in rows:
         extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")

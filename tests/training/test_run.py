@@ -156,8 +156,8 @@ def test_fine_tune_published_parse_model(tmp_path, pose_release):
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
 def test_compiled_inference_trains_the_same_model(trained, scenes, tmp_path):
-    """train.compile=true (inference's fused loops) gives the eager run's model bit for bit,
-    and leaves the process's compile switch as it found it."""
+    """train.compile=true (inference's fused loops, the C kernel off) gives the default run's
+    model (the C kernel) bit for bit, and leaves the process's compile switch as it found it."""
     import warnings
 
     import dpm4d_torch.inference.kernels as kernels
@@ -170,11 +170,17 @@ def test_compiled_inference_trains_the_same_model(trained, scenes, tmp_path):
     kernels.use_compiled(None)
     if not ok:
         pytest.skip("torch.compile is unavailable on this machine (no C++ toolchain?)")
+    from dpm4d_torch.inference import native
+
     root, _ = scenes
     before = kernels._state["enabled"]
-    with warnings.catch_warnings(record=True) as seen:
-        warnings.simplefilter("always")
-        run(tiny_cfg(root, tmp_path / "compiled", compile=True))
+    native.use_native(False)  # the C kernel would take precedence over the compiled loops
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            run(tiny_cfg(root, tmp_path / "compiled", compile=True))
+    finally:
+        native.use_native(None)
     fell_back = [str(w.message) for w in seen if "torch.compile" in str(w.message)]
     assert not fell_back, fell_back  # the compiled kernels really ran, all the way
     assert kernels._state["enabled"] == before
