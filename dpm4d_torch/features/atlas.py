@@ -74,8 +74,11 @@ def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, de
 
 
 def clear_scratch() -> None:
-    """Release this thread's reusable scratch memory of the feature pyramids."""
+    """Release this thread's reusable scratch memory of the feature pyramids (HOG and resampling)."""
+    from dpm4d_torch.features import resample
+
     _TLS.__dict__.clear()
+    resample._TLS.__dict__.clear()
 
 _UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
 _VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)

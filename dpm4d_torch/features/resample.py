@@ -213,11 +213,16 @@ def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool, out: torch.
 
 
 # Per-thread scratch of the exact passes (the pyramid resizes the same frame sizes again and
-# again; fresh temporaries of a few MB each would cost page mapping every time).
+# again; fresh temporaries of a few MB each would cost page mapping every time). Temporaries
+# over _SCRATCH_MAX_BYTES (large frames) are fresh each time instead of being kept.
+# ``atlas.clear_scratch()`` releases it.
 _TLS = threading.local()
+_SCRATCH_MAX_BYTES = 1 << 26
 
 
 def _scratch(name: str, shape: tuple[int, ...], x: torch.Tensor) -> torch.Tensor:
+    if math.prod(shape) * x.element_size() > _SCRATCH_MAX_BYTES:
+        return torch.empty(shape, dtype=x.dtype, device=x.device)
     ws = getattr(_TLS, "ws", None)
     if ws is None:
         from dpm4d_torch.features.hog import Workspace

@@ -169,3 +169,15 @@ def test_exact_column_paths_agree(size, scale):
     outside = torch.ones_like(canvas, dtype=torch.bool)
     outside[:, :, 2 : 2 + h, 3 : 3 + w] = False
     assert float(canvas[outside].abs().max()) == 0.0  # nothing written outside the slot
+
+
+def test_exact_passes_without_kept_scratch(monkeypatch):
+    """Temporaries too large to keep (fresh each call) give the same resize and reduce."""
+    from dpm4d_torch.features import resample as rs
+
+    g = torch.Generator().manual_seed(10)
+    x = torch.rand(2, 3, 45, 61, generator=g, dtype=torch.float64) * 255
+    kept = rs._resize(x, 0.7), rs._reduce(x)
+    monkeypatch.setattr(rs, "_SCRATCH_MAX_BYTES", 0)
+    fresh = rs._resize(x, 0.7), rs._reduce(x)
+    assert all(torch.equal(a, b) for a, b in zip(kept, fresh))
