@@ -39,10 +39,16 @@ negatives:
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows
   thresh: -1.0         # hard negatives: every root location scoring >= this
-  max_per_image: 300   # the hardest ones per image and round
+  max_per_image: 150   # the most per image and round (see select)
+  select: spread       # hardest: the max_per_image best of each image; spread: max_per_image at evenly spaced
+                       # ranks of the score order of all that qualify (the hardest, the least hard and between)
+  seed_per_image: 150  # first round: every image's this many best root locations enter the cache whatever their
+                       # score. The stage-1 model scores nearly all background below -1 (8 of 579661 root cells on
+                       # the default 26-part run); a first round solved on those few negatives shrank the templates
+                       # to the smallest that put the positives at +1, scoring every background cell >= -1
   per_round: null      # negative images mined per round (rotating through all); null: all (the reference)
-  cache_size: 12000    # bound of the hard-negative cache (3000 held ~2 % of the cells the model scored >= -1:
-                       # every round chased new ones, and the 26-part RGB model scored all background above the people)
+  cache_size: 20000    # bound of the hard-negative cache; an entry is one configuration of a root location, and the
+                       # configurations of one location share its slack (the reference's one slack per example)
   evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
                        # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
@@ -54,9 +60,12 @@ stage1:
 sgd:
   C: 0.002
   pos_weight: 2.0
-  solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised to
-                       # convergence by full-batch steps over all positives and cached negatives (fixed
-                       # backbones); minibatch: `steps` minibatch steps (always for a learned backbone)
+  solver: dual         # dual: each round's problem (fixed latent configurations, convex) solved exactly in its dual by
+                       # coordinate descent to a `gap` duality gap, as the reference (fixed backbones, one process);
+                       # full_batch: the same primal minimised by full-batch Adam steps (also under torchrun);
+                       # minibatch: `steps` minibatch steps (always for a learned backbone)
+  gap: 0.05            # dual: stop at this relative duality gap (the reference's 5 %)
+  max_epochs: 50       # dual: the most passes over the examples that can move
   max_steps: 300       # full_batch: the most steps per round
   tol: 0.001           # full_batch: a plateau = `window` steps in which the best objective improved < tol (relative);
   window: 10           #   then the learning rate x `decay`, restarting from the best iterate,

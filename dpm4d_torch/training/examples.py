@@ -233,3 +233,80 @@ class LinearExamples:
         for k, x, e in self.groups:
             s = s.index_add(0, e, x @ flat[k])
         return s
+
+
+class DenseExamples:
+    """A fixed set of configurations as per-example linear features, for the dual solver.
+
+    The same linear form as :class:`LinearExamples` (``S_i = Σ_p <x_ip, F[f_ip]> + b[root]
+    + Σ_p b[β_ip] - Σ_p <w[δ_ip], (dx², dx, dy², dy)_ip>``) kept per example instead of
+    per template: ``windows (N, P, C·fs·fs)``, ``fid (N, P)``, ``root_bias (N,)``,
+    ``bias_idx (N, P-1)``, ``def_idx (N, P-1)``, ``def_feat (N, P-1, 4)``, and the squared
+    norm of every example's feature vector ``sqnorm (N,)``.
+
+    Args:
+        model, crops, positions, types, chunk: as :class:`LinearExamples`.
+    """
+
+    def __init__(self, model, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor, chunk: int = 256):
+        n = len(crops)
+        p = model.num_parts
+        check_tensor(positions, "positions", [n, p, 2], floating=False, nonempty=False)
+        check_tensor(types, "types", [n, p], floating=False, nonempty=False)
+        dev = model.filters.device
+        dt = model.filters.dtype
+        fs = model.filter_size
+        self.n, self.num_parts = n, p
+        positions, types = positions.to(dev), types.to(dev)
+        self.fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
+        ar = torch.arange(fs, device=dev)
+        d = model.filters[0].numel()
+        self.windows = torch.empty(n, p, d, dtype=dt, device=dev)
+        for a in range(0, n, chunk):
+            b = min(a + chunk, n)
+            lv = pad_crops([c.to(device=dev, dtype=dt) for c in crops[a:b]])
+            pos = positions[a:b]
+            ys = pos[..., 1, None] + ar
+            xs = pos[..., 0, None] + ar
+            img = torch.arange(b - a, device=dev)
+            win = lv[img[:, None, None, None], :, ys[:, :, :, None], xs[:, :, None, :]]  # (n, P, fs, fs, C)
+            self.windows[a:b] = win.permute(0, 1, 4, 2, 3).reshape(b - a, p, -1)
+        self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
+        child = torch.arange(1, p, device=dev)
+        par = model.parents[1:]
+        tl, tk = types[:, par], types[:, 1:]
+        self.bias_idx = model.bias_index[child[None, :], tl, tk]
+        self.def_idx = model.def_index[child[None, :], tl, tk]
+        if n and bool((self.bias_idx < 0).any() or (self.def_idx < 0).any()):
+            raise ValueError("types: an example uses a forbidden (parent type, child type) pair")
+        anc = model.anchors[self.def_idx]
+        dx = (positions[:, par, 0] + anc[..., 0] - 1 - positions[:, 1:, 0]).to(dt)
+        dy = (positions[:, par, 1] + anc[..., 1] - 1 - positions[:, 1:, 1]).to(dt)
+        self.def_feat = torch.stack([dx * dx, dx, dy * dy, dy], -1)  # (N, P-1, 4)
+        # ||x_i||^2: windows (a template used twice by one example counts as one coordinate block)
+        wn = self.windows.pow(2).sum((1, 2))
+        srt = torch.sort(self.fid, 1).values
+        dup = (srt[:, 1:] == srt[:, :-1]).any(1).nonzero().flatten() if p > 1 else srt[:0, 0]
+        for i in dup.tolist():  # a template used by two parts of one example: one coordinate block
+            acc = torch.zeros(model.filters.shape[0], d, dtype=dt, device=dev).index_add_(0, self.fid[i], self.windows[i])
+            wn[i] = acc.pow(2).sum()
+        bidx = torch.cat([self.root_bias[:, None], self.bias_idx], 1)
+        bn = (bidx[:, :, None] == bidx[:, None, :]).sum((1, 2)).to(dt)
+        same_d = (self.def_idx[:, :, None] == self.def_idx[:, None, :]).to(dt)
+        dn = (torch.einsum("npk,nqk->npq", self.def_feat, self.def_feat) * same_d).sum((1, 2))
+        self.sqnorm = wn + bn + dn
+        self.device, self.dtype = dev, dt
+
+    def __len__(self) -> int:
+        return self.n
+
+    def scores(self, filters_flat: torch.Tensor, biases: torch.Tensor, springs: torch.Tensor, chunk: int = 4096) -> torch.Tensor:
+        """``(N,)`` scores under the given parameters (no gradient needed)."""
+        out = []
+        for a in range(0, self.n, chunk):
+            b = min(a + chunk, self.n)
+            s = (filters_flat[self.fid[a:b]] * self.windows[a:b]).sum((1, 2))
+            s = s + biases[self.root_bias[a:b]] + biases[self.bias_idx[a:b]].sum(1)
+            s = s - (springs[self.def_idx[a:b]] * self.def_feat[a:b]).sum((1, 2))
+            out.append(s)
+        return torch.cat(out) if out else self.windows.new_zeros(0)

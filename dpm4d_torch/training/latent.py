@@ -18,6 +18,8 @@ score below -1e9 means that no configuration satisfies the constraint.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Sequence
 
 import torch
@@ -172,16 +174,31 @@ def hard_negatives(
     thresh: float = -1.0,
     max_per_image: int | None = None,
     radius: int | None = 8,
+    min_per_image: int | None = None,
+    spread: bool = False,
 ) -> list[dict]:
     """Every root location scoring ``>= thresh`` with its backtracked configuration.
 
     Args:
         model, levels, scales, padx, pady: as :func:`latent_positives` (person-free images).
         thresh: the margin (-1: every negative with a non-zero hinge).
-        max_per_image: keep only the highest-scoring ones (ties: reference row order).
+        max_per_image: keep at most this many per image: the highest-scoring ones (ties:
+            reference row order), or with ``spread`` a sample across the score range.
+        min_per_image: keep at least this many whatever their score (e.g. the first round's
+            seed of the cache, when the initial model scores nearly every location below
+            ``thresh``): the best ones, or with ``spread`` a sample of all root locations.
+            At most ``max_per_image`` when both are set.
+        spread: when more candidates than ``max_per_image``: keep the ones at evenly spaced
+            ranks of their score order (the hardest, the least hard and every rank between;
+            ties: reference row order) instead of the hardest. The hardest of an image are the
+            neighbouring cells and levels of a few textured places; the flat background,
+            violated by less, never enters a cache of the hardest, and a model trained on them
+            keeps every flat cell (score ~ the sum of the biases) above the margin.
 
     Returns:
-        per image ``{"scores": (D,), "level": (D,), "cells": (D, P, 2), "types": (D, P)}``.
+        per image ``{"scores": (D,), "level": (D,), "cells": (D, P, 2), "types": (D, P), "violating": int,
+        "cells_total": int}``: ``violating`` root locations of the ``cells_total`` scored ``>= thresh``
+        (before the ``max_per_image`` cut).
     """
     check_tensor(scales, "scales", [len(levels)], floating=True)
     resp, canvas = part_responses(model, levels)
@@ -189,19 +206,37 @@ def hard_negatives(
     valid = canvas.valid(trace.root_score.device)
     out = []
     for i in range(levels[0].shape[0]):
-        # backtrack only the root cells that can be among the max_per_image best (a model near
-        # the SVM optimum scores thousands of cells at the margin; backtracking them all costs
-        # far more than the pass): the threshold is raised to the max_per_image-th best score,
-        # which keeps every cell of the top max_per_image (ties included) and so gives the same
-        # selection as backtracking all of them
         t = float(thresh)
-        best = trace.root_score[i].amax(0)[valid]
-        if max_per_image is not None and best.numel() > max_per_image:
-            t = max(t, float(torch.topk(best, int(max_per_image)).values[-1]))
-        d = backtrack(model, trace.image(i), canvas, t)[0]
-        idx = torch.arange(d["scores"].numel())
-        if max_per_image is not None and idx.numel() > max_per_image:
-            idx = torch.sort(torch.sort(-d["scores"], stable=True).indices[:max_per_image]).values
+        rs = trace.root_score[i].amax(0)  # (R, C)
+        best = rs[valid]
+        violating = int((best >= float(thresh)).sum())
+        if min_per_image is not None and int(min_per_image) > 0 and best.numel() and violating < int(min_per_image):
+            t = -math.inf if spread else min(t, float(torch.topk(best, min(int(min_per_image), best.numel())).values[-1]))
+        ti = trace.image(i)
+        if spread and max_per_image is not None:
+            cand = (valid & (rs >= t)).flatten().nonzero().flatten()
+            if cand.numel() > int(max_per_image):
+                order = cand[torch.sort(-rs.flatten()[cand], stable=True).indices]  # hardest first
+                pick = torch.unique(torch.linspace(0, cand.numel() - 1, int(max_per_image), device=cand.device).round().long())
+                keep = torch.zeros(rs.numel(), dtype=torch.bool, device=rs.device)
+                keep[order[pick]] = True
+                masked = ti.root_score.masked_fill(~keep.view(1, 1, *rs.shape), -math.inf)
+                ti = dataclasses.replace(ti, root_score=masked)
+                t = float(torch.finfo(masked.dtype).min)  # every kept cell (finite), no other
+            d = backtrack(model, ti, canvas, t)[0]
+            idx = torch.arange(d["scores"].numel())
+        else:
+            # backtrack only the root cells that can be among the max_per_image best (a model near
+            # the SVM optimum scores thousands of cells at the margin; backtracking them all costs
+            # far more than the pass): the threshold is raised to the max_per_image-th best score,
+            # which keeps every cell of the top max_per_image (ties included) and so gives the same
+            # selection as backtracking all of them
+            if max_per_image is not None and best.numel() > max_per_image:
+                t = max(t, float(torch.topk(best, int(max_per_image)).values[-1]))
+            d = backtrack(model, ti, canvas, t)[0]
+            idx = torch.arange(d["scores"].numel())
+            if max_per_image is not None and idx.numel() > max_per_image:
+                idx = torch.sort(torch.sort(-d["scores"], stable=True).indices[:max_per_image]).values
         out.append({"scores": d["scores"][idx].cpu(), "level": d["level"][idx].cpu(), "cells": d["cells"][idx].cpu(),
-                    "types": d["types"][idx].cpu()})
+                    "types": d["types"][idx].cpu(), "violating": violating, "cells_total": int(best.numel())})
     return out

@@ -43,6 +43,9 @@ __all__ = [
     "sgd_round",
     "FullBatchSettings",
     "full_batch_round",
+    "slack_hinge",
+    "DualSettings",
+    "dual_coordinate_descent",
     "positive_threshold",
 ]
 
@@ -217,6 +220,7 @@ def full_batch_round(
     all_sum: Callable[[torch.Tensor], torch.Tensor] | None = None,
     after_step: Callable[[], None] | None = None,
     progress: Callable[[int, float], None] | None = None,
+    groups: torch.Tensor | None = None,
 ) -> dict:
     """Minimise the round's objective ``J(w)`` on its fixed example set, to convergence.
 
@@ -242,12 +246,17 @@ def full_batch_round(
             gradients); None in one process.
         after_step: called after every step (the spring projection).
         progress: ``progress(step, objective)``.
+        groups: ``(N,)`` int64 example of every row (several configurations of one example
+            share its slack: its hinge is that of its highest ``-label · score``, the
+            reference's one slack per example); None: every row its own example. The rows
+            of one example must have the same label.
 
     Returns:
         ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm,
         "decays": number of learning-rate decays}``.
     """
     labels = check_tensor(labels, "labels", ["N"], floating=True, nonempty=False)
+    hinge_of = slack_hinge(labels, settings.C, settings.pos_weight, groups)
     if num_pos + num_neg == 0:
         raise ValueError("num_pos, num_neg: no examples to train on")
     check_positive(settings.max_steps, "settings.max_steps")
@@ -255,7 +264,6 @@ def full_batch_round(
     if not 0 < settings.decay < 1:
         raise ValueError(f"settings.decay: expected a value in (0, 1), got {settings.decay}")
     norm = settings.C * (settings.pos_weight * num_pos + num_neg)
-    weight = torch.where(labels > 0, settings.pos_weight, 1.0).to(labels.dtype)
     base = [g["lr"] for g in optimizer.param_groups]
     best, best_w, start = math.inf, None, None
     factor, decays, steps = 1.0, 0, 0
@@ -264,7 +272,7 @@ def full_batch_round(
     for step in range(int(settings.max_steps) + 1):
         optimizer.zero_grad(set_to_none=True)
         s = score_fn()
-        hinge = settings.C * (weight.to(s.dtype) * torch.relu(1 - labels.to(s.dtype) * s)).sum()
+        hinge = hinge_of(s)
         with torch.no_grad():
             h_all = all_sum(hinge.detach().clone()) if all_sum is not None else hinge.detach()
             j = float(regularizer(params)) + float(h_all)
@@ -291,7 +299,7 @@ def full_batch_round(
                     grp["lr"] = lr * factor
                 optimizer.zero_grad(set_to_none=True)
                 s = score_fn()
-                hinge = settings.C * (weight.to(s.dtype) * torch.relu(1 - labels.to(s.dtype) * s)).sum()
+                hinge = hinge_of(s)
             mark, since = best, 0
         loss = hinge / norm
         loss.backward()
@@ -315,6 +323,39 @@ def full_batch_round(
     return {"objective": best, "objective_start": start, "steps": steps, "loss": best / norm, "decays": decays}
 
 
+def slack_hinge(labels: torch.Tensor, C: float, pos_weight: float = 2.0, groups: torch.Tensor | None = None):
+    """``hinge(scores)``: ``C · Σ_examples weight · max(0, max over the example's rows of 1 - label · score)``.
+
+    Args:
+        labels: ``(N,)`` +1 / -1 per row.
+        C, pos_weight: the SVM's constants (positives weighted ``pos_weight``).
+        groups: ``(N,)`` int64 example of every row (rows of one example share its slack, as the
+            reference's cached configurations of one negative root location); None: one per row.
+
+    Returns:
+        a function of the ``(N,)`` scores giving the scalar hinge (differentiable).
+    """
+    labels = check_tensor(labels, "labels", ["N"], floating=True, nonempty=False)
+    weight = torch.where(labels > 0, pos_weight, 1.0).to(labels.dtype)
+    if groups is None:
+        return lambda s: C * (weight.to(s.dtype) * torch.relu(1 - labels.to(s.dtype) * s)).sum()
+    groups = check_tensor(groups, "groups", [labels.shape[0]], floating=False, nonempty=False).to(labels.device)
+    uniq, inv = torch.unique(groups, return_inverse=True)
+    g = uniq.numel()
+    gl = torch.zeros(g, dtype=labels.dtype, device=labels.device).scatter_(0, inv, labels)
+    glab = torch.zeros(g, dtype=labels.dtype, device=labels.device).scatter_reduce(0, inv, labels, "amin", include_self=False)
+    if labels.numel() and not torch.equal(gl, glab):
+        raise ValueError("groups: the rows of one example have different labels")
+    gw = torch.where(gl > 0, pos_weight, 1.0).to(labels.dtype)
+
+    def hinge(s):
+        v = 1 - labels.to(s.dtype) * s
+        m = torch.full((g,), -math.inf, dtype=s.dtype, device=s.device).scatter_reduce(0, inv, v, "amax", include_self=False)
+        return C * (gw.to(s.dtype) * torch.relu(m)).sum()
+
+    return hinge
+
+
 def positive_threshold(pos_scores: torch.Tensor, percentile: float = 5.0) -> float:
     """The detection threshold: the ``percentile``-th percentile of the positives' scores.
 
@@ -324,3 +365,157 @@ def positive_threshold(pos_scores: torch.Tensor, percentile: float = 5.0) -> flo
     if not 0 <= percentile <= 100:
         raise ValueError(f"percentile: expected a value in [0, 100], got {percentile}")
     return float(torch.quantile(pos_scores.detach().to(torch.float64), percentile / 100.0))
+
+
+@dataclass
+class DualSettings:
+    """Settings of :func:`dual_coordinate_descent` (``train.sgd``, ``solver: dual``).
+
+    Attributes:
+        C, pos_weight: the SVM's constants.
+        gap: stop when the duality gap is below this fraction of the primal objective (the
+            reference: 5 %).
+        max_epochs: the most passes over the active examples.
+        spring_floor: lower bound of the dx² and dy² spring weights.
+    """
+
+    C: float = 0.002
+    pos_weight: float = 2.0
+    gap: float = 0.05
+    max_epochs: int = 50
+    spring_floor: float = 0.01
+
+
+@torch.no_grad()
+def dual_coordinate_descent(
+    ex,
+    labels: torch.Tensor,
+    model,
+    settings: DualSettings,
+    *,
+    groups: torch.Tensor | None = None,
+    alpha: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> dict:
+    """Solve the round's latent-SVM problem exactly in its dual (the reference's solver).
+
+    The primal ``½‖w‖² + Σ_g C_g · max(0, max_{i∈g} 1 - y_i w·x_i)`` with ``w`` the model's
+    filters, biases and springs, ``C_g = C · pos_weight`` for positives, ``C`` for negatives,
+    rows of one example ``g`` (``groups``) sharing its slack, and the spring weights of dx²
+    and dy² bounded below by ``spring_floor``. Its dual: ``max Σ α_i - ½‖w‖² + floor · Σ β``
+    over ``α ≥ 0`` with ``Σ_{i∈g} α_i ≤ C_g``, where ``w = u + β``, ``u = Σ α_i y_i x_i`` and
+    ``β = max(0, floor - u)`` on the bounded spring coordinates (the maximisation over the
+    bounds' multipliers in closed form). Coordinate ascent on one ``α_i`` at a time (step
+    ``-(y_i w·x_i - 1) / ‖x_i‖²``, clipped to the box) increases the dual monotonically; each
+    epoch visits, in a seeded random order, the rows that can move (``α_i > 0`` or inside
+    the margin), and the solver stops when the duality gap is below ``gap`` × the primal
+    (fmp-reference "Training": 5 %) or after ``max_epochs``.
+
+    Args:
+        ex: :class:`dpm4d_torch.training.examples.DenseExamples` of the round.
+        labels: ``(N,)`` +1 / -1.
+        model: the :class:`MixtureOfParts` whose ``filters``, ``biases`` and ``springs`` are set
+            to the solution (entries no example uses keep their value when it is a forbidden
+            pair's ``|b| ≥ 1e9``, else become 0 / the floor, as ``w = u + β`` says).
+        settings: :class:`DualSettings`.
+        groups: ``(N,)`` int64 example of every row; None: one per row.
+        alpha: ``(N,)`` starting dual variables (e.g. the last round's, for the entries kept);
+            None: zeros. Clipped into the box.
+        generator: seeded (the visiting order).
+        progress: ``progress(epoch, primal)``.
+
+    Returns:
+        ``{"alpha": (N,) float64, "objective": primal, "dual": dual, "gap": relative gap,
+        "epochs": n, "updates": coordinate steps}``.
+    """
+    labels = check_tensor(labels, "labels", [len(ex)], floating=True, nonempty=False)
+    n = len(ex)
+    if n == 0:
+        raise ValueError("ex: no examples to train on")
+    dt = torch.float64
+    dev = ex.device
+    y = labels.to(device=dev, dtype=dt)
+    if groups is None:
+        groups = torch.arange(n, device=dev)
+    groups = check_tensor(groups, "groups", [n], floating=False).to(dev)
+    _, ginv = torch.unique(groups, return_inverse=True)
+    ng = int(ginv.max()) + 1
+    cap_row = torch.where(y > 0, settings.C * settings.pos_weight, settings.C).to(dt)
+    cap = torch.zeros(ng, dtype=dt, device=dev).scatter_reduce(0, ginv, cap_row, "amax", include_self=False)
+    a = torch.zeros(n, dtype=dt, device=dev) if alpha is None else alpha.to(device=dev, dtype=dt).clamp(min=0).clone()
+    # scale the warm start into the box of every group
+    gs = torch.zeros(ng, dtype=dt, device=dev).index_add_(0, ginv, a)
+    over = (gs > cap) & (gs > 0)
+    if bool(over.any()):
+        a = a * torch.where(over, cap / gs.clamp(min=1e-300), torch.ones_like(gs))[ginv]
+    gsum = torch.zeros(ng, dtype=dt, device=dev).index_add_(0, ginv, a)
+    wdt = ex.windows.dtype
+    nf = model.filters.shape[0]
+    d = ex.windows.shape[-1]
+    # u = Σ α y x (float64 accumulators)
+    F = torch.zeros(nf, d, dtype=dt, device=dev)
+    B = torch.zeros(model.biases.shape[0], dtype=dt, device=dev)
+    U = torch.zeros(model.springs.shape[0], 4, dtype=dt, device=dev)
+    ay = a * y
+    for s0 in range(0, n, 2048):
+        s1 = min(s0 + 2048, n)
+        F.index_add_(0, ex.fid[s0:s1].flatten(), (ex.windows[s0:s1].to(dt) * ay[s0:s1, None, None]).flatten(0, 1))
+        B.index_add_(0, ex.root_bias[s0:s1], ay[s0:s1])
+        B.index_add_(0, ex.bias_idx[s0:s1].flatten(), ay[s0:s1, None].expand_as(ex.bias_idx[s0:s1]).flatten())
+        U.index_add_(0, ex.def_idx[s0:s1].flatten(), (-ex.def_feat[s0:s1].to(dt) * ay[s0:s1, None, None]).flatten(0, 1))
+    floor = torch.tensor([settings.spring_floor, -math.inf, settings.spring_floor, -math.inf], dtype=dt, device=dev)
+    W = torch.maximum(U, floor)
+    q = ex.sqnorm.to(dt).clamp(min=1e-12)
+
+    def primal_dual():
+        s = ex.scores(F.to(wdt), B.to(wdt), W.to(wdt)).to(dt)
+        v = 1 - y * s
+        m = torch.full((ng,), -math.inf, dtype=dt, device=dev).scatter_reduce(0, ginv, v, "amax", include_self=False)
+        reg = 0.5 * (F.pow(2).sum() + B.pow(2).sum() + W.pow(2).sum())
+        primal = float(reg + (cap * m.clamp(min=0)).sum())
+        beta = (W - U).clamp(min=0)
+        dual = float(a.sum() - reg + (beta * torch.where(torch.isfinite(floor), floor, torch.zeros_like(floor))).sum())
+        return s, primal, dual
+
+    g = generator if generator is not None else torch.Generator().manual_seed(0)
+    epochs = updates = 0
+    s, primal, dual = primal_dual()
+    gap = (primal - dual) / max(abs(primal), 1e-12)
+    while epochs < int(settings.max_epochs) and gap > settings.gap:
+        active = ((a > 0) | (y * s < 1)).nonzero().flatten()
+        order = active[torch.randperm(active.numel(), generator=g).to(dev)]
+        for i in order.tolist():
+            fi, wi = ex.fid[i], ex.windows[i].to(dt)
+            bi = ex.bias_idx[i]
+            di, df = ex.def_idx[i], ex.def_feat[i].to(dt)
+            rb = ex.root_bias[i]
+            si = (F[fi] * wi).sum() + B[rb] + B[bi].sum() - (W[di] * df).sum()
+            gi = float(y[i] * si) - 1.0
+            ai = float(a[i])
+            k = int(ginv[i])
+            hi = float(cap[k] - gsum[k]) + ai
+            new = min(max(ai - gi / float(q[i]), 0.0), max(hi, 0.0))
+            delta = new - ai
+            if abs(delta) < 1e-15:
+                continue
+            a[i] = new
+            gsum[k] += delta
+            step = delta * float(y[i])
+            F.index_add_(0, fi, wi, alpha=step)
+            B[rb] += step
+            B.index_add_(0, bi, torch.full_like(bi, 1, dtype=dt), alpha=step)
+            U.index_add_(0, di, df, alpha=-step)
+            W[di] = torch.maximum(U[di], floor)
+            updates += 1
+        epochs += 1
+        s, primal, dual = primal_dual()
+        gap = (primal - dual) / max(abs(primal), 1e-12)
+        if progress is not None:
+            progress(epochs, primal)
+    # write the solution (forbidden-pair biases, |b| >= 1e9, are no variables: kept)
+    keep = model.biases.detach().abs() >= 1e9
+    model.filters.data.copy_(F.view_as(model.filters).to(model.filters.dtype))
+    model.biases.data.copy_(torch.where(keep, model.biases.detach(), B.to(model.biases.dtype)))
+    model.springs.data.copy_(W.to(model.springs.dtype))
+    return {"alpha": a, "objective": primal, "dual": dual, "gap": gap, "epochs": epochs, "updates": updates}

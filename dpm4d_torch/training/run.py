@@ -50,10 +50,12 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
-from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_configurations, score_batch
+from dpm4d_torch.training.examples import DenseExamples, ExampleBank, LinearExamples, crop_configurations, score_batch
 from dpm4d_torch.training.initial_model import initial_mixture
 from dpm4d_torch.training.latent import hard_negatives, latent_positives
 from dpm4d_torch.training.latent_svm import (
+    DualSettings,
+    dual_coordinate_descent,
     FullBatchSettings,
     SGDSettings,
     full_batch_round,
@@ -477,13 +479,30 @@ class _Trainer:
         n = len(self.negs)
         k = nc.get("per_round")
         todo = list(range(n)) if not k or k >= n else [(r * int(k) + j) % n for j in range(int(k))]
+        if str(nc.get("select", "hardest")) not in ("hardest", "spread"):
+            raise ValueError(f"train.negatives.select: expected 'hardest' or 'spread', got {nc.get('select')!r}")
+        viol = cells = 0
+        thresh = float(nc.get("thresh", -1.0))
+        seed = nc.get("seed_per_image")
+        # the first round also takes every image's `seed_per_image` best root locations whatever
+        # their score (see configs/train/default.yaml, negatives.seed_per_image)
+        seeding = r == 0 and seed is not None and int(seed) > 0
         for i in todo:
             pyr = self.neg_pyramid(i)
-            d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, float(nc.get("thresh", -1.0)),
-                               nc.get("max_per_image"), radius=self.tc.get("radius", 8))[0]
+            mx = nc.get("max_per_image")
+            d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
+                               max(int(mx), int(seed)) if (seeding and mx is not None) else mx, radius=self.tc.get("radius", 8),
+                               min_per_image=int(seed) if seeding else None, spread=str(nc.get("select", "hardest")) == "spread")[0]
+            viol += d["violating"]
+            cells += d["cells_total"]
             if len(d["scores"]) == 0:
                 continue
-            keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1]], 1)
+            # one entry per configuration: [image, level, root x, root y, configuration hash];
+            # the configurations of one root location share its slack in the solver (the
+            # reference's one slack per example), so a location's earlier configurations stay
+            # constraints when the current model's best one there has moved
+            keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1],
+                                _config_hash(d["cells"], d["types"])], 1)
             if self.learned:
                 payload = {"img": torch.full_like(d["level"], i), "level": d["level"], "cells": d["cells"], "types": d["types"]}
                 new += cache.add(keys, d["scores"].to(torch.float64), payload)
@@ -502,6 +521,7 @@ class _Trainer:
             new += cache.add(keys, d["scores"].to(torch.float64), payload)
             if bound and len(cache) > cache.capacity:
                 cache.shrink(evict_easy=False)
+        self.mine_stats = {"violating": viol, "cells": cells, "images": len(todo)}
         return new
 
     def image_scores(self, scorer, pos_bank, ip, cache, ineg) -> torch.Tensor:
@@ -579,10 +599,25 @@ class _Trainer:
             "torch_rng": torch.get_rng_state(),
             "caches": caches,
             "pos_types": self.pos_types_all_ranks(),
+            "alpha": self.alpha_state(),
             "log": self.log,
             "world": self.ctx.world,
         }
         _atomic_save(state, self.out / STATE_FILE)
+
+    def alpha_state(self) -> dict:
+        """The dual solver's variables (warm start of the next round): tensors only."""
+        pa = getattr(self, "_alpha_pos", {})
+        na = getattr(self, "_alpha_neg", {})
+        k = torch.tensor(list(na.keys()), dtype=torch.int64) if na else torch.zeros(0, 5, dtype=torch.int64)
+        return {"pos_index": torch.tensor(list(pa.keys()), dtype=torch.int64), "pos": torch.tensor(list(pa.values()), dtype=torch.float64),
+                "neg_keys": k, "neg": torch.tensor(list(na.values()), dtype=torch.float64)}
+
+    def load_alpha_state(self, st: dict | None) -> None:
+        if not st:
+            return
+        self._alpha_pos = dict(zip(st["pos_index"].tolist(), st["pos"].tolist()))
+        self._alpha_neg = dict(zip([tuple(k) for k in st["neg_keys"].tolist()], st["neg"].tolist()))
 
     def pos_types_all_ranks(self):
         return getattr(self, "types_all", None)
@@ -595,7 +630,7 @@ class _Trainer:
             return
         crops = []
         for k, pos in zip(saved["keys"].tolist(), saved["pos"]):
-            src, level, x, y = k
+            src, level, x, y = k[:4]
             i = self.neg_ids.index(src)
             pyr = self.neg_pyramid(i)
             # the crop's top-left is the configuration's min cell; recover it from the root cell
@@ -639,6 +674,7 @@ class _Trainer:
             mine_state = saved["caches"][self.ctx.rank]
             gen.set_state(mine_state["gen"])
             self.restore_cache(mine_state, cache)
+            self.load_alpha_state(saved.get("alpha"))
             self.log = list(saved["log"])
             start = int(saved["round"]) + 1
             self.info(f"resumed after round {start - 1} from {state_file}")
@@ -647,10 +683,16 @@ class _Trainer:
         settings = SGDSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
                                pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
         solver = str(sg.get("solver", "minibatch"))
-        if solver not in ("full_batch", "minibatch"):
-            raise ValueError(f"train.sgd.solver: expected 'full_batch' or 'minibatch', got {solver!r}")
+        if solver not in ("dual", "full_batch", "minibatch"):
+            raise ValueError(f"train.sgd.solver: expected 'dual', 'full_batch' or 'minibatch', got {solver!r}")
+        if solver == "dual" and self.ctx.active:
+            self.info("train.sgd.solver: 'dual' runs in one process; full_batch steps (DDP) under torchrun")
+            solver = "full_batch"
         # a learned backbone changes the features at every step: no fixed linear example set
-        full_batch = solver == "full_batch" and not self.learned
+        full_batch = solver in ("full_batch", "dual") and not self.learned
+        dual = solver == "dual" and not self.learned
+        ds = DualSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
+                          max_epochs=int(sg.get("max_epochs", 50)))
         fb = FullBatchSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
                                tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 10)),
                                decay=float(sg.get("decay", 0.5)), min_lr_factor=float(sg.get("min_lr_factor", 0.05)))
@@ -687,7 +729,9 @@ class _Trainer:
                 inner.update(1)
                 inner.set_postfix(loss=f"{loss:.4f}")
 
-            if full_batch:
+            if dual:
+                stats = self.solve_dual(bank, cache, ds, torch.Generator().manual_seed(self.seed + 7 + 1000 * r))
+            elif full_batch:
                 stats = self.solve_round(bank, cache, params, n_pos, n_neg, fb, progress)
             else:
                 stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
@@ -697,8 +741,10 @@ class _Trainer:
             self.rescore_cache(cache)
             pos_scores = torch.cat(D.all_gather_objects(self.scores_of(bank), self.ctx))
             neg_scores = torch.cat(D.all_gather_objects(cache.scores.clone(), self.ctx))
+            # a root location's cached configurations share one slack (its highest score)
+            neg_root = torch.cat(D.all_gather_objects(_root_max(cache.keys, cache.scores), self.ctx))
             with torch.no_grad():
-                hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_scores).sum())
+                hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
                 obj = float(regularizer(params)) + float(hinge)
             kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
             rec = {
@@ -709,8 +755,12 @@ class _Trainer:
                 "pos_score_p5": positive_threshold(pos_scores) if pos_scores.numel() else None,
                 "pos_score_min": float(pos_scores.min()) if pos_scores.numel() else None,
                 "neg_score_max": float(neg_scores.max()) if neg_scores.numel() else None,
+                "negative_locations": int(neg_root.numel()),
                 "seconds": time.perf_counter() - t_round, "seconds_relabel": t_rel, "seconds_mine": t_mine,
                 "seconds_sgd": t_sgd, "peak_rss_mb": _peak_rss_mb(),
+                "violating": int(D.all_sum(self.mine_stats["violating"], self.ctx)),
+                "root_cells": int(D.all_sum(self.mine_stats["cells"], self.ctx)),
+                "sgd_steps": stats.get("steps"), "duality_gap": stats.get("gap"),
             }
             self.log.append(rec)
             if self.ctx.main:
@@ -728,6 +778,31 @@ class _Trainer:
         self.mixture.thresh = float(thresh)
         return {"thresh": thresh, "positives": int(pos_scores.numel())}
 
+    def solve_dual(self, bank: ExampleBank, cache: HardNegativeCache, ds: "DualSettings", gen: torch.Generator) -> dict:
+        """The round's problem solved in its dual (:func:`dual_coordinate_descent`), warm-started
+        from the last round's dual variables of the positives (by index) and of the cache
+        entries still there (by key)."""
+        crops = list(bank.crops) + (list(cache.payload["crop"]) if len(cache) else [])
+        pos = torch.cat([bank.positions, cache.payload["pos"]]) if len(cache) else bank.positions
+        typ = torch.cat([bank.types, cache.payload["types"]]) if len(cache) else bank.types
+        with torch.no_grad():
+            ex = DenseExamples(self.mixture, crops, pos, typ)
+        labels = torch.cat([torch.ones(len(bank)), -torch.ones(len(cache))]).to(device=self.device, dtype=self.dtype)
+        groups = torch.cat([torch.arange(len(bank)), _root_groups(cache.keys, len(bank))])
+        pa = getattr(self, "_alpha_pos", {})
+        na = getattr(self, "_alpha_neg", {})
+        pkeys = bank.meta[:, 0].tolist()
+        nkeys = [tuple(k) for k in cache.keys.tolist()] if len(cache) else []
+        alpha = torch.tensor([pa.get(k, 0.0) for k in pkeys] + [na.get(k, 0.0) for k in nkeys], dtype=torch.float64)
+        res = dual_coordinate_descent(ex, labels, self.mixture, ds, groups=groups.to(self.device), alpha=alpha, generator=gen)
+        del ex
+        a = res["alpha"].cpu().tolist()
+        self._alpha_pos = dict(zip(pkeys, a[: len(pkeys)]))
+        self._alpha_neg = {k: v for k, v in zip(nkeys, a[len(pkeys):]) if v > 0}
+        self.info(f"  dual: {res['epochs']} epochs, {res['updates']} updates, primal {res['objective']:.5f}, "
+                  f"dual {res['dual']:.5f}, gap {100 * res['gap']:.1f} %")
+        return {"loss": res["objective"], "steps": res["epochs"], "gap": res["gap"], "dual": res["dual"]}
+
     def solve_round(self, bank: ExampleBank, cache: HardNegativeCache, params, n_pos: int, n_neg: int,
                     fb: FullBatchSettings, progress) -> dict:
         """The round's objective on its fixed examples (this rank's positives and cached
@@ -739,10 +814,12 @@ class _Trainer:
         with torch.no_grad():
             lin = LinearExamples(self.mixture, crops, pos, typ)
         labels = torch.cat([torch.ones(len(bank)), -torch.ones(len(cache))]).to(device=self.device, dtype=self.dtype)
+        groups = torch.cat([torch.arange(len(bank)), _root_groups(cache.keys, len(bank))])
         opt = _instantiate(self.tc["full_batch_optimizer"])(params)
         red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
         return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
-                                after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
+                                after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress,
+                                groups=groups.to(self.device))
 
     def _mixture_from_state(self, saved: dict):
         from dpm4d_torch.model.dpm import MixtureOfParts
@@ -802,6 +879,31 @@ class _Trainer:
                     anchors[i] = (m.anchors[d, :2].cpu() - 1).to(anchors.dtype)
             tf = torch.stack([f[i, types[i]] for i in range(p)])
             save_image(self.out / f"tree_type{k}.png", tree_picture(parents, anchors, tf, groups, bs=6))
+
+
+def _config_hash(cells: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
+    """``(D,)`` int64 hash of configurations (cells relative to the root, types): a cache key column."""
+    v = torch.cat([(cells - cells[:, :1]).flatten(1), types.flatten(1)], 1).to(torch.int64) + 1024
+    h = torch.zeros(v.shape[0], dtype=torch.int64)
+    for k in range(v.shape[1]):  # polynomial hash mod 2^63 (int64 arithmetic wraps)
+        h = h * 1000003 + v[:, k]
+    return h & ((1 << 62) - 1)
+
+
+def _root_groups(keys: torch.Tensor | None, offset: int = 0) -> torch.Tensor:
+    """``(N,)`` int64: the root location (image, level, x, y) of every cached entry, numbered from ``offset``."""
+    if keys is None or keys.shape[0] == 0:
+        return torch.zeros(0, dtype=torch.int64)
+    return torch.unique(keys[:, :4], dim=0, return_inverse=True)[1] + offset
+
+
+def _root_max(keys: torch.Tensor | None, scores: torch.Tensor) -> torch.Tensor:
+    """``(G,)`` the highest score of every root location's cached configurations."""
+    g = _root_groups(keys)
+    if g.numel() == 0:
+        return scores[:0].clone()
+    n = int(g.max()) + 1
+    return torch.full((n,), -math.inf, dtype=scores.dtype).scatter_reduce(0, g, scores, "amax", include_self=False)
 
 
 def _peak_rss_mb() -> float:

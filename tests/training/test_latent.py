@@ -89,6 +89,38 @@ def test_hard_negatives_match_brute_force(dtype, make_model):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+def test_hard_negatives_spread_and_seed(dtype, make_model):
+    model = make_model(dtype, parents=(-1, 0, 0))
+    level = _level(dtype, seed=3, h=9, w=10)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    res = hard_negatives(model, [level], scales, PAD, PAD, thresh=float("-inf"), radius=None)[0]
+    n = len(res["scores"])
+    assert res["violating"] == n == res["cells_total"]
+    rank = torch.sort(-res["scores"], stable=True).indices  # hardest first
+    thr = float(torch.sort(res["scores"], descending=True).values[n // 2])
+    qualify = int((res["scores"] >= thr).sum())
+    for k in (1, 4, 9):
+        sp = hard_negatives(model, [level], scales, PAD, PAD, thresh=thr, max_per_image=k, radius=None, spread=True)[0]
+        # evenly spaced ranks of the qualifying cells: the hardest, the least hard, between
+        pick = torch.unique(torch.linspace(0, qualify - 1, k).round().long())
+        want = torch.sort(rank[pick]).values
+        torch.testing.assert_close(sp["scores"], res["scores"][want])
+        assert torch.equal(sp["cells"], res["cells"][want]) and torch.equal(sp["types"], res["types"][want])
+        assert sp["violating"] == qualify
+    # a seed: at least min_per_image whatever the threshold (the best, or spread over all cells)
+    hi = float(res["scores"].max()) + 1.0
+    none = hard_negatives(model, [level], scales, PAD, PAD, thresh=hi, max_per_image=6, radius=None)[0]
+    assert len(none["scores"]) == 0 and none["violating"] == 0
+    seed = hard_negatives(model, [level], scales, PAD, PAD, thresh=hi, max_per_image=6, radius=None, min_per_image=6)[0]
+    torch.testing.assert_close(seed["scores"], res["scores"][torch.sort(rank[:6]).values])
+    seed = hard_negatives(model, [level], scales, PAD, PAD, thresh=hi, max_per_image=6, radius=None, min_per_image=6,
+                          spread=True)[0]
+    want = torch.sort(rank[torch.unique(torch.linspace(0, n - 1, 6).round().long())]).values
+    torch.testing.assert_close(seed["scores"], res["scores"][want])
+    assert float(seed["scores"].min()) == float(res["scores"].min()) and seed["violating"] == 0
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
 def test_latent_positive_over_levels_matches_brute_force(dtype, make_model):
     model = make_model(dtype, seed=4)
     levels = [_level(dtype, seed=5, h=12, w=13), _level(dtype, seed=6, h=9, w=10), _level(dtype, seed=7, h=7, w=7)]

@@ -134,3 +134,73 @@ def test_full_batch_round_stops_early_and_is_deterministic():
         assert st["steps"] < 5000  # the relative-decrease rule ends it
         out.append(theta.detach().clone())
     assert torch.equal(out[0], out[1])
+
+
+def _configurations(dtype, n=160, seed=1):
+    """A tiny mixture and n labelled configurations on random crops (positives brighter under part 0)."""
+    from tests.training.conftest import tiny_model
+    from dpm4d_torch.training.examples import DenseExamples, LinearExamples
+
+    m = tiny_model(dtype, parents=(-1, 0, 0, 1), t=2, c=4, fs=3)
+    g = torch.Generator().manual_seed(seed)
+    labels = torch.where(torch.rand(n, generator=g) < 0.3, 1.0, -1.0).to(dtype)
+    crops = [torch.randn(4, 8, 8, generator=g, dtype=torch.float64).to(dtype) for _ in range(n)]
+    for i in range(n):
+        if labels[i] > 0:
+            crops[i][:, 2:5, 2:5] += 1.0
+    pos = torch.randint(0, 6, (n, 4, 2), generator=g)
+    pos[:, 0] = 2
+    typ = torch.randint(0, 2, (n, 4), generator=g)
+    return m, labels, DenseExamples(m, crops, pos, typ), LinearExamples(m, crops, pos, typ)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_dense_examples_score_as_the_model(dtype):
+    m, _, ex, lin = _configurations(dtype)
+    s = ex.scores(m.filters.detach().reshape(m.filters.shape[0], -1), m.biases.detach(), m.springs.detach())
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    torch.testing.assert_close(s, lin.scores(m).detach(), atol=tol, rtol=tol)
+    # ||x_i||^2 of the feature vector: the score's gradient norm
+    i = 7
+    params = [m.filters, m.biases, m.springs]
+    grads = torch.autograd.grad(lin.scores(m)[i], params)
+    assert float(ex.sqnorm[i]) == pytest.approx(float(sum(gr.pow(2).sum() for gr in grads)), rel=1e-4)
+
+
+def test_dual_coordinate_descent_solves_the_round():
+    """The dual solver reaches the primal optimum (a long projected full-batch run) with one
+    slack per group of negative rows, the springs above their floor, deterministically."""
+    C = 0.05
+    m, labels, ex, lin = _configurations(torch.float64)
+    n = len(ex)
+    groups = torch.arange(n)
+    neg = (labels < 0).nonzero().flatten()
+    groups[neg] = 10_000 + torch.arange(neg.numel()) // 2  # two configurations per negative location
+    res = ls.dual_coordinate_descent(ex, labels, m, ls.DualSettings(C=C, gap=1e-3, max_epochs=500), groups=groups,
+                                     generator=torch.Generator().manual_seed(0))
+    assert res["gap"] <= 1e-3 and res["dual"] <= res["objective"]
+    assert float(m.springs.detach()[:, [0, 2]].min()) >= 0.01 - 1e-12
+    hinge = ls.slack_hinge(labels, C, 2.0, groups)
+    got = float(ls.regularizer([m.filters, m.biases, m.springs]) + hinge(lin.scores(m).detach()))
+    assert got == pytest.approx(res["objective"], rel=1e-9)
+    w_dcd = [p.detach().clone() for p in (m.filters, m.biases, m.springs)]
+    # the primal by many projected full-batch steps from zero
+    m2, _, _, lin2 = _configurations(torch.float64)
+    params = [m2.filters, m2.biases, m2.springs]
+    with torch.no_grad():
+        for p in params:
+            p.zero_()
+        ls.project_springs_(m2.springs.data)
+    st = ls.full_batch_round(lambda: lin2.scores(m2), labels, params, torch.optim.Adam(params, lr=0.01), int((labels > 0).sum()),
+                             neg.numel(), ls.FullBatchSettings(C=C, max_steps=4000, tol=1e-6, window=50, min_lr_factor=1e-3),
+                             groups=groups, after_step=lambda: ls.project_springs_(m2.springs.data))
+    assert res["objective"] <= st["objective"] * (1 + 1e-3)
+    assert st["objective"] <= res["objective"] * (1 + 2e-3)
+    # deterministic, and a warm start from its own solution needs (almost) no step
+    m3, _, ex3, _ = _configurations(torch.float64)
+    again = ls.dual_coordinate_descent(ex3, labels, m3, ls.DualSettings(C=C, gap=1e-3, max_epochs=500), groups=groups,
+                                       generator=torch.Generator().manual_seed(0))
+    assert all(torch.equal(a, p.detach()) for a, p in zip(w_dcd, (m3.filters, m3.biases, m3.springs)))
+    warm = ls.dual_coordinate_descent(ex3, labels, m3, ls.DualSettings(C=C, gap=1e-3, max_epochs=500), groups=groups,
+                                      alpha=again["alpha"], generator=torch.Generator().manual_seed(1))
+    assert warm["epochs"] == 0 and warm["objective"] == pytest.approx(res["objective"], rel=1e-9)
