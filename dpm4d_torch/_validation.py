@@ -14,6 +14,7 @@ from typing import Iterable, Sequence
 import torch
 
 __all__ = [
+    "broadcast_shape",
     "check_tensor",
     "check_image",
     "check_depth",
@@ -236,3 +237,18 @@ def check_tensor_list(
     if length is not None and len(x) != length:
         raise ValueError(f"{name}: expected {length} items (one per image), got {len(x)}")
     return [check_tensor(t, f"{name}[{i}]", dims, floating=floating, nonempty=False) for i, t in enumerate(x)]
+
+
+def broadcast_shape(a: Sequence[int], b: Sequence[int], name: str, other: str) -> tuple[int, ...]:
+    """The broadcast of shapes ``a`` (argument ``name``) and ``b`` (``other``), or a
+    ``ValueError`` naming both. (``torch.broadcast_shapes`` costs ~1 ms a call in torch 2.13:
+    it goes through the symbolic-shape reference implementation.)"""
+    a, b = tuple(int(x) for x in a), tuple(int(x) for x in b)
+    n = max(len(a), len(b))
+    a, b = (1,) * (n - len(a)) + a, (1,) * (n - len(b)) + b
+    out = []
+    for x, y in zip(a, b):
+        if x != y and x != 1 and y != 1:
+            raise ValueError(f"{name}: shape {a} does not broadcast with {other}, shape {b}")
+        out.append(y if x == 1 else x)
+    return tuple(out)

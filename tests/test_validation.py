@@ -33,3 +33,12 @@ def test_check_positive():
         check_positive(0, "sbin")
     with pytest.raises(TypeError):
         check_positive("4", "sbin")
+
+
+def test_broadcast_shape():
+    from dpm4d_torch._validation import broadcast_shape
+
+    for a, b in (((3, 1, 5), (4, 1)), ((), (2, 3)), ((2, 3), (2, 3)), ((1,), (0,))):
+        assert broadcast_shape(a, b, "a", "b") == tuple(torch.broadcast_shapes(a, b))
+    with pytest.raises(ValueError, match=r"depth: shape \(2, 3\) does not broadcast with pixels, shape \(1, 4\)"):
+        broadcast_shape((2, 3), (4,), "depth", "pixels")

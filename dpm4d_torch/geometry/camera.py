@@ -29,7 +29,7 @@ from typing import Any, Union
 
 import torch
 
-from .._validation import check_last_dim, check_tensor
+from .._validation import broadcast_shape, check_last_dim, check_tensor
 from ..io import atomic_write_json
 
 __all__ = [
@@ -65,13 +65,7 @@ def _check_depth_like(depth: torch.Tensor, pixels: torch.Tensor) -> None:
     check_tensor(depth, "depth", floating=True, nonempty=False)
     if depth.dtype != pixels.dtype:
         raise ValueError(f"depth: dtype {depth.dtype} differs from pixels' {pixels.dtype}")
-    try:
-        torch.broadcast_shapes(depth.shape, pixels.shape[:-1])
-    except RuntimeError:
-        raise ValueError(
-            f"depth: shape {tuple(depth.shape)} does not broadcast with pixels' leading dims "
-            f"{tuple(pixels.shape[:-1])}"
-        ) from None
+    broadcast_shape(depth.shape, pixels.shape[:-1], "depth", "pixels' leading dims")
 
 
 def _contains(pixels: torch.Tensor, width: int, height: int) -> torch.Tensor:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from .._validation import check_last_dim, check_tensor, check_transform
+from .._validation import broadcast_shape, check_last_dim, check_tensor, check_transform
 
 __all__ = ["make_transform", "invert_transform", "transform_points", "rotation_about_axis"]
 
@@ -35,7 +35,7 @@ def make_transform(rotation: torch.Tensor, translation: torch.Tensor) -> torch.T
     check_last_dim(translation, "translation", 3)
     if translation.dtype != rotation.dtype:
         raise ValueError(f"translation: dtype {translation.dtype} differs from rotation's {rotation.dtype}")
-    batch = torch.broadcast_shapes(rotation.shape[:-2], translation.shape[:-1])
+    batch = broadcast_shape(rotation.shape[:-2], translation.shape[:-1], "rotation", "translation")
     out = torch.zeros(*batch, 4, 4, dtype=rotation.dtype, device=rotation.device)
     out[..., :3, :3] = rotation
     out[..., :3, 3] = translation
