@@ -17,8 +17,11 @@ experiment:
   rows:
     - {name: dpm, label: DPM, checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
        overrides: [model=dpm26_rgb, features=hog, segmentation.test=false]}
+    # DPM-t: "the same" DPM trained on the target data: the published PARSE model fine-tuned
+    # on the training subjects (its templates, springs and biases the starting point)
     - {name: dpm_t, label: DPM-t,
-       overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false]}
+       overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false],
+       train: ["train.init_from=shared:refdata/pose-release/v1.4/PARSE_model.mat"]}
     - {name: ours, label: P. Method,
        overrides: [model=dpm10_rgbd, features=hog_rgbd, segmentation.train=true, segmentation.test=true]}
   compare: [dpm_t, ours]   # Fig. 7: DPM-t against the proposed method
