@@ -197,3 +197,30 @@ def test_best_child_equals_tensor_code(kernel, monkeypatch, dtype):
     monkeypatch.setitem(native._state, "enabled", False)
     msg0, _ = kernels.best_child(vals, idx, bias, forb)
     torch.testing.assert_close(msg, msg0, rtol=0, atol=0, equal_nan=True)
+
+
+def test_threads_after_fork(kernel, tmp_path):
+    """A forked child (DataLoader workers, multiprocessing) gets its own thread pool: the
+    parent's threads do not exist there, and a call on the inherited pool would never return."""
+    import multiprocessing as mp
+
+    s, w, off, cv, source = _case(torch.float32)
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        ref, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)  # the parent's pool
+        p = mp.get_context("fork").Process(target=_child, args=(str(tmp_path / "v.pt"), s, w, off, cv, source))
+        p.start()
+        p.join(timeout=60)
+        if p.is_alive():
+            p.kill()
+        assert p.exitcode == 0, "the child hung or failed"
+        assert torch.equal(torch.load(tmp_path / "v.pt", weights_only=True), ref)
+    finally:
+        torch.set_num_threads(old)
+
+
+def _child(path, s, w, off, cv, source):
+    torch.set_num_threads(2)
+    v, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+    torch.save(v, path)
