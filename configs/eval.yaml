@@ -34,7 +34,8 @@ eval:
                          # have no elbow/knee column). More costs lifting time per frame.
   dtype: float32         # float32 (fast) or float64 (the reference path)
   compile: null          # true: fuse the message-passing loops with torch.compile (same numbers;
-                         # 10-35 s once per run, worth it from a few dozen frames); null: DPM4D_COMPILE
+                         # 10-35 s once per run) where the C kernel (inference/native, the default on
+                         # CPU; DPM4D_NATIVE=0 turns it off) does not run; null: DPM4D_COMPILE
   progress: true         # tqdm progress bar
   pictures: true         # PR curves, qualitative grid, polisphere fits, bar chart
   qualitative_frames: 6  # frames in the qualitative grid

@@ -170,8 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--thresh", type=float, default=None, help="root score threshold (default: the model's)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--compile", action="store_true",
-                    help="fuse the message-passing loops with torch.compile (same output; pays off from a few dozen "
-                         "images, compiling takes 10-35 s; also DPM4D_COMPILE=1)")
+                    help="fuse the message-passing loops with torch.compile where the C kernel does not run (it is "
+                         "the default on CPU; DPM4D_NATIVE=0 turns it off): same output, compiling takes 10-35 s; "
+                         "also DPM4D_COMPILE=1")
     return ap
 
 
