@@ -29,8 +29,8 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "paste",
-           "clear_scratch"]
+__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "native_hog",
+           "paste", "clear_scratch"]
 
 # Per-thread scratch memory reused from call to call: the large temporaries of a pyramid
 # (canvases, bins, vote indices, histograms) would otherwise be fresh allocations each time,
@@ -442,6 +442,42 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
     return _votes_and_features(obin, mag, layout, dtype, pad, groups)
 
 
+def native_hog(rgb_canvas: torch.Tensor | None, depth_canvas: torch.Tensor | None, depth_scale: float, layout: Layout,
+               dtype: torch.dtype, pad: tuple[int, int] | None = None, groups: int = 1) -> list[torch.Tensor] | None:
+    """:func:`hog_bands` of the RGB and/or depth canvas with the C kernel's bins and magnitudes
+    (``features/native``; the same numbers), or None where the kernel is off or cannot take them.
+
+    Args:
+        rgb_canvas: ``(B, C, CH, CW)`` float64 (rows contiguous) or None.
+        depth_canvas: ``(B, 1, CH, CW)`` float64 filled depth (mm, 0 = missing) or None; its
+            gradients are those of ``depth_scale · depth``, masked (``depth._masked_gradients_sq``).
+        layout, dtype, pad, groups: as :func:`hog_bands` (the batches stacked RGB then depth).
+    """
+    from dpm4d_torch.features import native as _native
+
+    srcs = [c for c in (rgb_canvas, depth_canvas) if c is not None]
+    if (dtype not in (torch.float32, torch.float64) or not srcs
+            or not all(_native.usable(c) and c.stride(-1) == 1 and c.stride(-2) == c.shape[-1] for c in srcs)):
+        return None
+    ch, cw = layout.canvas
+    n = sum(int(c.shape[0]) for c in srcs)
+    ws = _workspace()
+    dev = srcs[0].device
+    obin = ws.get("obin", (n, ch - 2, cw - 2), torch.uint8, dev)
+    m2 = ws.get("m2_canvas", (n, ch - 2, cw - 2), torch.float64, dev)
+    b = 0
+    if rgb_canvas is not None:
+        B = int(rgb_canvas.shape[0])
+        _native.band_rgb(rgb_canvas, obin[b : b + B], m2[b : b + B])
+        b += B
+    if depth_canvas is not None:
+        B = int(depth_canvas.shape[0])
+        _native.band_depth(depth_canvas, depth_scale, obin[b : b + B], m2[b : b + B])
+    # torch's sqrt, as the band kernel (in float64, rounded once to the output dtype)
+    mag = torch.sqrt(m2, out=ws.get("mag", (n, ch - 2, cw - 2), dtype, dev))
+    return _votes_and_features(obin, mag, layout, dtype, pad, groups)
+
+
 def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype) -> list[torch.Tensor]:
     """HOG of every level from whole gradient canvases.
 
@@ -486,8 +522,17 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
     mg = mag.reshape(B, -1)
-    # base + ncell·bin in one pass (integers: exact; the uint8 bins are promoted to int64)
-    index = _workspace().get("index", (B, base.numel()), torch.long, dev)
+    ws = _workspace()
+    from dpm4d_torch.features import native as _native
+
+    if (obin.dtype == torch.uint8 and dtype in (torch.float32, torch.float64) and mag.dtype == dtype
+            and _native.native_enabled() and dev.type == "cpu" and _native._lib() is not None):
+        # The C kernel: the same products and additions in the same order, no index canvas.
+        hist = ws.get("hist", (B * 18 * ncell + cwc + 2,), dtype, dev).zero_()
+        _native.votes(obin.reshape(B, -1), mg.contiguous(), base, w, offs, ncell, hist)
+        return _features(hist, B, layout, dtype, pad, groups)
+    # base + ncell·bin (integers: exact)
+    index = ws.get("index", (B, base.numel()), torch.long, dev)
     ob = obin.reshape(B, -1)
     if 18 * ncell < 2**31:
         # base + ncell·bin in int32 (exact: below 2^31), widened once: faster than promoting
@@ -510,6 +555,16 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     for k, off in enumerate(offs):
         for b in range(B):
             hist[b * 18 * ncell + off :].scatter_add_(0, index[b], torch.mul(mg[b], w[k], out=vals))
+    return _features(hist, B, layout, dtype, pad, groups)
+
+
+def _features(hist: torch.Tensor, B: int, layout: Layout, dtype: torch.dtype, pad, groups: int) -> list:
+    """Normalisation of the flat histogram and each level's crop (padded with ``pad``)."""
+    ws = _workspace()
+    dev = hist.device
+    sbin = layout.sbin
+    chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
+    ncell = chc * cwc
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
     feat = normalise(hist, out=ws.get("feat", (B, 32, chc - 2, cwc - 2), dtype, dev))  # cropped and copied below
     out = []

@@ -130,6 +130,9 @@ class HogBackbone(Backbone):
             One ``(B, 32, h_l, w_l)`` tensor per level, as :meth:`level_features` (padded
             with ``pad``).
         """
+        feats = _atlas.native_hog(rgb_canvas, None, 0.0, layout, dtype, pad)  # the C kernel, where it runs
+        if feats is not None:
+            return feats
         return _atlas.hog_bands([lambda r0, r1, ws: _hog._gradients_sq(rgb_canvas[:, :, r0 : r1 + 2], ws)], layout,
                                 dtype, pad)
 
@@ -190,11 +193,14 @@ class HogRGBDBackbone(Backbone):
             with ``pad``).
         """
         rgb_c, dep_c = rgb_canvas, depth_canvas
-        # One HOG pass over both: RGB and depth are stacked on the batch axis.
-        feats = _atlas.hog_bands(
-            [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
-             lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
-            layout, dtype, pad, groups=2)
+        # One HOG pass over both: RGB and depth are stacked on the batch axis (the C kernel's
+        # bins and magnitudes where it runs).
+        feats = _atlas.native_hog(rgb_c, dep_c, self.depth_scale, layout, dtype, pad, groups=2)
+        if feats is None:
+            feats = _atlas.hog_bands(
+                [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
+                 lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
+                layout, dtype, pad, groups=2)
         if pad is not None:
             return feats
         B = rgb_c.shape[0]

@@ -201,6 +201,9 @@ def hog_levels(images: list[torch.Tensor], sbin: int, dtype: torch.dtype) -> lis
     """
     layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in images), int(sbin))
     canvas = _atlas.paste([x.to(torch.float64) for x in images], layout)
+    feats = _atlas.native_hog(canvas, None, 0.0, layout, dtype)  # the C kernel, where it runs
+    if feats is not None:
+        return feats
     return _atlas.hog_bands([lambda r0, r1, ws: _gradients_sq(canvas[:, :, r0 : r1 + 2], ws)], layout, dtype)
 
 

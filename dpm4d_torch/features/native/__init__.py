@@ -1,0 +1,258 @@
+"""The feature pyramid's hot loops as a small C kernel for CPU tensors.
+
+The exact float64 resampling passes (``features/resample.py``) and the per-pixel part of
+the HOG band kernel (``features/atlas.py``: gradients with the strict channel choice, or the
+masked depth gradients; the orientation bin; the magnitude) spend most of their time
+streaming temporaries through memory, one tensor op at a time. ``hog_native.c`` does the
+same float operations in the same order in one pass over each row (no fast-math,
+``-ffp-contract=off``: no fused multiply-add), so the results are the tensor code's bit for
+bit; the bins come from the reference's literal orientation scan, which the tensor code's
+fast bins equal (``atlas.orientation_bins``).
+
+As ``dpm4d_torch.inference.native``: compiled once per machine with the system C compiler
+(``$CC``, else ``cc``; about a second) into ``$DPM4D_CACHE`` (default
+``~/.cache/dpm4d_torch``), loaded with ctypes and called on tensor data pointers, rows split
+over ``torch.get_num_threads()`` threads (ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or
+:func:`use_native` ``(False)``) turns it off; where no compiler works a warning says so once
+and the tensor code runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+
+__all__ = ["native_enabled", "use_native", "usable", "resample_pass", "band_rgb", "band_depth", "votes", "library_path"]
+
+_SOURCE = Path(__file__).with_name("hog_native.c")
+_FLAGS = ["-O3", "-std=gnu99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-Wno-psabi"]
+_NATIVE_ARCH = ["-march=native"]
+
+_state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0}
+
+
+def use_native(enabled: bool | None) -> None:
+    """Switch the C kernel on or off for this process (``None``: back to ``DPM4D_NATIVE``,
+    on unless it is ``0``)."""
+    _state["enabled"] = None if enabled is None else bool(enabled)
+
+
+def native_enabled() -> bool:
+    """Whether the feature loops try the C kernel (and it has not failed to build)."""
+    if _state["failed"]:
+        return False
+    if _state["enabled"] is not None:
+        return _state["enabled"]
+    return os.environ.get("DPM4D_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("DPM4D_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "dpm4d_torch"
+
+
+def _cpu_tag() -> str:
+    # -march=native code is only valid on a CPU with the same features
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC)")
+    return cc
+
+
+def library_path() -> Path:
+    """Where the compiled kernel for this source, compiler, flags and CPU lives."""
+    cc = _compiler()
+    key = hashlib.sha256(b"\0".join([_SOURCE.read_bytes(), cc.encode(), " ".join(_FLAGS + _NATIVE_ARCH).encode(),
+                                     _cpu_tag().encode(), platform.machine().encode()])).hexdigest()[:16]
+    return _cache_dir() / f"hog_native_{key}{'.dll' if sys.platform == 'win32' else '.so'}"
+
+
+def _build() -> ctypes.CDLL:
+    path = library_path()
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
+        os.close(fd)
+        try:
+            for arch in (_NATIVE_ARCH, []):  # a compiler without -march=native still gets SSE2 code
+                cmd = [_compiler(), *_FLAGS, *arch, str(_SOURCE), "-o", tmp, "-lm"]
+                res = subprocess.run(cmd, capture_output=True, text=True)
+                if res.returncode == 0:
+                    break
+            else:
+                raise RuntimeError(f"{' '.join(cmd)} failed: {res.stderr.strip()[:500]}")
+            os.replace(tmp, path)  # atomic: concurrent builders each install a whole file
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    lib = ctypes.CDLL(str(path))
+    i64, ptr = ctypes.c_int64, ctypes.c_void_p
+    for name in ("rs_rows", "rs_cols"):
+        fn = getattr(lib, name)
+        fn.argtypes = [ptr, i64, i64, i64, i64, ptr, i64, i64, i64, ptr, ptr, ptr]
+        fn.restype = ctypes.c_int
+    lib.hog_band_rgb.argtypes = [ptr, i64, i64, i64, i64, i64, i64, i64, i64, ptr, ptr]
+    lib.hog_band_rgb.restype = ctypes.c_int
+    lib.hog_band_depth.argtypes = [ptr, i64, i64, i64, i64, ctypes.c_double, i64, i64, ptr, ptr]
+    lib.hog_band_depth.restype = ctypes.c_int
+    for suf in ("f32", "f64"):
+        fn = getattr(lib, f"votes_{suf}")
+        fn.argtypes = [ptr, ptr, i64, i64, ptr, ptr, ptr, i64, ptr]
+        fn.restype = ctypes.c_int
+    return lib
+
+
+def _lib() -> ctypes.CDLL | None:
+    if _state["lib"] is None and not _state["failed"]:
+        try:
+            _state["lib"] = _build()
+        except Exception as e:  # no compiler, read-only cache, ...: the tensor code from now on
+            _state["failed"] = True
+            warnings.warn(f"dpm4d_torch: the C feature kernel could not be built ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''}); using the tensor code "
+                          f"(DPM4D_NATIVE=0 skips the attempt)", RuntimeWarning, stacklevel=3)
+    return _state["lib"]
+
+
+def usable(t: torch.Tensor) -> bool:
+    """Whether the kernel can take this tensor (enabled, built, CPU float64, no autograd)."""
+    return (native_enabled() and t.device.type == "cpu" and t.dtype == torch.float64
+            and not (t.requires_grad and torch.is_grad_enabled()) and _lib() is not None)
+
+
+def _check(rc: int) -> int:
+    if rc == 1:
+        raise MemoryError("dpm4d_torch native feature kernel: out of memory for its row buffers")
+    return rc
+
+
+def _run_split(fn, n: int, args_before, args_after) -> None:
+    """``fn(*args_before, n0, n1, *args_after)`` over ``[0, n)`` split across ``torch.get_num_threads()`` threads."""
+    threads = max(1, min(torch.get_num_threads(), n))
+    if threads == 1:
+        _check(fn(*args_before, 0, n, *args_after))
+        return
+    if _state["pool"] is None or _state["pool_size"] != threads:
+        if _state["pool"] is not None:
+            _state["pool"].shutdown(wait=True)
+        _state["pool"] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dpm4d-hog")
+        _state["pool_size"] = threads
+    bounds = [n * i // threads for i in range(threads + 1)]
+    futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in zip(bounds[:-1], bounds[1:])
+            if hi > lo]
+    for f in futs:
+        _check(f.result())
+
+
+@lru_cache(maxsize=1024)
+def _csr(table) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(start (D+1,), idx (nnz,), w (nnz,))`` of a pass table (one tuple of ``(source, weight)`` terms per output)."""
+    start = [0]
+    idx, w = [], []
+    for row in table:
+        for s, wt in row:
+            idx.append(s)
+            w.append(wt)
+        start.append(len(idx))
+    return (torch.tensor(start, dtype=torch.int64), torch.tensor(idx, dtype=torch.int64),
+            torch.tensor(w, dtype=torch.float64))
+
+
+def _planes(x: torch.Tensor) -> int | None:
+    """The uniform element stride between the ``B·C`` planes of ``(B, C, H, W)``, or None."""
+    B, C = x.shape[:2]
+    sB, sC = x.stride(0), x.stride(1)
+    if C == 1:
+        return sB
+    if B == 1 or sB == C * sC:
+        return sC
+    return None
+
+
+def resample_pass(x: torch.Tensor, out: torch.Tensor, table, dim: int) -> bool:
+    """One exact 1-D pass of ``x`` ``(B, C, H, W)`` float64 along ``dim`` (-2 rows, -1 columns) into
+    ``out`` (the pass's output shape); ``table``: the terms of every output sample in order
+    (``resample.resize_table`` padded as the tensor code pads it, or ``reduce_table``).
+    Returns False (nothing done) where the layouts do not fit the kernel (rows must be
+    contiguous, planes uniformly strided)."""
+    if x.stride(-1) != 1 or out.stride(-1) != 1:
+        return False
+    ps, po = _planes(x), _planes(out)
+    if ps is None or po is None:
+        return False
+    lib = _lib()
+    start, idx, w = _csr(table)
+    P = x.shape[0] * x.shape[1]
+    fn = lib.rs_rows if dim == -2 else lib.rs_cols
+    other = x.shape[-1] if dim == -2 else x.shape[-2]
+    _check(fn(x.data_ptr(), P, ps, x.stride(-2), other, out.data_ptr(), po, out.stride(-2), len(table),
+              start.data_ptr(), idx.data_ptr(), w.data_ptr()))
+    return True
+
+
+def band_rgb(canvas: torch.Tensor, bins: torch.Tensor, m2: torch.Tensor) -> None:
+    """Bins and squared gradient magnitudes of every canvas-interior pixel of ``canvas``
+    ``(B, C, CH, CW)`` float64 (rows contiguous) into ``bins`` ``(B, CH − 2, CW − 2)`` uint8 and
+    ``m2`` (same shape, float64), both contiguous (``hog._gradients_sq`` and
+    ``atlas.orientation_bins`` of the canvas)."""
+    B, C, CH, CW = canvas.shape
+    assert canvas.stride(-1) == 1 and canvas.stride(-2) == CW and bins.is_contiguous() and m2.is_contiguous()
+    assert m2.dtype == torch.float64 and bins.dtype == torch.uint8
+    _run_split(_lib().hog_band_rgb, CH - 2, (canvas.data_ptr(), B, C, canvas.stride(0), canvas.stride(1), CH, CW),
+               (bins.data_ptr(), m2.data_ptr()))
+
+
+def band_depth(filled: torch.Tensor, scale: float, bins: torch.Tensor, m2: torch.Tensor) -> None:
+    """:func:`band_rgb` for the masked depth gradients of ``scale · filled`` (``(B, 1, CH, CW)`` mm,
+    0 = missing; ``depth._masked_gradients_sq``)."""
+    B, _, CH, CW = filled.shape
+    assert filled.stride(-1) == 1 and filled.stride(-2) == CW and bins.is_contiguous() and m2.is_contiguous()
+    assert m2.dtype == torch.float64 and bins.dtype == torch.uint8
+    _run_split(_lib().hog_band_depth, CH - 2, (filled.data_ptr(), B, filled.stride(0), CH, CW, float(scale)),
+               (bins.data_ptr(), m2.data_ptr()))
+
+
+def votes(bins: torch.Tensor, mag: torch.Tensor, base: torch.Tensor, w: torch.Tensor, offs, ncell: int,
+          hist: torch.Tensor) -> None:
+    """The bilinear votes of ``atlas._votes_and_features`` into ``hist`` (zeroed by the caller).
+
+    ``bins`` ``(B, N)`` uint8, ``mag`` ``(B, N)`` float32/float64, ``base`` ``(N,)`` int64 cells,
+    ``w`` ``(4, N)`` corner weights in ``mag``'s dtype, ``offs`` the 4 corner offsets, ``hist``
+    ``(≥ B·18·ncell + max(offs) + 1,)`` in ``mag``'s dtype; all contiguous. For corner k, batch
+    row b, pixel p in order: ``hist[b·18·ncell + offs[k] + base[p] + ncell·bins[b, p]] +=
+    mag[b, p]·w[k, p]`` (the product rounded first), as the tensor code's scatters.
+    """
+    for t in (bins, mag, base, w, hist):
+        assert t.is_contiguous()
+    assert mag.dtype == w.dtype == hist.dtype and bins.dtype == torch.uint8 and base.dtype == torch.int64
+    B, N = bins.shape
+    o = torch.tensor(list(offs), dtype=torch.int64)
+    fn = _lib().votes_f32 if mag.dtype == torch.float32 else _lib().votes_f64
+    _check(fn(bins.data_ptr(), mag.data_ptr(), B, N, base.data_ptr(), w.data_ptr(), o.data_ptr(), int(ncell),
+              hist.data_ptr()))

@@ -1,0 +1,198 @@
+/* Feature-pyramid hot loops as a small C kernel for CPU tensors (dpm4d_torch.features.native).
+ *
+ * Two kinds of loops, each the tensor code's float operations in the tensor code's order
+ * (compiled without fast-math and with -ffp-contract=off: every product and sum is one
+ * IEEE rounding, as in the tensor ops), so the results are the tensor code's bit for bit:
+ *
+ * - rs_rows / rs_cols: one exact 1-D resampling pass (resize or reduce) along the rows or
+ *   the columns of P planes; output d is ((s[i0]*w0 + s[i1]*w1) + ...) over its terms
+ *   start[d] .. start[d+1]-1, in order (features/resample.py gives the terms).
+ * - hog_band_rgb / hog_band_depth: for canvas-interior rows r0 .. r1-1 of a pyramid canvas,
+ *   the centred-difference gradients (strongest of C channels, strict first-wins; or the
+ *   masked depth gradients), the orientation bin by the reference's literal scan over the
+ *   4-decimal unit vectors (strict comparisons; features/atlas.py's bins equal it) and the
+ *   squared magnitude dx*dx + dy*dy (the caller takes torch's sqrt: torch's float64 sqrt is
+ *   not always the correctly rounded one that C's is).
+ *
+ * The loops over a row are plain array loops so that the compiler vectorises them.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+static const double UU[9] = {1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397};
+static const double VV[9] = {0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420};
+
+/* dst[p, d, x] = sum_t w[t] * src[p, idx[t], x] (t = start[d] .. start[d+1]-1, in order), x < L.
+   Strides in elements. */
+int rs_rows(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_t L, double *dst, int64_t dst_ps,
+            int64_t dst_rs, int64_t D, const int64_t *start, const int64_t *idx, const double *w) {
+    for (int64_t p = 0; p < P; p++) {
+        for (int64_t d = 0; d < D; d++) {
+            double *o = dst + p * dst_ps + d * dst_rs;
+            int64_t t = start[d], t1 = start[d + 1];
+            const double *s = src + p * src_ps + idx[t] * src_rs;
+            const double w0 = w[t];
+            for (int64_t x = 0; x < L; x++) o[x] = s[x] * w0;
+            for (t = t + 1; t < t1; t++) {
+                const double *st = src + p * src_ps + idx[t] * src_rs;
+                const double wt = w[t];
+                for (int64_t x = 0; x < L; x++) o[x] = o[x] + st[x] * wt;
+            }
+        }
+    }
+    return 0;
+}
+
+/* dst[p, r, d] = sum_t w[t] * src[p, r, idx[t]] (t = start[d] .. start[d+1]-1, in order), r < R. */
+int rs_cols(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_t R, double *dst, int64_t dst_ps,
+            int64_t dst_rs, int64_t D, const int64_t *start, const int64_t *idx, const double *w) {
+    for (int64_t p = 0; p < P; p++) {
+        for (int64_t r = 0; r < R; r++) {
+            const double *s = src + p * src_ps + r * src_rs;
+            double *o = dst + p * dst_ps + r * dst_rs;
+            for (int64_t d = 0; d < D; d++) {
+                int64_t t = start[d], t1 = start[d + 1];
+                double acc = s[idx[t]] * w[t];
+                for (t = t + 1; t < t1; t++) acc = acc + s[idx[t]] * w[t];
+                o[d] = acc;
+            }
+        }
+    }
+    return 0;
+}
+
+/* The literal scan on a row of gradients: bins (0..17) of n pixels. */
+static void scan_row(const double *gx, const double *gy, double *best, int32_t *o, int64_t n) {
+    for (int64_t j = 0; j < n; j++) {
+        best[j] = 0.0;
+        o[j] = 0;
+    }
+    for (int k = 0; k < 9; k++) {
+        const double u = UU[k], v = VV[k];
+        for (int64_t j = 0; j < n; j++) {
+            double dot = gx[j] * u + gy[j] * v;
+            double b = best[j];
+            int pos = dot > b, neg = -dot > b;
+            o[j] = pos ? k : (neg ? k + 9 : o[j]);
+            best[j] = pos ? dot : (neg ? -dot : b);
+        }
+    }
+}
+
+static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bins, double *m2out) {
+    for (int64_t j = 0; j < n; j++) bins[j] = (uint8_t)o[j];
+    for (int64_t j = 0; j < n; j++) m2out[j] = m2[j];
+}
+
+/* img: (B, C, CH, CW) float64, rows contiguous, batch / channel strides sB, sC (elements).
+   Outputs bins (B, CH-2, CW-2) uint8 and the squared magnitudes m2 (same shape, float64; the
+   caller takes torch's sqrt of them, as the tensor code), contiguous; rows r0 .. r1-1 of the
+   interior (canvas rows r+1). */
+int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC, int64_t CH, int64_t CW, int64_t r0,
+                 int64_t r1, uint8_t *bins, double *m2out) {
+    const int64_t n = CW - 2;
+    double *buf = (double *)malloc(sizeof(double) * 4 * n);
+    int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
+    if (!buf || !o) {
+        free(buf);
+        free(o);
+        return 1;
+    }
+    double *gx = buf, *gy = buf + n, *m2 = buf + 2 * n, *best = buf + 3 * n;
+    for (int64_t b = 0; b < B; b++) {
+        for (int64_t i = r0; i < r1; i++) {
+            for (int64_t c = 0; c < C; c++) {
+                const double *base = img + b * sB + c * sC;
+                const double *mid = base + (i + 1) * CW, *up = base + i * CW, *dn = base + (i + 2) * CW;
+                if (c == 0) {
+                    for (int64_t j = 0; j < n; j++) {
+                        double dx = mid[j + 2] - mid[j], dy = dn[j + 1] - up[j + 1];
+                        gx[j] = dx;
+                        gy[j] = dy;
+                        m2[j] = dx * dx + dy * dy;
+                    }
+                } else {
+                    for (int64_t j = 0; j < n; j++) {
+                        double dx = mid[j + 2] - mid[j], dy = dn[j + 1] - up[j + 1];
+                        double v = dx * dx + dy * dy;
+                        int take = v > m2[j];
+                        gx[j] = take ? dx : gx[j];
+                        gy[j] = take ? dy : gy[j];
+                        m2[j] = take ? v : m2[j];
+                    }
+                }
+            }
+            scan_row(gx, gy, best, o, n);
+            int64_t off = (b * (CH - 2) + i) * n;
+            write_row(o, m2, n, bins + off, m2out + off);
+        }
+    }
+    free(buf);
+    free(o);
+    return 0;
+}
+
+/* Depth: filled (B, 1, CH, CW) float64 mm (0 = missing), rows contiguous, batch stride sB; gradients of scale*filled,
+   dx zeroed where a horizontal neighbour is missing, dy where a vertical one is (a product with
+   the 0/1 mask, as the tensor code). Outputs as hog_band_rgb. */
+int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int64_t CW, double scale, int64_t r0,
+                   int64_t r1, uint8_t *bins, double *m2out) {
+    const int64_t n = CW - 2;
+    double *buf = (double *)malloc(sizeof(double) * 4 * n);
+    int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
+    if (!buf || !o) {
+        free(buf);
+        free(o);
+        return 1;
+    }
+    double *gx = buf, *gy = buf + n, *m2 = buf + 2 * n, *best = buf + 3 * n;
+    for (int64_t b = 0; b < B; b++) {
+        const double *base = filled + b * sB;
+        for (int64_t i = r0; i < r1; i++) {
+            const double *mid = base + (i + 1) * CW, *up = base + i * CW, *dn = base + (i + 2) * CW;
+            for (int64_t j = 0; j < n; j++) {
+                double dx = mid[j + 2] * scale - mid[j] * scale, dy = dn[j + 1] * scale - up[j + 1] * scale;
+                double okx = (double)(mid[j] > 0.0) * (double)(mid[j + 2] > 0.0);
+                double oky = (double)(up[j + 1] > 0.0) * (double)(dn[j + 1] > 0.0);
+                dx = dx * okx;
+                dy = dy * oky;
+                gx[j] = dx;
+                gy[j] = dy;
+                m2[j] = dx * dx + dy * dy;
+            }
+            scan_row(gx, gy, best, o, n);
+            int64_t off = (b * (CH - 2) + i) * n;
+            write_row(o, m2, n, bins + off, m2out + off);
+        }
+    }
+    free(buf);
+    free(o);
+    return 0;
+}
+
+/* Bilinear votes (atlas._votes_and_features): for each corner k (offsets offs[k] in the flat
+   histogram), batch row b and pixel p in raster order,
+       hist[b*18*ncell + offs[k] + base[p] + ncell*bins[b, p]] += mag[b, p] * w[k, p]
+   with the product rounded to the dtype first (the tensor code's products, then its
+   scatter_add in the same order). */
+#define VOTES(T, SUF)                                                                                            \
+    int votes_##SUF(const uint8_t *bins, const T *mag, int64_t B, int64_t N, const int64_t *base, const T *w,     \
+                    const int64_t *offs, int64_t ncell, T *hist) {                                               \
+        for (int k = 0; k < 4; k++) {                                                                          \
+            const T *wk = w + k * N;                                                                             \
+            for (int64_t b = 0; b < B; b++) {                                                                  \
+                T *h = hist + b * 18 * ncell + offs[k];                                                          \
+                const uint8_t *ob = bins + b * N;                                                                \
+                const T *mg = mag + b * N;                                                                       \
+                for (int64_t p = 0; p < N; p++) {                                                              \
+                    T v = mg[p] * wk[p];                                                                         \
+                    int64_t i = base[p] + ncell * (int64_t)ob[p];                                                \
+                    h[i] = h[i] + v;                                                                             \
+                }                                                                                                \
+            }                                                                                                    \
+        }                                                                                                        \
+        return 0;                                                                                                \
+    }
+VOTES(float, f32)
+VOTES(double, f64)

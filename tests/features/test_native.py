@@ -1,0 +1,103 @@
+"""The C feature kernel (features/native) == the tensor code, bit for bit."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dpm4d_torch.features import native
+from dpm4d_torch.features import resample as rs
+from dpm4d_torch.features.backbone import HogBackbone, HogRGBDBackbone
+from dpm4d_torch.features.pyramid import feature_pyramid
+
+pytestmark = pytest.mark.skipif(not native.native_enabled() or native._lib() is None,
+                                reason="C feature kernel off or not buildable")
+
+
+@pytest.fixture
+def tensor_code():
+    """Runs the body with the C kernel off, then back to the default."""
+    native.use_native(False)
+    yield
+    native.use_native(None)
+
+
+def _off(fn):
+    native.use_native(False)
+    try:
+        return fn()
+    finally:
+        native.use_native(None)
+
+
+@pytest.mark.parametrize("size,scale", [((37, 53), 0.87), ((240, 320), 0.5743), ((31, 29), 0.33), ((16, 50), 0.999)])
+def test_resize_and_reduce_equal_tensor_code(size, scale):
+    g = torch.Generator().manual_seed(31)
+    x = torch.rand(2, 3, *size, generator=g, dtype=torch.float64) * 255
+    x[:, :, 3:7] = 0.0  # zeros and a flat band
+    x[0, 1, 10:] = -0.0
+    for fn in (lambda t: rs._resize(t, scale), rs._reduce):
+        got, want = fn(x), _off(lambda: fn(x))
+        assert torch.equal(got, want) and torch.equal(torch.signbit(got), torch.signbit(want))
+    # into a strided slot of a wider canvas (the pyramid's case), and from one
+    h, w = rs.resize_size(*size, scale)
+    canvas = torch.zeros(2, 5, h + 9, w + 11, dtype=torch.float64)
+    slot = canvas[:, 1:4, 3 : 3 + h, 5 : 5 + w]
+    rs._resize(x, scale, out=slot)
+    assert torch.equal(slot, _off(lambda: rs._resize(x, scale)))
+    assert float(canvas[:, 0].abs().max()) == 0.0 and float(canvas[:, 4].abs().max()) == 0.0
+    if min(h, w) >= 5:
+        assert torch.equal(rs._reduce(slot), _off(lambda: rs._reduce(slot.contiguous())))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("size", [(240, 320), (97, 131), (40, 41)])
+def test_pyramids_equal_tensor_code(dtype, size):
+    """Ties (equal channels, flat regions, vertical gradients), holes, tiny values, batch of 2."""
+    g = torch.Generator().manual_seed(32)
+    rgb = torch.randint(0, 256, (2, 3, *size), generator=g).to(torch.float64)
+    rgb[:, 1, 5:15] = rgb[:, 0, 5:15]  # R = G: exact ties of the channel choice
+    rgb[:, :, 20:30] = rgb[:, :, 20:21]  # flat columns: vertical gradients, bin ties
+    rgb[:, :, :, 7:9] = 128.0
+    rgb[1] = rgb[1] * 1e-150 + torch.rand(3, *size, generator=g, dtype=torch.float64) * 1e-160  # tiny
+    depth = (torch.rand(2, 1, *size, generator=g, dtype=torch.float64) * 3000 + 500).round()
+    depth[torch.rand(depth.shape, generator=g) < 0.1] = 0
+    depth[:, :, : size[0] // 3, -size[1] // 4 :] = 0  # a hole that outlives the fill
+    rgb, depth = rgb.to(dtype), depth.to(dtype)
+    for bb, dep in ((HogBackbone(4), None), (HogRGBDBackbone(4), depth)):
+        got = feature_pyramid(bb, rgb, dep, interval=5, pad=3).levels
+        want = _off(lambda: feature_pyramid(bb, rgb, dep, interval=5, pad=3).levels)
+        assert len(got) == len(want)
+        for a, b in zip(got, want):
+            assert a.dtype == b.dtype and torch.equal(a, b)
+
+
+def test_votes_equal_tensor_code(tensor_code):
+    from dpm4d_torch.features import atlas
+
+    lay = atlas.make_layout(((40, 52), (35, 45), (22, 30), (17, 23), (15, 14)), 4)
+    ch, cw = lay.canvas
+    g = torch.Generator().manual_seed(33)
+    obin = torch.randint(0, 18, (2, ch - 2, cw - 2), generator=g).to(torch.uint8)
+    for dtype in (torch.float32, torch.float64):
+        mag = torch.rand(2, ch - 2, cw - 2, generator=g, dtype=dtype) * 100
+        want = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), 2)
+        native.use_native(True)
+        got = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), 2)
+        native.use_native(False)
+        assert all(torch.equal(a, b) for a, b in zip(got, want))
+
+
+def test_off_switch_and_grey():
+    """use_native(False) takes the tensor code; grey (1-channel) HOG levels agree too."""
+    from dpm4d_torch.features.hog import hog_levels
+
+    native.use_native(False)
+    assert not native.native_enabled()
+    native.use_native(None)
+    g = torch.Generator().manual_seed(34)
+    ims = [torch.rand(1, 1, 33, 47, generator=g, dtype=torch.float64) * 255, torch.rand(1, 1, 20, 25, generator=g,
+                                                                                      dtype=torch.float64) * 255]
+    got = hog_levels(ims, 4, torch.float32)
+    want = _off(lambda: hog_levels(ims, 4, torch.float32))
+    assert all(torch.equal(a, b) for a, b in zip(got, want))
