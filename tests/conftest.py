@@ -10,9 +10,11 @@ import torch
 
 from dpm4d_torch.paths import pose_release_dir, shared_dir
 
-# The suite runs the eager window loop (compiling it costs tens of seconds in every process,
-# eval.py subprocesses included) whatever the caller's environment says;
-# tests/inference/test_kernels.py switches the compiled kernel on and checks it.
+# The suite never pays for torch.compile (tens of seconds in every process, eval.py
+# subprocesses included) whatever the caller's environment says: message passing runs the C
+# kernel (inference/native, the default; tests/inference/test_native.py checks it against the
+# tensor code, and test_distance_transform / test_message_passing run on both) or, where it
+# cannot be built, the eager loops; tests/inference/test_kernels.py checks the compiled ones.
 os.environ["DPM4D_COMPILE"] = "0"
 
 
