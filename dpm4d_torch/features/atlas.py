@@ -464,7 +464,9 @@ def native_hog(rgb_canvas: torch.Tensor | None, depth_canvas: torch.Tensor | Non
     ws = _workspace()
     dev = srcs[0].device
     obin = ws.get("obin", (n, ch - 2, cw - 2), torch.uint8, dev)
-    m2 = ws.get("m2_canvas", (n, ch - 2, cw - 2), torch.float64, dev)
+    mag = ws.get("mag", (n, ch - 2, cw - 2), dtype, dev)
+    # float32: the kernel's magnitudes; float64: its squares, then torch's sqrt (see native)
+    m2 = mag if dtype == torch.float32 else ws.get("m2_canvas", (n, ch - 2, cw - 2), torch.float64, dev)
     b = 0
     if rgb_canvas is not None:
         B = int(rgb_canvas.shape[0])
@@ -473,8 +475,8 @@ def native_hog(rgb_canvas: torch.Tensor | None, depth_canvas: torch.Tensor | Non
     if depth_canvas is not None:
         B = int(depth_canvas.shape[0])
         _native.band_depth(depth_canvas, depth_scale, obin[b : b + B], m2[b : b + B])
-    # torch's sqrt, as the band kernel (in float64, rounded once to the output dtype)
-    mag = torch.sqrt(m2, out=ws.get("mag", (n, ch - 2, cw - 2), dtype, dev))
+    if dtype != torch.float32:
+        torch.sqrt(m2, out=mag)
     return _votes_and_features(obin, mag, layout, dtype, pad, groups)
 
 

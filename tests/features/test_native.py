@@ -101,3 +101,25 @@ def test_off_switch_and_grey():
     got = hog_levels(ims, 4, torch.float32)
     want = _off(lambda: hog_levels(ims, 4, torch.float32))
     assert all(torch.equal(a, b) for a, b in zip(got, want))
+
+
+def test_band_kernel_equals_tensor_band():
+    """Bins == the fast bins, float32 magnitudes == torch's float64 -> float32 sqrt (the tensor
+    band kernel's), float64 squares == _gradients_sq's, over a wide range of magnitudes."""
+    from dpm4d_torch.features.atlas import orientation_bins
+    from dpm4d_torch.features.hog import Workspace, _gradients_sq
+
+    g = torch.Generator().manual_seed(35)
+    canvas = torch.rand(2, 3, 60, 90, generator=g, dtype=torch.float64) * 255
+    canvas[:, :, :20] = canvas[:, :, :20].round()
+    canvas[:, :, 20:40] *= 10.0 ** torch.randint(-150, 150, (2, 3, 20, 90), generator=g).double()
+    gx, gy, m2 = (t.clone() for t in _gradients_sq(canvas, Workspace()))
+    bins = torch.empty(2, 58, 88, dtype=torch.uint8)
+    m2c = torch.empty(2, 58, 88, dtype=torch.float64)
+    native.band_rgb(canvas, bins, m2c)
+    assert torch.equal(m2c, m2) and torch.equal(bins.long(), orientation_bins(gx, gy))
+    mag = torch.empty(2, 58, 88, dtype=torch.float32)
+    native.band_rgb(canvas, bins, mag)
+    want = torch.empty(2, 58, 88, dtype=torch.float32)
+    torch.sqrt(m2, out=want)
+    assert torch.equal(mag, want)

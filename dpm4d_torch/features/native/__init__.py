@@ -117,9 +117,9 @@ def _build() -> ctypes.CDLL:
         fn = getattr(lib, name)
         fn.argtypes = [ptr, i64, i64, i64, i64, ptr, i64, i64, i64, ptr, ptr, ptr]
         fn.restype = ctypes.c_int
-    lib.hog_band_rgb.argtypes = [ptr, i64, i64, i64, i64, i64, i64, i64, i64, ptr, ptr]
+    lib.hog_band_rgb.argtypes = [ptr, i64, i64, i64, i64, i64, i64, i64, i64, ptr, ptr, ptr]
     lib.hog_band_rgb.restype = ctypes.c_int
-    lib.hog_band_depth.argtypes = [ptr, i64, i64, i64, i64, ctypes.c_double, i64, i64, ptr, ptr]
+    lib.hog_band_depth.argtypes = [ptr, i64, i64, i64, i64, ctypes.c_double, i64, i64, ptr, ptr, ptr]
     lib.hog_band_depth.restype = ctypes.c_int
     for suf in ("f32", "f64"):
         fn = getattr(lib, f"votes_{suf}")
@@ -216,26 +216,30 @@ def resample_pass(x: torch.Tensor, out: torch.Tensor, table, dim: int) -> bool:
     return True
 
 
-def band_rgb(canvas: torch.Tensor, bins: torch.Tensor, m2: torch.Tensor) -> None:
-    """Bins and squared gradient magnitudes of every canvas-interior pixel of ``canvas``
-    ``(B, C, CH, CW)`` float64 (rows contiguous) into ``bins`` ``(B, CH − 2, CW − 2)`` uint8 and
-    ``m2`` (same shape, float64), both contiguous (``hog._gradients_sq`` and
-    ``atlas.orientation_bins`` of the canvas)."""
+def _mag_ptrs(out: torch.Tensor) -> tuple[int | None, int | None]:
+    assert out.is_contiguous() and out.dtype in (torch.float32, torch.float64)
+    return (None, out.data_ptr()) if out.dtype == torch.float32 else (out.data_ptr(), None)
+
+
+def band_rgb(canvas: torch.Tensor, bins: torch.Tensor, out: torch.Tensor) -> None:
+    """Bins and magnitudes of every canvas-interior pixel of ``canvas`` ``(B, C, CH, CW)`` float64
+    (rows contiguous): ``bins`` ``(B, CH − 2, CW − 2)`` uint8 and ``out`` (same shape): float32
+    magnitudes, or float64 squared magnitudes (take ``torch.sqrt`` of them, as the tensor
+    code: torch's float64 sqrt is not always the correctly rounded one); both contiguous
+    (``hog._gradients_sq`` and ``atlas.orientation_bins`` of the canvas)."""
     B, C, CH, CW = canvas.shape
-    assert canvas.stride(-1) == 1 and canvas.stride(-2) == CW and bins.is_contiguous() and m2.is_contiguous()
-    assert m2.dtype == torch.float64 and bins.dtype == torch.uint8
+    assert canvas.stride(-1) == 1 and canvas.stride(-2) == CW and bins.is_contiguous() and bins.dtype == torch.uint8
     _run_split(_lib().hog_band_rgb, CH - 2, (canvas.data_ptr(), B, C, canvas.stride(0), canvas.stride(1), CH, CW),
-               (bins.data_ptr(), m2.data_ptr()))
+               (bins.data_ptr(), *_mag_ptrs(out)))
 
 
-def band_depth(filled: torch.Tensor, scale: float, bins: torch.Tensor, m2: torch.Tensor) -> None:
+def band_depth(filled: torch.Tensor, scale: float, bins: torch.Tensor, out: torch.Tensor) -> None:
     """:func:`band_rgb` for the masked depth gradients of ``scale · filled`` (``(B, 1, CH, CW)`` mm,
     0 = missing; ``depth._masked_gradients_sq``)."""
     B, _, CH, CW = filled.shape
-    assert filled.stride(-1) == 1 and filled.stride(-2) == CW and bins.is_contiguous() and m2.is_contiguous()
-    assert m2.dtype == torch.float64 and bins.dtype == torch.uint8
+    assert filled.stride(-1) == 1 and filled.stride(-2) == CW and bins.is_contiguous() and bins.dtype == torch.uint8
     _run_split(_lib().hog_band_depth, CH - 2, (filled.data_ptr(), B, filled.stride(0), CH, CW, float(scale)),
-               (bins.data_ptr(), m2.data_ptr()))
+               (bins.data_ptr(), *_mag_ptrs(out)))
 
 
 def votes(bins: torch.Tensor, mag: torch.Tensor, base: torch.Tensor, w: torch.Tensor, offs, ncell: int,

@@ -11,8 +11,9 @@
  *   the centred-difference gradients (strongest of C channels, strict first-wins; or the
  *   masked depth gradients), the orientation bin by the reference's literal scan over the
  *   4-decimal unit vectors (strict comparisons; features/atlas.py's bins equal it) and the
- *   squared magnitude dx*dx + dy*dy (the caller takes torch's sqrt: torch's float64 sqrt is
- *   not always the correctly rounded one that C's is).
+ *   magnitude: float32 sqrt(dx*dx + dy*dy) rounded once (as torch's float64 -> float32 sqrt),
+ *   or the float64 square for the caller to take torch's sqrt of (torch's float64 sqrt is not
+ *   always the correctly rounded one that C's is).
  *
  * The loops over a row are plain array loops so that the compiler vectorises them.
  */
@@ -80,17 +81,24 @@ static void scan_row(const double *gx, const double *gy, double *best, int32_t *
     }
 }
 
-static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bins, double *m2out) {
+/* bins, and either m2 itself (m2out, float64) or sqrt(m2) rounded to float32 (mag32): torch's
+   float64 -> float32 sqrt is the correctly rounded sqrt rounded once (its float64 -> float64
+   sqrt is not always the correctly rounded one, so float64 magnitudes are left to torch). */
+static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bins, double *m2out, float *mag32) {
     for (int64_t j = 0; j < n; j++) bins[j] = (uint8_t)o[j];
-    for (int64_t j = 0; j < n; j++) m2out[j] = m2[j];
+    if (mag32) {
+        for (int64_t j = 0; j < n; j++) mag32[j] = (float)sqrt(m2[j]);
+    } else {
+        for (int64_t j = 0; j < n; j++) m2out[j] = m2[j];
+    }
 }
 
 /* img: (B, C, CH, CW) float64, rows contiguous, batch / channel strides sB, sC (elements).
-   Outputs bins (B, CH-2, CW-2) uint8 and the squared magnitudes m2 (same shape, float64; the
-   caller takes torch's sqrt of them, as the tensor code), contiguous; rows r0 .. r1-1 of the
-   interior (canvas rows r+1). */
+   Outputs bins (B, CH-2, CW-2) uint8 and either the squared magnitudes m2out (float64; the
+   caller takes torch's sqrt) or the float32 magnitudes mag32 (the other pointer NULL), same
+   shape, contiguous; rows r0 .. r1-1 of the interior (canvas rows r+1). */
 int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC, int64_t CH, int64_t CW, int64_t r0,
-                 int64_t r1, uint8_t *bins, double *m2out) {
+                 int64_t r1, uint8_t *bins, double *m2out, float *mag32) {
     const int64_t n = CW - 2;
     double *buf = (double *)malloc(sizeof(double) * 4 * n);
     int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
@@ -125,7 +133,7 @@ int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC
             }
             scan_row(gx, gy, best, o, n);
             int64_t off = (b * (CH - 2) + i) * n;
-            write_row(o, m2, n, bins + off, m2out + off);
+            write_row(o, m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
         }
     }
     free(buf);
@@ -137,7 +145,7 @@ int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC
    dx zeroed where a horizontal neighbour is missing, dy where a vertical one is (a product with
    the 0/1 mask, as the tensor code). Outputs as hog_band_rgb. */
 int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int64_t CW, double scale, int64_t r0,
-                   int64_t r1, uint8_t *bins, double *m2out) {
+                   int64_t r1, uint8_t *bins, double *m2out, float *mag32) {
     const int64_t n = CW - 2;
     double *buf = (double *)malloc(sizeof(double) * 4 * n);
     int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
@@ -163,7 +171,7 @@ int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int6
             }
             scan_row(gx, gy, best, o, n);
             int64_t off = (b * (CH - 2) + i) * n;
-            write_row(o, m2, n, bins + off, m2out + off);
+            write_row(o, m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
         }
     }
     free(buf);
