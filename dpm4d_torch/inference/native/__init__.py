@@ -1,20 +1,24 @@
-"""The distance transform's window passes as a small C kernel for CPU tensors.
+"""Message passing's inner loops as a small C kernel for CPU tensors.
 
 Message passing spends most of its time in the windowed 1-D passes of the distance
-transform (``distance_transform._dt1d_window``). As tensor code each pass pads its maps,
-searches one window shared by all maps of a call (wide enough for every map's rest
-offset) and copies the result into the canvas, level group by level group. The C kernel in
-``window_dt.c`` does the same arithmetic (one subtraction and one comparison per
-candidate, in the tensor dtype, so the same values bit for bit) with each map's own
-window, the level bounds as loop bounds and the canvas written in place, over every level
-of a tree depth in one call; it also returns the line maxima and minima the exactness
-certificate needs.
+transform (eq. 4; ``distance_transform._dt1d_window``), the rest in the arg-max searches of
+backtracking (``packed_argmax_at``) and the best child type (``kernels.best_child``). As
+tensor code each window pass pads its maps, searches one window shared by all maps of a
+call (wide enough for every map's rest offset) and copies the result into the canvas, level
+group by level group, two passes over memory per candidate. The C kernel (``window_dt.c``,
+its body ``window_dt_impl.h`` for float and double) does the same arithmetic with each
+map's own window, the level bounds as loop bounds, both passes of a map while it is in the
+cache, and the exactness certificate and exhaustive fallback inside; every candidate is
+computed with the tensor code's float operations, so the values and arg-max are the tensor
+code's bit for bit (tests/inference/test_native.py).
 
 It is compiled once per machine with the system C compiler (``$CC``, else ``cc``; about a
-second) into ``$DPM4D_CACHE`` (default ``~/.cache/dpm4d_torch``), loaded with ctypes and
-called on the tensors' data pointers, maps split over ``torch.get_num_threads()`` threads
-(ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or :func:`use_native` ``(False)``) turns
-it off; where no compiler works a warning says so once and the tensor code runs.
+second) into ``$DPM4D_CACHE`` (default ``~/.cache/dpm4d_torch``; atomic: a temporary file,
+then a rename), loaded with ctypes and called on the tensors' data pointers, the work split
+over ``torch.get_num_threads()`` threads (ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or
+:func:`use_native` ``(False)``) turns it off; where no compiler works a warning says so
+once and the tensor code runs; so do CUDA tensors, and inputs holding NaN (the kernel's
+maximum would drop a NaN that ``torch.maximum`` propagates).
 """
 
 from __future__ import annotations
