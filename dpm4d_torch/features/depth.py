@@ -136,8 +136,14 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
 
 def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Fill without checks."""
+    from dpm4d_torch.features import native as _native
+
     v = (depth > 0).to(depth.dtype)
     d = depth * v
+    if _native.usable(depth):  # the C kernel: the same rounds, sums and order
+        d, v = d.contiguous(), v.contiguous()
+        _native.fill_holes(d, v, iterations, radius)
+        return d, v > 0
     B, _, H, W = depth.shape
     for it in range(iterations):
         if bool(v.min() > 0):

@@ -208,30 +208,43 @@ def _apply(x: torch.Tensor, table, dim: int, exact: bool, out: torch.Tensor | No
 def _separable(x: torch.Tensor, rows_table, cols_table, exact: bool, out: torch.Tensor | None = None) -> torch.Tensor:
     """Rows (H) pass first, then columns (W), on ``(B, C, H, W)`` (into ``out`` if given)."""
     if exact and not _needs_graph(x) and len(rows_table) != x.shape[-2] and len(cols_table) != x.shape[-1]:
-        res = _native_separable(x, _padded_terms(rows_table), _padded_terms(cols_table), out)
+        res = _native_separable(x, _native_terms("resize", x.shape[-2], len(rows_table)),
+                                _native_terms("resize", x.shape[-1], len(cols_table)), out)
         if res is not None:
             return res
         return _separable_rows(x, rows_table, cols_table, out)
     return _apply(_apply(x, rows_table, -2, exact), cols_table, -1, exact, out)
 
 
-@lru_cache(maxsize=512)
-def _padded_terms(table):
-    """The table as the exact tensor passes apply it: every output's terms padded to the
-    longest with ``(0, 0.0)`` at the end (:func:`_padded`; each adds an exact 0)."""
-    T = max(len(r) for r in table)
-    return tuple(tuple(r) + ((0, 0.0),) * (T - len(r)) for r in table)
+@lru_cache(maxsize=1024)
+def _native_terms(kind: str, src: int, dst: int | None = None):
+    """The C kernel's terms of a pass (``features/native``) as ``(start, idx, w)`` tensors.
+
+    ``"resize"``: :func:`resize_table` as the exact tensor passes apply it, every output's terms
+    padded to the longest with ``(0, 0.0)`` at the end (:func:`_padded`; each adds an exact 0);
+    ``"reduce"``: :func:`reduce_table` (the strided passes' terms, unpadded). Keyed by sizes
+    (hashing the tables themselves on every call would cost more than the pass).
+    """
+    from dpm4d_torch.features import native as _native
+
+    if kind == "resize":
+        table = resize_table(src, dst)
+        T = max(len(r) for r in table)
+        table = tuple(tuple(r) + ((0, 0.0),) * (T - len(r)) for r in table)
+    else:
+        table = reduce_table(src)
+    return _native.csr(table)
 
 
 def _native_separable(x: torch.Tensor, rows_terms, cols_terms, out: torch.Tensor | None) -> torch.Tensor | None:
     """Both passes with the C kernel (``features/native``; the same numbers), or None where it
-    is off or cannot take the layouts (float64 CPU only)."""
+    is off or cannot take the layouts (float64 CPU only). ``*_terms``: :func:`_native_terms`."""
     from dpm4d_torch.features import native as _native
 
     if not _native.usable(x) or (out is not None and out.dtype != x.dtype):
         return None
     B, C = x.shape[:2]
-    h, w = len(rows_terms), len(cols_terms)
+    h, w = rows_terms[0].numel() - 1, cols_terms[0].numel() - 1
     rows = _scratch("native_rows", (B, C, h, x.shape[-1]), x)
     if not _native.resample_pass(x, rows, rows_terms, -2):
         return None
@@ -420,7 +433,7 @@ def _reduce(x: torch.Tensor, exact: bool | None = None, out: torch.Tensor | None
     ``out``: optional destination (no autograd), e.g. a canvas view."""
     if not _needs_graph(x):
         H, W = x.shape[-2:]
-        res = _native_separable(x, reduce_table(H), reduce_table(W), out)  # the same terms in the same order
+        res = _native_separable(x, _native_terms("reduce", H), _native_terms("reduce", W), out)  # same terms, same order
         if res is not None:
             return res
     rows = _reduce_axis(x, -2, scratch=None if _needs_graph(x) else "reduced_rows")

@@ -123,3 +123,20 @@ def test_band_kernel_equals_tensor_band():
     want = torch.empty(2, 58, 88, dtype=torch.float32)
     torch.sqrt(m2, out=want)
     assert torch.equal(mag, want)
+
+
+@pytest.mark.parametrize("frac,iterations,radius", [(0.05, 4, 2), (0.2, 2, 1), (0.1, 6, 3), (0.6, 4, 2), (0.0, 4, 2),
+                                                    (1.0, 3, 2)])
+@pytest.mark.parametrize("sparse", [1.0, -1.0])
+def test_fill_equals_tensor_code(monkeypatch, frac, iterations, radius, sparse):
+    """The C fill == the tensor code's dense and sparse rounds (holes that outlive them, none, all)."""
+    import dpm4d_torch.features.depth as depth_mod
+
+    g = torch.Generator().manual_seed(36)
+    d = torch.rand(2, 1, 37, 45, generator=g, dtype=torch.float64) * 3000 + 400.37
+    d[torch.rand(d.shape, generator=g) < frac] = 0
+    d[1, :, :12, -15:] = 0
+    monkeypatch.setattr(depth_mod, "_SPARSE_FILL", sparse)
+    got = depth_mod.fill_holes(d, iterations, radius)
+    want = _off(lambda: depth_mod.fill_holes(d, iterations, radius))
+    assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])

@@ -29,12 +29,12 @@ import sys
 import tempfile
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from functools import lru_cache
 from pathlib import Path
 
 import torch
 
-__all__ = ["native_enabled", "use_native", "usable", "resample_pass", "band_rgb", "band_depth", "votes", "library_path"]
+__all__ = ["native_enabled", "use_native", "usable", "csr", "resample_pass", "band_rgb", "band_depth", "votes",
+           "fill_holes", "library_path"]
 
 _SOURCE = Path(__file__).with_name("hog_native.c")
 _FLAGS = ["-O3", "-std=gnu99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-Wno-psabi"]
@@ -121,6 +121,8 @@ def _build() -> ctypes.CDLL:
     lib.hog_band_rgb.restype = ctypes.c_int
     lib.hog_band_depth.argtypes = [ptr, i64, i64, i64, i64, ctypes.c_double, i64, i64, ptr, ptr, ptr]
     lib.hog_band_depth.restype = ctypes.c_int
+    lib.fill_holes.argtypes = [ptr, ptr, i64, i64, i64, i64, i64]
+    lib.fill_holes.restype = ctypes.c_int
     for suf in ("f32", "f64"):
         fn = getattr(lib, f"votes_{suf}")
         fn.argtypes = [ptr, ptr, i64, i64, ptr, ptr, ptr, i64, ptr]
@@ -170,8 +172,7 @@ def _run_split(fn, n: int, args_before, args_after) -> None:
         _check(f.result())
 
 
-@lru_cache(maxsize=1024)
-def _csr(table) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def csr(table) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(start (D+1,), idx (nnz,), w (nnz,))`` of a pass table (one tuple of ``(source, weight)`` terms per output)."""
     start = [0]
     idx, w = [], []
@@ -195,10 +196,10 @@ def _planes(x: torch.Tensor) -> int | None:
     return None
 
 
-def resample_pass(x: torch.Tensor, out: torch.Tensor, table, dim: int) -> bool:
+def resample_pass(x: torch.Tensor, out: torch.Tensor, terms, dim: int) -> bool:
     """One exact 1-D pass of ``x`` ``(B, C, H, W)`` float64 along ``dim`` (-2 rows, -1 columns) into
-    ``out`` (the pass's output shape); ``table``: the terms of every output sample in order
-    (``resample.resize_table`` padded as the tensor code pads it, or ``reduce_table``).
+    ``out`` (the pass's output shape); ``terms``: :func:`csr` of the terms of every output sample
+    in order (``resample.resize_table`` padded as the tensor code pads it, or ``reduce_table``).
     Returns False (nothing done) where the layouts do not fit the kernel (rows must be
     contiguous, planes uniformly strided)."""
     if x.stride(-1) != 1 or out.stride(-1) != 1:
@@ -207,11 +208,11 @@ def resample_pass(x: torch.Tensor, out: torch.Tensor, table, dim: int) -> bool:
     if ps is None or po is None:
         return False
     lib = _lib()
-    start, idx, w = _csr(table)
+    start, idx, w = terms
     P = x.shape[0] * x.shape[1]
     fn = lib.rs_rows if dim == -2 else lib.rs_cols
     other = x.shape[-1] if dim == -2 else x.shape[-2]
-    _check(fn(x.data_ptr(), P, ps, x.stride(-2), other, out.data_ptr(), po, out.stride(-2), len(table),
+    _check(fn(x.data_ptr(), P, ps, x.stride(-2), other, out.data_ptr(), po, out.stride(-2), start.numel() - 1,
               start.data_ptr(), idx.data_ptr(), w.data_ptr()))
     return True
 
@@ -260,3 +261,11 @@ def votes(bins: torch.Tensor, mag: torch.Tensor, base: torch.Tensor, w: torch.Te
     fn = _lib().votes_f32 if mag.dtype == torch.float32 else _lib().votes_f64
     _check(fn(bins.data_ptr(), mag.data_ptr(), B, N, base.data_ptr(), w.data_ptr(), o.data_ptr(), int(ncell),
               hist.data_ptr()))
+
+
+def fill_holes(d: torch.Tensor, v: torch.Tensor, iterations: int, radius: int) -> None:
+    """``depth._fill_holes``' rounds on ``d`` (depth · valid) and ``v`` (valid, 0/1), both
+    ``(B, 1, H, W)`` float64 contiguous, in place (the same sums in the same order)."""
+    assert d.is_contiguous() and v.is_contiguous() and d.dtype == v.dtype == torch.float64
+    B, _, H, W = d.shape
+    _check(_lib().fill_holes(d.data_ptr(), v.data_ptr(), B, H, W, int(iterations), int(radius)))

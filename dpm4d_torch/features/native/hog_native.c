@@ -204,3 +204,76 @@ int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int6
     }
 VOTES(float, f32)
 VOTES(double, f64)
+
+/* Depth hole filling (depth._fill_holes): d (B, H, W) = depth * valid, v (B, H, W) = valid (0/1),
+   both float64, contiguous, updated in place. Each round, every missing pixel whose
+   (2r+1)^2 window (zero outside the image) holds a valid one takes num / den, the window
+   sums of d and v, each summed as the tensor code does: per window row the columns in
+   order (p0 + p1) + p2 ..., then the rows in order; all from the round's starting state. */
+int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t iterations, int64_t radius) {
+    const int64_t N = B * H * W, k = 2 * radius + 1;
+    int64_t n = 0;
+    for (int64_t i = 0; i < N; i++) n += v[i] == 0.0;
+    if (n == 0) return 0;
+    int64_t *holes = (int64_t *)malloc(sizeof(int64_t) * n);
+    double *q = (double *)malloc(sizeof(double) * n);
+    uint8_t *grow = (uint8_t *)malloc(n);
+    if (!holes || !q || !grow) {
+        free(holes);
+        free(q);
+        free(grow);
+        return 1;
+    }
+    n = 0;
+    for (int64_t i = 0; i < N; i++)
+        if (v[i] == 0.0) holes[n++] = i;
+    for (int64_t it = 0; it < iterations && n > 0; it++) {
+        int any = 0;
+        for (int64_t h = 0; h < n; h++) {
+            const int64_t i = holes[h], b = i / (H * W), y = (i / W) % H, x = i % W;
+            const double *db = d + b * H * W, *vb = v + b * H * W;
+            double tn = 0.0, td = 0.0;
+            for (int64_t oy = 0; oy < k; oy++) {
+                const int64_t yy = y - radius + oy;
+                double rn = 0.0, rd = 0.0;
+                for (int64_t ox = 0; ox < k; ox++) {
+                    const int64_t xx = x - radius + ox;
+                    const int in = yy >= 0 && yy < H && xx >= 0 && xx < W;
+                    const double pd = in ? db[yy * W + xx] : 0.0, pv = in ? vb[yy * W + xx] : 0.0;
+                    if (ox == 0) {
+                        rn = pd;
+                        rd = pv;
+                    } else {
+                        rn = rn + pd;
+                        rd = rd + pv;
+                    }
+                }
+                if (oy == 0) {
+                    tn = rn;
+                    td = rd;
+                } else {
+                    tn = tn + rn;
+                    td = td + rd;
+                }
+            }
+            grow[h] = td > 0.0;
+            q[h] = grow[h] ? tn / td : 0.0;
+            any |= grow[h];
+        }
+        if (!any) break;
+        int64_t m = 0;
+        for (int64_t h = 0; h < n; h++) {
+            if (grow[h]) {
+                d[holes[h]] = q[h];
+                v[holes[h]] = 1.0;
+            } else {
+                holes[m++] = holes[h];
+            }
+        }
+        n = m;
+    }
+    free(holes);
+    free(q);
+    free(grow);
+    return 0;
+}
