@@ -1,10 +1,12 @@
-"""Benchmark: ``python -m dpm4d_torch.bench features [--repeats N] [--threads T] [--size HxW]``.
+"""Benchmark: ``python -m dpm4d_torch.bench features [--repeats N] [--threads T] [--size HxW] [--kernel K]``.
 
 Median wall-clock time of the RGB HOG pyramid (``HogBackbone``) and of the RGB-D pyramid
 (``HogRGBDBackbone``) of one frame (default 320×240, float32, sbin 4, interval 5, pad 3),
 next to a fixed yardstick on the same input (one ``conv2d`` of the frame with 32 filters
 of 5×5×3), so that figures taken on a shared, noisy machine can be compared as ratios.
-Targets (issue 2): RGB <= 25 ms, RGB-D <= 40 ms.
+``--kernel``: ``native`` (default: the C loops of ``features/native`` where they build) or
+``tensor`` (the tensor code, as ``DPM4D_NATIVE=0``; the same numbers). Targets (issue 2):
+RGB <= 25 ms, RGB-D <= 40 ms.
 """
 
 from __future__ import annotations
@@ -39,9 +41,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
     ap.add_argument("--size", default="240x320", help="HxW of the frame")
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--kernel", default="native", choices=["native", "tensor"])
     args = ap.parse_args(argv)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
+    from dpm4d_torch.features import native
+
+    native.use_native(args.kernel == "native")
+    kernel = "native" if native.native_enabled() and native._lib() is not None else "tensor"
     h, w = (int(v) for v in args.size.lower().split("x"))
     dtype = getattr(torch, args.dtype)
     rgb, depth = _frame(h, w, dtype)
@@ -52,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     t_rgbd = median_seconds(lambda: feature_pyramid(rgbd_bb, rgb, depth, interval=5, pad=3), args.repeats, warmup=2)
     n = len(feature_pyramid(hog_bb, rgb, interval=5, pad=3))
     print(f"features: {w}x{h} {args.dtype}, sbin 4, interval 5, {n} levels, threads {torch.get_num_threads()}, "
-          f"median of {args.repeats}")
+          f"{kernel} kernel, median of {args.repeats}")
     print(f"  yardstick conv2d 32x3x5x5 : {yard * 1e3:8.2f} ms")
     print(f"  RGB pyramid   (HOG, 32 ch): {t_rgb * 1e3:8.2f} ms  ({t_rgb / yard:6.1f} x yardstick; target 25 ms)")
     print(f"  RGB-D pyramid (HOG, 64 ch): {t_rgbd * 1e3:8.2f} ms  ({t_rgbd / yard:6.1f} x yardstick; target 40 ms)")

@@ -12,6 +12,10 @@ the empty cells between levels, which are never read. Each level's answer is tha
 :func:`dpm4d_torch.features.hog.hog` on it (same per-pixel arithmetic, each cell's votes
 summed in the same raster order).
 
+Where the C kernel of ``features/native`` builds (:func:`native_hog`), the gradients, bins,
+magnitudes and votes come from it instead of the band loop (the same numbers; the
+normalisation stays here).
+
 Precision: everything that decides a discrete choice (gradients, channel choice, the
 orientation bin) runs in float64 whatever the requested output dtype, so a float32 pyramid
 picks the same bins as the float64 reference; magnitudes (rounded once from float64),

@@ -25,6 +25,9 @@ Fast path (HOG backbones, which define ``canvas_features``; not under autograd):
 levels are resampled straight into their slots of the atlas canvas
 (``features/atlas.py``) and come back already padded; the same numbers as the generic path
 (resample level by level, ``level_features``, :func:`pad_features`), which the tests check.
+The exact float64 resampling passes, the depth fill and the per-pixel HOG loops (gradients,
+bins, magnitudes, votes) run in the C kernel of ``features/native`` where it builds (the
+same numbers bit for bit; ``DPM4D_NATIVE=0`` for the tensor code).
 """
 
 from __future__ import annotations
