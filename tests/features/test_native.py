@@ -140,3 +140,37 @@ def test_fill_equals_tensor_code(monkeypatch, frac, iterations, radius, sparse):
     got = depth_mod.fill_holes(d, iterations, radius)
     want = _off(lambda: depth_mod.fill_holes(d, iterations, radius))
     assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+
+
+def _fork_child(path, canvas):
+    torch.set_num_threads(2)
+    bins = torch.empty(canvas.shape[0], canvas.shape[2] - 2, canvas.shape[3] - 2, dtype=torch.uint8)
+    mag = torch.empty(bins.shape, dtype=torch.float32)
+    native.band_rgb(canvas, bins, mag)  # rows split over 2 threads
+    torch.save((bins, mag), path)
+
+
+def test_threads_after_fork(tmp_path):
+    """A forked child (DataLoader workers, multiprocessing) gets its own thread pool: the
+    parent's threads do not exist there, and a call on the inherited pool would never return.
+    (The child calls only the kernel: torch's own OpenMP threads do not survive a fork either.)"""
+    import multiprocessing as mp
+
+    g = torch.Generator().manual_seed(37)
+    canvas = torch.rand(1, 3, 60, 80, generator=g, dtype=torch.float64) * 255
+    bins = torch.empty(1, 58, 78, dtype=torch.uint8)
+    mag = torch.empty(1, 58, 78, dtype=torch.float32)
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        native.band_rgb(canvas, bins, mag)  # the parent's pool
+        p = mp.get_context("fork").Process(target=_fork_child, args=(str(tmp_path / "p.pt"), canvas))
+        p.start()
+        p.join(timeout=60)
+        if p.is_alive():
+            p.kill()
+        assert p.exitcode == 0, "the child hung or failed"
+        got = torch.load(tmp_path / "p.pt", weights_only=True)
+        assert torch.equal(got[0], bins) and torch.equal(got[1], mag)
+    finally:
+        torch.set_num_threads(old)

@@ -160,11 +160,13 @@ def _run_split(fn, n: int, args_before, args_after) -> None:
     if threads == 1:
         _check(fn(*args_before, 0, n, *args_after))
         return
-    if _state["pool"] is None or _state["pool_size"] != threads:
-        if _state["pool"] is not None:
+    if _state["pool"] is None or _state["pool_size"] != threads or _state.get("pool_pid") != os.getpid():
+        # (a forked child inherits the pool object but not its threads: a new pool there)
+        if _state["pool"] is not None and _state.get("pool_pid") == os.getpid():
             _state["pool"].shutdown(wait=True)
         _state["pool"] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dpm4d-hog")
         _state["pool_size"] = threads
+        _state["pool_pid"] = os.getpid()
     bounds = [n * i // threads for i in range(threads + 1)]
     futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in zip(bounds[:-1], bounds[1:])
             if hi > lo]
