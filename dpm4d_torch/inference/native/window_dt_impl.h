@@ -136,10 +136,12 @@ static void FN(scratch_free)(FN(scratch) *w) {
     free(w->tx), free(w->buf), free(w->ob), free(w->pn), free(w->mx), free(w->mn);
 }
 
-static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t hmax, int64_t K) {
+static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t K) {
     const int64_t cp = FN(round_up)(C);
-    w->tx = (T *)malloc(sizeof(T) * (size_t)(R * C));
-    w->buf = (T *)malloc(sizeof(T) * (size_t)((hmax + K) * cp + cp + K));
+    /* zeroed, with a block of slack: the y pass reads whole blocks of its rows in place, and
+       the cells it reads beyond a level's width (never written) must be ordinary numbers */
+    w->tx = (T *)calloc((size_t)(R * C + cp), sizeof(T));
+    w->buf = (T *)malloc(sizeof(T) * (size_t)(cp + K));
     w->ob = (T *)malloc(sizeof(T) * (size_t)cp);
     w->pn = (T *)malloc(sizeof(T) * (size_t)K);
     w->mx = (T *)malloc(sizeof(T) * (size_t)cp);
@@ -205,25 +207,15 @@ static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, 
                           const int64_t *hs, const int64_t *ws, T a, T b, int64_t off, int64_t dc, int64_t r,
                           T eps8) {
     const int64_t K = 2 * r + 1;
-    T q_out, *buf = w->buf, *ob = w->ob, *pn = w->pn, *mx = w->mx, *mn = w->mn;
+    T q_out, *ob = w->ob, *pn = w->pn, *mx = w->mx, *mn = w->mn;
     int convex;
     FN(window)(a, b, dc, r, pn, &q_out, &convex);
     const int64_t st = off - dc - r;
     int64_t nf = 0;
     for (int64_t l = 0; l < L; ++l) {
-        const int64_t wl = ws[l], h = hs[l], wp = FN(round_up)(wl), nr = h + K - 1;
+        const int64_t wl = ws[l], h = hs[l], wp = FN(round_up)(wl);
         const T *sl = tx + row0[l] * C;
         T *ol = om + row0[l] * C;
-        /* row i of buf is level row i + st (-inf outside the level), row stride wp */
-        int64_t i0 = -st, i1 = h - st;
-        i0 = i0 < 0 ? 0 : (i0 > nr ? nr : i0);
-        i1 = i1 < i0 ? i0 : (i1 > nr ? nr : i1);
-        FN(fill)(buf, i0 * wp, -INFINITY);
-        FN(fill)(buf + i1 * wp, (nr - i1) * wp, -INFINITY);
-        for (int64_t i = i0; i < i1; ++i) {
-            memcpy(buf + i * wp, sl + (i + st) * C, sizeof(T) * (size_t)wl);
-            FN(fill)(buf + i * wp + wl, wp - wl, -INFINITY);
-        }
         FN(fill)(mx, wp, -INFINITY);
         FN(fill)(mn, wp, INFINITY);
         for (int64_t y = 0; y < h; ++y) {
@@ -236,8 +228,12 @@ static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, 
             for (; c < wl; ++c) mx[c] = in[c] > mx[c] ? in[c] : mx[c];
         }
         for (int64_t y = 0; y < h; ++y) {
+            /* the candidates inside the level: rows y + st + j, j in [j0, j1), read in place
+               (lanes beyond the level's width read other cells and are never stored) */
+            const int64_t j0 = y + st < 0 ? -(y + st) : 0, j1 = h - (y + st) < K ? h - (y + st) : K;
             for (int64_t c = 0; c < wp; c += NV) {
-                const VEC v = FN(block_max)(buf + y * wp + c, wp, pn, K);
+                const VEC v = j1 > j0 ? FN(block_max)(sl + (y + st + j0) * C + c, C, pn + j0, j1 - j0)
+                                      : FN(vfill)(-INFINITY);
                 memcpy(ob + c, &v, sizeof v);
                 const VEC m = FN(vmin)(v, FN(vload)(mn + c));
                 memcpy(mn + c, &m, sizeof m);
@@ -273,11 +269,9 @@ int FN(dt_passes)(const T *s, const int64_t *src, int64_t n0, int64_t n1, int64_
                   const int64_t *offx, const int64_t *dcx, int64_t rx, const T *ay, const T *by,
                   const int64_t *offy, const int64_t *dcy, int64_t ry, T eps8, T *out, T *cmax, int64_t *nfx,
                   int64_t *nfy) {
-    int64_t hmax = 0;
-    for (int64_t l = 0; l < L; ++l) hmax = hs[l] > hmax ? hs[l] : hmax;
     FN(scratch) w;
     const int64_t kmax = 2 * (rx > ry ? rx : ry) + 1;
-    if (FN(scratch_alloc)(&w, R, C, hmax, kmax)) return 1;
+    if (FN(scratch_alloc)(&w, R, C, kmax)) return 1;
     int nan = 0;
     for (int64_t n = n0; n < n1; ++n) {
         const T *sm = s + (src ? src[n] : n) * R * C;
