@@ -146,14 +146,14 @@ def _fork_child(path, canvas):
     torch.set_num_threads(2)
     bins = torch.empty(canvas.shape[0], canvas.shape[2] - 2, canvas.shape[3] - 2, dtype=torch.uint8)
     mag = torch.empty(bins.shape, dtype=torch.float32)
-    native.band_rgb(canvas, bins, mag)  # rows split over 2 threads
+    native.band_rgb(canvas, bins, mag)
     torch.save((bins, mag), path)
 
 
 def test_threads_after_fork(tmp_path):
-    """A forked child (DataLoader workers, multiprocessing) gets its own thread pool: the
-    parent's threads do not exist there, and a call on the inherited pool would never return.
-    (The child calls only the kernel: torch's own OpenMP threads do not survive a fork either.)"""
+    """The kernel runs in a forked child (DataLoader workers, multiprocessing) with 2 torch
+    threads set (it keeps no threads of its own that a fork would lose). The child calls only
+    the kernel: torch's own OpenMP threads do not survive a fork with 2 threads."""
     import multiprocessing as mp
 
     g = torch.Generator().manual_seed(37)
@@ -163,7 +163,7 @@ def test_threads_after_fork(tmp_path):
     old = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        native.band_rgb(canvas, bins, mag)  # the parent's pool
+        native.band_rgb(canvas, bins, mag)
         p = mp.get_context("fork").Process(target=_fork_child, args=(str(tmp_path / "p.pt"), canvas))
         p.start()
         p.join(timeout=60)

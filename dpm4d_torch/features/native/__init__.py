@@ -11,8 +11,8 @@ fast bins equal (``atlas.orientation_bins``).
 
 As ``dpm4d_torch.inference.native``: compiled once per machine with the system C compiler
 (``$CC``, else ``cc``; about a second) into ``$DPM4D_CACHE`` (default
-``~/.cache/dpm4d_torch``), loaded with ctypes and called on tensor data pointers, rows split
-over ``torch.get_num_threads()`` threads (ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or
+``~/.cache/dpm4d_torch``), loaded with ctypes and called on tensor data pointers, on the
+calling thread (ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or
 :func:`use_native` ``(False)``) turns it off; where no compiler works a warning says so once
 and the tensor code runs.
 """
@@ -28,7 +28,6 @@ import subprocess
 import sys
 import tempfile
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
@@ -40,7 +39,7 @@ _SOURCE = Path(__file__).with_name("hog_native.c")
 _FLAGS = ["-O3", "-std=gnu99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-Wno-psabi"]
 _NATIVE_ARCH = ["-march=native"]
 
-_state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0}
+_state: dict = {"enabled": None, "lib": None, "failed": False}
 
 
 def use_native(enabled: bool | None) -> None:
@@ -155,23 +154,13 @@ def _check(rc: int) -> int:
 
 
 def _run_split(fn, n: int, args_before, args_after) -> None:
-    """``fn(*args_before, n0, n1, *args_after)`` over ``[0, n)`` split across ``torch.get_num_threads()`` threads."""
-    threads = max(1, min(torch.get_num_threads(), n))
-    if threads == 1:
-        _check(fn(*args_before, 0, n, *args_after))
-        return
-    if _state["pool"] is None or _state["pool_size"] != threads or _state.get("pool_pid") != os.getpid():
-        # (a forked child inherits the pool object but not its threads: a new pool there)
-        if _state["pool"] is not None and _state.get("pool_pid") == os.getpid():
-            _state["pool"].shutdown(wait=True)
-        _state["pool"] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dpm4d-hog")
-        _state["pool_size"] = threads
-        _state["pool_pid"] = os.getpid()
-    bounds = [n * i // threads for i in range(threads + 1)]
-    futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in zip(bounds[:-1], bounds[1:])
-            if hi > lo]
-    for f in futs:
-        _check(f.result())
+    """``fn(*args_before, 0, n, *args_after)`` on the calling thread.
+
+    (Splitting the rows over a thread pool beside torch's own OpenMP threads made the
+    2-thread pyramids several times slower on the loaded 2-core machine, medians 420 vs 170 ms
+    RGB, and no faster at best; the kernel is a few ms per pyramid.)
+    """
+    _check(fn(*args_before, 0, n, *args_after))
 
 
 def csr(table) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
