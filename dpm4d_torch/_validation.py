@@ -123,7 +123,9 @@ def check_depth(x: object, name: str = "depth") -> torch.Tensor:
 
 def check_finite(x: torch.Tensor, name: str) -> torch.Tensor:
     """Reject NaN or infinite entries."""
-    if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+    # a finite sum has no NaN or inf among its terms (one reduction instead of an elementwise
+    # test and a reduction, ~1 ms on a frame); an overflowing sum gets the full test
+    if x.is_floating_point() and not bool(torch.isfinite(x.sum())) and not bool(torch.isfinite(x).all()):
         n = int((~torch.isfinite(x)).sum())
         raise ValueError(f"{name}: contains {n} NaN or infinite values")
     return x

@@ -42,3 +42,16 @@ def test_broadcast_shape():
         assert broadcast_shape(a, b, "a", "b") == tuple(torch.broadcast_shapes(a, b))
     with pytest.raises(ValueError, match=r"depth: shape \(2, 3\) does not broadcast with pixels, shape \(1, 4\)"):
         broadcast_shape((2, 3), (4,), "depth", "pixels")
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_check_finite(bad):
+    from dpm4d_torch._validation import check_finite
+
+    x = torch.zeros(3, 5)
+    check_finite(x, "x")
+    big = torch.full((4,), 3e38)  # finite entries whose float32 sum overflows: the full test
+    assert check_finite(big, "big") is big
+    x[1, 2] = bad
+    with pytest.raises(ValueError, match="x: contains 1 NaN or infinite values"):
+        check_finite(x, "x")
