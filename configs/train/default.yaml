@@ -39,19 +39,28 @@ negatives:
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows
   thresh: -1.0         # hard negatives: every root location scoring >= this
-  max_per_image: 150   # the most per image and round (see select)
-  select: spread       # hardest: the max_per_image best of each image; spread: max_per_image at evenly spaced
+  max_per_image: 300   # the most per image and round (see select)
+  select: hardest      # hardest: the max_per_image best of each image; spread: max_per_image at evenly spaced
                        # ranks of the score order of all that qualify (the hardest, the least hard and between)
-  seed_per_image: 150  # first round: every image's this many best root locations enter the cache whatever their
+  seed_per_image: null # first round: every image's this many best root locations enter the cache whatever their
                        # score. The stage-1 model scores nearly all background below -1 (8 of 579661 root cells on
                        # the default 26-part run); a first round solved on those few negatives shrank the templates
                        # to the smallest that put the positives at +1, scoring every background cell >= -1
   per_round: null      # negative images mined per round (rotating through all); null: all (the reference)
-  cache_size: 20000    # bound of the hard-negative cache; an entry is one configuration of a root location, and the
-                       # configurations of one location share its slack (the reference's one slack per example)
+  cache_size: 12000    # bound of the hard-negative cache (entries: configurations)
+  per_configuration: false  # true: a root location's configurations are separate entries (one shared slack); false:
+                       # a new configuration at a cached location replaces the old one
   evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
                        # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
+  by_skeleton:         # per model skeleton, these replace the values above (measured on the default synthetic set,
+                       # PCK@0.2 mean on subject 4; docs/training.md "Hard negatives"):
+    parse26:           # dpm26_rgb: hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
+      select: spread
+      seed_per_image: 150
+      per_configuration: true
+      max_per_image: 150
+      cache_size: 20000
 
 stage1:
   steps: 300           # full-batch Adam steps of the rigid templates
@@ -60,9 +69,10 @@ stage1:
 sgd:
   C: 0.002
   pos_weight: 2.0
-  solver: dual         # dual: each round's problem (fixed latent configurations, convex) solved exactly in its dual by
-                       # coordinate descent to a `gap` duality gap, as the reference (fixed backbones, one process);
-                       # full_batch: the same primal minimised by full-batch Adam steps (also under torchrun);
+  solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised by full-batch
+                       # Adam steps over all positives and cached negatives, warm-started from the last round's model;
+                       # dual: solved in its dual by coordinate descent to a `gap` duality gap, as the reference (one
+                       # process; faster, but its models localised worse here: dpm26_rgb PCK@0.2 69 vs 97);
                        # minibatch: `steps` minibatch steps (always for a learned backbone)
   gap: 0.05            # dual: stop at this relative duality gap (the reference's 5 %)
   max_epochs: 50       # dual: the most passes over the examples that can move

@@ -176,6 +176,7 @@ def hard_negatives(
     radius: int | None = 8,
     min_per_image: int | None = None,
     spread: bool = False,
+    hardest_share: float = 0.0,
 ) -> list[dict]:
     """Every root location scoring ``>= thresh`` with its backtracked configuration.
 
@@ -194,6 +195,8 @@ def hard_negatives(
             neighbouring cells and levels of a few textured places; the flat background,
             violated by less, never enters a cache of the hardest, and a model trained on them
             keeps every flat cell (score ~ the sum of the biases) above the margin.
+        hardest_share: with ``spread``, this fraction of the ``max_per_image`` are the hardest
+            ranks and the rest evenly spaced over all ranks (0: all evenly spaced).
 
     Returns:
         per image ``{"scores": (D,), "level": (D,), "cells": (D, P, 2), "types": (D, P), "violating": int,
@@ -217,7 +220,10 @@ def hard_negatives(
             cand = (valid & (rs >= t)).flatten().nonzero().flatten()
             if cand.numel() > int(max_per_image):
                 order = cand[torch.sort(-rs.flatten()[cand], stable=True).indices]  # hardest first
-                pick = torch.unique(torch.linspace(0, cand.numel() - 1, int(max_per_image), device=cand.device).round().long())
+                k = int(max_per_image)
+                kh = min(k, int(round(k * float(hardest_share))))
+                pick = torch.unique(torch.cat([torch.arange(kh, device=cand.device),
+                                               torch.linspace(kh, cand.numel() - 1, k - kh, device=cand.device).round().long()]))
                 keep = torch.zeros(rs.numel(), dtype=torch.bool, device=rs.device)
                 keep[order[pick]] = True
                 masked = ti.root_score.masked_fill(~keep.view(1, 1, *rs.shape), -math.inf)

@@ -278,6 +278,14 @@ class _Trainer:
 
         mc = cfg["model"]
         self.skeleton = load_skeleton(mc["skeleton"])
+        nc = tc["negatives"]
+        by = nc.get("by_skeleton") or {}
+        if not isinstance(by, dict):
+            raise ValueError(f"train.negatives.by_skeleton: expected a mapping skeleton -> settings, got {type(by).__name__}")
+        over = by.get(self.skeleton.name) or {}
+        if over:
+            nc.update(over)
+            self.info(f"negatives: {self.skeleton.name} settings {over} (train.negatives.by_skeleton)")
         self.num_types = int(mc.get("num_types", 6))
         self.fs = int(mc.get("filter_size", 5))
         self.interval = int(mc.get("interval", 5))
@@ -479,8 +487,8 @@ class _Trainer:
         n = len(self.negs)
         k = nc.get("per_round")
         todo = list(range(n)) if not k or k >= n else [(r * int(k) + j) % n for j in range(int(k))]
-        if str(nc.get("select", "hardest")) not in ("hardest", "spread"):
-            raise ValueError(f"train.negatives.select: expected 'hardest' or 'spread', got {nc.get('select')!r}")
+        if str(nc.get("select", "hardest")) not in ("hardest", "spread", "mixed"):
+            raise ValueError(f"train.negatives.select: expected 'hardest', 'spread' or 'mixed', got {nc.get('select')!r}")
         viol = cells = 0
         thresh = float(nc.get("thresh", -1.0))
         seed = nc.get("seed_per_image")
@@ -492,7 +500,8 @@ class _Trainer:
             mx = nc.get("max_per_image")
             d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
                                max(int(mx), int(seed)) if (seeding and mx is not None) else mx, radius=self.tc.get("radius", 8),
-                               min_per_image=int(seed) if seeding else None, spread=str(nc.get("select", "hardest")) == "spread")[0]
+                               min_per_image=int(seed) if seeding else None, spread=str(nc.get("select", "hardest")) in ("spread", "mixed"),
+                               hardest_share=0.5 if str(nc.get("select", "hardest")) == "mixed" else 0.0)[0]
             viol += d["violating"]
             cells += d["cells_total"]
             if len(d["scores"]) == 0:
@@ -501,8 +510,9 @@ class _Trainer:
             # the configurations of one root location share its slack in the solver (the
             # reference's one slack per example), so a location's earlier configurations stay
             # constraints when the current model's best one there has moved
+            chash = _config_hash(d["cells"], d["types"]) if nc.get("per_configuration", True) else torch.zeros_like(d["level"])
             keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1],
-                                _config_hash(d["cells"], d["types"])], 1)
+                                chash], 1)
             if self.learned:
                 payload = {"img": torch.full_like(d["level"], i), "level": d["level"], "cells": d["cells"], "types": d["types"]}
                 new += cache.add(keys, d["scores"].to(torch.float64), payload)

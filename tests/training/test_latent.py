@@ -107,6 +107,12 @@ def test_hard_negatives_spread_and_seed(dtype, make_model):
         torch.testing.assert_close(sp["scores"], res["scores"][want])
         assert torch.equal(sp["cells"], res["cells"][want]) and torch.equal(sp["types"], res["types"][want])
         assert sp["violating"] == qualify
+        # half the hardest, the rest evenly spaced over the remaining ranks
+        mx = hard_negatives(model, [level], scales, PAD, PAD, thresh=thr, max_per_image=k, radius=None, spread=True,
+                            hardest_share=0.5)[0]
+        kh = int(round(k * 0.5))
+        pick = torch.unique(torch.cat([torch.arange(kh), torch.linspace(kh, qualify - 1, k - kh).round().long()]))
+        torch.testing.assert_close(mx["scores"], res["scores"][torch.sort(rank[pick]).values])
     # a seed: at least min_per_image whatever the threshold (the best, or spread over all cells)
     hi = float(res["scores"].max()) + 1.0
     none = hard_negatives(model, [level], scales, PAD, PAD, thresh=hi, max_per_image=6, radius=None)[0]
