@@ -349,8 +349,13 @@ def warp_crop(
     (``R`` the on-screen counter-clockwise rotation by ``angle``, ``f = factor`` output
     pixels per source pixel, ``S = out_size``), so a point maps to
     ``q = R (p - c)·f + (S - 1)/2``. Colour is sampled bilinearly (at twice the resolution
-    and averaged over 2 × 2 when ``f < 0.75``, against aliasing), depth by nearest
-    neighbour; outside the frame is 0. These are the reference's "warped positives":
+    and averaged over 2 × 2 when ``f < 0.75``, against aliasing), depth the same way over
+    its readings only (bilinear weights times validity, normalised by the valid weight; 0
+    where no reading contributes), as the feature pyramid averages depth at test time: with
+    nearest-neighbour depth crops (sharp, aliased) the RGB-D model preferred finer pyramid
+    levels at test time, and its skeletons came out compressed towards the root (neck-to-feet
+    0.79 of the truth; 0.93 with this); outside the frame is 0. These are the reference's
+    "warped positives":
     every person at the same scale, so that all positives share one image size and
     batch through one pyramid.
 
@@ -396,7 +401,16 @@ def warp_crop(
     im = im.round().clamp(0, 255).to(torch.uint8) if rgb.dtype == torch.uint8 else im.to(rgb.dtype)
     dep = None
     if depth is not None:
-        dep = F.grid_sample(depth[None].to(work), grid(s_out, 1), mode="nearest", padding_mode="zeros", align_corners=True)[0].to(depth.dtype)
+        # as the pyramid resamples depth: readings averaged by area, weighted by validity
+        # (0 = no reading), so that the crops look like the test-time pyramid levels
+        gd = grid(s_out, sub)
+        d0 = depth[None].to(work)
+        valid = (d0 > 0).to(work)
+        num = F.grid_sample(d0 * valid, gd, mode="bilinear", padding_mode="zeros", align_corners=True)
+        den = F.grid_sample(valid, gd, mode="bilinear", padding_mode="zeros", align_corners=True)
+        if sub > 1:
+            num, den = F.avg_pool2d(num, sub), F.avg_pool2d(den, sub)
+        dep = torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros_like(num))[0].to(depth.dtype)
     d = points.to(torch.float64).cpu() - c64
     q = torch.stack([cs * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + cs * d[:, 1]], dim=1) * factor + (s_out - 1) / 2
     return im, dep, q.to(points.dtype).to(points.device)

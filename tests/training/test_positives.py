@@ -143,4 +143,8 @@ def test_warp_crop_moves_a_blob_with_its_point(dtype, factor, angle):
     # the crop centre maps to the output centre
     _, _, c = pos.warp_crop(img, None, torch.tensor([[60.0, 45.0]], dtype=dtype), torch.tensor([60.0, 45.0]), factor, 64, angle)
     torch.testing.assert_close(c, torch.tensor([[31.5, 31.5]], dtype=dtype))
-    assert set(d.unique().tolist()) <= {0.0, 1200.0}
+    # depth is averaged over readings only: a constant reading stays that reading (to
+    # rounding), a pixel with no reading nearby stays 0, never a blend with the holes
+    nz = d[d != 0]
+    assert nz.numel() > 0
+    torch.testing.assert_close(nz, torch.full_like(nz, 1200.0), rtol=1e-5, atol=0)
