@@ -122,7 +122,9 @@ def test_build_is_cached_and_atomic(kernel, monkeypatch, tmp_path):
     def no_compiler(*a, **k):
         raise AssertionError("a cached kernel must not be compiled again")
 
-    monkeypatch.setattr(native.subprocess, "run", no_compiler)
+    from dpm4d_torch import _c_kernels
+
+    monkeypatch.setattr(_c_kernels.subprocess, "run", no_compiler)
     monkeypatch.setitem(native._state, "lib", None)
     assert native._lib() is not None
 

@@ -24,26 +24,18 @@ maximum would drop a NaN that ``torch.maximum`` propagates).
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import platform
-import shutil
-import subprocess
-import sys
-import tempfile
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
 
+from dpm4d_torch import _c_kernels
+
 __all__ = ["native_enabled", "use_native", "distance_transform_passes", "argmax_at", "best_child", "library_path"]
 
-_SOURCE = Path(__file__).with_name("window_dt.c")
-_HEADERS = [Path(__file__).with_name("window_dt_impl.h")]
-# no -ffast-math: subtraction and comparison stay IEEE; -ffp-contract=off for good measure
-_FLAGS = ["-O3", "-std=gnu99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-Wno-psabi"]
-_NATIVE_ARCH = ["-march=native"]
+# the C file, then the header it includes (both key the cached library)
+_SOURCES = [Path(__file__).with_name("window_dt.c"), Path(__file__).with_name("window_dt_impl.h")]
 
 _state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0}
 
@@ -56,68 +48,15 @@ def use_native(enabled: bool | None) -> None:
 
 def native_enabled() -> bool:
     """Whether the window passes try the C kernel (and it has not failed to build)."""
-    if _state["failed"]:
-        return False
-    if _state["enabled"] is not None:
-        return _state["enabled"]
-    return os.environ.get("DPM4D_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
-
-
-def _cache_dir() -> Path:
-    env = os.environ.get("DPM4D_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "dpm4d_torch"
-
-
-def _cpu_tag() -> str:
-    # -march=native code is only valid on a CPU with the same features
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith(("flags", "Features")):
-                    return line
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _compiler() -> str:
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
-    if not cc:
-        raise RuntimeError("no C compiler found (set CC)")
-    return cc
+    return _c_kernels.enabled(_state)
 
 
 def library_path() -> Path:
     """Where the compiled kernel for this source, compiler, flags and CPU lives."""
-    src = b"".join(p.read_bytes() for p in [_SOURCE, *_HEADERS])
-    cc = _compiler()
-    key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(_FLAGS + _NATIVE_ARCH).encode(),
-                                     _cpu_tag().encode(), platform.machine().encode()])).hexdigest()[:16]
-    return _cache_dir() / f"window_dt_{key}{'.dll' if sys.platform == 'win32' else '.so'}"
+    return _c_kernels.library_path("window_dt", _SOURCES)
 
 
-def _build() -> ctypes.CDLL:
-    path = library_path()
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
-        os.close(fd)
-        try:
-            for arch in (_NATIVE_ARCH, []):  # a compiler without -march=native still gets SSE2 code
-                cmd = [_compiler(), *_FLAGS, *arch, str(_SOURCE), "-o", tmp, "-lm"]
-                res = subprocess.run(cmd, capture_output=True, text=True)
-                if res.returncode == 0:
-                    break
-            else:
-                raise RuntimeError(f"{' '.join(cmd)} failed: {res.stderr.strip()[:500]}")
-            os.replace(tmp, path)  # atomic: concurrent builders each install a whole file
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    lib = ctypes.CDLL(str(path))
+def _declare(lib: ctypes.CDLL) -> None:
     i64, ptr = ctypes.c_int64, ctypes.c_void_p
     for suf in ("f32", "f64"):
         fn = getattr(lib, f"dt_passes_{suf}")
@@ -132,19 +71,10 @@ def _build() -> ctypes.CDLL:
         fb = getattr(lib, f"best_child_{suf}")
         fb.argtypes = [ptr, i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, ptr, ptr]
         fb.restype = ctypes.c_int
-    return lib
 
 
 def _lib() -> ctypes.CDLL | None:
-    if _state["lib"] is None and not _state["failed"]:
-        try:
-            _state["lib"] = _build()
-        except Exception as e:  # no compiler, read-only cache, ...: the tensor code from now on
-            _state["failed"] = True
-            warnings.warn(f"dpm4d_torch: the C window kernel could not be built ({type(e).__name__}: "
-                          f"{str(e).splitlines()[0] if str(e) else ''}); using the tensor code "
-                          f"(DPM4D_NATIVE=0 skips the attempt)", RuntimeWarning, stacklevel=3)
-    return _state["lib"]
+    return _c_kernels.load(_state, "window_dt", _SOURCES, _declare, "window kernel")
 
 
 def usable(t: torch.Tensor) -> bool:
