@@ -18,15 +18,8 @@ from dpm4d_torch.inference.distance_transform import (
 DTYPES = [torch.float32, torch.float64]
 
 
-@pytest.fixture(params=["native", "tensor"], autouse=True)
-def dt_backend(request, monkeypatch):
-    """Every test runs on both paths of the windowed passes: the C kernel and the tensor code."""
-    from dpm4d_torch.inference import native
-
-    monkeypatch.setitem(native._state, "enabled", request.param == "native")
-    if request.param == "native" and not native.native_enabled():
-        pytest.skip("the C window kernel is unavailable here (no compiler)")
-    return request.param
+# every test on both paths of the windowed passes: the C kernel and the tensor code (conftest)
+pytestmark = pytest.mark.usefixtures("dt_backend")
 
 
 def naive_dt(s, w, off, ny, nx, step):
