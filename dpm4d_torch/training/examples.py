@@ -151,6 +151,35 @@ class ExampleBank:
         return b
 
 
+def _windows(model, crops: list[torch.Tensor], positions: torch.Tensor, a: int, b: int, dev, dt) -> torch.Tensor:
+    """``(b - a, P, C·fs·fs)`` the template windows of examples ``a .. b-1`` at their part positions."""
+    ar = torch.arange(model.filter_size, device=dev)
+    lv = pad_crops([c.to(device=dev, dtype=dt) for c in crops[a:b]])
+    pos = positions[a:b]
+    ys = pos[..., 1, None] + ar
+    xs = pos[..., 0, None] + ar
+    img = torch.arange(b - a, device=dev)
+    win = lv[img[:, None, None, None], :, ys[:, :, :, None], xs[:, :, None, :]]  # (n, P, fs, fs, C)
+    return win.permute(0, 1, 4, 2, 3).reshape(b - a, positions.shape[1], -1)
+
+
+def _pair_terms(model, positions: torch.Tensor, types: torch.Tensor, dt):
+    """Per example and child part: the pair bias index, the spring index and the spring
+    features ``(dx², dx, dy², dy)``: ``(N, P-1)``, ``(N, P-1)``, ``(N, P-1, 4)``."""
+    dev = positions.device
+    child = torch.arange(1, model.num_parts, device=dev)
+    par = model.parents[1:]
+    tl, tk = types[:, par], types[:, 1:]
+    bias_idx = model.bias_index[child[None, :], tl, tk]
+    def_idx = model.def_index[child[None, :], tl, tk]
+    if types.shape[0] and bool((bias_idx < 0).any() or (def_idx < 0).any()):
+        raise ValueError("types: an example uses a forbidden (parent type, child type) pair")
+    anc = model.anchors[def_idx]
+    dx = (positions[:, par, 0] + anc[..., 0] - 1 - positions[:, 1:, 0]).to(dt)
+    dy = (positions[:, par, 1] + anc[..., 1] - 1 - positions[:, 1:, 1]).to(dt)
+    return bias_idx, def_idx, torch.stack([dx * dx, dx, dy * dy, dy], -1)
+
+
 class LinearExamples:
     """A fixed set of configurations, scored as the linear function of the parameters it is.
 
@@ -181,23 +210,15 @@ class LinearExamples:
         check_tensor(types, "types", [n, p], floating=False, nonempty=False)
         dev = model.filters.device
         dt = model.filters.dtype
-        fs = model.filter_size
         self.n, self.num_parts = n, p
         positions, types = positions.to(dev), types.to(dev)
         fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
-        ar = torch.arange(fs, device=dev)
         nf = model.filters.shape[0]
         rows: list[list[torch.Tensor]] = [[] for _ in range(nf)]
         owner: list[list[torch.Tensor]] = [[] for _ in range(nf)]
         for a in range(0, n, chunk):
             b = min(a + chunk, n)
-            lv = pad_crops([c.to(device=dev, dtype=dt) for c in crops[a:b]])
-            pos = positions[a:b]
-            ys = pos[..., 1, None] + ar
-            xs = pos[..., 0, None] + ar
-            img = torch.arange(b - a, device=dev)
-            win = lv[img[:, None, None, None], :, ys[:, :, :, None], xs[:, :, None, :]]  # (n, P, fs, fs, C)
-            win = win.permute(0, 1, 4, 2, 3).reshape(b - a, p, -1)
+            win = _windows(model, crops, positions, a, b, dev, dt)
             f = fid[a:b]
             for k in f.unique().tolist():
                 ii, pp = (f == k).nonzero(as_tuple=True)
@@ -206,17 +227,7 @@ class LinearExamples:
         self.groups = [(k, torch.cat(rows[k]), torch.cat(owner[k])) for k in range(nf) if rows[k]]
         self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
         if p > 1:
-            child = torch.arange(1, p, device=dev)
-            par = model.parents[1:]
-            tl, tk = types[:, par], types[:, 1:]
-            self.bias_idx = model.bias_index[child[None, :], tl, tk]
-            self.def_idx = model.def_index[child[None, :], tl, tk]
-            if n and bool((self.bias_idx < 0).any() or (self.def_idx < 0).any()):
-                raise ValueError("types: an example uses a forbidden (parent type, child type) pair")
-            anc = model.anchors[self.def_idx]
-            dx = (positions[:, par, 0] + anc[..., 0] - 1 - positions[:, 1:, 0]).to(dt)
-            dy = (positions[:, par, 1] + anc[..., 1] - 1 - positions[:, 1:, 1]).to(dt)
-            self.def_feat = torch.stack([dx * dx, dx, dy * dy, dy], -1)  # (N, P-1, 4)
+            self.bias_idx, self.def_idx, self.def_feat = _pair_terms(model, positions, types, dt)
         else:
             self.bias_idx = self.def_idx = None
         self.device, self.dtype = dev, dt
@@ -255,34 +266,16 @@ class DenseExamples:
         check_tensor(types, "types", [n, p], floating=False, nonempty=False)
         dev = model.filters.device
         dt = model.filters.dtype
-        fs = model.filter_size
         self.n, self.num_parts = n, p
         positions, types = positions.to(dev), types.to(dev)
         self.fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
-        ar = torch.arange(fs, device=dev)
         d = model.filters[0].numel()
         self.windows = torch.empty(n, p, d, dtype=dt, device=dev)
         for a in range(0, n, chunk):
             b = min(a + chunk, n)
-            lv = pad_crops([c.to(device=dev, dtype=dt) for c in crops[a:b]])
-            pos = positions[a:b]
-            ys = pos[..., 1, None] + ar
-            xs = pos[..., 0, None] + ar
-            img = torch.arange(b - a, device=dev)
-            win = lv[img[:, None, None, None], :, ys[:, :, :, None], xs[:, :, None, :]]  # (n, P, fs, fs, C)
-            self.windows[a:b] = win.permute(0, 1, 4, 2, 3).reshape(b - a, p, -1)
+            self.windows[a:b] = _windows(model, crops, positions, a, b, dev, dt)
         self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
-        child = torch.arange(1, p, device=dev)
-        par = model.parents[1:]
-        tl, tk = types[:, par], types[:, 1:]
-        self.bias_idx = model.bias_index[child[None, :], tl, tk]
-        self.def_idx = model.def_index[child[None, :], tl, tk]
-        if n and bool((self.bias_idx < 0).any() or (self.def_idx < 0).any()):
-            raise ValueError("types: an example uses a forbidden (parent type, child type) pair")
-        anc = model.anchors[self.def_idx]
-        dx = (positions[:, par, 0] + anc[..., 0] - 1 - positions[:, 1:, 0]).to(dt)
-        dy = (positions[:, par, 1] + anc[..., 1] - 1 - positions[:, 1:, 1]).to(dt)
-        self.def_feat = torch.stack([dx * dx, dx, dy * dy, dy], -1)  # (N, P-1, 4)
+        self.bias_idx, self.def_idx, self.def_feat = _pair_terms(model, positions, types, dt)
         # ||x_i||^2: windows (a template used twice by one example counts as one coordinate block)
         wn = self.windows.pow(2).sum((1, 2))
         srt = torch.sort(self.fid, 1).values
