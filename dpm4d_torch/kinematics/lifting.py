@@ -36,9 +36,13 @@ swivel choice of one video's frames is made jointly, a Viterbi over the coarse c
 shoulder/hip between frames; :class:`KinematicLifter` carries the last frame's choice into
 its next call. The evaluation pipeline passes ``(subject, video)`` keys.
 
-A limb whose shoulder/hip or hand/foot is missing (NaN), outside the image, or has no valid
-depth around it is **not inferred**: its elbow/knee and angles are NaN and the reason says
-why. A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
+A limb whose shoulder/hip or hand/foot is missing (NaN) or outside the image, or whose
+shoulder/hip has no valid depth around it, is **not inferred**: its elbow/knee and angles are
+NaN and the reason says why. A hand/foot without valid depth in its window is lifted again
+with the wider ``retry_window``; one without any reading even then (hidden behind an
+occluder that segmentation removed) is placed on its viewing ray at its shoulder's/hip's
+depth (``occluded_ends="base"``, the default; the reason says so) or leaves the limb not
+inferred (``occluded_ends="none"``). A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
 shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred.
 
 **The 24 angles** (``q (B, 4, 6)``, ``q_determined (B, 4, 6)``): q1..q3 of every inferred
@@ -144,6 +148,14 @@ class LiftingSettings:
             its base is lifted again with a ``retry_window`` window (the near mode then finds
             the limb the pixel just missed); kept where that brings it within that distance.
         push_to_centre: add the body's ``surface_offset`` along the ray when lifting parts.
+        empty_retry: a hand / foot whose ``window`` holds no valid reading (the part's pixel
+            just off a thin limb, or at the cut of the segmentation mask) is lifted again with
+            the ``retry_window`` window.
+        occluded_ends: what becomes of a hand / foot that has no valid reading even then
+            (hidden behind an occluder that segmentation removed, or off the person's mask)
+            while its shoulder / hip was lifted: ``"base"`` places it on its viewing ray at the
+            depth of the lifted shoulder / hip (the limb is inferred, its reason says so, and
+            the fit moves the end along the ray as usual); ``"none"``: the limb is not inferred.
         temporal_weight, temporal_sigma, temporal_cap: temporal smoothing of the elbow/knee
             choice over a video (used only where ``lift_pose`` is given ``sequence``): the
             branch x swivel choice of consecutive frames of one sequence is made jointly
@@ -183,6 +195,8 @@ class LiftingSettings:
     detected_sigma: float = 5.0
     detected_cap: float = 10.0
     push_to_centre: bool = True
+    empty_retry: bool = True
+    occluded_ends: str = "base"
     temporal_weight: float = 2.0
     temporal_sigma: float = 40.0
     temporal_cap: float = 4.0
@@ -608,6 +622,8 @@ def lift_pose(
     for n in ("HEAD", "NECK", "TORSO"):
         if n not in body.joint_order:
             raise ValueError(f"body: joint_order lacks {n}")
+    if settings.occluded_ends not in ("base", "none"):
+        raise ValueError(f"settings.occluded_ends: expected 'base' or 'none', got {settings.occluded_ends!r}")
     if settings.torso_length not in ("3d", "image"):
         raise ValueError(f"settings.torso_length: expected '3d' or 'image', got {settings.torso_length!r}")
     spec = _default_spec(body) if spec is None else spec
@@ -678,6 +694,25 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
                                <= st.implausible * body.limb_lengths.to(dt).to(dev).sum(-1))
             use = far & ok2
             joints_3d[:, lj[:, 2]] = torch.where(use.unsqueeze(-1), p2, joints_3d[:, lj[:, 2]])
+    placed = torch.zeros(B, 4, dtype=torch.bool, device=dev)  # ends placed at their base's depth
+    empty = jstatus[:, lj[:, 2]] == 3
+    if st.empty_retry and st.retry_window > st.window and bool(empty.any()):
+        # an end with no reading in its window: the wider window (a thin limb just missed)
+        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
+        p2, s2, _ = _lift_points(joints_2d[:, lj[:, 2]], depth, camera, radii[ends], st.retry_window, st.band,
+                                 st.near_quantile, mask)
+        use = empty & (s2 == 0)
+        joints_3d[:, lj[:, 2]] = torch.where(use.unsqueeze(-1), p2, joints_3d[:, lj[:, 2]])
+        jstatus[:, lj[:, 2]] = torch.where(use, torch.zeros_like(s2), jstatus[:, lj[:, 2]])
+    if st.occluded_ends == "base":
+        # an end still without depth whose base was lifted (hidden behind an occluder): on its
+        # viewing ray at the base's depth
+        placed = (jstatus[:, lj[:, 2]] == 3) & (jstatus[:, lj[:, 0]] == 0)
+        if bool(placed.any()):
+            zb = torch.nan_to_num(joints_3d[:, lj[:, 0], 2], nan=1.0)
+            pe = camera.backproject(torch.nan_to_num(joints_2d[:, lj[:, 2]], nan=0.0), torch.where(placed, zb, torch.ones_like(zb)))
+            joints_3d[:, lj[:, 2]] = torch.where(placed.unsqueeze(-1), pe, joints_3d[:, lj[:, 2]])
+            jstatus[:, lj[:, 2]] = torch.where(placed, torch.zeros_like(jstatus[:, lj[:, 2]]), jstatus[:, lj[:, 2]])
 
     # 2. torso frame -> limb base frames
     root, _ = torso_frame(joints_3d, names)
@@ -791,7 +826,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     out_2d = joints_2d.clone()
     out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
 
-    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm)
+    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed)
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
 
 
@@ -842,21 +877,26 @@ def _frame_with_z(z):
 _STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
 
 
-def _reasons(jstatus, lj, names, inferred, reach_ok, admissible):
+def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None):
     out = []
     js, inf_, ro, ad = jstatus.tolist(), inferred.tolist(), reach_ok.tolist(), admissible.tolist()
+    pl = placed.tolist() if placed is not None else [[False] * 4 for _ in js]
     for b in range(len(js)):
         row = []
         for l in range(4):
             if not inf_[b][l]:
                 bad = [f"{names[j]} {_STATUS[js[b][j]]}" for j in (int(lj[l, 0]), int(lj[l, 2])) if js[b][j] != 0]
                 row.append("not inferred: " + "; ".join(bad))
-            elif not ro[b][l]:
-                row.append("ok: out of reach, clamped along the base->end ray")
+                continue
+            notes = []
+            if pl[b][l]:
+                notes.append(f"{names[int(lj[l, 2])]} no valid depth around it (occluded?), placed at "
+                             f"{names[int(lj[l, 0])]}'s depth")
+            if not ro[b][l]:
+                notes.append("out of reach, clamped along the base->end ray")
             elif not ad[b][l]:
-                row.append("ok: no candidate within the joint limits (limits relaxed)")
-            else:
-                row.append("ok")
+                notes.append("no candidate within the joint limits (limits relaxed)")
+            row.append("ok: " + "; ".join(notes) if notes else "ok")
         out.append(row)
     return out
 

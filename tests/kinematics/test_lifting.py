@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -597,3 +598,58 @@ def test_shoulder_hidden_behind_an_arm_is_lifted_on_the_torso(scene64, dtype, co
     clean = (plain[0].joints_3d[:, sh].double() - sc.joints_3d[:4, sh]).norm(dim=-1)
     assert float(err[0.0].min()) > 150.0  # on the occluder
     assert bool((err[150.0] <= clean + 25.0).all())  # back on the torso: measured <= clean + 7 (shoulders), 18 mm (hips)
+
+
+def _hole(depth, pixel, half):
+    u, v = pixel.round().long().tolist()
+    depth[0, 0, max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1] = 0.0
+
+
+def test_end_without_readings_in_its_window_retried_wider(scene64):
+    """A hand whose 5x5 window holds no reading (a hole just at the part's pixel) is lifted
+    from the wider retry window, close to the truth; without the retry it is not inferred."""
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    j2 = _ends_only(sc.joints_2d[:1], sc.body)
+    depth = sc.depth[:1].clone()
+    _hole(depth, j2[0, o["LEFT_HAND"]], 2)
+    strict = LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, empty_retry=False, occluded_ends="none")
+    off = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=strict)
+    on = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    assert not bool(off.inferred[0, 0]) and "LEFT_HAND no valid depth" in off.reasons[0][0]
+    assert bool(torch.isnan(off.joints_3d[0, o["LEFT_ELBOW"]]).all())
+    assert bool(on.inferred[0, 0]) and "placed" not in on.reasons[0][0]
+    assert (on.joints_3d[0, o["LEFT_HAND"]] - sc.joints_3d[0, o["LEFT_HAND"]]).norm() < 200.0
+
+
+def test_occluded_foot_placed_at_the_hip_depth(scene64):
+    """A foot with no reading anywhere near it (an occluder removed by segmentation) is put on
+    its ray at the hip's depth: the leg is inferred (flagged), the knee lands near the truth
+    in the image; with occluded_ends='none' the leg is not inferred (NaN knee)."""
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    f = 5  # a frame with the foot below the knee
+    j2 = _ends_only(sc.joints_2d[f : f + 1], sc.body)
+    depth = sc.depth[f : f + 1].clone()
+    _hole(depth, j2[0, o["LEFT_FOOT"]], 9)  # wider than the 15 px retry window
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    none = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
+                     settings=dataclasses.replace(FAST, occluded_ends="none"))
+    assert bool(res.inferred[0, 2])
+    assert "LEFT_FOOT no valid depth" in res.reasons[0][2] and "placed at LEFT_HIP's depth" in res.reasons[0][2]
+    assert res.reasons[0][3] == none.reasons[0][3]  # the other leg untouched
+    foot, hip = res.joints_3d[0, o["LEFT_FOOT"]], res.joints_3d[0, o["LEFT_HIP"]]
+    assert abs(float(foot[2] - hip[2])) < 1e-6  # FAST: no depth search, so exactly the hip's depth
+    torch.testing.assert_close(sc.camera.project(foot), j2[0, o["LEFT_FOOT"]], atol=1e-6, rtol=0)
+    knee_err = (res.joints_2d[0, o["LEFT_KNEE"]] - sc.joints_2d[f, o["LEFT_KNEE"]]).norm()
+    shin = (sc.joints_2d[f, o["LEFT_KNEE"]] - sc.joints_2d[f, o["LEFT_FOOT"]]).norm()
+    assert knee_err < 0.25 * shin, (knee_err, shin)  # 2.6 px of a 33 px shin
+    assert not bool(none.inferred[0, 2]) and none.reasons[0][2].startswith("not inferred: LEFT_FOOT no valid depth")
+    assert bool(torch.isnan(none.joints_2d[0, o["LEFT_KNEE"]]).all())
+
+
+def test_occluded_ends_setting_checked(scene64):
+    sc = scene64
+    with pytest.raises(ValueError, match="occluded_ends"):
+        lift_pose(sc.joints_2d[:1], sc.depth[:1], sc.camera, sc.body, spec=sc.spec,
+                  settings=LiftingSettings(occluded_ends="guess"))
