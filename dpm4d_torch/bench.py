@@ -11,6 +11,7 @@ import pkgutil
 import sys
 
 import dpm4d_torch.benchmarks as _benchmarks
+from dpm4d_torch.allocator import retain_freed_memory
 
 
 def available() -> list[str]:
@@ -25,6 +26,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"usage: python -m dpm4d_torch.bench {{{'|'.join(names + ['all'])}}} [options]")
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
+    retain_freed_memory()  # as the entry points that run the pipeline (dpm4d_torch.allocator)
     if name == "all":
         for n in names:
             print(f"== {n}")

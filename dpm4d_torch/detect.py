@@ -178,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from dpm4d_torch.allocator import retain_freed_memory
+
+    retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     if args.compile:
         from dpm4d_torch.inference.kernels import use_compiled
 

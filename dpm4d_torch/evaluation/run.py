@@ -905,6 +905,9 @@ def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] 
     """
     if cfg.get("out_dir") is None:
         raise ValueError("out_dir: where to write metrics.json / report.md is not set")
+    from dpm4d_torch.allocator import retain_freed_memory
+
+    retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     if cfg.get("experiment") is not None:
         return run_experiment(cfg, composer, overrides)
     return evaluate_config(cfg, cfg.out_dir).metrics

@@ -85,9 +85,12 @@ def part_responses(model, levels: Sequence[torch.Tensor]) -> tuple[torch.Tensor,
     filters = model.filters.detach().to(dt)
     out = levels[0].new_full((b, model.num_parts, model.num_types, canvas.rows, canvas.cols), float("-inf"))
     fi = model.filter_index
+    p, t = fi.shape
+    # every shipped layout stores (part, type)'s filter at p * T + t: copy the responses as they are
+    in_order = fi.numel() == filters.shape[0] and bool((fi.reshape(-1) == torch.arange(p * t, device=fi.device)).all())
     for lv, r0, h, w in zip(levels, canvas.row0, canvas.heights, canvas.widths):
         resp = filter_responses(lv, filters)  # (B, F, h, w)
-        out[:, :, :, r0 : r0 + h, :w] = resp[:, fi]
+        out[:, :, :, r0 : r0 + h, :w] = resp.view(b, p, t, h, w) if in_order else resp[:, fi]
     return out, canvas
 
 

@@ -142,6 +142,22 @@ def test_fill_equals_tensor_code(monkeypatch, frac, iterations, radius, sparse):
     assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
 
 
+@pytest.mark.parametrize("iterations,radius", [(4, 2), (2, 3)])
+def test_fill_of_a_masked_background_equals_tensor_code(iterations, radius):
+    """A segmented frame: one valid blob, the rest missing (holes far from any reading take nothing)."""
+    import dpm4d_torch.features.depth as depth_mod
+
+    g = torch.Generator().manual_seed(37)
+    d = torch.zeros(2, 1, 60, 80, dtype=torch.float64)
+    d[0, :, 20:45, 30:41] = torch.rand(25, 11, generator=g, dtype=torch.float64) * 500 + 2000
+    d[1, :, 0:9, 70:80] = 1234.0
+    d[1, :, 50:53, 3:5] = 3000.5
+    got = depth_mod.fill_holes(d, iterations, radius)
+    want = _off(lambda: depth_mod.fill_holes(d, iterations, radius))
+    assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+    assert 0 < int(got[1].sum()) < got[1].numel()  # some grew, some stay missing
+
+
 def _fork_child(path, canvas):
     torch.set_num_threads(2)
     bins = torch.empty(canvas.shape[0], canvas.shape[2] - 2, canvas.shape[3] - 2, dtype=torch.uint8)

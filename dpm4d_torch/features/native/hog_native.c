@@ -209,7 +209,10 @@ VOTES(double, f64)
    both float64, contiguous, updated in place. Each round, every missing pixel whose
    (2r+1)^2 window (zero outside the image) holds a valid one takes num / den, the window
    sums of d and v, each summed as the tensor code does: per window row the columns in
-   order (p0 + p1) + p2 ..., then the rows in order; all from the round's starting state. */
+   order (p0 + p1) + p2 ..., then the rows in order; all from the round's starting state.
+   A hole whose window holds no valid pixel (most of a masked background) takes nothing; an
+   integer count of each window's valid pixels (row counts, then the k rows) finds those
+   without the float sums. */
 int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t iterations, int64_t radius) {
     const int64_t N = B * H * W, k = 2 * radius + 1;
     int64_t n = 0;
@@ -218,10 +221,12 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
     int64_t *holes = (int64_t *)malloc(sizeof(int64_t) * n);
     double *q = (double *)malloc(sizeof(double) * n);
     uint8_t *grow = (uint8_t *)malloc(n);
-    if (!holes || !q || !grow) {
+    int32_t *rc = (int32_t *)malloc(sizeof(int32_t) * (size_t)N); /* valid pixels of each row window */
+    if (!holes || !q || !grow || !rc) {
         free(holes);
         free(q);
         free(grow);
+        free(rc);
         return 1;
     }
     n = 0;
@@ -229,8 +234,26 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
         if (v[i] == 0.0) holes[n++] = i;
     for (int64_t it = 0; it < iterations && n > 0; it++) {
         int any = 0;
+        for (int64_t r = 0; r < B * H; r++) { /* running count along each row */
+            const double *vr = v + r * W;
+            int32_t *cr = rc + r * W, c = 0;
+            for (int64_t x = 0; x < radius && x < W; x++) c += vr[x] != 0.0;
+            for (int64_t x = 0; x < W; x++) {
+                if (x + radius < W) c += vr[x + radius] != 0.0;
+                cr[x] = c;
+                if (x - radius >= 0) c -= vr[x - radius] != 0.0;
+            }
+        }
         for (int64_t h = 0; h < n; h++) {
             const int64_t i = holes[h], b = i / (H * W), y = (i / W) % H, x = i % W;
+            int32_t cnt = 0;
+            for (int64_t yy = y - radius; yy <= y + radius; yy++)
+                if (yy >= 0 && yy < H) cnt += rc[(b * H + yy) * W + x];
+            if (cnt == 0) {
+                grow[h] = 0;
+                q[h] = 0.0;
+                continue;
+            }
             const double *db = d + b * H * W, *vb = v + b * H * W;
             double tn = 0.0, td = 0.0;
             for (int64_t oy = 0; oy < k; oy++) {
@@ -275,5 +298,6 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
     free(holes);
     free(q);
     free(grow);
+    free(rc);
     return 0;
 }

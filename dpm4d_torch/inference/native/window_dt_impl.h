@@ -116,24 +116,34 @@ static inline T FN(threshold)(T mx, T q_out, int convex, T eps8) {
     const T am = mx < 0 ? -mx : mx, aq = q_out < 0 ? -q_out : q_out;
     return (mx - q_out) + eps8 * ((am + aq) + 1);
 }
-/* exhaustive search of output c over a line of n cells p[0], p[step], ...:
-   max_x p[x * step] - q(d), d = c + off - x */
-static inline T FN(exhaustive)(const T *p, int64_t step, int64_t n, int64_t c, int64_t off, T a, T b) {
-    T m = -INFINITY;
-    for (int64_t x = 0; x < n; ++x) {
-        const T v = p[x * step] - FN(spring)(a, b, (T)(c + off - x));
+/* The exhaustive search of output c over a line of n cells: max_x line[x] - q(d), d = c + off
+   - x, x in [0, n). Its penalties for a whole line: pf[k] = q(off + n - 1 - k), k = 0 .. 2n - 2,
+   so that output c's candidate x has its penalty at pf[n - 1 - c + x], increasing with x. */
+static inline void FN(line_penalties)(T *pf, int64_t n, int64_t off, T a, T b) {
+    for (int64_t k = 0; k <= 2 * (n - 1); ++k) pf[k] = FN(spring)(a, b, (T)(off + n - 1 - k));
+}
+/* the exhaustive search of one output of a contiguous line, NV candidates at a time: the
+   maximum of p[x] - pen[x] over x in [0, n) (pen = pf + n - 1 - c; exact in any order) */
+static inline T FN(exhaustive_row)(const T *p, const T *pen, int64_t n) {
+    VEC a = FN(vfill)(-INFINITY);
+    int64_t x = 0;
+    for (; x + NV <= n; x += NV) a = FN(vmax)(FN(vload)(p + x) - FN(vload)(pen + x), a);
+    T m = FN(hmax)(a);
+    for (; x < n; ++x) {
+        const T v = p[x] - pen[x];
         m = v > m ? v : m;
     }
     return m;
 }
 
-/* Scratch of one thread: the x pass of one map (R x C) and the line buffers. */
+/* Scratch of one thread: the x pass of one map (R x C), the line buffers and the whole-line
+   penalties of the exhaustive searches. */
 typedef struct {
-    T *tx, *buf, *ob, *pn, *mx, *mn;
+    T *tx, *buf, *ob, *pn, *mx, *mn, *pf;
 } FN(scratch);
 
 static void FN(scratch_free)(FN(scratch) *w) {
-    free(w->tx), free(w->buf), free(w->ob), free(w->pn), free(w->mx), free(w->mn);
+    free(w->tx), free(w->buf), free(w->ob), free(w->pn), free(w->mx), free(w->mn), free(w->pf);
 }
 
 static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t K) {
@@ -146,7 +156,8 @@ static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t K) {
     w->pn = (T *)malloc(sizeof(T) * (size_t)K);
     w->mx = (T *)malloc(sizeof(T) * (size_t)cp);
     w->mn = (T *)malloc(sizeof(T) * (size_t)cp);
-    if (!w->tx || !w->buf || !w->ob || !w->pn || !w->mx || !w->mn) {
+    w->pf = (T *)malloc(sizeof(T) * (size_t)(2 * (R > C ? R : C)));
+    if (!w->tx || !w->buf || !w->ob || !w->pn || !w->mx || !w->mn || !w->pf) {
         FN(scratch_free)(w);
         return 1;
     }
@@ -173,6 +184,7 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
         i1 = i1 < i0 ? i0 : (i1 > nb ? nb : i1);
         FN(fill)(buf, i0, -INFINITY);
         FN(fill)(buf + i1, nb - i1, -INFINITY);
+        int have_pf = 0; /* the level's whole-row penalties, computed at its first fallback */
         for (int64_t y = 0; y < hs[l]; ++y) {
             const T *line = sm + (row0[l] + y) * C;
             if (i1 > i0) memcpy(buf + i0, line + i0 + st, sizeof(T) * (size_t)(i1 - i0));
@@ -186,9 +198,10 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
             const T m = FN(hmin)(mn);
             const T thr = FN(threshold)(FN(line_max)(line, wl, &bad), q_out, convex, eps8);
             if (m <= thr) {
+                if (!have_pf) FN(line_penalties)(w->pf, wl, off, a, b), have_pf = 1;
                 for (int64_t c = 0; c < wl; ++c) {
                     if (ob[c] <= thr) {
-                        ob[c] = FN(exhaustive)(line, 1, wl, c, off, a, b);
+                        ob[c] = FN(exhaustive_row)(line, w->pf + (wl - 1 - c), wl);
                         ++nf;
                     }
                 }
@@ -240,13 +253,31 @@ static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, 
             }
             memcpy(ol + y * C, ob, sizeof(T) * (size_t)wl);
         }
-        for (int64_t c = 0; c < wl; ++c) {
-            const T thr = FN(threshold)(mx[c], q_out, convex, eps8);
-            if (!(mn[c] <= thr)) continue;
+        /* the outputs the certificate cannot vouch for: their whole column, NV columns at a
+           time (the exhaustive search's candidates and float operations; lanes beyond the level's
+           width or not in need read other cells and are never stored) */
+        int have_pf = 0;
+        for (int64_t c0 = 0; c0 < wl; c0 += NV) {
+            const int64_t nl = wl - c0 < NV ? wl - c0 : NV;
+            T thr[NV];
+            int any = 0;
+            for (int64_t i = 0; i < nl; ++i) {
+                thr[i] = FN(threshold)(mx[c0 + i], q_out, convex, eps8);
+                any |= mn[c0 + i] <= thr[i];
+            }
+            if (!any) continue;
+            if (!have_pf) FN(line_penalties)(w->pf, h, off, a, b), have_pf = 1;
             for (int64_t y = 0; y < h; ++y) {
-                if (ol[y * C + c] <= thr) {
-                    ol[y * C + c] = FN(exhaustive)(sl + c, C, h, y, off, a, b);
-                    ++nf;
+                T *o = ol + y * C + c0;
+                int need = 0;
+                for (int64_t i = 0; i < nl; ++i) need |= o[i] <= thr[i];
+                if (!need) continue;
+                const VEC v = FN(block_max)(sl + c0, C, w->pf + (h - 1 - y), h);
+                for (int64_t i = 0; i < nl; ++i) {
+                    if (o[i] <= thr[i]) {
+                        o[i] = v[i];
+                        ++nf;
+                    }
                 }
             }
         }
