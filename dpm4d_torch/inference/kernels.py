@@ -105,7 +105,8 @@ def _best_child_fused(vals, idx, bias, forb):
     return msg, kbest
 
 
-def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor):
+def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor,
+               type_dtype: torch.dtype | None = None):
     """Messages of equation 4: the best child type of every (parent type, cell).
 
     ``msg[b, m, x] = max_k vals[b, idx[m, k], x] + bias[m, k]`` (``-1e10`` where ``forb[m, k]``,
@@ -116,22 +117,26 @@ def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: 
         idx: ``(M, T)`` int64 triple of each (kid, parent type) row ``m`` and child type.
         bias: ``(M, T)`` pair biases (any value where forbidden), ``vals``' dtype.
         forb: ``(M, T)`` bool forbidden pairs.
+        type_dtype: ``kbest``'s dtype: ``None`` (``vals``' dtype) or ``torch.uint8``.
 
     Returns:
-        ``(msg, kbest)``, both ``(B, M, RC)`` in ``vals``' dtype (``kbest`` integer-valued).
+        ``(msg, kbest)``, both ``(B, M, RC)``: ``msg`` in ``vals``' dtype, ``kbest``
+        integer-valued in ``type_dtype``.
     """
     from dpm4d_torch.inference import native
 
     if native.usable(vals):
-        res = native.best_child(vals, idx, bias, forb)
+        res = native.best_child(vals, idx, bias, forb, type_dtype=type_dtype)
         if res is not None:
             return res
+    res = None
     if compiled_enabled():
         try:
-            return _run("best_child", vals, idx, bias, forb)
+            res = _run("best_child", vals, idx, bias, forb)
         except Exception as e:
             _give_up(e)
-    return _best_child_eager(vals, idx, bias, forb)
+    msg, kbest = res if res is not None else _best_child_eager(vals, idx, bias, forb)
+    return msg, kbest if type_dtype is None else kbest.to(type_dtype)
 
 
 def _give_up(e: Exception) -> None:

@@ -164,9 +164,10 @@ def pass_messages(
         bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[bidx.clamp(min=0)])
         # running max over child types k; the best type is the last k that was strictly
         # better than the running max, i.e. the lowest k among ties
-        msg, kbest = best_child(vals, tabc.reshape(nk * t, t), bias.reshape(nk * t, t), forb.reshape(nk * t, t))
+        msg, kbest = best_child(vals, tabc.reshape(nk * t, t), bias.reshape(nk * t, t), forb.reshape(nk * t, t),
+                                type_dtype=torch.uint8)
         msg = msg.view(b, nk, t, r, c)
-        kbest = kbest.to(torch.uint8).view(b, nk, t, rc)
+        kbest = kbest.view(b, nk, t, rc)
         for a, kid in enumerate(kids):
             best_type[kid] = kbest[:, a]
             col_max[kid] = cmax[:, tabc[a]]  # (B, T_l, T_k, L, C)

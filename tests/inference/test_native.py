@@ -201,6 +201,32 @@ def test_best_child_equals_tensor_code(kernel, monkeypatch, dtype):
     torch.testing.assert_close(msg, msg0, rtol=0, atol=0, equal_nan=True)
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_best_child_types_as_bytes(kernel, monkeypatch, dtype):
+    """type_dtype=uint8: the kernel writes the best types as bytes, the tensor code converts;
+    the same messages and types (up to 255 types)."""
+    from dpm4d_torch.inference import kernels
+
+    g = torch.Generator().manual_seed(10)
+    b, n, rc, m, t = 2, 9, 53, 5, 7
+    vals = torch.randint(-3, 3, (b, n, rc), generator=g).to(dtype)
+    vals[1, :, 40:] = float("-inf")
+    idx = torch.randint(0, n, (m, t), generator=g)
+    bias = torch.randint(-1, 2, (m, t), generator=g).to(dtype)
+    forb = torch.rand(m, t, generator=g) < 0.3
+    forb[1] = torch.tensor([False, True, False, True, False, False, True])  # at -inf the first forbidden type wins
+    out = {}
+    for mode in (True, False):
+        monkeypatch.setitem(native._state, "enabled", mode)
+        out[mode] = kernels.best_child(vals, idx, bias, forb, type_dtype=torch.uint8)
+    assert out[True][1].dtype == torch.uint8 == out[False][1].dtype
+    assert torch.equal(out[True][0], out[False][0]) and torch.equal(out[True][1], out[False][1])
+    ref = kernels.best_child(vals, idx, bias, forb)
+    assert torch.equal(out[True][1].to(dtype), ref[1]) and int(out[True][1].max()) > 0
+    with pytest.raises(ValueError, match="type_dtype"):
+        native.best_child(vals, idx, bias, forb, type_dtype=torch.int32)
+
+
 def test_threads_after_fork(kernel, tmp_path):
     """A forked child (DataLoader workers, multiprocessing) gets its own thread pool: the
     parent's threads do not exist there, and a call on the inherited pool would never return."""

@@ -69,7 +69,7 @@ def _declare(lib: ctypes.CDLL) -> None:
                        ptr, ptr, real, ptr, ptr]
         fa.restype = ctypes.c_int
         fb = getattr(lib, f"best_child_{suf}")
-        fb.argtypes = [ptr, i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, ptr, ptr]
+        fb.argtypes = [ptr, i64, i64, ptr, ptr, ptr, i64, i64, i64, i64, ptr, ptr, ptr]
         fb.restype = ctypes.c_int
 
 
@@ -204,16 +204,22 @@ def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, spri
     return val, arg
 
 
-def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor):
+def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: torch.Tensor,
+               type_dtype: torch.dtype | None = None):
     """:func:`dpm4d_torch.inference.kernels.best_child` in the kernel (same arguments, same
-    results bit for bit); ``None`` when a value is NaN (the tensor code propagates it)."""
+    results bit for bit); ``None`` when a value is NaN (the tensor code propagates it).
+    ``type_dtype``: ``kbest``'s dtype, ``vals``' (default) or ``torch.uint8`` (written as
+    bytes, no conversion pass)."""
     lib = _lib()
     vals = vals.contiguous()
     b, n, rc = vals.shape
     m, t = idx.shape
     dt = vals.dtype
+    as_bytes = type_dtype == torch.uint8
+    if type_dtype not in (None, dt, torch.uint8):
+        raise ValueError(f"type_dtype: expected None, {dt} or torch.uint8, got {type_dtype}")
     msg = torch.empty((b, m, rc), dtype=dt)
-    kbest = torch.empty((b, m, rc), dtype=dt)
+    kbest = torch.empty((b, m, rc), dtype=torch.uint8 if as_bytes else dt)
     if b * m == 0:
         return msg, kbest
     idx = idx.to(torch.int64).contiguous()
@@ -221,5 +227,6 @@ def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: 
     forb = forb.to(torch.uint8).contiguous()
     fn = lib.best_child_f32 if dt == torch.float32 else lib.best_child_f64
     rc_ = _run_split(fn, b * m, (vals.data_ptr(), n, rc, idx.data_ptr(), bias.data_ptr(), forb.data_ptr(), m, t),
-                     (msg.data_ptr(), kbest.data_ptr()))
+                     (msg.data_ptr(), None if as_bytes else kbest.data_ptr(), kbest.data_ptr() if as_bytes else None))
     return None if rc_ == 2 else (msg, kbest)
+

@@ -8,6 +8,7 @@
 
 typedef T FN(vec) __attribute__((vector_size(VBYTES)));
 typedef I FN(ivec) __attribute__((vector_size(VBYTES)));
+typedef uint8_t FN(bvec) __attribute__((vector_size(VBYTES / sizeof(T)))); /* one byte per lane */
 #define VEC FN(vec)
 #define IVEC FN(ivec)
 
@@ -414,43 +415,59 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
 
 /* The messages of equation 4 (kernels.best_child): for rows j = b * M + m in [j0, j1),
    msg[j, x] = max_k vals[b, idx[m, k], x] + bias[m, k] (-1e10 where forb[m, k]: no bias), and
-   kbest[j, x] the arg-max k, the lowest among ties (a later k must be strictly better), both
-   in T. vals: (B, N, RC). Returns 0, or 2 when a value is NaN (the tensor code propagates it). */
-int FN(best_child)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias, const uint8_t *forb,
-                   int64_t M, int64_t Tk, int64_t j0, int64_t j1, T *msg, T *kbest) {
+   kbest[j, x] the arg-max k, the lowest among ties (a later k must be strictly better), in T,
+   or as bytes in kbest8 when that is not NULL (the arg-max is kept as integers either way).
+   vals: (B, N, RC). Returns 0, or 2 when a value is NaN (the tensor code propagates it). */
+static inline void FN(best_child_span)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias,
+                                       const uint8_t *forb, int64_t Tk, int64_t b, int64_t m, int64_t x0,
+                                       int64_t x1, T *o, T *kb, uint8_t *kb8, IVEC *bad, int *nan) {
     const T forbidden = (T)(-1e10);
+    int64_t x = x0;
+    for (; x + NV <= x1; x += NV) {
+        VEC best = forb[m * Tk] ? FN(vfill)(forbidden) : FN(vload)(vals + (b * N + idx[m * Tk]) * RC + x) + bias[m * Tk];
+        IVEC kv = (IVEC)FN(vfill)(0); /* the arg-max k as integers (all bits 0: integer 0 too) */
+        *bad |= (IVEC)(best != best);
+        for (int64_t k = 1; k < Tk; ++k) {
+            const VEC c = forb[m * Tk + k] ? FN(vfill)(forbidden)
+                                           : FN(vload)(vals + (b * N + idx[m * Tk + k]) * RC + x) + bias[m * Tk + k];
+            const IVEC better = (IVEC)(c > best);
+            *bad |= (IVEC)(c != c);
+            best = FN(vmax)(c, best);
+            kv = (better & (I)k) | (kv & ~better);
+        }
+        memcpy(o + x, &best, sizeof best);
+        if (kb8) {
+            const FN(bvec) k8 = __builtin_convertvector(kv, FN(bvec));
+            memcpy(kb8 + x, &k8, sizeof k8);
+        } else {
+            const VEC kf = __builtin_convertvector(kv, VEC);
+            memcpy(kb + x, &kf, sizeof kf);
+        }
+    }
+    for (; x < x1; ++x) {
+        T best = forb[m * Tk] ? forbidden : vals[(b * N + idx[m * Tk]) * RC + x] + bias[m * Tk], kv = 0;
+        if (best != best) *nan = 1;
+        for (int64_t k = 1; k < Tk; ++k) {
+            const T c = forb[m * Tk + k] ? forbidden : vals[(b * N + idx[m * Tk + k]) * RC + x] + bias[m * Tk + k];
+            if (c != c) *nan = 1;
+            if (c > best) best = c, kv = (T)k;
+        }
+        o[x] = best;
+        if (kb8)
+            kb8[x] = (uint8_t)kv;
+        else
+            kb[x] = kv;
+    }
+}
+
+int FN(best_child)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias, const uint8_t *forb,
+                   int64_t M, int64_t Tk, int64_t j0, int64_t j1, T *msg, T *kbest, uint8_t *kbest8) {
     IVEC bad = (IVEC)(FN(vfill)(0) != FN(vfill)(0));
     int nan = 0;
     for (int64_t j = j0; j < j1; ++j) {
         const int64_t b = j / M, m = j % M;
-        T *o = msg + j * RC, *kb = kbest + j * RC;
-        int64_t x = 0;
-        for (; x + NV <= RC; x += NV) {
-            VEC best = forb[m * Tk] ? FN(vfill)(forbidden) : FN(vload)(vals + (b * N + idx[m * Tk]) * RC + x) + bias[m * Tk];
-            VEC kv = FN(vfill)(0);
-            bad |= (IVEC)(best != best);
-            for (int64_t k = 1; k < Tk; ++k) {
-                const VEC c = forb[m * Tk + k] ? FN(vfill)(forbidden)
-                                               : FN(vload)(vals + (b * N + idx[m * Tk + k]) * RC + x) + bias[m * Tk + k];
-                const IVEC better = (IVEC)(c > best);
-                bad |= (IVEC)(c != c);
-                best = FN(vmax)(c, best);
-                kv = (VEC)(((IVEC)FN(vfill)((T)k) & better) | ((IVEC)kv & ~better));
-            }
-            memcpy(o + x, &best, sizeof best);
-            memcpy(kb + x, &kv, sizeof kv);
-        }
-        for (; x < RC; ++x) {
-            T best = forb[m * Tk] ? forbidden : vals[(b * N + idx[m * Tk]) * RC + x] + bias[m * Tk], kv = 0;
-            if (best != best) nan = 1;
-            for (int64_t k = 1; k < Tk; ++k) {
-                const T c = forb[m * Tk + k] ? forbidden : vals[(b * N + idx[m * Tk + k]) * RC + x] + bias[m * Tk + k];
-                if (c != c) nan = 1;
-                if (c > best) best = c, kv = (T)k;
-            }
-            o[x] = best;
-            kb[x] = kv;
-        }
+        FN(best_child_span)(vals, N, RC, idx, bias, forb, Tk, b, m, 0, RC, msg + j * RC,
+                            kbest8 ? NULL : kbest + j * RC, kbest8 ? kbest8 + j * RC : NULL, &bad, &nan);
     }
     for (int i = 0; i < NV; ++i)
         if (bad[i]) nan = 1;
