@@ -37,6 +37,16 @@ static inline VEC FN(vfill)(T x) {
     return v;
 }
 static inline int64_t FN(round_up)(int64_t w) { return (w + NV - 1) / NV * NV; }
+/* dst[0..n) = src[0..n) (short rows: inline blocks instead of a library call per row) */
+static inline void FN(copy)(T *restrict dst, const T *restrict src, int64_t n) {
+    int64_t i = 0;
+    for (; i + NV <= n; i += NV) {
+        VEC v;
+        memcpy(&v, src + i, sizeof v);
+        memcpy(dst + i, &v, sizeof v);
+    }
+    for (; i < n; ++i) dst[i] = src[i];
+}
 static inline void FN(fill)(T *p, int64_t n, T x) {
     for (int64_t i = 0; i < n; ++i) p[i] = x;
 }
@@ -140,25 +150,25 @@ static inline T FN(exhaustive_row)(const T *p, const T *pen, int64_t n) {
 /* Scratch of one thread: the x pass of one map (R x C), the line buffers and the whole-line
    penalties of the exhaustive searches. */
 typedef struct {
-    T *tx, *buf, *ob, *pn, *mx, *mn, *pf;
+    T *tx, *buf, *pn, *mx, *mn, *pf;
 } FN(scratch);
 
 static void FN(scratch_free)(FN(scratch) *w) {
-    free(w->tx), free(w->buf), free(w->ob), free(w->pn), free(w->mx), free(w->mn), free(w->pf);
+    free(w->tx), free(w->buf), free(w->pn), free(w->mx), free(w->mn), free(w->pf);
 }
 
 static int FN(scratch_alloc)(FN(scratch) *w, int64_t R, int64_t C, int64_t K) {
     const int64_t cp = FN(round_up)(C);
-    /* zeroed, with a block of slack: the y pass reads whole blocks of its rows in place, and
-       the cells it reads beyond a level's width (never written) must be ordinary numbers */
+    /* zeroed, with a block of slack: the x pass stores whole blocks and the y pass reads whole
+       blocks of its rows in place; the cells beyond a level's width that it reads (zeros, or
+       lanes of the x pass's last block) are ordinary numbers, never stored as values */
     w->tx = (T *)calloc((size_t)(R * C + cp), sizeof(T));
     w->buf = (T *)malloc(sizeof(T) * (size_t)(cp + K));
-    w->ob = (T *)malloc(sizeof(T) * (size_t)cp);
     w->pn = (T *)malloc(sizeof(T) * (size_t)K);
     w->mx = (T *)malloc(sizeof(T) * (size_t)cp);
     w->mn = (T *)malloc(sizeof(T) * (size_t)cp);
     w->pf = (T *)malloc(sizeof(T) * (size_t)(2 * (R > C ? R : C)));
-    if (!w->tx || !w->buf || !w->ob || !w->pn || !w->mx || !w->mn || !w->pf) {
+    if (!w->tx || !w->buf || !w->pn || !w->mx || !w->mn || !w->pf) {
         FN(scratch_free)(w);
         return 1;
     }
@@ -171,7 +181,7 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
                           const int64_t *hs, const int64_t *ws, T a, T b, int64_t off, int64_t dc, int64_t r,
                           T eps8, int *nan) {
     const int64_t K = 2 * r + 1;
-    T q_out, *buf = w->buf, *ob = w->ob, *pn = w->pn;
+    T q_out, *buf = w->buf, *pn = w->pn;
     int convex;
     FN(window)(a, b, dc, r, pn, &q_out, &convex);
     const int64_t st = off - dc - r;
@@ -188,26 +198,33 @@ static int64_t FN(x_pass)(const T *sm, T *tx, FN(scratch) *w, int64_t C, int64_t
         int have_pf = 0; /* the level's whole-row penalties, computed at its first fallback */
         for (int64_t y = 0; y < hs[l]; ++y) {
             const T *line = sm + (row0[l] + y) * C;
-            if (i1 > i0) memcpy(buf + i0, line + i0 + st, sizeof(T) * (size_t)(i1 - i0));
+            /* the row's outputs go straight into tx: whole blocks, whose lanes past the level's
+               width land in cells that nothing reads as values (the slack at tx's end holds
+               the last row's) */
+            T *trow = tx + (row0[l] + y) * C;
+            FN(copy)(buf + i0, line + i0 + st, i1 - i0);
+            VEC mn = FN(vfill)(INFINITY);
+            T m = INFINITY; /* the minimum over the level's columns only */
             for (int64_t c = 0; c < wp; c += NV) {
                 const VEC v = FN(block_max)(buf + c, 1, pn, K);
-                memcpy(ob + c, &v, sizeof v);
+                memcpy(trow + c, &v, sizeof v);
+                if (c + NV <= wl)
+                    mn = FN(vmin)(v, mn);
+                else
+                    for (int64_t i = 0; i < wl - c; ++i) m = v[i] < m ? v[i] : m;
             }
-            FN(fill)(ob + wl, wp - wl, INFINITY); /* the minimum over the level's columns only */
-            VEC mn = FN(vfill)(INFINITY);
-            for (int64_t c = 0; c < wp; c += NV) mn = FN(vmin)(FN(vload)(ob + c), mn);
-            const T m = FN(hmin)(mn);
+            const T hm = FN(hmin)(mn);
+            m = hm < m ? hm : m;
             const T thr = FN(threshold)(FN(line_max)(line, wl, &bad), q_out, convex, eps8);
             if (m <= thr) {
                 if (!have_pf) FN(line_penalties)(w->pf, wl, off, a, b), have_pf = 1;
                 for (int64_t c = 0; c < wl; ++c) {
-                    if (ob[c] <= thr) {
-                        ob[c] = FN(exhaustive_row)(line, w->pf + (wl - 1 - c), wl);
+                    if (trow[c] <= thr) {
+                        trow[c] = FN(exhaustive_row)(line, w->pf + (wl - 1 - c), wl);
                         ++nf;
                     }
                 }
             }
-            memcpy(tx + (row0[l] + y) * C, ob, sizeof(T) * (size_t)wl);
         }
     }
     for (int i = 0; i < NV; ++i)
@@ -221,7 +238,7 @@ static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, 
                           const int64_t *hs, const int64_t *ws, T a, T b, int64_t off, int64_t dc, int64_t r,
                           T eps8) {
     const int64_t K = 2 * r + 1;
-    T q_out, *ob = w->ob, *pn = w->pn, *mx = w->mx, *mn = w->mn;
+    T q_out, *pn = w->pn, *mx = w->mx, *mn = w->mn;
     int convex;
     FN(window)(a, b, dc, r, pn, &q_out, &convex);
     const int64_t st = off - dc - r;
@@ -245,14 +262,19 @@ static int64_t FN(y_pass)(const T *tx, T *om, T *cm, FN(scratch) *w, int64_t C, 
             /* the candidates inside the level: rows y + st + j, j in [j0, j1), read in place
                (lanes beyond the level's width read other cells and are never stored) */
             const int64_t j0 = y + st < 0 ? -(y + st) : 0, j1 = h - (y + st) < K ? h - (y + st) : K;
+            T *orow = ol + y * C;
             for (int64_t c = 0; c < wp; c += NV) {
                 const VEC v = j1 > j0 ? FN(block_max)(sl + (y + st + j0) * C + c, C, pn + j0, j1 - j0)
                                       : FN(vfill)(-INFINITY);
-                memcpy(ob + c, &v, sizeof v);
+                /* whole blocks within the row (lanes past the level's width are overwritten
+                   with -inf afterwards); the row's last cells lane by lane */
+                if (c + NV <= C)
+                    memcpy(orow + c, &v, sizeof v);
+                else
+                    for (int64_t i = 0; i < wl - c; ++i) orow[c + i] = v[i];
                 const VEC m = FN(vmin)(v, FN(vload)(mn + c));
                 memcpy(mn + c, &m, sizeof m);
             }
-            memcpy(ol + y * C, ob, sizeof(T) * (size_t)wl);
         }
         /* the outputs the certificate cannot vouch for: their whole column, NV columns at a
            time (the exhaustive search's candidates and float operations; lanes beyond the level's
