@@ -210,9 +210,9 @@ VOTES(double, f64)
    (2r+1)^2 window (zero outside the image) holds a valid one takes num / den, the window
    sums of d and v, each summed as the tensor code does: per window row the columns in
    order (p0 + p1) + p2 ..., then the rows in order; all from the round's starting state.
-   A hole whose window holds no valid pixel (most of a masked background) takes nothing; an
-   integer count of each window's valid pixels (row counts, then the k rows) finds those
-   without the float sums. */
+   Most of a masked background never takes a value: holes farther than iterations * radius
+   from every valid pixel are left out at the start, and in each round a hole whose window
+   holds no valid pixel (an integer count: row counts, then the k rows) skips the float sums. */
 int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t iterations, int64_t radius) {
     const int64_t N = B * H * W, k = 2 * radius + 1;
     int64_t n = 0;
@@ -229,9 +229,35 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
         free(rc);
         return 1;
     }
+    /* A hole farther than iterations * radius (Chebyshev) from every valid pixel can never
+       take a value: leave it out from the start (running counts of valid pixels over rows,
+       then columns, of windows of that half-size). */
+    const int64_t reach = iterations * radius;
+    for (int64_t r = 0; r < B * H; r++) {
+        const double *vr = v + r * W;
+        int32_t *cr = rc + r * W, c = 0;
+        for (int64_t x = 0; x < reach && x < W; x++) c += vr[x] != 0.0;
+        for (int64_t x = 0; x < W; x++) {
+            if (x + reach < W) c += vr[x + reach] != 0.0;
+            cr[x] = c;
+            if (x - reach >= 0) c -= vr[x - reach] != 0.0;
+        }
+    }
     n = 0;
-    for (int64_t i = 0; i < N; i++)
-        if (v[i] == 0.0) holes[n++] = i;
+    for (int64_t b = 0; b < B; b++) {
+        const int32_t *cb = rc + b * H * W;
+        for (int64_t x = 0; x < W; x++) {
+            int32_t c = 0;
+            for (int64_t y = 0; y < reach && y < H; y++) c += cb[y * W + x];
+            for (int64_t y = 0; y < H; y++) {
+                if (y + reach < H) c += cb[(y + reach) * W + x];
+                const int64_t i = (b * H + y) * W + x;
+                if (v[i] == 0.0 && c > 0) holes[n++] = i;
+                if (y - reach >= 0) c -= cb[(y - reach) * W + x];
+            }
+        }
+    }
+    /* (column by column: the order is irrelevant, every round reads its starting state) */
     for (int64_t it = 0; it < iterations && n > 0; it++) {
         int any = 0;
         for (int64_t r = 0; r < B * H; r++) { /* running count along each row */
