@@ -13,8 +13,11 @@ proposed 10-part RGB-D pipeline (7.26 s), measured here in the same run on the s
 The models are untrained but shaped: built by ``model.dpm.build_estimator`` from the skeleton
 configs (6 types, 5x5 filters, interval 5) with random templates, biases and springs (seeded).
 To give both the same backtracking load, each model's threshold is set to the score of its
-``--detections``-th best root location on the frame. The frame is one synthetic Kinect-like
-320x240 RGB-D frame (``data.synthetic.generate_video``).
+``--detections``-th best root location on the frame. ``--checkpoints RGB26 RGBD10`` times two
+trained models instead (``train.py``'s ``model.pt`` or a pose-release ``.mat`` for the RGB
+one), each at its own threshold. Random models allow every pair of types (a trained model
+forbids the pairs its training never saw, which makes its messages cheaper). The frame is one
+synthetic Kinect-like 320x240 RGB-D frame (``data.synthetic.generate_video``).
 
 Targets (issue): 10-part <= 0.15 s per frame and >= 1.25x faster than the 26-part.
 """
@@ -66,6 +69,23 @@ def _set_threshold(est, rgb, depth, k: int) -> float:
     return t
 
 
+def _load_trained(paths: list[str]) -> tuple:
+    """The two ``--checkpoints``: a 26-part RGB and a 10-part RGB-D estimator (ValueError naming the argument)."""
+    from dpm4d_torch.evaluation.run import load_estimator
+
+    out = []
+    for path, (arg, parts, depth) in zip(paths, (("RGB26", 26, False), ("RGBD10", 10, True))):
+        try:
+            est, _, _ = load_estimator(path)
+        except ValueError as e:
+            raise ValueError(f"--checkpoints {arg}: {e}") from None
+        if int(est.mixture.num_parts) != parts or bool(est.uses_depth) != depth:
+            raise ValueError(f"--checkpoints {arg}: {path} is a {est.mixture.num_parts}-part "
+                             f"{'RGB-D' if est.uses_depth else 'RGB'} model, expected {parts}-part {'RGB-D' if depth else 'RGB'}")
+        out.append(est.eval())
+    return tuple(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench pipeline", description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -74,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
     ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
+    ap.add_argument("--checkpoints", nargs=2, metavar=("RGB26", "RGBD10"), default=None,
+                    help="trained models to time instead of the random ones: the 26-part RGB model (model.pt or a "
+                         "pose-release .mat) and the 10-part RGB-D model.pt")
     args = ap.parse_args(argv)
     kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
@@ -88,14 +111,22 @@ def main(argv: list[str] | None = None) -> int:
     rgb, depth = rgb64.to(dtype), depth64.to(dtype)
     H, W = rgb.shape[-2:]
     seg = MSERSegmenter(train=True, test=True)
+    trained = _load_trained(args.checkpoints) if args.checkpoints else None
     rows = []
-    for name, skeleton, features, rgbd in (("26-part RGB", "parse26", "hog", False), ("10-part RGB-D", "dpm10", "hog_rgbd", True)):
-        est = _random_estimator(skeleton, features, seed=7).to(dtype)
+    for i, (name, skeleton, features, rgbd) in enumerate((("26-part RGB", "parse26", "hog", False),
+                                                           ("10-part RGB-D", "dpm10", "hog_rgbd", True))):
+        if trained is None:
+            est = _random_estimator(skeleton, features, seed=7).to(dtype)
+        else:
+            est = trained[i].to(dtype)
         lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
-        # the threshold from the depth the detector will see (segmented for the RGB-D model)
-        seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype)) if rgbd else depth
-        thr = _set_threshold(est, rgb, seen, args.detections)
+        if trained is None:
+            # the threshold from the depth the detector will see (segmented for the RGB-D model)
+            seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype)) if rgbd else depth
+            thr = _set_threshold(est, rgb, seen, args.detections)
+        else:
+            thr = float(est.mixture.thresh)
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
             return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
@@ -115,9 +146,10 @@ def main(argv: list[str] | None = None) -> int:
                 j2[:, est.skeleton.joint_available["cad60"].logical_not()] = float("nan")
                 stages["lift"] = median_seconds(lambda: lifter(j2, d_in, rig.rgb), repeats=args.repeats, warmup=0)
         rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
+    models = ("untrained, shaped models with random templates" if trained is None
+              else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
-          f"median of {args.repeats} (untrained, shaped models with random templates), "
-          f"message-passing loops: {kernel}")
+          f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
     for name, t, n, thr, lifted, stages in rows:
         extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")

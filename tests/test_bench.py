@@ -1,0 +1,27 @@
+"""python -m dpm4d_torch.bench: the entry point and the pipeline benchmark's model arguments."""
+
+import pytest
+
+from dpm4d_torch import bench
+from dpm4d_torch.benchmarks import pipeline
+
+
+def test_unknown_benchmark_is_refused(capsys):
+    assert bench.main(["no_such_bench"]) == 2
+    assert "no_such_bench" in capsys.readouterr().err
+
+
+def test_lists_the_benchmarks(capsys):
+    assert bench.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(n in out for n in ("pipeline", "detect", "features", "kinematics"))
+
+
+def test_checkpoints_of_the_wrong_kind_name_the_argument(pose_release, tmp_path):
+    parse = str(pose_release / "v1.4" / "PARSE_model.mat")  # a 26-part RGB model
+    with pytest.raises(ValueError, match="RGBD10.*26-part RGB model, expected 10-part RGB-D"):
+        pipeline._load_trained([parse, parse])
+    with pytest.raises(ValueError, match="RGB26: checkpoint: no such file"):
+        pipeline._load_trained([str(tmp_path / "missing.pt"), parse])
+    with pytest.raises(ValueError, match="RGBD10: checkpoint: no such file"):
+        pipeline._load_trained([parse, str(tmp_path / "missing.pt")])
