@@ -83,7 +83,16 @@ def part_responses(model, levels: Sequence[torch.Tensor]) -> tuple[torch.Tensor,
     dt = levels[0].dtype
     b = levels[0].shape[0]
     filters = model.filters.detach().to(dt)
-    out = levels[0].new_full((b, model.num_parts, model.num_types, canvas.rows, canvas.cols), float("-inf"))
+    out = levels[0].new_empty((b, model.num_parts, model.num_types, canvas.rows, canvas.cols))
+    # -inf outside the levels only (every level cell is written below): right of each level
+    # and the rows between and after them
+    ninf = float("-inf")
+    nxt = 0
+    for r0, h, w in zip(canvas.row0, canvas.heights, canvas.widths):
+        out[..., nxt:r0, :] = ninf
+        out[..., r0 : r0 + h, w:] = ninf
+        nxt = r0 + h
+    out[..., nxt:, :] = ninf
     fi = model.filter_index
     p, t = fi.shape
     # every shipped layout stores (part, type)'s filter at p * T + t: copy the responses as they are
@@ -224,7 +233,7 @@ def detect_pyramid(
     scales = check_tensor(scales, "scales", [len(levels)], floating=True)
     resp, canvas = part_responses(model, levels)
     mask = pack_masks(allowed, canvas) if allowed is not None else None
-    trace = pass_messages(model, resp, canvas, radius=radius, allowed=mask)
+    trace = pass_messages(model, resp, canvas, radius=radius, allowed=mask, overwrite=True)
     out = []
     for d in backtrack(model, trace, canvas, thresh, drop_single_level=drop_single_level):
         boxes = part_boxes(d["cells"], d["level"], scales, padx, pady, model.filter_size)

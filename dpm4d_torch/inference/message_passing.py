@@ -109,6 +109,7 @@ def pass_messages(
     *,
     radius: int | None = 6,
     allowed: torch.Tensor | None = None,
+    overwrite: bool = False,
 ) -> MessageTrace:
     """Run equations 3-4 from the leaves to the root on a packed canvas.
 
@@ -122,6 +123,9 @@ def pass_messages(
             exhaustive).
         allowed: optional ``(B, P, R, C)`` bool mask of allowed part cells (constrained
             inference for latent positives); other cells score -inf.
+        overwrite: the part scores may be accumulated in ``responses`` itself (the caller
+            does not need it afterwards; saves a copy of the canvas). It must then be
+            contiguous and not need gradients.
 
     Returns:
         :class:`MessageTrace`.
@@ -131,9 +135,12 @@ def pass_messages(
         raise ValueError(f"responses: at most 255 types per part are supported, got {t}")
     dt = responses.dtype
     dev = responses.device
-    score = responses.clone()
     if allowed is not None:
-        score = score.masked_fill(~allowed[:, :, None], float("-inf"))
+        score = responses.masked_fill(~allowed[:, :, None], float("-inf"))
+    elif overwrite and responses.is_contiguous() and not responses.requires_grad:
+        score = responses
+    else:
+        score = responses.clone()
     biases = model.biases.to(dt)
     springs = model.springs.to(dt)
     anchors = model.anchors

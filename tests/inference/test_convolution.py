@@ -52,3 +52,29 @@ class TestFilterResponses:
             filter_responses(torch.zeros(1, 3, 9, 9), torch.zeros(2, 4, 5, 5))
         with pytest.raises(ValueError, match="levels"):
             pyramid_responses([], torch.zeros(2, 3, 5, 5))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("shuffled", [False, True])
+def test_part_responses_pack_every_level(dtype, shuffled):
+    """part_responses: each level's conv of (part, type)'s filter in its slot of the canvas,
+    -inf in every other cell (gaps, right of narrow levels, below the last level); also with
+    a filter_index that is not in (part, type) order."""
+    from dpm4d_torch.inference.detect import part_responses
+
+    from ._tiny import tiny_model
+
+    model = tiny_model([-1, 0, 1], t=2, c=3, fs=2, seed=4, dtype=dtype)
+    if shuffled:
+        with torch.no_grad():
+            model.filter_index.copy_(model.filter_index.flip(1))
+    g = torch.Generator().manual_seed(1)
+    levels = [torch.randn(2, 3, h, w, generator=g, dtype=torch.float64).to(dtype) for h, w in ((6, 9), (4, 3), (2, 5))]
+    resp, cv = part_responses(model, levels)
+    assert resp.shape == (2, 3, 2, cv.rows, cv.cols)
+    inside = torch.zeros(cv.rows, cv.cols, dtype=torch.bool)
+    for lv, r0, h, w in zip(levels, cv.row0, cv.heights, cv.widths):
+        want = filter_responses(lv, model.filters.detach())[:, model.filter_index]
+        assert torch.equal(resp[..., r0 : r0 + h, :w], want)
+        inside[r0 : r0 + h, :w] = True
+    assert torch.isneginf(resp[..., ~inside]).all() and (~inside).any()

@@ -112,6 +112,23 @@ def test_root_scores_equal_brute_force(dtype, parents, layout, forbid, radius):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
+def test_overwrite_accumulates_in_the_responses(dtype):
+    """overwrite=True: the same trace, with the part scores accumulated in the caller's
+    responses (no copy); without it the responses are left as they were."""
+    model = tiny_model([-1, 0, 1, 1], layout="pair", seed=5, dtype=dtype)
+    levels = _levels(3, dtype)
+    with torch.no_grad():
+        resp, cv = part_responses(model, levels)
+        kept = resp.clone()
+        ref = pass_messages(model, resp, cv, radius=1)
+        assert torch.equal(resp, kept)
+        got = pass_messages(model, resp, cv, radius=1, overwrite=True)
+    assert got.score is resp and not torch.equal(resp, kept)
+    assert torch.equal(got.root_score, ref.root_score) and torch.equal(got.score, ref.score)
+    assert all(a is None and b is None or torch.equal(a, b) for a, b in zip(got.best_type, ref.best_type))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
 def test_constrained_inference(dtype):
     model = tiny_model([-1, 0, 1], seed=11, dtype=dtype)
     levels = _levels(2, dtype, sizes=((5, 4),), b=1)
