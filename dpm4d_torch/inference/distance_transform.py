@@ -135,6 +135,9 @@ def distance_transform(
 # --------------------------------------------------------------------------- packed canvas
 
 
+_CANVAS_TABLES: dict = {}  # (layout, table, device) -> tensor, see PackedCanvas._table
+
+
 @dataclass(frozen=True)
 class PackedCanvas:
     """Several maps (pyramid levels) stacked along the rows of one canvas.
@@ -178,20 +181,37 @@ class PackedCanvas:
 
     def row_level(self, device=None) -> torch.Tensor:
         """``(R,)`` int64 level of each canvas row, -1 in the gaps."""
-        lev = torch.full((self.rows,), -1, dtype=torch.long, device=device)
-        for l, (r0, h) in enumerate(zip(self.row0, self.heights)):
-            lev[r0 : r0 + h] = l
-        return lev
+        return self._table("row_level", device).clone()
 
     def row_offset(self, device=None) -> torch.Tensor:
         """``(R,)`` int64 row of each canvas row inside its level (0 in the gaps)."""
-        off = torch.zeros((self.rows,), dtype=torch.long, device=device)
-        for r0, h in zip(self.row0, self.heights):
-            off[r0 : r0 + h] = torch.arange(h, device=device)
-        return off
+        return self._table("row_offset", device).clone()
 
     def valid(self, device=None) -> torch.Tensor:
         """``(R, C)`` bool: the cell belongs to a level."""
+        return self._table("valid", device).clone()
+
+    def _table(self, kind: str, device) -> torch.Tensor:
+        # built once per layout and device (detection asks for them many times a frame)
+        key = (self.heights, self.widths, self.gap, kind, str(torch.device("cpu") if device is None else torch.device(device)))
+        t = _CANVAS_TABLES.get(key)
+        if t is None:
+            if len(_CANVAS_TABLES) > 256:
+                _CANVAS_TABLES.clear()
+            t = _CANVAS_TABLES[key] = self._build_table(kind, device)
+        return t
+
+    def _build_table(self, kind: str, device) -> torch.Tensor:
+        if kind == "row_level":
+            lev = torch.full((self.rows,), -1, dtype=torch.long, device=device)
+            for l, (r0, h) in enumerate(zip(self.row0, self.heights)):
+                lev[r0 : r0 + h] = l
+            return lev
+        if kind == "row_offset":
+            off = torch.zeros((self.rows,), dtype=torch.long, device=device)
+            for r0, h in zip(self.row0, self.heights):
+                off[r0 : r0 + h] = torch.arange(h, device=device)
+            return off
         v = torch.zeros((self.rows, self.cols), dtype=torch.bool, device=device)
         for r0, h, w in zip(self.row0, self.heights, self.widths):
             v[r0 : r0 + h, :w] = True
@@ -423,13 +443,13 @@ def packed_argmax_at(
     radii = window_radii(radius)
     certify = radii is not None
     rx, ry = radii or (0, 0)
-    if row_max is None:
-        row_max = score.amax(dim=-1)
-    if native.usable(score):
+    if native.usable(score):  # (the kernel takes a missing row_max from the rows it visits)
         _, dcx, _, _ = _window(springs[:, 0], springs[:, 1], offsets[:, 0], 0)
         _, dcy, _, _ = _window(springs[:, 2], springs[:, 3], offsets[:, 1], 0)
         return native.argmax_at(score, maps, cells, springs, offsets, torch.stack([dcx, dcy], 1), canvas, radii,
                                 col_max, row_max)
+    if row_max is None:
+        row_max = score.amax(dim=-1)
     q = int(cells.numel())
     row, col = cells // ncol, cells % ncol
     lev = canvas.row_level(dev)[row]

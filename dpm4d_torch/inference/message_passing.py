@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from dpm4d_torch.inference import native
 from dpm4d_torch.inference.kernels import best_child
 from dpm4d_torch.inference.distance_transform import (
     DTStats,
@@ -235,7 +236,8 @@ def child_cells(model, trace: MessageTrace, canvas, kids, bi, parent_type, paren
     maps = (bq * p + kq) * t + tq
     scores = trace.score.reshape(b * p * t, r, c)
     _, found = packed_argmax_at(scores, maps, pc, model.springs.to(scores.dtype)[dq], model.anchors[dq, :2] - 1,
-                                canvas, trace.radius, col_max=cmax, row_max=_row_max(trace))
+                                canvas, trace.radius, col_max=cmax,
+                                row_max=None if native.usable(scores) else _row_max(trace))
     cell[qi] = found[inv]
     return ctype, cell
 

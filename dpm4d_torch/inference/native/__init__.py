@@ -167,7 +167,7 @@ def distance_transform_passes(score: torch.Tensor, source: torch.Tensor | None, 
 
 def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, springs: torch.Tensor,
               offsets: torch.Tensor, rest: torch.Tensor, canvas, radii: tuple[int, int] | None,
-              col_max: torch.Tensor | None, row_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+              col_max: torch.Tensor | None, row_max: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`~dpm4d_torch.inference.distance_transform.packed_argmax_at` in the kernel: value
     and arg-max (flat canvas cell; ties to the lowest row, then the lowest column) of the
     transform at single outputs.
@@ -175,7 +175,8 @@ def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, spri
     Args: as ``packed_argmax_at`` (``score (M, R, C)``, ``maps, cells (Q,)`` int64,
     ``springs (Q, 4)``, ``offsets (Q, 2)`` int64), and ``rest (Q, 2)`` int64 the rounded rest
     offsets of the x and y springs, ``radii`` ``(rx, ry)`` or ``None`` (exhaustive),
-    ``col_max (Q,)`` or ``None``, ``row_max (M, R)``.
+    ``col_max (Q,)`` or ``None``, ``row_max (M, R)`` or ``None`` (each visited row's maximum
+    from the row itself: the same values, without a pass over every row of every map).
     """
     lib = _lib()
     score = score.contiguous()
@@ -192,14 +193,14 @@ def argmax_at(score: torch.Tensor, maps: torch.Tensor, cells: torch.Tensor, spri
     springs = springs.to(dt).contiguous()
     offsets = offsets.to(torch.int64).contiguous()
     rest = rest.to(torch.int64).contiguous()
-    row_max = row_max.to(dt).contiguous()
+    row_max = None if row_max is None else row_max.to(dt).contiguous()
     cm = None if col_max is None else col_max.to(dt).contiguous()
     rx, ry = radii if radii is not None else (0, 0)
     fn = lib.dt_argmax_at_f32 if dt == torch.float32 else lib.dt_argmax_at_f64
     _run_split(fn, q, (score.data_ptr(), score.shape[1], score.shape[2], rlev.data_ptr(), row0.data_ptr(),
                        hs.data_ptr(), ws.data_ptr()),
                (maps.data_ptr(), cells.data_ptr(), springs.data_ptr(), offsets.data_ptr(), rest.data_ptr(), rx, ry,
-                int(radii is not None), None if cm is None else cm.data_ptr(), row_max.data_ptr(),
+                int(radii is not None), None if cm is None else cm.data_ptr(), None if row_max is None else row_max.data_ptr(),
                 8 * torch.finfo(dt).eps, val.data_ptr(), arg.data_ptr()))
     return val, arg
 

@@ -346,12 +346,25 @@ int FN(dt_passes)(const T *s, const int64_t *src, int64_t n0, int64_t n1, int64_
     return nan ? 2 : 0;
 }
 
+/* torch.amax of a level row (its cells past the width are -inf): NaN when one is NaN */
+static inline T FN(row_amax)(const T *p, int64_t n) {
+    T m = -INFINITY;
+    int nan = 0;
+    for (int64_t x = 0; x < n; ++x) {
+        m = p[x] > m ? p[x] : m;
+        nan |= p[x] != p[x];
+    }
+    return nan ? (T)NAN : m;
+}
+
 /* The x pass at one output (column col of a level row srow of width w), with its arg-max:
-   the lowest column among ties. The window first, certified by the row maximum rmax; the
-   whole row where the certificate fails (only if `search`). As packed_argmax_at's tensor
-   code: with no finite candidate the arg-max is the window's first column (clamped). */
+   the lowest column among ties. The window first, certified by the row maximum (*rmax, or
+   computed from the row when rmax is NULL); the whole row where the certificate fails (only
+   if `search`). As packed_argmax_at's tensor code: with no finite candidate the arg-max is
+   the window's first column (clamped). */
 static inline T FN(x_at)(const T *srow, int64_t w, int64_t col, T a, T b, int64_t off, int64_t dc, int64_t r,
-                         const T *pen, T q_out, int convex, int certify, T rmax, int search, T eps8, int64_t *arg) {
+                         const T *pen, T q_out, int convex, int certify, const T *rmax, int search, T eps8,
+                         int64_t *arg) {
     const int64_t x0 = col + off - dc - r;
     T best = -INFINITY;
     int64_t bx = x0;
@@ -363,7 +376,7 @@ static inline T FN(x_at)(const T *srow, int64_t w, int64_t col, T a, T b, int64_
             if (v > best) best = v, bx = x;
         }
     }
-    if (search && (!certify || best <= FN(threshold)(rmax, q_out, convex, eps8))) {
+    if (search && (!certify || best <= FN(threshold)(rmax ? *rmax : FN(row_amax)(srow, w), q_out, convex, eps8))) {
         best = -INFINITY, bx = 0;
         for (int64_t x = 0; x < w; ++x) {
             const T v = srow[x] - FN(spring)(a, b, (T)(col + off - x));
@@ -376,7 +389,8 @@ static inline T FN(x_at)(const T *srow, int64_t w, int64_t col, T a, T b, int64_
 
 /* Value and arg-max of the distance transform at single outputs (packed_argmax_at): query q
    reads map maps[q] of s (M, R, C) at the flat canvas cell cells[q] with springs (Q, 4) and
-   offsets (Q, 2) and rounded rest offsets dcs (Q, 2); rmax (M, R) row maxima of s; cmax (Q,) the column maximum of the x pass
+   offsets (Q, 2) and rounded rest offsets dcs (Q, 2); rmax (M, R) row maxima of s (NULL: each
+   visited row's from the row itself, the same value); cmax (Q,) the column maximum of the x pass
    at the output's level column (NULL: the y pass searches the whole column); rlev (R,) the
    level of each canvas row. Ties go to the lowest row, then the lowest column. */
 int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, const int64_t *row0, const int64_t *hs,
@@ -400,7 +414,7 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
         const int64_t dcx = dcs[2 * q], dcy = dcs[2 * q + 1];
         FN(window)(a1, b1, dcx, rx, penx, &qx, &cvx);
         FN(window)(a2, b2, dcy, ry, peny, &qy, &cvy);
-        const T *sm = s + m * R * C, *rm = rmax + m * R;
+        const T *sm = s + m * R * C, *rm = rmax ? rmax + m * R : NULL;
         T best = -INFINITY;
         int64_t brow = 0, bcol = 0;
         if (certify) {
@@ -411,7 +425,7 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
                 if (!inside && k > 0) continue; /* (candidate 0 names the arg-max when nothing is finite) */
                 const int64_t rr = r0 + (yc < 0 ? 0 : (yc > h - 1 ? h - 1 : yc));
                 int64_t tc;
-                const T tx = FN(x_at)(sm + rr * C, w, col, a1, b1, ox, dcx, rx, penx, qx, cvx, 1, rm[rr], inside, eps8, &tc);
+                const T tx = FN(x_at)(sm + rr * C, w, col, a1, b1, ox, dcx, rx, penx, qx, cvx, 1, rm ? rm + rr : NULL, inside, eps8, &tc);
                 const T v = inside ? tx - peny[k] : -INFINITY;
                 if (k == 0 || v > best) best = v, brow = yc, bcol = tc;
             }
@@ -422,7 +436,7 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
             for (int64_t yc = 0; yc < h; ++yc) {
                 int64_t tc;
                 const T tx = FN(x_at)(sm + (r0 + yc) * C, w, col, a1, b1, ox, dcx, rx, penx, qx, cvx, certify,
-                                      rm[r0 + yc], 1, eps8, &tc);
+                                      rm ? rm + r0 + yc : NULL, 1, eps8, &tc);
                 const T v = tx - FN(spring)(a2, b2, (T)(y + oy - yc));
                 if (yc == 0 || v > best) best = v, brow = yc, bcol = tc;
             }
