@@ -5,6 +5,8 @@ dtype: float32         # float32 (fast) | float64
 resume: true           # continue from OUT/train_state.pt when it is there
 init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuning; types latent)
 num_frames: 60         # train on at most this many frames (evenly spaced); null: all
+segmented_background: 0.0  # mm given to the pixels MSER segmentation (segmentation.train) removes; 0: no reading
+                       # (holes, whose borders vote no depth gradient), as eval's pipeline does
 rounds: 4              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache)
 radius: 8              # distance-transform window (exact either way)
 compile: null          # true: fuse inference's message-passing loops with torch.compile (same model;
@@ -69,6 +71,7 @@ stage1:
 sgd:
   C: 0.002
   pos_weight: 2.0
+  spring_floor: 0.01     # springs: the dx² and dy² weights are projected to >= this after every step (the reference's 0.01)
   solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised by full-batch
                        # Adam steps over all positives and cached negatives, warm-started from the last round's model;
                        # dual: solved in its dual by coordinate descent to a `gap` duality gap, as the reference (one

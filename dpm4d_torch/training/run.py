@@ -156,25 +156,36 @@ def _segmenter(cfg: dict):
     return _instantiate({k: v for k, v in seg.items() if k not in ("train", "test")})
 
 
+def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch.Tensor:
+    """``depth (1, H, W)`` with the readings outside the segmenter's foreground set to ``background``
+    mm (0: no reading, as the evaluation pipeline does; holes stay holes)."""
+    keep = segmenter(depth[None])[0].to(torch.bool)
+    zero = torch.zeros((), dtype=depth.dtype)
+    out = torch.where(keep, depth, zero)
+    if background:
+        out = torch.where(~keep & (depth > 0), torch.full((), float(background), dtype=depth.dtype), out)
+    return out
+
+
 def _even_subset(n: int, k: int | None) -> list[int]:
     if k is None or k >= n:
         return list(range(n))
     return sorted({int(round(i * (n - 1) / max(k - 1, 1))) for i in range(k)})
 
 
-def _load_frames(ds, indices: list[int], segmenter, dtype) -> list[dict]:
+def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0.0) -> list[dict]:
     frames = []
     for i in indices:
         it = ds[i]
         depth = it["depth"].to(dtype)
         if segmenter is not None:
-            depth = depth * segmenter(depth[None])[0].to(dtype)
+            depth = _segmented(depth, segmenter, background)
         frames.append({"rgb": it["rgb"], "depth": depth, "joints": it["joints_2d"].to(torch.float64),
                        "visible": it["visible"].bool(), "index": i})
     return frames
 
 
-def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print) -> list[dict]:
+def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print, background: float = 0.0) -> list[dict]:
     folder = root / "negatives"
     if not folder.is_dir():
         return []
@@ -191,7 +202,7 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print
         it = nf[i]
         depth = it["depth"].to(dtype)
         if segmenter is not None:
-            depth = depth * segmenter(depth[None])[0].to(dtype)
+            depth = _segmented(depth, segmenter, background)
         out.append({"rgb": it["rgb"], "depth": depth})
     return out
 
@@ -258,6 +269,7 @@ class _Trainer:
         self.device = torch.device(dev)
         self.out = Path(cfg["out_dir"])
         self.seed = int(self.tc.get("seed", 0))
+        self.spring_floor = float(self.tc["sgd"].get("spring_floor", 0.01))
         self.log: list[dict] = []
         self.t0 = time.perf_counter()
 
@@ -301,7 +313,8 @@ class _Trainer:
         idx = _even_subset(len(ds), tc.get("num_frames"))
         self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
                   f"rank {self.ctx.rank}/{self.ctx.world}")
-        frames = _load_frames(ds, idx, seg, self.dtype)
+        bg = float(tc.get("segmented_background", 0.0) or 0.0)
+        frames = _load_frames(ds, idx, seg, self.dtype, bg)
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, tc, self.fs, self.sbin, self.dtype)
         self.num_pos_all = int(pos["points"].shape[0])
@@ -318,7 +331,7 @@ class _Trainer:
         # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if bool(nc.get("segmented", True)) else None
-        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info)
+        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info, bg)
         for f in [frames[i] for i in _even_subset(len(frames), int(nc.get("from_positive_frames", 0)))] if nc.get("from_positive_frames") else []:
             vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
             j = f["joints"][vis]
@@ -701,8 +714,9 @@ class _Trainer:
         # a learned backbone changes the features at every step: no fixed linear example set
         full_batch = solver in ("full_batch", "dual") and not self.learned
         dual = solver == "dual" and not self.learned
+        floor = self.spring_floor
         ds = DualSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
-                          max_epochs=int(sg.get("max_epochs", 50)))
+                          max_epochs=int(sg.get("max_epochs", 50)), spring_floor=floor)
         fb = FullBatchSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
                                tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 10)),
                                decay=float(sg.get("decay", 0.5)), min_lr_factor=float(sg.get("min_lr_factor", 0.05)))
@@ -745,7 +759,7 @@ class _Trainer:
                 stats = self.solve_round(bank, cache, params, n_pos, n_neg, fb, progress)
             else:
                 stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
-                                  after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress)
+                                  after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress)
             inner.close()
             t_sgd = time.perf_counter() - t_round - t_rel - t_mine
             self.rescore_cache(cache)
@@ -828,7 +842,7 @@ class _Trainer:
         opt = _instantiate(self.tc["full_batch_optimizer"])(params)
         red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
         return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
-                                after_step=lambda: project_springs_(self.mixture.springs.data), progress=progress,
+                                after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress,
                                 groups=groups.to(self.device))
 
     def _mixture_from_state(self, saved: dict):

@@ -187,3 +187,30 @@ def test_compiled_inference_trains_the_same_model(trained, scenes, tmp_path):
     a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]
     b = torch.load(tmp_path / "compiled" / "model.pt", weights_only=True)["mixture"]["state"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_spring_floor_setting(trained, scenes, tmp_path):
+    """sgd.spring_floor bounds the dx² and dy² spring weights from below (default 0.01, the
+    reference's); a lower floor lets them go below 0.01, never below the floor."""
+    root, _ = scenes
+    a = torch.load(trained / "model.pt", weights_only=True)["mixture"]["state"]["springs"]
+    assert float(a[:, [0, 2]].min()) >= 0.01 - 1e-7
+    out = tmp_path / "floor"
+    cfg = tiny_cfg(root, out)
+    cfg.train.sgd.spring_floor = 0.002
+    run(cfg)
+    b = torch.load(out / "model.pt", weights_only=True)["mixture"]["state"]["springs"]
+    assert float(b[:, [0, 2]].min()) >= 0.002 - 1e-7
+    assert float(b[:, [0, 2]].min()) < 0.01 - 1e-4
+
+
+def test_segmented_background_value():
+    """train.segmented_background: the readings segmentation removes become that depth (0 by
+    default: holes, as the evaluation pipeline makes them); sensor holes stay holes."""
+    from dpm4d_torch.training.run import _segmented
+
+    depth = torch.tensor([[[1000.0, 0.0, 3000.0], [1200.0, 2500.0, 0.0]]])
+    keep = torch.tensor([[[True, True, False], [True, False, False]]])
+    seg = lambda d: keep[None]  # noqa: E731
+    assert _segmented(depth, seg).tolist() == [[[1000.0, 0.0, 0.0], [1200.0, 0.0, 0.0]]]
+    assert _segmented(depth, seg, 9000.0).tolist() == [[[1000.0, 0.0, 9000.0], [1200.0, 9000.0, 0.0]]]
