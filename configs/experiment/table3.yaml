@@ -18,14 +18,14 @@ experiment:
     - {name: dpm, label: DPM, checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
        overrides: [model=dpm26_rgb, features=hog, segmentation.test=false]}
     # DPM-t: "the same" DPM trained on the target data: the published PARSE model fine-tuned
-    # on the training subjects (its templates, springs and biases the starting point), with
-    # the reference's hardest-first mining (the spread mining of
-    # train.negatives.by_skeleton.parse26 is for training from scratch; fine-tuning, PCK@0.1
-    # mean at ea58acf: 38.4 with it, 53.6 with the hardest; 82.8 at 75e4206, before the
-    # session-3 solver and mining changes)
+    # on the training subjects (its templates, springs and biases the starting point), each
+    # round solved exactly in the dual as the reference does (train.sgd.solver=dual). The
+    # full-batch Adam solver, the default for training from scratch, walks away from the
+    # published optimum (PCK@0.1 mean 38.4 with the parse26 mining, 53.6 with the hardest
+    # first); the dual solver gives 82.8 (session 4, docs/results).
     - {name: dpm_t, label: DPM-t,
        overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false],
-       train: ["train.init_from=shared:refdata/pose-release/v1.4/PARSE_model.mat", "train.negatives.by_skeleton.parse26=null"]}
+       train: ["train.init_from=shared:refdata/pose-release/v1.4/PARSE_model.mat", "train.sgd.solver=dual"]}
     - {name: ours, label: P. Method,
        overrides: [model=dpm10_rgbd, features=hog_rgbd, segmentation.train=true, segmentation.test=true]}
   compare: [dpm_t, ours]   # Fig. 7: DPM-t against the proposed method
