@@ -93,12 +93,15 @@ def _run_split(fn, n: int, args_before, args_after) -> int:
         # (a forked child inherits the pool object but not its threads: a new pool there)
         if _state["pool"] is not None and _state.get("pool_pid") == os.getpid():
             _state["pool"].shutdown(wait=True)
-        _state["pool"] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dpm4d-dt")
+        _state["pool"] = ThreadPoolExecutor(max_workers=threads - 1, thread_name_prefix="dpm4d-dt")
         _state["pool_size"] = threads
         _state["pool_pid"] = os.getpid()
     bounds = [n * i // threads for i in range(threads + 1)]
-    futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
-    return max(_check(f.result()) for f in futs)
+    spans = [(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+    # the calling thread takes the first span itself (one hand-off fewer per call)
+    futs = [_state["pool"].submit(fn, *args_before, lo, hi, *args_after) for lo, hi in spans[1:]]
+    codes = [fn(*args_before, spans[0][0], spans[0][1], *args_after)] + [f.result() for f in futs]
+    return max(_check(c) for c in codes)  # (every span has finished before an error is raised)
 
 
 def _check(rc: int) -> int:
