@@ -48,6 +48,10 @@ negatives:
                        # score. The stage-1 model scores nearly all background below -1 (8 of 579661 root cells on
                        # the default 26-part run); a first round solved on those few negatives shrank the templates
                        # to the smallest that put the positives at +1, scoring every background cell >= -1
+  pose_per_image: 0    # > 0: every round also mines, in every warped positive, this many root locations scoring
+                       # >= thresh whose configuration puts some part off its label (IoU <= pose_iou): wrong poses
+                       # of the person (a hand on the torso) as hard negatives; 0: off (the reference)
+  pose_iou: 0.1
   per_round: null      # negative images mined per round (rotating through all); null: all (the reference)
   cache_size: 12000    # bound of the hard-negative cache (entries: configurations)
   per_configuration: false  # true: a root location's configurations are separate entries (one shared slack); false:

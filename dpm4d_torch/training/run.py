@@ -70,6 +70,7 @@ from dpm4d_torch.training.positives import (
     box_size_from_joints,
     flip_example,
     label_placement,
+    overlap_masks,
     part_boxes,
     warp_crop,
 )
@@ -547,6 +548,55 @@ class _Trainer:
         self.mine_stats = {"violating": viol, "cells": cells, "images": len(todo)}
         return new
 
+    def mine_poses(self, cache: HardNegativeCache) -> int:
+        """Wrong poses on the positives as hard negatives (``negatives.pose_per_image`` > 0): in
+        every warped positive, the ``pose_per_image`` best root locations scoring >= ``thresh``
+        whose configuration puts some part off its label (IoU <= ``pose_iou``) enter the cache
+        like background negatives (a configuration of the person with, say, a hand on the
+        torso must score below the margin too; the background images never ask for that)."""
+        nc = self.tc["negatives"]
+        k = int(nc.get("pose_per_image") or 0)
+        if k <= 0 or self.learned:
+            return 0
+        thresh = float(nc.get("thresh", -1.0))
+        piou = float(nc.get("pose_iou", 0.1))
+        pc = self.tc["positives"]
+        new = 0
+        for sl, pyr in self.pos_pyramids(int(pc.get("batch", 16))):
+            # more candidates than kept: the best ones are often right poses, which are skipped
+            ds = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh, 4 * k,
+                                radius=self.tc.get("radius", 8))
+            shapes = [tuple(int(v) for v in lv.shape[-2:]) for lv in pyr.levels]
+            for j, d in enumerate(ds):
+                if len(d["scores"]) == 0:
+                    continue
+                gi = sl.start + j
+                masks = overlap_masks(self.label_boxes[gi].to(torch.float64), shapes, pyr.scales, pyr.padx, pyr.pady,
+                                      self.fs, piou)
+                ok = torch.ones(len(d["scores"]), dtype=torch.bool)
+                for n in range(len(d["scores"])):
+                    m = masks[int(d["level"][n])]
+                    c = d["cells"][n]
+                    inb = (c[:, 1] < m.shape[1]) & (c[:, 0] < m.shape[2]) & (c >= 0).all(1)
+                    right = torch.zeros(c.shape[0], dtype=torch.bool)
+                    pi = inb.nonzero().flatten()
+                    right[pi] = m[pi, c[pi, 1], c[pi, 0]].cpu()
+                    ok[n] = bool(right.all())
+                wrong = (~ok).nonzero().flatten()[:k]
+                if wrong.numel() == 0:
+                    continue
+                lv, cells, types, sc = d["level"][wrong], d["cells"][wrong], d["types"][wrong], d["scores"][wrong]
+                img = 1_000_000 + int(self.pos_index[gi])
+                keys = torch.stack([torch.full_like(lv, img), lv, cells[:, 0, 0], cells[:, 0, 1], _config_hash(cells, types)], 1)
+                crops, local = [], []
+                for n in range(wrong.numel()):
+                    c, loc = crop_configurations(pyr.levels[int(lv[n])][j], cells[n:n + 1].to(pyr.levels[0].device), self.fs)
+                    crops.append(c[0].cpu())
+                    local.append(loc.cpu())
+                payload = {"crop": crops, "pos": torch.cat(local), "types": types}
+                new += cache.add(keys, sc.to(torch.float64), payload)
+        return new
+
     def image_scores(self, scorer, pos_bank, ip, cache, ineg) -> torch.Tensor:
         """Learned backbone: scores of positives ``ip`` and cached negatives ``ineg`` through the
         backbone (one pyramid of the batch's images, gradients to all parameters)."""
@@ -730,6 +780,8 @@ class _Trainer:
             bank = self.relabel()
             t_rel = time.perf_counter() - t_round
             new = self.mine(cache, r, bound=full_batch)
+            pose_new = self.mine_poses(cache)
+            new += pose_new
             if full_batch and len(cache) > cache.capacity:
                 # the bound holds for what is solved too: the cache_size hardest (all scores are
                 # the current model's: the new ones just mined, the others rescored last round)
@@ -774,6 +826,7 @@ class _Trainer:
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
+                "pose_negatives_new": int(D.all_sum(pose_new, self.ctx)),
                 "hard_negatives": n_neg, "cache_after_shrink": kept,
                 "pos_score_mean": float(pos_scores.mean()) if pos_scores.numel() else None,
                 "pos_score_p5": positive_threshold(pos_scores) if pos_scores.numel() else None,

@@ -214,3 +214,31 @@ def test_segmented_background_value():
     seg = lambda d: keep[None]  # noqa: E731
     assert _segmented(depth, seg).tolist() == [[[1000.0, 0.0, 0.0], [1200.0, 0.0, 0.0]]]
     assert _segmented(depth, seg, 9000.0).tolist() == [[[1000.0, 0.0, 9000.0], [1200.0, 9000.0, 0.0]]]
+
+
+def test_pose_negatives_are_mined_and_the_person_still_found(scenes, tmp_path):
+    """negatives.pose_per_image > 0: the warped positives' wrong poses (some part off its
+    label) enter the cache from the first round on, and the model still finds the person."""
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    root, _ = scenes
+    out = tmp_path / "pose"
+    cfg = tiny_cfg(root, out)
+    cfg.train.negatives.pose_per_image = 3
+    run(cfg)
+    log = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines()]
+    assert all(r["pose_negatives_new"] > 0 for r in log[1:]), [r["pose_negatives_new"] for r in log]
+    assert all(r["pose_negatives_new"] <= 3 * r["positives_total"] for r in log)
+    est, _ = load_checkpoint(out / "model.pt")
+    sk = load_skeleton("dpm10")
+    ds = CAD60Dataset(root, subjects=[2])
+    errs = []
+    for i in range(3):
+        it = ds[i]
+        top = max(est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0], key=lambda d: d.score)
+        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
+        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
+        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    assert sum(errs) / len(errs) < 0.2, errs
