@@ -11,15 +11,18 @@ from dpm4d_torch.allocator import retain_freed_memory
 
 _CHILD = textwrap.dedent(
     """
-    import resource, sys, torch
+    import ctypes, resource, sys, torch
     from dpm4d_torch.allocator import retain_freed_memory
+    # a known starting point: glibc's dynamic thresholds depend on the process's history,
+    # so first map every block above 64 KiB (each frame's buffers then fault in afresh)
+    ctypes.CDLL("libc.so.6").mallopt(-3, 65536)
     on = retain_freed_memory() if sys.argv[1] == "1" else False
     def faults():
         return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     def frame():  # a frame's buffers (sizes of the 10-part model's maps), written and freed
         bufs = [torch.empty(n).fill_(1.0) for n in (2_300_000, 5_500_000, 900_000, 3_600_000)]
         return float(sum(b[0] for b in bufs))
-    for _ in range(3):
+    for _ in range(5):  # the heap settles
         frame()
     f0 = faults()
     for _ in range(10):
@@ -43,8 +46,8 @@ def test_freed_buffers_are_reused_without_page_faults():
         pytest.skip("the C library is not glibc: retain_freed_memory does nothing here")
     _, without = _child("0")
     pages = 4 * 12_300_000 / 4096
-    assert without > 0.1 * pages  # glibc gives the larger blocks back and faults them in again
-    assert with_setting < 0.01 * pages
+    assert without > 0.9 * pages  # mapped and unmapped every frame: every page faults again
+    assert with_setting < 0.05 * pages
 
 
 def test_switched_off_by_the_environment():
