@@ -37,9 +37,10 @@ detected_sigma: 5.0
 detected_cap: 10.0
 push_to_centre: true
 empty_retry: true         # a hand/foot with no reading in its window: lifted again with retry_window
-occluded_ends: base       # a hand/foot with no reading even then (behind an occluder): placed on its ray at the
-                          # shoulder's/hip's depth ("none": the limb not inferred). Default dpm10 model (T10v2), subject 4
-                          # (a box before the legs in its second video): knee PCK@0.2 46 -> 100, elbow 64 -> 79 (with empty_retry)
+occluded_ends: none       # a hand/foot with no reading even then (behind an occluder): the limb is not inferred (issue #6:
+                          # never a made-up joint). "base" places it on its ray at the shoulder's/hip's depth (an assumed
+                          # depth, flagged in the reason): default model T10v2, subject 4 (a box before the legs in its
+                          # second video), with empty_retry: knee PCK@0.2 50 (none) / 100 (base), elbow 79 / 79
 # Temporal smoothing of the elbow/knee choice over a video (LiftingSettings.temporal_*): acts
 # only where the frames come with video keys in time order (evaluation.run.evaluate passes
 # (subject, video) to the pipeline); single frames and keyless calls are solved alone.

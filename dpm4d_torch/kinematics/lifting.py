@@ -40,9 +40,10 @@ A limb whose shoulder/hip or hand/foot is missing (NaN) or outside the image, or
 shoulder/hip has no valid depth around it, is **not inferred**: its elbow/knee and angles are
 NaN and the reason says why. A hand/foot without valid depth in its window is lifted again
 with the wider ``retry_window``; one without any reading even then (hidden behind an
-occluder that segmentation removed) is placed on its viewing ray at its shoulder's/hip's
-depth (``occluded_ends="base"``, the default; the reason says so) or leaves the limb not
-inferred (``occluded_ends="none"``). A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
+occluder that segmentation removed) leaves the limb not inferred (``occluded_ends="none"``,
+the default: issue #6's rule, never a made-up joint), or, on request, is placed on its
+viewing ray at its shoulder's/hip's depth (``occluded_ends="base"``: an assumed depth, the
+reason says so). A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
 shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred.
 
 **The 24 angles** (``q (B, 4, 6)``, ``q_determined (B, 4, 6)``): q1..q3 of every inferred
@@ -153,9 +154,10 @@ class LiftingSettings:
             the ``retry_window`` window.
         occluded_ends: what becomes of a hand / foot that has no valid reading even then
             (hidden behind an occluder that segmentation removed, or off the person's mask)
-            while its shoulder / hip was lifted: ``"base"`` places it on its viewing ray at the
-            depth of the lifted shoulder / hip (the limb is inferred, its reason says so, and
-            the fit moves the end along the ray as usual); ``"none"``: the limb is not inferred.
+            while its shoulder / hip was lifted: ``"none"`` (default): the limb is not inferred;
+            ``"base"`` places it on its viewing ray at the depth of the lifted shoulder / hip
+            (an assumed depth: the limb is inferred, its reason says so, and the fit moves the
+            end along the ray as usual).
         temporal_weight, temporal_sigma, temporal_cap: temporal smoothing of the elbow/knee
             choice over a video (used only where ``lift_pose`` is given ``sequence``): the
             branch x swivel choice of consecutive frames of one sequence is made jointly
@@ -196,7 +198,7 @@ class LiftingSettings:
     detected_cap: float = 10.0
     push_to_centre: bool = True
     empty_retry: bool = True
-    occluded_ends: str = "base"
+    occluded_ends: str = "none"
     temporal_weight: float = 2.0
     temporal_sigma: float = 40.0
     temporal_cap: float = 4.0

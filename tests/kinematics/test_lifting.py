@@ -632,9 +632,10 @@ def test_occluded_foot_placed_at_the_hip_depth(scene64):
     j2 = _ends_only(sc.joints_2d[f : f + 1], sc.body)
     depth = sc.depth[f : f + 1].clone()
     _hole(depth, j2[0, o["LEFT_FOOT"]], 9)  # wider than the 15 px retry window
-    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
-    none = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
-                     settings=dataclasses.replace(FAST, occluded_ends="none"))
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
+                    settings=dataclasses.replace(FAST, occluded_ends="base"))
+    none = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)  # the default: "none"
+    assert FAST.occluded_ends == "none"
     assert bool(res.inferred[0, 2])
     assert "LEFT_FOOT no valid depth" in res.reasons[0][2] and "placed at LEFT_HIP's depth" in res.reasons[0][2]
     assert res.reasons[0][3] == none.reasons[0][3]  # the other leg untouched
