@@ -92,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--detections", type=int, default=50, help="root locations over the threshold per model")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    ap.add_argument("--kernel-threads", type=int, default=0,
+                    help="threads of the C kernels of message passing (0: as torch; see inference.native.num_threads)")
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
     ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
     ap.add_argument("--checkpoints", nargs=2, metavar=("RGB26", "RGBD10"), default=None,
@@ -101,6 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
         torch.set_num_threads(args.threads)
+    if args.kernel_threads > 0:
+        from dpm4d_torch.inference import native
+
+        native.set_num_threads(args.kernel_threads)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
 
     from dpm4d_torch.evaluation.pipeline import estimate_poses
@@ -148,7 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
     models = ("untrained, shaped models with random templates" if trained is None
               else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
+    from dpm4d_torch.inference import native as _native
+
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
+          f"kernel threads {_native.num_threads()}, "
           f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
     for name, t, n, thr, lifted, stages in rows:
         extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"

@@ -252,3 +252,31 @@ def _child(path, s, w, off, cv, source):
     torch.set_num_threads(2)
     v, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
     torch.save(v, path)
+
+
+def test_kernel_threads_apart_from_torch(kernel, monkeypatch):
+    """set_num_threads / DPM4D_KERNEL_THREADS split the kernel's work independently of torch's
+    thread count: the same values with 1 torch thread and 2 kernel threads; bad counts name
+    the setting."""
+    s, w, off, cv, source = _case(torch.float32)
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        ref, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+        native.set_num_threads(2)
+        assert native.num_threads() == 2
+        got, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
+        native.set_num_threads(None)
+        assert native.num_threads() == 1
+        monkeypatch.setenv("DPM4D_KERNEL_THREADS", "2")
+        assert native.num_threads() == 2
+        monkeypatch.setenv("DPM4D_KERNEL_THREADS", "two")
+        with pytest.raises(ValueError, match="DPM4D_KERNEL_THREADS"):
+            native.num_threads()
+    finally:
+        native.set_num_threads(None)
+        torch.set_num_threads(old)
+    assert torch.equal(got, ref)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            native.set_num_threads(bad)

@@ -15,7 +15,10 @@ code's bit for bit (tests/inference/test_native.py).
 It is compiled once per machine with the system C compiler (``$CC``, else ``cc``; about a
 second) into ``$DPM4D_CACHE`` (default ``~/.cache/dpm4d_torch``; atomic: a temporary file,
 then a rename), loaded with ctypes and called on the tensors' data pointers, the work split
-over ``torch.get_num_threads()`` threads (ctypes releases the GIL). ``DPM4D_NATIVE=0`` (or
+over :func:`num_threads` threads (ctypes releases the GIL): ``torch.get_num_threads()``
+unless :func:`set_num_threads` or ``DPM4D_KERNEL_THREADS`` says otherwise (on the 2-core
+machine the kernel gains from a second thread where torch's own operations, under OpenMP,
+do not: run torch with 1 thread and the kernel with 2). ``DPM4D_NATIVE=0`` (or
 :func:`use_native` ``(False)``) turns it off; where no compiler works a warning says so
 once and the tensor code runs; so do CUDA tensors, and inputs holding NaN (the kernel's
 maximum would drop a NaN that ``torch.maximum`` propagates).
@@ -32,12 +35,39 @@ import torch
 
 from dpm4d_torch import _c_kernels
 
-__all__ = ["native_enabled", "use_native", "distance_transform_passes", "argmax_at", "best_child", "library_path"]
+__all__ = ["native_enabled", "use_native", "num_threads", "set_num_threads", "distance_transform_passes", "argmax_at",
+           "best_child", "library_path"]
 
 # the C file, then the header it includes (both key the cached library)
 _SOURCES = [Path(__file__).with_name("window_dt.c"), Path(__file__).with_name("window_dt_impl.h")]
 
-_state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0}
+_state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0, "threads": None}
+
+
+def set_num_threads(threads: int | None) -> None:
+    """Threads the kernel splits its work over (``None``: back to ``DPM4D_KERNEL_THREADS``,
+    else ``torch.get_num_threads()``). Raises ``ValueError`` naming ``threads`` unless it is a
+    positive integer or ``None``."""
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"threads: expected a positive integer or None, got {threads!r}")
+    _state["threads"] = threads
+
+
+def num_threads() -> int:
+    """Threads the kernel splits its work over: :func:`set_num_threads`'s, else the
+    ``DPM4D_KERNEL_THREADS`` environment variable's, else ``torch.get_num_threads()``."""
+    if _state["threads"] is not None:
+        return int(_state["threads"])
+    env = os.environ.get("DPM4D_KERNEL_THREADS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"DPM4D_KERNEL_THREADS: expected a positive integer, got {env!r}")
+        return n
+    return torch.get_num_threads()
 
 
 def use_native(enabled: bool | None) -> None:
@@ -85,8 +115,8 @@ def usable(t: torch.Tensor) -> bool:
 
 def _run_split(fn, n: int, args_before, args_after) -> int:
     """Call ``fn(*args_before, n0, n1, *args_after)`` over ``[0, n)`` split across
-    ``torch.get_num_threads()`` threads; returns the largest status code."""
-    threads = max(1, min(torch.get_num_threads(), n))
+    :func:`num_threads` threads; returns the largest status code."""
+    threads = max(1, min(num_threads(), n))
     if threads == 1:
         return _check(fn(*args_before, 0, n, *args_after))
     if _state["pool"] is None or _state["pool_size"] != threads or _state.get("pool_pid") != os.getpid():
