@@ -205,6 +205,21 @@ int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int6
 VOTES(float, f32)
 VOTES(double, f64)
 
+/* rc[r, x] = the valid (non-zero) pixels among v[r, x - half .. x + half] (inside the row),
+   for rows r of width W: a running count */
+static void valid_row_counts(const double *v, int64_t rows, int64_t W, int64_t half, int32_t *rc) {
+    for (int64_t r = 0; r < rows; r++) {
+        const double *vr = v + r * W;
+        int32_t *cr = rc + r * W, c = 0;
+        for (int64_t x = 0; x < half && x < W; x++) c += vr[x] != 0.0;
+        for (int64_t x = 0; x < W; x++) {
+            if (x + half < W) c += vr[x + half] != 0.0;
+            cr[x] = c;
+            if (x - half >= 0) c -= vr[x - half] != 0.0;
+        }
+    }
+}
+
 /* Depth hole filling (depth._fill_holes): d (B, H, W) = depth * valid, v (B, H, W) = valid (0/1),
    both float64, contiguous, updated in place. Each round, every missing pixel whose
    (2r+1)^2 window (zero outside the image) holds a valid one takes num / den, the window
@@ -233,16 +248,7 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
        take a value: leave it out from the start (running counts of valid pixels over rows,
        then columns, of windows of that half-size). */
     const int64_t reach = iterations * radius;
-    for (int64_t r = 0; r < B * H; r++) {
-        const double *vr = v + r * W;
-        int32_t *cr = rc + r * W, c = 0;
-        for (int64_t x = 0; x < reach && x < W; x++) c += vr[x] != 0.0;
-        for (int64_t x = 0; x < W; x++) {
-            if (x + reach < W) c += vr[x + reach] != 0.0;
-            cr[x] = c;
-            if (x - reach >= 0) c -= vr[x - reach] != 0.0;
-        }
-    }
+    valid_row_counts(v, B * H, W, reach, rc);
     n = 0;
     for (int64_t b = 0; b < B; b++) {
         const int32_t *cb = rc + b * H * W;
@@ -260,16 +266,7 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
     /* (column by column: the order is irrelevant, every round reads its starting state) */
     for (int64_t it = 0; it < iterations && n > 0; it++) {
         int any = 0;
-        for (int64_t r = 0; r < B * H; r++) { /* running count along each row */
-            const double *vr = v + r * W;
-            int32_t *cr = rc + r * W, c = 0;
-            for (int64_t x = 0; x < radius && x < W; x++) c += vr[x] != 0.0;
-            for (int64_t x = 0; x < W; x++) {
-                if (x + radius < W) c += vr[x + radius] != 0.0;
-                cr[x] = c;
-                if (x - radius >= 0) c -= vr[x - radius] != 0.0;
-            }
-        }
+        valid_row_counts(v, B * H, W, radius, rc);
         for (int64_t h = 0; h < n; h++) {
             const int64_t i = holes[h], b = i / (H * W), y = (i / W) % H, x = i % W;
             int32_t cnt = 0;
