@@ -93,6 +93,39 @@ static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bi
     }
 }
 
+/* The row buffers of a band kernel: a row's gradients, squared magnitudes and scan state (n
+   pixels each), and its bins. */
+typedef struct {
+    double *buf, *gx, *gy, *m2, *best;
+    int32_t *o;
+} band_rows;
+
+static int band_rows_alloc(band_rows *w, int64_t n) {
+    w->buf = (double *)malloc(sizeof(double) * 4 * n);
+    w->o = (int32_t *)malloc(sizeof(int32_t) * n);
+    if (!w->buf || !w->o) {
+        free(w->buf);
+        free(w->o);
+        return 1;
+    }
+    w->gx = w->buf, w->gy = w->buf + n, w->m2 = w->buf + 2 * n, w->best = w->buf + 3 * n;
+    return 0;
+}
+
+static void band_rows_free(band_rows *w) {
+    free(w->buf);
+    free(w->o);
+}
+
+/* Interior row i of image b from the gradients in w: its bins and magnitudes (outputs
+   (B, CH-2, n), see write_row). */
+static void band_row_out(band_rows *w, int64_t n, int64_t b, int64_t i, int64_t CH, uint8_t *bins, double *m2out,
+                         float *mag32) {
+    scan_row(w->gx, w->gy, w->best, w->o, n);
+    const int64_t off = (b * (CH - 2) + i) * n;
+    write_row(w->o, w->m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
+}
+
 /* img: (B, C, CH, CW) float64, rows contiguous, batch / channel strides sB, sC (elements).
    Outputs bins (B, CH-2, CW-2) uint8 and either the squared magnitudes m2out (float64; the
    caller takes torch's sqrt) or the float32 magnitudes mag32 (the other pointer NULL), same
@@ -100,14 +133,9 @@ static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bi
 int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC, int64_t CH, int64_t CW, int64_t r0,
                  int64_t r1, uint8_t *bins, double *m2out, float *mag32) {
     const int64_t n = CW - 2;
-    double *buf = (double *)malloc(sizeof(double) * 4 * n);
-    int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
-    if (!buf || !o) {
-        free(buf);
-        free(o);
-        return 1;
-    }
-    double *gx = buf, *gy = buf + n, *m2 = buf + 2 * n, *best = buf + 3 * n;
+    band_rows w;
+    if (band_rows_alloc(&w, n)) return 1;
+    double *gx = w.gx, *gy = w.gy, *m2 = w.m2;
     for (int64_t b = 0; b < B; b++) {
         for (int64_t i = r0; i < r1; i++) {
             for (int64_t c = 0; c < C; c++) {
@@ -131,13 +159,10 @@ int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC
                     }
                 }
             }
-            scan_row(gx, gy, best, o, n);
-            int64_t off = (b * (CH - 2) + i) * n;
-            write_row(o, m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
+            band_row_out(&w, n, b, i, CH, bins, m2out, mag32);
         }
     }
-    free(buf);
-    free(o);
+    band_rows_free(&w);
     return 0;
 }
 
@@ -147,14 +172,9 @@ int hog_band_rgb(const double *img, int64_t B, int64_t C, int64_t sB, int64_t sC
 int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int64_t CW, double scale, int64_t r0,
                    int64_t r1, uint8_t *bins, double *m2out, float *mag32) {
     const int64_t n = CW - 2;
-    double *buf = (double *)malloc(sizeof(double) * 4 * n);
-    int32_t *o = (int32_t *)malloc(sizeof(int32_t) * n);
-    if (!buf || !o) {
-        free(buf);
-        free(o);
-        return 1;
-    }
-    double *gx = buf, *gy = buf + n, *m2 = buf + 2 * n, *best = buf + 3 * n;
+    band_rows w;
+    if (band_rows_alloc(&w, n)) return 1;
+    double *gx = w.gx, *gy = w.gy, *m2 = w.m2;
     for (int64_t b = 0; b < B; b++) {
         const double *base = filled + b * sB;
         for (int64_t i = r0; i < r1; i++) {
@@ -169,13 +189,10 @@ int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int6
                 gy[j] = dy;
                 m2[j] = dx * dx + dy * dy;
             }
-            scan_row(gx, gy, best, o, n);
-            int64_t off = (b * (CH - 2) + i) * n;
-            write_row(o, m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
+            band_row_out(&w, n, b, i, CH, bins, m2out, mag32);
         }
     }
-    free(buf);
-    free(o);
+    band_rows_free(&w);
     return 0;
 }
 
