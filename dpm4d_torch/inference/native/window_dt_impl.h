@@ -454,12 +454,12 @@ int FN(dt_argmax_at)(const T *s, int64_t R, int64_t C, const int64_t *rlev, cons
    kbest[j, x] the arg-max k, the lowest among ties (a later k must be strictly better), in T,
    or as bytes in kbest8 when that is not NULL (the arg-max is kept as integers either way).
    vals: (B, N, RC). Returns 0, or 2 when a value is NaN (the tensor code propagates it). */
-static inline void FN(best_child_span)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias,
-                                       const uint8_t *forb, int64_t Tk, int64_t b, int64_t m, int64_t x0,
-                                       int64_t x1, T *o, T *kb, uint8_t *kb8, IVEC *bad, int *nan) {
+static inline void FN(best_child_row)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, const T *bias,
+                                      const uint8_t *forb, int64_t Tk, int64_t b, int64_t m, T *o, T *kb,
+                                      uint8_t *kb8, IVEC *bad, int *nan) {
     const T forbidden = (T)(-1e10);
-    int64_t x = x0;
-    for (; x + NV <= x1; x += NV) {
+    int64_t x = 0;
+    for (; x + NV <= RC; x += NV) {
         VEC best = forb[m * Tk] ? FN(vfill)(forbidden) : FN(vload)(vals + (b * N + idx[m * Tk]) * RC + x) + bias[m * Tk];
         IVEC kv = (IVEC)FN(vfill)(0); /* the arg-max k as integers (all bits 0: integer 0 too) */
         *bad |= (IVEC)(best != best);
@@ -480,7 +480,7 @@ static inline void FN(best_child_span)(const T *vals, int64_t N, int64_t RC, con
             memcpy(kb + x, &kf, sizeof kf);
         }
     }
-    for (; x < x1; ++x) {
+    for (; x < RC; ++x) {
         T best = forb[m * Tk] ? forbidden : vals[(b * N + idx[m * Tk]) * RC + x] + bias[m * Tk], kv = 0;
         if (best != best) *nan = 1;
         for (int64_t k = 1; k < Tk; ++k) {
@@ -502,8 +502,8 @@ int FN(best_child)(const T *vals, int64_t N, int64_t RC, const int64_t *idx, con
     int nan = 0;
     for (int64_t j = j0; j < j1; ++j) {
         const int64_t b = j / M, m = j % M;
-        FN(best_child_span)(vals, N, RC, idx, bias, forb, Tk, b, m, 0, RC, msg + j * RC,
-                            kbest8 ? NULL : kbest + j * RC, kbest8 ? kbest8 + j * RC : NULL, &bad, &nan);
+        FN(best_child_row)(vals, N, RC, idx, bias, forb, Tk, b, m, msg + j * RC, kbest8 ? NULL : kbest + j * RC,
+                           kbest8 ? kbest8 + j * RC : NULL, &bad, &nan);
     }
     for (int i = 0; i < NV; ++i)
         if (bad[i]) nan = 1;
