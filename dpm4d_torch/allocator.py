@@ -56,10 +56,10 @@ def retain_freed_memory(mmap_threshold: int = 32 * _MIB, trim_threshold: int = 2
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
-        gnu = ctypes.CDLL(None).gnu_get_libc_version  # glibc only (musl has no mallopt tuning)
     except (OSError, AttributeError):
         return False
-    del gnu
+    if not hasattr(ctypes.CDLL(None), "gnu_get_libc_version"):  # glibc only (musl has no mallopt tuning)
+        return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
     if not (mallopt(_M_MMAP_THRESHOLD, mmap_threshold) and mallopt(_M_TRIM_THRESHOLD, trim_threshold)):
