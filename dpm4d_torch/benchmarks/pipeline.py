@@ -103,9 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    if args.kernel_threads > 0:
-        from dpm4d_torch.inference import native
+    from dpm4d_torch.inference import native
 
+    if args.kernel_threads > 0:
         native.set_num_threads(args.kernel_threads)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
 
@@ -121,18 +121,16 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i, (name, skeleton, features, rgbd) in enumerate((("26-part RGB", "parse26", "hog", False),
                                                            ("10-part RGB-D", "dpm10", "hog_rgbd", True))):
-        if trained is None:
-            est = _random_estimator(skeleton, features, seed=7).to(dtype)
-        else:
-            est = trained[i].to(dtype)
-        lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
         if trained is None:
+            est = _random_estimator(skeleton, features, seed=7).to(dtype)
             # the threshold from the depth the detector will see (segmented for the RGB-D model)
             seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype)) if rgbd else depth
             thr = _set_threshold(est, rgb, seen, args.detections)
         else:
+            est = trained[i].to(dtype)
             thr = float(est.mixture.thresh)
+        lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
             return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
@@ -154,10 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
     models = ("untrained, shaped models with random templates" if trained is None
               else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
-    from dpm4d_torch.inference import native as _native
-
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
-          f"kernel threads {_native.num_threads()}, "
+          f"kernel threads {native.num_threads()}, "
           f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
     for name, t, n, thr, lifted, stages in rows:
         extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
