@@ -163,6 +163,19 @@ def _windows(model, crops: list[torch.Tensor], positions: torch.Tensor, a: int, 
     return win.permute(0, 1, 4, 2, 3).reshape(b - a, positions.shape[1], -1)
 
 
+def _fixed_configurations(model, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor):
+    """Checked ``(positions, types)`` on the model's device, with ``n, p``, the device and
+    dtype of the templates, and ``fid (N, P)`` the filter of every (example, part)."""
+    n = len(crops)
+    p = model.num_parts
+    check_tensor(positions, "positions", [n, p, 2], floating=False, nonempty=False)
+    check_tensor(types, "types", [n, p], floating=False, nonempty=False)
+    dev = model.filters.device
+    positions, types = positions.to(dev), types.to(dev)
+    fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
+    return n, p, dev, model.filters.dtype, positions, types, fid
+
+
 def _pair_terms(model, positions: torch.Tensor, types: torch.Tensor, dt):
     """Per example and child part: the pair bias index, the spring index and the spring
     features ``(dx², dx, dy², dy)``: ``(N, P-1)``, ``(N, P-1)``, ``(N, P-1, 4)``."""
@@ -204,15 +217,8 @@ class LinearExamples:
     """
 
     def __init__(self, model, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor, chunk: int = 256):
-        n = len(crops)
-        p = model.num_parts
-        check_tensor(positions, "positions", [n, p, 2], floating=False, nonempty=False)
-        check_tensor(types, "types", [n, p], floating=False, nonempty=False)
-        dev = model.filters.device
-        dt = model.filters.dtype
+        n, p, dev, dt, positions, types, fid = _fixed_configurations(model, crops, positions, types)
         self.n, self.num_parts = n, p
-        positions, types = positions.to(dev), types.to(dev)
-        fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
         nf = model.filters.shape[0]
         rows: list[list[torch.Tensor]] = [[] for _ in range(nf)]
         owner: list[list[torch.Tensor]] = [[] for _ in range(nf)]
@@ -260,15 +266,8 @@ class DenseExamples:
     """
 
     def __init__(self, model, crops: list[torch.Tensor], positions: torch.Tensor, types: torch.Tensor, chunk: int = 256):
-        n = len(crops)
-        p = model.num_parts
-        check_tensor(positions, "positions", [n, p, 2], floating=False, nonempty=False)
-        check_tensor(types, "types", [n, p], floating=False, nonempty=False)
-        dev = model.filters.device
-        dt = model.filters.dtype
+        n, p, dev, dt, positions, types, self.fid = _fixed_configurations(model, crops, positions, types)
         self.n, self.num_parts = n, p
-        positions, types = positions.to(dev), types.to(dev)
-        self.fid = model.filter_index[torch.arange(p, device=dev)[None, :], types]  # (N, P)
         d = model.filters[0].numel()
         self.windows = torch.empty(n, p, d, dtype=dt, device=dev)
         for a in range(0, n, chunk):
