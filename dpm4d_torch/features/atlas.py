@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import threading
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
@@ -602,17 +603,49 @@ def normalise(hist: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tens
     (r, c) (n1..n4); 18 sensitive ``0.5·Σ_j min(h·n_j, 0.2)``, 9 insensitive likewise with
     ``h_o + h_{o+9}``, 4 texture ``0.2357·Σ_o min(h_o·n_j, 0.2)``, truncation 0.
     ``out``: optional contiguous destination of the result's shape (e.g. scratch).
+
+    The C kernel of ``features/native`` gives the tensor code's numbers bit for bit where it
+    runs (see ``native.normalise``; checked once per dtype against the tensor code).
     """
+    B, _, hc, wc = hist.shape
+    if out is None:
+        out = torch.empty(B, 32, hc - 2, wc - 2, dtype=hist.dtype, device=hist.device)
+    from dpm4d_torch.features import native as _native
+
+    if _native_normalise_agrees(hist.dtype) and _native.normalise(hist, out, _EPS):
+        return out
+    return _normalise_tensor(hist, out)
+
+
+@lru_cache(maxsize=None)
+def _native_normalise_agrees(dtype: torch.dtype) -> bool:
+    """Whether the C normalisation equals the tensor code here (its sums copy torch's order,
+    which depends on torch's build): both on a probe with sequential and interleaved columns."""
+    from dpm4d_torch.features import native as _native
+
+    g = torch.Generator().manual_seed(0)
+    hist = (torch.rand(2, 18, 7, 40, generator=g, dtype=torch.float64) ** 4 * 300).to(dtype)
+    hist[:, :, 2:4, 5:9] = 0.0
+    got = torch.empty(2, 32, 5, 38, dtype=dtype)
+    if not _native.normalise(hist, got, _EPS):
+        return True  # the kernel declines here; each call asks it again
+    if torch.equal(got, _normalise_tensor(hist, torch.empty_like(got))):
+        return True
+    warnings.warn("dpm4d_torch: the C HOG normalisation does not reproduce this torch build's sums; "
+                  "using the tensor code", RuntimeWarning, stacklevel=3)
+    return False
+
+
+def _normalise_tensor(hist: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """:func:`normalise` in tensor operations (into ``out``)."""
     B, _, hc, wc = hist.shape
     ws = _workspace()
     dt, dev = hist.dtype, hist.device
+    oh, ow = hc - 2, wc - 2
     s = torch.add(hist[:, :9], hist[:, 9:], out=ws.get("n_s", (B, 9, hc, wc), dt, dev))
     energy = torch.mul(s, s, out=ws.get("n_s2", (B, 9, hc, wc), dt, dev)).sum(1)
     blk = energy[:, :-1, :-1] + energy[:, 1:, :-1] + energy[:, :-1, 1:] + energy[:, 1:, 1:]
     nrm = 1.0 / torch.sqrt(blk + _EPS)  # (B, hc−1, wc−1)
-    oh, ow = hc - 2, wc - 2
-    if out is None:
-        out = torch.empty(B, 32, oh, ow, dtype=dt, device=dev)
     # The interior cells read in place (strided views: the same values as contiguous
     # copies), their h_o + h_{o+9} the interior of s.
     src = hist[:, :, 1 : hc - 1, 1 : wc - 1]

@@ -88,6 +88,34 @@ def test_votes_equal_tensor_code(tensor_code):
         assert all(torch.equal(a, b) for a, b in zip(got, want))
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_normalise_equals_tensor_code(dtype, threads):
+    """The C block normalisation == the tensor code, bit for bit: planes whose orientation sums
+    torch adds sequentially, 4-way interleaved (the last columns; all of them below 4 vectors)
+    or both; sparse, saturated (clamped) and tiny histograms; one and two torch threads."""
+    from dpm4d_torch.features import atlas
+
+    g = torch.Generator().manual_seed(36)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        for B, hc, wc in [(2, 64, 357), (1, 70, 90), (2, 5, 5), (3, 4, 9), (1, 3, 4), (2, 7, 300), (1, 18, 19)]:
+            for scale in (300.0, 1e-3):
+                hist = (torch.rand(B, 18, hc, wc, generator=g, dtype=torch.float64) ** 4 * scale).to(dtype)
+                hist[torch.rand(hist.shape, generator=g) < 0.3] = 0.0
+                got = torch.full((B, 32, hc - 2, wc - 2), float("nan"), dtype=dtype)
+                assert native.normalise(hist, got, atlas._EPS)
+                want = _off(lambda: atlas.normalise(hist))
+                assert torch.equal(got, want), (B, hc, wc, scale)
+                assert torch.equal(atlas.normalise(hist), want)
+    finally:
+        torch.set_num_threads(before)
+    assert atlas._native_normalise_agrees(dtype)
+    # a single output cell sums contiguously (another order): the tensor code's
+    assert not native.normalise(torch.rand(1, 18, 3, 3, dtype=dtype), torch.empty(1, 32, 1, 1, dtype=dtype), 1e-4)
+
+
 def test_off_switch_and_grey():
     """use_native(False) takes the tensor code; grey (1-channel) HOG levels agree too."""
     from dpm4d_torch.features.hog import hog_levels

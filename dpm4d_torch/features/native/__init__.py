@@ -27,7 +27,7 @@ import torch
 from dpm4d_torch import _c_kernels
 
 __all__ = ["native_enabled", "use_native", "usable", "csr", "resample_pass", "band_rgb", "band_depth", "votes",
-           "fill_holes", "library_path"]
+           "fill_holes", "normalise", "library_path"]
 
 _SOURCES = [Path(__file__).with_name("hog_native.c")]
 
@@ -65,6 +65,12 @@ def _declare(lib: ctypes.CDLL) -> None:
     for suf in ("f32", "f64"):
         fn = getattr(lib, f"votes_{suf}")
         fn.argtypes = [ptr, ptr, i64, i64, ptr, ptr, ptr, i64, ptr]
+        fn.restype = ctypes.c_int
+        fn = getattr(lib, f"hog_energy_{suf}")
+        fn.argtypes = [ptr, i64, i64, i64, i64, ptr]
+        fn.restype = ctypes.c_int
+        fn = getattr(lib, f"hog_normalise_{suf}")
+        fn.argtypes = [ptr, ptr, i64, i64, i64, i64, ptr]
         fn.restype = ctypes.c_int
 
 
@@ -191,3 +197,43 @@ def fill_holes(d: torch.Tensor, v: torch.Tensor, iterations: int, radius: int) -
     assert d.is_contiguous() and v.is_contiguous() and d.dtype == v.dtype == torch.float64
     B, _, H, W = d.shape
     _check(_lib().fill_holes(d.data_ptr(), v.data_ptr(), B, H, W, int(iterations), int(radius)))
+
+
+# Bytes in a vector of torch's CPU sum kernel per CPU capability: the lane count decides which
+# columns its sums over a strided dim add in which order (see hog_native.c). The sum kernel is
+# registered without an AVX512 build, so an AVX512 CPU runs its AVX2 code (measured: blocks of
+# 32 float32 columns, not 64); other capabilities (ARM, POWER) are not known here.
+_VECTOR_BYTES = {"DEFAULT": 32, "AVX2": 32, "AVX512": 32}
+
+
+def _torch_lanes(dtype: torch.dtype) -> int | None:
+    """Lanes of torch's CPU sum vectors of ``dtype`` for the running capability, or None where unknown."""
+    nbytes = _VECTOR_BYTES.get(torch.backends.cpu.get_cpu_capability())
+    return None if nbytes is None else nbytes // torch.empty((), dtype=dtype).element_size()
+
+
+def normalise(hist: torch.Tensor, out: torch.Tensor, eps: float) -> bool:
+    """``atlas.normalise`` of ``hist`` ``(B, 18, hc, wc)`` into ``out`` ``(B, 32, hc − 2, wc − 2)``,
+    both contiguous float32/float64 CPU tensors of one dtype, bit for bit.
+
+    The C kernel sums over orientations in the order of torch's sum for this CPU capability
+    (with several threads torch splits the columns at 128-byte boundaries, whole blocks of 4
+    vectors, which keeps every column's order), and takes the block normalisers
+    ``1 / sqrt(blk + eps)`` ``(B, hc − 1, wc − 1)`` from torch (its sqrt, as the tensor code).
+    Returns False (nothing done) where the kernel cannot reproduce torch's order (an unknown
+    capability, a single output cell) or cannot take the tensors.
+    """
+    lanes = _torch_lanes(hist.dtype)
+    B, _, hc, wc = hist.shape
+    # (one output cell: its 18-row sum is a contiguous inner reduction, another order)
+    if (lanes is None or (hc - 2) * (wc - 2) < 2 or not native_enabled() or hist.device.type != "cpu"
+            or hist.dtype not in (torch.float32, torch.float64) or out.dtype != hist.dtype
+            or not (hist.is_contiguous() and out.is_contiguous()) or _lib() is None
+            or (hist.requires_grad and torch.is_grad_enabled())):
+        return False
+    suf = "f32" if hist.dtype == torch.float32 else "f64"
+    blk = torch.empty(B, hc - 1, wc - 1, dtype=hist.dtype)
+    _check(getattr(_lib(), f"hog_energy_{suf}")(hist.data_ptr(), B, hc, wc, lanes, blk.data_ptr()))
+    nrm = 1.0 / torch.sqrt(blk + eps)  # (B, hc − 1, wc − 1), as the tensor code
+    _check(getattr(_lib(), f"hog_normalise_{suf}")(hist.data_ptr(), nrm.data_ptr(), B, hc, wc, lanes, out.data_ptr()))
+    return True

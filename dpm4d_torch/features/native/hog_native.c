@@ -341,3 +341,150 @@ int fill_holes(double *d, double *v, int64_t B, int64_t H, int64_t W, int64_t it
     free(rc);
     return 0;
 }
+
+/* Block normalisation (atlas.normalise) in two steps around torch's 1/sqrt: hog_energy gives the
+   2x2 block sums of the cell energies, hog_normalise the 32 features from them.
+
+   The sums over orientations reproduce torch's single-threaded CPU sum over dim 1 of a
+   contiguous (B, K, N) tensor (K = 9 or 18 rows, N = hc*wc or oh*ow columns of a plane;
+   aten/src/ATen/native/cpu/SumKernel.cpp, cascade_sum): the first `seq` columns (whole blocks
+   of 4 vectors of V lanes, or of 4 scalars where N < V) add the rows in multi_row_sum's order
+   (sequentially in 16-row levels: x0 + ... + x8; (x16 + x17) + (x0 + ... + x15)), the others
+   in row_sum's 4-way interleaved order (partial sums of rows k, k+4, ..., the leftover rows
+   added to the first, then the four partials in order). */
+static int64_t torch_seq_columns(int64_t N, int64_t V) {
+    return N >= V ? N / (4 * V) * (4 * V) : N / 4 * 4;
+}
+
+#define NORMALISE(T, SUF)                                                                                        \
+    /* x: K rows of n columns (row stride rs); dst[c] = torch's sum over the rows of column c, in the           \
+       sequential order for c < seq, the interleaved one after (K = 9 or 18). */                               \
+    static void torch_rows_sum_##SUF(const T *x, int64_t rs, int K, int64_t n, int64_t seq, T *dst) {           \
+        if (seq > n) seq = n;                                                                                    \
+        /* row by row over the columns (vectorised); the interleaved tail is at most 4 vectors a plane */     \
+        for (int64_t c = 0; c < seq; c++) dst[c] = x[c];                                                        \
+        for (int k = 1; k < (K < 16 ? K : 16); k++) {                                                           \
+            const T *xk = x + k * rs;                                                                            \
+            for (int64_t c = 0; c < seq; c++) dst[c] = dst[c] + xk[c];                                           \
+        }                                                                                                        \
+        if (K == 18) {                                                                                           \
+            const T *x16 = x + 16 * rs, *x17 = x + 17 * rs;                                                      \
+            for (int64_t c = 0; c < seq; c++) dst[c] = (x16[c] + x17[c]) + dst[c];                               \
+        }                                                                                                        \
+        const int full = K / 4 * 4;                                                                              \
+        for (int64_t c = seq; c < n; c++) {                                                                      \
+            T p[4];                                                                                              \
+            for (int k = 0; k < 4; k++) {                                                                        \
+                p[k] = x[k * rs + c];                                                                            \
+                for (int i = k + 4; i < full; i += 4) p[k] = p[k] + x[i * rs + c];                               \
+            }                                                                                                    \
+            for (int i = full; i < K; i++) p[0] = p[0] + x[i * rs + c];                                          \
+            dst[c] = ((p[0] + p[1]) + p[2]) + p[3];                                                              \
+        }                                                                                                        \
+    }                                                                                                            \
+                                                                                                                 \
+    /* hist (B, 18, hc, wc) contiguous -> blk (B, hc-1, wc-1): blk = ((E[r,c] + E[r+1,c]) + E[r,c+1]) +        \
+       E[r+1,c+1], E = sum_o (h_o + h_{o+9})^2 (torch's order, see above; V: torch's lanes for T). */           \
+    int hog_energy_##SUF(const T *hist, int64_t B, int64_t hc, int64_t wc, int64_t V, T *blk) {                 \
+        const int64_t N = hc * wc, seq = torch_seq_columns(N, V);                                                \
+        T *sq = (T *)malloc(sizeof(T) * 9 * wc), *e = (T *)malloc(sizeof(T) * N);                               \
+        if (!sq || !e) {                                                                                         \
+            free(sq);                                                                                            \
+            free(e);                                                                                             \
+            return 1;                                                                                            \
+        }                                                                                                        \
+        for (int64_t b = 0; b < B; b++) {                                                                        \
+            const T *h = hist + b * 18 * N;                                                                      \
+            for (int64_t r = 0; r < hc; r++) {                                                                   \
+                for (int o = 0; o < 9; o++) {                                                                    \
+                    const T *h0 = h + o * N + r * wc, *h1 = h + (o + 9) * N + r * wc;                            \
+                    T *q = sq + o * wc;                                                                          \
+                    for (int64_t c = 0; c < wc; c++) {                                                           \
+                        T s = h0[c] + h1[c];                                                                     \
+                        q[c] = s * s;                                                                            \
+                    }                                                                                            \
+                }                                                                                                \
+                int64_t s0 = seq - r * wc;                                                                       \
+                torch_rows_sum_##SUF(sq, wc, 9, wc, s0 < 0 ? 0 : s0, e + r * wc);                                \
+            }                                                                                                    \
+            T *o = blk + b * (hc - 1) * (wc - 1);                                                                \
+            for (int64_t r = 0; r + 1 < hc; r++) {                                                               \
+                const T *e0 = e + r * wc, *e1 = e0 + wc;                                                         \
+                T *orow = o + r * (wc - 1);                                                                      \
+                for (int64_t c = 0; c + 1 < wc; c++) orow[c] = ((e0[c] + e1[c]) + e0[c + 1]) + e1[c + 1];        \
+            }                                                                                                    \
+        }                                                                                                        \
+        free(sq);                                                                                                \
+        free(e);                                                                                                 \
+        return 0;                                                                                                \
+    }                                                                                                            \
+                                                                                                                 \
+    /* hist (B, 18, hc, wc), nrm (B, hc-1, wc-1) = 1/sqrt(blk + eps) -> out (B, 32, hc-2, wc-2), all           \
+       contiguous: atlas.normalise's products, clamps and sums in its order (normaliser j = 0..3 of output     \
+       cell (r, c) is nrm[r+1, c+1], nrm[r, c+1], nrm[r+1, c], nrm[r, c]; sensitive and insensitive            \
+       ((t0 + t1) + t2) + t3, then * 0.5; texture j: torch's sum over the 18 clamped products, * 0.2357). */   \
+    int hog_normalise_##SUF(const T *hist, const T *nrm, int64_t B, int64_t hc, int64_t wc, int64_t V, T *out) { \
+        const int64_t N = hc * wc, oh = hc - 2, ow = wc - 2, M = oh * ow, seq = torch_seq_columns(M, V);         \
+        const T cap = (T)0.2, half = (T)0.5, tex = (T)0.2357;                                                    \
+        T *t = (T *)malloc(sizeof(T) * 18 * ow);                                                                 \
+        if (!t) return 1;                                                                                        \
+        for (int64_t b = 0; b < B; b++) {                                                                        \
+            const T *h = hist + b * 18 * N, *nb = nrm + b * (hc - 1) * (wc - 1);                                \
+            T *ob = out + b * 32 * M;                                                                            \
+            for (int64_t r = 0; r < oh; r++) {                                                                   \
+                int64_t s0 = seq - r * ow;                                                                       \
+                for (int j = 0; j < 4; j++) {                                                                    \
+                    const T *n = nb + (r + (j == 0 || j == 2)) * (wc - 1) + (j < 2);                             \
+                    for (int o = 0; o < 18; o++) {                                                               \
+                        const T *hr = h + o * N + (r + 1) * wc + 1;                                              \
+                        T *tr = t + o * ow, *dst = ob + o * M + r * ow;                                          \
+                        if (j == 0) {                                                                            \
+                            for (int64_t c = 0; c < ow; c++) {                                                   \
+                                T v = hr[c] * n[c];                                                              \
+                                v = v > cap ? cap : v;                                                           \
+                                tr[c] = v;                                                                       \
+                                dst[c] = v;                                                                      \
+                            }                                                                                    \
+                        } else {                                                                                 \
+                            for (int64_t c = 0; c < ow; c++) {                                                   \
+                                T v = hr[c] * n[c];                                                              \
+                                v = v > cap ? cap : v;                                                           \
+                                tr[c] = v;                                                                       \
+                                dst[c] = dst[c] + v;                                                             \
+                            }                                                                                    \
+                        }                                                                                        \
+                    }                                                                                            \
+                    for (int o = 0; o < 9; o++) {                                                                \
+                        const T *h0 = h + o * N + (r + 1) * wc + 1, *h1 = h0 + 9 * N;                            \
+                        T *dst = ob + (18 + o) * M + r * ow;                                                     \
+                        if (j == 0) {                                                                            \
+                            for (int64_t c = 0; c < ow; c++) {                                                   \
+                                T v = (h0[c] + h1[c]) * n[c];                                                    \
+                                dst[c] = v > cap ? cap : v;                                                      \
+                            }                                                                                    \
+                        } else {                                                                                 \
+                            for (int64_t c = 0; c < ow; c++) {                                                   \
+                                T v = (h0[c] + h1[c]) * n[c];                                                    \
+                                dst[c] = dst[c] + (v > cap ? cap : v);                                           \
+                            }                                                                                    \
+                        }                                                                                        \
+                    }                                                                                            \
+                    torch_rows_sum_##SUF(t, ow, 18, ow, s0 < 0 ? 0 : s0, ob + (27 + j) * M + r * ow);            \
+                }                                                                                                \
+                for (int o = 0; o < 27; o++) {                                                                   \
+                    T *dst = ob + o * M + r * ow;                                                                \
+                    for (int64_t c = 0; c < ow; c++) dst[c] = dst[c] * half;                                     \
+                }                                                                                                \
+                for (int o = 27; o < 31; o++) {                                                                  \
+                    T *dst = ob + o * M + r * ow;                                                                \
+                    for (int64_t c = 0; c < ow; c++) dst[c] = dst[c] * tex;                                      \
+                }                                                                                                \
+                T *z = ob + 31 * M + r * ow;                                                                     \
+                for (int64_t c = 0; c < ow; c++) z[c] = 0;                                                       \
+            }                                                                                                    \
+        }                                                                                                        \
+        free(t);                                                                                                 \
+        return 0;                                                                                                \
+    }
+NORMALISE(float, f32)
+NORMALISE(double, f64)
