@@ -41,6 +41,18 @@ occluded_ends: none       # a hand/foot with no reading even then (behind an occ
                           # never a made-up joint). "base" places it on its ray at the shoulder's/hip's depth (an assumed
                           # depth, flagged in the reason): default model T10v2, subject 4 (a box before the legs in its
                           # second video), with empty_retry: knee PCK@0.2 50 (none) / 100 (base), elbow 79 / 79
+# Evidence added in session 5 (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
+# seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19; + self_occlusion
+# 88/75/82/21; + near_window 21 (hands) 89/66/83/58. The random-pose bench scene (true ends,
+# some of its poses with the true arm inside the torso) goes 20.2 -> 21.1 mm with collision,
+# 25.8 with all three; self_occlusion and near_window also cost 2-4x the lifting time, so
+# only the collision test is on.
+collision_weight: 1.0     # arm spheres inside the torso's: cost per 50 mm of penetration
+collision_margin: 20.0    # mm of tolerated overlap (soft tissue)
+self_occlusion: false
+near_window: 0            # 21: a second hand hypothesis at the nearest surface (px window)
+near_band: 60.0
+near_feet: false
 # Temporal smoothing of the elbow/knee choice over a video (LiftingSettings.temporal_*): acts
 # only where the frames come with video keys in time order (evaluation.run.evaluate passes
 # (subject, video) to the pipeline); single frames and keyless calls are solved alone.

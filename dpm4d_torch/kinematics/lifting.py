@@ -25,7 +25,9 @@ Per frame (everything batched over frames and the four limbs):
    lifted shoulder/hip and hand/foot depths are uncertain (the joint lies an unknown
    distance behind the visible surface), the search also moves each end along its viewing
    ray (``base_depth_search`` / ``depth_search`` mm): one joint grid of branch x swivel x
-   base depth x end depth, then a finer grid around the cheapest candidate.
+   base depth x end depth, then a finer grid around the cheapest candidate. An arm whose
+   spheres sink into the torso's (the polisphere collision test) costs its penetration
+   (``collision_weight``).
 5. **Output**: the 15 CAD-60 joints in 3-D (elbows/knees from IK) and their projections,
    the 24 joint angles with a mask of which of them the input determines, and per limb a
    flag and a reason string.
@@ -158,6 +160,20 @@ class LiftingSettings:
             ``"base"`` places it on its viewing ray at the depth of the lifted shoulder / hip
             (an assumed depth: the limb is inferred, its reason says so, and the fit moves the
             end along the ray as usual).
+        collision_weight, collision_margin: the polisphere collision test (§2.4) as evidence:
+            an arm candidate costs ``collision_weight · Σ_s max(0, r_s + r_t - margin - |c_s - c_t|) / 50``
+            over its spheres ``s`` (all but the upper arm's half at the shoulder) and their
+            deepest torso sphere ``t`` (the torso from the lifted shoulders and hips): an
+            elbow inside the chest is impossible, however well it fits the depth behind the
+            surface. 0 turns it off. Legs are not tested (a thigh is jointed to the torso).
+        self_occlusion: a sphere seen behind another sphere of the same candidate (a forearm
+            pointing at the camera behind its hand) pays no occlusion cost (default off).
+        near_window, near_band, near_feet: ``near_window > 0`` adds a second hand hypothesis
+            (feet too with ``near_feet``): the nearest surface in the ``near_window`` window
+            (readings within ``near_band`` mm of the nearest; their mean pixel at their median
+            depth), searched like the first; where it wins, the hand's reported 2-D point
+            moves there (a hand held before the chest that the part's pixel just misses has
+            the torso behind as its depth). 0 (default): off.
         temporal_weight, temporal_sigma, temporal_cap: temporal smoothing of the elbow/knee
             choice over a video (used only where ``lift_pose`` is given ``sequence``): the
             branch x swivel choice of consecutive frames of one sequence is made jointly
@@ -199,6 +215,12 @@ class LiftingSettings:
     push_to_centre: bool = True
     empty_retry: bool = True
     occluded_ends: str = "none"
+    near_window: int = 0
+    near_band: float = 60.0
+    near_feet: bool = False
+    self_occlusion: bool = False
+    collision_weight: float = 1.0
+    collision_margin: float = 20.0
     temporal_weight: float = 2.0
     temporal_sigma: float = 40.0
     temporal_cap: float = 4.0
@@ -245,7 +267,9 @@ class LiftResult(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------- depth
-def _robust_depth(depth, pixels, window, band, near_quantile, mask=None, zrange=None):
+def _window_readings(depth, pixels, window, mask=None):
+    """The ``window x window`` pixels around each rounded pixel: ``u, v (B, N, w²)`` int64,
+    their depths ``(B, N, w²)`` and ``valid`` (a reading > 0, inside the image and ``mask``)."""
     B, _, H, W = depth.shape
     N = pixels.shape[1]
     r = window // 2
@@ -263,6 +287,11 @@ def _robust_depth(depth, pixels, window, band, near_quantile, mask=None, zrange=
     valid = inside & (vals > 0)
     if mask is not None:
         valid = valid & torch.gather(mask.reshape(B, -1), 1, idx).reshape(B, N, -1)
+    return u, v, vals, valid
+
+
+def _robust_depth(depth, pixels, window, band, near_quantile, mask=None, zrange=None):
+    _, _, vals, valid = _window_readings(depth, pixels, window, mask)
     if zrange is not None:  # (B, N) each: only readings within [lo, hi] mm count
         valid = valid & (vals >= zrange[0].unsqueeze(-1)) & (vals <= zrange[1].unsqueeze(-1))
     inf = torch.full_like(vals, float("inf"))
@@ -307,6 +336,31 @@ def robust_depth(
     if mask is not None:
         check_tensor(mask, "mask", list(depth.shape), dtypes=[torch.bool])
     return _robust_depth(depth, pixels, window, float(band), float(near_quantile), mask)
+
+
+def _near_surface_points(pixels, depth, camera, radii, window, band, mask=None):
+    """The nearest surface around each pixel, as a 3-D point: in the ``window x window``
+    pixels, the readings no more than ``band`` mm behind the nearest one; their mean pixel,
+    back-projected at their median depth and pushed ``radii`` further along its ray.
+
+    Args: ``pixels (B, N, 2)``, ``depth (B, 1, H, W)`` mm, ``radii (N,)`` mm, ``window`` odd px.
+
+    Returns:
+        ``points (B, N, 3)`` mm (NaN where the window has no reading) and ``ok (B, N)`` bool.
+    """
+    u, v, vals, valid = _window_readings(depth, pixels, window, mask)
+    inf = torch.full_like(vals, float("inf"))
+    near = torch.where(valid, vals, inf).min(-1, keepdim=True).values
+    blob = valid & (vals <= near + band)
+    n = blob.sum(-1)
+    ok = n > 0
+    cnt = n.clamp_min(1).to(vals.dtype)
+    uv = torch.stack([(u.to(vals.dtype) * blob).sum(-1) / cnt, (v.to(vals.dtype) * blob).sum(-1) / cnt], -1)
+    s, _ = torch.sort(torch.where(blob, vals, inf), dim=-1)
+    z = torch.gather(s, -1, ((n - 1).clamp_min(0) // 2).unsqueeze(-1)).squeeze(-1)
+    z = torch.where(ok, z, torch.ones_like(z))
+    pts = camera.backproject(uv, z) + radii.to(vals).view(1, -1, 1) * _unit_rays(camera, uv)
+    return torch.where(ok.unsqueeze(-1), pts, torch.full_like(pts, float("nan"))), ok
 
 
 def _unit_rays(camera, pixels):
@@ -500,7 +554,7 @@ def sphere_evidence_cost(
     return _sphere_cost(centres, radii, depth, camera, mask, settings)
 
 
-def _sphere_cost(centres, radii, depth, camera, mask, st):
+def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
     B, K, S, _ = centres.shape
     _, _, H, W = depth.shape
     fin = torch.isfinite(centres).all(-1) & torch.isfinite(radii)
@@ -527,6 +581,8 @@ def _sphere_cost(centres, radii, depth, camera, mask, st):
     e = D - zf
     free = e.clamp_min(0).clamp_max(st.free_cap) / st.free_scale
     occ = st.occluded_weight * (-e - st.occluded_free).clamp_min(0).clamp_max(st.free_cap) / st.free_scale
+    if hidden is not None:  # behind the candidate's own nearer spheres: its occlusion is explained
+        occ = torch.where(hidden, torch.zeros_like(occ), occ)
     cost = free + occ - st.surface_bonus * torch.exp(-0.5 * (e / st.tolerance) ** 2)
     cost = torch.where(D > 0, cost, torch.full_like(cost, st.hole_cost))
     if mask is not None:
@@ -725,7 +781,6 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     S0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(S, nan=0.0), torch.full_like(S, 1000.0))
     H0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(Hd, nan=0.0), S0 + 1.0)
     ray_s = S0 / S0.norm(dim=-1, keepdim=True)
-    ray_h = H0 / H0.norm(dim=-1, keepdim=True)
 
     # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
     lengths = body.limb_lengths.to(dt).to(dev).expand(B, 4, 2)
@@ -737,25 +792,39 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
         lengths = lengths * scale.view(B, 1, 1)
     mid_2d = joints_2d[:, lj[:, 1]] if st.detected_weight > 0 else None  # detected elbows/knees, if any
     prep = _Prep(joints_3d, lj, spec, depth, camera, mask, st, mid_2d)
-    search = _Search(body, lengths, Rb, S0, H0, ray_s, ray_h, prep, st)
+    ends_h = [H0]
+    if st.near_window > 0:
+        # a second hand / foot: the nearest surface around the part (a hand held before the
+        # chest that the part's pixel just misses: that pixel's depth is the torso behind it)
+        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
+        alt, ok_alt = _near_surface_points(joints_2d[:, lj[:, 2]], depth, camera, radii[ends], st.near_window,
+                                           st.near_band, mask)
+        use = inferred & ok_alt
+        if not st.near_feet:  # feet stand on the floor: their nearest surface is more often the other leg
+            use = use & torch.tensor([True, True, False, False], device=dev)
+        ends_h.append(torch.where(use.unsqueeze(-1), alt, H0))
+    search = _Search(body, lengths, Rb, S0, torch.stack(ends_h, 2), ray_s, prep, st)
     swl = search.swl
     t = torch.linspace(0, 1, st.swivel_steps, dtype=dt, device=dev)
     grid = swl[:, :1] + t * (swl[:, 1:] - swl[:, :1])  # (4, N)
     d = torch.linspace(-st.depth_search, st.depth_search, st.depth_steps, dtype=dt, device=dev) \
         if st.depth_steps > 1 else torch.zeros(1, dtype=dt, device=dev)
     step = (swl[:, 1:] - swl[:, :1]) / max(st.swivel_steps - 1, 1)  # (4, 1)
-    # stage A: both branches x the coarse swivel grid x the end-depth grid
-    N, M = grid.shape[1], d.numel()
-    P, BR, DS, DH = torch.meshgrid(torch.arange(N, device=dev), torch.arange(2, device=dev),
-                                   torch.arange(M, device=dev), torch.arange(M, device=dev), indexing="ij")
+    # stage A: both branches x the coarse swivel grid x the end hypotheses x the base- and
+    # end-depth grids
+    N, M, G = grid.shape[1], d.numel(), search.hypotheses
+    P, BR, HY, DS, DH = torch.meshgrid(torch.arange(N, device=dev), torch.arange(2, device=dev),
+                                       torch.arange(G, device=dev), torch.arange(M, device=dev),
+                                       torch.arange(M, device=dev), indexing="ij")
     phi = grid[:, P.flatten()].expand(B, 4, -1)
     branch = BR.flatten().expand(B, 4, -1)
+    hyp = HY.flatten().expand(B, 4, -1)
     bscale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
     ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
     chooser = None
     if temporal is not None:
-        chooser = _TemporalChooser(temporal[0], temporal[1], inferred, N, M * M, st)
-    best = search.best(phi, branch, ds, dh_, index=chooser)
+        chooser = _TemporalChooser(temporal[0], temporal[1], inferred, N, G * M * M, st)
+    best = search.best(phi, branch, hyp, ds, dh_, index=chooser)
     any_adm = best.admissible
     refine_extra = None if chooser is None else chooser.neighbour_cost
     three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
@@ -772,7 +841,8 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
             ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale * shrink
             dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep * shrink
             br2 = best.branch.unsqueeze(-1).expand_as(phi2)
-            best = search.best(phi2, br2, ds2, dh2, any_adm, extra=refine_extra)
+            hy2 = best.hyp.unsqueeze(-1).expand_as(phi2)
+            best = search.best(phi2, br2, hy2, ds2, dh2, any_adm, extra=refine_extra)
     reach_ok = best.reach
     phi_b = torch.where(reach_ok, best.phi, torch.zeros_like(best.phi))
     q123, Eb, cbest = best.q, best.E, best.cost
@@ -827,6 +897,9 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     proj = torch.where(torch.isfinite(joints_3d).all(-1, keepdim=True), proj, torch.full_like(proj, nan))
     out_2d = joints_2d.clone()
     out_2d[:, lj[:, 1]] = proj[:, lj[:, 1]]
+    # a hand / foot moved to its nearest-surface hypothesis is reported where the fit put it
+    moved = inferred & (best.hyp > 0)
+    out_2d[:, lj[:, 2]] = torch.where(moved.unsqueeze(-1), proj[:, lj[:, 2]], out_2d[:, lj[:, 2]])
 
     reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed)
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
@@ -906,6 +979,7 @@ def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None):
 class _Best(NamedTuple):
     phi: torch.Tensor  # (B, 4)
     branch: torch.Tensor
+    hyp: torch.Tensor  # which end hypothesis
     ds: torch.Tensor
     dh: torch.Tensor
     cost: torch.Tensor
@@ -920,9 +994,12 @@ class _Best(NamedTuple):
 class _Search:
     """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays."""
 
-    def __init__(self, body, lengths, Rb, S0, H0, ray_s, ray_h, prep, st):
+    def __init__(self, body, lengths, Rb, S0, ends, ray_s, prep, st):
         dt, dev = S0.dtype, S0.device
-        self.Rb, self.S0, self.H0, self.ray_s, self.ray_h, self.prep, self.st = Rb, S0, H0, ray_s, ray_h, prep, st
+        self.Rb, self.S0, self.ray_s, self.prep, self.st = Rb, S0, ray_s, prep, st
+        self.ends = ends  # (B, 4, G, 3): the end hypotheses, each moved along its own ray
+        self.end_rays = ends / ends.norm(dim=-1, keepdim=True)
+        self.hypotheses = ends.shape[2]
         dh = body.dh_tables(dt, dev).unsqueeze(0).repeat(lengths.shape[0], 1, 1, 1)  # (B, 4, 6, 4)
         dh[:, :, 1, 2], dh[:, :, 2, 2] = lengths[..., 0], lengths[..., 1]
         self.dh = dh.unsqueeze(2)  # (B, 4, 1, 6, 4): broadcasts over (B, 4, K)
@@ -930,10 +1007,14 @@ class _Search:
         self.len = lengths  # (B, 4, 2)
         self.swl = body.swivel_limits.to(dt).to(dev)  # (4, 2)
 
-    def evaluate(self, phi, branch, ds, dh):
+    def evaluate(self, phi, branch, hyp, ds, dh):
         """All ``(B, 4, K)`` -> cost (B, 4, K), E, S, H (B, 4, K, 3), q123 (B, 4, K, 3), reach, admissible."""
         S = self.S0.unsqueeze(2) + ds.unsqueeze(-1) * self.ray_s.unsqueeze(2)
-        H = self.H0.unsqueeze(2) + dh.unsqueeze(-1) * self.ray_h.unsqueeze(2)
+        if self.hypotheses == 1:
+            H = self.ends + dh.unsqueeze(-1) * self.end_rays
+        else:
+            ix = hyp.unsqueeze(-1).expand(*hyp.shape, 3)
+            H = torch.gather(self.ends, 2, ix) + dh.unsqueeze(-1) * torch.gather(self.end_rays, 2, ix)
         v = H - S
         Rb = self.Rb.unsqueeze(2)
         p = (Rb.transpose(-1, -2) @ v.unsqueeze(-1)).squeeze(-1)
@@ -962,12 +1043,12 @@ class _Search:
             cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
         return cost, E, S, H, q, reach, adm
 
-    def best(self, phi, branch, ds, dh, any_adm=None, extra=None, index=None) -> _Best:
+    def best(self, phi, branch, hyp, ds, dh, any_adm=None, extra=None, index=None) -> _Best:
         """The cheapest candidate; ``any_adm (B, 4)``: False where the limits are relaxed
         (default: where no candidate given here is within them). ``extra(S, E) -> (B, 4, K)``
         adds a cost; ``index(cost, E, S) -> (B, 4, 1)`` picks the candidate instead of the
         argmin (the temporal smoothing)."""
-        cost, E, S, H, q, reach, adm = self.evaluate(phi, branch, ds, dh)
+        cost, E, S, H, q, reach, adm = self.evaluate(phi, branch, hyp, ds, dh)
         total = cost if extra is None else cost + extra(S, E)
         if any_adm is None:
             any_adm = adm.any(-1)
@@ -980,7 +1061,7 @@ class _Search:
                 return torch.gather(x, -1, k).squeeze(-1)
             return torch.gather(x, 2, k.unsqueeze(-1).expand(*k.shape, x.shape[-1])).squeeze(2)
 
-        return _Best(pick(phi), pick(branch), pick(ds), pick(dh), pick(cost), pick(E), pick(S), pick(H), pick(q),
+        return _Best(pick(phi), pick(branch), pick(hyp), pick(ds), pick(dh), pick(cost), pick(E), pick(S), pick(H), pick(q),
                      pick(reach), any_adm)
 
 
@@ -1132,6 +1213,15 @@ class _Prep:
         self.base = torch.nan_to_num(joints_3d, nan=0.0)
         self.lj = lj
         self.specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
+        # the torso's spheres (from the lifted shoulders and hips) and, per limb, the spheres
+        # that must stay out of them: all but the half of the upper arm / thigh at the joint
+        self.torso, self.free = None, None
+        if st.collision_weight > 0:
+            from dpm4d_torch.kinematics.polisphere import body_spheres
+
+            tc, tr, _ = body_spheres(self.base, _sub_spec(spec, ("torso",)))
+            self.torso = (tc, tr)
+            self.free = [~((sp.part_id == sp.part_id[0]) & (sp.lam < 0.5)) for sp in self.specs]
         self.depth, self.camera, self.mask, self.st = depth, camera, mask, st
         self.mid_2d = None
         if mid_2d is not None and bool(torch.isfinite(mid_2d).all(-1).any()):
@@ -1161,9 +1251,40 @@ class _Prep:
             sk[:, :, self.lj[l, 2]] = H[:, l]
             c, r, _ = body_spheres(sk.reshape(B * K, J, 3), self.specs[l])
             n = c.shape[1]
-            per = _sphere_cost(c.reshape(B, K, n, 3), r.reshape(B, K, n), self.depth, self.camera, self.mask, self.st)
-            out.append(per.sum(-1))
+            c, r = c.reshape(B, K, n, 3), r.reshape(B, K, n)
+            hidden = _self_hidden(c, r, self.camera) if self.st.self_occlusion else None
+            per = _sphere_cost(c, r, self.depth, self.camera, self.mask, self.st, hidden)
+            total = per.sum(-1)
+            if self.torso is not None and l < 2:  # arms: a thigh is jointed to the torso, a shin seldom reaches it
+                total = total + self.st.collision_weight * _penetration(c[:, :, self.free[l]], r[:, :, self.free[l]],
+                                                                        *self.torso, self.st.collision_margin)
+            out.append(total)
         return torch.stack(out, 1)
+
+
+def _self_hidden(c, r, camera):
+    """``(B, K, S)`` bool: sphere ``i``'s centre is seen behind another sphere ``j`` of the same
+    candidate (its projected centre within ``j``'s projected radius, ``j`` nearer): the observed
+    surface in front of ``i`` is the limb itself (a forearm pointing at the camera behind its
+    hand), not an occluder."""
+    z = c[..., 2].clamp_min(1.0)
+    u = camera.fx * c[..., 0] / z
+    v = camera.fy * c[..., 1] / z
+    rp = camera.fx * r / z  # projected radius (px)
+    du = u.unsqueeze(-1) - u.unsqueeze(-2)  # (B, K, S_i, S_j)
+    dv = v.unsqueeze(-1) - v.unsqueeze(-2)
+    cover = (du * du + dv * dv < (rp * rp).unsqueeze(-2)) & (z.unsqueeze(-2) + r.unsqueeze(-2) < z.unsqueeze(-1))
+    return cover.any(-1)
+
+
+def _penetration(c, r, tc, tr, margin):
+    """``(B, K)`` mm / 50: how deep the spheres ``c, r (B, K, S)`` sink into the torso spheres
+    ``tc (B, T, 3), tr (B, T)`` beyond ``margin`` mm, summed over the limb's spheres (each its
+    deepest); the polisphere collision test as a cost."""
+    B, K, S, _ = c.shape
+    d = torch.cdist(c.reshape(B, K * S, 3), tc).reshape(B, K, S, -1)  # (B, K, S, T)
+    pen = (r.unsqueeze(-1) + tr[:, None, None] - margin - d).clamp_min(0)
+    return pen.amax(-1).sum(-1) / 50.0
 
 
 def _sub_spec(spec, parts):

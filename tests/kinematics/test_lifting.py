@@ -502,7 +502,8 @@ def test_hand_pixel_off_the_limb_recovered_by_wider_window(scene64):
     assert shifted is not None
     j2[0, o["LEFT_HAND"]] = shifted
     no_retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
-                         settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, retry_window=1))
+                         settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, retry_window=1,
+                                                   near_window=0))
     retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert not bool(no_retry.reachable[0, 0])
 
@@ -654,3 +655,102 @@ def test_occluded_ends_setting_checked(scene64):
     with pytest.raises(ValueError, match="occluded_ends"):
         lift_pose(sc.joints_2d[:1], sc.depth[:1], sc.camera, sc.body, spec=sc.spec,
                   settings=LiftingSettings(occluded_ends="guess"))
+
+
+def _arm_torso_penetration(J, spec):
+    """(B, 2) the arms' penetration cost into the torso spheres of the posed skeleton ``J``."""
+    from dpm4d_torch.kinematics.lifting import _LIMB_PARTS, _penetration, _sub_spec
+    from dpm4d_torch.kinematics.polisphere import body_spheres
+
+    tc, tr, _ = body_spheres(J, _sub_spec(spec, ("torso",)))
+    out = []
+    for l in range(2):
+        sp = _sub_spec(spec, _LIMB_PARTS[l])
+        free = ~((sp.part_id == sp.part_id[0]) & (sp.lam < 0.5))
+        c, r, _ = body_spheres(J, sp)
+        out.append(_penetration(c[:, None, free], r[:, None, free], tc, tr, 20.0)[:, 0])
+    return torch.stack(out, 1)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_penetration_hand_computed(dtype):
+    from dpm4d_torch.kinematics.lifting import _penetration
+
+    tc = torch.tensor([[[0.0, 0.0, 1000.0], [500.0, 0.0, 1000.0]]], dtype=dtype)
+    tr = torch.tensor([[100.0, 100.0]], dtype=dtype)
+    # K = 2 candidates of 2 spheres (r 50): 60 mm from the first torso sphere (sunk 150 - 20 - 60
+    # = 70 mm beyond the margin) and far away; both far away
+    c = torch.tensor([[[[60.0, 0.0, 1000.0], [0.0, 900.0, 1000.0]],
+                       [[0.0, 900.0, 1000.0], [0.0, -900.0, 1000.0]]]], dtype=dtype)
+    r = torch.full((1, 2, 2), 50.0, dtype=dtype)
+    torch.testing.assert_close(_penetration(c, r, tc, tr, 20.0), torch.tensor([[70.0 / 50.0, 0.0]], dtype=dtype))
+
+
+def test_collision_keeps_arms_out_of_the_torso():
+    """The polisphere collision test as evidence: the chosen arms sink less into the torso.
+
+    The bench scene's random poses (seed 1) include physically impossible ones (the true arm
+    inside the torso: penetration 6.1 / 15.4); without the term the lifter follows them."""
+    sc = synthetic_scene(24, seed=1)
+    j2 = _ends_only(sc.joints_2d, sc.body)
+    lj = sc.body.limb_joints
+    pen, err = {}, {}
+    for w in (0.0, 1.0):
+        r = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec, settings=LiftingSettings(collision_weight=w))
+        J = torch.where(torch.isfinite(r.joints_3d), r.joints_3d, sc.joints_3d)
+        pen[w] = float(_arm_torso_penetration(J, sc.spec).sum())
+        err[w] = float((r.joints_3d[:, lj[:2, 1]] - sc.joints_3d[:, lj[:2, 1]]).norm(dim=-1).median())
+    # measured: 20.0 -> 11.3; arm elbow median 19.9 -> 23.1 mm
+    assert pen[1.0] < 0.7 * pen[0.0]
+    assert err[1.0] < 26.0
+
+
+def test_self_hidden_spheres():
+    from dpm4d_torch.kinematics.lifting import _self_hidden
+
+    cam = PinholeCamera(500.0, 500.0, 160.0, 120.0, 320, 240)
+    # a sphere straight behind another on the same ray is hidden; one beside it is not; the
+    # front one never is
+    c = torch.tensor([[[[0.0, 0.0, 2000.0], [0.0, 0.0, 2300.0], [400.0, 0.0, 2300.0]]]], dtype=torch.float64)
+    r = torch.full((1, 1, 3), 50.0, dtype=torch.float64)
+    assert _self_hidden(c, r, cam).tolist() == [[[False, True, False]]]
+
+
+def test_near_surface_hypothesis_recovers_a_hand_before_the_chest(scene64):
+    """A hand held before the chest whose detected pixel misses it: that pixel's depth is the
+    torso behind; the nearest-surface hypothesis (near_window) finds the hand and moves it
+    (3-D and the reported 2-D) where the arm fits."""
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    j2 = _ends_only(sc.joints_2d[:1], sc.body)
+    depth = sc.depth[:1].clone()
+    hand = j2[0, o["LEFT_HAND"]].clone()
+    u, v = int(round(float(hand[0]))), int(round(float(hand[1])))
+    true_z = float(sc.joints_3d[0, o["LEFT_HAND"], 2])
+    # a torso-like surface 400 mm behind the hand where the image around it is empty
+    wall = true_z + 400.0
+    yy, xx = torch.meshgrid(torch.arange(depth.shape[2]), torch.arange(depth.shape[3]), indexing="ij")
+    region = ((yy - v).abs() <= 15) & ((xx - u).abs() <= 15)
+    depth[0, 0][region & (depth[0, 0] == 0)] = wall
+    shifted = hand.clone()
+    for du in range(3, 12):  # off the hand until the 5x5 window sees only the wall
+        cand = hand + torch.tensor([float(du), 0.0], dtype=hand.dtype)
+        if robust_depth(depth, cand.view(1, 1, 2)).item() == wall:
+            shifted = cand
+            break
+    assert not torch.equal(shifted, hand)
+    j2[0, o["LEFT_HAND"]] = shifted
+    st = LiftingSettings(retry_window=1)  # the full search (FAST's single depth misses the arm's fit)
+    plain = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=st)
+    near = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=dataclasses.replace(st, near_window=21))
+
+    def err3(r):
+        return float((r.joints_3d[0, o["LEFT_HAND"]] - sc.joints_3d[0, o["LEFT_HAND"]]).norm())
+
+    def err2(r):
+        return float((r.joints_2d[0, o["LEFT_HAND"]] - sc.joints_2d[0, o["LEFT_HAND"]]).norm())
+
+    assert err3(plain) > 300.0  # on the wall behind
+    assert err3(near) < 80.0
+    assert err2(plain) == pytest.approx(float((shifted - hand).norm()))  # the detection, unmoved
+    assert err2(near) < 0.5 * err2(plain)

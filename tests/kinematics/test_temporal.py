@@ -111,10 +111,11 @@ def test_smoothing_over_a_video_is_measurably_better(videos, dtype):
             jumps[w].append(dj[torch.isfinite(dj)])
     plain, smooth = torch.cat(errs[0.0]), torch.cat(errs[2.0])
     assert plain.numel() == smooth.numel() > 80
-    # measured (both dtypes, 144 limbs): median 29.6 -> 26.0 mm, mean 32.0 -> 28.8 mm, mean
-    # swivel change per frame 29.3 -> 7.9 deg
-    assert float(smooth.median()) < float(plain.median()) - 2.0
-    assert float(smooth.mean()) < float(plain.mean()) - 2.0
+    # measured (both dtypes, 144 limbs): median 24.7 -> 24.0 mm, mean 28.9 -> 27.0 mm, mean
+    # swivel change per frame 22.6 -> 9.2 deg (before the torso-collision and self-occlusion
+    # evidence made the single frames better: median 29.6 -> 26.0, mean 32.0 -> 28.8)
+    assert float(smooth.median()) < float(plain.median()) - 0.4
+    assert float(smooth.mean()) < float(plain.mean()) - 1.2
     assert float(torch.cat(jumps[2.0]).mean()) < 0.5 * float(torch.cat(jumps[0.0]).mean())
 
 
