@@ -1213,6 +1213,7 @@ class _Prep:
         self.base = torch.nan_to_num(joints_3d, nan=0.0)
         self.lj = lj
         self.specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
+        self.layouts = [self._limb_layout(l) for l in range(4)]
         # the torso's spheres (from the lifted shoulders and hips) and, per limb, the spheres
         # that must stay out of them: all but the half of the upper arm / thigh at the joint
         self.torso, self.free = None, None
@@ -1237,21 +1238,61 @@ class _Prep:
         c = st.detected_weight * d.clamp_max(st.detected_cap)
         return torch.where(torch.isfinite(c), c, torch.zeros_like(c))
 
-    def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
-        """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
+    def _limb_layout(self, l: int):
+        """Limb ``l``'s spheres as functions of its three joints only (the polisphere layout's
+        weights on base, middle, end; a foot's facing direction fixed by the frame's torso):
+        ``(W (S, 3), D (S, 3), offset (S,), facing (S,), f (B, 3) or None, radii (S,))``."""
+        from dpm4d_torch.kinematics.polisphere import _facing, body_spheres
+
+        sp = self.specs[l]
+        cols = [int(j) for j in self.lj[l]]
+        rest = torch.ones(sp.weights.shape[1], dtype=torch.bool)
+        rest[cols] = False
+        if bool((sp.weights[:, rest] != 0).any()) or bool((sp.dir_weights[:, rest] != 0).any()):
+            return None  # a layout that reads other joints: the general path
+        dt, dev = self.base.dtype, self.base.device
+        f = None
+        if bool(sp.facing.any()):  # the body's facing: the torso's, with this limb's base moved
+            names = sp.joint_names
+            if names[cols[0]] not in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP"):
+                return None
+            f = (_facing, names, cols[0])
+        _, r, _ = body_spheres(self.base[:1], sp)
+        return (sp.weights[:, cols].to(dt).to(dev), sp.dir_weights[:, cols].to(dt).to(dev), sp.offset.to(dt).to(dev),
+                sp.facing.to(dev), f, r[0])
+
+    def _spheres(self, l: int, S, E, H):
+        """``(B, K, S, 3)`` centres and ``(B, K, S)`` radii of limb ``l`` for candidates ``(B, K, 3)``."""
         from dpm4d_torch.kinematics.polisphere import body_spheres
 
-        B, _, K, _ = E.shape
-        J = self.base.shape[1]
+        B, K, _ = E.shape
+        lay = self.layouts[l]
+        if lay is None:
+            J = self.base.shape[1]
+            sk = self.base.unsqueeze(1).repeat(1, K, 1, 1)  # (B, K, J, 3)
+            sk[:, :, self.lj[l, 0]], sk[:, :, self.lj[l, 1]], sk[:, :, self.lj[l, 2]] = S, E, H
+            c, r, _ = body_spheres(sk.reshape(B * K, J, 3), self.specs[l])
+            return c.reshape(B, K, -1, 3), r.reshape(B, K, -1)
+        W, D, off, facing, f, r = lay
+        j3 = torch.stack([S, E, H], 2)  # (B, K, 3, 3)
+        c = torch.einsum("sj,bkjc->bksc", W, j3)
+        if bool((off != 0).any()):
+            d = torch.einsum("sj,bkjc->bksc", D, j3)
+            d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+            if f is not None:
+                fn, names, jb = f
+                sk = self.base.unsqueeze(1).expand(B, K, -1, -1).clone()
+                sk[:, :, jb] = S
+                fv = fn(sk.reshape(B * K, -1, 3), names).reshape(B, K, 1, 3)
+                d = torch.where(facing.view(1, 1, -1, 1), fv, d)
+            c = c + off.view(1, 1, -1, 1) * d
+        return c, r.expand(B, K, -1)
+
+    def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
+        """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
         out = []
         for l in range(4):
-            sk = self.base.unsqueeze(1).repeat(1, K, 1, 1)  # (B, K, J, 3)
-            sk[:, :, self.lj[l, 0]] = S[:, l]
-            sk[:, :, self.lj[l, 1]] = E[:, l]
-            sk[:, :, self.lj[l, 2]] = H[:, l]
-            c, r, _ = body_spheres(sk.reshape(B * K, J, 3), self.specs[l])
-            n = c.shape[1]
-            c, r = c.reshape(B, K, n, 3), r.reshape(B, K, n)
+            c, r = self._spheres(l, S[:, l], E[:, l], H[:, l])
             hidden = _self_hidden(c, r, self.camera) if self.st.self_occlusion else None
             per = _sphere_cost(c, r, self.depth, self.camera, self.mask, self.st, hidden)
             total = per.sum(-1)
