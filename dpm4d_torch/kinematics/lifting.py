@@ -1212,17 +1212,16 @@ class _Prep:
     def __init__(self, joints_3d, lj, spec, depth, camera, mask, st, mid_2d=None):
         self.base = torch.nan_to_num(joints_3d, nan=0.0)
         self.lj = lj
-        self.specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
-        self.layouts = [self._limb_layout(l) for l in range(4)]
+        static = _static_layouts(spec, lj, self.base.dtype, self.base.device)
+        self.specs, self.layouts, torso_spec, self.free = static
         # the torso's spheres (from the lifted shoulders and hips) and, per limb, the spheres
-        # that must stay out of them: all but the half of the upper arm / thigh at the joint
-        self.torso, self.free = None, None
+        # that must stay out of them (self.free): all but the half of the upper arm at the joint
+        self.torso = None
         if st.collision_weight > 0:
             from dpm4d_torch.kinematics.polisphere import body_spheres
 
-            tc, tr, _ = body_spheres(self.base, _sub_spec(spec, ("torso",)))
+            tc, tr, _ = body_spheres(self.base, torso_spec)
             self.torso = (tc, tr)
-            self.free = [~((sp.part_id == sp.part_id[0]) & (sp.lam < 0.5)) for sp in self.specs]
         self.depth, self.camera, self.mask, self.st = depth, camera, mask, st
         self.mid_2d = None
         if mid_2d is not None and bool(torch.isfinite(mid_2d).all(-1).any()):
@@ -1237,29 +1236,6 @@ class _Prep:
         d = (uv - self.mid_2d.unsqueeze(2)).norm(dim=-1) / st.detected_sigma
         c = st.detected_weight * d.clamp_max(st.detected_cap)
         return torch.where(torch.isfinite(c), c, torch.zeros_like(c))
-
-    def _limb_layout(self, l: int):
-        """Limb ``l``'s spheres as functions of its three joints only (the polisphere layout's
-        weights on base, middle, end; a foot's facing direction fixed by the frame's torso):
-        ``(W (S, 3), D (S, 3), offset (S,), facing (S,), f (B, 3) or None, radii (S,))``."""
-        from dpm4d_torch.kinematics.polisphere import _facing, body_spheres
-
-        sp = self.specs[l]
-        cols = [int(j) for j in self.lj[l]]
-        rest = torch.ones(sp.weights.shape[1], dtype=torch.bool)
-        rest[cols] = False
-        if bool((sp.weights[:, rest] != 0).any()) or bool((sp.dir_weights[:, rest] != 0).any()):
-            return None  # a layout that reads other joints: the general path
-        dt, dev = self.base.dtype, self.base.device
-        f = None
-        if bool(sp.facing.any()):  # the body's facing: the torso's, with this limb's base moved
-            names = sp.joint_names
-            if names[cols[0]] not in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP"):
-                return None
-            f = (_facing, names, cols[0])
-        _, r, _ = body_spheres(self.base[:1], sp)
-        return (sp.weights[:, cols].to(dt).to(dev), sp.dir_weights[:, cols].to(dt).to(dev), sp.offset.to(dt).to(dev),
-                sp.facing.to(dev), f, r[0])
 
     def _spheres(self, l: int, S, E, H):
         """``(B, K, S, 3)`` centres and ``(B, K, S)`` radii of limb ``l`` for candidates ``(B, K, 3)``."""
@@ -1290,17 +1266,69 @@ class _Prep:
 
     def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
         """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
-        out = []
-        for l in range(4):
-            c, r = self._spheres(l, S[:, l], E[:, l], H[:, l])
-            hidden = _self_hidden(c, r, self.camera) if self.st.self_occlusion else None
-            per = _sphere_cost(c, r, self.depth, self.camera, self.mask, self.st, hidden)
-            total = per.sum(-1)
-            if self.torso is not None and l < 2:  # arms: a thigh is jointed to the torso, a shin seldom reaches it
-                total = total + self.st.collision_weight * _penetration(c[:, :, self.free[l]], r[:, :, self.free[l]],
-                                                                        *self.torso, self.st.collision_margin)
-            out.append(total)
+        spheres = [self._spheres(l, S[:, l], E[:, l], H[:, l]) for l in range(4)]
+        hidden = None
+        if self.st.self_occlusion:
+            hidden = torch.cat([_self_hidden(c, r, self.camera) for c, r in spheres], -1)
+        # the four limbs' spheres side by side: one pass of the per-sphere cost (elementwise)
+        per = _sphere_cost(torch.cat([c for c, _ in spheres], 2), torch.cat([r for _, r in spheres], 2),
+                           self.depth, self.camera, self.mask, self.st, hidden)
+        out, a = [], 0
+        for c, _ in spheres:
+            out.append(per[..., a : a + c.shape[2]].sum(-1))
+            a += c.shape[2]
+        if self.torso is not None:  # arms: a thigh is jointed to the torso, a shin seldom reaches it
+            K = S.shape[2]
+            arm_c = torch.cat([spheres[l][0][:, :, self.free[l]] for l in range(2)], 1)
+            arm_r = torch.cat([spheres[l][1][:, :, self.free[l]] for l in range(2)], 1)
+            pen = self.st.collision_weight * _penetration(arm_c, arm_r, *self.torso, self.st.collision_margin)
+            out[0], out[1] = out[0] + pen[:, :K], out[1] + pen[:, K:]
         return torch.stack(out, 1)
+
+
+#: per polisphere layout (by identity): its limb sub-layouts and their 3-joint forms
+_STATIC: dict = {}
+
+
+def _static_layouts(spec, lj, dt, dev):
+    """``(specs, layouts, torso spec, free)`` of :class:`_Prep`, computed once per layout,
+    dtype and device: the sub-layout of each limb, its spheres as functions of its three
+    joints only (the layout's weights on base, middle, end: ``(W (S, 3), D (S, 3), offset (S,),
+    facing (S,), facing function or None, radii (S,))``, or None where the layout reads other
+    joints), the torso's sub-layout and the spheres that the collision test checks."""
+    import weakref
+
+    from dpm4d_torch.kinematics.polisphere import _facing, body_spheres
+
+    key = (id(spec), tuple(int(j) for j in lj.flatten()), dt, str(dev))
+    hit = _STATIC.get(key)
+    if hit is not None and hit[0]() is spec:
+        return hit[1]
+    specs = [_sub_spec(spec, parts) for parts in _LIMB_PARTS]
+    layouts = []
+    for l, sp in enumerate(specs):
+        cols = [int(j) for j in lj[l]]
+        rest = torch.ones(sp.weights.shape[1], dtype=torch.bool)
+        rest[cols] = False
+        lay = None
+        if not bool((sp.weights[:, rest] != 0).any()) and not bool((sp.dir_weights[:, rest] != 0).any()):
+            f = None
+            if bool(sp.facing.any()):  # the body's facing: the torso's, with this limb's base moved
+                if sp.joint_names[cols[0]] in ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP"):
+                    f = (_facing, sp.joint_names, cols[0])
+                else:
+                    layouts.append(None)
+                    continue
+            _, r, _ = body_spheres(torch.zeros(1, sp.weights.shape[1], 3, dtype=dt, device=dev), sp)
+            lay = (sp.weights[:, cols].to(dt).to(dev), sp.dir_weights[:, cols].to(dt).to(dev),
+                   sp.offset.to(dt).to(dev), sp.facing.to(dev), f, r[0])
+        layouts.append(lay)
+    free = [~((sp.part_id == sp.part_id[0]) & (sp.lam < 0.5)).to(dev) for sp in specs]
+    out = (specs, layouts, _sub_spec(spec, ("torso",)), free)
+    if len(_STATIC) > 64:
+        _STATIC.clear()
+    _STATIC[key] = (weakref.ref(spec), out)
+    return out
 
 
 def _self_hidden(c, r, camera):
