@@ -566,27 +566,36 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
 
 
 def _features(hist: torch.Tensor, B: int, layout: Layout, dtype: torch.dtype, pad, groups: int) -> list:
-    """Normalisation of the flat histogram and each level's crop (padded with ``pad``)."""
+    """Normalisation of the flat histogram and each level's crop (padded with ``pad``).
+
+    Where the C kernel runs, each level's features go straight into its padded map
+    (``native.features``: no feature canvas, no crop copies, the same numbers)."""
     ws = _workspace()
     dev = hist.device
     sbin = layout.sbin
     chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
     ncell = chc * cwc
     hist = hist[: B * 18 * ncell].reshape(B, 18, chc, cwc)
+    py, px = (0, 0) if pad is None else (pad[0] + 1, pad[1] + 1)
+    # histogram cell (1, 1) of a level is atlas (cy + 1, cx + 1): output cell (cy, cx)
+    crops = [(oy // sbin, ox // sbin, hc - 2, wc - 2) for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins)]
+    from dpm4d_torch.features import native as _native
+
+    if _native_normalise_agrees(dtype):
+        # the C kernel: each level's features straight into its padded map (the same numbers)
+        res = _native.features(hist, _EPS, crops, groups if pad is not None else 1, (py, px))
+        if res is not None:
+            return res
     feat = normalise(hist, out=ws.get("feat", (B, 32, chc - 2, cwc - 2), dtype, dev))  # cropped and copied below
     out = []
-    if pad is not None:
-        py, px = pad[0] + 1, pad[1] + 1
-        bo = B // groups
-    for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
-        cy, cx = oy // sbin, ox // sbin  # histogram cell (1, 1) of the level is atlas (cy+1, cx+1) -> feat (cy, cx)
-        crop = feat[:, :, cy : cy + hc - 2, cx : cx + wc - 2]
+    bo = B // groups
+    for cy, cx, h, w in crops:
+        crop = feat[:, :, cy : cy + h, cx : cx + w]
         if pad is None:
             out.append(crop.clone(memory_format=torch.contiguous_format))
             continue
         # As pyramid.pad_features of the channel-stacked crops: zeros, the truncation
         # channels 1 in the padding, the features (truncation 0) inside.
-        h, w = hc - 2, wc - 2
         o = feat.new_zeros(bo, 32 * groups, h + 2 * py, w + 2 * px)
         o[:, 31::32] = 1.0
         for g in range(groups):

@@ -116,6 +116,26 @@ def test_normalise_equals_tensor_code(dtype, threads):
     assert not native.normalise(torch.rand(1, 18, 3, 3, dtype=dtype), torch.empty(1, 32, 1, 1, dtype=dtype), 1e-4)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("pad,groups", [(None, 1), (None, 2), ((3, 2), 1), ((3, 2), 2), ((0, 0), 2)])
+def test_level_features_equal_tensor_code(dtype, pad, groups):
+    """native.features (each level's features straight into its padded map) == the tensor
+    code's normalisation, crops and padding, bit for bit."""
+    from dpm4d_torch.features import atlas
+
+    lay = atlas.make_layout(((40, 52), (35, 45), (22, 30), (17, 23), (15, 14)), 4)
+    chc, cwc = lay.canvas[0] // 4, lay.canvas[1] // 4
+    g = torch.Generator().manual_seed(37)
+    hist = (torch.rand(2, 18, chc, cwc, generator=g, dtype=torch.float64) ** 4 * 300).to(dtype)
+    hist[torch.rand(hist.shape, generator=g) < 0.3] = 0.0
+    flat = torch.cat([hist.reshape(-1), torch.zeros(cwc + 2, dtype=dtype)])
+    got = atlas._features(flat, 2, lay, dtype, pad, groups)
+    want = _off(lambda: atlas._features(flat, 2, lay, dtype, pad, groups))
+    assert len(got) == len(want) == 5
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and a.is_contiguous() and torch.equal(a, b)
+
+
 def test_off_switch_and_grey():
     """use_native(False) takes the tensor code; grey (1-channel) HOG levels agree too."""
     from dpm4d_torch.features.hog import hog_levels

@@ -27,7 +27,7 @@ import torch
 from dpm4d_torch import _c_kernels
 
 __all__ = ["native_enabled", "use_native", "usable", "csr", "resample_pass", "band_rgb", "band_depth", "votes",
-           "fill_holes", "normalise", "library_path"]
+           "fill_holes", "normalise", "features", "library_path"]
 
 _SOURCES = [Path(__file__).with_name("hog_native.c")]
 
@@ -71,6 +71,9 @@ def _declare(lib: ctypes.CDLL) -> None:
         fn.restype = ctypes.c_int
         fn = getattr(lib, f"hog_normalise_{suf}")
         fn.argtypes = [ptr, ptr, i64, i64, i64, i64, ptr]
+        fn.restype = ctypes.c_int
+        fn = getattr(lib, f"hog_features_{suf}")
+        fn.argtypes = [ptr, ptr, i64, i64, i64, i64, i64, ptr, ptr, i64, i64, i64]
         fn.restype = ctypes.c_int
 
 
@@ -212,28 +215,68 @@ def _torch_lanes(dtype: torch.dtype) -> int | None:
     return None if nbytes is None else nbytes // torch.empty((), dtype=dtype).element_size()
 
 
+def _normalisers(hist: torch.Tensor, eps: float):
+    """``(lanes, suffix, nrm)`` for the normalisation kernels, ``nrm = 1 / sqrt(blk + eps)``
+    ``(B, hc − 1, wc − 1)`` (the kernel's block energies, torch's sqrt as the tensor code), or
+    None where the kernel cannot reproduce torch's sums (an unknown capability, a single output
+    cell, whose 18-row sum is a contiguous inner reduction in another order) or take ``hist``."""
+    lanes = _torch_lanes(hist.dtype)
+    B, _, hc, wc = hist.shape
+    if (lanes is None or (hc - 2) * (wc - 2) < 2 or not native_enabled() or hist.device.type != "cpu"
+            or hist.dtype not in (torch.float32, torch.float64) or not hist.is_contiguous() or _lib() is None
+            or (hist.requires_grad and torch.is_grad_enabled())):
+        return None
+    suf = "f32" if hist.dtype == torch.float32 else "f64"
+    blk = torch.empty(B, hc - 1, wc - 1, dtype=hist.dtype)
+    _check(getattr(_lib(), f"hog_energy_{suf}")(hist.data_ptr(), B, hc, wc, lanes, blk.data_ptr()))
+    return lanes, suf, 1.0 / torch.sqrt(blk + eps)  # as the tensor code
+
+
 def normalise(hist: torch.Tensor, out: torch.Tensor, eps: float) -> bool:
     """``atlas.normalise`` of ``hist`` ``(B, 18, hc, wc)`` into ``out`` ``(B, 32, hc − 2, wc − 2)``,
     both contiguous float32/float64 CPU tensors of one dtype, bit for bit.
 
     The C kernel sums over orientations in the order of torch's sum for this CPU capability
     (with several threads torch splits the columns at 128-byte boundaries, whole blocks of 4
-    vectors, which keeps every column's order), and takes the block normalisers
-    ``1 / sqrt(blk + eps)`` ``(B, hc − 1, wc − 1)`` from torch (its sqrt, as the tensor code).
-    Returns False (nothing done) where the kernel cannot reproduce torch's order (an unknown
-    capability, a single output cell) or cannot take the tensors.
+    vectors, which keeps every column's order), and takes the block normalisers from torch
+    (see :func:`_normalisers`). Returns False (nothing done) where the kernel cannot reproduce
+    torch's order or cannot take the tensors.
     """
-    lanes = _torch_lanes(hist.dtype)
-    B, _, hc, wc = hist.shape
-    # (one output cell: its 18-row sum is a contiguous inner reduction, another order)
-    if (lanes is None or (hc - 2) * (wc - 2) < 2 or not native_enabled() or hist.device.type != "cpu"
-            or hist.dtype not in (torch.float32, torch.float64) or out.dtype != hist.dtype
-            or not (hist.is_contiguous() and out.is_contiguous()) or _lib() is None
-            or (hist.requires_grad and torch.is_grad_enabled())):
+    if out.dtype != hist.dtype or not out.is_contiguous():
         return False
-    suf = "f32" if hist.dtype == torch.float32 else "f64"
-    blk = torch.empty(B, hc - 1, wc - 1, dtype=hist.dtype)
-    _check(getattr(_lib(), f"hog_energy_{suf}")(hist.data_ptr(), B, hc, wc, lanes, blk.data_ptr()))
-    nrm = 1.0 / torch.sqrt(blk + eps)  # (B, hc − 1, wc − 1), as the tensor code
+    prep = _normalisers(hist, eps)
+    if prep is None:
+        return False
+    lanes, suf, nrm = prep
+    B, _, hc, wc = hist.shape
     _check(getattr(_lib(), f"hog_normalise_{suf}")(hist.data_ptr(), nrm.data_ptr(), B, hc, wc, lanes, out.data_ptr()))
     return True
+
+
+def features(hist: torch.Tensor, eps: float, crops, groups: int, pad: tuple[int, int]) -> list[torch.Tensor] | None:
+    """:func:`normalise`'s features of some crops of the output canvas, each straight into its
+    own padded map (``atlas._features``: no output canvas, no copies), or None (as
+    :func:`normalise`).
+
+    Args:
+        hist: ``(B, 18, hc, wc)`` contiguous float32/float64.
+        crops: per level ``(cy, cx, h, w)``: output cells ``cy .. cy + h − 1``, ``cx .. cx + w − 1``.
+        groups: image ``b = g·(B / groups) + i`` goes to batch row ``i``, channels ``32 g .. 32 g + 31``.
+        pad: ``(py, px)`` cells around each map: zeros, the truncation channels (31 of each
+            group) 1.
+
+    Returns:
+        One contiguous ``(B / groups, 32·groups, h + 2 py, w + 2 px)`` tensor per crop.
+    """
+    prep = _normalisers(hist, eps)
+    if prep is None:
+        return None
+    lanes, suf, nrm = prep
+    B, _, hc, wc = hist.shape
+    py, px = pad
+    outs = [torch.empty(B // groups, 32 * groups, h + 2 * py, w + 2 * px, dtype=hist.dtype) for _, _, h, w in crops]
+    geom = torch.tensor([v for c in crops for v in c], dtype=torch.int64)
+    ptrs = (ctypes.c_void_p * len(outs))(*[o.data_ptr() for o in outs])
+    _check(getattr(_lib(), f"hog_features_{suf}")(hist.data_ptr(), nrm.data_ptr(), B, hc, wc, lanes, len(outs),
+                                                   geom.data_ptr(), ptrs, groups, py, px))
+    return outs

@@ -419,68 +419,105 @@ static int64_t torch_seq_columns(int64_t N, int64_t V) {
         return 0;                                                                                                \
     }                                                                                                            \
                                                                                                                  \
-    /* hist (B, 18, hc, wc), nrm (B, hc-1, wc-1) = 1/sqrt(blk + eps) -> out (B, 32, hc-2, wc-2), all           \
-       contiguous: atlas.normalise's products, clamps and sums in its order (normaliser j = 0..3 of output     \
-       cell (r, c) is nrm[r+1, c+1], nrm[r, c+1], nrm[r+1, c], nrm[r, c]; sensitive and insensitive            \
-       ((t0 + t1) + t2) + t3, then * 0.5; texture j: torch's sum over the 18 clamped products, * 0.2357). */   \
-    int hog_normalise_##SUF(const T *hist, const T *nrm, int64_t B, int64_t hc, int64_t wc, int64_t V, T *out) { \
-        const int64_t N = hc * wc, oh = hc - 2, ow = wc - 2, M = oh * ow, seq = torch_seq_columns(M, V);         \
+    /* The 32 features of output cells (fr, fc0 .. fc0+n-1) of one image (h: its (18, hc, wc) histogram,         \
+       nb: its (hc-1, wc-1) normalisers) into dst[ch * cs + c]: atlas.normalise's products, clamps and sums      \
+       in its order (normaliser j = 0..3 of output cell (r, c) is nrm[r+1, c+1], nrm[r, c+1], nrm[r+1, c],       \
+       nrm[r, c]; sensitive and insensitive ((t0 + t1) + t2) + t3, then * 0.5; texture j: torch's sum over       \
+       the 18 clamped products, sequential for the first s0 cells, * 0.2357). t: 18 * n scratch. */              \
+    static void normalise_span_##SUF(const T *h, const T *nb, int64_t hc, int64_t wc, int64_t fr, int64_t fc0,      \
+                                     int64_t n, int64_t s0, T *t, T *dst, int64_t cs) {                           \
+        const int64_t N = hc * wc;                                                                               \
         const T cap = (T)0.2, half = (T)0.5, tex = (T)0.2357;                                                    \
+        for (int j = 0; j < 4; j++) {                                                                            \
+            const T *nr = nb + (fr + (j == 0 || j == 2)) * (wc - 1) + fc0 + (j < 2);                             \
+            for (int o = 0; o < 18; o++) {                                                                       \
+                const T *hr = h + o * N + (fr + 1) * wc + fc0 + 1;                                               \
+                T *tr = t + o * n, *d = dst + o * cs;                                                            \
+                if (j == 0) {                                                                                    \
+                    for (int64_t c = 0; c < n; c++) {                                                            \
+                        T v = hr[c] * nr[c];                                                                     \
+                        v = v > cap ? cap : v;                                                                   \
+                        tr[c] = v;                                                                               \
+                        d[c] = v;                                                                                \
+                    }                                                                                            \
+                } else {                                                                                         \
+                    for (int64_t c = 0; c < n; c++) {                                                            \
+                        T v = hr[c] * nr[c];                                                                     \
+                        v = v > cap ? cap : v;                                                                   \
+                        tr[c] = v;                                                                               \
+                        d[c] = d[c] + v;                                                                         \
+                    }                                                                                            \
+                }                                                                                                \
+            }                                                                                                    \
+            for (int o = 0; o < 9; o++) {                                                                        \
+                const T *h0 = h + o * N + (fr + 1) * wc + fc0 + 1, *h1 = h0 + 9 * N;                             \
+                T *d = dst + (18 + o) * cs;                                                                      \
+                if (j == 0) {                                                                                    \
+                    for (int64_t c = 0; c < n; c++) {                                                            \
+                        T v = (h0[c] + h1[c]) * nr[c];                                                           \
+                        d[c] = v > cap ? cap : v;                                                                \
+                    }                                                                                            \
+                } else {                                                                                         \
+                    for (int64_t c = 0; c < n; c++) {                                                            \
+                        T v = (h0[c] + h1[c]) * nr[c];                                                           \
+                        d[c] = d[c] + (v > cap ? cap : v);                                                       \
+                    }                                                                                            \
+                }                                                                                                \
+            }                                                                                                    \
+            torch_rows_sum_##SUF(t, n, 18, n, s0 < 0 ? 0 : s0, dst + (27 + j) * cs);                             \
+        }                                                                                                        \
+        for (int o = 0; o < 27; o++) {                                                                           \
+            T *d = dst + o * cs;                                                                                 \
+            for (int64_t c = 0; c < n; c++) d[c] = d[c] * half;                                                  \
+        }                                                                                                        \
+        for (int o = 27; o < 31; o++) {                                                                          \
+            T *d = dst + o * cs;                                                                                 \
+            for (int64_t c = 0; c < n; c++) d[c] = d[c] * tex;                                                   \
+        }                                                                                                        \
+        for (int64_t c = 0; c < n; c++) dst[31 * cs + c] = 0;                                                    \
+    }                                                                                                            \
+                                                                                                                 \
+    /* hist (B, 18, hc, wc), nrm (B, hc-1, wc-1) = 1/sqrt(blk + eps) -> out (B, 32, hc-2, wc-2), all           \
+       contiguous (V: torch's lanes for T). */                                                                   \
+    int hog_normalise_##SUF(const T *hist, const T *nrm, int64_t B, int64_t hc, int64_t wc, int64_t V, T *out) { \
+        const int64_t oh = hc - 2, ow = wc - 2, M = oh * ow, seq = torch_seq_columns(M, V);                      \
         T *t = (T *)malloc(sizeof(T) * 18 * ow);                                                                 \
         if (!t) return 1;                                                                                        \
-        for (int64_t b = 0; b < B; b++) {                                                                        \
-            const T *h = hist + b * 18 * N, *nb = nrm + b * (hc - 1) * (wc - 1);                                \
-            T *ob = out + b * 32 * M;                                                                            \
-            for (int64_t r = 0; r < oh; r++) {                                                                   \
-                int64_t s0 = seq - r * ow;                                                                       \
-                for (int j = 0; j < 4; j++) {                                                                    \
-                    const T *n = nb + (r + (j == 0 || j == 2)) * (wc - 1) + (j < 2);                             \
-                    for (int o = 0; o < 18; o++) {                                                               \
-                        const T *hr = h + o * N + (r + 1) * wc + 1;                                              \
-                        T *tr = t + o * ow, *dst = ob + o * M + r * ow;                                          \
-                        if (j == 0) {                                                                            \
-                            for (int64_t c = 0; c < ow; c++) {                                                   \
-                                T v = hr[c] * n[c];                                                              \
-                                v = v > cap ? cap : v;                                                           \
-                                tr[c] = v;                                                                       \
-                                dst[c] = v;                                                                      \
-                            }                                                                                    \
-                        } else {                                                                                 \
-                            for (int64_t c = 0; c < ow; c++) {                                                   \
-                                T v = hr[c] * n[c];                                                              \
-                                v = v > cap ? cap : v;                                                           \
-                                tr[c] = v;                                                                       \
-                                dst[c] = dst[c] + v;                                                             \
-                            }                                                                                    \
-                        }                                                                                        \
-                    }                                                                                            \
-                    for (int o = 0; o < 9; o++) {                                                                \
-                        const T *h0 = h + o * N + (r + 1) * wc + 1, *h1 = h0 + 9 * N;                            \
-                        T *dst = ob + (18 + o) * M + r * ow;                                                     \
-                        if (j == 0) {                                                                            \
-                            for (int64_t c = 0; c < ow; c++) {                                                   \
-                                T v = (h0[c] + h1[c]) * n[c];                                                    \
-                                dst[c] = v > cap ? cap : v;                                                      \
-                            }                                                                                    \
-                        } else {                                                                                 \
-                            for (int64_t c = 0; c < ow; c++) {                                                   \
-                                T v = (h0[c] + h1[c]) * n[c];                                                    \
-                                dst[c] = dst[c] + (v > cap ? cap : v);                                           \
-                            }                                                                                    \
-                        }                                                                                        \
-                    }                                                                                            \
-                    torch_rows_sum_##SUF(t, ow, 18, ow, s0 < 0 ? 0 : s0, ob + (27 + j) * M + r * ow);            \
+        for (int64_t b = 0; b < B; b++)                                                                          \
+            for (int64_t r = 0; r < oh; r++)                                                                     \
+                normalise_span_##SUF(hist + b * 18 * hc * wc, nrm + b * (hc - 1) * (wc - 1), hc, wc, r, 0, ow,   \
+                                     seq - r * ow, t, out + b * 32 * M + r * ow, M);                             \
+        free(t);                                                                                                 \
+        return 0;                                                                                                \
+    }                                                                                                            \
+                                                                                                                 \
+    /* hog_normalise's output cells of L levels straight into their padded feature maps (atlas._features):     \
+       level l covers output cells (cy, cx) .. (cy + h - 1, cx + w - 1) (geom[4l .. 4l+3] = cy, cx, h, w) and  \
+       goes to outs[l], contiguous (B / groups, 32 * groups, h + 2 py, w + 2 px): image b = g * (B / groups)   \
+       + i to batch row i, channels 32 g .. 32 g + 31, the features in the middle, zeros around them with     \
+       channel 31 (truncation) 1 there. */                                                                       \
+    int hog_features_##SUF(const T *hist, const T *nrm, int64_t B, int64_t hc, int64_t wc, int64_t V, int64_t L,  \
+                           const int64_t *geom, T *const *outs, int64_t groups, int64_t py, int64_t px) {         \
+        const int64_t ow = wc - 2, seq = torch_seq_columns((hc - 2) * ow, V), bo = B / groups;                   \
+        int64_t wmax = 1;                                                                                        \
+        for (int64_t l = 0; l < L; l++) wmax = geom[4 * l + 3] > wmax ? geom[4 * l + 3] : wmax;                  \
+        T *t = (T *)malloc(sizeof(T) * 18 * wmax);                                                               \
+        if (!t) return 1;                                                                                        \
+        for (int64_t l = 0; l < L; l++) {                                                                        \
+            const int64_t cy = geom[4 * l], cx = geom[4 * l + 1], h = geom[4 * l + 2], w = geom[4 * l + 3];     \
+            const int64_t H2 = h + 2 * py, W2 = w + 2 * px, cs = H2 * W2;                                        \
+            for (int64_t b = 0; b < B; b++) {                                                                    \
+                T *ob = outs[l] + ((b % bo) * 32 * groups + 32 * (b / bo)) * cs;                                 \
+                for (int ch = 0; ch < 32; ch++) {                                                                \
+                    T *p = ob + ch * cs;                                                                         \
+                    const T v = ch == 31 ? (T)1 : (T)0;                                                          \
+                    for (int64_t i = 0; i < py * W2; i++) p[i] = v, p[(H2 - py) * W2 + i] = v;                  \
+                    for (int64_t r = py; r < H2 - py; r++)                                                       \
+                        for (int64_t i = 0; i < px; i++) p[r * W2 + i] = v, p[r * W2 + W2 - px + i] = v;        \
                 }                                                                                                \
-                for (int o = 0; o < 27; o++) {                                                                   \
-                    T *dst = ob + o * M + r * ow;                                                                \
-                    for (int64_t c = 0; c < ow; c++) dst[c] = dst[c] * half;                                     \
-                }                                                                                                \
-                for (int o = 27; o < 31; o++) {                                                                  \
-                    T *dst = ob + o * M + r * ow;                                                                \
-                    for (int64_t c = 0; c < ow; c++) dst[c] = dst[c] * tex;                                      \
-                }                                                                                                \
-                T *z = ob + 31 * M + r * ow;                                                                     \
-                for (int64_t c = 0; c < ow; c++) z[c] = 0;                                                       \
+                for (int64_t r = 0; r < h; r++)                                                                  \
+                    normalise_span_##SUF(hist + b * 18 * hc * wc, nrm + b * (hc - 1) * (wc - 1), hc, wc, cy + r,  \
+                                         cx, w, seq - (cy + r) * ow - cx, t, ob + (py + r) * W2 + px, cs);       \
             }                                                                                                    \
         }                                                                                                        \
         free(t);                                                                                                 \
