@@ -63,21 +63,21 @@ int rs_cols(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_
     return 0;
 }
 
-/* The literal scan on a row of gradients: bins (0..17) of n pixels. */
-static void scan_row(const double *gx, const double *gy, double *best, int32_t *o, int64_t n) {
+/* The literal scan on a row of gradients: bins (0..17) of n pixels (the 9 unit vectors unrolled
+   pixel by pixel, the running best in registers: vectorised over the pixels). */
+static void scan_row(const double *gx, const double *gy, int32_t *o, int64_t n) {
     for (int64_t j = 0; j < n; j++) {
-        best[j] = 0.0;
-        o[j] = 0;
-    }
-    for (int k = 0; k < 9; k++) {
-        const double u = UU[k], v = VV[k];
-        for (int64_t j = 0; j < n; j++) {
-            double dot = gx[j] * u + gy[j] * v;
-            double b = best[j];
+        const double x = gx[j], y = gy[j];
+        double b = 0.0;
+        int32_t bin = 0;
+#pragma GCC unroll 9
+        for (int k = 0; k < 9; k++) {
+            double dot = x * UU[k] + y * VV[k];
             int pos = dot > b, neg = -dot > b;
-            o[j] = pos ? k : (neg ? k + 9 : o[j]);
-            best[j] = pos ? dot : (neg ? -dot : b);
+            bin = pos ? k : (neg ? k + 9 : bin);
+            b = pos ? dot : (neg ? -dot : b);
         }
+        o[j] = bin;
     }
 }
 
@@ -93,22 +93,22 @@ static void write_row(const int32_t *o, const double *m2, int64_t n, uint8_t *bi
     }
 }
 
-/* The row buffers of a band kernel: a row's gradients, squared magnitudes and scan state (n
-   pixels each), and its bins. */
+/* The row buffers of a band kernel: a row's gradients and squared magnitudes (n pixels each),
+   and its bins. */
 typedef struct {
-    double *buf, *gx, *gy, *m2, *best;
+    double *buf, *gx, *gy, *m2;
     int32_t *o;
 } band_rows;
 
 static int band_rows_alloc(band_rows *w, int64_t n) {
-    w->buf = (double *)malloc(sizeof(double) * 4 * n);
+    w->buf = (double *)malloc(sizeof(double) * 3 * n);
     w->o = (int32_t *)malloc(sizeof(int32_t) * n);
     if (!w->buf || !w->o) {
         free(w->buf);
         free(w->o);
         return 1;
     }
-    w->gx = w->buf, w->gy = w->buf + n, w->m2 = w->buf + 2 * n, w->best = w->buf + 3 * n;
+    w->gx = w->buf, w->gy = w->buf + n, w->m2 = w->buf + 2 * n;
     return 0;
 }
 
@@ -121,7 +121,7 @@ static void band_rows_free(band_rows *w) {
    (B, CH-2, n), see write_row). */
 static void band_row_out(band_rows *w, int64_t n, int64_t b, int64_t i, int64_t CH, uint8_t *bins, double *m2out,
                          float *mag32) {
-    scan_row(w->gx, w->gy, w->best, w->o, n);
+    scan_row(w->gx, w->gy, w->o, n);
     const int64_t off = (b * (CH - 2) + i) * n;
     write_row(w->o, w->m2, n, bins + off, m2out ? m2out + off : 0, mag32 ? mag32 + off : 0);
 }
