@@ -1,4 +1,5 @@
-"""Building and loading the package's small C kernels (``inference/native``, ``features/native``).
+"""Building and loading the package's small C kernels (``inference/native``, ``features/native``,
+``kinematics/native``).
 
 Each kernel is one C file (with the headers it includes), compiled once per machine with the
 system C compiler (``$CC``, else ``cc``/``gcc``/``clang``) into ``$DPM4D_CACHE`` (default

@@ -557,6 +557,14 @@ def sphere_evidence_cost(
 def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
     B, K, S, _ = centres.shape
     _, _, H, W = depth.shape
+    if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
+        from dpm4d_torch.kinematics import native
+
+        out = native.sphere_cost(centres, radii, depth, mask, camera,
+                                 (st.free_cap, st.free_scale, st.occluded_weight, st.occluded_free, st.surface_bonus,
+                                  st.tolerance, st.hole_cost, st.background_cost), hidden)
+        if out is not None:
+            return out
     fin = torch.isfinite(centres).all(-1) & torch.isfinite(radii)
     c = torch.where(fin.unsqueeze(-1), centres, torch.ones_like(centres))
     if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
@@ -1350,6 +1358,11 @@ def _penetration(c, r, tc, tr, margin):
     """``(B, K)`` mm / 50: how deep the spheres ``c, r (B, K, S)`` sink into the torso spheres
     ``tc (B, T, 3), tr (B, T)`` beyond ``margin`` mm, summed over the limb's spheres (each its
     deepest); the polisphere collision test as a cost."""
+    from dpm4d_torch.kinematics import native
+
+    out = native.penetration(c, r, tc, tr, margin)
+    if out is not None:
+        return out
     B, K, S, _ = c.shape
     d = torch.cdist(c.reshape(B, K * S, 3), tc).reshape(B, K, S, -1)  # (B, K, S, T)
     pen = (r.unsqueeze(-1) + tr[:, None, None] - margin - d).clamp_min(0)
