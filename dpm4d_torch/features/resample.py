@@ -245,16 +245,8 @@ def _native_separable(x: torch.Tensor, rows_terms, cols_terms, out: torch.Tensor
         return None
     B, C = x.shape[:2]
     h, w = rows_terms[0].numel() - 1, cols_terms[0].numel() - 1
-    rows = _scratch("native_rows", (B, C, h, x.shape[-1]), x)
-    if not _native.resample_pass(x, rows, rows_terms, -2):
-        return None
     res = out if out is not None else x.new_empty(B, C, h, w)
-    if not _native.resample_pass(rows, res, cols_terms, -1):
-        if out is not None:
-            return None
-        res = res.contiguous()
-        _native.resample_pass(rows, res, cols_terms, -1)
-    return res
+    return res if _native.resample_separable(x, res, rows_terms, cols_terms) else None
 
 
 # Per-thread scratch of the exact passes (the pyramid resizes the same frame sizes again and

@@ -26,7 +26,7 @@ import torch
 
 from dpm4d_torch import _c_kernels
 
-__all__ = ["native_enabled", "use_native", "usable", "csr", "resample_pass", "band_rgb", "band_depth", "votes",
+__all__ = ["native_enabled", "use_native", "usable", "csr", "resample_separable", "band_rgb", "band_depth", "votes",
            "fill_holes", "normalise", "features", "library_path"]
 
 _SOURCES = [Path(__file__).with_name("hog_native.c")]
@@ -52,10 +52,8 @@ def library_path() -> Path:
 
 def _declare(lib: ctypes.CDLL) -> None:
     i64, ptr = ctypes.c_int64, ctypes.c_void_p
-    for name in ("rs_rows", "rs_cols"):
-        fn = getattr(lib, name)
-        fn.argtypes = [ptr, i64, i64, i64, i64, ptr, i64, i64, i64, ptr, ptr, ptr]
-        fn.restype = ctypes.c_int
+    lib.rs_separable.argtypes = [ptr, i64, i64, i64, i64, ptr, i64, i64, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr]
+    lib.rs_separable.restype = ctypes.c_int
     lib.hog_band_rgb.argtypes = [ptr, i64, i64, i64, i64, i64, i64, i64, i64, ptr, ptr, ptr]
     lib.hog_band_rgb.restype = ctypes.c_int
     lib.hog_band_depth.argtypes = [ptr, i64, i64, i64, i64, ctypes.c_double, i64, i64, ptr, ptr, ptr]
@@ -127,24 +125,22 @@ def _planes(x: torch.Tensor) -> int | None:
     return None
 
 
-def resample_pass(x: torch.Tensor, out: torch.Tensor, terms, dim: int) -> bool:
-    """One exact 1-D pass of ``x`` ``(B, C, H, W)`` float64 along ``dim`` (-2 rows, -1 columns) into
-    ``out`` (the pass's output shape); ``terms``: :func:`csr` of the terms of every output sample
-    in order (``resample.resize_table`` padded as the tensor code pads it, or ``reduce_table``).
-    Returns False (nothing done) where the layouts do not fit the kernel (rows must be
-    contiguous, planes uniformly strided)."""
+def resample_separable(x: torch.Tensor, out: torch.Tensor, rows_terms, cols_terms) -> bool:
+    """The exact separable resampling of ``x`` ``(B, C, H, W)`` float64 into ``out`` ``(B, C, h, w)``:
+    the rows pass, then the columns pass, a few output rows at a time (no intermediate image).
+    ``*_terms``: :func:`csr` of each pass's terms of every output sample in order
+    (``resample.resize_table`` padded as the tensor code pads it, or ``reduce_table``). Returns
+    False (nothing done) where the layouts do not fit the kernel (rows must be contiguous,
+    planes uniformly strided)."""
     if x.stride(-1) != 1 or out.stride(-1) != 1:
         return False
     ps, po = _planes(x), _planes(out)
     if ps is None or po is None:
         return False
-    lib = _lib()
-    start, idx, w = terms
-    P = x.shape[0] * x.shape[1]
-    fn = lib.rs_rows if dim == -2 else lib.rs_cols
-    other = x.shape[-1] if dim == -2 else x.shape[-2]
-    _check(fn(x.data_ptr(), P, ps, x.stride(-2), other, out.data_ptr(), po, out.stride(-2), start.numel() - 1,
-              start.data_ptr(), idx.data_ptr(), w.data_ptr()))
+    (rs, ri, rw), (cs, ci, cw) = rows_terms, cols_terms
+    _check(_lib().rs_separable(x.data_ptr(), x.shape[0] * x.shape[1], ps, x.stride(-2), x.shape[-1], out.data_ptr(),
+                               po, out.stride(-2), rs.numel() - 1, rs.data_ptr(), ri.data_ptr(), rw.data_ptr(),
+                               cs.numel() - 1, cs.data_ptr(), ci.data_ptr(), cw.data_ptr()))
     return True
 
 

@@ -1,12 +1,12 @@
 /* Feature-pyramid hot loops as a small C kernel for CPU tensors (dpm4d_torch.features.native).
  *
- * Two kinds of loops, each the tensor code's float operations in the tensor code's order
+ * The pyramid's loops, each the tensor code's float operations in the tensor code's order
  * (compiled without fast-math and with -ffp-contract=off: every product and sum is one
  * IEEE rounding, as in the tensor ops), so the results are the tensor code's bit for bit:
  *
- * - rs_rows / rs_cols: one exact 1-D resampling pass (resize or reduce) along the rows or
- *   the columns of P planes; output d is ((s[i0]*w0 + s[i1]*w1) + ...) over its terms
- *   start[d] .. start[d+1]-1, in order (features/resample.py gives the terms).
+ * - rs_separable: the exact separable resampling (resize or reduce) of P planes, the rows
+ *   pass then the columns pass; output d of a pass is ((s[i0]*w0 + s[i1]*w1) + ...) over its
+ *   terms start[d] .. start[d+1]-1, in order (features/resample.py gives the terms).
  * - hog_band_rgb / hog_band_depth: for canvas-interior rows r0 .. r1-1 of a pyramid canvas,
  *   the centred-difference gradients (strongest of C channels, strict first-wins; or the
  *   masked depth gradients), the orientation bin by the reference's literal scan over the
@@ -14,6 +14,8 @@
  *   magnitude: float32 sqrt(dx*dx + dy*dy) rounded once (as torch's float64 -> float32 sqrt),
  *   or the float64 square for the caller to take torch's sqrt of (torch's float64 sqrt is not
  *   always the correctly rounded one that C's is).
+ * - votes_*, fill_holes, hog_energy_* / hog_normalise_* / hog_features_*: the bilinear votes,
+ *   the depth hole filling and the block normalisation (see each below).
  *
  * The loops over a row are plain array loops so that the compiler vectorises them.
  */
@@ -24,42 +26,66 @@
 static const double UU[9] = {1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397};
 static const double VV[9] = {0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420};
 
-/* dst[p, d, x] = sum_t w[t] * src[p, idx[t], x] (t = start[d] .. start[d+1]-1, in order), x < L.
-   Strides in elements. */
-int rs_rows(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_t L, double *dst, int64_t dst_ps,
-            int64_t dst_rs, int64_t D, const int64_t *start, const int64_t *idx, const double *w) {
-    for (int64_t p = 0; p < P; p++) {
-        for (int64_t d = 0; d < D; d++) {
-            double *o = dst + p * dst_ps + d * dst_rs;
-            int64_t t = start[d], t1 = start[d + 1];
-            const double *s = src + p * src_ps + idx[t] * src_rs;
-            const double w0 = w[t];
-            for (int64_t x = 0; x < L; x++) o[x] = s[x] * w0;
-            for (t = t + 1; t < t1; t++) {
-                const double *st = src + p * src_ps + idx[t] * src_rs;
-                const double wt = w[t];
-                for (int64_t x = 0; x < L; x++) o[x] = o[x] + st[x] * wt;
-            }
-        }
+/* The rows pass, then the columns pass on its result, RS_BLOCK output rows at a time: the
+   block's intermediate rows (L columns each) stay in cache-resident buffers instead of a whole
+   intermediate image, transposed so that the columns pass runs over the block's rows as vectors
+   (a last partial block row by row). The same products and sums in the same order for every
+   output. Rows of src: rstart / ridx / rw (Dr outputs), columns of the intermediate: cstart /
+   cidx / cw (Dc outputs). */
+#define RS_BLOCK 8
+static void rs_row(const double *src, int64_t src_rs, int64_t L, int64_t d, const int64_t *start, const int64_t *idx,
+                   const double *w, double *row) {
+    int64_t t = start[d], t1 = start[d + 1];
+    const double *s = src + idx[t] * src_rs;
+    const double w0 = w[t];
+    for (int64_t x = 0; x < L; x++) row[x] = s[x] * w0;
+    for (t = t + 1; t < t1; t++) {
+        const double *st = src + idx[t] * src_rs;
+        const double wt = w[t];
+        for (int64_t x = 0; x < L; x++) row[x] = row[x] + st[x] * wt;
     }
-    return 0;
 }
 
-/* dst[p, r, d] = sum_t w[t] * src[p, r, idx[t]] (t = start[d] .. start[d+1]-1, in order), r < R. */
-int rs_cols(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_t R, double *dst, int64_t dst_ps,
-            int64_t dst_rs, int64_t D, const int64_t *start, const int64_t *idx, const double *w) {
+int rs_separable(const double *src, int64_t P, int64_t src_ps, int64_t src_rs, int64_t L, double *dst, int64_t dst_ps,
+                 int64_t dst_rs, int64_t Dr, const int64_t *rstart, const int64_t *ridx, const double *rw, int64_t Dc,
+                 const int64_t *cstart, const int64_t *cidx, const double *cw) {
+    double *rows = (double *)malloc(sizeof(double) * (size_t)(RS_BLOCK * (2 * L + Dc)));
+    if (!rows) return 1;
+    double *tb = rows + RS_BLOCK * L, *ob = tb + RS_BLOCK * L;
     for (int64_t p = 0; p < P; p++) {
-        for (int64_t r = 0; r < R; r++) {
-            const double *s = src + p * src_ps + r * src_rs;
-            double *o = dst + p * dst_ps + r * dst_rs;
-            for (int64_t d = 0; d < D; d++) {
-                int64_t t = start[d], t1 = start[d + 1];
-                double acc = s[idx[t]] * w[t];
-                for (t = t + 1; t < t1; t++) acc = acc + s[idx[t]] * w[t];
-                o[d] = acc;
+        const double *sp = src + p * src_ps;
+        int64_t d0 = 0;
+        for (; d0 + RS_BLOCK <= Dr; d0 += RS_BLOCK) {
+            for (int i = 0; i < RS_BLOCK; i++) rs_row(sp, src_rs, L, d0 + i, rstart, ridx, rw, rows + i * L);
+            for (int64_t x = 0; x < L; x++)
+                for (int i = 0; i < RS_BLOCK; i++) tb[x * RS_BLOCK + i] = rows[i * L + x];
+            for (int64_t e = 0; e < Dc; e++) {
+                int64_t u = cstart[e], u1 = cstart[e + 1];
+                double acc[RS_BLOCK];
+                const double *c0 = tb + cidx[u] * RS_BLOCK, w0 = cw[u];
+                for (int i = 0; i < RS_BLOCK; i++) acc[i] = c0[i] * w0;
+                for (u = u + 1; u < u1; u++) {
+                    const double *cu = tb + cidx[u] * RS_BLOCK, wu = cw[u];
+                    for (int i = 0; i < RS_BLOCK; i++) acc[i] = acc[i] + cu[i] * wu;
+                }
+                for (int i = 0; i < RS_BLOCK; i++) ob[e * RS_BLOCK + i] = acc[i];
+            }
+            double *o = dst + p * dst_ps + d0 * dst_rs;
+            for (int i = 0; i < RS_BLOCK; i++)
+                for (int64_t e = 0; e < Dc; e++) o[i * dst_rs + e] = ob[e * RS_BLOCK + i];
+        }
+        for (; d0 < Dr; d0++) {
+            rs_row(sp, src_rs, L, d0, rstart, ridx, rw, rows);
+            double *o = dst + p * dst_ps + d0 * dst_rs;
+            for (int64_t e = 0; e < Dc; e++) {
+                int64_t u = cstart[e], u1 = cstart[e + 1];
+                double acc = rows[cidx[u]] * cw[u];
+                for (u = u + 1; u < u1; u++) acc = acc + rows[cidx[u]] * cw[u];
+                o[e] = acc;
             }
         }
     }
+    free(rows);
     return 0;
 }
 
