@@ -75,7 +75,7 @@ def test_hard_negatives_match_brute_force(dtype, make_model):
         rand = torch.randint(0, min(nx, ny), (200, 3, 2), generator=g)
         rand[:, 0] = res["cells"][i, 0]
         ty = torch.randint(0, 2, (200, 3), generator=g)
-        assert float(_score(model, level, rand, ty).max()) <= float(res["scores"][i]) + tol
+        assert float(_score(model, level, rand, ty).max().detach()) <= float(res["scores"][i]) + tol
     top = hard_negatives(model, [level], scales, PAD, PAD, thresh=float(res["scores"].median()), max_per_image=5)[0]
     assert len(top["scores"]) == 5
     assert float(top["scores"].min()) >= float(torch.sort(res["scores"], descending=True).values[4]) - tol
