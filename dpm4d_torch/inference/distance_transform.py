@@ -239,6 +239,14 @@ class DTStats:
     fallback_y: int = 0
 
 
+def _rest_offset(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(convex, dc)`` of springs ``q(d) = a d² + b d`` (any shape): ``a > 0`` and the rounded
+    rest offset ``round(-b / 2a)`` (0 where not convex), int64."""
+    convex = a > 0
+    return convex, torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))),
+                                           torch.zeros_like(a))).long()
+
+
 def _window(a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int):
     """Window of a 1-D pass with springs ``a, b`` and offsets ``off`` (all ``(N,)``).
 
@@ -248,8 +256,7 @@ def _window(a: torch.Tensor, b: torch.Tensor, off: torch.Tensor, radius: int):
     penalty ``q`` of candidate ``j`` (``d = dc + r - j``), computed as every other path does.
     """
     k = 2 * radius + 1
-    convex = a > 0
-    dc = torch.round(torch.where(convex, -b / (2 * torch.where(convex, a, torch.ones_like(a))), torch.zeros_like(a))).long()
+    convex, dc = _rest_offset(a, b)
     dj = (dc[:, None] + radius - torch.arange(k, device=a.device)).to(a.dtype)
     pen = a[:, None] * dj * dj + b[:, None] * dj
     return convex, dc, off - dc, pen
@@ -444,10 +451,8 @@ def packed_argmax_at(
     certify = radii is not None
     rx, ry = radii or (0, 0)
     if native.usable(score):  # (the kernel takes a missing row_max from the rows it visits)
-        _, dcx, _, _ = _window(springs[:, 0], springs[:, 1], offsets[:, 0], 0)
-        _, dcy, _, _ = _window(springs[:, 2], springs[:, 3], offsets[:, 1], 0)
-        return native.argmax_at(score, maps, cells, springs, offsets, torch.stack([dcx, dcy], 1), canvas, radii,
-                                col_max, row_max)
+        _, dc = _rest_offset(springs[:, 0::2], springs[:, 1::2])  # (Q, 2): x and y
+        return native.argmax_at(score, maps, cells, springs, offsets, dc, canvas, radii, col_max, row_max)
     if row_max is None:
         row_max = score.amax(dim=-1)
     q = int(cells.numel())
@@ -641,8 +646,8 @@ def _packed_dt_native(score, springs, offsets, canvas, radii, stats, source):
     every candidate computed with the same float operations: the same values."""
     rx, ry = radii
     a1, b1, a2, b2 = springs.unbind(1)
-    _, dcx, _, _ = _window(a1, b1, offsets[:, 0], 0)
-    _, dcy, _, _ = _window(a2, b2, offsets[:, 1], 0)
+    _, dc = _rest_offset(springs[:, 0::2], springs[:, 1::2])  # (N, 2): x and y
+    dcx, dcy = dc.unbind(1)
     res = native.distance_transform_passes(score, source, canvas, (a1, b1, offsets[:, 0], dcx),
                                            (a2, b2, offsets[:, 1], dcy), (rx, ry))
     if res is None:  # a NaN in a level: the tensor code's maximum propagates it

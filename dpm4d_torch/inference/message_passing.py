@@ -47,8 +47,11 @@ class MessageTrace:
             its children's messages) per type and cell.
         best_type: per part i > 0, ``(B, T, R*C)`` uint8 best child type for each parent
             type and parent cell (lowest type among ties; entry 0 is ``None``).
-        col_max: per part i > 0, ``(B, T, T, L, C)`` per (parent type, child type) and level
-            the column maxima of the distance transform's x pass (its y certificate).
+        col_max: per part i > 0, ``(B, N, L, C)``: per distance transform of its tree depth
+            (one per unique (kid, child type, spring); the kids of a depth share the tensor)
+            and level the column maxima of the x pass (its y certificate).
+        col_index: per part i > 0, ``(T, T)`` int64: the transform in ``col_max[i]`` of each
+            (parent type, child type) (0 for a forbidden pair).
         radius: the distance-transform window used (``None``: exhaustive).
         stats: distance-transform fallback counts.
     """
@@ -57,6 +60,7 @@ class MessageTrace:
     score: torch.Tensor
     best_type: list
     col_max: list
+    col_index: list
     radius: int | None = 6
     stats: DTStats = field(default_factory=DTStats)
 
@@ -68,16 +72,36 @@ class MessageTrace:
             score=self.score[sl],
             best_type=[None if v is None else v[sl] for v in self.best_type],
             col_max=[None if v is None else v[sl] for v in self.col_max],
+            col_index=self.col_index,
             radius=self.radius,
             stats=self.stats,
         )
 
 
-def _schedule(model) -> list[tuple[list[int], list[tuple[int, int, int]], torch.Tensor]]:
-    """Per tree depth (deepest first): kids, unique (kid, child type, spring) triples, and the
-    ``(n_kids, T, T)`` table of positions of (l, k) in the triple list (-1 forbidden)."""
+@dataclass
+class _Depth:
+    """One step of the schedule: the kids of one tree depth and the index tensors of their
+    messages (structure only: parents, def_index, bias_index; CPU, moved per call)."""
+
+    kids: list[int]
+    triples: list[tuple[int, int, int]]  # unique (kid, child type, spring)
+    table: torch.Tensor  # (nk, T, T) position of (l, k) in triples, -1 forbidden
+    kid_t: torch.Tensor  # (nk,) int64
+    tc: torch.Tensor  # (nt,) kid of each triple
+    tk: torch.Tensor  # (nt,) child type
+    td: torch.Tensor  # (nt,) spring
+    forb: torch.Tensor  # (nk, T, T) bool forbidden pairs
+    tabc: torch.Tensor  # (nk, T, T) table, forbidden -> 0
+    bidx: torch.Tensor  # (nk, T, T) bias of each pair, forbidden -> 0
+
+
+def _schedule(model) -> list[_Depth]:
+    """Per tree depth (deepest first): kids, unique (kid, child type, spring) triples, the
+    ``(n_kids, T, T)`` table of positions of (l, k) in the triple list (-1 forbidden) and the
+    index tensors derived from them (cached on the model per structure)."""
     cache = getattr(model, "_dpm_schedule", None)
-    key = (tuple(model.parents.tolist()), model.def_index.data_ptr(), model.def_index._version)
+    key = (tuple(model.parents.tolist()), model.def_index.data_ptr(), model.def_index._version,
+           model.bias_index.data_ptr(), model.bias_index._version)
     if cache is not None and cache[0] == key:
         return cache[1]
     t = model.num_types
@@ -98,7 +122,11 @@ def _schedule(model) -> list[tuple[list[int], list[tuple[int, int, int]], torch.
                         pos[key3] = len(triples)
                         triples.append(key3)
                     table[a, l, k] = pos[key3]
-        out.append((kids, triples, table))
+        kid_t = torch.tensor(kids, dtype=torch.long)
+        forb = table < 0
+        tc, tk, td = (torch.tensor([x[i] for x in triples], dtype=torch.long) for i in range(3))
+        out.append(_Depth(kids, triples, table, kid_t, tc, tk, td, forb, table.clamp(min=0),
+                          model.bias_index.cpu()[kid_t].clamp(min=0)))
     model._dpm_schedule = (key, out)
     return out
 
@@ -148,42 +176,43 @@ def pass_messages(
     stats = DTStats()
     best_type: list = [None] * p
     col_max: list = [None] * p
+    col_index: list = [None] * p
     rc = r * c
     nl = canvas.num_levels
-    for kids, triples, table in _schedule(model):
-        nt = len(triples)
-        tc = torch.tensor([x[0] for x in triples], device=dev, dtype=torch.long)
-        tk = torch.tensor([x[1] for x in triples], device=dev, dtype=torch.long)
-        td = torch.tensor([x[2] for x in triples], device=dev, dtype=torch.long)
+    parents = model.parents.tolist()
+    for step in _schedule(model):
+        kids = step.kids
+        nt = len(step.triples)
+        tc, tk, td = step.tc.to(dev), step.tk.to(dev), step.td.to(dev)
         # the part score map each triple reads (several springs per map share it)
-        source = (torch.arange(b, device=dev)[:, None] * (p * t) + (tc * t + tk)[None, :]).reshape(-1)  # (B * nt,)
-        w = springs[td].repeat(b, 1)
-        off = (anchors[td, :2] - 1).repeat(b, 1)
+        source = tc * t + tk  # (B * nt,)
+        if b > 1:
+            source = (torch.arange(b, device=dev)[:, None] * (p * t) + source[None, :]).reshape(-1)
+        w = springs[td]
+        off = anchors[td, :2] - 1
+        if b > 1:
+            w, off = w.repeat(b, 1), off.repeat(b, 1)
         vals, cmax = packed_distance_transform_values(score.view(b * p * t, r, c), w, off, canvas, radius=radius,
                                                       stats=stats, source=source)
         vals = vals.view(b, nt, rc)
         cmax = cmax.view(b, nt, nl, c)
-        kid_t = torch.tensor(kids, device=dev, dtype=torch.long)
         nk = len(kids)
-        tab = table.to(dev)  # (nk, T_l, T_k), -1 forbidden
-        forb = tab < 0
-        tabc = tab.clamp(min=0)
-        bidx = model.bias_index[kid_t]  # (nk, T, T)
-        bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[bidx.clamp(min=0)])
+        forb, tabc = step.forb.to(dev), step.tabc.to(dev)  # (nk, T_l, T_k)
+        bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[step.bidx.to(dev)])
         # running max over child types k; the best type is the last k that was strictly
         # better than the running max, i.e. the lowest k among ties
-        msg, kbest = best_child(vals, tabc.reshape(nk * t, t), bias.reshape(nk * t, t), forb.reshape(nk * t, t),
+        msg, kbest = best_child(vals, tabc.view(nk * t, t), bias.view(nk * t, t), forb.view(nk * t, t),
                                 type_dtype=torch.uint8)
         msg = msg.view(b, nk, t, r, c)
         kbest = kbest.view(b, nk, t, rc)
         for a, kid in enumerate(kids):
             best_type[kid] = kbest[:, a]
-            col_max[kid] = cmax[:, tabc[a]]  # (B, T_l, T_k, L, C)
-            par = int(model.parents[kid])
-            score[:, par] += msg[:, a]
+            col_max[kid], col_index[kid] = cmax, tabc[a]
+            score[:, parents[kid]] += msg[:, a]
     root_b = biases[model.root_bias_index]  # (T,)
     root = score[:, 0] + root_b[None, :, None, None]
-    return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, radius=radius,
+    return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, col_index=col_index,
+                        radius=radius,
                         stats=stats)
 
 
@@ -232,7 +261,7 @@ def child_cells(model, trace: MessageTrace, canvas, kids, bi, parent_type, paren
     cmax = torch.empty(key.numel(), dtype=trace.score.dtype, device=dev)
     for kid in torch.unique(kq).tolist():
         sel = kq == kid
-        cmax[sel] = trace.col_max[kid][bq[sel], lq[sel], tq[sel], lev[sel], pc[sel] % c]
+        cmax[sel] = trace.col_max[kid][bq[sel], trace.col_index[kid][lq[sel], tq[sel]], lev[sel], pc[sel] % c]
     maps = (bq * p + kq) * t + tq
     scores = trace.score.reshape(b * p * t, r, c)
     _, found = packed_argmax_at(scores, maps, pc, model.springs.to(scores.dtype)[dq], model.anchors[dq, :2] - 1,

@@ -27,6 +27,7 @@ maximum would drop a NaN that ``torch.maximum`` propagates).
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -141,7 +142,13 @@ def _check(rc: int) -> int:
 
 
 def _geometry(canvas) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return tuple(torch.tensor(v, dtype=torch.int64) for v in (canvas.row0, canvas.heights, canvas.widths))
+    return _geometry_of(canvas.row0, canvas.heights, canvas.widths)
+
+
+@functools.lru_cache(maxsize=64)
+def _geometry_of(row0, heights, widths) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    # (read only by the kernel: shared between calls)
+    return tuple(torch.tensor(v, dtype=torch.int64) for v in (row0, heights, widths))
 
 
 def _springs(a, b, off, dc, dtype):
