@@ -83,24 +83,24 @@ def part_responses(model, levels: Sequence[torch.Tensor]) -> tuple[torch.Tensor,
     dt = levels[0].dtype
     b = levels[0].shape[0]
     filters = model.filters.detach().to(dt)
-    out = levels[0].new_empty((b, model.num_parts, model.num_types, canvas.rows, canvas.cols))
-    # -inf outside the levels only (every level cell is written below): right of each level
-    # and the rows between and after them
-    ninf = float("-inf")
-    nxt = 0
-    for r0, h, w in zip(canvas.row0, canvas.heights, canvas.widths):
-        out[..., nxt:r0, :] = ninf
-        out[..., r0 : r0 + h, w:] = ninf
-        nxt = r0 + h
-    out[..., nxt:, :] = ninf
     fi = model.filter_index
     p, t = fi.shape
     # every shipped layout stores (part, type)'s filter at p * T + t: copy the responses as they are
     in_order = fi.numel() == filters.shape[0] and bool((fi.reshape(-1) == torch.arange(p * t, device=fi.device)).all())
+    out = levels[0].new_empty((b, p * t, canvas.rows, canvas.cols))
+    # every cell written once, level by level while its responses are in cache: the responses,
+    # -inf right of them and in the rows between and after the levels
+    ninf = float("-inf")
+    nxt = 0
     for lv, r0, h, w in zip(levels, canvas.row0, canvas.heights, canvas.widths):
         resp = filter_responses(lv, filters)  # (B, F, h, w)
-        out[:, :, :, r0 : r0 + h, :w] = resp.view(b, p, t, h, w) if in_order else resp[:, fi]
-    return out, canvas
+        out[:, :, nxt:r0] = ninf
+        slab = out[:, :, r0 : r0 + h]
+        slab[..., :w] = resp if in_order else resp[:, fi].reshape(b, p * t, h, w)
+        slab[..., w:] = ninf
+        nxt = r0 + h
+    out[:, :, nxt:] = ninf
+    return out.view(b, p, t, canvas.rows, canvas.cols), canvas
 
 
 def pack_masks(masks: Sequence[torch.Tensor], canvas: PackedCanvas) -> torch.Tensor:
