@@ -626,10 +626,17 @@ def normalise(hist: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tens
     return _normalise_tensor(hist, out)
 
 
-@lru_cache(maxsize=None)
+_NORMALISE_AGREES: dict = {}  # dtype -> whether the C normalisation equals the tensor code
+
+
 def _native_normalise_agrees(dtype: torch.dtype) -> bool:
     """Whether the C normalisation equals the tensor code here (its sums copy torch's order,
-    which depends on torch's build): both on a probe with sequential and interleaved columns."""
+    which depends on torch's build): both on a probe with sequential and interleaved columns,
+    once per dtype (while the kernel declines, e.g. switched off, nothing is settled: True, and
+    the question is asked again)."""
+    known = _NORMALISE_AGREES.get(dtype)
+    if known is not None:
+        return known
     from dpm4d_torch.features import native as _native
 
     g = torch.Generator().manual_seed(0)
@@ -637,12 +644,12 @@ def _native_normalise_agrees(dtype: torch.dtype) -> bool:
     hist[:, :, 2:4, 5:9] = 0.0
     got = torch.empty(2, 32, 5, 38, dtype=dtype)
     if not _native.normalise(hist, got, _EPS):
-        return True  # the kernel declines here; each call asks it again
-    if torch.equal(got, _normalise_tensor(hist, torch.empty_like(got))):
-        return True
-    warnings.warn("dpm4d_torch: the C HOG normalisation does not reproduce this torch build's sums; "
-                  "using the tensor code", RuntimeWarning, stacklevel=3)
-    return False
+        return True  # the kernel declines (and will decline the caller's call too)
+    ok = _NORMALISE_AGREES[dtype] = torch.equal(got, _normalise_tensor(hist, torch.empty_like(got)))
+    if not ok:
+        warnings.warn("dpm4d_torch: the C HOG normalisation does not reproduce this torch build's sums; "
+                      "using the tensor code", RuntimeWarning, stacklevel=3)
+    return ok
 
 
 def _normalise_tensor(hist: torch.Tensor, out: torch.Tensor) -> torch.Tensor:

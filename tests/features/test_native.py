@@ -111,9 +111,22 @@ def test_normalise_equals_tensor_code(dtype, threads):
                 assert torch.equal(atlas.normalise(hist), want)
     finally:
         torch.set_num_threads(before)
-    assert atlas._native_normalise_agrees(dtype)
+    assert atlas._native_normalise_agrees(dtype) and atlas._NORMALISE_AGREES[dtype] is True
     # a single output cell sums contiguously (another order): the tensor code's
     assert not native.normalise(torch.rand(1, 18, 3, 3, dtype=dtype), torch.empty(1, 32, 1, 1, dtype=dtype), 1e-4)
+
+
+def test_normalise_probe_guards_the_sum_order(monkeypatch):
+    """A kernel whose sums would not follow torch's order (here: a wrong vector width) fails the
+    once-per-process probe: a warning, and the tensor code from then on."""
+    from dpm4d_torch.features import atlas
+
+    monkeypatch.setattr(atlas, "_NORMALISE_AGREES", {})
+    monkeypatch.setattr(native, "_torch_lanes", lambda dtype: 64 // torch.empty((), dtype=dtype).element_size())
+    with pytest.warns(RuntimeWarning, match="does not reproduce"):
+        assert not atlas._native_normalise_agrees(torch.float32)
+    hist = torch.rand(1, 18, 7, 40)
+    assert torch.equal(atlas.normalise(hist), _off(lambda: atlas.normalise(hist)))
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
