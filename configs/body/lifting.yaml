@@ -37,10 +37,15 @@ detected_sigma: 5.0
 detected_cap: 10.0
 push_to_centre: true
 empty_retry: true         # a hand/foot with no reading in its window: lifted again with retry_window
-occluded_ends: none       # a hand/foot with no reading even then (behind an occluder): the limb is not inferred (issue #6:
-                          # never a made-up joint). "base" places it on its ray at the shoulder's/hip's depth (an assumed
-                          # depth, flagged in the reason): default model T10v2, subject 4 (a box before the legs in its
-                          # second video), with empty_retry: knee PCK@0.2 50 (none) / 100 (base), elbow 79 / 79
+occluded_ends: search     # a hand/foot with no reading even then (behind an occluder): its depth along its ray is
+                          # searched with the limb; the limb is not inferred (no end, no angles: issue #6, never a
+                          # made-up joint) but where >= occluded_min_spheres spheres of the upper arm / thigh lie on
+                          # the observed surface its elbow/knee is given ("partial"). "none": nothing; "base": the
+                          # end at the shoulder's/hip's depth (an assumed depth). T10v2 on subject 4 (a box before
+                          # the legs in its second video), knee PCK@0.2: none 50, search 91 (min spheres 1: 96, 3: 83,
+                          # 4: 70; the first sphere sits at the hip), base 100; baseline's detected knees 98
+occluded_search: 400.0    # mm either side of the shoulder's/hip's depth
+occluded_min_spheres: 2
 # Evidence added in session 5 (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
 # seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19; + self_occlusion
 # 88/75/82/21; + near_window 21 (hands) 89/66/83/58. The random-pose bench scene (true ends,

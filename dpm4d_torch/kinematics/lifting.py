@@ -42,10 +42,11 @@ A limb whose shoulder/hip or hand/foot is missing (NaN) or outside the image, or
 shoulder/hip has no valid depth around it, is **not inferred**: its elbow/knee and angles are
 NaN and the reason says why. A hand/foot without valid depth in its window is lifted again
 with the wider ``retry_window``; one without any reading even then (hidden behind an
-occluder that segmentation removed) leaves the limb not inferred (``occluded_ends="none"``,
-the default: issue #6's rule, never a made-up joint), or, on request, is placed on its
-viewing ray at its shoulder's/hip's depth (``occluded_ends="base"``: an assumed depth, the
-reason says so). A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
+occluder that segmentation removed, e.g. legs behind a box) is searched along its viewing
+ray (``occluded_ends="search"``, the default): the limb is not inferred (no end, no angles:
+never a made-up joint), but where the upper arm / thigh is seen on the observed surface the
+elbow/knee it places is given (``partial``, with the reason); ``"none"`` gives nothing, and
+``"base"`` places the end at its shoulder's/hip's depth (an assumed depth, the reason says so). A target beyond reach is clamped (eq. 10's ``D`` to [-1, 1]): the elbow lies on the
 shoulder -> hand ray, the limb is flagged ``reachable = False`` but inferred.
 
 **The 24 angles** (``q (B, 4, 6)``, ``q_determined (B, 4, 6)``): q1..q3 of every inferred
@@ -156,10 +157,15 @@ class LiftingSettings:
             the ``retry_window`` window.
         occluded_ends: what becomes of a hand / foot that has no valid reading even then
             (hidden behind an occluder that segmentation removed, or off the person's mask)
-            while its shoulder / hip was lifted: ``"none"`` (default): the limb is not inferred;
-            ``"base"`` places it on its viewing ray at the depth of the lifted shoulder / hip
-            (an assumed depth: the limb is inferred, its reason says so, and the fit moves the
-            end along the ray as usual).
+            while its shoulder / hip was lifted: ``"search"`` (default): its depth along its
+            viewing ray is searched (``± occluded_search`` mm about the shoulder's / hip's) with
+            the rest of the candidate, and where at least ``occluded_min_spheres`` spheres of the
+            upper arm / thigh (the first sits at the joint) lie on the observed surface the
+            elbow / knee alone is given (``partial``; the limb is not inferred: its end, angles
+            and swivel stay NaN, the reason says so), else nothing; ``"none"``: the limb is not
+            inferred; ``"base"`` places the end on its ray at the depth of the lifted shoulder /
+            hip (an assumed depth: the limb is inferred, its reason says so).
+        occluded_search, occluded_min_spheres: see ``occluded_ends``.
         collision_weight, collision_margin: the polisphere collision test (§2.4) as evidence:
             an arm candidate costs ``collision_weight · Σ_s max(0, r_s + r_t - margin - |c_s - c_t|) / 50``
             over its spheres ``s`` (all but the upper arm's half at the shoulder) and their
@@ -214,7 +220,9 @@ class LiftingSettings:
     detected_cap: float = 10.0
     push_to_centre: bool = True
     empty_retry: bool = True
-    occluded_ends: str = "none"
+    occluded_ends: str = "search"
+    occluded_search: float = 400.0
+    occluded_min_spheres: int = 2
     near_window: int = 0
     near_band: float = 60.0
     near_feet: bool = False
@@ -251,6 +259,9 @@ class LiftResult(NamedTuple):
             ``end_directions`` were given (finite); q6 only with ``end_rotations``. An angle
             not determined is NaN in ``q`` (never a made-up value): 2-D parts fix the
             elbow/knee, not the wrist/ankle.
+        partial: ``(B, 4)`` bool, limbs not inferred whose elbow/knee alone is given
+            (``occluded_ends="search"``: the hand / foot hidden, the upper arm / thigh seen);
+            their end, angles and swivel are NaN. None from code that predates it.
     """
 
     joints_3d: torch.Tensor
@@ -264,6 +275,7 @@ class LiftResult(NamedTuple):
     root: torch.Tensor
     lengths: torch.Tensor
     q_determined: torch.Tensor
+    partial: torch.Tensor | None = None
 
 
 # ---------------------------------------------------------------------------------- depth
@@ -688,8 +700,8 @@ def lift_pose(
     for n in ("HEAD", "NECK", "TORSO"):
         if n not in body.joint_order:
             raise ValueError(f"body: joint_order lacks {n}")
-    if settings.occluded_ends not in ("base", "none"):
-        raise ValueError(f"settings.occluded_ends: expected 'base' or 'none', got {settings.occluded_ends!r}")
+    if settings.occluded_ends not in ("base", "none", "search"):
+        raise ValueError(f"settings.occluded_ends: expected 'none', 'search' or 'base', got {settings.occluded_ends!r}")
     if settings.torso_length not in ("3d", "image"):
         raise ValueError(f"settings.torso_length: expected '3d' or 'image', got {settings.torso_length!r}")
     spec = _default_spec(body) if spec is None else spec
@@ -710,7 +722,7 @@ def lift_pose(
     return LiftResult(
         r.joints_3d[:, jperm], r.joints_2d[:, jperm], r.q[:, lperm], r.swivel[:, lperm], r.inferred[:, lperm],
         r.reachable[:, lperm], r.cost[:, lperm], [[row[i] for i in (1, 0, 3, 2)] for row in r.reasons], r.root,
-        r.lengths[:, lperm], r.q_determined[:, lperm],
+        r.lengths[:, lperm], r.q_determined[:, lperm], r.partial[:, lperm],
     )
 
 
@@ -770,9 +782,9 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
         use = empty & (s2 == 0)
         joints_3d[:, lj[:, 2]] = torch.where(use.unsqueeze(-1), p2, joints_3d[:, lj[:, 2]])
         jstatus[:, lj[:, 2]] = torch.where(use, torch.zeros_like(s2), jstatus[:, lj[:, 2]])
-    if st.occluded_ends == "base":
+    if st.occluded_ends in ("base", "search"):
         # an end still without depth whose base was lifted (hidden behind an occluder): on its
-        # viewing ray at the base's depth
+        # viewing ray at the base's depth ("search": only a start, see below)
         placed = (jstatus[:, lj[:, 2]] == 3) & (jstatus[:, lj[:, 0]] == 0)
         if bool(placed.any()):
             zb = torch.nan_to_num(joints_3d[:, lj[:, 0], 2], nan=1.0)
@@ -828,7 +840,11 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     branch = BR.flatten().expand(B, 4, -1)
     hyp = HY.flatten().expand(B, 4, -1)
     bscale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
-    ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1)
+    # "search": a hidden end's depth along its ray is searched over +- occluded_search mm
+    searched = placed & (st.occluded_ends == "search")
+    escale = torch.where(searched, torch.full_like(S0[..., 0], st.occluded_search / max(st.depth_search, 1e-9)),
+                         torch.ones_like(S0[..., 0])).unsqueeze(-1)  # (B, 4, 1)
+    ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1) * escale
     chooser = None
     if temporal is not None:
         chooser = _TemporalChooser(temporal[0], temporal[1], inferred, N, G * M * M, st)
@@ -847,7 +863,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
             shrink = 0.5 ** r
             phi2 = (best.phi.unsqueeze(-1) + F.flatten() * step * shrink).clamp(swl[:, :1], swl[:, 1:])
             ds2 = best.ds.unsqueeze(-1) + A.flatten() * dstep * bscale * shrink
-            dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep * shrink
+            dh2 = best.dh.unsqueeze(-1) + C.flatten() * dstep * shrink * escale
             br2 = best.branch.unsqueeze(-1).expand_as(phi2)
             hy2 = best.hyp.unsqueeze(-1).expand_as(phi2)
             best = search.best(phi2, br2, hy2, ds2, dh2, any_adm, extra=refine_extra)
@@ -893,8 +909,18 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
         det[..., 3:5] = dok.unsqueeze(-1)
     det = det & inferred.unsqueeze(-1)
 
+    partial = torch.zeros_like(inferred)
+    if bool(searched.any()):
+        # a hidden end searched along its ray: only the elbow / knee is kept, and only where
+        # enough of the upper arm / thigh lies on the observed surface (the evidence that
+        # placed it); the end's depth, hence the end and the angles, stay unknown
+        seen = prep.upper_on_surface(best.S, Eb, best.H)
+        partial = searched & (seen >= st.occluded_min_spheres)
+        inferred = inferred & ~searched
+        det = det & inferred.unsqueeze(-1)
+        joints_3d[:, lj[:, 2]] = torch.where(searched.unsqueeze(-1), torch.full_like(Hd, nan), joints_3d[:, lj[:, 2]])
     inf_m = inferred.unsqueeze(-1)
-    Eb = torch.where(inf_m, Eb, torch.full_like(Eb, nan))
+    Eb = torch.where(inf_m | partial.unsqueeze(-1), Eb, torch.full_like(Eb, nan))
     joints_3d[:, lj[:, 1]] = Eb
     q = torch.where(inf_m, q, torch.full_like(q, nan))
     swivel = torch.where(inferred, phi_b, torch.full_like(phi_b, nan))
@@ -909,8 +935,11 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     moved = inferred & (best.hyp > 0)
     out_2d[:, lj[:, 2]] = torch.where(moved.unsqueeze(-1), proj[:, lj[:, 2]], out_2d[:, lj[:, 2]])
 
-    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed)
-    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det)
+    if bool(searched.any()):
+        jstatus = jstatus.clone()
+        jstatus[:, lj[:, 2]] = torch.where(searched, torch.full_like(jstatus[:, lj[:, 2]], 3), jstatus[:, lj[:, 2]])
+    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed & ~searched, partial, searched)
+    return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det, partial)
 
 
 def _corners_on_torso(pts, status, zsurf, joints_2d, lift_ids, names, radii, depth, camera, mask, st):
@@ -960,15 +989,25 @@ def _frame_with_z(z):
 _STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
 
 
-def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None):
+def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None, partial=None, searched=None):
     out = []
     js, inf_, ro, ad = jstatus.tolist(), inferred.tolist(), reach_ok.tolist(), admissible.tolist()
-    pl = placed.tolist() if placed is not None else [[False] * 4 for _ in js]
+    none4 = [[False] * 4 for _ in js]
+    pl = placed.tolist() if placed is not None else none4
+    pa = partial.tolist() if partial is not None else none4
+    se = searched.tolist() if searched is not None else none4
     for b in range(len(js)):
         row = []
         for l in range(4):
             if not inf_[b][l]:
                 bad = [f"{names[j]} {_STATUS[js[b][j]]}" for j in (int(lj[l, 0]), int(lj[l, 2])) if js[b][j] != 0]
+                mid = names[int(lj[l, 1])]
+                if pa[b][l]:
+                    row.append("partial: " + "; ".join(bad) + f"; {mid} alone, from the depth of the segment to it "
+                               "(the end's depth searched along its ray)")
+                    continue
+                if se[b][l]:
+                    bad.append(f"too little of the segment to {mid} on the observed surface")
                 row.append("not inferred: " + "; ".join(bad))
                 continue
             notes = []
@@ -1272,6 +1311,27 @@ class _Prep:
             c = c + off.view(1, 1, -1, 1) * d
         return c, r.expand(B, K, -1)
 
+    def upper_on_surface(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
+        """``(B, 4)`` int: how many spheres of each limb's upper arm / thigh (for ``S, E, H (B, 4, 3)``)
+        lie on the observed surface (their front within ``2 · tolerance`` of a reading)."""
+        out = []
+        for l in range(4):
+            c, r = self._spheres(l, S[:, l : l + 1], E[:, l : l + 1], H[:, l : l + 1])
+            up = self.specs[l].part_id == self.specs[l].part_id[0]
+            c, r = c[:, :, up.to(c.device)], r[:, :, up.to(c.device)]
+            uv = self.camera.project(c)
+            H_, W_ = self.depth.shape[-2:]
+            ok = torch.isfinite(uv).all(-1)
+            u = torch.round(torch.nan_to_num(uv[..., 0], nan=-1.0))
+            v = torch.round(torch.nan_to_num(uv[..., 1], nan=-1.0))
+            ok = ok & (u >= 0) & (u <= W_ - 1) & (v >= 0) & (v <= H_ - 1)
+            flat = (torch.where(ok, v, torch.zeros_like(v)).long() * W_ + torch.where(ok, u, torch.zeros_like(u)).long())
+            D = torch.gather(self.depth.reshape(self.depth.shape[0], -1), 1, flat.reshape(flat.shape[0], -1)).reshape(flat.shape)
+            zf = c[..., 2] * (1 - r / c.norm(dim=-1))
+            on = ok & (D > 0) & ((D - zf).abs() <= 2 * self.st.tolerance)
+            out.append(on.sum(-1)[:, 0])
+        return torch.stack(out, 1)
+
     def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
         """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
         spheres = [self._spheres(l, S[:, l], E[:, l], H[:, l]) for l in range(4)]
@@ -1398,7 +1458,7 @@ def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body:
     r = lift_pose(joints_2d, depth, camera, body, **kw)
     extras = {"q": r.q, "swivel": r.swivel, "inferred": r.inferred, "reachable": r.reachable,
               "cost": r.cost, "reasons": r.reasons, "root": r.root, "lengths": r.lengths,
-              "q_determined": r.q_determined}
+              "q_determined": r.q_determined, "partial": r.partial}
     return r.joints_3d, r.joints_2d, extras
 
 

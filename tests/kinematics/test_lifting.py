@@ -329,7 +329,7 @@ def test_lifter_wrappers_and_length_tracking(scene64):
     sc = scene64
     j3, j2, ex = lift_joints(sc.joints_2d[:2], sc.depth[:2], sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert j3.shape == (2, 15, 3) and j2.shape == (2, 15, 2)
-    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root", "lengths", "q_determined"}
+    assert set(ex) == {"q", "swivel", "inferred", "reachable", "cost", "reasons", "root", "lengths", "q_determined", "partial"}
     assert len(ex["reasons"]) == 2
     assert make_lifter().settings.scale_to_torso  # one config for subjects of any size
     fast = {"swivel_steps": 5, "depth_steps": 1, "refine_steps": 1, "scale_to_torso": False}
@@ -635,8 +635,7 @@ def test_occluded_foot_placed_at_the_hip_depth(scene64):
     _hole(depth, j2[0, o["LEFT_FOOT"]], 9)  # wider than the 15 px retry window
     res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
                     settings=dataclasses.replace(FAST, occluded_ends="base"))
-    none = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)  # the default: "none"
-    assert FAST.occluded_ends == "none"
+    none = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=dataclasses.replace(FAST, occluded_ends="none"))
     assert bool(res.inferred[0, 2])
     assert "LEFT_FOOT no valid depth" in res.reasons[0][2] and "placed at LEFT_HIP's depth" in res.reasons[0][2]
     assert res.reasons[0][3] == none.reasons[0][3]  # the other leg untouched
@@ -648,6 +647,37 @@ def test_occluded_foot_placed_at_the_hip_depth(scene64):
     assert knee_err < 0.25 * shin, (knee_err, shin)  # 2.6 px of a 33 px shin
     assert not bool(none.inferred[0, 2]) and none.reasons[0][2].startswith("not inferred: LEFT_FOOT no valid depth")
     assert bool(torch.isnan(none.joints_2d[0, o["LEFT_KNEE"]]).all())
+
+
+def test_occluded_foot_searched_knee_from_the_thigh(scene64):
+    """The default ("search"): the hidden foot's depth is searched along its ray; the leg is
+    not inferred (no foot, no angles) but the knee that the visible thigh places is given
+    ("partial"), near the truth; with the thigh hidden too, nothing is given."""
+    sc = scene64
+    o = {n: i for i, n in enumerate(sc.body.joint_order)}
+    f = 5
+    j2 = _ends_only(sc.joints_2d[f : f + 1], sc.body)
+    depth = sc.depth[f : f + 1].clone()
+    _hole(depth, j2[0, o["LEFT_FOOT"]], 9)
+    st = LiftingSettings()
+    assert st.occluded_ends == "search"
+    res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=st)
+    assert not bool(res.inferred[0, 2]) and bool(res.partial[0, 2]) and not bool(res.partial[0, 3])
+    assert res.reasons[0][2].startswith("partial: LEFT_FOOT no valid depth") and "LEFT_KNEE alone" in res.reasons[0][2]
+    assert bool(torch.isnan(res.joints_3d[0, o["LEFT_FOOT"]]).all())  # never a made-up foot
+    assert bool(torch.isnan(res.q[0, 2]).all()) and not bool(res.q_determined[0, 2].any())
+    knee3 = (res.joints_3d[0, o["LEFT_KNEE"]] - sc.joints_3d[f, o["LEFT_KNEE"]]).norm()
+    knee2 = (res.joints_2d[0, o["LEFT_KNEE"]] - sc.joints_2d[f, o["LEFT_KNEE"]]).norm()
+    shin = (sc.joints_2d[f, o["LEFT_KNEE"]] - sc.joints_2d[f, o["LEFT_FOOT"]]).norm()
+    assert knee3 < 100.0 and knee2 < 0.25 * shin, (knee3, knee2, shin)  # measured 75 mm, 1.8 px of a 33 px shin
+    # the knee and the thigh hidden as well (a hole from the hip down): no evidence, no knee
+    depth2 = depth.clone()
+    hip, foot = j2[0, o["LEFT_HIP"]], j2[0, o["LEFT_FOOT"]]
+    u0, u1 = int(min(hip[0], foot[0])) - 12, int(max(hip[0], foot[0])) + 12
+    depth2[0, 0, int(hip[1]) + 4 :, max(u0, 0) : u1] = 0.0
+    res2 = lift_pose(j2, depth2, sc.camera, sc.body, spec=sc.spec, settings=st)
+    assert not bool(res2.partial[0, 2]) and bool(torch.isnan(res2.joints_3d[0, o["LEFT_KNEE"]]).all())
+    assert "too little of the segment to LEFT_KNEE" in res2.reasons[0][2]
 
 
 def test_occluded_ends_setting_checked(scene64):
