@@ -72,18 +72,21 @@ def test_pyramids_equal_tensor_code(dtype, size):
             assert a.dtype == b.dtype and torch.equal(a, b)
 
 
-def test_votes_equal_tensor_code(tensor_code):
+@pytest.mark.parametrize("batch", [1, 2, 3])  # the kernel runs two batch rows side by side: pairs and a last one
+def test_votes_equal_tensor_code(tensor_code, batch):
     from dpm4d_torch.features import atlas
 
     lay = atlas.make_layout(((40, 52), (35, 45), (22, 30), (17, 23), (15, 14)), 4)
     ch, cw = lay.canvas
     g = torch.Generator().manual_seed(33)
-    obin = torch.randint(0, 18, (2, ch - 2, cw - 2), generator=g).to(torch.uint8)
+    obin = torch.randint(0, 18, (batch, ch - 2, cw - 2), generator=g).to(torch.uint8)
+    obin[:, 10:20, 10:40] = 3  # runs of one bin: long chains of additions into the same cells
     for dtype in (torch.float32, torch.float64):
-        mag = torch.rand(2, ch - 2, cw - 2, generator=g, dtype=dtype) * 100
-        want = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), 2)
+        mag = torch.rand(batch, ch - 2, cw - 2, generator=g, dtype=dtype) * 100
+        groups = 1 if batch % 2 else 2
+        want = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), groups)
         native.use_native(True)
-        got = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), 2)
+        got = atlas._votes_and_features(obin.clone(), mag.clone(), lay, dtype, (3, 3), groups)
         native.use_native(False)
         assert all(torch.equal(a, b) for a, b in zip(got, want))
 

@@ -232,7 +232,21 @@ int hog_band_depth(const double *filled, int64_t B, int64_t sB, int64_t CH, int6
                     const int64_t *offs, int64_t ncell, T *hist) {                                               \
         for (int k = 0; k < 4; k++) {                                                                          \
             const T *wk = w + k * N;                                                                             \
-            for (int64_t b = 0; b < B; b++) {                                                                  \
+            int64_t b = 0;                                                                                       \
+            /* two batch rows side by side: their histograms are disjoint, so their chains of additions   */  \
+            /* (each cell's in raster order, as before) overlap in time                                    */  \
+            for (; b + 1 < B; b += 2) {                                                                          \
+                T *h0 = hist + b * 18 * ncell + offs[k], *h1 = h0 + 18 * ncell;                                  \
+                const uint8_t *o0 = bins + b * N, *o1 = o0 + N;                                                  \
+                const T *m0 = mag + b * N, *m1 = m0 + N;                                                         \
+                for (int64_t p = 0; p < N; p++) {                                                              \
+                    T v0 = m0[p] * wk[p], v1 = m1[p] * wk[p];                                                    \
+                    int64_t i0 = base[p] + ncell * (int64_t)o0[p], i1 = base[p] + ncell * (int64_t)o1[p];        \
+                    h0[i0] = h0[i0] + v0;                                                                        \
+                    h1[i1] = h1[i1] + v1;                                                                        \
+                }                                                                                                \
+            }                                                                                                    \
+            for (; b < B; b++) {                                                                               \
                 T *h = hist + b * 18 * ncell + offs[k];                                                          \
                 const uint8_t *ob = bins + b * N;                                                                \
                 const T *mg = mag + b * N;                                                                       \
