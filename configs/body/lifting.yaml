@@ -47,11 +47,12 @@ occluded_ends: search     # a hand/foot with no reading even then (behind an occ
 occluded_search: 400.0    # mm either side of the shoulder's/hip's depth
 occluded_min_spheres: 2
 # Evidence added in session 5 (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
-# seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19; + self_occlusion
-# 88/75/82/21; + near_window 21 (hands) 89/66/83/58. The random-pose bench scene (true ends,
-# some of its poses with the true arm inside the torso) goes 20.2 -> 21.1 mm with collision,
-# 25.8 with all three; self_occlusion and near_window also cost 2-4x the lifting time, so
-# only the collision test is on.
+# seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19 (the default); with it,
+# + self_occlusion 88/75/82/21 (knees 95/88/92/89 against 91/88/90/89); + near_window 21
+# (hands) 89/68/80/58 (wrists 74/38/47/20 against 74/36/48/22). The random-pose bench scene
+# (true ends; some of its poses have the true arm inside the torso) goes 20.2 -> 21.1 mm with
+# collision, 25.8 with all three, and self_occlusion and near_window cost 2-4x the lifting
+# time, so only the collision test is on.
 collision_weight: 1.0     # arm spheres inside the torso's: cost per 50 mm of penetration
 collision_margin: 20.0    # mm of tolerated overlap (soft tissue)
 self_occlusion: false
