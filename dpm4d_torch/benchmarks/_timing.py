@@ -19,6 +19,23 @@ def median_seconds(fn: Callable[[], object], repeats: int = 7, warmup: int = 1) 
     return statistics.median(times)
 
 
+def interleaved_seconds(fns: list[Callable[[], object]], repeats: int = 7, warmup: int = 1) -> list[list[float]]:
+    """Wall-clock seconds of each ``fns[i]()``, ``repeats`` runs each after ``warmup`` runs,
+    the functions taking turns (run ``r`` of every function before run ``r + 1`` of any): a
+    drift of the machine's speed then affects all of them alike, and ``times[i][r] /
+    times[j][r]`` are paired ratios. Returns ``times[i][r]``."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, t in zip(fns, times):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+    return times
+
+
 KERNELS = ("native", "compiled", "eager")
 KERNEL_HELP = ("inner loops of message passing: native (the C kernel of dpm4d_torch.inference.native, the "
                "default), compiled (torch.compile of the tensor loops, compiled before the clock starts) or eager")

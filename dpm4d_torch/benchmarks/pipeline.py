@@ -19,17 +19,22 @@ one), each at its own threshold. Random models allow every pair of types (a trai
 forbids the pairs its training never saw, which makes its messages cheaper). The frame is one
 synthetic Kinect-like 320x240 RGB-D frame (``data.synthetic.generate_video``).
 
+The two pipelines are timed in turns (one run of each per repeat), so that the machine's
+speed drifting during the run affects both alike; the speed-up is the median of the paired
+ratios, the seconds the medians of each.
+
 Targets (issue): 10-part <= 0.15 s per frame and >= 1.25x faster than the 26-part.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 
 import torch
 
-from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, median_seconds, select_kernel
+from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, interleaved_seconds, median_seconds, select_kernel
 
 
 def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
@@ -136,7 +141,6 @@ def main(argv: list[str] | None = None) -> int:
             return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
 
         poses = step()
-        t = median_seconds(step, repeats=args.repeats, warmup=1)
         stages = {}
         if args.breakdown:
             d_in = depth
@@ -149,7 +153,12 @@ def main(argv: list[str] | None = None) -> int:
                 j2 = poses.candidates[0][:1].clone()
                 j2[:, est.skeleton.joint_available["cad60"].logical_not()] = float("nan")
                 stages["lift"] = median_seconds(lambda: lifter(j2, d_in, rig.rgb), repeats=args.repeats, warmup=0)
-        rows.append((name, t, len(poses.candidates[0]), thr, lifter is not None, stages))
+        rows.append([name, step, len(poses.candidates[0]), thr, lifter is not None, stages])
+    # the two pipelines take turns, repeat by repeat: the speed-up is a median of paired ratios
+    times = interleaved_seconds([r[1] for r in rows], repeats=args.repeats, warmup=1)
+    for r, t in zip(rows, times):
+        r[1] = statistics.median(t)
+    ratio = statistics.median(a / b for a, b in zip(*times))
     models = ("untrained, shaped models with random templates" if trained is None
               else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
@@ -160,8 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")
         if stages:
             print("  " + " " * 14 + "  stages (medians): " + ", ".join(f"{k} {v:.4f} s" for k, v in stages.items()))
-    (_, t26, *_), (_, t10, *_) = rows
-    print(f"  speed-up 10-part RGB-D over 26-part RGB: {t26 / t10:.2f}x (target >= 1.25x; paper 9.21/7.26 = 1.27x)")
+    t10 = rows[1][1]
+    print(f"  speed-up 10-part RGB-D over 26-part RGB: {ratio:.2f}x, median of {args.repeats} paired runs "
+          f"(target >= 1.25x; paper 9.21/7.26 = 1.27x)")
     print(f"  10-part target <= 0.15 s/frame: {'met' if t10 <= 0.15 else 'NOT met'}")
     return 0
 
