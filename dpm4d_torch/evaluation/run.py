@@ -995,8 +995,9 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
         ``(B, 3, H, W)`` float 0..255 RGB with the shaded spheres blended in
         (``kinematics.polisphere.render`` + ``overlay``; layout from
         ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the
-        frame numbers drawn; ``(None, [])`` when no kept frame has in 3-D every joint a
-        sphere is placed from.
+        frame numbers drawn. A sphere placed from a joint that is not in 3-D (a limb not
+        inferred, the hidden foot of a partial leg) is left out; a frame without the torso's
+        joints is left out; ``(None, [])`` when no frame is left.
     """
     from dpm4d_torch.kinematics import polisphere as PS
     from dpm4d_torch.paths import CONFIG_DIR
@@ -1008,19 +1009,25 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
     layout = yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
     spec = PS.body_polisphere_spec(body, layout)
-    used = (spec.weights != 0).to(torch.float64)  # (S, J): joints each sphere centre uses
-    rows = []
+    used = ((spec.weights != 0) | (spec.dir_weights != 0)).to(torch.float64)  # (S, J): joints each sphere uses
+    torso = (spec.part_id == PS.PART_NAMES.index("torso")).to(torch.float64)
+    rows, placeable = [], []
     for k in keep:
         j = k.get("pred_3d")
         if j is None:
             continue
         missing = (~torch.isfinite(j).all(-1)).to(torch.float64)
-        if float((used @ missing).max()) == 0:  # every sphere from finite joints
+        ok = (used @ missing) == 0  # (S,) spheres from finite joints only
+        if bool(ok[torso.bool()].all()):
             rows.append(k)
+            placeable.append(ok)
     if not rows:
         return None, []
     joints = torch.nan_to_num(torch.stack([k["pred_3d"] for k in rows]).to(torch.float64), nan=0.0)
     centres, radii, pid = PS.body_spheres(joints, spec)
+    # the spheres of joints not in 3-D go behind the camera (render skips them)
+    behind = torch.tensor([0.0, 0.0, -1e4], dtype=centres.dtype)
+    centres = torch.where(torch.stack(placeable).unsqueeze(-1), centres, behind)
     H, W = rows[0]["rgb"].shape[-2:]
     rendered = PS.render(centres, radii, pid, camera, int(H), int(W))
     images = torch.stack([k["rgb"] for k in rows]).to(torch.float64)

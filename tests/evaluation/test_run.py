@@ -327,3 +327,24 @@ def test_load_estimator_published_mat_and_checkpoint(pose_release, tmp_path):
     assert sk2.name == "dpm10" and est2.uses_depth and info2["kind"] == "model.pt"
     with pytest.raises(ValueError, match="checkpoint"):
         R.load_estimator(tmp_path / "missing.pt")
+
+
+def test_polisphere_fits_draws_what_is_in_3d():
+    """The polisphere picture keeps a frame whose leg is partial (hidden foot): the spheres of
+    the missing joint are left out, the rest drawn; a frame without its torso is dropped."""
+    from dpm4d_torch.benchmarks.kinematics import synthetic_scene
+    from dpm4d_torch.data.cad60 import JOINT_NAMES
+
+    sc = synthetic_scene(2, seed=2)
+    rgb = torch.full((3, sc.camera.height, sc.camera.width), 128.0, dtype=torch.float64)
+    full = {"pred_3d": sc.joints_3d[0], "rgb": rgb, "frame": 0}
+    part = sc.joints_3d[0].clone()
+    part[JOINT_NAMES.index("LEFT_FOOT")] = float("nan")
+    partial = {"pred_3d": part, "rgb": rgb, "frame": 1}
+    no_torso = sc.joints_3d[1].clone()
+    no_torso[JOINT_NAMES.index("LEFT_HIP")] = float("nan")
+    img, frames = R.polisphere_fits([full, partial, {"pred_3d": no_torso, "rgb": rgb, "frame": 2}], sc.camera)
+    assert frames == [0, 1] and img.shape == (2, 3, sc.camera.height, sc.camera.width)
+    drawn = (img != 128.0).any(1)  # (2, H, W) pixels the overlay changed
+    assert int(drawn[1].sum()) < int(drawn[0].sum())  # the shin and foot spheres are missing
+    assert int(drawn[1].sum()) > 0.8 * int(drawn[0].sum())  # the rest of the body is there
