@@ -181,7 +181,7 @@ def test_dual_coordinate_descent_solves_the_round():
     assert res["gap"] <= 1e-3 and res["dual"] <= res["objective"]
     assert float(m.springs.detach()[:, [0, 2]].min()) >= 0.01 - 1e-12
     hinge = ls.slack_hinge(labels, C, 2.0, groups)
-    got = float(ls.regularizer([m.filters, m.biases, m.springs]) + hinge(lin.scores(m).detach()))
+    got = float((ls.regularizer([m.filters, m.biases, m.springs]) + hinge(lin.scores(m).detach())).detach())
     assert got == pytest.approx(res["objective"], rel=1e-9)
     w_dcd = [p.detach().clone() for p in (m.filters, m.biases, m.springs)]
     # the primal by many projected full-batch steps from zero
