@@ -566,20 +566,19 @@ def sphere_evidence_cost(
     return _sphere_cost(centres, radii, depth, camera, mask, settings)
 
 
-def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
+def _pinhole(camera) -> bool:
+    return all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy"))
+
+
+def _surface_gap(centres, radii, depth, camera):
+    """Each sphere against the observed depth at its projected centre (nearest pixel):
+    ``e = D - z_front`` ``(B, K, S)``, ``D``, ``inside`` (in front of the camera and in the image),
+    the flat pixel index ``(B, K·S)`` and ``fin`` (finite centre and radius)."""
     B, K, S, _ = centres.shape
     _, _, H, W = depth.shape
-    if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
-        from dpm4d_torch.kinematics import native
-
-        out = native.sphere_cost(centres, radii, depth, mask, camera,
-                                 (st.free_cap, st.free_scale, st.occluded_weight, st.occluded_free, st.surface_bonus,
-                                  st.tolerance, st.hole_cost, st.background_cost), hidden)
-        if out is not None:
-            return out
     fin = torch.isfinite(centres).all(-1) & torch.isfinite(radii)
     c = torch.where(fin.unsqueeze(-1), centres, torch.ones_like(centres))
-    if all(hasattr(camera, a) for a in ("fx", "fy", "cx", "cy")):
+    if _pinhole(camera):
         # pinhole: the camera's projection without its per-call validation (hot loop)
         z = c[..., 2]
         front = z > 0
@@ -598,7 +597,20 @@ def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
     flat = (vi * W + ui).reshape(B, -1)
     D = torch.gather(depth.reshape(B, -1), 1, flat).reshape(B, K, S)
     zf = c[..., 2] * (1 - radii / c.norm(dim=-1))
-    e = D - zf
+    return D - zf, D, inside, flat, fin
+
+
+def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
+    if _pinhole(camera):
+        from dpm4d_torch.kinematics import native
+
+        out = native.sphere_cost(centres, radii, depth, mask, camera,
+                                 (st.free_cap, st.free_scale, st.occluded_weight, st.occluded_free, st.surface_bonus,
+                                  st.tolerance, st.hole_cost, st.background_cost), hidden)
+        if out is not None:
+            return out
+    B, K, S, _ = centres.shape
+    e, D, inside, flat, fin = _surface_gap(centres, radii, depth, camera)
     free = e.clamp_min(0).clamp_max(st.free_cap) / st.free_scale
     occ = st.occluded_weight * (-e - st.occluded_free).clamp_min(0).clamp_max(st.free_cap) / st.free_scale
     if hidden is not None:  # behind the candidate's own nearer spheres: its occlusion is explained
@@ -759,10 +771,10 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     joints_3d[:, lift_ids] = pts
     jstatus = torch.full((B, J), 1, dtype=torch.long, device=dev)
     jstatus[:, lift_ids] = status
+    ends = [lift_ids.index(int(j)) for j in lj[:, 2]]  # the hands' / feet's rows of the lifted joints
     if st.retry_window > st.window:
         # an end lifted far out of reach (the part's pixel missed the thin limb): retry it with
         # a wider window, keep the retry where it brings the end back within reach
-        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
         far = ((joints_3d[:, lj[:, 2]] - joints_3d[:, lj[:, 0]]).norm(dim=-1)
                > st.implausible * body.limb_lengths.to(dt).to(dev).sum(-1))  # NaN compares False
         if bool(far.any()):
@@ -776,7 +788,6 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     empty = jstatus[:, lj[:, 2]] == 3
     if st.empty_retry and st.retry_window > st.window and bool(empty.any()):
         # an end with no reading in its window: the wider window (a thin limb just missed)
-        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
         p2, s2, _ = _lift_points(joints_2d[:, lj[:, 2]], depth, camera, radii[ends], st.retry_window, st.band,
                                  st.near_quantile, mask)
         use = empty & (s2 == 0)
@@ -790,14 +801,16 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
             zb = torch.nan_to_num(joints_3d[:, lj[:, 0], 2], nan=1.0)
             pe = camera.backproject(torch.nan_to_num(joints_2d[:, lj[:, 2]], nan=0.0), torch.where(placed, zb, torch.ones_like(zb)))
             joints_3d[:, lj[:, 2]] = torch.where(placed.unsqueeze(-1), pe, joints_3d[:, lj[:, 2]])
-            jstatus[:, lj[:, 2]] = torch.where(placed, torch.zeros_like(jstatus[:, lj[:, 2]]), jstatus[:, lj[:, 2]])
+            if st.occluded_ends == "base":  # "search" keeps the status: the limb is not inferred
+                jstatus[:, lj[:, 2]] = torch.where(placed, torch.zeros_like(jstatus[:, lj[:, 2]]), jstatus[:, lj[:, 2]])
 
     # 2. torso frame -> limb base frames
     root, _ = torso_frame(joints_3d, names)
     Rb = root[:, None, :3, :3] @ body.bases.to(dt).to(dev)[None, :, :3, :3]  # (B, 4, 3, 3)
     S = joints_3d[:, lj[:, 0]]  # (B, 4, 3)
     Hd = joints_3d[:, lj[:, 2]]
-    inferred = (jstatus[:, lj[:, 0]] == 0) & (jstatus[:, lj[:, 2]] == 0)
+    searched = placed & (st.occluded_ends == "search")  # hidden ends searched along their rays
+    inferred = ((jstatus[:, lj[:, 0]] == 0) & (jstatus[:, lj[:, 2]] == 0)) | searched  # the search runs for them
     S0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(S, nan=0.0), torch.full_like(S, 1000.0))
     H0 = torch.where(inferred.unsqueeze(-1), torch.nan_to_num(Hd, nan=0.0), S0 + 1.0)
     ray_s = S0 / S0.norm(dim=-1, keepdim=True)
@@ -816,7 +829,6 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     if st.near_window > 0:
         # a second hand / foot: the nearest surface around the part (a hand held before the
         # chest that the part's pixel just misses: that pixel's depth is the torso behind it)
-        ends = [lift_ids.index(int(j)) for j in lj[:, 2]]
         alt, ok_alt = _near_surface_points(joints_2d[:, lj[:, 2]], depth, camera, radii[ends], st.near_window,
                                            st.near_band, mask)
         use = inferred & ok_alt
@@ -841,7 +853,6 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     hyp = HY.flatten().expand(B, 4, -1)
     bscale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
     # "search": a hidden end's depth along its ray is searched over +- occluded_search mm
-    searched = placed & (st.occluded_ends == "search")
     escale = torch.where(searched, torch.full_like(S0[..., 0], st.occluded_search / max(st.depth_search, 1e-9)),
                          torch.ones_like(S0[..., 0])).unsqueeze(-1)  # (B, 4, 1)
     ds, dh_ = (d * bscale)[DS.flatten()].expand(B, 4, -1), d[DH.flatten()].expand(B, 4, -1) * escale
@@ -935,10 +946,7 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     moved = inferred & (best.hyp > 0)
     out_2d[:, lj[:, 2]] = torch.where(moved.unsqueeze(-1), proj[:, lj[:, 2]], out_2d[:, lj[:, 2]])
 
-    if bool(searched.any()):
-        jstatus = jstatus.clone()
-        jstatus[:, lj[:, 2]] = torch.where(searched, torch.full_like(jstatus[:, lj[:, 2]], 3), jstatus[:, lj[:, 2]])
-    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed & ~searched, partial, searched)
+    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed, partial, searched)
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det, partial)
 
 
@@ -1319,16 +1327,8 @@ class _Prep:
             c, r = self._spheres(l, S[:, l : l + 1], E[:, l : l + 1], H[:, l : l + 1])
             up = self.specs[l].part_id == self.specs[l].part_id[0]
             c, r = c[:, :, up.to(c.device)], r[:, :, up.to(c.device)]
-            uv = self.camera.project(c)
-            H_, W_ = self.depth.shape[-2:]
-            ok = torch.isfinite(uv).all(-1)
-            u = torch.round(torch.nan_to_num(uv[..., 0], nan=-1.0))
-            v = torch.round(torch.nan_to_num(uv[..., 1], nan=-1.0))
-            ok = ok & (u >= 0) & (u <= W_ - 1) & (v >= 0) & (v <= H_ - 1)
-            flat = (torch.where(ok, v, torch.zeros_like(v)).long() * W_ + torch.where(ok, u, torch.zeros_like(u)).long())
-            D = torch.gather(self.depth.reshape(self.depth.shape[0], -1), 1, flat.reshape(flat.shape[0], -1)).reshape(flat.shape)
-            zf = c[..., 2] * (1 - r / c.norm(dim=-1))
-            on = ok & (D > 0) & ((D - zf).abs() <= 2 * self.st.tolerance)
+            e, D, inside, _, fin = _surface_gap(c, r, self.depth, self.camera)
+            on = fin & inside & (D > 0) & (e.abs() <= 2 * self.st.tolerance)
             out.append(on.sum(-1)[:, 0])
         return torch.stack(out, 1)
 
