@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     H, W = rgb.shape[-2:]
     seg = MSERSegmenter(train=True, test=True)
     trained = _load_trained(args.checkpoints) if args.checkpoints else None
-    rows = []
+    rows, steps = [], []
     for i, (name, skeleton, features, rgbd) in enumerate((("26-part RGB", "parse26", "hog", False),
                                                            ("10-part RGB-D", "dpm10", "hog_rgbd", True))):
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
@@ -155,23 +155,23 @@ def main(argv: list[str] | None = None) -> int:
                 j2 = poses.candidates[0][:1].clone()
                 j2[:, est.skeleton.joint_available["cad60"].logical_not()] = float("nan")
                 stages["lift"] = median_seconds(lambda: lifter(j2, d_in, rig.rgb), repeats=args.repeats, warmup=0)
-        rows.append([name, step, len(poses.candidates[0]), thr, lifter is not None, stages])
+        steps.append(step)
+        rows.append((name, len(poses.candidates[0]), thr, lifter is not None, stages))
     # the two pipelines take turns, repeat by repeat: the speed-up is a median of paired ratios
-    times = interleaved_seconds([r[1] for r in rows], repeats=args.repeats, warmup=1)
-    for r, t in zip(rows, times):
-        r[1] = statistics.median(t)
+    times = interleaved_seconds(steps, repeats=args.repeats, warmup=1)
+    medians = [statistics.median(t) for t in times]
     ratio = statistics.median(a / b for a, b in zip(*times))
     models = ("untrained, shaped models with random templates" if trained is None
               else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
     print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
           f"kernel threads {native.num_threads()}, "
           f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
-    for name, t, n, thr, lifted, stages in rows:
+    for (name, n, thr, lifted, stages), t in zip(rows, medians):
         extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")
         if stages:
             print("  " + " " * 14 + "  stages (medians): " + ", ".join(f"{k} {v:.4f} s" for k, v in stages.items()))
-    t10 = rows[1][1]
+    t10 = medians[1]
     print(f"  speed-up 10-part RGB-D over 26-part RGB: {ratio:.2f}x, median of {args.repeats} paired runs "
           f"(target >= 1.25x; paper 9.21/7.26 = 1.27x)")
     print(f"  10-part target <= 0.15 s/frame: {'met' if t10 <= 0.15 else 'NOT met'}")
