@@ -81,3 +81,17 @@ def test_lift_pose_same_choice_with_and_without_kernel(scene):
     a, b = _both(lambda: L.lift_pose(j2, scene.depth, scene.camera, scene.body, spec=scene.spec))
     torch.testing.assert_close(a.joints_3d, b.joints_3d, rtol=0, atol=1e-9, equal_nan=True)
     assert a.reasons == b.reasons
+
+
+def test_gradients_go_through_the_tensor_code(scene):
+    """The kernels have no backward: a centre needing a gradient takes the tensor code, which
+    gives it one (and the same values)."""
+    c = scene.joints_3d[:, None, :, :].clone().requires_grad_(True)  # (3, 1, 15, 3)
+    r = torch.full(c.shape[:3], 40.0, dtype=c.dtype)
+    st = L.LiftingSettings()
+    cost = L._sphere_cost(c, r, scene.depth, scene.camera, None, st)
+    cost.sum().backward()
+    assert c.grad is not None and bool(torch.isfinite(c.grad).all()) and bool((c.grad != 0).any())
+    with torch.no_grad():
+        torch.testing.assert_close(L._sphere_cost(c, r, scene.depth, scene.camera, None, st), cost.detach(),
+                                   rtol=0, atol=TOL[c.dtype] * 10)

@@ -51,20 +51,31 @@ def _lib() -> ctypes.CDLL | None:
     return _c_kernels.load(_state, "sphere_cost", _SOURCES, _declare, "sphere-cost kernel")
 
 
+def _usable(*tensors: torch.Tensor) -> ctypes.CDLL | None:
+    """The library where the kernel can take these tensors (enabled and built, all CPU and of
+    one dtype, float32 or float64, none needing a gradient: the kernel has no backward, the
+    tensor code does), else None."""
+    dt = tensors[0].dtype
+    if dt not in (torch.float32, torch.float64) or not native_enabled():
+        return None
+    if any(t.dtype != dt or t.device.type != "cpu" for t in tensors):
+        return None
+    if torch.is_grad_enabled() and any(t.requires_grad for t in tensors):
+        return None
+    return _lib()
+
+
 def sphere_cost(centres: torch.Tensor, radii: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None,
                 camera, constants: tuple, hidden: torch.Tensor | None) -> torch.Tensor | None:
     """Per-sphere costs ``(B, K, S)`` of ``centres (B, K, S, 3)`` mm, ``radii (B, K, S)`` mm over
     ``depth (B, 1, H, W)`` mm (``mask`` bool foreground of its shape or None; ``hidden (B, K, S)``
     bool or None) with the pinhole ``camera``'s ``fx, fy, cx, cy`` and ``constants`` = (free_cap,
     free_scale, occluded_weight, occluded_free, surface_bonus, tolerance, hole_cost,
-    background_cost); None where the kernel does not apply (not CPU float32/float64, not built)."""
-    dt = centres.dtype
-    if (dt not in (torch.float32, torch.float64) or centres.device.type != "cpu" or radii.dtype != dt
-            or depth.dtype != dt or not native_enabled()):
-        return None
-    lib = _lib()
+    background_cost); None where the kernel does not apply (see :func:`_usable`)."""
+    lib = _usable(centres, radii, depth)
     if lib is None:
         return None
+    dt = centres.dtype
     B, K, S, _ = centres.shape
     H, W = depth.shape[-2:]
     c = centres.contiguous()
@@ -85,14 +96,11 @@ def penetration(centres: torch.Tensor, radii: torch.Tensor, torso_c: torch.Tenso
                 margin: float) -> torch.Tensor | None:
     """``(B, K)`` the collision cost of ``lifting._penetration``: spheres ``centres (B, K, S, 3)``,
     ``radii (B, K, S)`` mm against the torso's ``torso_c (B, T, 3)``, ``torso_r (B, T)``; None
-    where the kernel does not apply."""
-    dt = centres.dtype
-    if (dt not in (torch.float32, torch.float64) or centres.device.type != "cpu"
-            or any(t.dtype != dt for t in (radii, torso_c, torso_r)) or not native_enabled()):
-        return None
-    lib = _lib()
+    where the kernel does not apply (see :func:`_usable`)."""
+    lib = _usable(centres, radii, torso_c, torso_r)
     if lib is None:
         return None
+    dt = centres.dtype
     B, K, S, _ = centres.shape
     c, r = centres.contiguous(), radii.contiguous()
     tc, tr = torso_c.contiguous(), torso_r.contiguous()
