@@ -85,13 +85,11 @@ class _Depth:
 
     kids: list[int]
     triples: list[tuple[int, int, int]]  # unique (kid, child type, spring)
-    table: torch.Tensor  # (nk, T, T) position of (l, k) in triples, -1 forbidden
-    kid_t: torch.Tensor  # (nk,) int64
     tc: torch.Tensor  # (nt,) kid of each triple
     tk: torch.Tensor  # (nt,) child type
     td: torch.Tensor  # (nt,) spring
     forb: torch.Tensor  # (nk, T, T) bool forbidden pairs
-    tabc: torch.Tensor  # (nk, T, T) table, forbidden -> 0
+    tabc: torch.Tensor  # (nk, T, T) position of (l, k) in triples, forbidden -> 0
     bidx: torch.Tensor  # (nk, T, T) bias of each pair, forbidden -> 0
 
 
@@ -125,7 +123,7 @@ def _schedule(model) -> list[_Depth]:
         kid_t = torch.tensor(kids, dtype=torch.long)
         forb = table < 0
         tc, tk, td = (torch.tensor([x[i] for x in triples], dtype=torch.long) for i in range(3))
-        out.append(_Depth(kids, triples, table, kid_t, tc, tk, td, forb, table.clamp(min=0),
+        out.append(_Depth(kids, triples, tc, tk, td, forb, table.clamp(min=0),
                           model.bias_index.cpu()[kid_t].clamp(min=0)))
     model._dpm_schedule = (key, out)
     return out
