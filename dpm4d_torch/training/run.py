@@ -160,9 +160,10 @@ def _segmenter(cfg: dict):
 def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch.Tensor:
     """``depth (1, H, W)`` with the readings outside the segmenter's foreground set to ``background``
     mm (0: no reading, as the evaluation pipeline does; holes stay holes)."""
-    keep = segmenter(depth[None])[0].to(torch.bool)
-    zero = torch.zeros((), dtype=depth.dtype)
-    out = torch.where(keep, depth, zero)
+    from dpm4d_torch.evaluation.pipeline import segment_depth  # the pipeline's own line 8
+
+    out, keep = segment_depth(depth[None], segmenter)
+    out, keep = out[0], keep[0]
     if background:
         out = torch.where(~keep & (depth > 0), torch.full((), float(background), dtype=depth.dtype), out)
     return out
