@@ -68,6 +68,17 @@ negatives:
       max_per_image: 150
       cache_size: 20000
 
+structured:            # wrong poses of the labelled person as structured-SVM constraints (dpm4d_torch.training.structured):
+                       # S(labelled) - S(wrong) >= loss, found each round by loss-augmented inference on the positives
+  weight: 0.0          # C x weight x the sum over positives of the worst violation; 0: off (the reference)
+  loss: per_part       # per_part: for every part, the best configuration with that part off its label must score
+                       # loss_per_part below the labelled one; hamming: loss_per_part per part off its label (max_loss cap)
+  parts: null          # per_part: the parts (names; null: all but the root)
+  loss_per_part: 1.0
+  max_loss: null       # hamming: the cap (null: none; with a cap the search is exact up to max_loss / loss_per_part wrong parts)
+  wrong_iou: 0.0       # a part is off its label when its window's IoU with the label box is at most this
+  cache_size: 8000     # bound of the constraint cache (the most violated stay)
+
 stage1:
   steps: 300           # full-batch Adam steps of the rigid templates
   lr: 0.01

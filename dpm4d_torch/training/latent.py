@@ -29,7 +29,7 @@ from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
 from dpm4d_torch.inference.message_passing import pass_messages
 from dpm4d_torch.training.positives import overlap_masks
 
-__all__ = ["latent_positives", "hard_negatives", "specialise", "MASKED"]
+__all__ = ["latent_positives", "hard_negatives", "most_violated", "specialise", "MASKED"]
 
 MASKED = -1e12
 
@@ -245,4 +245,97 @@ def hard_negatives(
                 idx = torch.sort(torch.sort(-d["scores"], stable=True).indices[:max_per_image]).values
         out.append({"scores": d["scores"][idx].cpu(), "level": d["level"][idx].cpu(), "cells": d["cells"][idx].cpu(),
                     "types": d["types"][idx].cpu(), "violating": violating, "cells_total": int(best.numel())})
+    return out
+
+
+@torch.no_grad()
+def most_violated(
+    model,
+    levels: Sequence[torch.Tensor],
+    scales: torch.Tensor,
+    padx: int,
+    pady: int,
+    label_boxes: torch.Tensor,
+    loss_per_part: float = 1.0,
+    max_loss: float | None = None,
+    wrong_iou: float = 0.0,
+    parts: Sequence[int] | None = None,
+    radius: int | None = 8,
+) -> list[list[dict | None]]:
+    """Loss-augmented inference: the wrong poses of each labelled person that most violate its margin.
+
+    The structured-SVM constraint of a positive with latent configuration ``y+`` is
+    ``S(y+) - S(y) >= Δ(y)`` for every configuration ``y`` of the same person; its most
+    violated ``y`` maximises ``S(y) + Δ(y)`` (equation 2 plus the loss). A part of ``y`` is
+    *wrong* when its window's IoU with its label box is at most ``wrong_iou``. Two losses:
+
+    - ``parts=None``, Hamming: ``Δ(y) = loss_per_part · #wrong parts``, optionally capped at
+      ``max_loss``; found by the same dynamic programming with ``loss_per_part`` added to
+      every wrong (part, type, cell) (with a cap, exact only while at most ``max_loss /
+      loss_per_part`` parts are wrong; the cap is applied to the result's loss).
+    - ``parts=[p, ...]``, per part: for each listed part ``p`` the 0-1 loss ``Δ_p(y) =
+      loss_per_part · [y_p wrong]``, whose most violated ``y`` is the best configuration with
+      part ``p`` wrong (its allowed cells masked), the others free: one pass per part over
+      the same responses.
+
+    The root (part 0) is kept on cells overlapping its label (IoU > ``wrong_iou``), so the
+    configurations are poses of this person, not background (which the hard negatives cover).
+
+    Args:
+        model, levels, scales, padx, pady, radius: as :func:`latent_positives` (types latent).
+        label_boxes: ``(B, P, 4)`` inclusive pixel boxes of the labelled parts.
+        loss_per_part: loss of one wrong part.
+        max_loss: the cap of the Hamming loss (None: none).
+        wrong_iou: the IoU at or below which a part is wrong.
+        parts: None (Hamming) or the parts (> 0) of the per-part losses.
+
+    Returns:
+        per image a list (one entry; or one per ``parts``) of ``{"score": float (equation 2,
+        without the loss), "loss": float, "level": int, "cells": (P, 2) int64, "types": (P,),
+        "wrong": (P,) bool}`` or None where nothing is allowed.
+    """
+    check_tensor(label_boxes, "label_boxes", [levels[0].shape[0], model.num_parts, 4], floating=True)
+    if parts is not None and any(not 0 < int(p) < model.num_parts for p in parts):
+        raise ValueError(f"parts: expected part indices in 1..{model.num_parts - 1}, got {list(parts)}")
+    b = levels[0].shape[0]
+    fs = model.filter_size
+    shapes = [tuple(int(s) for s in lv.shape[-2:]) for lv in levels]
+    right = [overlap_masks(label_boxes[i], shapes, scales, padx, pady, fs, wrong_iou) for i in range(b)]
+    kept = [l for l in range(len(levels)) if any(bool(right[i][l][0].any()) for i in range(b))]
+    modes = [None] if parts is None else [int(p) for p in parts]
+    if not kept:
+        return [[None] * len(modes) for _ in range(b)]
+    resp, canvas = part_responses(model, [levels[l] for l in kept])
+    ok = pack_masks([torch.stack([right[i][l] for i in range(b)]).to(resp.device) for l in kept], canvas)[:, :, None]
+    inside = torch.isfinite(resp)
+    masked = torch.full_like(resp[:, :1], MASKED)
+    out: list[list[dict | None]] = [[] for _ in range(b)]
+    cap = math.inf if max_loss is None else float(max_loss)
+    for mode in modes:
+        if mode is None:
+            aug = torch.where(ok | ~inside, resp, resp + float(loss_per_part))
+        else:
+            aug = resp.clone()
+            aug[:, mode:mode + 1] = torch.where(ok[:, mode:mode + 1] & inside[:, mode:mode + 1], masked, resp[:, mode:mode + 1])
+        aug[:, :1] = torch.where(ok[:, :1] | ~inside[:, :1], aug[:, :1], masked)
+        trace = pass_messages(model, aug, canvas, radius=radius)
+        for i in range(b):
+            best = float(trace.root_score[i].max())
+            if not best > -1e9:
+                out[i].append(None)
+                continue
+            d = backtrack(model, trace.image(i), canvas, best)[0]
+            j = int(torch.argmax(d["scores"]))
+            lk = int(d["level"][j])
+            cells, types = d["cells"][j], d["types"][j]
+            m = ok[i, :, 0]  # (P, R, C) on the packed canvas
+            rows = canvas.row0[lk] + cells[:, 1].to(m.device)
+            wrong = ~m[torch.arange(model.num_parts, device=m.device), rows, cells[:, 0].to(m.device)]
+            nw = int(wrong.sum())
+            if mode is None:
+                score, loss = float(d["scores"][j]) - float(loss_per_part) * nw, min(cap, float(loss_per_part) * nw)
+            else:
+                score, loss = float(d["scores"][j]), float(loss_per_part)
+            out[i].append({"score": score, "loss": loss, "level": kept[lk], "cells": cells.cpu(), "types": types.cpu(),
+                           "wrong": wrong.cpu()})
     return out

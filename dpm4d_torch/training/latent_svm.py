@@ -221,6 +221,7 @@ def full_batch_round(
     after_step: Callable[[], None] | None = None,
     progress: Callable[[int, float], None] | None = None,
     groups: torch.Tensor | None = None,
+    extra_hinge: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> dict:
     """Minimise the round's objective ``J(w)`` on its fixed example set, to convergence.
 
@@ -250,13 +251,23 @@ def full_batch_round(
             share its slack: its hinge is that of its highest ``-label · score``, the
             reference's one slack per example); None: every row its own example. The rows
             of one example must have the same label.
+        extra_hinge: a further convex term of the scores, ``extra_hinge(s) -> scalar`` on the
+            whole ``score_fn()`` vector, whose rows past ``len(labels)`` only it reads (the
+            structured wrong-pose constraints, :func:`dpm4d_torch.training.structured.pair_hinge`);
+            part of ``J``.
 
     Returns:
         ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm,
         "decays": number of learning-rate decays}``.
     """
     labels = check_tensor(labels, "labels", ["N"], floating=True, nonempty=False)
-    hinge_of = slack_hinge(labels, settings.C, settings.pos_weight, groups)
+    label_hinge = slack_hinge(labels, settings.C, settings.pos_weight, groups)
+    n_lab = labels.shape[0]
+    if extra_hinge is None:
+        hinge_of = label_hinge
+    else:
+        def hinge_of(s):
+            return label_hinge(s[:n_lab]) + extra_hinge(s)
     if num_pos + num_neg == 0:
         raise ValueError("num_pos, num_neg: no examples to train on")
     check_positive(settings.max_steps, "settings.max_steps")

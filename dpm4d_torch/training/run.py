@@ -75,6 +75,7 @@ from dpm4d_torch.training.positives import (
     warp_crop,
 )
 from dpm4d_torch.training.rigid import train_rigid_templates
+from dpm4d_torch.training.structured import PoseConstraints, StructuredSettings, pair_hinge
 
 __all__ = ["run", "features_for_model", "STATE_FILE"]
 
@@ -639,6 +640,19 @@ class _Trainer:
                                      cache.payload["pos"][a:b], cache.payload["types"][a:b]).to(torch.float64).cpu())
             cache.update_scores(torch.cat(s))
 
+    def bank_scores(self, bank: ExampleBank) -> dict[int, float]:
+        """Global positive index -> score of its latent configuration in ``bank``."""
+        return dict(zip(bank.meta[:, 0].tolist(), self.scores_of(bank).tolist()))
+
+    def pos_level(self, g: int, level: int) -> torch.Tensor:
+        """``(C, h, w)`` level ``level`` (of :meth:`pos_pyramids`' cut) of global positive ``g``."""
+        local = int((self.pos_index == int(g)).nonzero().flatten()[0])
+        batch = int(self.tc["positives"].get("batch", 16))
+        for sl, pyr in self.pos_pyramids(batch):
+            if sl.start <= local < sl.stop:
+                return pyr.levels[level][local - sl.start]
+        raise IndexError(f"positive {g}: not on this rank")
+
     def scores_of(self, bank: ExampleBank) -> torch.Tensor:
         if self.learned:
             with torch.no_grad():
@@ -662,6 +676,7 @@ class _Trainer:
             mine = {"keys": cache.keys, "pos": cache.payload.get("pos"), "types": cache.payload.get("types"),
                     "scores": cache.scores, "gen": gen.get_state()}
         caches = D.all_gather_objects(mine, self.ctx)
+        structured = D.all_gather_objects(self.poses.state_dict(), self.ctx)
         if not self.ctx.main:
             return
         state = {
@@ -672,6 +687,7 @@ class _Trainer:
             "optimizer": opt.state_dict(),
             "torch_rng": torch.get_rng_state(),
             "caches": caches,
+            "structured": structured,
             "pos_types": self.pos_types_all_ranks(),
             "alpha": self.alpha_state(),
             "log": self.log,
@@ -741,6 +757,7 @@ class _Trainer:
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
         nc = tc["negatives"]
         cache = HardNegativeCache(int(nc.get("cache_size", 4000)), margin=-1.0)
+        self.poses = PoseConstraints(StructuredSettings.from_config(tc.get("structured")))
         start = 0
         if saved is not None:
             opt.load_state_dict(saved["optimizer"])
@@ -749,6 +766,7 @@ class _Trainer:
             gen.set_state(mine_state["gen"])
             self.restore_cache(mine_state, cache)
             self.load_alpha_state(saved.get("alpha"))
+            self.poses.restore(saved.get("structured", [None] * self.ctx.world)[self.ctx.rank], self.pos_level, self.fs)
             self.log = list(saved["log"])
             start = int(saved["round"]) + 1
             self.info(f"resumed after round {start - 1} from {state_file}")
@@ -765,6 +783,9 @@ class _Trainer:
         # a learned backbone changes the features at every step: no fixed linear example set
         full_batch = solver in ("full_batch", "dual") and not self.learned
         dual = solver == "dual" and not self.learned
+        if self.poses.settings.active and (dual or not full_batch):
+            raise ValueError("train.structured.weight > 0 needs sgd.solver=full_batch and a fixed backbone "
+                             f"(got solver {solver!r}{', a learned backbone' if self.learned else ''})")
         floor = self.spring_floor
         ds = DualSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
                           max_epochs=int(sg.get("max_epochs", 50)), spring_floor=floor)
@@ -783,6 +804,13 @@ class _Trainer:
             new = self.mine(cache, r, bound=full_batch)
             pose_new = self.mine_poses(cache)
             new += pose_new
+            struct = {"violated": 0, "new": 0, "wrong_parts": 0.0}
+            if self.poses.settings.active:
+                struct = self.poses.mine(self.mixture, self.pos_pyramids(int(tc["positives"].get("batch", 16))), self.label_boxes,
+                                         self.pos_index, self.bank_scores(bank), self.fs, tc.get("radius", 8), _config_hash,
+                                         self.poses.part_indices(self.skeleton))
+                if len(self.poses) > self.poses.cache.capacity:
+                    self.poses.cache.shrink(evict_easy=False)
             if full_batch and len(cache) > cache.capacity:
                 # the bound holds for what is solved too: the cache_size hardest (all scores are
                 # the current model's: the new ones just mined, the others rescored last round)
@@ -816,18 +844,33 @@ class _Trainer:
             inner.close()
             t_sgd = time.perf_counter() - t_round - t_rel - t_mine
             self.rescore_cache(cache)
-            pos_scores = torch.cat(D.all_gather_objects(self.scores_of(bank), self.ctx))
+            pos_local = self.scores_of(bank)
+            pos_scores = torch.cat(D.all_gather_objects(pos_local, self.ctx))
+            struct_hinge, struct_left = 0.0, 0
+            if self.poses.settings.active:
+                struct_left = self.poses.rescore(self.mixture, dict(zip(bank.meta[:, 0].tolist(), pos_local.tolist())), self.device)
+                ent, own, _ = self.poses.rows_for(bank.meta[:, 0], 0)
+                # one slack per positive: its worst violation, or 0
+                worst = torch.zeros(len(bank), dtype=torch.float64).scatter_reduce(0, own, self.poses.cache.scores[ent], "amax")
+                struct_hinge = float(D.all_sum(float(sg["C"]) * self.poses.settings.weight * float(worst.sum()), self.ctx))
+                self.poses.cache.shrink(evict_easy=False)
             neg_scores = torch.cat(D.all_gather_objects(cache.scores.clone(), self.ctx))
             # a root location's cached configurations share one slack (its highest score)
             neg_root = torch.cat(D.all_gather_objects(_root_max(cache.keys, cache.scores), self.ctx))
             with torch.no_grad():
                 hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
-                obj = float(regularizer(params)) + float(hinge)
+                obj = float(regularizer(params)) + float(hinge) + struct_hinge
             kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
                 "pose_negatives_new": int(D.all_sum(pose_new, self.ctx)),
+                "structured_violated": int(D.all_sum(struct["violated"], self.ctx)),
+                "structured_new": int(D.all_sum(struct["new"], self.ctx)),
+                "structured_wrong_parts": struct["wrong_parts"],
+                "structured_cache": int(D.all_sum(len(self.poses), self.ctx)),
+                "structured_violated_after": int(D.all_sum(struct_left, self.ctx)),
+                "structured_hinge": struct_hinge,
                 "hard_negatives": n_neg, "cache_after_shrink": kept,
                 "pos_score_mean": float(pos_scores.mean()) if pos_scores.numel() else None,
                 "pos_score_p5": positive_threshold(pos_scores) if pos_scores.numel() else None,
@@ -889,6 +932,17 @@ class _Trainer:
         crops = list(bank.crops) + (list(cache.payload["crop"]) if len(cache) else [])
         pos = torch.cat([bank.positions, cache.payload["pos"]]) if len(cache) else bank.positions
         typ = torch.cat([bank.types, cache.payload["types"]]) if len(cache) else bank.types
+        extra = None
+        if self.poses.settings.active and len(self.poses):
+            # the wrong-pose constraints of the positives in this round's bank, after the cache's rows
+            ent, own, loss = self.poses.rows_for(bank.meta[:, 0], 0)
+            pc = self.poses.cache.payload
+            crops += [pc["crop"][i] for i in ent.tolist()]
+            pos = torch.cat([pos, pc["pos"][ent]])
+            typ = torch.cat([typ, pc["types"][ent]])
+            rows = torch.arange(ent.numel()) + len(bank) + len(cache)
+            extra = pair_hinge(own.to(self.device), rows.to(self.device), loss.to(device=self.device, dtype=self.dtype),
+                               fb.C * self.poses.settings.weight)
         with torch.no_grad():
             lin = LinearExamples(self.mixture, crops, pos, typ)
         labels = torch.cat([torch.ones(len(bank)), -torch.ones(len(cache))]).to(device=self.device, dtype=self.dtype)
@@ -897,7 +951,7 @@ class _Trainer:
         red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
         return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
                                 after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress,
-                                groups=groups.to(self.device))
+                                groups=groups.to(self.device), extra_hinge=extra)
 
     def _mixture_from_state(self, saved: dict):
         from dpm4d_torch.model.dpm import MixtureOfParts

@@ -172,3 +172,67 @@ def test_specialise_keeps_the_score_of_its_assignment(dtype, make_model):
         model.bias_index[2, 1, 0] = -1
         model.def_index[2, 1, 0] = -1
     assert specialise(model, torch.tensor([0, 1, 0])) is None
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("max_loss", [None, 1.0])
+def test_most_violated_matches_brute_force(dtype, max_loss, make_model):
+    """Loss-augmented inference: the configuration maximising S(y) + Δ(y) with the root on its
+    label, Δ = 1.5 per part off its label (IoU <= 0); its score without the loss and its loss."""
+    from dpm4d_torch.training.latent import most_violated
+
+    model = make_model(dtype, seed=3)
+    level = _level(dtype, seed=8, h=8, w=9)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    centres = torch.tensor([[10.0, 8.0], [18.0, 6.0], [6.0, 18.0]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    out = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=1.5, max_loss=max_loss)[0][0]
+    right = overlap_masks(lb, [(8, 9)], scales, PAD, PAD, FS, 0.0)[0]
+    every = torch.ones_like(right[0]).nonzero()[:, [1, 0]]
+    roots = right[0].nonzero()[:, [1, 0]]
+    combos = torch.stack([torch.stack(c) for c in itertools.product(roots, every, every)])
+    wrong = torch.stack([~right[p][combos[:, p, 1], combos[:, p, 0]] for p in range(3)], 1)
+    best = (float("-inf"), None)
+    for types in itertools.product(range(2), repeat=3):
+        ty = torch.tensor(types).expand(combos.shape[0], 3)
+        s = _score(model, level, combos, ty).detach().double() + 1.5 * wrong.sum(1)
+        if float(s.max()) > best[0]:
+            best = (float(s.max()), types)
+    tol = 1e-4 if dtype == torch.float32 else 1e-9
+    assert out is not None and out["score"] + 1.5 * int(out["wrong"].sum()) == pytest.approx(best[0], abs=tol)
+    assert out["types"].tolist() == list(best[1])
+    again = float(_score(model, level, out["cells"][None], out["types"][None]).detach())
+    assert again == pytest.approx(out["score"], abs=tol)
+    n = int(out["wrong"].sum())
+    assert n > 0 and not bool(out["wrong"][0])  # the root stays on the person
+    assert out["loss"] == pytest.approx(1.5 * n if max_loss is None else min(max_loss, 1.5 * n))
+    for p in range(3):  # "wrong" is what the label boxes say
+        x, y = out["cells"][p].tolist()
+        box = torch.tensor([(x - PAD) * 4.0, (y - PAD) * 4.0, (x - PAD) * 4.0 + 11, (y - PAD) * 4.0 + 11])
+        assert bool(out["wrong"][p]) == (float(box_iou(box, lb[p])) <= 0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_most_violated_per_part_is_the_best_configuration_with_that_part_wrong(dtype, make_model):
+    from dpm4d_torch.training.latent import most_violated
+
+    model = make_model(dtype, seed=5)
+    level = _level(dtype, seed=9, h=8, w=9)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    centres = torch.tensor([[10.0, 8.0], [18.0, 6.0], [6.0, 18.0]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    res = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=0.7, parts=[1, 2])[0]
+    right = overlap_masks(lb, [(8, 9)], scales, PAD, PAD, FS, 0.0)[0]
+    every = torch.ones_like(right[0]).nonzero()[:, [1, 0]]
+    combos = torch.stack([torch.stack(c) for c in itertools.product(right[0].nonzero()[:, [1, 0]], every, every)])
+    tol = 1e-4 if dtype == torch.float32 else 1e-9
+    for part, out in zip([1, 2], res):
+        sel = combos[~right[part][combos[:, part, 1], combos[:, part, 0]]]
+        best = max(float(_score(model, level, sel, torch.tensor(t).expand(sel.shape[0], 3)).detach().max())
+                   for t in itertools.product(range(2), repeat=3))
+        assert out["score"] == pytest.approx(best, abs=tol) and out["loss"] == 0.7
+        assert bool(out["wrong"][part]) and not bool(out["wrong"][0])
+        again = float(_score(model, level, out["cells"][None], out["types"][None]).detach())
+        assert again == pytest.approx(out["score"], abs=tol)
+    with pytest.raises(ValueError, match="parts"):
+        most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), parts=[0])
