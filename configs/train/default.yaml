@@ -24,6 +24,10 @@ positives:
   label_scale: 1.0     # the part box becomes label_scale * sbin * filter_size pixels in the crop
   flip: true           # left/right mirrors (skeleton flip permutation)
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
+  occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
+    copies: 0.0        #   fraction of the positives copied so (0: off, the reference)
+    top: [0.5, 0.8]    #   the box's top, as a fraction of the parts' vertical extent below the highest
+    margin: [0.05, 0.4]  # its sides beyond the parts below its top, x that extent
   iou: 0.3             # latent positives: every part's box overlaps its label by more than this
   batch: 16            # crops per pyramid when relabelling
   cache_pyramids: true # keep the positives' pyramids (only the levels an IoU > iou allows)

@@ -34,6 +34,7 @@ __all__ = [
     "overlap_masks",
     "background_boxes",
     "warp_crop",
+    "occlude_lower_body",
     "DEFAULT_ANGLES",
 ]
 
@@ -414,3 +415,71 @@ def warp_crop(
     d = points.to(torch.float64).cpu() - c64
     q = torch.stack([cs * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + cs * d[:, 1]], dim=1) * factor + (s_out - 1) / 2
     return im, dep, q.to(points.dtype).to(points.device)
+
+
+def occlude_lower_body(
+    rgb: torch.Tensor,
+    depth: torch.Tensor | None,
+    points: torch.Tensor,
+    generator: torch.Generator,
+    top: tuple[float, float] = (0.5, 0.8),
+    margin: tuple[float, float] = (0.05, 0.4),
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A copy of a positive with a box standing in front of the person's lower body.
+
+    The test scenes of the synthetic set (and rooms in general) have furniture between the
+    camera and the legs; after MSER segmentation the box is no reading in the depth, and the
+    colour shows its front. A positive without such occlusion teaches the feet to sit where
+    the silhouette ends; this copy keeps the labels (the feet behind the box) and paints a
+    box: its top at a fraction ``U(top)`` of the points' vertical extent below the highest
+    point, down to the bottom of the image, and horizontally over the points below its top,
+    widened on either side by ``U(margin)`` x that extent. Colour: one random flat colour with
+    a vertical shading, a lighter top face of 2-4 px and pixel noise; depth 0 (no reading).
+
+    Args:
+        rgb: ``(3, H, W)`` uint8 (or float, 0-255) crop.
+        depth: ``(1, H, W)`` mm or None.
+        points: ``(P, 2)`` pixels ``(x, y)`` of the parts.
+        generator: the random source (the training seed's).
+        top, margin: ranges of the box's top (fraction of the extent) and side margins.
+
+    Returns:
+        ``(rgb, depth)``: new tensors, same shapes and dtypes.
+    """
+    rgb = check_tensor(rgb, "rgb", [3, "H", "W"])
+    points = check_tensor(points, "points", ["P", 2], floating=True)
+    if depth is not None:
+        depth = check_tensor(depth, "depth", [1, rgb.shape[1], rgb.shape[2]], floating=True)
+    for name, (a, b) in (("top", top), ("margin", margin)):
+        if not 0 <= a <= b:
+            raise ValueError(f"{name}: expected a range 0 <= low <= high, got {(a, b)}")
+    h, w = rgb.shape[-2:]
+
+    def u(a, b):
+        return a + (b - a) * float(torch.rand((), generator=generator, dtype=torch.float64))
+
+    p = points.to(torch.float64).cpu()
+    y0, y1 = float(p[:, 1].min()), float(p[:, 1].max())
+    ext = max(y1 - y0, 1.0)
+    yt = y0 + u(*top) * ext
+    below = p[p[:, 1] >= yt]
+    if below.shape[0] == 0:
+        below = p[p[:, 1].argmax()][None]
+    xa = float(below[:, 0].min()) - u(*margin) * ext
+    xb = float(below[:, 0].max()) + u(*margin) * ext
+    r0, c0, c1 = max(int(round(yt)), 0), max(int(math.floor(xa)), 0), min(int(math.ceil(xb)), w - 1)
+    out = rgb.clone()
+    dep = None if depth is None else depth.clone()
+    if r0 >= h or c1 < c0:
+        return out, dep
+    colour = torch.tensor([u(30, 200) for _ in range(3)], dtype=torch.float64)
+    rows = h - r0
+    shade = torch.linspace(1.0, 0.75, rows, dtype=torch.float64)[:, None]
+    face = min(rows, 2 + int(u(0, 2.999)))
+    shade[:face] = 1.25
+    box = colour[:, None, None] * shade[None]
+    box = box + 4.0 * torch.randn((3, rows, c1 - c0 + 1), generator=generator, dtype=torch.float64)
+    out[:, r0:, c0:c1 + 1] = box.clamp(0, 255).round().to(out.dtype).to(out.device)
+    if dep is not None:
+        dep[:, r0:, c0:c1 + 1] = 0
+    return out, dep

@@ -70,6 +70,7 @@ from dpm4d_torch.training.positives import (
     box_size_from_joints,
     flip_example,
     label_placement,
+    occlude_lower_body,
     overlap_masks,
     part_boxes,
     warp_crop,
@@ -222,6 +223,11 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
     side = int(round(float(pc["crop_boxes"]) * box_px))
     flip_perm = skeleton.flip_tensor() if pc.get("flip", True) else None
     angles = [0.0] + [float(a) for a in pc.get("angles", [])]
+    oc = dict(pc.get("occluders") or {})
+    occ_p = float(oc.get("copies", 0.0) or 0.0)
+    if not 0 <= occ_p <= 1:
+        raise ValueError(f"train.positives.occluders.copies: expected a fraction in [0, 1], got {occ_p}")
+    occ_gen = torch.Generator().manual_seed(int(tc.get("seed", 0)) + 17)
     rgbs, deps, pts, src = [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
@@ -241,6 +247,13 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
                 deps.append(d)
                 pts.append(q)
                 src.append(f["index"])
+                # a copy with a box in front of the legs (positives.occluders)
+                if occ_p > 0 and float(torch.rand((), generator=occ_gen)) < occ_p:
+                    ro, do = occlude_lower_body(r, d, q, occ_gen, tuple(oc.get("top", (0.5, 0.8))), tuple(oc.get("margin", (0.05, 0.4))))
+                    rgbs.append(ro)
+                    deps.append(do)
+                    pts.append(q)
+                    src.append(f["index"])
     if not rgbs:
         raise ValueError("data: no training frame has at least 2 visible joints")
     return {"rgb": torch.stack(rgbs), "depth": torch.stack(deps).to(dtype), "points": torch.stack(pts),

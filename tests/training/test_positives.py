@@ -148,3 +148,28 @@ def test_warp_crop_moves_a_blob_with_its_point(dtype, factor, angle):
     nz = d[d != 0]
     assert nz.numel() > 0
     torch.testing.assert_close(nz, torch.full_like(nz, 1200.0), rtol=1e-5, atol=0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_occlude_lower_body_paints_a_box_over_the_legs(dtype):
+    from dpm4d_torch.training.positives import occlude_lower_body
+
+    g = torch.Generator().manual_seed(0)
+    rgb = torch.randint(0, 256, (3, 60, 50), generator=g, dtype=torch.uint8)
+    depth = torch.full((1, 60, 50), 2500.0, dtype=dtype)
+    pts = torch.tensor([[25.0, 5.0], [20.0, 20.0], [30.0, 20.0], [18.0, 52.0], [33.0, 54.0]], dtype=dtype)
+    r1, d1 = occlude_lower_body(rgb, depth, pts, torch.Generator().manual_seed(3), top=(0.6, 0.6), margin=(0.1, 0.1))
+    r2, d2 = occlude_lower_body(rgb, depth, pts, torch.Generator().manual_seed(3), top=(0.6, 0.6), margin=(0.1, 0.1))
+    assert torch.equal(r1, r2) and torch.equal(d1, d2)  # the generator decides everything
+    assert r1.dtype == torch.uint8 and d1.dtype == dtype and rgb[0, 0, 0] == r1[0, 0, 0] and depth.eq(2500).all()
+    hole = d1[0] == 0
+    ys, xs = hole.nonzero(as_tuple=True)
+    # top at 5 + 0.6 * 49 = 34.4; sides: the feet (x 18..33) widened by 0.1 * 49 = 4.9 px
+    assert int(ys.min()) == 34 and int(ys.max()) == 59 and int(xs.min()) == 13 and int(xs.max()) == 38
+    assert int(hole.sum()) == (59 - 34 + 1) * (38 - 13 + 1)  # a full rectangle, nothing else
+    assert not torch.equal(r1[:, hole], rgb[:, hole]) and torch.equal(r1[:, ~hole], rgb[:, ~hole])
+    assert bool(hole[52, 18]) and bool(hole[54, 33])  # the feet are behind it
+    rgb_only, none = occlude_lower_body(rgb, None, pts, torch.Generator().manual_seed(3))
+    assert none is None and rgb_only.shape == rgb.shape
+    with pytest.raises(ValueError, match="top"):
+        occlude_lower_body(rgb, depth, pts, g, top=(0.8, 0.5))

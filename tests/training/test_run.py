@@ -242,3 +242,29 @@ def test_pose_negatives_are_mined_and_the_person_still_found(scenes, tmp_path):
         height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
         errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
     assert sum(errs) / len(errs) < 0.2, errs
+
+
+def test_occluded_copies_of_the_positives(scenes):
+    """positives.occluders.copies: that fraction of the positives gets a copy with a box over the
+    legs (same points, depth holes there), drawn from the training seed; 0 adds none."""
+    from dpm4d_torch.model.skeleton import load_skeleton
+    from dpm4d_torch.training.run import _dataset, _load_frames, _positive_crops
+
+    root, _ = scenes
+    cfg = tiny_cfg(root, root / "unused")
+    _, ds = _dataset(cfg)
+    frames = _load_frames(ds, [0, 1, 2], None, torch.float32)
+    sk = load_skeleton("dpm10")
+    tc = OmegaConf.to_container(cfg.train)
+    plain = _positive_crops(frames, sk, tc, 5, 4, torch.float32)
+    tc["positives"]["occluders"]["copies"] = 1.0
+    both = _positive_crops(frames, sk, tc, 5, 4, torch.float32)
+    n = plain["rgb"].shape[0]
+    assert both["rgb"].shape[0] == 2 * n and torch.equal(both["rgb"][0::2], plain["rgb"])
+    assert torch.equal(both["points"][1::2], plain["points"]) and torch.equal(both["source"][1::2], plain["source"])
+    assert all(int((c == 0).sum()) > int((p == 0).sum()) for c, p in zip(both["depth"][1::2], plain["depth"]))
+    again = _positive_crops(frames, sk, tc, 5, 4, torch.float32)
+    assert torch.equal(again["rgb"], both["rgb"])
+    tc["positives"]["occluders"]["copies"] = 1.5
+    with pytest.raises(ValueError, match="occluders.copies"):
+        _positive_crops(frames, sk, tc, 5, 4, torch.float32)
