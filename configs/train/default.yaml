@@ -116,3 +116,8 @@ optimizer:             # sgd.solver=minibatch (and learned backbones)
   _target_: torch.optim.Adam
   _partial_: true
   lr: 0.002
+
+by_skeleton:           # per model skeleton, these settings replace the ones above (deep merge; only existing keys)
+  parse26:             # dpm26_rgb, the baseline: the reference's training (no wrong-pose constraints, no occluded copies)
+    structured: {weight: 0.0}
+    positives: {occluders: {copies: 0.0}}

@@ -171,6 +171,17 @@ def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch
     return out
 
 
+def _merge_settings(base: dict, over: dict, path: str) -> None:
+    """Deep-merge ``over`` into ``base`` in place; a key ``base`` lacks is an error naming it."""
+    for k, v in over.items():
+        if k not in base:
+            raise ValueError(f"{path}.{k}: unknown setting (train.by_skeleton overrides existing settings only)")
+        if isinstance(v, dict) and isinstance(base[k], dict):
+            _merge_settings(base[k], v, f"{path}.{k}")
+        else:
+            base[k] = v
+
+
 def _even_subset(n: int, k: int | None) -> list[int]:
     if k is None or k >= n:
         return list(range(n))
@@ -306,6 +317,12 @@ class _Trainer:
 
         mc = cfg["model"]
         self.skeleton = load_skeleton(mc["skeleton"])
+        top = tc.get("by_skeleton") or {}
+        if not isinstance(top, dict):
+            raise ValueError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {type(top).__name__}")
+        if top.get(self.skeleton.name):
+            _merge_settings(tc, top[self.skeleton.name], "train")
+            self.info(f"train: {self.skeleton.name} settings {top[self.skeleton.name]} (train.by_skeleton)")
         nc = tc["negatives"]
         by = nc.get("by_skeleton") or {}
         if not isinstance(by, dict):

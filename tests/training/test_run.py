@@ -268,3 +268,17 @@ def test_occluded_copies_of_the_positives(scenes):
     tc["positives"]["occluders"]["copies"] = 1.5
     with pytest.raises(ValueError, match="occluders.copies"):
         _positive_crops(frames, sk, tc, 5, 4, torch.float32)
+
+
+def test_by_skeleton_settings_are_merged_and_checked():
+    from dpm4d_torch.training.run import _merge_settings
+
+    tc = {"structured": {"weight": 1.0, "loss": "per_part"}, "rounds": 4}
+    _merge_settings(tc, {"structured": {"weight": 0.0}, "rounds": 2}, "train")
+    assert tc == {"structured": {"weight": 0.0, "loss": "per_part"}, "rounds": 2}
+    with pytest.raises(ValueError, match="train.structured.wieght"):
+        _merge_settings(tc, {"structured": {"wieght": 0.0}}, "train")
+    shipped = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    base = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    _merge_settings(base, shipped["by_skeleton"]["parse26"], "train")  # the shipped overrides name real keys
+    assert base["structured"]["weight"] == 0.0 and base["positives"]["occluders"]["copies"] == 0.0
