@@ -52,3 +52,18 @@ def test_train_py_prints_its_config():
                           "hydra.run.dir=/tmp/unused"], capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "skeleton: parse26" in out.stdout and "rounds:" in out.stdout
+
+
+def test_structured_training_preset():
+    """train=structured: the default training with the wrong-pose constraints and occluded copies on."""
+    from dpm4d_torch.training.structured import StructuredSettings
+
+    base, pre = _compose([]), _compose(["train=structured"])
+    assert StructuredSettings.from_config(pre.train.structured).active
+    assert not StructuredSettings.from_config(base.train.structured).active
+    assert pre.train.positives.occluders.copies == 0.3 and base.train.positives.occluders.copies == 0.0
+    a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(pre.train)
+    for d in (a, b):
+        d.pop("structured")
+        d["positives"].pop("occluders")
+    assert a == b  # nothing else differs
