@@ -47,6 +47,27 @@ def tiny_cfg(root, out, dtype="float32", rounds=2, **train):
     })
 
 
+def held_out_errors(checkpoint, root, frames=3) -> list[float]:
+    """Per held-out frame (subject 2): the top detection's mean part error / the person's height."""
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    est, _ = load_checkpoint(checkpoint)
+    sk = load_skeleton("dpm10")
+    ds = CAD60Dataset(root, subjects=[2])
+    errs = []
+    for i in range(frames):
+        it = ds[i]
+        dets = est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0]
+        assert dets, f"frame {i}: no detection"
+        top = max(dets, key=lambda d: d.score)
+        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
+        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
+        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    return errs
+
+
 @pytest.fixture(scope="module")
 def trained(scenes, tmp_path_factory):
     root, _ = scenes
@@ -64,23 +85,11 @@ def test_outputs_and_log(trained):
 
 
 def test_finds_the_person_on_held_out_frames(trained, scenes):
-    from dpm4d_torch.data.cad60 import CAD60Dataset
     from dpm4d_torch.model.checkpoint import load_checkpoint
-    from dpm4d_torch.model.skeleton import load_skeleton
 
-    est, extra = load_checkpoint(trained / "model.pt")
+    _, extra = load_checkpoint(trained / "model.pt")
     assert extra["skeleton"] == "dpm10"
-    sk = load_skeleton("dpm10")
-    ds = CAD60Dataset(scenes[0], subjects=[2])
-    errs = []
-    for i in range(3):
-        it = ds[i]
-        dets = est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0]
-        assert dets, "no detection"
-        top = max(dets, key=lambda d: d.score)
-        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
-        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
-        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    errs = held_out_errors(trained / "model.pt", scenes[0])
     # the person is ~80 px tall; parts land within a fifth of that on average
     assert sum(errs) / len(errs) < 0.2, errs
 
@@ -219,10 +228,6 @@ def test_segmented_background_value():
 def test_pose_negatives_are_mined_and_the_person_still_found(scenes, tmp_path):
     """negatives.pose_per_image > 0: the warped positives' wrong poses (some part off its
     label) enter the cache from the first round on, and the model still finds the person."""
-    from dpm4d_torch.data.cad60 import CAD60Dataset
-    from dpm4d_torch.model.checkpoint import load_checkpoint
-    from dpm4d_torch.model.skeleton import load_skeleton
-
     root, _ = scenes
     out = tmp_path / "pose"
     cfg = tiny_cfg(root, out)
@@ -231,16 +236,7 @@ def test_pose_negatives_are_mined_and_the_person_still_found(scenes, tmp_path):
     log = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines()]
     assert all(r["pose_negatives_new"] > 0 for r in log[1:]), [r["pose_negatives_new"] for r in log]
     assert all(r["pose_negatives_new"] <= 3 * r["positives_total"] for r in log)
-    est, _ = load_checkpoint(out / "model.pt")
-    sk = load_skeleton("dpm10")
-    ds = CAD60Dataset(root, subjects=[2])
-    errs = []
-    for i in range(3):
-        it = ds[i]
-        top = max(est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0], key=lambda d: d.score)
-        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
-        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
-        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    errs = held_out_errors(out / "model.pt", root)
     assert sum(errs) / len(errs) < 0.2, errs
 
 

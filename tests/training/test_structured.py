@@ -9,10 +9,10 @@ from dpm4d_torch.training.structured import PoseConstraints, StructuredSettings,
 
 try:
     from .scenes import write_scenes
-    from .test_run import tiny_cfg
+    from .test_run import held_out_errors, tiny_cfg
 except ImportError:  # run as a script
     from scenes import write_scenes
-    from test_run import tiny_cfg
+    from test_run import held_out_errors, tiny_cfg
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -65,9 +65,6 @@ def _structured(root, out, rounds=2):
 
 
 def test_structured_training_mines_constraints_finds_the_person_and_resumes(scenes, tmp_path):
-    from dpm4d_torch.data.cad60 import CAD60Dataset
-    from dpm4d_torch.model.checkpoint import load_checkpoint
-    from dpm4d_torch.model.skeleton import load_skeleton
     from dpm4d_torch.training.run import run
 
     out = tmp_path / "a"
@@ -78,16 +75,7 @@ def test_structured_training_mines_constraints_finds_the_person_and_resumes(scen
     assert all(0 < r["structured_hinge"] <= r["objective"] for r in log)
     # every constraint has its part off the label: a positive's wrong poses, not its right one
     assert all(r["structured_wrong_parts"] >= 1 for r in log)
-    est, _ = load_checkpoint(out / "model.pt")
-    sk = load_skeleton("dpm10")
-    ds = CAD60Dataset(scenes, subjects=[2])
-    errs = []
-    for i in range(3):
-        it = ds[i]
-        top = max(est.detect(it["rgb"][None].float(), it["depth"][None], thresh=-5.0)[0], key=lambda d: d.score)
-        truth = sk.part_points(it["joints_2d"][None].double(), "cad60")[0]
-        height = float((it["joints_2d"][:, 1].max() - it["joints_2d"][:, 1].min()))
-        errs.append(float((top.joints.double() - truth).norm(dim=-1).mean()) / height)
+    errs = held_out_errors(out / "model.pt", scenes)
     assert sum(errs) / len(errs) < 0.2, errs
     # killed after round 0 and resumed: the constraint cache comes back and the model is the same
     out_b = tmp_path / "b"
