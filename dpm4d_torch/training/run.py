@@ -38,6 +38,7 @@ The library never imports hydra; objects are built from ``_target_`` with the sm
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -814,8 +815,12 @@ class _Trainer:
         full_batch = solver in ("full_batch", "dual") and not self.learned
         dual = solver == "dual" and not self.learned
         if self.poses.settings.active and (dual or not full_batch):
-            raise ValueError("train.structured.weight > 0 needs sgd.solver=full_batch and a fixed backbone "
-                             f"(got solver {solver!r}{', a learned backbone' if self.learned else ''})")
+            # the constraints are solved with the round's fixed linear examples: not with a learned
+            # backbone (its features move with every step) or the dual solver; said, not dropped silently
+            why = "a learned backbone" if self.learned else f"sgd.solver={solver!r}"
+            self.info(f"train.structured: off with {why} (the wrong-pose constraints need sgd.solver=full_batch "
+                      "and a fixed backbone)")
+            self.poses = PoseConstraints(dataclasses.replace(self.poses.settings, weight=0.0))
         floor = self.spring_floor
         ds = DualSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
                           max_epochs=int(sg.get("max_epochs", 50)), spring_floor=floor)
@@ -895,6 +900,7 @@ class _Trainer:
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
                 "pose_negatives_new": int(D.all_sum(pose_new, self.ctx)),
+                "structured": self.poses.settings.active,
                 "structured_violated": int(D.all_sum(struct["violated"], self.ctx)),
                 "structured_new": int(D.all_sum(struct["new"], self.ctx)),
                 "structured_wrong_parts": struct["wrong_parts"],

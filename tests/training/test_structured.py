@@ -89,10 +89,13 @@ def test_structured_training_mines_constraints_finds_the_person_and_resumes(scen
     assert log_b[1]["structured_hinge"] == log[1]["structured_hinge"]
 
 
-def test_structured_needs_the_full_batch_solver(scenes, tmp_path):
+def test_structured_is_off_with_the_dual_solver_and_says_so(scenes, tmp_path, capsys):
     from dpm4d_torch.training.run import run
 
-    cfg = _structured(scenes, tmp_path / "d")
+    cfg = _structured(scenes, tmp_path / "d", rounds=1)
     cfg.train.sgd.solver = "dual"
-    with pytest.raises(ValueError, match="train.structured.weight"):
-        run(cfg)
+    cfg.train.verbose = True
+    run(cfg)
+    assert "train.structured: off with sgd.solver='dual'" in capsys.readouterr().out
+    log = [json.loads(l) for l in (tmp_path / "d" / "log.jsonl").read_text().splitlines()]
+    assert log[0]["structured"] is False and log[0]["structured_violated"] == 0
