@@ -54,15 +54,15 @@ def test_train_py_prints_its_config():
     assert "skeleton: parse26" in out.stdout and "rounds:" in out.stdout
 
 
-def test_structured_training_preset():
-    """train=structured: the default training with the wrong-pose constraints and occluded copies on."""
+def test_reference_training_preset():
+    """train=reference: the default training without the wrong-pose constraints and occluded copies."""
     from dpm4d_torch.training.structured import StructuredSettings
 
-    base, pre = _compose([]), _compose(["train=structured"])
-    assert StructuredSettings.from_config(pre.train.structured).active
-    assert not StructuredSettings.from_config(base.train.structured).active
-    assert pre.train.positives.occluders.copies == 0.3 and base.train.positives.occluders.copies == 0.0
-    a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(pre.train)
+    base, ref = _compose([]), _compose(["train=reference"])
+    assert StructuredSettings.from_config(base.train.structured).active
+    assert not StructuredSettings.from_config(ref.train.structured).active
+    assert base.train.positives.occluders.copies == 0.3 and ref.train.positives.occluders.copies == 0.0
+    a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d["positives"].pop("occluders")

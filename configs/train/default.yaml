@@ -25,7 +25,7 @@ positives:
   flip: true           # left/right mirrors (skeleton flip permutation)
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
-    copies: 0.0        #   fraction of the positives copied so (0: off, the reference)
+    copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)
     top: [0.5, 0.8]    #   the box's top, as a fraction of the parts' vertical extent below the highest
     margin: [0.05, 0.4]  # its sides beyond the parts below its top, x that extent
   iou: 0.3             # latent positives: every part's box overlaps its label by more than this
@@ -74,14 +74,15 @@ negatives:
 
 structured:            # wrong poses of the labelled person as structured-SVM constraints (dpm4d_torch.training.structured):
                        # S(labelled) - S(wrong) >= loss, found each round by loss-augmented inference on the positives
-  weight: 0.0          # C x weight x the sum over positives of the worst violation; 0: off (the reference)
+  weight: 1.0          # C x weight x the sum over positives of the worst violation; 0: off (the reference; train=reference)
   loss: per_part       # per_part: for every part, the best configuration with that part off its label must score
                        # loss_per_part below the labelled one; hamming: loss_per_part per part off its label (max_loss cap)
   parts: null          # per_part: the parts (names; null: all but the root)
   loss_per_part: 1.0
   max_loss: null       # hamming: the cap (null: none; with a cap the search is exact up to max_loss / loss_per_part wrong parts)
   wrong_iou: 0.0       # a part is off its label when its window's IoU with the label box is at most this
-  cache_size: 8000     # bound of the constraint cache (the most violated stay)
+  cache_size: 20000    # bound of the constraint cache (the most violated stay; 8000 cut the default run's 16000 and
+                       # localised worse: docs/training.md)
 
 stage1:
   steps: 300           # full-batch Adam steps of the rigid templates

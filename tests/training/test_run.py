@@ -252,6 +252,7 @@ def test_occluded_copies_of_the_positives(scenes):
     frames = _load_frames(ds, [0, 1, 2], None, torch.float32)
     sk = load_skeleton("dpm10")
     tc = OmegaConf.to_container(cfg.train)
+    tc["positives"]["occluders"]["copies"] = 0.0
     plain = _positive_crops(frames, sk, tc, 5, 4, torch.float32)
     tc["positives"]["occluders"]["copies"] = 1.0
     both = _positive_crops(frames, sk, tc, 5, 4, torch.float32)
