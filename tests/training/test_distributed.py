@@ -39,7 +39,8 @@ def _worker(rank: int, world: int, port: int, cfg_yaml: str, out: str) -> None:
         tr.setup()
         tr.train()
         state = {k: v.detach().clone() for k, v in tr.mixture.state_dict().items()}
-        torch.save({"state": state, "num_pos": int(tr.pos_points.shape[0]), "num_neg": len(tr.negs)},
+        torch.save({"state": state, "num_pos": int(tr.pos_points.shape[0]), "num_pos_all": tr.num_pos_all,
+                    "num_neg": len(tr.negs)},
                    os.path.join(out, f"rank{rank}.pt"))
     finally:
         D.shutdown(ctx)
@@ -66,7 +67,9 @@ def test_two_ranks_end_identical(tmp_path):
     r0 = torch.load(out / "rank0.pt", weights_only=True)
     r1 = torch.load(out / "rank1.pt", weights_only=True)
     # positives and negatives were sharded
-    assert r0["num_pos"] + r1["num_pos"] == 8 and r0["num_pos"] == r1["num_pos"] == 4
+    # (4 frames, flipped: 8, plus the occluded copies of the default)
+    assert r0["num_pos_all"] == r1["num_pos_all"] >= 8
+    assert r0["num_pos"] + r1["num_pos"] == r0["num_pos_all"] and abs(r0["num_pos"] - r1["num_pos"]) <= 1
     assert r0["num_neg"] > 0 and r1["num_neg"] > 0
     a, b = r0["state"], r1["state"]
     assert a.keys() == b.keys()
