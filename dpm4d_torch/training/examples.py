@@ -20,7 +20,7 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 
-__all__ = ["crop_configurations", "ExampleBank", "LinearExamples", "pad_crops", "score_batch"]
+__all__ = ["crop_configurations", "recrop_configuration", "ExampleBank", "LinearExamples", "pad_crops", "score_batch"]
 
 
 def crop_configurations(level: torch.Tensor, cells: torch.Tensor, filter_size: int) -> tuple[list[torch.Tensor], torch.Tensor]:
@@ -50,6 +50,28 @@ def crop_configurations(level: torch.Tensor, cells: torch.Tensor, filter_size: i
         x1, y1 = int(hi[d, 0]), int(hi[d, 1])
         crops.append(level[:, y0:y1, x0:x1].detach().clone())
     return crops, cells - lo[:, None, :]
+
+
+def recrop_configuration(level: torch.Tensor, root_cell, local: torch.Tensor, filter_size: int) -> torch.Tensor:
+    """The crop :func:`crop_configurations` cut for one configuration, cut again from its level.
+
+    A cache that keeps a configuration's root cell and its local positions (not the crop)
+    recovers the crop's top-left, the configuration's smallest cell, as ``root - local[0]``.
+
+    Args:
+        level: ``(C, h, w)`` the padded pyramid level.
+        root_cell: ``(x, y)`` the root's cell on that level.
+        local: ``(P, 2)`` int64 positions inside the crop.
+        filter_size: window side ``fs`` (cells).
+
+    Returns:
+        ``(C, h_d, w_d)`` a detached CPU copy.
+    """
+    x0 = int(root_cell[0]) - int(local[0, 0])
+    y0 = int(root_cell[1]) - int(local[0, 1])
+    h = int(local[:, 1].max()) + filter_size
+    w = int(local[:, 0].max()) + filter_size
+    return level[:, y0:y0 + h, x0:x0 + w].detach().clone().cpu()
 
 
 def pad_crops(crops: list[torch.Tensor]) -> torch.Tensor:

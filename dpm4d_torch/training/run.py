@@ -51,7 +51,14 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
-from dpm4d_torch.training.examples import DenseExamples, ExampleBank, LinearExamples, crop_configurations, score_batch
+from dpm4d_torch.training.examples import (
+    DenseExamples,
+    ExampleBank,
+    LinearExamples,
+    crop_configurations,
+    recrop_configuration,
+    score_batch,
+)
 from dpm4d_torch.training.initial_model import initial_mixture
 from dpm4d_torch.training.latent import hard_negatives, latent_positives
 from dpm4d_torch.training.latent_svm import (
@@ -752,13 +759,8 @@ class _Trainer:
         crops = []
         for k, pos in zip(saved["keys"].tolist(), saved["pos"]):
             src, level, x, y = k[:4]
-            i = self.neg_ids.index(src)
-            pyr = self.neg_pyramid(i)
-            # the crop's top-left is the configuration's min cell; recover it from the root cell
-            lo = torch.tensor([x, y]) - pos[0]
-            h = int(pos[:, 1].max()) + self.fs
-            w = int(pos[:, 0].max()) + self.fs
-            crops.append(pyr.levels[level][0, :, int(lo[1]):int(lo[1]) + h, int(lo[0]):int(lo[0]) + w].detach().clone().cpu())
+            pyr = self.neg_pyramid(self.neg_ids.index(src))
+            crops.append(recrop_configuration(pyr.levels[level][0], (x, y), pos, self.fs))
         cache.add(saved["keys"], saved["scores"], {"crop": crops, "pos": saved["pos"], "types": saved["types"]})
 
     # ---------------------------------------------------------------- the loop
@@ -884,10 +886,7 @@ class _Trainer:
             struct_hinge, struct_left = 0.0, 0
             if self.poses.settings.active:
                 struct_left = self.poses.rescore(self.mixture, dict(zip(bank.meta[:, 0].tolist(), pos_local.tolist())), self.device)
-                ent, own, _ = self.poses.rows_for(bank.meta[:, 0], 0)
-                # one slack per positive: its worst violation, or 0
-                worst = torch.zeros(len(bank), dtype=torch.float64).scatter_reduce(0, own, self.poses.cache.scores[ent], "amax")
-                struct_hinge = float(D.all_sum(float(sg["C"]) * self.poses.settings.weight * float(worst.sum()), self.ctx))
+                struct_hinge = float(D.all_sum(self.poses.objective_term(bank.meta[:, 0], float(sg["C"])), self.ctx))
                 self.poses.cache.shrink(evict_easy=False)
             neg_scores = torch.cat(D.all_gather_objects(cache.scores.clone(), self.ctx))
             # a root location's cached configurations share one slack (its highest score)
@@ -971,7 +970,7 @@ class _Trainer:
         extra = None
         if self.poses.settings.active and len(self.poses):
             # the wrong-pose constraints of the positives in this round's bank, after the cache's rows
-            ent, own, loss = self.poses.rows_for(bank.meta[:, 0], 0)
+            ent, own, loss = self.poses.rows_for(bank.meta[:, 0])
             pc = self.poses.cache.payload
             crops += [pc["crop"][i] for i in ent.tolist()]
             pos = torch.cat([pos, pc["pos"][ent]])

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import torch
 
 from dpm4d_torch._validation import check_tensor
-from dpm4d_torch.training.examples import crop_configurations, score_batch
+from dpm4d_torch.training.examples import crop_configurations, recrop_configuration, score_batch
 from dpm4d_torch.training.latent import most_violated
 from dpm4d_torch.training.negatives import HardNegativeCache
 
@@ -174,12 +174,12 @@ class PoseConstraints:
                               "loss": torch.tensor(loss, dtype=torch.float64), "owner": torch.tensor(owner, dtype=torch.int64)})
         return {"violated": len(keys), "new": new, "wrong_parts": wrong / len(keys)}
 
-    def rows_for(self, bank_owner: torch.Tensor, offset: int):
-        """The constraints whose positive is in this round's bank: ``(entries, owner rows, loss)``.
+    def rows_for(self, bank_owner: torch.Tensor):
+        """The constraints whose positive is in this round's bank: ``(entries, owner rows, loss)``
+        (cache indices, the bank row of each one's positive, its margin).
 
         Args:
             bank_owner: ``(N_pos,)`` global index of each bank row's positive.
-            offset: the score-vector row of the cache's first entry.
         """
         if len(self.cache) == 0:
             e = torch.zeros(0, dtype=torch.int64)
@@ -188,7 +188,15 @@ class PoseConstraints:
         own = self.cache.payload["owner"].tolist()
         ent = torch.tensor([k for k, g in enumerate(own) if g in where], dtype=torch.int64)
         orow = torch.tensor([where[own[k]] for k in ent.tolist()], dtype=torch.int64)
-        return ent + offset, orow, self.cache.payload["loss"][ent]
+        return ent, orow, self.cache.payload["loss"][ent]
+
+    def objective_term(self, bank_owner: torch.Tensor, C: float) -> float:
+        """``C · weight · Σ_positives max(0, worst violation)`` over the positives of ``bank_owner``
+        under the violations of the last :meth:`rescore` (the value of :func:`pair_hinge`'s term:
+        one slack per positive)."""
+        ent, own, _ = self.rows_for(bank_owner)
+        worst = torch.zeros(bank_owner.numel(), dtype=torch.float64).scatter_reduce(0, own, self.cache.scores[ent], "amax")
+        return C * self.settings.weight * float(worst.sum())
 
     def rescore(self, model, pos_score: dict[int, float], device) -> int:
         """Recompute every entry's violation under ``model`` (entries whose positive has no
@@ -221,13 +229,7 @@ class PoseConstraints:
         the positive's padded pyramid level; ``filter_size`` the template side)."""
         if not state or state.get("keys") is None or state["keys"].shape[0] == 0:
             return
-        crops = []
-        for k, pos in zip(state["keys"].tolist(), state["pos"]):
-            g, level, x, y = k[:4]
-            lv = level_of(g, level)
-            lo = torch.tensor([x, y]) - pos[0]
-            h = int(pos[:, 1].max()) + filter_size
-            w = int(pos[:, 0].max()) + filter_size
-            crops.append(lv[:, int(lo[1]):int(lo[1]) + h, int(lo[0]):int(lo[0]) + w].detach().clone().cpu())
+        crops = [recrop_configuration(level_of(k[0], k[1]), k[2:4], pos, filter_size)
+                 for k, pos in zip(state["keys"].tolist(), state["pos"])]
         self.cache.add(state["keys"], state["scores"], {"crop": crops, "pos": state["pos"], "types": state["types"],
                                                         "loss": state["loss"], "owner": state["owner"]})

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_configurations, pad_crops
+from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_configurations, pad_crops, recrop_configuration
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -69,3 +69,14 @@ def test_linear_examples_equal_score_configuration(dtype, make_model):
         torch.testing.assert_close(a, b, rtol=tol, atol=tol)
     with pytest.raises(ValueError, match="positions"):
         LinearExamples(model, crops, local[:2], types)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_recrop_configuration_is_the_crop_from_the_root_cell(dtype):
+    g = torch.Generator().manual_seed(0)
+    level = torch.randn(4, 20, 23, generator=g, dtype=torch.float64).to(dtype)
+    cells = torch.tensor([[[9, 6], [4, 10], [12, 2]], [[0, 0], [15, 14], [3, 7]]])
+    crops, local = crop_configurations(level, cells, 3)
+    for d in range(2):
+        again = recrop_configuration(level, cells[d, 0].tolist(), local[d], 3)
+        assert torch.equal(again, crops[d])
