@@ -63,14 +63,7 @@ negatives:
   evict_easy: false    # after a round: false keeps entries outside the margin while there is room (the hardest
                        # cache_size stay); true evicts every entry scoring < -1 (voc-dpm)
   cache_pyramids: true # keep the negative images' feature pyramids in memory (fixed backbones)
-  by_skeleton:         # per model skeleton, these replace the values above (measured on the default synthetic set,
-                       # PCK@0.2 mean on subject 4; docs/training.md "Hard negatives"):
-    parse26:           # dpm26_rgb: hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
-      select: spread
-      seed_per_image: 150
-      per_configuration: true
-      max_per_image: 150
-      cache_size: 20000
+                       # (the 26-part baseline's mining: by_skeleton.parse26.negatives, at the end)
 
 structured:            # wrong poses of the labelled person as structured-SVM constraints (dpm4d_torch.training.structured):
                        # S(labelled) - S(wrong) >= loss, found each round by loss-augmented inference on the positives
@@ -122,3 +115,10 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
   parse26:             # dpm26_rgb, the baseline: the reference's training (no wrong-pose constraints, no occluded copies)
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
+    negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
+                       # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
+      select: spread
+      seed_per_image: 150
+      per_configuration: true
+      max_per_image: 150
+      cache_size: 20000

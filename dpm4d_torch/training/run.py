@@ -331,14 +331,6 @@ class _Trainer:
         if top.get(self.skeleton.name):
             _merge_settings(tc, top[self.skeleton.name], "train")
             self.info(f"train: {self.skeleton.name} settings {top[self.skeleton.name]} (train.by_skeleton)")
-        nc = tc["negatives"]
-        by = nc.get("by_skeleton") or {}
-        if not isinstance(by, dict):
-            raise ValueError(f"train.negatives.by_skeleton: expected a mapping skeleton -> settings, got {type(by).__name__}")
-        over = by.get(self.skeleton.name) or {}
-        if over:
-            nc.update(over)
-            self.info(f"negatives: {self.skeleton.name} settings {over} (train.negatives.by_skeleton)")
         self.num_types = int(mc.get("num_types", 6))
         self.fs = int(mc.get("filter_size", 5))
         self.interval = int(mc.get("interval", 5))
