@@ -46,7 +46,7 @@ class StructuredSettings:
     loss_per_part: float = 1.0
     max_loss: float | None = None
     wrong_iou: float = 0.0
-    cache_size: int = 8000
+    cache_size: int = 20000
 
     @classmethod
     def from_config(cls, node) -> "StructuredSettings":
