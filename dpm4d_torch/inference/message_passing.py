@@ -28,7 +28,7 @@ from dpm4d_torch.inference.distance_transform import (
     packed_distance_transform_values,
 )
 
-__all__ = ["MessageTrace", "pass_messages", "child_cells"]
+__all__ = ["MessageTrace", "pass_messages", "repass_messages", "child_cells"]
 
 
 @dataclass
@@ -54,6 +54,8 @@ class MessageTrace:
             (parent type, child type) (0 for a forbidden pair).
         radius: the distance-transform window used (``None``: exhaustive).
         stats: distance-transform fallback counts.
+        messages: with ``keep_messages``, per part i > 0 its message to its parent
+            ``(B, T, R, C)`` (entry 0 is ``None``; for :func:`repass_messages`), else None.
     """
 
     root_score: torch.Tensor
@@ -63,6 +65,7 @@ class MessageTrace:
     col_index: list
     radius: int | None = 6
     stats: DTStats = field(default_factory=DTStats)
+    messages: list | None = None
 
     def image(self, i: int) -> "MessageTrace":
         """The trace of image ``i`` of the batch alone (a batch of one; views, no copies)."""
@@ -75,6 +78,7 @@ class MessageTrace:
             col_index=self.col_index,
             radius=self.radius,
             stats=self.stats,
+            messages=None if self.messages is None else [None if v is None else v[sl] for v in self.messages],
         )
 
 
@@ -93,40 +97,87 @@ class _Depth:
     bidx: torch.Tensor  # (nk, T, T) bias of each pair, forbidden -> 0
 
 
+def _structure_key(model) -> tuple:
+    return (tuple(model.parents.tolist()), model.def_index.data_ptr(), model.def_index._version,
+            model.bias_index.data_ptr(), model.bias_index._version)
+
+
+def _make_step(model, kids: list[int]) -> _Depth:
+    """One schedule step over ``kids`` (parts whose messages are computed together)."""
+    t = model.num_types
+    di = model.def_index.cpu()
+    triples: list[tuple[int, int, int]] = []
+    pos: dict[tuple[int, int, int], int] = {}
+    table = torch.full((len(kids), t, t), -1, dtype=torch.long)
+    for a, c in enumerate(kids):
+        for l in range(t):
+            for k in range(t):
+                d = int(di[c, l, k])
+                if d < 0:
+                    continue
+                key3 = (c, k, d)
+                if key3 not in pos:
+                    pos[key3] = len(triples)
+                    triples.append(key3)
+                table[a, l, k] = pos[key3]
+    kid_t = torch.tensor(kids, dtype=torch.long)
+    forb = table < 0
+    tc, tk, td = (torch.tensor([x[i] for x in triples], dtype=torch.long) for i in range(3))
+    return _Depth(kids, triples, tc, tk, td, forb, table.clamp(min=0), model.bias_index.cpu()[kid_t].clamp(min=0))
+
+
 def _schedule(model) -> list[_Depth]:
     """Per tree depth (deepest first): kids, unique (kid, child type, spring) triples, the
     ``(n_kids, T, T)`` table of positions of (l, k) in the triple list (-1 forbidden) and the
     index tensors derived from them (cached on the model per structure)."""
     cache = getattr(model, "_dpm_schedule", None)
-    key = (tuple(model.parents.tolist()), model.def_index.data_ptr(), model.def_index._version,
-           model.bias_index.data_ptr(), model.bias_index._version)
+    key = _structure_key(model)
     if cache is not None and cache[0] == key:
         return cache[1]
-    t = model.num_types
-    di = model.def_index.cpu()
-    out = []
-    for kids in reversed(model.levels_by_depth()[1:]):
-        triples: list[tuple[int, int, int]] = []
-        pos: dict[tuple[int, int, int], int] = {}
-        table = torch.full((len(kids), t, t), -1, dtype=torch.long)
-        for a, c in enumerate(kids):
-            for l in range(t):
-                for k in range(t):
-                    d = int(di[c, l, k])
-                    if d < 0:
-                        continue
-                    key3 = (c, k, d)
-                    if key3 not in pos:
-                        pos[key3] = len(triples)
-                        triples.append(key3)
-                    table[a, l, k] = pos[key3]
-        kid_t = torch.tensor(kids, dtype=torch.long)
-        forb = table < 0
-        tc, tk, td = (torch.tensor([x[i] for x in triples], dtype=torch.long) for i in range(3))
-        out.append(_Depth(kids, triples, tc, tk, td, forb, table.clamp(min=0),
-                          model.bias_index.cpu()[kid_t].clamp(min=0)))
+    out = [_make_step(model, kids) for kids in reversed(model.levels_by_depth()[1:])]
     model._dpm_schedule = (key, out)
     return out
+
+
+def _kid_steps(model) -> dict[int, _Depth]:
+    """One step per part > 0 alone (:func:`repass_messages`), cached like :func:`_schedule`."""
+    cache = getattr(model, "_dpm_kid_steps", None)
+    key = _structure_key(model)
+    if cache is not None and cache[0] == key:
+        return cache[1]
+    out = {kid: _make_step(model, [kid]) for kid in range(1, model.num_parts)}
+    model._dpm_kid_steps = (key, out)
+    return out
+
+
+def _step_messages(model, step: _Depth, score: torch.Tensor, canvas, radius, stats: DTStats, biases, springs):
+    """The messages of ``step``'s kids to their parents (eq. 4) from the part scores
+    ``score (B, P, T, R, C)``: ``(msg (B, nk, T, R, C), best type (B, nk, T, R*C) uint8,
+    col_max (B, nt, L, C))``."""
+    b, p, t, r, c = score.shape
+    dev, dt = score.device, score.dtype
+    nt = len(step.triples)
+    tc, tk, td = step.tc.to(dev), step.tk.to(dev), step.td.to(dev)
+    # the part score map each triple reads (several springs per map share it)
+    source = tc * t + tk  # (B * nt,)
+    if b > 1:
+        source = (torch.arange(b, device=dev)[:, None] * (p * t) + source[None, :]).reshape(-1)
+    w = springs[td]
+    off = model.anchors[td, :2] - 1
+    if b > 1:
+        w, off = w.repeat(b, 1), off.repeat(b, 1)
+    vals, cmax = packed_distance_transform_values(score.view(b * p * t, r, c), w, off, canvas, radius=radius,
+                                                  stats=stats, source=source)
+    vals = vals.view(b, nt, r * c)
+    cmax = cmax.view(b, nt, canvas.num_levels, c)
+    nk = len(step.kids)
+    forb, tabc = step.forb.to(dev), step.tabc.to(dev)  # (nk, T_l, T_k)
+    bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[step.bidx.to(dev)])
+    # running max over child types k; the best type is the last k that was strictly
+    # better than the running max, i.e. the lowest k among ties
+    msg, kbest = best_child(vals, tabc.view(nk * t, t), bias.view(nk * t, t), forb.view(nk * t, t),
+                            type_dtype=torch.uint8)
+    return msg.view(b, nk, t, r, c), kbest.view(b, nk, t, r * c), cmax
 
 
 def pass_messages(
@@ -137,6 +188,7 @@ def pass_messages(
     radius: int | None = 6,
     allowed: torch.Tensor | None = None,
     overwrite: bool = False,
+    keep_messages: bool = False,
 ) -> MessageTrace:
     """Run equations 3-4 from the leaves to the root on a packed canvas.
 
@@ -153,6 +205,7 @@ def pass_messages(
         overwrite: the part scores may be accumulated in ``responses`` itself (the caller
             does not need it afterwards; saves a copy of the canvas). It must then be
             contiguous and not need gradients.
+        keep_messages: keep every part's message in the trace (:func:`repass_messages`).
 
     Returns:
         :class:`MessageTrace`.
@@ -170,48 +223,90 @@ def pass_messages(
         score = responses.clone()
     biases = model.biases.to(dt)
     springs = model.springs.to(dt)
-    anchors = model.anchors
     stats = DTStats()
     best_type: list = [None] * p
     col_max: list = [None] * p
     col_index: list = [None] * p
-    rc = r * c
-    nl = canvas.num_levels
+    messages: list | None = [None] * p if keep_messages else None
     parents = model.parents.tolist()
     for step in _schedule(model):
-        kids = step.kids
-        nt = len(step.triples)
-        tc, tk, td = step.tc.to(dev), step.tk.to(dev), step.td.to(dev)
-        # the part score map each triple reads (several springs per map share it)
-        source = tc * t + tk  # (B * nt,)
-        if b > 1:
-            source = (torch.arange(b, device=dev)[:, None] * (p * t) + source[None, :]).reshape(-1)
-        w = springs[td]
-        off = anchors[td, :2] - 1
-        if b > 1:
-            w, off = w.repeat(b, 1), off.repeat(b, 1)
-        vals, cmax = packed_distance_transform_values(score.view(b * p * t, r, c), w, off, canvas, radius=radius,
-                                                      stats=stats, source=source)
-        vals = vals.view(b, nt, rc)
-        cmax = cmax.view(b, nt, nl, c)
-        nk = len(kids)
-        forb, tabc = step.forb.to(dev), step.tabc.to(dev)  # (nk, T_l, T_k)
-        bias = torch.where(forb, torch.zeros((), dtype=dt, device=dev), biases[step.bidx.to(dev)])
-        # running max over child types k; the best type is the last k that was strictly
-        # better than the running max, i.e. the lowest k among ties
-        msg, kbest = best_child(vals, tabc.view(nk * t, t), bias.view(nk * t, t), forb.view(nk * t, t),
-                                type_dtype=torch.uint8)
-        msg = msg.view(b, nk, t, r, c)
-        kbest = kbest.view(b, nk, t, rc)
-        for a, kid in enumerate(kids):
+        msg, kbest, cmax = _step_messages(model, step, score, canvas, radius, stats, biases, springs)
+        tabc = step.tabc.to(dev)
+        for a, kid in enumerate(step.kids):
             best_type[kid] = kbest[:, a]
             col_max[kid], col_index[kid] = cmax, tabc[a]
             score[:, parents[kid]] += msg[:, a]
+            if messages is not None:
+                messages[kid] = msg[:, a]
     root_b = biases[model.root_bias_index]  # (T,)
     root = score[:, 0] + root_b[None, :, None, None]
     return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, col_index=col_index,
-                        radius=radius,
-                        stats=stats)
+                        radius=radius, stats=stats, messages=messages)
+
+
+def repass_messages(model, trace: MessageTrace, responses: torch.Tensor, part: int, part_response: torch.Tensor,
+                    canvas: PackedCanvas) -> MessageTrace:
+    """The pass of :func:`pass_messages` with one part's responses changed, reusing the rest.
+
+    Changing part ``part``'s responses changes only the scores of that part and of its
+    ancestors: every other subtree's score and message is the one of ``trace``. This
+    recomputes the messages along the path from ``part`` to the root (one distance
+    transform step per ancestor instead of one per tree depth over all parts), summing
+    every parent's messages in the order :func:`pass_messages` does, so the result equals
+    ``pass_messages(model, responses')`` with ``responses'[:, part] = part_response``, bit
+    for bit (tested). The loss-augmented search of the training's wrong-pose constraints
+    runs one such pass per part (:func:`dpm4d_torch.training.latent.most_violated`).
+
+    Args:
+        model: the :class:`MixtureOfParts` of ``trace``.
+        trace: :func:`pass_messages` of ``responses`` with ``keep_messages=True`` (no
+            ``allowed`` mask); not modified.
+        responses: ``(B, P, T, R, C)`` the responses ``trace`` was computed from.
+        part: the changed part (``0 <= part < P``).
+        part_response: ``(B, T, R, C)`` its new responses (-inf outside the levels).
+        canvas: the packing of the response maps.
+
+    Returns:
+        :class:`MessageTrace` (its own ``score``; the lists share the unchanged parts' tensors
+        with ``trace``; no ``messages``).
+    """
+    if trace.messages is None:
+        raise ValueError("trace: computed without keep_messages=True")
+    b, p, t, r, c = responses.shape
+    if not 0 <= int(part) < p:
+        raise ValueError(f"part: expected a part index in 0..{p - 1}, got {part}")
+    if tuple(part_response.shape) != (b, t, r, c):
+        raise ValueError(f"part_response: expected shape {(b, t, r, c)}, got {tuple(part_response.shape)}")
+    dt = responses.dtype
+    biases = model.biases.to(dt)
+    springs = model.springs.to(dt)
+    parents = model.parents.tolist()
+    kids_of: list[list[int]] = [[] for _ in range(p)]
+    for step in _schedule(model):  # every parent's kids in the pass's order of accumulation
+        for kid in step.kids:
+            kids_of[parents[kid]].append(kid)
+    steps = _kid_steps(model)
+    score = trace.score.clone()
+    best_type, col_max, col_index = list(trace.best_type), list(trace.col_max), list(trace.col_index)
+    messages = list(trace.messages)
+    stats = DTStats()
+    q, own = int(part), part_response
+    while True:
+        s = own.clone()
+        for kid in kids_of[q]:
+            s += messages[kid]
+        score[:, q] = s
+        if q == 0:
+            break
+        step = steps[q]
+        msg, kbest, cmax = _step_messages(model, step, score, canvas, trace.radius, stats, biases, springs)
+        messages[q], best_type[q] = msg[:, 0], kbest[:, 0]
+        col_max[q], col_index[q] = cmax, step.tabc[0].to(score.device)
+        q = parents[q]
+        own = responses[:, q]
+    root = score[:, 0] + biases[model.root_bias_index][None, :, None, None]
+    return MessageTrace(root_score=root, score=score, best_type=best_type, col_max=col_max, col_index=col_index,
+                        radius=trace.radius, stats=stats)
 
 
 def child_cells(model, trace: MessageTrace, canvas, kids, bi, parent_type, parent_cell):

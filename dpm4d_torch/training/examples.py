@@ -215,6 +215,25 @@ def _pair_terms(model, positions: torch.Tensor, types: torch.Tensor, dt):
     return bias_idx, def_idx, torch.stack([dx * dx, dx, dy * dy, dy], -1)
 
 
+def _distinct_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """``(distinct rows (U, D), index (N,) of every row's among them)`` of ``x (N, D)``, or
+    ``(x, None)`` when no two rows are equal. Rows are matched by a fixed random projection
+    (float64) and the match is then checked exactly (any collision: ``x`` kept whole)."""
+    n = x.shape[0]
+    if n < 2:
+        return x, None
+    r = torch.randn(x.shape[1], generator=torch.Generator().manual_seed(0), dtype=torch.float64).to(x.device)
+    key, inv = torch.unique(x.to(torch.float64) @ r, return_inverse=True)
+    if key.numel() == n:
+        return x, None
+    first = torch.full((key.numel(),), n, dtype=torch.int64, device=x.device)
+    first = first.scatter_reduce(0, inv, torch.arange(n, device=x.device), "amin")
+    u = x[first]
+    if not torch.equal(u[inv], x):
+        return x, None
+    return u, inv
+
+
 class LinearExamples:
     """A fixed set of configurations, scored as the linear function of the parameters it is.
 
@@ -226,7 +245,8 @@ class LinearExamples:
     This keeps, once per round, every example's window features ``x_ip`` grouped by
     template, the bias and spring indices and the deformation features, so that the
     scores of the *whole* set cost one matrix-vector product per template instead of a
-    gather of the windows from the crops per call. :meth:`scores` gives the same values
+    gather of the windows from the crops per call; a window that several configurations
+    share (equal features, same template) is kept and multiplied once. :meth:`scores` gives the same values
     as ``model.score_configuration`` on the crops (tested), differentiable in
     ``model.filters``, ``model.biases`` and ``model.springs``.
 
@@ -252,7 +272,11 @@ class LinearExamples:
                 ii, pp = (f == k).nonzero(as_tuple=True)
                 rows[k].append(win[ii, pp])
                 owner[k].append(ii + a)
-        self.groups = [(k, torch.cat(rows[k]), torch.cat(owner[k])) for k in range(nf) if rows[k]]
+        # configurations of one person or one background place share most windows (the wrong
+        # poses of a positive keep its right parts; neighbouring root cells pick the same child
+        # cells): each distinct window is kept and multiplied once (the default round's problem:
+        # 40 % of its 285 000 windows are distinct)
+        self.groups = [(k, *_distinct_rows(torch.cat(rows[k])), torch.cat(owner[k])) for k in range(nf) if rows[k]]
         self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
         if p > 1:
             self.bias_idx, self.def_idx, self.def_feat = _pair_terms(model, positions, types, dt)
@@ -269,8 +293,9 @@ class LinearExamples:
         if self.bias_idx is not None:
             s = s + model.biases[self.bias_idx].sum(1) - (model.springs[self.def_idx] * self.def_feat).sum((1, 2))
         flat = model.filters.reshape(model.filters.shape[0], -1)
-        for k, x, e in self.groups:
-            s = s.index_add(0, e, x @ flat[k])
+        for k, x, inv, e in self.groups:
+            v = x @ flat[k]
+            s = s.index_add(0, e, v if inv is None else v[inv])
         return s
 
 

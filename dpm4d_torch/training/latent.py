@@ -26,10 +26,10 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
-from dpm4d_torch.inference.message_passing import pass_messages
+from dpm4d_torch.inference.message_passing import pass_messages, repass_messages
 from dpm4d_torch.training.positives import overlap_masks
 
-__all__ = ["latent_positives", "hard_negatives", "most_violated", "specialise", "MASKED"]
+__all__ = ["latent_positives", "hard_negatives", "most_violated", "best_configurations", "specialise", "MASKED"]
 
 MASKED = -1e12
 
@@ -151,16 +151,13 @@ def latent_positives(
     resp = torch.where(keep | ~inside, resp, torch.full_like(resp, MASKED))
     trace = pass_messages(model, resp, canvas, radius=radius)
     out: list[dict | None] = []
-    for i in range(b):
-        best = float(trace.root_score[i].max())
-        if not best > -1e9:  # nothing allowed, or only through a forbidden pair
+    for d in best_configurations(model, trace, canvas):
+        if d is None:  # nothing allowed, or only through a forbidden pair
             out.append(None)
             continue
-        d = backtrack(model, trace.image(i), canvas, best)[0]
-        j = int(torch.argmax(d["scores"]))
-        lk = int(d["level"][j])
-        cells = d["cells"][j].cpu() + torch.tensor(offsets[lk])
-        out.append({"score": float(d["scores"][j]), "level": kept[lk], "cells": cells, "types": d["types"][j].cpu()})
+        lk = d["level"]
+        cells = d["cells"].cpu() + torch.tensor(offsets[lk])
+        out.append({"score": d["score"], "level": kept[lk], "cells": cells, "types": d["types"].cpu()})
     return out
 
 
@@ -248,6 +245,37 @@ def hard_negatives(
     return out
 
 
+def best_configurations(model, trace, canvas) -> list[dict | None]:
+    """Each image's best configuration of a :func:`pass_messages` trace, backtracked in one call.
+
+    Per image the highest root score (``None`` where it is below -1e9: nothing allowed, or
+    only through a forbidden pair) and, among the root cells that reach it, the first in the
+    reference row order (:func:`dpm4d_torch.inference.detect.backtrack`'s), traced to all
+    parts: ``{"score": float, "level": int, "cells": (P, 2) int64, "types": (P,) int64}`` on
+    the trace's canvas. The same as backtracking every image alone at its own best score
+    (tested); the cells that do not reach it are masked so that one call serves the batch.
+    """
+    root = trace.root_score  # (B, T, R, C)
+    b = root.shape[0]
+    best = root.flatten(1).amax(1)  # (B,)
+    alive = best > -1e9
+    if not bool(alive.any()):
+        return [None] * b
+    top = root.amax(1, keepdim=True) == best[:, None, None, None]  # the cells reaching it (any type)
+    keep = top & alive[:, None, None, None]
+    masked = root.masked_fill(~keep, float("-inf"))
+    dets = backtrack(model, dataclasses.replace(trace, root_score=masked), canvas, float(torch.finfo(root.dtype).min))
+    out: list[dict | None] = []
+    for i, d in enumerate(dets):
+        if not bool(alive[i]) or d["scores"].numel() == 0:
+            out.append(None)
+            continue
+        j = int(torch.argmax(d["scores"]))
+        out.append({"score": float(d["scores"][j]), "level": int(d["level"][j]), "cells": d["cells"][j],
+                    "types": d["types"][j]})
+    return out
+
+
 @torch.no_grad()
 def most_violated(
     model,
@@ -311,31 +339,34 @@ def most_violated(
     masked = torch.full_like(resp[:, :1], MASKED)
     out: list[list[dict | None]] = [[] for _ in range(b)]
     cap = math.inf if max_loss is None else float(max_loss)
+    # the root kept on its label in every search
+    base = resp.clone()
+    base[:, :1] = torch.where(ok[:, :1] | ~inside[:, :1], resp[:, :1], masked)
+    if parts is not None:
+        # one full pass; each part's search re-runs only the path from that part to the root
+        trace0 = pass_messages(model, base, canvas, radius=radius, keep_messages=True)
     for mode in modes:
         if mode is None:
-            aug = torch.where(ok | ~inside, resp, resp + float(loss_per_part))
+            aug = torch.where(ok | ~inside, base, base + float(loss_per_part))
+            aug[:, :1] = base[:, :1]
+            trace = pass_messages(model, aug, canvas, radius=radius)
         else:
-            aug = resp.clone()
-            aug[:, mode:mode + 1] = torch.where(ok[:, mode:mode + 1] & inside[:, mode:mode + 1], masked, resp[:, mode:mode + 1])
-        aug[:, :1] = torch.where(ok[:, :1] | ~inside[:, :1], aug[:, :1], masked)
-        trace = pass_messages(model, aug, canvas, radius=radius)
-        for i in range(b):
-            best = float(trace.root_score[i].max())
-            if not best > -1e9:
+            own = torch.where(ok[:, mode] & inside[:, mode], masked[:, 0], base[:, mode])
+            trace = repass_messages(model, trace0, base, mode, own, canvas)
+        for i, d in enumerate(best_configurations(model, trace, canvas)):
+            if d is None:
                 out[i].append(None)
                 continue
-            d = backtrack(model, trace.image(i), canvas, best)[0]
-            j = int(torch.argmax(d["scores"]))
-            lk = int(d["level"][j])
-            cells, types = d["cells"][j], d["types"][j]
+            lk = int(d["level"])
+            cells, types = d["cells"], d["types"]
             m = ok[i, :, 0]  # (P, R, C) on the packed canvas
             rows = canvas.row0[lk] + cells[:, 1].to(m.device)
             wrong = ~m[torch.arange(model.num_parts, device=m.device), rows, cells[:, 0].to(m.device)]
             nw = int(wrong.sum())
             if mode is None:
-                score, loss = float(d["scores"][j]) - float(loss_per_part) * nw, min(cap, float(loss_per_part) * nw)
+                score, loss = float(d["score"]) - float(loss_per_part) * nw, min(cap, float(loss_per_part) * nw)
             else:
-                score, loss = float(d["scores"][j]), float(loss_per_part)
+                score, loss = float(d["score"]), float(loss_per_part)
             out[i].append({"score": score, "loss": loss, "level": kept[lk], "cells": cells.cpu(), "types": types.cpu(),
                            "wrong": wrong.cpu()})
     return out

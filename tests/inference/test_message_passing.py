@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
-from dpm4d_torch.inference.message_passing import pass_messages
+from dpm4d_torch.inference.message_passing import pass_messages, repass_messages
 from dpm4d_torch.model.dpm import FORBIDDEN
 
 from ._tiny import tiny_model
@@ -126,6 +126,43 @@ def test_overwrite_accumulates_in_the_responses(dtype):
     assert got.score is resp and not torch.equal(resp, kept)
     assert torch.equal(got.root_score, ref.root_score) and torch.equal(got.score, ref.score)
     assert all(a is None and b is None or torch.equal(a, b) for a, b in zip(got.best_type, ref.best_type))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("parents,forbid", [([-1, 0, 1, 1, 2, 4], ()), ([-1, 0, 0, 1, 2, 2], ((3, 0, 1), (5, 1, 0)))])
+def test_repass_equals_the_full_pass_with_the_changed_part(dtype, parents, forbid):
+    """One part's responses changed (cells masked, as the wrong-pose search does): the path
+    re-pass gives the full pass's trace bit for bit, for every part, on a deeper tree; the
+    backtracked configurations are the same; the base trace is left as it was."""
+    model = tiny_model(parents, layout="pair", forbid=forbid, seed=7, dtype=dtype)
+    levels = _levels(4, dtype, sizes=((6, 5), (4, 4)))
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        resp, cv = part_responses(model, levels)
+        base = pass_messages(model, resp, cv, radius=1, keep_messages=True)
+        kept = base.score.clone()
+        for part in range(len(parents)):
+            drop = torch.rand(resp[:, part].shape, generator=g) < 0.6
+            own = torch.where(drop & torch.isfinite(resp[:, part]), torch.full_like(resp[:, part], -1e12), resp[:, part])
+            changed = resp.clone()
+            changed[:, part] = own
+            ref = pass_messages(model, changed, cv, radius=1)
+            got = repass_messages(model, base, resp, part, own, cv)
+            assert torch.equal(got.root_score, ref.root_score) and torch.equal(got.score, ref.score)
+            for a, b in zip(got.best_type, ref.best_type):
+                assert (a is None and b is None) or torch.equal(a, b)
+            for k in range(1, len(parents)):  # the certificates a backtrack reads (allowed pairs)
+                pair = model.def_index[k] >= 0
+                assert torch.equal(got.col_max[k][:, got.col_index[k][pair]], ref.col_max[k][:, ref.col_index[k][pair]])
+            for da, db in zip(backtrack(model, got, cv, -float("inf")), backtrack(model, ref, cv, -float("inf"))):
+                assert all(torch.equal(da[key], db[key]) for key in ("scores", "types", "level", "cells"))
+        with pytest.raises(ValueError, match="keep_messages"):
+            repass_messages(model, pass_messages(model, resp, cv, radius=1), resp, 1, resp[:, 1], cv)
+        with pytest.raises(ValueError, match="part_response"):
+            repass_messages(model, base, resp, 1, resp[:, 1, :1], cv)
+        with pytest.raises(ValueError, match="part"):
+            repass_messages(model, base, resp, len(parents), resp[:, 1], cv)
+    assert torch.equal(base.score, kept)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

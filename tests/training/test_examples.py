@@ -71,6 +71,35 @@ def test_linear_examples_equal_score_configuration(dtype, make_model):
         LinearExamples(model, crops, local[:2], types)
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_linear_examples_keep_shared_windows_once(dtype, make_model):
+    """Configurations that share windows (the same root with other children, the same
+    configuration twice) keep each distinct window once, and score and differentiate as
+    the model does."""
+    model = make_model(dtype)
+    g = torch.Generator().manual_seed(3)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    cells = torch.tensor([[[4, 5], [8, 9], [12, 3]], [[4, 5], [8, 9], [2, 14]], [[4, 5], [8, 9], [12, 3]],
+                          [[10, 10], [8, 9], [12, 3]]])
+    types = torch.tensor([[0, 1, 1], [0, 1, 1], [0, 1, 1], [1, 1, 0]])
+    d = cells.shape[0]
+    full = model.score_configuration([level], torch.zeros(d, dtype=torch.long), torch.zeros(d, dtype=torch.long), cells, types)
+    crops, local = crop_configurations(level[0], cells, 3)
+    lin = LinearExamples(model, crops, local, types)
+    # distinct (part, type, window): root (0,0)@(4,5) and (0,1)@(10,10); part 1 type 1 @(8,9) once;
+    # part 2 type 1 @(12,3) and @(2,14), type 0 @(12,3)
+    assert sum(x.shape[0] for _, x, _, _ in lin.groups) == 6
+    assert sum(e.numel() for _, _, _, e in lin.groups) == 3 * d
+    got = lin.scores(model)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got, full, rtol=tol, atol=tol)
+    w = torch.randn(d, generator=g, dtype=torch.float64).to(dtype)
+    ga = torch.autograd.grad((got * w).sum(), [model.filters, model.biases, model.springs])
+    gb = torch.autograd.grad((full * w).sum(), [model.filters, model.biases, model.springs])
+    for a, b in zip(ga, gb):
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_recrop_configuration_is_the_crop_from_the_root_cell(dtype):
     g = torch.Generator().manual_seed(0)

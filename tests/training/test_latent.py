@@ -236,3 +236,52 @@ def test_most_violated_per_part_is_the_best_configuration_with_that_part_wrong(d
         assert again == pytest.approx(out["score"], abs=tol)
     with pytest.raises(ValueError, match="parts"):
         most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), parts=[0])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_most_violated_per_part_equals_one_full_pass_per_part(dtype):
+    """The per-part search (one full pass, then a path re-pass per part; all images
+    backtracked in one call) against its definition run directly: for each part, a full pass
+    with that part's right cells masked and the root's wrong ones, every image backtracked
+    alone at its best score. A 6-part tree of depth 3, two images, two levels: the same
+    scores, levels, cells and types."""
+    from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
+    from dpm4d_torch.inference.message_passing import pass_messages
+    from dpm4d_torch.training.latent import MASKED, best_configurations, most_violated
+    from .conftest import tiny_model
+
+    parents = (-1, 0, 1, 1, 2, 3)
+    model = tiny_model(dtype, parents=parents, seed=4)
+    g = torch.Generator().manual_seed(2)
+    levels = [torch.randn(2, 4, h, w, generator=g, dtype=torch.float64).to(dtype) for h, w in ((12, 11), (9, 9))]
+    scales = torch.tensor([4.0, 5.0], dtype=torch.float64)
+    centres = torch.tensor([[[12.0, 10.0], [14.0, 16.0], [8.0, 22.0], [20.0, 22.0], [6.0, 30.0], [24.0, 30.0]],
+                            [[16.0, 12.0], [16.0, 18.0], [10.0, 22.0], [22.0, 24.0], [8.0, 28.0], [26.0, 28.0]]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], -1).to(dtype)
+    parts = list(range(1, len(parents)))
+    got = most_violated(model, levels, scales, PAD, PAD, lb, loss_per_part=0.5, parts=parts, radius=8)
+    shapes = [tuple(lv.shape[-2:]) for lv in levels]
+    right = [overlap_masks(lb[i], shapes, scales, PAD, PAD, FS, 0.0) for i in range(2)]
+    with torch.no_grad():
+        resp, cv = part_responses(model, levels)
+        ok = pack_masks([torch.stack([right[i][l] for i in range(2)]) for l in range(2)], cv)[:, :, None]
+        inside = torch.isfinite(resp)
+        n = 0
+        for k, part in enumerate(parts):
+            aug = resp.clone()
+            aug[:, part] = torch.where(ok[:, part] & inside[:, part], torch.full_like(resp[:, part], MASKED), resp[:, part])
+            aug[:, 0] = torch.where(ok[:, 0] | ~inside[:, 0], aug[:, 0], torch.full_like(resp[:, 0], MASKED))
+            trace = pass_messages(model, aug, cv, radius=8)
+            batched = best_configurations(model, trace, cv)
+            for i in range(2):
+                best = float(trace.root_score[i].max())
+                d = backtrack(model, trace.image(i), cv, best)[0]
+                j = int(torch.argmax(d["scores"]))
+                out = got[i][k]
+                assert out["score"] == float(d["scores"][j]) == batched[i]["score"]
+                assert out["level"] == int(d["level"][j]) == batched[i]["level"]
+                assert torch.equal(out["cells"], d["cells"][j]) and torch.equal(out["types"], d["types"][j])
+                assert torch.equal(batched[i]["cells"], d["cells"][j])
+                assert bool(out["wrong"][part]) and not bool(out["wrong"][0])
+                n += 1
+    assert n == 2 * len(parts)
