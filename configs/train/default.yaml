@@ -7,7 +7,8 @@ init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuni
 num_frames: 60         # train on at most this many frames (evenly spaced); null: all
 segmented_background: 0.0  # mm given to the pixels MSER segmentation (segmentation.train) removes; 0: no reading
                        # (holes, whose borders vote no depth gradient), as eval's pipeline does
-rounds: 4              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache)
+rounds: 6              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache); the wrong-pose
+                       # constraints need them: 4 rounds left seeds 0-3 at PCK@0.2 92.6 mean, 6 at 96.2 (docs/training.md)
 radius: 8              # distance-transform window (exact either way)
 compile: null          # true: fuse inference's message-passing loops with torch.compile (same model;
                        # ~10-35 s of compiling per process); null: the DPM4D_COMPILE environment variable
@@ -115,6 +116,7 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
   parse26:             # dpm26_rgb, the baseline: the reference's training (no wrong-pose constraints, no occluded copies)
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
+    rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
     negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
                        # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
       select: spread

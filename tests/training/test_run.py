@@ -280,3 +280,4 @@ def test_by_skeleton_settings_are_merged_and_checked():
     _merge_settings(base, shipped["by_skeleton"]["parse26"], "train")  # the shipped overrides name real keys
     assert base["structured"]["weight"] == 0.0 and base["positives"]["occluders"]["copies"] == 0.0
     assert base["negatives"]["select"] == "spread" and base["negatives"]["cache_size"] == 20000
+    assert base["rounds"] == 4 and shipped["rounds"] == 6  # the baseline keeps its 4 rounds
