@@ -55,15 +55,18 @@ def test_train_py_prints_its_config():
 
 
 def test_reference_training_preset():
-    """train=reference: the default training without the wrong-pose constraints and occluded copies."""
+    """train=reference: the default training without the wrong-pose constraints and occluded copies,
+    with the reference's 4 rounds."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
     assert StructuredSettings.from_config(base.train.structured).active
     assert not StructuredSettings.from_config(ref.train.structured).active
     assert base.train.positives.occluders.copies == 0.3 and ref.train.positives.occluders.copies == 0.0
+    assert base.train.rounds == 6 and ref.train.rounds == 4
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
+        d.pop("rounds")
         d["positives"].pop("occluders")
     assert a == b  # nothing else differs

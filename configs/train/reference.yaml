@@ -1,7 +1,8 @@
 # The reference's training (fmp-reference "Training") for every model: the default without the
 # two additions of session 6 (docs/training.md, "Wrong-pose constraints and occluded copies"):
 # no wrong-pose constraints (train.structured) and no occluded copies of the positives
-# (train.positives.occluders). python train.py train=reference
+# (train.positives.occluders), and its 4 rounds (the default's 6 are for the constraints).
+# python train.py train=reference
 # (The 26-part baseline gets this from train.by_skeleton whatever the train option.)
 defaults:
   - default
@@ -12,3 +13,4 @@ structured:
 positives:
   occluders:
     copies: 0.0
+rounds: 4
