@@ -8,6 +8,19 @@ from dpm4d_torch.training.examples import ExampleBank, LinearExamples, crop_conf
 DTYPES = [torch.float32, torch.float64]
 
 
+def _assert_scores_as_the_model(lin, model, full, g, dtype):
+    """``lin``'s scores equal the model's ``full`` scores, and so do their gradients (it is the
+    same linear function)."""
+    got = lin.scores(model)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got, full, rtol=tol, atol=tol)
+    w = torch.randn(full.shape[0], generator=g, dtype=torch.float64).to(dtype)
+    ga = torch.autograd.grad((got * w).sum(), [model.filters, model.biases, model.springs], retain_graph=True)
+    gb = torch.autograd.grad((full * w).sum(), [model.filters, model.biases, model.springs], retain_graph=True)
+    for a, b in zip(ga, gb):
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_crop_scores_equal_full_level_scores(dtype, make_model):
     model = make_model(dtype)
@@ -58,15 +71,7 @@ def test_linear_examples_equal_score_configuration(dtype, make_model):
     full = model.score_configuration([level], torch.zeros(d, dtype=torch.long), torch.zeros(d, dtype=torch.long), cells, types)
     crops, local = crop_configurations(level[0], cells, 3)
     lin = LinearExamples(model, crops, local, types, chunk=4)
-    got = lin.scores(model)
-    tol = 1e-5 if dtype == torch.float32 else 1e-12
-    torch.testing.assert_close(got, full, rtol=tol, atol=tol)
-    # the same gradients as the score itself (it is the same linear function)
-    w = torch.randn(d, generator=g, dtype=torch.float64).to(dtype)
-    ga = torch.autograd.grad((got * w).sum(), [model.filters, model.biases, model.springs])
-    gb = torch.autograd.grad((full * w).sum(), [model.filters, model.biases, model.springs])
-    for a, b in zip(ga, gb):
-        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+    _assert_scores_as_the_model(lin, model, full, g, dtype)
     with pytest.raises(ValueError, match="positions"):
         LinearExamples(model, crops, local[:2], types)
 
@@ -90,14 +95,7 @@ def test_linear_examples_keep_shared_windows_once(dtype, make_model):
     # part 2 type 1 @(12,3) and @(2,14), type 0 @(12,3)
     assert sum(x.shape[0] for _, x, _, _ in lin.groups) == 6
     assert sum(e.numel() for _, _, _, e in lin.groups) == 3 * d
-    got = lin.scores(model)
-    tol = 1e-5 if dtype == torch.float32 else 1e-12
-    torch.testing.assert_close(got, full, rtol=tol, atol=tol)
-    w = torch.randn(d, generator=g, dtype=torch.float64).to(dtype)
-    ga = torch.autograd.grad((got * w).sum(), [model.filters, model.biases, model.springs])
-    gb = torch.autograd.grad((full * w).sum(), [model.filters, model.biases, model.springs])
-    for a, b in zip(ga, gb):
-        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+    _assert_scores_as_the_model(lin, model, full, g, dtype)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
