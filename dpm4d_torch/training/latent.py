@@ -303,8 +303,10 @@ def most_violated(
       loss_per_part`` parts are wrong; the cap is applied to the result's loss).
     - ``parts=[p, ...]``, per part: for each listed part ``p`` the 0-1 loss ``Δ_p(y) =
       loss_per_part · [y_p wrong]``, whose most violated ``y`` is the best configuration with
-      part ``p`` wrong (its allowed cells masked), the others free: one pass per part over
-      the same responses.
+      part ``p`` wrong (its allowed cells masked), the others free: one full pass, then per
+      part only the messages on its path to the root again
+      (:func:`dpm4d_torch.inference.message_passing.repass_messages`, the full pass's values
+      bit for bit).
 
     The root (part 0) is kept on cells overlapping its label (IoU > ``wrong_iou``), so the
     configurations are poses of this person, not background (which the hard negatives cover).
