@@ -359,16 +359,15 @@ def most_violated(
             if d is None:
                 out[i].append(None)
                 continue
-            lk = int(d["level"])
-            cells, types = d["cells"], d["types"]
+            lk, cells, types = d["level"], d["cells"], d["types"]
             m = ok[i, :, 0]  # (P, R, C) on the packed canvas
             rows = canvas.row0[lk] + cells[:, 1].to(m.device)
             wrong = ~m[torch.arange(model.num_parts, device=m.device), rows, cells[:, 0].to(m.device)]
             nw = int(wrong.sum())
             if mode is None:
-                score, loss = float(d["score"]) - float(loss_per_part) * nw, min(cap, float(loss_per_part) * nw)
+                score, loss = d["score"] - float(loss_per_part) * nw, min(cap, float(loss_per_part) * nw)
             else:
-                score, loss = float(d["score"]), float(loss_per_part)
+                score, loss = d["score"], float(loss_per_part)
             out[i].append({"score": score, "loss": loss, "level": kept[lk], "cells": cells.cpu(), "types": types.cpu(),
                            "wrong": wrong.cpu()})
     return out
