@@ -23,7 +23,8 @@ import torch.nn.functional as F
 from dpm4d_torch._validation import check_depth, check_int, check_positive
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
-from dpm4d_torch.features.depth import DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients_sq
+from dpm4d_torch.features.depth import (DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients_sq,
+                                        _missing_fraction_canvas)
 
 __all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
 
@@ -143,11 +144,20 @@ class HogRGBDBackbone(Backbone):
     Channels 0..31: :func:`hog.hog` of ``rgb``; 32..63: :func:`depth.depth_hog` of ``depth``
     (mm, registered to rgb, 0 = hole; see ``features/depth.py`` for how holes are treated).
     Groups ``{"rgb": (0, 32), "depth": (32, 64)}``; truncation channels 31 and 63.
+
+    ``missing_channel=True``: channel 63 carries, inside the image, the fraction of each
+    cell's pixels with no depth after filling (:func:`depth.missing_fraction`; HOG leaves it
+    0 there, the padding keeps 1), so templates can score "no body here" (outside the MSER
+    foreground) apart from "smooth body here": depth HOG is near 0 for both. Off (False): the
+    published features, and every checkpoint saved before the option existed.
     """
 
     def __init__(self, sbin: int = 4, depth_scale: float = DEFAULT_DEPTH_SCALE, fill_iterations: int = 4,
-                 fill_radius: int = 2) -> None:
+                 fill_radius: int = 2, missing_channel: bool = False) -> None:
         super().__init__()
+        if not isinstance(missing_channel, bool):
+            raise ValueError(f"missing_channel: expected true or false, got {missing_channel!r}")
+        self.missing_channel = missing_channel
         self.sbin = check_int(sbin, "sbin", minimum=1)
         self.depth_scale = float(check_positive(depth_scale, "depth_scale"))
         self.fill_iterations = check_int(fill_iterations, "fill_iterations", minimum=0)
@@ -201,10 +211,15 @@ class HogRGBDBackbone(Backbone):
                 [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),
                  lambda r0, r1, ws: _masked_gradients_sq(dep_c[:, :, r0 : r1 + 2], self.depth_scale, ws)],
                 layout, dtype, pad, groups=2)
-        if pad is not None:
-            return feats
-        B = rgb_c.shape[0]
-        return [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
+        if pad is None:
+            B = rgb_c.shape[0]
+            feats = [torch.cat([f[:B], f[B:]], dim=1) for f in feats]
+        if self.missing_channel:
+            t = self.truncation_channels[1]
+            py, px = (0, 0) if pad is None else (pad[0] + 1, pad[1] + 1)
+            for f, m in zip(feats, _missing_fraction_canvas(dep_c, layout)):
+                f[:, t : t + 1, py : py + m.shape[-2], px : px + m.shape[-1]] = m
+        return feats
 
 
 class ConvBackbone(Backbone):

@@ -47,6 +47,7 @@ __all__ = [
     "depth_hog",
     "resize_depth",
     "reduce_depth",
+    "missing_fraction",
     "DepthHOG",
 ]
 
@@ -321,6 +322,49 @@ def reduce_depth(depth: torch.Tensor) -> torch.Tensor:
     check_depth(depth, "depth")
     check_image_size(depth, "depth", 5, 5, "reduce's edge formulas need at least 5 samples per axis")
     return _masked(_rs._reduce, depth)
+
+
+def _missing_fraction_canvas(depth_canvas: torch.Tensor, layout) -> list[torch.Tensor]:
+    """Per output cell of every level packed in ``depth_canvas`` (``features/atlas.py``), the
+    fraction of its ``sbin × sbin`` pixels with no depth (0). ``(B, 1, CH, CW)`` -> one
+    ``(B, 1, hc_l − 2, wc_l − 2)`` float64 tensor per level; canvas pixels outside a level's
+    image (a partial last cell) count as missing, as the image's border does in the padding."""
+    s = int(layout.sbin)
+    miss = F.avg_pool2d((depth_canvas <= 0).to(torch.float64), s, s)  # canvas and origins: multiples of sbin
+    out = []
+    for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
+        cy, cx = oy // s + 1, ox // s + 1  # output cell (0, 0) is histogram cell (1, 1)
+        out.append(miss[:, :, cy : cy + hc - 2, cx : cx + wc - 2])
+    return out
+
+
+def missing_fraction(depth: torch.Tensor, sbin: int) -> torch.Tensor:
+    """The fraction of each HOG cell's pixels with no depth reading (the depth-coverage feature).
+
+    HOG of depth is (near) zero both on a flat surface and where there is no depth at all
+    (outside the MSER foreground, in large holes), so a part template cannot tell "no body
+    here" from "smooth body here"; this feature can. ``HogRGBDBackbone(missing_channel=True)``
+    puts it in depth's truncation channel (63), which HOG leaves 0 inside the image and the
+    pyramid sets to 1 in its padding (outside the image: no depth either).
+
+    Args:
+        depth: ``(B, 1, H, W)`` floating mm, 0 = no reading (pass filled depth to count only
+            the holes that filling leaves).
+        sbin: cell size in pixels.
+
+    Returns:
+        ``(B, 1, C-round(H/sbin) − 2, C-round(W/sbin) − 2)`` in ``depth``'s dtype, values in
+        ``[0, 1]`` (multiples of ``1/sbin²``): output cell ``(i, j)`` covers pixels
+        ``[(i+1)·sbin, (i+2)·sbin) × [(j+1)·sbin, (j+2)·sbin)``, the HOG grid with its 1-cell
+        border dropped; pixels of a partial last cell beyond the image count as missing.
+    """
+    from dpm4d_torch.features import atlas as _atlas
+
+    sbin = _hog._check(depth, "depth", sbin, channels=(1,))
+    check_depth(depth, "depth")
+    layout = _atlas.make_layout(((int(depth.shape[-2]), int(depth.shape[-1])),), sbin)
+    canvas = _atlas.paste([depth.to(torch.float64)], layout)
+    return _missing_fraction_canvas(canvas, layout)[0].to(depth.dtype)
 
 
 class DepthHOG(torch.nn.Module):

@@ -7,7 +7,8 @@ import torch
 import yaml
 
 from dpm4d_torch.features.backbone import BACKBONES, ConvBackbone, HogBackbone, HogRGBDBackbone, build_backbone
-from dpm4d_torch.features.depth import depth_hog
+from dpm4d_torch.features.depth import depth_hog, missing_fraction
+from dpm4d_torch.features.pyramid import feature_pyramid, level_sizes
 from dpm4d_torch.features.hog import hog
 from dpm4d_torch.paths import CONFIG_DIR
 
@@ -20,6 +21,24 @@ def _inputs(dtype, B=2, H=36, W=44, seed=0):
     dep = (1000 + torch.rand(B, 1, H, W, generator=g) * 2000).to(dtype)
     dep[:, :, 5:12, 8:20] = 0
     return rgb, dep
+
+
+def _levels(bb, rgb, dep, pyr):
+    """The pyramid's level images resampled one by one (for the per-level path)."""
+    from dpm4d_torch.features.depth import reduce_depth, resize_depth
+    from dpm4d_torch.features.resample import reduce, resize
+
+    H, W = rgb.shape[-2:]
+    n, interval = len(pyr.levels), pyr.interval
+    sc = 2 ** (-1 / interval)
+    rgbs, deps = [None] * n, [None] * n
+    filled = bb.prepare_depth(dep).to(rgb.dtype)
+    for i in range(min(interval, n)):
+        rgbs[i], deps[i] = resize(rgb, sc ** i), resize_depth(filled, sc ** i)
+        for j in range(i + interval, n, interval):
+            rgbs[j], deps[j] = reduce(rgbs[j - interval]), reduce_depth(deps[j - interval])
+    assert [tuple(r.shape[-2:]) for r in rgbs] == level_sizes(H, W, n, interval)
+    return rgbs, deps
 
 
 class TestHogBackbones:
@@ -51,6 +70,32 @@ class TestHogBackbones:
         tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-6)
         for (r, d), f in zip(ins, many):
             torch.testing.assert_close(f, bb(r, d), **tol)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_missing_channel(self, dtype):
+        rgb, dep = _inputs(dtype)
+        dep[1, :, 16:, :] = 0  # a large hole: the lower half of image 1 (filling leaves most of it)
+        plain, miss = HogRGBDBackbone(4), HogRGBDBackbone(4, missing_channel=True)
+        a, b = plain(rgb, dep), miss(rgb, dep)
+        assert bool((a[:, :63] == b[:, :63]).all()) and bool((a[:, 63] == 0).all())  # only channel 63 changes
+        # by hand: output cell (i, j) = pixels [(i+1)·4, (i+2)·4) x [(j+1)·4, (j+2)·4) of the filled depth
+        known = plain.prepare_depth(dep) > 0
+        want = torch.zeros(2, 7, 9, dtype=torch.float64)
+        for i in range(7):
+            for j in range(9):
+                want[:, i, j] = (~known[:, 0, (i + 1) * 4 : (i + 2) * 4, (j + 1) * 4 : (j + 2) * 4]).double().mean((1, 2))
+        torch.testing.assert_close(b[:, 63], want.to(dtype), rtol=0, atol=0)
+        torch.testing.assert_close(missing_fraction(plain.prepare_depth(dep).to(dtype), 4)[:, 0], want.to(dtype), rtol=0, atol=0)
+        assert bool((want[1, 5:] == 1).all()) and bool((want[1, :4] == 0).all()) and bool((want[0] == 0).all())  # fill closes 8 px; image 0: all filled
+        # the pyramid (padded, canvas fast path) and the per-level path agree; padding keeps 1
+        pa = feature_pyramid(miss, rgb, dep, interval=2, pad=2)
+        pb = feature_pyramid(plain, rgb, dep, interval=2, pad=2)
+        for la, lb, f in zip(pa.levels, pb.levels, miss.level_features(*_levels(miss, rgb, dep, pb), dtype)):
+            assert bool((la[:, :63] == lb[:, :63]).all())
+            torch.testing.assert_close(la[:, 63, 3:-3, 3:-3], f[:, 63], rtol=0, atol=0)
+            assert bool((la[:, 63, :3] == 1).all()) and bool((la[:, 63, :, -3:] == 1).all())
+        with pytest.raises(ValueError, match="missing_channel"):
+            HogRGBDBackbone(4, missing_channel=1)
 
     def test_errors(self):
         rgb, dep = _inputs(torch.float32)

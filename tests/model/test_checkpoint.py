@@ -47,6 +47,20 @@ class TestCheckpoint:
         ty = torch.randint(0, 6, (1, 10))
         assert torch.equal(est.score_configuration(lv, z, z, pos, ty), est2.score_configuration(lv, z, z, pos, ty))
 
+    def test_backbone_options_round_trip(self, tmp_path):
+        from dpm4d_torch.features.backbone import HogRGBDBackbone
+
+        est = _estimator("hog_rgbd", torch.float32)
+        est.backbone = HogRGBDBackbone(4, depth_scale=0.5, missing_channel=True)
+        save_checkpoint(tmp_path / "m.pt", est)
+        bb = load_checkpoint(tmp_path / "m.pt")[0].backbone
+        assert (bb.missing_channel, bb.depth_scale) == (True, 0.5)
+        # checkpoints without the option (saved before it existed) load with it off
+        blob = torch.load(tmp_path / "m.pt", weights_only=True)
+        del blob["backbone"]["kwargs"]["missing_channel"]
+        torch.save(blob, tmp_path / "old.pt")
+        assert load_checkpoint(tmp_path / "old.pt")[0].backbone.missing_channel is False
+
     def test_published_model_round_trip(self, tmp_path, pose_release):
         from dpm4d_torch.compat.pose_release import load_model
 
