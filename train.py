@@ -16,7 +16,7 @@ def main(cfg: DictConfig) -> None:
     hc = HydraConfig.get()
     explicit = any(o.split("=", 1)[0].lstrip("+~") == "features" for o in hc.overrides.task)
     OmegaConf.set_struct(cfg, False)
-    cfg.features = features_for_model(cfg, explicit)
+    cfg.features = features_for_model(cfg, explicit, hc.overrides.task)
     if not cfg.get("out_dir"):
         cfg.out_dir = hc.runtime.output_dir
     run(cfg)

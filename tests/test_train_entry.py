@@ -31,6 +31,23 @@ def test_features_follow_the_model_unless_given(model, features):
     assert features_for_model(cfg2, explicit=True)["_target_"].endswith("ConvBackbone")
 
 
+def test_feature_overrides_survive_the_models_features():
+    """``features.<key>=<value>`` on the command line applies to the model's own features config."""
+    over = ["model=dpm10_rgbd", "features.missing_channel=true", "features.depth_scale=0.5"]
+    f = features_for_model(_compose(over), explicit=False, overrides=over)
+    assert f["missing_channel"] is True and f["depth_scale"] == 0.5 and f["_target_"].endswith("HogRGBDBackbone")
+    bb = _instantiate(f)
+    assert bb.missing_channel is True and bb.depth_scale == 0.5
+    # dpm26_rgb trains on RGB HOG: the default group's (hog_rgbd's) keys cannot carry over, its own can
+    over = ["model=dpm26_rgb", "features.sbin=8"]
+    f = features_for_model(_compose(over), explicit=False, overrides=over)
+    assert f == {"_target_": "dpm4d_torch.features.backbone.HogBackbone", "sbin": 8}
+    with pytest.raises(ValueError, match="has no key 'nonexistent'"):
+        features_for_model(_compose(["model=dpm26_rgb"]), explicit=False, overrides=["~features.nonexistent"])
+    # without overrides: the config file as it is
+    assert features_for_model(_compose(["model=dpm10_rgbd"]), explicit=False)["missing_channel"] is False
+
+
 def test_every_group_composes():
     from dpm4d_torch.model.skeleton import load_skeleton
 

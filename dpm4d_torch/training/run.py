@@ -44,7 +44,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -108,13 +108,15 @@ def _instantiate(node: Any, **kwargs):
     return instantiate(node, **kwargs)
 
 
-def features_for_model(cfg: Any, explicit: bool) -> Any:
+def features_for_model(cfg: Any, explicit: bool, overrides: Sequence[str] = ()) -> Any:
     """The features node to train with: ``cfg.features``, or the model's expected one.
 
     ``configs/model/<name>.yaml`` names the backbone it expects (``features: hog``). When the
     user did not choose ``features=...`` explicitly (``explicit`` False) and the model
     names one, that ``configs/features/<name>.yaml`` is used, so that ``model=dpm26_rgb``
-    trains the RGB baseline on RGB HOG. Returns a plain dict.
+    trains the RGB baseline on RGB HOG; the command line's own ``features.<key>=<value>``
+    overrides (``overrides``, the whole task override list; others are ignored) are then
+    applied to it, so that none is lost. Returns a plain dict.
     """
     from dpm4d_torch.paths import CONFIG_DIR
 
@@ -125,7 +127,22 @@ def features_for_model(cfg: Any, explicit: bool) -> Any:
     f = CONFIG_DIR / "features" / f"{want}.yaml"
     if not f.is_file():
         raise ValueError(f"model.features: no features config {f}")
-    return _plain(OmegaConf.load(f))
+    node = OmegaConf.load(f)
+    for o in overrides:
+        key, eq, value = str(o).partition("=")
+        name = key.lstrip("+~")
+        if not name.startswith("features."):
+            continue
+        sub = name[len("features."):]
+        if key.startswith("~"):
+            parent, _, leaf = sub.rpartition(".")
+            target = OmegaConf.select(node, parent) if parent else node
+            if target is None or leaf not in target:
+                raise ValueError(f"override {o!r}: features config {f.name} has no key {sub!r}")
+            target.pop(leaf)
+        elif eq:
+            node = OmegaConf.merge(node, OmegaConf.from_dotlist([f"{sub}={value}"]))
+    return _plain(node)
 
 
 def _atomic_text(path: Path, text: str) -> None:
