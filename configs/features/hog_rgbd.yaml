@@ -5,4 +5,5 @@ sbin: 4
 depth_scale: 0.25     # grey levels per mm for depth gradients (a 1 m step ~ a full-contrast RGB edge)
 fill_iterations: 4    # rounds of normalised-convolution hole filling before the gradients
 fill_radius: 2        # half-size of the fill window (pixels)
-missing_channel: false # true: channel 63 = fraction of each cell with no depth (outside the MSER foreground, big holes)
+missing_channel: false # true: channel 63 = fraction of each cell with no depth (outside the MSER foreground, big holes);
+                       # measured worse on the synthetic test subject (docs/training.md, session 8)
