@@ -55,7 +55,7 @@ def test_every_group_composes():
     for g in ("model", "features", "data", "segmentation", "train"):
         assert cfg.get(g) is not None, g
     assert load_skeleton(cfg.model.skeleton).num_parts == 10
-    assert cfg.train.sgd.C == 0.002 and cfg.train.sgd.pos_weight == 2.0
+    assert cfg.train.sgd.C == 0.001 and cfg.train.sgd.pos_weight == 2.0
     opt = _instantiate(cfg.train.optimizer)
     import torch
 
@@ -73,7 +73,7 @@ def test_train_py_prints_its_config():
 
 def test_reference_training_preset():
     """train=reference: the default training without the wrong-pose constraints and occluded copies,
-    with the reference's 4 rounds."""
+    with the reference's 4 rounds and C."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
@@ -81,9 +81,11 @@ def test_reference_training_preset():
     assert not StructuredSettings.from_config(ref.train.structured).active
     assert base.train.positives.occluders.copies == 0.3 and ref.train.positives.occluders.copies == 0.0
     assert base.train.rounds == 6 and ref.train.rounds == 4
+    assert base.train.sgd.C == 0.001 and ref.train.sgd.C == 0.002
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d.pop("rounds")
         d["positives"].pop("occluders")
+        d["sgd"].pop("C")
     assert a == b  # nothing else differs

@@ -83,7 +83,8 @@ stage1:
   lr: 0.01
 
 sgd:
-  C: 0.002
+  C: 0.001              # SVM constant (the reference's 0.002: train=reference and the 26-part baseline keep it); with the
+                       # wrong-pose constraints 0.001 generalises better: PCK@0.2 mean of seeds 0-3 96.1 vs 94.75 (docs/training.md)
   pos_weight: 2.0
   spring_floor: 0.01     # springs: the dx² and dy² weights are projected to >= this after every step (the reference's 0.01)
   solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised by full-batch
@@ -117,6 +118,7 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
+    sgd: {C: 0.002}    # the reference's C (0.001: docs/training.md, session 8)
     negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
                        # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
       select: spread

@@ -1,7 +1,7 @@
 # The reference's training (fmp-reference "Training") for every model: the default without the
 # two additions of session 6 (docs/training.md, "Wrong-pose constraints and occluded copies"):
 # no wrong-pose constraints (train.structured) and no occluded copies of the positives
-# (train.positives.occluders), and its 4 rounds (the default's 6 are for the constraints).
+# (train.positives.occluders), its 4 rounds (the default's 6 are for the constraints) and its C = 0.002.
 # python train.py train=reference
 # (The 26-part baseline gets this from train.by_skeleton whatever the train option.)
 defaults:
@@ -14,3 +14,5 @@ positives:
   occluders:
     copies: 0.0
 rounds: 4
+sgd:
+  C: 0.002

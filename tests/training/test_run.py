@@ -281,3 +281,4 @@ def test_by_skeleton_settings_are_merged_and_checked():
     assert base["structured"]["weight"] == 0.0 and base["positives"]["occluders"]["copies"] == 0.0
     assert base["negatives"]["select"] == "spread" and base["negatives"]["cache_size"] == 20000
     assert base["rounds"] == 4 and shipped["rounds"] == 6  # the baseline keeps its 4 rounds
+    assert base["sgd"]["C"] == 0.002 and shipped["sgd"]["C"] == 0.001  # and the reference's C
