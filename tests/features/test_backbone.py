@@ -8,7 +8,8 @@ import yaml
 
 from dpm4d_torch.features.backbone import BACKBONES, ConvBackbone, HogBackbone, HogRGBDBackbone, build_backbone
 from dpm4d_torch.features.depth import depth_hog, missing_fraction
-from dpm4d_torch.features.pyramid import feature_pyramid, level_sizes
+from dpm4d_torch.features import pyramid as pm
+from dpm4d_torch.features.pyramid import feature_pyramid
 from dpm4d_torch.features.hog import hog
 from dpm4d_torch.paths import CONFIG_DIR
 
@@ -21,24 +22,6 @@ def _inputs(dtype, B=2, H=36, W=44, seed=0):
     dep = (1000 + torch.rand(B, 1, H, W, generator=g) * 2000).to(dtype)
     dep[:, :, 5:12, 8:20] = 0
     return rgb, dep
-
-
-def _levels(bb, rgb, dep, pyr):
-    """The pyramid's level images resampled one by one (for the per-level path)."""
-    from dpm4d_torch.features.depth import reduce_depth, resize_depth
-    from dpm4d_torch.features.resample import reduce, resize
-
-    H, W = rgb.shape[-2:]
-    n, interval = len(pyr.levels), pyr.interval
-    sc = 2 ** (-1 / interval)
-    rgbs, deps = [None] * n, [None] * n
-    filled = bb.prepare_depth(dep).to(rgb.dtype)
-    for i in range(min(interval, n)):
-        rgbs[i], deps[i] = resize(rgb, sc ** i), resize_depth(filled, sc ** i)
-        for j in range(i + interval, n, interval):
-            rgbs[j], deps[j] = reduce(rgbs[j - interval]), reduce_depth(deps[j - interval])
-    assert [tuple(r.shape[-2:]) for r in rgbs] == level_sizes(H, W, n, interval)
-    return rgbs, deps
 
 
 class TestHogBackbones:
@@ -72,7 +55,7 @@ class TestHogBackbones:
             torch.testing.assert_close(f, bb(r, d), **tol)
 
     @pytest.mark.parametrize("dtype", DTYPES)
-    def test_missing_channel(self, dtype):
+    def test_missing_channel(self, dtype, monkeypatch):
         rgb, dep = _inputs(dtype)
         dep[1, :, 16:, :] = 0  # a large hole: the lower half of image 1 (filling leaves most of it)
         plain, miss = HogRGBDBackbone(4), HogRGBDBackbone(4, missing_channel=True)
@@ -87,12 +70,15 @@ class TestHogBackbones:
         torch.testing.assert_close(b[:, 63], want.to(dtype), rtol=0, atol=0)
         torch.testing.assert_close(missing_fraction(plain.prepare_depth(dep).to(dtype), 4)[:, 0], want.to(dtype), rtol=0, atol=0)
         assert bool((want[1, 5:] == 1).all()) and bool((want[1, :4] == 0).all()) and bool((want[0] == 0).all())  # fill closes 8 px; image 0: all filled
-        # the pyramid (padded, canvas fast path) and the per-level path agree; padding keeps 1
+        # the pyramid's canvas fast path (padded in the canvas) and its generic per-level path
+        # (padded after) agree on channel 63; the padding keeps 1
         pa = feature_pyramid(miss, rgb, dep, interval=2, pad=2)
         pb = feature_pyramid(plain, rgb, dep, interval=2, pad=2)
-        for la, lb, f in zip(pa.levels, pb.levels, miss.level_features(*_levels(miss, rgb, dep, pb), dtype)):
+        monkeypatch.setattr(pm, "_CANVAS_FAST_PATH", False)
+        pc = feature_pyramid(miss, rgb, dep, interval=2, pad=2)
+        for la, lb, lc in zip(pa.levels, pb.levels, pc.levels):
             assert bool((la[:, :63] == lb[:, :63]).all())
-            torch.testing.assert_close(la[:, 63, 3:-3, 3:-3], f[:, 63], rtol=0, atol=0)
+            torch.testing.assert_close(la[:, 63], lc[:, 63], rtol=0, atol=0)
             assert bool((la[:, 63, :3] == 1).all()) and bool((la[:, 63, :, -3:] == 1).all())
         with pytest.raises(ValueError, match="missing_channel"):
             HogRGBDBackbone(4, missing_channel=1)
