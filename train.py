@@ -14,9 +14,8 @@ def main(cfg: DictConfig) -> None:
     from dpm4d_torch.training.run import features_for_model, run
 
     hc = HydraConfig.get()
-    explicit = any(o.split("=", 1)[0].lstrip("+~") == "features" for o in hc.overrides.task)
     OmegaConf.set_struct(cfg, False)
-    cfg.features = features_for_model(cfg, explicit, hc.overrides.task)
+    cfg.features = features_for_model(cfg, hc.overrides.task)
     if not cfg.get("out_dir"):
         cfg.out_dir = hc.runtime.output_dir
     run(cfg)

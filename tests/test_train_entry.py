@@ -29,6 +29,8 @@ def test_features_follow_the_model_unless_given(model, features):
     # an explicit choice wins
     cfg2 = _compose([f"model={model}", "features=conv"])
     assert features_for_model(cfg2, explicit=True)["_target_"].endswith("ConvBackbone")
+    # the same choice found among the overrides, as train.py passes them
+    assert features_for_model(cfg2, [f"model={model}", "features=conv"])["_target_"].endswith("ConvBackbone")
 
 
 def test_feature_overrides_survive_the_models_features():

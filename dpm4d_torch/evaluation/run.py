@@ -843,8 +843,7 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     from dpm4d_torch.training.run import features_for_model
 
     OmegaConf.set_struct(train_cfg, False)
-    explicit = any(o.split("=", 1)[0].lstrip("+~") == "features" for o in train_over)  # features=NAME, not features.KEY=...
-    train_cfg.features = features_for_model(train_cfg, explicit, train_over)
+    train_cfg.features = features_for_model(train_cfg, train_over)
     return eval_cfg, train_cfg
 
 

@@ -108,17 +108,20 @@ def _instantiate(node: Any, **kwargs):
     return instantiate(node, **kwargs)
 
 
-def features_for_model(cfg: Any, explicit: bool, overrides: Sequence[str] = ()) -> Any:
+def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: bool | None = None) -> Any:
     """The features node to train with: ``cfg.features``, or the model's expected one.
 
     ``configs/model/<name>.yaml`` names the backbone it expects (``features: hog``). When the
-    user did not choose ``features=...`` explicitly (``explicit`` False) and the model
-    names one, that ``configs/features/<name>.yaml`` is used, so that ``model=dpm26_rgb``
-    trains the RGB baseline on RGB HOG; the command line's own ``features.<key>=<value>``
-    overrides (``overrides``, the whole task override list; others are ignored) are then
-    applied to it, so that none is lost. Returns a plain dict.
+    user did not choose ``features=NAME`` (among ``overrides``, the whole task override list;
+    or ``explicit`` False) and the model names one, that ``configs/features/<name>.yaml`` is
+    used, so that ``model=dpm26_rgb`` trains the RGB baseline on RGB HOG; the command line's
+    own ``features.<key>=<value>`` overrides are then applied to it, so that none is lost
+    (others are ignored). Returns a plain dict.
     """
     from dpm4d_torch.paths import CONFIG_DIR
+
+    if explicit is None:
+        explicit = any(str(o).split("=", 1)[0].lstrip("+~") == "features" for o in overrides)
 
     model = _plain(cfg.get("model")) or {}
     want = model.get("features") if isinstance(model, dict) else None
