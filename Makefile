@@ -19,8 +19,17 @@ install: $(STAMP)
 # One torch/OpenMP thread per process: the suite starts worker processes (DataLoader workers,
 # a 2-rank DDP run, eval.py subprocesses) and on 2 cores oversubscribed OpenMP threads spin
 # each other to a crawl; single-threaded runs are fast and give the same numbers.
+# The exactness tests run again under torch's other CPU code paths (ATEN_CPU_CAPABILITY), so
+# every machine also exercises the vector widths it does not pick by itself: a result that
+# depends on the CPU fails here, not on the next machine.
+EXACTNESS := tests/compat tests/features tests/inference tests/training/test_examples.py
+
 test: $(STAMP)
 	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q tests
+	for cap in avx2 default; do \
+	  echo "exactness tests with ATEN_CPU_CAPABILITY=$$cap"; \
+	  ATEN_CPU_CAPABILITY=$$cap OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider $(EXACTNESS) || exit 1; \
+	done
 
 demo: $(STAMP)
 	$(PY) -m dpm4d_torch.demo

@@ -31,7 +31,7 @@ __all__ = ["window_max", "window_size", "best_child", "use_compiled", "compiled_
 
 _BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds its temporaries)
 
-_state: dict = {"enabled": None, "fns": {}}
+_state: dict = {"enabled": None, "fns": {}, "checked": set()}
 
 
 def _eager(shifted: torch.Tensor, pen: torch.Tensor, size: int, axis: int, index=None) -> torch.Tensor:
@@ -170,7 +170,66 @@ _RECOMPILE_LIMIT = 64
 
 def _run(key, *args):
     with torch.no_grad(), torch._dynamo.config.patch(recompile_limit=_RECOMPILE_LIMIT):
+        variant = (key, args[0].dtype, args[0].device.type, args[1].shape[1])
+        if variant not in _state["checked"]:
+            _check_variant(key, *args)
+            _state["checked"].add(variant)
         return _compiled(key)(*args)
+
+
+class CompiledMismatch(RuntimeError):
+    """The compiled kernel gave other values than the eager loop on this machine."""
+
+
+def _probes(key, shifted, pen, *rest):
+    """Probe inputs for a compiled variant: the call's own dtype, device and window length,
+    line lengths with and without a vector tail (seen wrong: inductor's code under
+    ``ATEN_CPU_CAPABILITY=avx2`` on an AVX512 CPU gave zeros past the first vector)."""
+    dt, dev = shifted.dtype, shifted.device
+    g = torch.Generator().manual_seed(0)
+    if key == "best_child":
+        idx, bias, forb = pen, rest[0], rest[1]
+        m, t = idx.shape
+        nt = int(idx.max()) + 1 if idx.numel() else 1
+        for rc in (1, 7, 37, 70):
+            vals = torch.randn(2, nt, rc, generator=g, dtype=torch.float64).to(dt).to(dev)
+            b = torch.randn(m, t, generator=g, dtype=torch.float64).to(dt).to(dev)
+            yield vals, idx, b, forb
+        return
+    k = pen.shape[1]
+    for n, h, w in ((3, 7, 37), (2, 13, 70), (1, 1, 1)):
+        shape = (n, h + k - 1, w) if key == 1 else (n, h, w + k - 1)
+        sh = (torch.randn(shape, generator=g, dtype=torch.float64) * 3).to(dt).to(dev)
+        sh[0, ..., :2] = float("-inf")
+        p = (torch.rand(n, k, generator=g, dtype=torch.float64) - 0.2).to(dt).to(dev)
+        size = h if key == 1 else w
+        if key == "2i":
+            yield sh, p.repeat(2, 1), size, torch.arange(n, device=dev).flip(0).repeat(2)
+        else:
+            yield sh, p, size
+
+
+def _eager_of(key, *args):
+    if key == "best_child":
+        return _best_child_eager(*args)
+    if key == "2i":
+        sh, p, size, index = args
+        return _eager(sh, p, size, 2, index)
+    return _eager(*args, key)
+
+
+def _check_variant(key, *args) -> None:
+    """Compare a compiled variant with the eager loop, bit for bit, on probes and on the
+    call's own inputs, once per process and variant; a difference raises
+    :class:`CompiledMismatch` (the caller then gives compiling up for the process)."""
+    fn = _compiled(key)
+    for probe in (*_probes(key, *args), args):
+        got, ref = fn(*probe), _eager_of(key, *probe)
+        got, ref = (got, ref) if isinstance(got, tuple) else ((got,), (ref,))
+        if not all(torch.equal(a, b) for a, b in zip(got, ref)):
+            raise CompiledMismatch(f"the compiled {key!r} kernel differs from the eager loop on this machine "
+                                   f"({args[0].dtype}, {args[0].device.type}, "
+                                   f"CPU capability {torch.backends.cpu.get_cpu_capability()})")
 
 
 def _compiled(key):

@@ -215,23 +215,58 @@ def _pair_terms(model, positions: torch.Tensor, types: torch.Tensor, dt):
     return bias_idx, def_idx, torch.stack([dx * dx, dx, dy * dy, dy], -1)
 
 
+_KEY_CHUNK = 4096  # rows hashed at a time (bounds the int64 temporaries)
+
+
+def _row_words(x: torch.Tensor) -> torch.Tensor:
+    """``(N, W)`` int32: the bytes of every row of ``x (N, D)`` as 32-bit words."""
+    return x.contiguous().view(torch.int32).reshape(x.shape[0], -1)
+
+
+def _row_keys(words: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` int64 hash of every row of ``words (N, W)`` int32: exact integer arithmetic,
+    so equal rows get equal keys whatever the order of the sum (a float dot product, on a
+    BLAS or a vectorised reduction, can give equal rows different values by where they lie).
+
+    The key is ``Σ_d w_d · r_d`` with fixed random ``0 <= r_d < 2**b``, ``b`` chosen so that
+    no partial sum can leave int64 (``|w_d| <= 2**31``): every term and sum is exact."""
+    d = words.shape[1]
+    bits = max(1, 62 - 31 - max(1, (d - 1).bit_length()))
+    r = torch.randint(0, 1 << bits, (d,), generator=torch.Generator().manual_seed(0), dtype=torch.int64)
+    r = r.to(words.device)
+    keys = torch.empty(words.shape[0], dtype=torch.int64, device=words.device)
+    for i0 in range(0, words.shape[0], _KEY_CHUNK):
+        keys[i0 : i0 + _KEY_CHUNK] = (words[i0 : i0 + _KEY_CHUNK].to(torch.int64) * r).sum(1)
+    return keys
+
+
+def _first_of_each(inv: torch.Tensor, u: int) -> torch.Tensor:
+    """``(u,)`` the first row index of each of ``u`` groups numbered by ``inv (N,)``."""
+    n = inv.numel()
+    first = torch.full((u,), n, dtype=torch.int64, device=inv.device)
+    return first.scatter_reduce(0, inv, torch.arange(n, device=inv.device), "amin")
+
+
 def _distinct_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
     """``(distinct rows (U, D), index (N,) of every row's among them)`` of ``x (N, D)``, or
-    ``(x, None)`` when no two rows are equal. Rows are matched by a fixed random projection
-    (float64) and the match is then checked exactly (any collision: ``x`` kept whole)."""
+    ``(x, None)`` when no two rows are equal. Rows are equal when their bytes are: they are
+    grouped by an exact integer hash of their bytes (:func:`_row_keys`) and the grouping is
+    then checked byte for byte; a hash collision (two different rows, one key) falls back to
+    sorting the rows' bytes (``torch.unique(dim=0)``). Nothing depends on the CPU."""
     n = x.shape[0]
     if n < 2:
         return x, None
-    r = torch.randn(x.shape[1], generator=torch.Generator().manual_seed(0), dtype=torch.float64).to(x.device)
-    key, inv = torch.unique(x.to(torch.float64) @ r, return_inverse=True)
+    words = _row_words(x)
+    key, inv = torch.unique(_row_keys(words), return_inverse=True)
     if key.numel() == n:
         return x, None
-    first = torch.full((key.numel(),), n, dtype=torch.int64, device=x.device)
-    first = first.scatter_reduce(0, inv, torch.arange(n, device=x.device), "amin")
-    u = x[first]
-    if not torch.equal(u[inv], x):
-        return x, None
-    return u, inv
+    first = _first_of_each(inv, key.numel())
+    if not torch.equal(words[first][inv], words):
+        key, inv = torch.unique(words, dim=0, return_inverse=True)
+        if key.shape[0] == n:
+            return x, None
+        first = _first_of_each(inv, key.shape[0])
+    return x[first], inv
 
 
 class LinearExamples:

@@ -35,7 +35,18 @@ def compiled():
         kernels.use_compiled(None)
         native.use_native(None)
         pytest.skip(f"torch.compile is unavailable on this machine ({type(e).__name__})")
+    try:  # the per-process check every compiled variant passes before its first use
+        kernels._check_variant(1, *_case(0, torch.float32, 2, 3, 5, 17, 1), 3)
+    except kernels.CompiledMismatch as e:
+        kernels.use_compiled(None)
+        native.use_native(None)
+        pytest.skip(f"{e}: the per-process check keeps the eager loop here "
+                    "(test_compiled_mismatch_falls_back_to_eager)")
     yield
+    if not kernels.compiled_enabled():  # a variant failed its check mid-test: eager answers, nothing compiled tested
+        kernels.use_compiled(None)
+        native.use_native(None)
+        pytest.skip("a compiled variant failed the per-process check on this machine; the eager loop ran")
     kernels.use_compiled(None)
     native.use_native(None)
 
@@ -90,6 +101,43 @@ def test_failed_compile_warns_and_falls_back(monkeypatch):
         got = kernels.window_max(shifted, pen, 4, 1)
     assert torch.equal(got, _naive(shifted, pen, 4, 1))
     assert kernels.compiled_enabled() is False  # no second attempt
+
+
+def test_compiled_mismatch_falls_back_to_eager(monkeypatch):
+    """A compiled kernel that runs but gives other values (as inductor's code did under
+    ATEN_CPU_CAPABILITY=avx2 on an AVX512 CPU) is caught by the per-process check before its
+    first answer is used: a warning, the eager values, and no compiled kernel afterwards."""
+    def wrong(shifted, pen, size):
+        out = _naive(shifted, pen, size, 1)
+        out[..., 1:] = 0.0
+        return out
+
+    monkeypatch.setitem(kernels._state, "enabled", True)
+    monkeypatch.setitem(kernels._state, "checked", set())
+    monkeypatch.setitem(kernels._state, "fns", {1: wrong})
+    shifted, pen = _case(1, torch.float64, 2, 4, 3, 3, 1)
+    with pytest.warns(RuntimeWarning, match="differs from the eager loop"):
+        got = kernels.window_max(shifted, pen, 4, 1)
+    assert torch.equal(got, _naive(shifted, pen, 4, 1))
+    assert kernels.compiled_enabled() is False
+
+
+def test_compiled_check_passes_a_correct_kernel(monkeypatch):
+    calls = []
+
+    def right(shifted, pen, size):
+        calls.append(shifted.shape)
+        return _naive(shifted, pen, size, 1)
+
+    monkeypatch.setitem(kernels._state, "enabled", True)
+    monkeypatch.setitem(kernels._state, "checked", set())
+    monkeypatch.setitem(kernels._state, "fns", {1: right})
+    shifted, pen = _case(1, torch.float32, 2, 4, 3, 3, 1)
+    assert torch.equal(kernels.window_max(shifted, pen, 4, 1), _naive(shifted, pen, 4, 1))
+    n_first = len(calls)
+    kernels.window_max(shifted, pen, 4, 1)
+    assert n_first > 2 and len(calls) == n_first + 1  # probes once per variant, then straight through
+    assert kernels.compiled_enabled() is True
 
 
 def test_environment_switch(monkeypatch):

@@ -107,3 +107,34 @@ def test_recrop_configuration_is_the_crop_from_the_root_cell(dtype):
     for d in range(2):
         again = recrop_configuration(level, cells[d, 0].tolist(), local[d], 3)
         assert torch.equal(again, crops[d])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_distinct_rows_match_bytes_wherever_rows_lie(dtype):
+    """Equal rows are found by their bytes, at any position (a float dot product on some
+    BLAS gives equal rows different values by their position), and a hash collision falls
+    back to the exact sort."""
+    from dpm4d_torch.training import examples as ex
+
+    g = torch.Generator().manual_seed(5)
+    base = torch.randn(37, 203, generator=g, dtype=torch.float64).to(dtype)
+    pick = torch.randint(0, 37, (1000,), generator=g)
+    x = base[pick]
+    u, inv = ex._distinct_rows(x)
+    assert u.shape[0] == torch.unique(pick).numel()
+    assert torch.equal(u[inv], x)
+    # -0.0 and 0.0 are different bytes: kept apart (a product of either is the same value)
+    z = torch.zeros(3, 4, dtype=dtype)
+    z[1, 2] = -0.0
+    u, inv = ex._distinct_rows(z)
+    assert u.shape[0] == 2 and torch.equal(u[inv], z)
+    assert ex._distinct_rows(base)[1] is None  # all distinct
+
+
+def test_distinct_rows_survive_a_hash_collision(monkeypatch):
+    from dpm4d_torch.training import examples as ex
+
+    x = torch.tensor([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [5.0, 6.0]])
+    monkeypatch.setattr(ex, "_row_keys", lambda w: torch.zeros(w.shape[0], dtype=torch.int64))
+    u, inv = ex._distinct_rows(x)
+    assert u.shape[0] == 3 and torch.equal(u[inv], x)
