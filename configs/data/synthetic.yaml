@@ -9,8 +9,8 @@ dataset:
   _target_: dpm4d_torch.data.cad60.CAD60Dataset
 generate:
   subjects: 4
-  videos: 2
-  frames: 25
+  videos: 3
+  frames: 8
   seed: 0
   empty_frames: 20
 
@@ -56,9 +56,11 @@ generator:
     texture_period: [40, 110]    # stripe / check period on the body surface
     short_sleeves: 0.35          # probability that the forearms are bare (skin)
   scene:
-    camera_height: [850, 1250]
-    camera_pitch: [-2, 2]        # degrees, added to the pitch that aims at mid-body height
+    camera_height: [800, 1800]
+    camera_pitch: [-6, 6]        # degrees, added to the pitch that aims at mid-body height
     distance: [2300, 3600]       # TORSO z from the camera at the start
+    close: 0.25                  # probability that the person stands close (close_distance) and only the
+    close_distance: [1500, 2200] #   torso need be in view: head, hands or feet may leave the frame
     max_distance: 4300           # pushed back up to this to keep the whole body in view
     lateral: [-450, 450]
     margin_px: 2                 # the body's projection stays this far inside the image
@@ -68,6 +70,8 @@ generator:
     ceiling: 2600
     furniture: 0.8               # probability of furniture boxes
     occluder: 0.4                # probability that a box stands in front of the legs
+    counter: 0.2                 # probability of a counter or desk between camera and person, up to the waist
+    counter_height: [850, 1000]
     wall: [[0.86, 0.84, 0.78], [0.75, 0.80, 0.85], [0.88, 0.80, 0.65], [0.70, 0.75, 0.68], [0.93, 0.93, 0.93]]
     floor: [[0.55, 0.38, 0.22], [0.70, 0.60, 0.45], [0.45, 0.45, 0.47], [0.30, 0.22, 0.16]]
     wood: [[0.50, 0.32, 0.18], [0.72, 0.55, 0.36], [0.35, 0.25, 0.18], [0.85, 0.85, 0.82]]
@@ -140,4 +144,28 @@ generator:
       right_arm: {q1: [-60, 50, 0.3], q3: [30, 25, 0.3]}
       left_leg: {q1: [8, 8, 0.3]}
       right_leg: {q1: [-8, 8, 0.3]}
+    cooking:                     # hands busy in front of the body, at counter height
+      left_arm: {q1: [15, 8, 0.5], q2: [40, 12, 0.5], q3: [70, 20, 0.7]}
+      right_arm: {q1: [-15, 8, 0.5, 90], q2: [40, 12, 0.5, 90], q3: [70, 20, 0.7, 90]}
+      root: {lean: [8, 4, 0.3], x: [0, 120, 0.15]}
+    writing on whiteboard:
+      right_arm: {q1: [-30, 12, 0.4], q2: [110, 15, 0.6], q3: [30, 15, 0.8]}
+      root: {yaw: [35, 10, 0.2]}
+      head: {yaw: [25, 10, 0.3]}
+    drinking water:
+      right_arm: {q1: [-15, 5, 0.2], q2: [35, 15, 0.25], q3: [125, 15, 0.25]}
+      head: {pitch: [-8, 6, 0.25]}
+    sitting at a desk:           # seat: a chair under the thighs (the feet stay on the floor)
+      seat: true
+      left_leg: {q2: [88, 4, 0.2], q3: [-88, 6, 0.2]}
+      right_leg: {q2: [88, 4, 0.2, 90], q3: [-88, 6, 0.2, 90]}
+      left_arm: {q2: [45, 10, 0.4], q3: [80, 20, 0.5]}
+      right_arm: {q2: [45, 10, 0.4, 180], q3: [80, 20, 0.5, 180]}
+    relaxing on couch:
+      seat: true
+      left_leg: {q2: [80, 5, 0.15], q3: [-75, 8, 0.15]}
+      right_leg: {q2: [80, 5, 0.15, 90], q3: [-75, 8, 0.15, 90]}
+      left_arm: {q1: [25, 10, 0.2], q2: [15, 10, 0.2], q3: [60, 20, 0.25]}
+      right_arm: {q1: [-25, 10, 0.2], q2: [15, 10, 0.2], q3: [60, 20, 0.25]}
+      root: {lean: [-8, 3, 0.2]}
     random: random               # every limb joint: random sinusoids over its natural range

@@ -4,7 +4,7 @@ device: cpu            # cpu | cuda | auto (cuda when available)
 dtype: float32         # float32 (fast) | float64
 resume: true           # continue from OUT/train_state.pt when it is there
 init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuning; types latent)
-num_frames: 60         # train on at most this many frames (evenly spaced); null: all
+num_frames: null       # train on at most this many frames (evenly spaced); null: all of them
 segmented_background: 0.0  # mm given to the pixels MSER segmentation (segmentation.train) removes; 0: no reading
                        # (holes, whose borders vote no depth gradient), as eval's pipeline does
 rounds: 6              # stage-2 rounds (relabel positives, mine negatives, SGD, shrink cache); the wrong-pose
@@ -24,6 +24,8 @@ positives:
   crop_boxes: 7        # side of the warped positive crop, in part boxes
   label_scale: 1.0     # the part box becomes label_scale * sbin * filter_size pixels in the crop
   flip: true           # left/right mirrors (skeleton flip permutation)
+  keep_truncated: true # labelled joints beyond the frame (a truncated person) place their parts in the crop's
+                       # padding, as the reference's labels do; false: they are treated as missing
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
     copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)
@@ -41,7 +43,7 @@ clusters:
 negatives:
   max_frames: null     # person-free frames used (ROOT/negatives), null: all
   segmented: true      # segmentation.train applies to the negatives too; false: their raw depth (walls, furniture)
-  from_positive_frames: 10   # background strips of this many positive frames
+  from_positive_frames: all  # background strips of this many positive frames (an int, or all)
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows

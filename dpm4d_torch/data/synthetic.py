@@ -122,6 +122,18 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
     return {"generator": gen, "polisphere": data["polisphere"], "body": body}
 
 
+def _config(config: Mapping | str | os.PathLike | None) -> dict:
+    """The generator settings from :func:`load_generator_config` output (as is), a YAML path,
+    or the name of one under ``configs/data`` (``synthetic_b``: ``configs/data/synthetic_b.yaml``);
+    None: the default file."""
+    if config is None or isinstance(config, Mapping):
+        return load_generator_config() if config is None else config
+    p = Path(config)
+    if p.suffix not in (".yaml", ".yml") and not p.is_file():
+        p = CONFIG_DIR / "data" / f"{config}.yaml"
+    return load_generator_config(p)
+
+
 def _seed(*parts: object) -> int:
     h = hashlib.sha256(repr(parts).encode()).digest()
     return int.from_bytes(h[:8], "little") & ((1 << 62) - 1)
@@ -370,6 +382,13 @@ def make_room(
             zr = zb - tb if _bern(g, 0.5) else zb - w
             boxes.append([[x0 - w / 2, -hb, zr], [x0 + w / 2, -ht, zr + tb]])
             cols += [colour, colour]
+    if float(sc.get("counter", 0.0)) > 0 and _bern(g, float(sc["counter"])):
+        # a kitchen counter or desk between the camera and the person, up to about the waist
+        x0 = person_x + _u(g, -250, 250)
+        zb = person_z - _u(g, 330, 520)
+        w, d, ht = _u(g, 1000, 1800), _u(g, 450, 700), _rng(g, sc.get("counter_height", [850, 1000]))
+        boxes.append([[x0 - w / 2, -ht, zb - d], [x0 + w / 2, 0.0, zb]])
+        cols.append(_pick(g, wood))
     az = math.radians(_rng(g, sc["light_azimuth"]))
     el = math.radians(_rng(g, sc["light_elevation"]))
     # towards the light: up (-y) by the elevation, towards the camera (-z) turned by the azimuth
@@ -915,17 +934,22 @@ def _plan_video(subject, activity, frames, g, rig, config, person) -> _Plan:
         if not bool(ps.collisions(c, r, subject.spec.part_id, subject.spec.adjacent, coll_margin).any()):
             break
         scale *= 0.8
-    # placement: push the person back until the whole body is in view of both cameras
+    # a close person (scene.close) may leave the frame (head, hands or feet): only the torso
+    # must be in view; otherwise the whole body
+    close = person and float(sc.get("close", 0.0)) > 0 and _bern(g, float(sc["close"]))
+    in_view = _torso_spheres(subject) if close else slice(None)
+    # placement: push the person back until what must be in view is, in both cameras
     for attempt in range(40):
         px = _rng(g, sc["lateral"])
-        pz = _rng(g, sc["distance"])
+        pz = _rng(g, sc["close_distance"] if close else sc["distance"])
         room = make_room(g, config, px, pz, aim_height=0.5 * subject.height)
         while True:
             cfr = room.cam_from_room()
             cfd = depth_from_rgb @ cfr
             _, _, c_room, r_room, _ = _pose_in_room(subject, motion, px, pz)
-            ok = not person or (_fits(_transform(cfr, c_room), r_room, rig.rgb, margin)
-                                and _fits(_transform(cfd, c_room), r_room, rig.depth, margin))
+            c_in, r_in = c_room[:, in_view], r_room[:, in_view]
+            ok = not person or (_fits(_transform(cfr, c_in), r_in, rig.rgb, margin)
+                                and _fits(_transform(cfd, c_in), r_in, rig.depth, margin))
             if ok or pz >= float(sc["max_distance"]):
                 break
             pz += 150.0
@@ -936,6 +960,9 @@ def _plan_video(subject, activity, frames, g, rig, config, person) -> _Plan:
         raise ValueError(f"could not place subject {subject.index} ({activity}) wholly in view; widen generator.scene")
     room = _refit_room(room, pz, config)
     joints, ori, c_room, r_room, root = _pose_in_room(subject, motion, px, pz)
+    spec = gc["activities"][activity]
+    if person and isinstance(spec, Mapping) and spec.get("seat"):
+        room = _with_seat(room, subject, c_room, r_room, g, config)
     cfr = room.cam_from_room()
     cfd = depth_from_rgb @ cfr
     f32 = torch.float32
@@ -1024,6 +1051,32 @@ def _render_chunk(plan: _Plan, s: int, e: int) -> dict[str, torch.Tensor]:
             "mask_rgb": m_rgb.view(n, 1, H, W)}
 
 
+def _torso_spheres(subject: SyntheticSubject) -> torch.Tensor:
+    """Indices of the torso's spheres (what a close, truncated person keeps in view)."""
+    return (subject.spec.part_id == ps.PART_NAMES.index("torso")).nonzero().squeeze(1)
+
+
+def _with_seat(room: Room, subject: SyntheticSubject, c_room: torch.Tensor, r_room: torch.Tensor,
+               g: torch.Generator, config: Mapping) -> Room:
+    """A chair under a seated person (an activity with ``seat: true``): a seat block whose top
+    touches the lowest point of the thighs over the video, and a backrest behind the hips."""
+    from dataclasses import replace
+
+    thighs = [ps.PART_NAMES.index(n) for n in ("left_thigh", "right_thigh")]
+    sel = torch.isin(subject.spec.part_id, torch.tensor(thighs))
+    c, r = c_room[:, sel], r_room[:, sel]
+    top = float((c[..., 1] + r).amax())  # y down: the thighs' lowest point
+    x0, x1 = float((c[..., 0] - r).amin()) - 60.0, float((c[..., 0] + r).amax()) + 60.0
+    z0, z1 = float((c[..., 2] - r).amin()) + 40.0, float((c[..., 2] + r).amax()) + 80.0
+    back = _u(g, 380, 520)
+    seat = [[x0, top, z0], [x1, 0.0, z1]]
+    rest = [[x0, top - back, z1], [x1, top, z1 + 50.0]]
+    colour = _pick(g, config["generator"]["scene"]["wood"])
+    boxes = torch.cat([room.boxes, torch.tensor([seat, rest], dtype=torch.float64)])
+    cols = torch.cat([room.box_colours, torch.tensor([colour, colour], dtype=torch.float64)])
+    return replace(room, boxes=boxes, box_colours=cols)
+
+
 def _refit_room(room: Room, pz: float, config: Mapping) -> Room:
     """Keep the back wall (and what stands against it) behind a person that was pushed back.
     Occluders need no change: the person only ever moves away from the camera."""
@@ -1084,7 +1137,8 @@ def generate_dataset(
         subjects: number of subjects (``data1`` .. ``dataS``); videos: per subject;
         frames: per video; seed: the dataset seed; empty_frames: negatives (no person).
         unregistered: write an offset depth camera (:func:`make_rig`).
-        config: :func:`load_generator_config` output (default: the repository's).
+        config: :func:`load_generator_config` output, a YAML path or the name of a file
+            under ``configs/data`` (default: ``configs/data/synthetic.yaml``).
         progress: print one line per video.
 
     Returns:
@@ -1096,7 +1150,7 @@ def generate_dataset(
     empty_frames = _check_count(empty_frames, "empty_frames", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed: expected a non-negative int, got {seed!r}")
-    cfg = load_generator_config() if config is None else config
+    cfg = _config(config)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _threads(1):
@@ -1175,7 +1229,7 @@ def ensure_dataset(
         ``Path(root)``.
     """
     root = Path(root)
-    cfg = load_generator_config() if config is None else config
+    cfg = _config(config)
     params = _params(subjects, videos, frames, seed, empty_frames, unregistered, cfg)
     man = root / MANIFEST
     if man.is_file():

@@ -819,15 +819,16 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     """The eval config of an experiment row and, when it trains, its train config.
 
     Overrides in this order (later wins): the experiment's ``common``, the command line's
-    (:func:`split_overrides`), the row's ``overrides``; training adds the row's ``train``
-    and ignores ``segmentation.test`` (an evaluation switch), so rows differing only there
-    share one model.
+    (:func:`split_overrides`), the row's ``overrides``; evaluation adds the row's ``test``
+    (e.g. another ``data=`` than the training's: a cross-domain row), training adds the
+    row's ``train`` and ignores ``segmentation.test`` (an evaluation switch), so rows
+    differing only there share one model.
     """
     exp = cfg.experiment
     common = list(_plain(exp.get("common", [])) or [])
     cli_eval, cli_train = split_overrides(overrides)
     row_over = list(_plain(row.get("overrides", [])) or [])
-    eval_cfg = composer("eval", common + cli_eval + row_over)
+    eval_cfg = composer("eval", common + cli_eval + row_over + list(_plain(row.get("test", [])) or []))
     OmegaConf.set_struct(eval_cfg, False)
     eval_cfg.out_dir = cfg.out_dir
     eval_cfg.eval = OmegaConf.merge(eval_cfg.eval, cfg.eval)  # the run's eval settings

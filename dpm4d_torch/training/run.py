@@ -216,6 +216,18 @@ def _even_subset(n: int, k: int | None) -> list[int]:
     return sorted({int(round(i * (n - 1) / max(k - 1, 1))) for i in range(k)})
 
 
+def _strip_frames(value, n: int) -> int:
+    """How many positive frames give background strips: ``negatives.from_positive_frames``
+    (an int >= 0, or ``all``)."""
+    if value is None:
+        return 0
+    if isinstance(value, str) and value.strip().lower() == "all":
+        return n
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"train.negatives.from_positive_frames: expected an int >= 0 or 'all', got {value!r}")
+    return min(int(value), n)
+
+
 def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0.0) -> list[dict]:
     frames = []
     for i in indices:
@@ -223,8 +235,12 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
         depth = it["depth"].to(dtype)
         if segmenter is not None:
             depth = _segmented(depth, segmenter, background)
-        frames.append({"rgb": it["rgb"], "depth": depth, "joints": it["joints_2d"].to(torch.float64),
-                       "visible": it["visible"].bool(), "index": i})
+        j2d = it["joints_2d"].to(torch.float64)
+        # labelled joints, in the image or not: a truncated person's joints beyond the frame
+        # still place its parts (in the crop's padding, as the reference's labels do)
+        labelled = (it["confidence"] > 0) & (it["joints_3d"][:, 2] > 0) & torch.isfinite(j2d).all(-1)
+        frames.append({"rgb": it["rgb"], "depth": depth, "joints": j2d, "visible": it["visible"].bool(),
+                       "labelled": labelled | it["visible"].bool(), "index": i})
     return frames
 
 
@@ -254,6 +270,12 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print
 # positives
 
 
+def _placed_joints(f: dict) -> torch.Tensor:
+    """``(J,)`` bool: the joints that place a positive's parts: the labelled ones, in the frame
+    or beyond it (``labelled``; frames without it: the visible ones)."""
+    return f.get("labelled", f["visible"]) & torch.isfinite(f["joints"]).all(-1)
+
+
 def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, dtype) -> dict:
     """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2)."""
     pc = tc["positives"]
@@ -267,12 +289,14 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
     if not 0 <= occ_p <= 1:
         raise ValueError(f"train.positives.occluders.copies: expected a fraction in [0, 1], got {occ_p}")
     occ_gen = torch.Generator().manual_seed(int(tc.get("seed", 0)) + 17)
+    truncated = bool(pc.get("keep_truncated", True))
     rgbs, deps, pts, src = [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
         if int(vis.sum()) < 2:
             continue
-        joints = torch.where(vis[:, None], f["joints"], torch.zeros_like(f["joints"]))
+        placed = _placed_joints(f) if truncated else vis
+        joints = torch.where(placed[:, None], f["joints"], torch.zeros_like(f["joints"]))
         points = skeleton.part_points(joints[None], "cad60")[0].to(torch.float64)
         s = float(box_size_from_joints(f["joints"][None], float(pc["box_fraction"]), vis[None])[0])
         variants = [(f["rgb"], f["depth"], points)]
@@ -385,9 +409,8 @@ class _Trainer:
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if bool(nc.get("segmented", True)) else None
         negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info, bg)
-        for f in [frames[i] for i in _even_subset(len(frames), int(nc.get("from_positive_frames", 0)))] if nc.get("from_positive_frames") else []:
-            vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
-            j = f["joints"][vis]
+        for f in [frames[i] for i in _even_subset(len(frames), _strip_frames(nc.get("from_positive_frames"), len(frames)))]:
+            j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
             depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
             margin = float(nc.get("margin_fraction", 0.25)) * float((j.amax(0) - j.amin(0)).max())

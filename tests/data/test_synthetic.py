@@ -32,8 +32,9 @@ def config():
 
 @pytest.fixture(scope="module")
 def no_occluder(config):
+    """Whole people, nothing in front of them: no occluding box, counter or close person."""
     cfg = copy.deepcopy(config)
-    cfg["generator"]["scene"]["occluder"] = 0.0
+    cfg["generator"]["scene"].update(occluder=0.0, counter=0.0, close=0.0)
     return cfg
 
 
@@ -72,8 +73,8 @@ class TestDataset:
         top, right = sy.load_generator_config()["generator"]["kinect"]["border_px"]
         assert float(it["depth"][0, :top].abs().max()) == 0 and float(it["depth"][0, :, -right:].abs().max()) == 0
         assert float((it["depth"][0, top:, :-right] > 0).double().mean()) > 0.5
-        # the person stands 2-4.5 m away
-        assert 2000 < float(it["joints_3d"][JOINT_NAMES.index("TORSO"), 2]) < 4500
+        # the person stands 1.5-4.5 m away (scene.close_distance / distance)
+        assert 1400 < float(it["joints_3d"][JOINT_NAMES.index("TORSO"), 2]) < 4500
 
     def test_deterministic_same_bytes(self, tmp_path, tiny, config):
         again = sy.generate_dataset(tmp_path / "b", config=config, **TINY)
@@ -99,13 +100,17 @@ class TestDataset:
         for i in range(len(ds)):
             it = ds[i]
             m = it["mask"][0]
-            assert int(m.sum()) > 1500  # a whole person, in view
+            assert int(m.sum()) > 1500  # a person, in view
             for name in names:
                 j = JOINT_NAMES.index(name)
                 u, v = (int(math.floor(float(c) + 0.5)) for c in it["joints_2d"][j])
-                assert 0 <= u < 320 and 0 <= v < 240
-                if name in ("LEFT_FOOT", "RIGHT_FOOT") and not bool(m[v, u]):
-                    # only furniture in front of the legs may hide a foot: the depth there is nearer
+                inside = 0 <= u < 320 and 0 <= v < 240
+                assert inside or name != "TORSO"  # a close person may leave the frame, not its torso
+                assert bool(it["visible"][j]) == inside
+                if not inside:
+                    continue
+                if not bool(m[v, u]):
+                    # only furniture in front of the person may hide a joint: the depth there is nearer
                     d = float(it["depth"][0, v, u])
                     assert d == 0 or d < float(it["joints_3d"][j, 2]) - 50
                     continue
@@ -131,6 +136,46 @@ class TestDataset:
             hit = vid.mask[t, 0][idx[t, :, 1], idx[t, :, 0]]
             assert bool(hit.all()), f"{activity}: joints off the mask {[JOINT_NAMES[j] for j in (~hit).nonzero().flatten()]}"
         assert 2000 < vid.person_distance < 4500
+
+    def test_close_people_leave_the_frame_torso_in_view(self, no_occluder):
+        cfg = copy.deepcopy(no_occluder)
+        cfg["generator"]["scene"]["close"] = 1.0
+        rig = sy.make_rig(False, cfg)
+        out = 0
+        for k in range(6):
+            subj = sy.make_subject(k + 1, 3, cfg)
+            vid = sy.generate_video(subj, "waving", 3, sy._gen(3, k), rig, cfg)
+            uv = rig.rgb.project(vid.joints_3d.float())
+            inside = rig.rgb.contains(uv)
+            assert bool(inside[:, JOINT_NAMES.index("TORSO")].all())
+            assert float(vid.person_distance) < 2600  # close_distance, pushed back at most a little
+            out += int((~inside).sum())
+        assert out > 0  # some joints beyond the frame: truncated people
+
+    def test_seated_activities_get_a_chair_under_the_thighs(self, no_occluder):
+        seated = [a for a, sp in no_occluder["generator"]["activities"].items() if isinstance(sp, dict) and sp.get("seat")]
+        assert seated
+        rig = sy.make_rig(False, no_occluder)
+        subj = sy.make_subject(1, 2, no_occluder)
+        for act in seated:
+            vid = sy.generate_video(subj, act, 2, sy._gen(2, act), rig, no_occluder)
+            boxes = vid.room.boxes
+            assert boxes.shape[0] >= 2
+            seat = boxes[-2]
+            j = vid.joints_3d  # depth camera frame; the hips lie above the seat's footprint
+            hips = j[:, [JOINT_NAMES.index("LEFT_HIP"), JOINT_NAMES.index("RIGHT_HIP")]]
+            knee = j[:, JOINT_NAMES.index("LEFT_KNEE")]
+            assert float(seat[0, 1]) < -300  # its top is 30 cm or more above the floor
+            # seated: the knees are nearer the camera than the hips (thighs towards it)
+            assert bool((knee[:, 2] < hips[:, :, 2].mean(1) - 150).all())
+
+    def test_counter_stands_between_camera_and_person(self, config):
+        cfg = copy.deepcopy(config)
+        cfg["generator"]["scene"].update(counter=1.0, furniture=0.0, occluder=0.0)
+        room = sy.make_room(sy._gen(4), cfg, 0.0, 3000.0)
+        (lo, hi), = room.boxes.tolist()
+        lo_h, hi_h = cfg["generator"]["scene"]["counter_height"]
+        assert hi[2] < 3000.0 - 300 and lo_h <= -lo[1] <= hi_h  # in front of the person, waist high
 
     def test_stands_on_the_floor(self, config):
         subj = sy.make_subject(2, 0, config)

@@ -1,0 +1,34 @@
+# @package _global_
+# Cross-domain benchmark: every model is tested on a domain it was not trained or tuned on.
+# Two synthetic domains that differ in every setting the generator varies (bodies, clothes,
+# skin, rooms, furniture, counters, camera height / tilt / distance, close and truncated
+# people, lighting, activities, sensor noise): data=synthetic (A, the default, with person-
+# free frames) and data=synthetic_b (B, none, as real CAD-60), both directions, beside the
+# in-domain rows and the published PARSE model, which was trained on neither. The real-photo
+# check of the RGB models is `python -m dpm4d_torch.evaluation.realphotos` (docs/results/).
+# python eval.py +experiment=crossdomain        (trains four models: about 45 min on 2 cores)
+experiment:
+  name: crossdomain
+  title: "Cross-domain: trained on one synthetic domain, tested on the other"
+  data_note: >-
+    Test subject 4 of each domain. A = configs/data/synthetic.yaml, B =
+    configs/data/synthetic_b.yaml (the same renderer with other settings; see its header).
+  common: []
+  model_cache: null
+  columns: []
+  rows:
+    - {name: parse_on_b, label: "PARSE (published) on B", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic_b]}
+    - {name: ours_b_on_b, label: "Ours, trained on B, on B",
+       overrides: [model=dpm10_rgbd, data=synthetic_b]}
+    - {name: dpm26_b_on_b, label: "DPM-26, trained on B, on B",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false, data=synthetic_b]}
+    - {name: ours_a_on_b, label: "Ours, trained on A, on B",
+       overrides: [model=dpm10_rgbd, data=synthetic], test: [data=synthetic_b]}
+    - {name: ours_b_on_a, label: "Ours, trained on B, on A",
+       overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic]}
+    - {name: ours_a_on_a, label: "Ours, trained on A, on A",
+       overrides: [model=dpm10_rgbd, data=synthetic]}
+    - {name: parse_on_a, label: "PARSE (published) on A", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic]}
+  compare: [parse_on_b, ours_a_on_b]

@@ -1,0 +1,70 @@
+"""Positives of a person truncated by the frame: their labelled joints beyond the image still
+place the parts (in the crop's padding), as the reference's labels do."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dpm4d_torch.data.cad60 import JOINT_NAMES
+from dpm4d_torch.model.skeleton import load_skeleton
+from dpm4d_torch.training import run as tr
+
+
+def _frame(head_y: float) -> dict:
+    g = torch.Generator().manual_seed(0)
+    joints = torch.tensor([[100.0 + 4 * (j % 5), 40.0 + 12 * j] for j in range(15)], dtype=torch.float64)
+    joints[JOINT_NAMES.index("HEAD")] = torch.tensor([104.0, head_y], dtype=torch.float64)
+    inside = (joints[:, 1] >= 0) & (joints[:, 1] < 240)
+    return {"rgb": torch.randint(0, 255, (3, 240, 320), generator=g, dtype=torch.uint8),
+            "depth": torch.full((1, 240, 320), 2500.0), "joints": joints, "visible": inside,
+            "labelled": torch.ones(15, dtype=torch.bool), "index": 0}
+
+
+def _crops(frame, keep: bool):
+    import yaml
+
+    from dpm4d_torch.paths import CONFIG_DIR
+
+    tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    tc["positives"].update(angles=[], flip=False, keep_truncated=keep)
+    tc["positives"]["occluders"]["copies"] = 0.0
+    return tr._positive_crops([frame], load_skeleton("dpm10"), tc, 5, 4, torch.float32)
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_part_beyond_the_frame_keeps_its_place(keep):
+    """The head 30 px above the image: with keep_truncated its part lies where the label
+    says (a similarity warp keeps the ratios of distances), not at the image corner."""
+    frame = _frame(-30.0)
+    assert not bool(frame["visible"][JOINT_NAMES.index("HEAD")])
+    sk = load_skeleton("dpm10")
+    pts = _crops(frame, keep)["points"][0].double()  # (P, 2) in the crop
+    truth = sk.part_points(frame["joints"][None], "cad60")[0]
+    head = sk.part_names.index("head") if "head" in sk.part_names else 0
+    others = [p for p in range(len(truth)) if p != head]
+    a, b = others[0], others[-1]
+    scale = (pts[a] - pts[b]).norm() / (truth[a] - truth[b]).norm()
+    moved = (pts[head] - pts[a]).norm() / ((truth[head] - truth[a]).norm() * scale)
+    if keep:
+        assert abs(float(moved) - 1.0) < 1e-4
+    else:  # the old behaviour: the missing joint sits at (0, 0) of the image
+        assert abs(float(moved) - 1.0) > 0.1
+
+
+def test_placed_joints_fall_back_to_visible():
+    f = _frame(-30.0)
+    assert bool(tr._placed_joints(f).all())
+    del f["labelled"]
+    assert torch.equal(tr._placed_joints(f), f["visible"])
+
+
+@pytest.mark.parametrize("value,n,want", [(None, 7, 0), (0, 7, 0), (3, 7, 3), (30, 7, 7), ("all", 7, 7), ("ALL", 2, 2)])
+def test_strip_frames(value, n, want):
+    assert tr._strip_frames(value, n) == want
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, True, "some"])
+def test_strip_frames_refuses(value):
+    with pytest.raises(ValueError, match="from_positive_frames"):
+        tr._strip_frames(value, 5)
