@@ -4,6 +4,8 @@ device: cpu            # cpu | cuda | auto (cuda when available)
 dtype: float32         # float32 (fast) | float64
 resume: true           # continue from OUT/train_state.pt when it is there
 init_from: null        # a pose-release *_model.mat to start from (RGB fine-tuning; types latent)
+init_rgb_from: null    # a pose-release *_model.mat whose part templates start the RGB templates of the parts at the
+                       # same joints (real appearance for an RGB-D model; its depth templates come from stage 1)
 num_frames: null       # train on at most this many frames (evenly spaced); null: all of them
 segmented_background: 0.0  # mm given to the pixels MSER segmentation (segmentation.train) removes; 0: no reading
                        # (holes, whose borders vote no depth gradient), as eval's pipeline does
@@ -88,6 +90,9 @@ sgd:
   C: 0.001              # SVM constant (the reference's 0.002: train=reference and the 26-part baseline keep it); with the
                        # wrong-pose constraints 0.001 generalises better: PCK@0.2 mean of seeds 0-3 96.1 vs 94.75 (docs/training.md)
   pos_weight: 2.0
+  prior: auto          # the regulariser's centre: zero (½‖w‖², the reference), init (½‖w − w₀‖² about the published
+                       # weights of init_from / init_rgb_from, so fine-tuning keeps what they know where the data do not
+                       # object), auto (init when starting from a published model, except with the dual solver)
   spring_floor: 0.01     # springs: the dx² and dy² weights are projected to >= this after every step (the reference's 0.01)
   solver: full_batch   # full_batch: each round's problem (fixed latent configurations, convex) minimised by full-batch
                        # Adam steps over all positives and cached negatives, warm-started from the last round's model;

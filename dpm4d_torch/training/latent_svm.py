@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import torch
 
@@ -70,11 +70,28 @@ def hinge_loss(pos_scores: torch.Tensor, neg_scores: torch.Tensor, C: float, pos
     return C * (pos_weight * hp + hn)
 
 
-def regularizer(params: Iterable[torch.Tensor]) -> torch.Tensor:
-    """``½ Σ ‖w‖²`` over the given parameters (non-finite entries, e.g. the -1e10 of forbidden pairs, excluded)."""
+def _offset(p: torch.Tensor, centre: torch.Tensor | None) -> torch.Tensor:
+    """``p - centre`` where ``p`` is a real weight (non-finite entries, e.g. the -1e10 of
+    forbidden pairs, give 0); ``centre`` None: 0."""
+    real = torch.isfinite(p) & (p.abs() < 1e9)
+    q = p if centre is None else p - centre
+    return torch.where(real, q, torch.zeros_like(p))
+
+
+def regularizer(params: Iterable[torch.Tensor], centres: Sequence[torch.Tensor | None] | None = None) -> torch.Tensor:
+    """``½ Σ ‖w − w₀‖²`` over the given parameters (non-finite entries, e.g. the -1e10 of
+    forbidden pairs, excluded).
+
+    ``centres`` (one per parameter, or None) is the prior ``w₀``: None (or a None entry) is
+    the SVM's ``½‖w‖²``; a published model's weights keep a fine-tuned model near what it
+    knew (``train.sgd.prior``), the hinge terms pulling it only as far as the data ask."""
+    params = list(params)
+    centres = [None] * len(params) if centres is None else list(centres)
+    if len(centres) != len(params):
+        raise ValueError(f"centres: expected {len(params)} (one per parameter), got {len(centres)}")
     total = None
-    for p in params:
-        q = torch.where(torch.isfinite(p) & (p.abs() < 1e9), p, torch.zeros_like(p))
+    for p, c in zip(params, centres):
+        q = _offset(p, c)
         t = 0.5 * (q * q).sum()
         total = t if total is None else total + t.to(total.dtype)
     if total is None:
@@ -137,6 +154,7 @@ def sgd_round(
     local_neg: int | None = None,
     after_step: Callable[[], None] | None = None,
     progress: Callable[[int, float], None] | None = None,
+    centres: Sequence[torch.Tensor | None] | None = None,
 ) -> dict:
     """Run ``settings.steps`` minibatch SGD steps on the normalised objective.
 
@@ -153,6 +171,7 @@ def sgd_round(
         local_pos, local_neg: this rank's counts (default the global ones).
         after_step: called after every optimiser step (the spring projection).
         progress: ``progress(step, loss)`` (e.g. a tqdm update).
+        centres: the regulariser's prior, one per parameter (:func:`regularizer`).
 
     Returns:
         ``{"loss": mean normalised minibatch objective over the round, "steps": n}``.
@@ -169,7 +188,7 @@ def sgd_round(
         ip = torch.randint(0, lp, (min(settings.pos_batch, lp),), generator=generator) if lp > 0 else empty
         ineg = torch.randint(0, ln, (min(settings.neg_batch, ln),), generator=generator) if ln > 0 else empty
         sp, sn = score_fn(ip, ineg)
-        loss = regularizer(params) / norm
+        loss = regularizer(params, centres) / norm
         if ip.numel():
             loss = loss + (settings.pos_weight * torch.relu(1 - sp).sum() * (num_pos / ip.numel())) * settings.C / norm
         if ineg.numel():
@@ -222,6 +241,7 @@ def full_batch_round(
     progress: Callable[[int, float], None] | None = None,
     groups: torch.Tensor | None = None,
     extra_hinge: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    centres: Sequence[torch.Tensor | None] | None = None,
 ) -> dict:
     """Minimise the round's objective ``J(w)`` on its fixed example set, to convergence.
 
@@ -255,6 +275,8 @@ def full_batch_round(
             whole ``score_fn()`` vector, whose rows past ``len(labels)`` only it reads (the
             structured wrong-pose constraints, :func:`dpm4d_torch.training.structured.pair_hinge`);
             part of ``J``.
+        centres: the regulariser's prior ``w₀``, one per parameter (:func:`regularizer`:
+            ``½‖w − w₀‖²``); None: ``½‖w‖²``.
 
     Returns:
         ``{"objective": best J, "objective_start": J at the start, "steps": n, "loss": best J / norm,
@@ -286,7 +308,7 @@ def full_batch_round(
         hinge = hinge_of(s)
         with torch.no_grad():
             h_all = all_sum(hinge.detach().clone()) if all_sum is not None else hinge.detach()
-            j = float(regularizer(params)) + float(h_all)
+            j = float(regularizer(params, centres)) + float(h_all)
         if start is None:
             start = mark = j
         if j < best:
@@ -319,8 +341,8 @@ def full_batch_round(
                 if p.grad is not None:
                     p.grad.copy_(all_sum(p.grad))
         with torch.no_grad():  # the regulariser's gradient, once (not once per rank)
-            for p in params:
-                q = torch.where(torch.isfinite(p) & (p.abs() < 1e9), p, torch.zeros_like(p))
+            for p, c in zip(params, centres if centres is not None else [None] * len(params)):
+                q = _offset(p, c)
                 p.grad = q / norm if p.grad is None else p.grad + q / norm
         optimizer.step()
         steps += 1

@@ -270,6 +270,20 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print
 # positives
 
 
+def published_parts(skeleton, published) -> list[tuple[int, int]]:
+    """``(part, published part)`` index pairs of the parts of ``skeleton`` that sit at the
+    joint of a part of ``published`` (equal ``from_joints["parse"]`` rows: one joint each)."""
+    a, b = skeleton.from_joints.get("parse"), published.from_joints.get("parse")
+    if a is None or b is None:
+        return []
+    pairs = []
+    for p in range(a.shape[0]):
+        same = [q for q in range(b.shape[0]) if torch.equal(a[p], b[q])]
+        if same and int((a[p] != 0).sum()) == 1:
+            pairs.append((p, same[0]))
+    return pairs
+
+
 def _placed_joints(f: dict) -> torch.Tensor:
     """``(J,)`` bool: the joints that place a positive's parts: the labelled ones, in the frame
     or beyond it (``labelled``; frames without it: the visible ones)."""
@@ -341,6 +355,7 @@ class _Trainer:
         self.cfg = cfg
         self.tc = cfg["train"]
         self.ctx = ctx
+        self.prior: dict[str, torch.Tensor] = {}  # the regulariser's centres by parameter name (train.sgd.prior)
         self.dtype = _DTYPES[str(self.tc.get("dtype", "float32"))]
         dev = str(self.tc.get("device", "cpu"))
         if dev == "auto":
@@ -543,7 +558,76 @@ class _Trainer:
         self.mixture = mix.to(device=self.device, dtype=self.dtype)
         self.interval = int(mix.interval)
         self.pos_types = None
+        self.prior = {k: v.detach().clone() for k, v in self.mixture.named_parameters() if v.requires_grad}
         self.info(f"starting from {path} ({mix.num_parts} parts, types latent)")
+
+    def rgb_from_published(self, path: str) -> None:
+        """Start the RGB templates of the parts from a published pose-release model (real
+        appearance), after stage 1 (whose depth templates, biases and springs stay).
+
+        Each part takes the templates of the published part at the same joint (the
+        skeletons' ``from_joints["parse"]`` rows are equal: the 10-part model's head, neck,
+        shoulders, wrists, hips and ankles); each of its types the published type whose
+        template is the most similar to its own stage-1 RGB template (cosine). With
+        ``sgd.prior`` auto or init the regulariser is then ``½‖w − w₀‖²`` with ``w₀`` these
+        RGB templates (the rest: 0), so stage 2 keeps them where the data do not object.
+        """
+        from dpm4d_torch.compat.pose_release import load_model
+        from dpm4d_torch.evaluation.run import resolve_path
+        from dpm4d_torch.model.skeleton import load_skeleton
+
+        m = load_model(str(resolve_path(path)))
+        pub = getattr(m, "mixture", m)
+        rgb = self.mixture.groups.get("rgb")
+        if rgb is None:
+            raise ValueError(f"train.init_rgb_from: the features have no 'rgb' channel group ({dict(self.mixture.groups)})")
+        g0, g1 = (int(v) for v in rgb)
+        if pub.channels != g1 - g0 or pub.sbin != self.sbin or pub.filter_size != self.fs:
+            raise ValueError(f"train.init_rgb_from: {path} has {pub.channels} channels, sbin {pub.sbin}, {pub.filter_size}x"
+                             f"{pub.filter_size} templates; the model's RGB group has {g1 - g0} channels, sbin {self.sbin}, "
+                             f"{self.fs}x{self.fs}")
+        pub_sk = pub.skeleton if getattr(pub, "skeleton", None) is not None else load_skeleton("parse26")
+        pairs = published_parts(self.skeleton, pub_sk)
+        if not pairs:
+            raise ValueError(f"train.init_rgb_from: no part of {self.skeleton.name!r} sits at the joint of a part of {pub_sk.name!r}")
+        F = self.mixture.filters.data
+        prior = torch.zeros_like(F)
+        pub_f = pub.filters.detach().to(F)
+        for p, q in pairs:
+            cand = pub_f[pub.filter_index[q]]  # (T', C, fs, fs)
+            cn = cand.flatten(1) / cand.flatten(1).norm(dim=1, keepdim=True).clamp_min(1e-12)
+            for t in range(self.mixture.num_types):
+                f = int(self.mixture.filter_index[p, t])
+                own = F[f, g0:g1].flatten()
+                k = int(torch.argmax(cn @ (own / own.norm().clamp_min(1e-12))))
+                F[f, g0:g1] = cand[k]
+                prior[f, g0:g1] = cand[k]
+        self.prior = {"filters": prior}
+        self.info(f"RGB templates of {len(pairs)} parts from {path} ({', '.join(self.skeleton.part_names[p] for p, _ in pairs)})")
+
+    def prior_centres(self, params: list) -> list | None:
+        """The regulariser's centre of every trained parameter (``train.sgd.prior``): None
+        (``½‖w‖²``) for ``zero``; for ``init`` (``auto`` when the model starts from a published
+        one) the published weights: all of them after ``init_from``, the RGB templates after
+        ``init_rgb_from`` (0 elsewhere). The dual solver keeps ``½‖w‖²`` (``auto``) or refuses (``init``)."""
+        sg = self.tc["sgd"]
+        mode = str(sg.get("prior", "auto"))
+        if mode not in ("auto", "zero", "init"):
+            raise ValueError(f"train.sgd.prior: expected 'auto', 'zero' or 'init', got {mode!r}")
+        published = bool(self.tc.get("init_from") or self.tc.get("init_rgb_from"))
+        if mode == "zero" or (mode == "auto" and not published):
+            return None
+        dual = str(sg.get("solver", "minibatch")) == "dual" and not self.learned and not self.ctx.active
+        if dual:
+            if mode == "init":
+                raise ValueError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use sgd.solver=full_batch")
+            self.info("train.sgd.prior: ½‖w‖² with the dual solver (prior=init needs sgd.solver=full_batch)")
+            return None
+        if not self.prior:  # init_from (or prior=init from scratch): the starting weights
+            self.prior = {k: v.detach().clone() for k, v in self.mixture.named_parameters() if v.requires_grad}
+        named = dict(self.mixture.named_parameters())
+        by_id = {id(v): k for k, v in named.items()}
+        return [self.prior.get(by_id.get(id(p))) if id(p) in by_id else None for p in params]
 
     # ---------------------------------------------------------------- stage 2
     def relabel(self) -> ExampleBank:
@@ -763,6 +847,7 @@ class _Trainer:
             "structured": structured,
             "pos_types": self.pos_types_all_ranks(),
             "alpha": self.alpha_state(),
+            "prior": {k: v.detach().cpu().clone() for k, v in self.prior.items()} if self.prior else None,
             "log": self.log,
             "world": self.ctx.world,
         }
@@ -806,21 +891,30 @@ class _Trainer:
         saved = torch.load(state_file, weights_only=True) if resume else None
         if saved is not None and int(saved.get("world", 1)) != self.ctx.world:
             raise ValueError(f"{state_file}: written by {saved.get('world')} ranks, resuming with {self.ctx.world}")
+        if tc.get("init_from") and tc.get("init_rgb_from"):
+            raise ValueError("train.init_from and train.init_rgb_from: give one (a whole published model, or the RGB "
+                             "templates of its parts)")
         if tc.get("init_from"):
-            self.from_published(str(tc["init_from"]))
-        elif saved is not None:
+            self.from_published(str(tc["init_from"]))  # also on resume: its weights are the prior's centre
+        if saved is not None:
             from dpm4d_torch.model.dpm import MixtureOfParts  # noqa: F401  (the state holds its tensors)
 
             self.types_all = saved["pos_types"]
-            self.pos_types = self.types_all[self.pos_index]
+            if self.types_all is not None:
+                self.pos_types = self.types_all[self.pos_index]
             self.mixture = self._mixture_from_state(saved)
             self.backbone.load_state_dict(saved["backbone"])
-        else:
+        elif not tc.get("init_from"):
             self.stage1()
+            if tc.get("init_rgb_from"):
+                self.rgb_from_published(str(tc["init_rgb_from"]))
         self.mixture.to(self.device)
         params = [p for p in self.mixture.parameters() if p.requires_grad]
         if self.learned:
             params += [p for p in self.backbone.parameters() if p.requires_grad]
+        if saved is not None and saved.get("prior") is not None:
+            self.prior = {k: v.to(device=self.device, dtype=self.dtype) for k, v in saved["prior"].items()}
+        centres = self.prior_centres(params)
         opt = _instantiate(tc["optimizer"])(params)
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
         nc = tc["negatives"]
@@ -909,9 +1003,9 @@ class _Trainer:
             if dual:
                 stats = self.solve_dual(bank, cache, ds, torch.Generator().manual_seed(self.seed + 7 + 1000 * r))
             elif full_batch:
-                stats = self.solve_round(bank, cache, params, n_pos, n_neg, fb, progress)
+                stats = self.solve_round(bank, cache, params, n_pos, n_neg, fb, progress, centres)
             else:
-                stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache),
+                stats = sgd_round(score_fn, params, opt, n_pos, n_neg, settings, gen, local_pos=len(bank), local_neg=len(cache), centres=centres,
                                   after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress)
             inner.close()
             t_sgd = time.perf_counter() - t_round - t_rel - t_mine
@@ -928,7 +1022,7 @@ class _Trainer:
             neg_root = torch.cat(D.all_gather_objects(_root_max(cache.keys, cache.scores), self.ctx))
             with torch.no_grad():
                 hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
-                obj = float(regularizer(params)) + float(hinge) + struct_hinge
+                obj = float(regularizer(params, centres)) + float(hinge) + struct_hinge
             kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
@@ -995,7 +1089,7 @@ class _Trainer:
         return {"loss": res["objective"], "steps": res["epochs"], "gap": res["gap"], "dual": res["dual"]}
 
     def solve_round(self, bank: ExampleBank, cache: HardNegativeCache, params, n_pos: int, n_neg: int,
-                    fb: FullBatchSettings, progress) -> dict:
+                    fb: FullBatchSettings, progress, centres=None) -> dict:
         """The round's objective on its fixed examples (this rank's positives and cached
         negatives), minimised to convergence by full-batch steps (:func:`full_batch_round`)
         through the linear form of the score (:class:`LinearExamples`)."""
@@ -1021,7 +1115,7 @@ class _Trainer:
         red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
         return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
                                 after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress,
-                                groups=groups.to(self.device), extra_hinge=extra)
+                                groups=groups.to(self.device), extra_hinge=extra, centres=centres)
 
     def _mixture_from_state(self, saved: dict):
         from dpm4d_torch.model.dpm import MixtureOfParts

@@ -204,3 +204,36 @@ def test_dual_coordinate_descent_solves_the_round():
     warm = ls.dual_coordinate_descent(ex3, labels, m3, ls.DualSettings(C=C, gap=1e-3, max_epochs=500), groups=groups,
                                       alpha=again["alpha"], generator=torch.Generator().manual_seed(1))
     assert warm["epochs"] == 0 and warm["objective"] == pytest.approx(res["objective"], rel=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_regularizer_about_a_centre(dtype):
+    from dpm4d_torch.training.latent_svm import regularizer
+
+    g = torch.Generator().manual_seed(0)
+    w = [torch.randn(3, 4, generator=g, dtype=torch.float64).to(dtype), torch.randn(5, generator=g, dtype=torch.float64).to(dtype)]
+    c = [torch.randn(3, 4, generator=g, dtype=torch.float64).to(dtype), None]
+    w[1][2] = -1e10  # a forbidden pair: never regularised
+    want = 0.5 * ((w[0] - c[0]) ** 2).sum() + 0.5 * (w[1][[0, 1, 3, 4]] ** 2).sum()
+    torch.testing.assert_close(regularizer(w, c), want)
+    torch.testing.assert_close(regularizer(w, [None, None]), regularizer(w))
+    with pytest.raises(ValueError, match="centres"):
+        regularizer(w, c[:1])
+
+
+def test_full_batch_round_rests_at_the_centre_without_data_pressure():
+    """With every example far outside the margin the hinge is 0: J = ½‖w − w₀‖², minimised at w₀."""
+    from dpm4d_torch.training.latent_svm import FullBatchSettings, full_batch_round
+
+    w = torch.nn.Parameter(torch.tensor([3.0, -2.0, 0.5], dtype=torch.float64))
+    centre = torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
+    x = torch.tensor([[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0]], dtype=torch.float64)
+    labels = torch.tensor([1.0, -1.0], dtype=torch.float64)
+
+    def scores():
+        return x @ w + labels * 50.0  # +50 for the positive, -50 for the negative: no hinge
+
+    opt = torch.optim.Adam([w], lr=0.05)
+    res = full_batch_round(scores, labels, [w], opt, 1, 1, FullBatchSettings(C=1.0, max_steps=3000, tol=1e-9), centres=[centre])
+    torch.testing.assert_close(w.detach(), centre, atol=1e-3, rtol=0)
+    assert res["objective"] < 1e-5

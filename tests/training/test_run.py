@@ -282,3 +282,56 @@ def test_by_skeleton_settings_are_merged_and_checked():
     assert base["negatives"]["select"] == "spread" and base["negatives"]["cache_size"] == 20000
     assert base["rounds"] == 4 and shipped["rounds"] == 6  # the baseline keeps its 4 rounds
     assert base["sgd"]["C"] == 0.002 and shipped["sgd"]["C"] == 0.001  # and the reference's C
+
+
+def _rgb_distance_to(est, published, pairs):
+    """Mean over (part, type) of the relative distance of the RGB template to the nearest
+    published template of its part."""
+    g0, g1 = est.mixture.groups["rgb"]
+    out = []
+    for p, q in pairs:
+        cand = published.filters[published.filter_index[q]].double()
+        for t in range(est.mixture.num_types):
+            own = est.mixture.filters[est.mixture.filter_index[p, t], g0:g1].double()
+            d = (cand - own).flatten(1).norm(dim=1).min() / cand.flatten(1).norm(dim=1).mean()
+            out.append(float(d.detach()))
+    return sum(out) / len(out)
+
+
+def test_rgb_templates_from_the_published_model(scenes, tmp_path, pose_release):
+    """init_rgb_from: every part at a PARSE joint starts its RGB templates from PARSE's (one of
+    its part's types, exactly); with the prior about them (sgd.prior auto) stage 2 keeps them
+    nearer PARSE's than the plain ½‖w‖² does."""
+    from dpm4d_torch.compat.pose_release import load_model
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+    from dpm4d_torch.model.skeleton import load_skeleton
+    from dpm4d_torch.training.run import published_parts
+
+    mat = pose_release / "v1.4" / "PARSE_model.mat"
+    if not mat.is_file():
+        pytest.skip(f"{mat} is absent")
+    root, _ = scenes
+    pub = load_model(mat)
+    pairs = published_parts(load_skeleton("dpm10"), load_skeleton("parse26"))
+    assert len(pairs) == 10  # head, neck, shoulders, wrists (hands), hips, ankles (feet)
+    run(tiny_cfg(root, tmp_path / "r0", rounds=0, init_rgb_from=str(mat)))
+    est0, _ = load_checkpoint(tmp_path / "r0" / "model.pt")
+    assert _rgb_distance_to(est0, pub, pairs) < 1e-6  # PARSE's float64 templates, in float32
+    g0, g1 = est0.mixture.groups["rgb"]
+    assert float(est0.mixture.filters[:, g1:].abs().sum()) > 0  # depth templates from stage 1
+    dist = {}
+    for prior in ("auto", "zero"):
+        out = tmp_path / prior
+        run(tiny_cfg(root, out, rounds=1, init_rgb_from=str(mat), sgd={**tiny_cfg(root, out).train.sgd, "prior": prior}))
+        est, _ = load_checkpoint(out / "model.pt")
+        dist[prior] = _rgb_distance_to(est, pub, pairs)
+    assert 0 < dist["auto"] < dist["zero"]
+
+
+def test_prior_settings_are_checked(scenes, tmp_path, pose_release):
+    root, _ = scenes
+    mat = pose_release / "v1.4" / "PARSE_model.mat"
+    with pytest.raises(ValueError, match="train.sgd.prior"):
+        run(tiny_cfg(root, tmp_path / "p", rounds=1, sgd={**tiny_cfg(root, tmp_path).train.sgd, "prior": "centre"}))
+    with pytest.raises(ValueError, match="init_from and train.init_rgb_from"):
+        run(tiny_cfg(root, tmp_path / "q", rounds=1, init_from=str(mat), init_rgb_from=str(mat)))
