@@ -34,8 +34,8 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "native_hog",
-           "paste", "clear_scratch"]
+__all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "hog_graph",
+           "needs_graph", "native_hog", "paste", "clear_scratch"]
 
 # Per-thread scratch memory reused from call to call: the large temporaries of a pyramid
 # (canvases, bins, vote indices, histograms) would otherwise be fresh allocations each time,
@@ -496,8 +496,11 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
         dtype: dtype of the votes, normalisation and output.
 
     Returns:
-        One ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous.
+        One ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level, contiguous. Differentiable
+        (:func:`hog_graph`) where ``dx`` or ``dy`` requires grad.
     """
+    if needs_graph(dx, dy):
+        return hog_graph(dx, dy, layout, dtype)
 
     def band(r0: int, r1: int, ws):
         x, y = dx[:, r0:r1], dy[:, r0:r1]
@@ -508,6 +511,98 @@ def hog_canvas(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.
         return gx, gy, m2
 
     return hog_bands([band], layout, dtype)
+
+
+def needs_graph(*xs: torch.Tensor | None) -> bool:
+    """Whether autograd records operations on any of ``xs`` (then :func:`hog_graph` runs: the
+    band and C kernels write into scratch buffers, which autograd cannot follow)."""
+    return torch.is_grad_enabled() and any(x is not None and x.requires_grad for x in xs)
+
+
+def _safe_sqrt(m2: torch.Tensor) -> torch.Tensor:
+    """``sqrt(m2)`` (the same values) whose gradient is 0 at ``m2 = 0`` instead of ``inf·0 = nan``
+    (a flat patch has no gradient direction; its vote is 0 whatever the bin)."""
+    pos = m2 > 0
+    return torch.where(pos, torch.sqrt(torch.where(pos, m2, torch.ones_like(m2))), torch.zeros_like(m2))
+
+
+def hog_graph(dx: torch.Tensor, dy: torch.Tensor, layout: Layout, dtype: torch.dtype,
+              pad: tuple[int, int] | None = None, groups: int = 1) -> list[torch.Tensor]:
+    """:func:`hog_bands` of whole gradient canvases in differentiable operations (autograd path).
+
+    The same arithmetic in the same order as the band kernel (the tests hold the two equal,
+    bit for bit): orientation bins from the detached gradients (piecewise constant, no
+    gradient), magnitudes ``sqrt(dx·dx + dy·dy)`` in float64 rounded once to ``dtype``
+    (gradient 0 where the magnitude is 0), the clamped reads by replication, the bilinear
+    votes as the same four scatters per batch row, then :func:`normalise`'s block
+    normalisation and 0.2 truncation out of place. The gradient flows through magnitudes,
+    votes, normalisers and the untruncated values (``min(·, 0.2)`` passes none above 0.2).
+
+    Args:
+        dx, dy: ``(B, CH − 2, CW − 2)`` float64 gradients of the canvas interior (entry ``(i, j)``
+            is canvas pixel ``(i + 1, j + 1)``), e.g. :func:`dpm4d_torch.features.hog.gradients`
+            of the canvas image; may require grad.
+        layout, dtype, pad, groups: as :func:`hog_bands`.
+
+    Returns:
+        As :func:`hog_bands`: one ``(B, 32, hc_l − 2, wc_l − 2)`` tensor per level (with ``pad``:
+        ``(B / groups, 32·groups, …)`` padded).
+    """
+    with torch.no_grad():
+        obin = orientation_bins(dx.detach(), dy.detach()).to(torch.uint8)
+    mag = _safe_sqrt(dx * dx + dy * dy).to(dtype).clone()  # two roundings, as the band kernel
+    B = obin.shape[0]
+    dev = obin.device
+    base, w, offs, reps = _canvas_tables(layout, dev.type, dev.index, dtype)
+    _replicate(obin, reps)
+    _replicate(mag, reps)  # slice copies: autograd routes each replicated read to its source
+    sbin = layout.sbin
+    chc, cwc = layout.canvas[0] // sbin, layout.canvas[1] // sbin
+    ncell = chc * cwc
+    index = base[None, :] + ncell * obin.reshape(B, -1).long()
+    mg = mag.reshape(B, -1)
+    hist = mag.new_zeros(B * 18 * ncell + cwc + 2)
+    for k, off in enumerate(offs):  # the band kernel's scatters, in its order
+        for b in range(B):
+            hist[b * 18 * ncell + off :].scatter_add_(0, index[b], mg[b] * w[k])
+    feat = _normalise_graph(hist[: B * 18 * ncell].reshape(B, 18, chc, cwc))
+    out = []
+    bo = B // groups
+    py, px = (0, 0) if pad is None else (pad[0] + 1, pad[1] + 1)
+    for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins):
+        cy, cx, h, wd = oy // sbin, ox // sbin, hc - 2, wc - 2
+        crop = feat[:, :, cy : cy + h, cx : cx + wd]
+        if pad is None:
+            out.append(crop.contiguous())
+            continue
+        o = feat.new_zeros(bo, 32 * groups, h + 2 * py, wd + 2 * px)
+        o[:, 31::32] = 1.0
+        for g in range(groups):
+            o[:, 32 * g : 32 * (g + 1), py : py + h, px : px + wd] = crop[g * bo : (g + 1) * bo]
+        out.append(o)
+    return out
+
+
+def _normalise_graph(hist: torch.Tensor) -> torch.Tensor:
+    """:func:`_normalise_tensor` out of place (differentiable), the same operations in the same order."""
+    hc, wc = hist.shape[-2:]
+    s = hist[:, :9] + hist[:, 9:]
+    energy = (s * s).sum(1)
+    blk = energy[:, :-1, :-1] + energy[:, 1:, :-1] + energy[:, :-1, 1:] + energy[:, 1:, 1:]
+    nrm = 1.0 / torch.sqrt(blk + _EPS)  # blk + 1e-4 > 0: no sqrt at 0
+    src = hist[:, :, 1 : hc - 1, 1 : wc - 1]
+    ssum = s[:, :, 1 : hc - 1, 1 : wc - 1]
+    sens = ins = None
+    tex = []
+    for n in (nrm[:, 1:, 1:], nrm[:, :-1, 1:], nrm[:, 1:, :-1], nrm[:, :-1, :-1]):
+        n = n.unsqueeze(1)
+        hs = (src * n).clamp(max=0.2)
+        hi = (ssum * n).clamp(max=0.2)
+        tex.append(hs.sum(1))
+        sens = hs if sens is None else sens + hs  # h1 + h2 + h3 + h4 in this order, as the reference
+        ins = hi if ins is None else ins + hi
+    texture = torch.stack(tex, dim=1) * _TEXTURE
+    return torch.cat([sens * 0.5, ins * 0.5, texture, torch.zeros_like(texture[:, :1])], dim=1)
 
 
 def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, dtype: torch.dtype,

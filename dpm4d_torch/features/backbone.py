@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from dpm4d_torch._validation import check_depth, check_int, check_positive
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
-from dpm4d_torch.features.depth import (DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients_sq,
+from dpm4d_torch.features.depth import (DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients, _masked_gradients_sq,
                                         _missing_fraction_canvas)
 
 __all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
@@ -204,9 +204,15 @@ class HogRGBDBackbone(Backbone):
             with ``pad``).
         """
         rgb_c, dep_c = rgb_canvas, depth_canvas
-        # One HOG pass over both: RGB and depth are stacked on the batch axis (the C kernel's
-        # bins and magnitudes where it runs).
-        feats = _atlas.native_hog(rgb_c, dep_c, self.depth_scale, layout, dtype, pad, groups=2)
+        if _atlas.needs_graph(rgb_c, dep_c):
+            # autograd: kornia's gradients of both canvases, stacked, through the differentiable
+            # votes and normalisation (the same numbers as the kernels below)
+            (gx, gy), (dx, dy) = _hog.gradients(rgb_c), _masked_gradients(dep_c, self.depth_scale)
+            feats = _atlas.hog_graph(torch.cat([gx, dx]), torch.cat([gy, dy]), layout, dtype, pad, groups=2)
+        else:
+            # One HOG pass over both: RGB and depth are stacked on the batch axis (the C kernel's
+            # bins and magnitudes where it runs).
+            feats = _atlas.native_hog(rgb_c, dep_c, self.depth_scale, layout, dtype, pad, groups=2)
         if feats is None:
             feats = _atlas.hog_bands(
                 [lambda r0, r1, ws: _hog._gradients_sq(rgb_c[:, :, r0 : r1 + 2], ws),

@@ -56,7 +56,10 @@ DEFAULT_DEPTH_SCALE = 0.25
 
 
 def _box_sum(x: torch.Tensor, radius: int) -> torch.Tensor:
-    """Sums over ``(2r+1)²`` windows (zero outside), separable, rows then columns, by slices."""
+    """Sums over ``(2r+1)²`` windows (zero outside), separable, rows then columns, by slices.
+
+    Not ``kornia.filters.box_blur``: a convolution's sum order is not the fixed order the
+    sparse fill and the C kernel reproduce bit for bit (and it would divide by the area)."""
     k = 2 * radius + 1
     p = F.pad(x, (radius, radius, radius, radius))
     H, W = x.shape[-2:]
@@ -267,6 +270,11 @@ def depth_hog(
     Returns:
         ``(B, 32, C-round(H/sbin) − 2, C-round(W/sbin) − 2)``, the same cell grid and channel
         layout as :func:`dpm4d_torch.features.hog.hog` of the RGB image of that size.
+
+    Differentiable: a ``depth`` that requires grad gets gradients through the fill (a hole's
+    filled value is the mean of its valid neighbours), the masked differences and the HOG
+    (:func:`dpm4d_torch.features.hog.hog`); holes themselves get none. The same bits as without
+    autograd.
 
     Raises:
         ValueError: not ``(B, 1, H, W)`` floating, NaN/inf or negative depth, too small.

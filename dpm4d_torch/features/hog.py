@@ -14,6 +14,12 @@ For any input dtype the discrete choices (gradients, channel, orientation bin) a
 float64, and the votes and normalisation run in the input dtype, so float32 picks the same
 bins as the reference and differs from it only by float32 rounding.
 
+The image gradients are kornia's ``spatial_gradient`` (unnormalised ``'diff'`` kernels,
+bit for bit the reference's differences); the pyramids' band kernel and the C kernel of
+``features/native`` compute the same numbers faster (tests hold them equal). Everything is
+differentiable (``atlas.hog_graph``): the channel and orientation-bin choices are piecewise
+constant, magnitudes, bilinear votes, normalisation and truncation carry the gradient.
+
 Coordinates: pixels 0-based, x right (columns, W), y down (rows, H). The histogram cell
 ``c`` covers pixels ``[c·sbin, (c+1)·sbin)``; the output drops the 1-cell border, so output
 cell ``(i, j)`` is histogram cell ``(i + 1, j + 1)``.
@@ -22,8 +28,11 @@ cell ``(i, j)`` is histogram cell ``(i + 1, j + 1)``.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
+import kornia
 import torch
+from kornia.filters import get_spatial_gradient_kernel2d, spatial_gradient
 
 from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch._validation import check_image, check_image_size, check_int
@@ -108,6 +117,8 @@ def _gradients_sq(
     ``atlas._orientation_fast``), an order of magnitude faster on CPU than ``torch.where``.
     Channels are processed one at a time (cache-sized temporaries). The results live in ``ws`` (when given) and
     are overwritten by the next call with the same workspace. Not differentiable.
+    Shifted slices rather than kornia's ``spatial_gradient`` (:func:`gradients`): the same
+    numbers bit for bit (tests), about 6x faster in float64 on one CPU thread.
     """
     ws = ws or Workspace()
     B, C, H, W = image.shape
@@ -142,6 +153,61 @@ def _gradients_sq(
     return gx, gy, best
 
 
+@lru_cache(maxsize=1)
+def _check_kornia_kernel() -> None:
+    """Fail loudly if kornia's unnormalised ``'diff'`` kernels ever stop being ``[-1, 0, 1]``."""
+    k = get_spatial_gradient_kernel2d("diff", 1, dtype=torch.float64)
+    want = torch.zeros(2, 3, 3, dtype=torch.float64)
+    want[0, 1, 0], want[0, 1, 2], want[1, 0, 1], want[1, 2, 1] = -1.0, 1.0, -1.0, 1.0
+    if not torch.equal(k, want):
+        raise RuntimeError(f"kornia {kornia.__version__}: spatial_gradient's 'diff' kernels are {k.tolist()}, "
+                           "not the [-1, 0, 1] pair the reference's gradients need")
+
+
+def _diff(image: torch.Tensor) -> torch.Tensor:
+    """``(B, C, 2, H − 2, W − 2)``: ``(dx, dy)`` of every channel at the interior pixels, by kornia.
+
+    ``kornia.filters.spatial_gradient(mode="diff", normalized=False)`` correlates with the
+    unscaled ``[-1, 0, 1]`` kernels (checked once): every output is one rounding of
+    ``I(x+1) − I(x−1)`` (the other taps add exact zeros), i.e. the reference's difference
+    with no factor ½, bit for bit in float32 and float64 (the tests hold it against the shifted
+    slices). ``normalized=True`` would halve the taps; doubling back is exact except where a
+    half underflows (subnormals), so the raw kernels are used. Its replicated border is cropped
+    away. On CUDA, float32 convolutions run with TF32 off (TF32 rounds the pixels to 10 bits).
+    """
+    _check_kornia_kernel()
+    if image.is_cuda and image.dtype == torch.float32:
+        cd = torch.backends.cudnn
+        with cd.flags(enabled=cd.enabled, benchmark=cd.benchmark, deterministic=cd.deterministic, allow_tf32=False):
+            g = spatial_gradient(image, mode="diff", normalized=False)
+    else:
+        g = spatial_gradient(image, mode="diff", normalized=False)
+    return g[..., 1:-1, 1:-1]
+
+
+def _select_channel(g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(dx, dy, m2)`` ``(B, H − 2, W − 2)`` of the strongest channel of ``g`` ``(B, C, 2, h, w)``.
+
+    ``v = dx·dx + dy·dy`` per channel (two roundings, as the reference); the strict scan R, G, B
+    keeps a channel only where its ``v`` is strictly larger (a tie keeps the earlier one).
+    Under autograd the winners are gathered, so the gradient reaches the chosen channel's
+    pixels (the choice itself is piecewise constant); ``m2`` is the winner's ``v``.
+    """
+    dx, dy = g[:, :, 0], g[:, :, 1]
+    v = dx * dx + dy * dy
+    if g.shape[1] == 1:
+        return dx[:, 0], dy[:, 0], v[:, 0]
+    with torch.no_grad():
+        best = v[:, 0].detach()
+        pick = torch.zeros(best.shape, dtype=torch.long, device=g.device)
+        for c in range(1, g.shape[1]):
+            take = v[:, c] > best
+            pick.masked_fill_(take, c)
+            best = torch.where(take, v[:, c], best)
+    pick = pick.unsqueeze(1)
+    return (dx.gather(1, pick)[:, 0], dy.gather(1, pick)[:, 0], v.gather(1, pick)[:, 0])
+
+
 def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Centred-difference gradients of the interior pixels, strongest channel per pixel.
 
@@ -155,16 +221,20 @@ def gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         largest ``dx² + dy²`` wins, compared strictly in the order R, G, B (a tie keeps the
         earlier channel), as the reference does.
 
-    The differences are taken as two shifted slices: the same numbers as
-    ``kornia.filters.filter2d`` with the ``[-1, 0, 1]`` kernel and ``padding="valid"`` (the
-    tests check that they are bit-identical), an order of magnitude faster in float64 on
-    CPU, where that convolution has no fast kernel. Differentiable for C = 1 only (the
-    channel choice is a discrete selection).
+    The differences are ``kornia.filters.spatial_gradient`` (``mode="diff"``,
+    ``normalized=False``; see :func:`_diff`). Differentiable: the gradient flows to the
+    chosen channel's pixels. The pyramids' no-grad band kernel (``_gradients_sq``) and the C
+    kernel compute the same numbers by shifted slices (the tests hold them equal, bit for bit).
+
+    Example:
+        >>> im = torch.zeros(1, 1, 3, 3, dtype=torch.float64)
+        >>> im[0, 0, 1, 2] = 5.0
+        >>> dx, dy = gradients(im)
+        >>> float(dx[0, 0, 0]), float(dy[0, 0, 0])
+        (5.0, 0.0)
     """
-    if image.shape[1] == 1:
-        return image[:, 0, 1:-1, 2:] - image[:, 0, 1:-1, :-2], image[:, 0, 2:, 1:-1] - image[:, 0, :-2, 1:-1]
-    gx, gy, _ = _gradients_sq(image)
-    return gx, gy
+    dx, dy, _ = _select_channel(_diff(image))
+    return dx, dy
 
 
 def hog_from_gradients(
@@ -180,7 +250,8 @@ def hog_from_gradients(
         dtype: dtype of the votes, normalisation and result (default: that of ``dx``).
 
     Returns:
-        ``(B, 32, C-round(H/sbin) − 2, C-round(W/sbin) − 2)`` features.
+        ``(B, 32, C-round(H/sbin) − 2, C-round(W/sbin) − 2)`` features; differentiable
+        (``atlas.hog_graph``) where ``dx`` or ``dy`` requires grad.
     """
     layout = _atlas.make_layout(((int(height), int(width)),), int(sbin))
     dxc = _atlas.paste([dx.unsqueeze(1)], layout, offset=1)[:, 0]
@@ -197,10 +268,13 @@ def hog_levels(images: list[torch.Tensor], sbin: int, dtype: torch.dtype) -> lis
         dtype: dtype of the results.
 
     Returns:
-        ``[hog(images[l], sbin) for l]`` computed together (see ``features/atlas.py``).
+        ``[hog(images[l], sbin) for l]`` computed together (see ``features/atlas.py``);
+        differentiable where an image requires grad.
     """
     layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in images), int(sbin))
     canvas = _atlas.paste([x.to(torch.float64) for x in images], layout)
+    if _atlas.needs_graph(canvas):  # autograd: kornia's gradients of the canvas, differentiable votes
+        return _atlas.hog_graph(*gradients(canvas), layout, dtype)
     feats = _atlas.native_hog(canvas, None, 0.0, layout, dtype)  # the C kernel, where it runs
     if feats is not None:
         return feats
@@ -224,6 +298,11 @@ def hog(image: torch.Tensor, sbin: int) -> torch.Tensor:
         Channels: 0..17 contrast-sensitive orientations (bin o ≈ o·20°, angle measured from
         +x towards +y, i.e. clockwise on screen), 18..26 insensitive, 27..30 texture, 31
         truncation (0 here).
+
+    Differentiable: an ``image`` that requires grad gets gradients through the pixel
+    differences, magnitudes, bilinear votes, block normalisation and the untruncated values
+    (the channel and orientation-bin choices are piecewise constant); the result is the same,
+    bit for bit, as without autograd (see ``atlas.hog_graph``).
 
     Raises:
         ValueError: wrong rank/channels, integer dtype, non-finite values, or an image too

@@ -8,7 +8,9 @@ differs from the reference's by 1e-14 can flip bins at later pyramid levels. The
 path therefore adds the terms of every output sample in the reference's order (one
 vectorised multiply and one add per term, no fused multiply-add), which reproduces the
 reference bit for bit. Other dtypes use one matrix product per pass with the same
-weights (same answers to the dtype's rounding, much faster).
+weights (same answers to the dtype's rounding, much faster). Not kornia's ``resize`` /
+``pyrdown``: their kernels and border rules are not the reference's area weights and 5-tap
+edge formulas.
 """
 
 from __future__ import annotations

@@ -170,3 +170,34 @@ def test_fill_switching_dense_to_sparse_mid_way(monkeypatch, dtype):
     dense = fill_holes(d, 5, 1)
     assert torch.equal(mixed[0], dense[0]) and torch.equal(mixed[1], dense[1])
     assert bool((~mixed[1]).any())  # some holes outlive the rounds
+
+
+class TestDepthHogAutograd:
+    """depth_hog of depth that requires grad: the same bits, gradients through fill and masks."""
+
+    @staticmethod
+    def _depth(dtype, H=30, W=26, seed=51):
+        g = torch.Generator().manual_seed(seed)
+        d = (1000 + torch.rand(1, 1, H, W, generator=g, dtype=torch.float64) * 2000)
+        d[:, :, 8:11, 6:9] = 0  # a hole the fill closes
+        d[:, :, :, 20:] = 0  # a band too wide to fill (masked gradients)
+        return d.to(dtype)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_graph_path_is_bit_identical(self, dtype):
+        d = self._depth(dtype)
+        want = depth_hog(d, 4)
+        x = d.clone().requires_grad_(True)
+        got = depth_hog(x, 4, fill_iterations=2)
+        assert got.requires_grad and torch.equal(got, depth_hog(d, 4, fill_iterations=2))
+        assert torch.equal(depth_hog(d.clone().requires_grad_(True), 4), want)
+        got.sum().backward()
+        assert bool(torch.isfinite(x.grad).all()) and float(x.grad[d == 0].abs().max()) == 0.0
+
+    def test_gradcheck(self):
+        d = self._depth(torch.float64, 16, 14)
+        valid = (d > 0).to(d.dtype)
+        z = torch.zeros_like(d, requires_grad=True)
+        # perturb the valid readings only (a hole that turned valid would be a jump)
+        fn = lambda z: depth_hog(d + valid * z * 100.0, 4, fill_iterations=2, fill_radius=1)  # noqa: E731
+        assert torch.autograd.gradcheck(fn, (z,), eps=1e-6, atol=1e-6, rtol=1e-4)

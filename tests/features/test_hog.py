@@ -294,3 +294,99 @@ class TestOrientationBand:
         ang = (k * 0.5 + off * _BAND) * (math.pi / 9)
         dx, dy = (77 * torch.cos(ang)).to(dtype), (77 * torch.sin(ang)).to(dtype)
         assert torch.equal(orientation_bins(dx, dy), orientation_bins_scan(dx, dy))
+
+
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device here")
+DEVICES = ["cpu", pytest.param("cuda", marks=CUDA)]
+
+
+def _slices(im: torch.Tensor):
+    """The reference's differences as shifted slices, ``(B, C, H − 2, W − 2)`` each."""
+    return im[:, :, 1:-1, 2:] - im[:, :, 1:-1, :-2], im[:, :, 2:, 1:-1] - im[:, :, :-2, 1:-1]
+
+
+class TestKorniaGradients:
+    """hog.gradients takes kornia's spatial_gradient; the same bits as the shifted slices."""
+
+    @pytest.mark.parametrize("device", DEVICES)
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("channels", [1, 3])
+    @pytest.mark.parametrize("kind", ["random", "integer", "tiny", "huge"])
+    def test_spatial_gradient_equals_shifted_slices(self, device, dtype, channels, kind):
+        from dpm4d_torch.features.hog import _diff
+
+        g = torch.Generator().manual_seed(41 + channels)
+        im = torch.rand(2, channels, 19, 23, generator=g, dtype=torch.float64) * 255
+        fi = torch.finfo(dtype)
+        im = {"random": im, "integer": im.round(), "tiny": im * (fi.tiny * 1e-3),  # subnormal differences
+              "huge": im * (fi.max / 1e3)}[kind]
+        im[:, :, 4:8] = im[:, :, 4:5]  # flat rows: exact zero differences
+        im = im.to(device=device, dtype=dtype)
+        d = _diff(im)
+        sx, sy = _slices(im)
+        assert d.shape == (2, channels, 2, 17, 21) and d.dtype == dtype
+        for got, want in ((d[:, :, 0], sx), (d[:, :, 1], sy)):
+            assert torch.equal(got, want) and torch.equal(torch.signbit(got), torch.signbit(want))
+
+    def test_normalized_kernel_would_lose_subnormal_bits(self):
+        """Why the raw kernel: kornia's normalised 'diff' taps are ±½, and ½ of an odd multiple
+        of the smallest subnormal rounds, so doubling back is not the reference's difference."""
+        from kornia.filters import spatial_gradient
+
+        im = torch.zeros(1, 1, 3, 3, dtype=torch.float64)
+        im[0, 0, 1, 2] = 3 * 2.0**-1074
+        half = spatial_gradient(im, mode="diff", normalized=True)[0, 0, 0, 1, 1]
+        assert float(2 * half) != 3 * 2.0**-1074
+        assert float(gradients(im)[0][0, 0, 0]) == 3 * 2.0**-1074
+
+    @pytest.mark.parametrize("device", DEVICES)
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_channel_choice_equals_band_kernel(self, device, dtype):
+        from dpm4d_torch.features.hog import Workspace, _gradients_sq
+
+        g = torch.Generator().manual_seed(43)
+        im = torch.randint(0, 256, (2, 3, 21, 26), generator=g).to(torch.float64)
+        im[:, 1, 3:9] = im[:, 0, 3:9]  # ties: the earlier channel wins
+        im[:, 2, 10:14] = 255.0 - im[:, 0, 10:14]  # same v, opposite signs
+        im = im.to(device=device, dtype=dtype)
+        gx, gy, m2 = _gradients_sq(im, Workspace())
+        dx, dy = gradients(im)
+        assert bool((dx == gx).all()) and bool((dy == gy).all())
+        assert torch.equal(dx * dx + dy * dy, m2)
+
+
+class TestHogAutograd:
+    """hog of an image that requires grad: the same bits, and correct gradients."""
+
+    @pytest.mark.parametrize("device", DEVICES)
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("channels,sbin", [(3, 4), (1, 4), (3, 5)])
+    def test_graph_path_is_bit_identical(self, device, dtype, channels, sbin):
+        g = torch.Generator().manual_seed(44)
+        im = torch.randint(0, 256, (2, channels, 31, 27), generator=g).to(torch.float64)
+        im[:, :, 5:9] = im[:, :, 5:6]  # flat rows: zero gradients, bin ties
+        im = im.to(device=device, dtype=dtype)
+        want = hog(im, sbin)
+        x = im.clone().requires_grad_(True)
+        got = hog(x, sbin)
+        assert got.requires_grad and got.dtype == dtype and torch.equal(got, want)
+        (got * torch.rand(got.shape, generator=g).to(got)).sum().backward()
+        assert x.grad.shape == x.shape and bool(torch.isfinite(x.grad).all()) and float(x.grad.abs().max()) > 0
+
+    @pytest.mark.parametrize("channels", [1, 3])
+    def test_gradcheck(self, channels):
+        # random real pixels: no channel ties, no angle at a bin boundary, no value at the
+        # 0.2 truncation and no zero magnitude within the finite-difference step
+        g = torch.Generator().manual_seed(45 + channels)
+        im = (torch.rand(1, channels, 14, 13, generator=g, dtype=torch.float64) * 255).requires_grad_(True)
+        assert torch.autograd.gradcheck(lambda x: hog(x, 4), (im,), eps=1e-6, atol=1e-6, rtol=1e-4)
+
+    def test_flat_patches_give_zero_not_nan(self):
+        im = torch.full((1, 3, 20, 20), 80.0, dtype=torch.float64)
+        im[:, :, :, 10:] = 160.0  # an edge beside flat patches (magnitude exactly 0 there)
+        x = im.requires_grad_(True)
+        hog(x, 4).sum().backward()
+        assert bool(torch.isfinite(x.grad).all())
+        flat = torch.full((1, 1, 20, 20), 5.0, dtype=torch.float64, requires_grad=True)
+        hog(flat, 4).sum().backward()
+        assert float(flat.grad.abs().max()) == 0.0

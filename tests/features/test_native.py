@@ -254,3 +254,34 @@ def test_threads_after_fork(tmp_path):
         assert torch.equal(got[0], bins) and torch.equal(got[1], mag)
     finally:
         torch.set_num_threads(old)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("rgbd", [False, True])
+def test_kernel_equals_kornia_path(dtype, rgbd):
+    """The C kernel's pyramid levels == kornia's spatial_gradient through the differentiable
+    votes and normalisation (atlas.hog_graph), bit for bit."""
+    from dpm4d_torch.features import atlas
+    from dpm4d_torch.features.depth import _masked_gradients
+    from dpm4d_torch.features.hog import gradients
+
+    g = torch.Generator().manual_seed(38)
+    lay = atlas.make_layout(((40, 52), (35, 45), (22, 30), (15, 14)), 4)
+    rgb = torch.randint(0, 256, (2, 3, 40, 52), generator=g).to(torch.float64)
+    rgb[:, 1, 5:15] = rgb[:, 0, 5:15]  # ties of the channel choice
+    rgb[:, :, 20:30] = rgb[:, :, 20:21]  # flat rows
+    dep = torch.rand(2, 1, 40, 52, generator=g, dtype=torch.float64) * 3000 + 400
+    dep[dep < 900] = 0
+    ims = [rgb, rs._resize(rgb, 0.87), rs._reduce(rgb), rs._reduce(rs._resize(rgb, 0.7))]
+    deps = [dep, rs._resize(dep, 0.87), rs._reduce(dep), rs._reduce(rs._resize(dep, 0.7))]
+    rgb_c = atlas.paste(ims, lay)
+    dep_c = atlas.paste(deps, lay) if rgbd else None
+    got = atlas.native_hog(rgb_c, dep_c, 0.25, lay, dtype, (2, 3), groups=2 if rgbd else 1)
+    gx, gy = gradients(rgb_c)
+    if rgbd:
+        dx, dy = _masked_gradients(dep_c, 0.25)
+        gx, gy = torch.cat([gx, dx]), torch.cat([gy, dy])
+    want = atlas.hog_graph(gx, gy, lay, dtype, (2, 3), groups=2 if rgbd else 1)
+    assert got is not None and len(got) == len(want) == 4
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype == dtype and torch.equal(a, b)

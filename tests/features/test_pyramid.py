@@ -174,3 +174,57 @@ def test_scratch_reuse_leaves_no_trace(rgbd):
         assert torch.equal(a, b)
     for a, b in zip(first, keep):  # the second call did not write into the first one's levels
         assert torch.equal(a, b)
+
+
+class TestPyramidAutograd:
+    """HOG pyramids of inputs that require grad (the autograd path) equal the no-grad ones bit
+    for bit, and their gradients reach the image and the depth map."""
+
+    @staticmethod
+    def _inputs(H=52, W=47, seed=14):
+        g = torch.Generator().manual_seed(seed)
+        rgb = (torch.rand(2, 3, H, W, generator=g, dtype=torch.float64) * 255).round()
+        rgb[:, :, 10:16] = rgb[:, :, 10:11]  # flat rows: ties
+        depth = (1500 + torch.rand(2, 1, H, W, generator=g, dtype=torch.float64) * 900).round()
+        depth[torch.rand(depth.shape, generator=g) < 0.1] = 0
+        depth[:, :, :18, -20:] = 0  # a hole that outlives the fill
+        return rgb, depth
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("backbone", ["hog", "hog_rgbd", "hog_rgbd_missing"])
+    @pytest.mark.parametrize("native_on", [True, False])
+    def test_graph_path_is_bit_identical(self, dtype, backbone, native_on):
+        from dpm4d_torch.features import native
+
+        bb = {"hog": HogBackbone(4), "hog_rgbd": HogRGBDBackbone(4),
+              "hog_rgbd_missing": HogRGBDBackbone(4, missing_channel=True)}[backbone]
+        rgb, depth = (t.to(dtype) for t in self._inputs())
+        native.use_native(native_on)
+        try:
+            want = feature_pyramid(bb, rgb, depth, interval=3, pad=(2, 3))
+            r, d = rgb.clone().requires_grad_(True), depth.clone().requires_grad_(True)
+            got = feature_pyramid(bb, r, d, interval=3, pad=(2, 3))
+        finally:
+            native.use_native(None)
+        assert len(got) == len(want) > 3
+        for a, b in zip(got.levels, want.levels):
+            assert a.requires_grad and a.dtype == dtype and torch.equal(a, b)
+        sum((lv * lv).sum() for lv in got.levels).backward()
+        assert float(r.grad.abs().sum()) > 0 and bool(torch.isfinite(r.grad).all())
+        if bb.uses_depth:
+            assert float(d.grad.abs().sum()) > 0 and float(d.grad[depth == 0].abs().max()) == 0.0
+
+    def test_gradcheck_rgbd(self):
+        """Through resize, reduce, hole filling, both HOGs and the padding (3 levels)."""
+        rgb, depth = self._inputs(22, 21, seed=15)
+        rgb, depth = rgb[:1] + torch.rand(1, 3, 22, 21, dtype=torch.float64), depth[:1]  # no exact ties
+        valid = (depth > 0).to(depth.dtype)
+        bb = HogRGBDBackbone(2, fill_iterations=1, fill_radius=1)
+
+        def fn(r, z):
+            return tuple(feature_pyramid(bb, r, depth + valid * z * 100.0, interval=2, pad=1).levels)
+
+        assert num_levels(22, 21, 2, 2) == 3
+        r = rgb.clone().requires_grad_(True)
+        z = torch.zeros_like(depth, requires_grad=True)
+        assert torch.autograd.gradcheck(fn, (r, z), eps=1e-6, atol=1e-6, rtol=1e-4, fast_mode=True)
