@@ -3,7 +3,7 @@
 A backbone declares what it produces (``channels``, cell size ``sbin``, named channel
 ``groups``, the ``truncation_channels`` that the pyramid sets to 1 in its padding, and
 whether it ``uses_depth``), so the part filters and pyramid scales follow from it. It is
-chosen in hydra config by ``_target_`` (``configs/features/{hog,hog_rgbd,conv}.yaml``); a new
+chosen in hydra config by ``_target_`` (``configs/features/{hog,hog_rgbd,hog_learned,conv}.yaml``); a new
 backbone is one class and one config file. :data:`BACKBONES` is a tiny name → class lookup
 for code that does not use hydra.
 
@@ -25,8 +25,10 @@ from dpm4d_torch.features import atlas as _atlas
 from dpm4d_torch.features import hog as _hog
 from dpm4d_torch.features.depth import (DEFAULT_DEPTH_SCALE, _fill_holes, _masked_gradients, _masked_gradients_sq,
                                         _missing_fraction_canvas)
+from dpm4d_torch.features.frontend import ImageFrontEnd
 
-__all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "ConvBackbone", "BACKBONES", "build_backbone"]
+__all__ = ["Backbone", "HogBackbone", "HogRGBDBackbone", "HogLearnedBackbone", "ConvBackbone", "BACKBONES",
+           "build_backbone"]
 
 
 class Backbone(nn.Module):
@@ -229,6 +231,39 @@ class HogRGBDBackbone(Backbone):
         return feats
 
 
+class HogLearnedBackbone(HogRGBDBackbone):
+    """:class:`HogRGBDBackbone` behind a learnable RGB front-end (``features/frontend.py``).
+
+    Each pyramid level's RGB image goes through :class:`ImageFrontEnd` (colour mixing, then a
+    per-channel 3×3 filter), then the fixed, differentiable RGB HOG; depth HOG is as in
+    :class:`HogRGBDBackbone` (a learned filter would mix holes into valid depth). The
+    hinge-loss SGD trains the front-end end to end with the templates (``training/run.py``
+    treats a backbone with trainable parameters as learned: minibatch solver, pyramids through
+    the backbone at every step). At initialisation the front-end is the identity and the
+    features equal ``hog_rgbd``'s bit for bit.
+
+    Same channels, groups and truncation channels as :class:`HogRGBDBackbone`; arguments as
+    there. The pyramid resamples level by level (no canvas fast path: the front-end runs on
+    each level's image before the levels are packed).
+    """
+
+    canvas_features = None  # the pyramid's generic path: resample, then level_features
+
+    def __init__(self, sbin: int = 4, depth_scale: float = DEFAULT_DEPTH_SCALE, fill_iterations: int = 4,
+                 fill_radius: int = 2, missing_channel: bool = False) -> None:
+        super().__init__(sbin, depth_scale, fill_iterations, fill_radius, missing_channel)
+        self.frontend = ImageFrontEnd(3)
+
+    def level_features(self, rgbs, depths, dtype):
+        # The front-end in float64 (the levels' exact dtype; its parameters cast to it), then
+        # HogRGBDBackbone's canvas HOG: the C kernel without autograd, hog_graph with it.
+        f64 = torch.float64
+        layout = _atlas.make_layout(tuple((int(x.shape[-2]), int(x.shape[-1])) for x in rgbs), self.sbin)
+        rgb_c = _atlas.paste([self.frontend(x.to(f64)) for x in rgbs], layout)
+        dep_c = _atlas.paste([d.to(f64) for d in depths], layout)
+        return HogRGBDBackbone.canvas_features(self, rgb_c, dep_c, layout, dtype)
+
+
 class ConvBackbone(Backbone):
     """A learned, differentiable RGB-D feature that can replace HOG end to end.
 
@@ -296,7 +331,7 @@ class ConvBackbone(Backbone):
         return torch.cat([x, trunc], dim=1)
 
 
-BACKBONES = {"hog": HogBackbone, "hog_rgbd": HogRGBDBackbone, "conv": ConvBackbone}
+BACKBONES = {"hog": HogBackbone, "hog_rgbd": HogRGBDBackbone, "hog_learned": HogLearnedBackbone, "conv": ConvBackbone}
 """Name → class, the same names as ``configs/features/<name>.yaml``, for non-hydra users."""
 
 

@@ -147,3 +147,60 @@ class TestConfigs:
         rgb, dep = _inputs(torch.float32, 1)
         f = bb(rgb, dep)
         assert f.shape[1] == bb.channels and f.shape[2:] == (7, 9)
+
+
+class TestHogLearnedBackbone:
+    """hog_learned: hog_rgbd behind a learnable front-end, trained through the differentiable HOG."""
+
+    @staticmethod
+    def _pyramid_inputs(dtype, seed=7):
+        g = torch.Generator().manual_seed(seed)
+        rgb = (torch.rand(2, 3, 50, 46, generator=g, dtype=torch.float64) * 255).round()
+        rgb[:, :, 10:16] = rgb[:, :, 10:11]  # flat rows: ties
+        dep = (1500 + torch.rand(2, 1, 50, 46, generator=g, dtype=torch.float64) * 900).round()
+        dep[torch.rand(dep.shape, generator=g) < 0.1] = 0
+        dep[:, :, :18, -20:] = 0
+        return rgb.to(dtype), dep.to(dtype)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    @pytest.mark.parametrize("missing", [False, True])
+    def test_init_equals_hog_rgbd(self, dtype, missing):
+        from dpm4d_torch.features.backbone import HogLearnedBackbone
+
+        rgb, dep = self._pyramid_inputs(dtype)
+        ref, bb = HogRGBDBackbone(4, missing_channel=missing), HogLearnedBackbone(4, missing_channel=missing)
+        assert (bb.channels, bb.groups, bb.truncation_channels) == (ref.channels, ref.groups, ref.truncation_channels)
+        want = feature_pyramid(ref, rgb, dep, interval=3, pad=(2, 3))
+        with torch.no_grad():  # evaluation: the C kernel
+            got = feature_pyramid(bb, rgb, dep, interval=3, pad=(2, 3))
+        graph = feature_pyramid(bb, rgb, dep, interval=3, pad=(2, 3))  # training: autograd through the HOG
+        assert len(got) == len(graph) == len(want) > 3
+        for a, b, c in zip(got.levels, graph.levels, want.levels):
+            assert not a.requires_grad and b.requires_grad
+            assert torch.equal(a, c) and torch.equal(b, c)
+        assert torch.equal(bb(rgb, dep), ref(rgb, dep))
+
+    def test_part_score_reaches_front_end_and_a_step_changes_it(self):
+        from dpm4d_torch.features.backbone import HogLearnedBackbone
+        from dpm4d_torch.inference.convolution import filter_responses
+
+        rgb, dep = self._pyramid_inputs(torch.float32)
+        bb = HogLearnedBackbone(4)
+        start = {k: v.clone() for k, v in bb.state_dict().items()}
+        g = torch.Generator().manual_seed(8)
+        filt = torch.randn(1, 64, 5, 5, generator=g) * 0.01  # |score| < 1: the hinge is active
+        opt = torch.optim.SGD(bb.parameters(), lr=0.1)
+        p = feature_pyramid(bb, rgb, dep, interval=3, pad=2)
+        score = filter_responses(p.levels[1], filt)[:, 0, 3, 4]  # one part's score at one place
+        loss = torch.clamp(1.0 - score, min=0).sum()  # the hinge loss of two positives
+        assert bool((score.abs() < 1).all())
+        loss.backward()
+        for name, q in bb.named_parameters():
+            assert q.grad is not None and bool(torch.isfinite(q.grad).all()) and float(q.grad.abs().max()) > 0, name
+        opt.step()
+        moved = bb.state_dict()
+        assert all(not torch.equal(start[k], moved[k]) for k in start)
+        with torch.no_grad():  # and the features moved with them
+            q = feature_pyramid(bb, rgb, dep, interval=3, pad=2)
+        assert not torch.equal(q.levels[1][:, :32], p.levels[1][:, :32].detach())
+        assert torch.equal(q.levels[1][:, 32:], p.levels[1][:, 32:].detach())  # depth HOG is fixed

@@ -102,3 +102,22 @@ class TestCheckpoint:
         assert not list(tmp_path.iterdir())
         with pytest.raises(ValueError, match="folder"):
             save_checkpoint(tmp_path / "no" / "x.pt", est)
+
+
+def test_learned_hog_front_end_round_trip(tmp_path):
+    """hog_learned: the trained front-end comes back, and so do its features."""
+    est = build_estimator("dpm10", features="hog_learned")
+    with torch.no_grad():
+        est.backbone.frontend.mix.add_(0.05 * torch.randn(3, 3))
+        est.backbone.frontend.kernel.add_(0.05 * torch.randn(3, 1, 3, 3))
+    save_checkpoint(tmp_path / "m.pt", est)
+    est2, _ = load_checkpoint(tmp_path / "m.pt")
+    assert type(est2.backbone) is type(est.backbone)
+    a, b = est.backbone.state_dict(), est2.backbone.state_dict()
+    assert a.keys() == b.keys() == {"frontend.mix", "frontend.kernel"}
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    g = torch.Generator().manual_seed(5)
+    rgb = torch.rand(1, 3, 36, 40, generator=g) * 255
+    dep = 1000 + torch.rand(1, 1, 36, 40, generator=g) * 2000
+    with torch.no_grad():
+        assert torch.equal(est.backbone(rgb, dep), est2.backbone(rgb, dep))
