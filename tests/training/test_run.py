@@ -136,6 +136,27 @@ def test_conv_backbone_is_trained_end_to_end(tmp_path):
     assert log[0]["positives"] > 0
 
 
+def test_hog_learned_front_end_is_trained_end_to_end(tmp_path):
+    """features=hog_learned: the hinge-loss SGD moves the front-end below the fixed HOG."""
+    from dpm4d_torch.features.backbone import HogLearnedBackbone
+    from dpm4d_torch.model.checkpoint import load_checkpoint
+
+    root = tmp_path / "stick"
+    write_scenes(root, frames_per_subject=3, subjects=1, seed=2, empty=2)
+    cfg = tiny_cfg(root, tmp_path / "hl", rounds=1)
+    cfg.features = OmegaConf.load(CONFIG_DIR / "features" / "hog_learned.yaml")
+    cfg.train.sgd.steps = 4
+    cfg.train.stage1.steps = 10
+    run(cfg)
+    est, _ = load_checkpoint(tmp_path / "hl" / "model.pt")
+    assert type(est.backbone) is HogLearnedBackbone
+    start = HogLearnedBackbone().state_dict()
+    got = est.backbone.state_dict()
+    assert all(not torch.equal(start[k], got[k].to(start[k].dtype)) for k in start)
+    log = [json.loads(l) for l in (tmp_path / "hl" / "log.jsonl").read_text().splitlines()]
+    assert log[0]["positives"] > 0
+
+
 @pytest.mark.slow
 def test_fine_tune_published_parse_model(tmp_path, pose_release):
     from dpm4d_torch.compat.pose_release import load_model
