@@ -255,6 +255,9 @@ class PersonCrops(Dataset):
                 raise ValueError(f"{p.where}: {p.keypoints.shape[0]} keypoints, joint map {self.joint_map.name!r} "
                                  f"({self.joint_map.path}) expects {self.joint_map.num_source}")
 
+    #: Real photos are RGB only (the evaluation skips MSER and 3-D lifting).
+    has_depth = False
+
     @property
     def joint_set(self) -> str:
         """The target joint set of the items' ``joints_2d`` (``cad60``)."""

@@ -401,7 +401,9 @@ def build_test_set(cfg: Any) -> Any:
     """The test set of ``cfg.data``: generated first when ``cfg.data.generate`` is set.
 
     Returns:
-        ``instantiate(cfg.data.dataset, root=cfg.data.root, subjects=cfg.data.test_subjects)``.
+        ``instantiate(cfg.data.dataset, root=cfg.data.root, subjects=cfg.data.test_subjects)``;
+        without ``test_subjects`` (photo sets: ``data=coco_keypoints``, ``data=mpii``) no
+        ``subjects``.
     """
     data = cfg.data
     root = resolve_path(data.root)
@@ -409,6 +411,8 @@ def build_test_set(cfg: Any) -> Any:
         from dpm4d_torch.data.synthetic import ensure_dataset
 
         ensure_dataset(root, **_plain(data.generate))
+    if data.get("test_subjects") is None:
+        return instantiate(data.dataset, root=str(root))
     subjects = list(_plain(data.test_subjects))
     return instantiate(data.dataset, root=str(root), subjects=subjects)
 
@@ -610,13 +614,15 @@ def evaluate_config(
     if dataset is None:
         dataset = build_test_set(cfg)
     rig = getattr(dataset, "camera", None)
+    # a photo set (data.photos: has_depth False) gives RGB only: no MSER, no lifting
+    with_depth = bool(getattr(dataset, "has_depth", True))
     pipeline = PosePipeline(
         estimator,
         skeleton,
         target="cad60",
         rig=rig,
-        segmenter=build_segmenter(cfg, rig),
-        lifter=build_lifter(cfg, skeleton),
+        segmenter=build_segmenter(cfg, rig) if with_depth else None,
+        lifter=build_lifter(cfg, skeleton) if with_depth else None,
         thresh=ev.get("thresh"),
         lift_candidates=int(ev.get("lift_candidates", 1)),
     )
