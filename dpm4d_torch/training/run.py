@@ -177,6 +177,8 @@ def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
         ensure_dataset(root, **data["generate"])
     if not root.is_dir():
         raise ValueError(f"data.root: no such folder: {root}")
+    if data.get(subjects_key) is None:  # photo sets (data=coco_keypoints, data=mpii) have no subjects
+        return root, _instantiate(data["dataset"], root=str(root))
     return root, _instantiate(data["dataset"], root=str(root), subjects=list(data[subjects_key]))
 
 
@@ -220,6 +222,8 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
     frames = []
     for i in indices:
         it = ds[i]
+        if it.get("depth") is None:  # an RGB photo (data.photos): no reading anywhere, for RGB models
+            it["depth"] = torch.zeros((1, *it["rgb"].shape[-2:]), dtype=dtype)
         depth = it["depth"].to(dtype)
         if segmenter is not None:
             depth = _segmented(depth, segmenter, background)
@@ -362,6 +366,9 @@ class _Trainer:
         self.sbin = int(self.backbone.sbin)
         torch.manual_seed(self.seed)
         self.root, ds = _dataset(cfg)
+        if not getattr(ds, "has_depth", True) and getattr(self.backbone, "uses_depth", False):
+            raise ValueError(f"data: {type(ds).__name__} gives RGB photos without depth; the features "
+                             f"({type(self.backbone).__name__}) need depth: train an RGB model (e.g. model=dpm26_rgb features=hog)")
         seg = _segmenter(cfg)
         idx = _even_subset(len(ds), tc.get("num_frames"))
         self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
