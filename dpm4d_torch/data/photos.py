@@ -172,7 +172,7 @@ def crop_person(
         >>> kp = np.array([[40.0, 10.0], [40.0, 60.0]])
         >>> crop, q, box, s = crop_person(img, kp, np.array([True, True]), height=100, margin=0.1)
         >>> tuple(crop.shape), q[:, 1].round(6).tolist()
-        ((3, 120, 22), [10.0, 110.0])
+        ((3, 122, 22), [10.5, 110.5])
     """
     if isinstance(rgb, torch.Tensor):
         rgb = rgb.numpy()

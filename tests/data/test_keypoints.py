@@ -18,7 +18,7 @@ import torch
 from dpm4d_torch.data.coco import COCOKeypointsDataset, parse_coco_keypoints
 from dpm4d_torch.data.joint_maps import JOINT_MAP_DIR, find_joint_map, load_joint_map
 from dpm4d_torch.data.mpii import MPIIDataset, parse_mpii
-from dpm4d_torch.data.photos import PersonCrops, PersonLabel, crop_box, crop_person, read_photo
+from dpm4d_torch.data.photos import crop_box, crop_person, read_photo
 from dpm4d_torch.model.skeleton import load_joint_set
 
 COCO_NAMES = list(load_joint_map("coco17").source)
