@@ -65,8 +65,12 @@ def test_experiment_composes_and_instantiates(experiment, tiny_cad60):
         cfg = compose(config_name="eval", overrides=cli)
         exp = cfg.experiment
         assert exp.name == experiment and len(exp.rows) >= 2
-        paper = OmegaConf.to_container(exp.paper)
-        if experiment != "timing":
+        if experiment == "crossdomain":  # the project's own benchmark: nothing of the paper's to compare
+            assert exp.paper is None
+        paper = OmegaConf.to_container(exp.paper) if exp.paper is not None else None
+        if paper is None:
+            pass
+        elif experiment != "timing":
             assert set(paper["rows"]) == {str(r.name) for r in exp.rows}
             for table in paper["rows"].values():
                 for kp in ("APK", "PCK", "error"):
@@ -81,8 +85,12 @@ def test_experiment_composes_and_instantiates(experiment, tiny_cad60):
             assert (train_cfg is None) == (row.get("checkpoint") is not None)
             if train_cfg is not None:
                 # the training config sees the same data, model and features as the evaluation
-                for g in ("data", "model", "features"):
+                # (the data too, unless the row tests on another: test: [data=...])
+                test_data = any(str(o).startswith("data=") for o in (row.get("test") or []))
+                for g in ("model", "features") + (() if test_data else ("data",)):
                     assert OmegaConf.to_container(train_cfg[g], resolve=True) == OmegaConf.to_container(eval_cfg[g], resolve=True)
+                if test_data:
+                    assert train_cfg.data.root != eval_cfg.data.root
                 assert train_cfg.segmentation.train == eval_cfg.segmentation.train
             else:
                 assert str(row.checkpoint).endswith(".mat")

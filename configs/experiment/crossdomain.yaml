@@ -32,3 +32,4 @@ experiment:
     - {name: parse_on_a, label: "PARSE (published) on A", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
        overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic]}
   compare: [parse_on_b, ours_a_on_b]
+  paper: null             # a benchmark of this project: the paper has no such table
