@@ -14,6 +14,7 @@ from typing import Iterable, Sequence
 import torch
 
 __all__ = [
+    "ConfigError",
     "broadcast_shape",
     "check_tensor",
     "check_image",
@@ -27,6 +28,12 @@ __all__ = [
     "check_dh_table",
     "check_tensor_list",
 ]
+
+
+class ConfigError(ValueError):
+    """A bad setting or path given by the user (a config key, a command-line argument, an
+    output folder), found before any work: the entry points print its one-line message and
+    exit with status 2, without a traceback."""
 
 
 def _shape_str(shape: Sequence[int]) -> str:
@@ -254,3 +261,207 @@ def broadcast_shape(a: Sequence[int], b: Sequence[int], name: str, other: str) -
             raise ValueError(f"{name}: shape {a} does not broadcast with {other}, shape {b}")
         out.append(y if x == 1 else x)
     return tuple(out)
+
+
+# --------------------------------------------------------------------------------------
+# settings and paths given by the user (config keys, command-line arguments): ConfigError
+
+
+def setting_int(value: object, key: str, *, minimum: int | None = None, optional: bool = False) -> int | None:
+    """An integer setting (not a bool, not a fraction) ``>= minimum``; ``None`` if ``optional``.
+
+    Raises:
+        ConfigError: naming ``key``, the allowed values and the value given.
+    """
+    import numbers
+
+    if value is None and optional:
+        return None
+    allowed = "an integer" + (f" >= {minimum}" if minimum is not None else "") + (" or null" if optional else "")
+    if isinstance(value, bool) or not (isinstance(value, numbers.Integral) or (isinstance(value, float) and value.is_integer())):
+        raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"{key}: expected {allowed}, got {value}")
+    return value
+
+
+def setting_number(
+    value: object, key: str, *, low: float | None = None, high: float | None = None,
+    low_open: bool = False, high_open: bool = False, optional: bool = False,
+) -> float | None:
+    """A finite real setting in ``[low, high]`` (``low_open`` / ``high_open`` exclude the ends);
+    ``None`` if ``optional``. NaN and infinity are refused.
+
+    Raises:
+        ConfigError: naming ``key``, the allowed range and the value given.
+    """
+    import math
+    import numbers
+
+    if value is None and optional:
+        return None
+    lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
+    hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
+    rng = " and ".join(x for x in (lo, hi) if x)
+    allowed = "a finite number" + (f" {rng}" if rng else "") + (" or null" if optional else "")
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
+        raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
+    v = float(value)
+    if (low is not None and (v < low or (low_open and v == low))) or (high is not None and (v > high or (high_open and v == high))):
+        raise ConfigError(f"{key}: expected {allowed}, got {value!r}")
+    return v
+
+
+def setting_choice(value: object, key: str, allowed: Iterable[object]) -> object:
+    """A setting that must be one of ``allowed``."""
+    allowed = tuple(allowed)
+    if isinstance(value, bool) and not any(isinstance(a, bool) for a in allowed) or value not in allowed:
+        raise ConfigError(f"{key}: expected one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+    return value
+
+
+def setting_bool(value: object, key: str, *, optional: bool = False) -> bool | None:
+    """A true / false setting (``None`` if ``optional``)."""
+    if value is None and optional:
+        return None
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key}: expected true or false{' or null' if optional else ''}, got {value!r}")
+    return value
+
+
+def setting_device(value: object, key: str) -> str:
+    """A torch device name that this machine has: ``cpu``, ``auto``, ``cuda``, ``cuda:N``, ``mps``."""
+    s = str(value)
+    if s in ("cpu", "auto"):
+        return s
+    try:
+        dev = torch.device(s)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"{key}: expected cpu, auto, cuda or cuda:N, got {value!r}") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"{key}: {s} was asked for, but CUDA is not available here (torch.cuda.is_available() is "
+                              "False); use cpu, or auto (cuda when there is one)")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError(f"{key}: {s} was asked for, but this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type == "mps":
+        if not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+            raise ConfigError(f"{key}: mps was asked for, but it is not available here; use cpu or auto")
+    elif dev.type != "cpu":
+        raise ConfigError(f"{key}: expected cpu, auto, cuda or cuda:N, got {value!r}")
+    return s
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _writable_dir(d: Path) -> bool:
+    """Whether files can be made in ``d``: ``os.access`` and, as it says yes to root on a
+    read-only place (sysfs, a read-only mount), an anonymous temp file made and dropped."""
+    import os
+    import tempfile
+
+    if not (d.is_dir() and os.access(d, os.W_OK | os.X_OK)):
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except OSError:
+        return False
+    return True
+
+
+def check_output_dir(path: str | Path, key: str) -> Path:
+    """A folder outputs will be written into: an existing writable folder, or one that can be
+    made (its nearest existing parent is a writable folder). Nothing is created.
+
+    Raises:
+        ConfigError: ``path`` is a file, or the folder (its parent) is not writable.
+    """
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{key}: {p} is a file, not a folder")
+    q = _nearest_existing(p)
+    if not q.is_dir():
+        raise ConfigError(f"{key}: {p} cannot be made: {q} is a file")
+    if not _writable_dir(q):
+        what = "the folder" if q == p else f"its parent {q}"
+        raise ConfigError(f"{key}: cannot write to {p}: {what} is not writable")
+    return p
+
+
+def check_output_file(path: str | Path, key: str) -> Path:
+    """A file that will be written: not a folder; its folder exists (or can be made) and is
+    writable; an existing file is writable.
+
+    Raises:
+        ConfigError: naming ``key`` and the path.
+    """
+    import os
+
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise ConfigError(f"{key}: {p} is a folder; give a file name (e.g. {p / 'out.json'})")
+    if str(path).endswith(("/", os.sep)):
+        raise ConfigError(f"{key}: {path} names a folder; give a file name")
+    check_output_dir(p.parent, key)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ConfigError(f"{key}: cannot write to {p}: the file is read-only")
+    return p
+
+
+#: The depth readings of people in a room: a depth map whose median valid reading (mm) is
+#: outside this range is in another unit (Kinect-type sensors read about 0.4-8 m).
+DEPTH_MEDIAN_MM = (300.0, 10000.0)
+
+
+def check_depth_units(depth_mm, name: str, *, scale: float = 1.0, raw_max: float | None = None,
+                      flag: str = "--depth-scale") -> float:
+    """Refuse a depth map that is not in millimetres, naming the likely unit.
+
+    Args:
+        depth_mm: ``(..., H, W)`` depth after scaling (numpy array or tensor), 0 = no reading.
+        name: what to name in the error (the file).
+        scale: the mm per stored unit that was applied (said in the error).
+        raw_max: the largest value as stored (before scaling), for the 8-bit hint.
+        flag: the option that sets the scale.
+
+    Returns:
+        the median valid reading in mm.
+
+    Raises:
+        ValueError: no valid reading, or a median outside :data:`DEPTH_MEDIAN_MM`.
+    """
+    import numpy as np
+
+    d = depth_mm.detach().cpu().numpy() if isinstance(depth_mm, torch.Tensor) else np.asarray(depth_mm)
+    valid = d[np.isfinite(d) & (d > 0)]
+    if valid.size == 0:
+        raise ValueError(f"{name}: no depth reading (every pixel is 0 or not a number)")
+    med = float(np.median(valid))
+    lo, hi = DEPTH_MEDIAN_MM
+    if lo <= med <= hi:
+        return med
+    scaled = f" after {flag} {scale:g}" if scale != 1.0 else ""
+    head = (f"{name}: the median depth reading is {med:g}{scaled}, expected millimetres ({lo:g}-{hi:g} for a "
+            f"person in a room)")
+    if med < lo:
+        hints = []
+        if raw_max is not None and raw_max <= 255:
+            hints.append(f"8-bit depth as Cornell's CAD-60 tool writes it (mm = value x 20000/255: {flag} {20000 / 255:.4f})")
+        if med * 1000 / scale >= lo * 0.5 and med < 20 * scale:
+            hints.append(f"metres ({flag} {1000 * scale:g})")
+        if 10 * med >= lo * 0.5 and 10 * med <= hi:
+            hints.append(f"centimetres ({flag} {10 * scale:g})")
+        why = "; it looks like " + " or ".join(hints) if hints else f"; give {flag} (mm per stored unit)"
+    else:
+        hints = [f"tenths of a millimetre ({flag} {0.1 * scale:g})"] if med / 10 <= hi else []
+        if med / 1000 >= lo * 0.5:
+            hints.append(f"micrometres ({flag} {0.001 * scale:g})")
+        why = "; it looks like " + " or ".join(hints) if hints else f"; give {flag} (mm per stored unit)"
+    raise ValueError(head + why)

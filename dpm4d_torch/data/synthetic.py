@@ -50,6 +50,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -65,7 +66,7 @@ import torch
 from ..geometry.camera import CameraRig, PinholeCamera, cad60_perspective
 from ..kinematics import polisphere as ps
 from ..kinematics.body import LIMBS, BodyModel
-from ..io import atomic_write_json, atomic_write_png, load_yaml
+from ..io import atomic_write_json, atomic_write_png, load_yaml, make_temp_dir
 from ..paths import CONFIG_DIR
 
 __all__ = [
@@ -83,6 +84,7 @@ __all__ = [
     "generate_video",
     "generate_dataset",
     "ensure_dataset",
+    "check_dataset_root",
     "main",
 ]
 
@@ -1150,6 +1152,98 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
             r += 1
 
 
+_GENERATOR = "dpm4d_torch.data.synthetic"
+
+
+def _listing(root: Path) -> dict[str, int]:
+    """Every file under ``root`` but the manifest: relative POSIX path -> size in bytes."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file() or p.is_symlink() or not p.is_dir():
+            rel = p.relative_to(root).as_posix()
+            if rel != MANIFEST:
+                out[rel] = p.lstat().st_size
+    return out
+
+
+# what the generator writes (manifests written before the file list was recorded)
+_LAYOUT = re.compile(r"camera\.json|negatives/(RGB|Depth)_\d+\.png|data\d+/(activityLabel\.txt|\d+\.txt"
+                     r"|\d+/(RGB|Depth|Mask)_\d+\.png)")
+
+
+def _foreign(root: Path, manifest: dict) -> list[str]:
+    """The files (and empty folders) under ``root`` that the generator did not write: not in
+    the manifest's file list, or of another size; without a list, not in its layout."""
+    listed = manifest.get("files")
+    have = _listing(root)
+    if isinstance(listed, dict):
+        extra = [k for k, n in have.items() if listed.get(k) != n]
+    else:
+        extra = [k for k in have if not _LAYOUT.fullmatch(k)]
+    parents = {q.as_posix() for k in have for q in Path(k).parents}
+    extra += [p.relative_to(root).as_posix() + "/" for p in sorted(root.rglob("*"))
+              if p.is_dir() and not p.is_symlink() and p.relative_to(root).as_posix() not in parents]
+    return extra
+
+
+def _differences(have: Any, want: dict) -> str:
+    if not isinstance(have, dict):
+        return "its manifest has no parameters"
+    keys = sorted(set(have) | set(want))
+    return ", ".join(f"{k} {have.get(k)!r} -> {want.get(k)!r}" if k != "config_sha256" else "the generator config"
+                     for k in keys if have.get(k) != want.get(k))
+
+
+def _read_manifest(man: Path) -> dict | None:
+    try:
+        data = json.loads(man.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def check_dataset_root(root: str | os.PathLike, params: dict) -> bool:
+    """Whether ``root`` already holds the dataset of ``params`` (:func:`_params`).
+
+    Returns ``False`` when :func:`ensure_dataset` may (re)generate it: ``root`` absent or
+    an empty folder, or a dataset this generator wrote (its manifest says so) with other
+    parameters and nothing in the folder but what the generator wrote.
+
+    Raises:
+        ConfigError: ``root`` is a file, a folder of someone else's (no manifest of this
+            generator), or a generated dataset with other files in it; the message names the
+            folder, what differs and the files in the way. Nothing is deleted.
+    """
+    from .._validation import ConfigError
+
+    root = Path(root)
+    if not root.exists():
+        if root.is_symlink():
+            raise ConfigError(f"data.root: {root} is a broken symbolic link")
+        return False
+    if not root.is_dir():
+        raise ConfigError(f"data.root: {root} is not a folder")
+    man = root / MANIFEST
+    if not man.is_file():
+        if any(root.iterdir()):
+            raise ConfigError(f"data.root: {root} exists and is not a synthetic dataset (no {MANIFEST}); refusing to "
+                              "replace it (choose an empty or new folder for the generated data, or data=cad60 for your own)")
+        return False
+    manifest = _read_manifest(man)
+    if manifest is None or manifest.get("generator") != _GENERATOR:
+        raise ConfigError(f"data.root: {root}/{MANIFEST} is not a manifest of {_GENERATOR}; refusing to replace the folder")
+    if manifest.get("params") == params:
+        return True
+    extra = _foreign(root, manifest)
+    if extra:
+        shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+        raise ConfigError(
+            f"data.root: {root} holds a synthetic dataset of other parameters ({_differences(manifest.get('params'), params)}) "
+            f"and files the generator did not write ({shown}); refusing to replace it: move those files away, or "
+            "choose another data.root")
+    return False
+
+
 def ensure_dataset(
     root: str | os.PathLike,
     subjects: int = 4,
@@ -1163,9 +1257,12 @@ def ensure_dataset(
 ) -> Path:
     """Generate the dataset at ``root`` unless a complete one with the same parameters is there.
 
-    The parameters (and a hash of the generator, polisphere and body configs) are stored in
-    ``root/synthetic.json``, written last; a root whose manifest matches is returned as is.
-    Otherwise the dataset is generated into a temporary sibling folder and renamed into place
+    The parameters (and a hash of the generator, polisphere and body configs) and the list
+    of the files written (with their sizes) are stored in ``root/synthetic.json``, written
+    last; a root whose manifest matches is returned as is. A generated dataset of other
+    parameters is replaced only when nothing but the generator's files is in it
+    (:func:`check_dataset_root`; anything else is refused, nothing of the user's is ever
+    deleted). The dataset is generated into a temporary sibling folder and renamed into place
     (an old ``root`` is moved aside first and then deleted), so a crash never leaves a
     half-written dataset that looks complete.
 
@@ -1173,29 +1270,27 @@ def ensure_dataset(
 
     Returns:
         ``Path(root)``.
+
+    Raises:
+        ConfigError: as :func:`check_dataset_root`.
     """
     root = Path(root)
     cfg = load_generator_config() if config is None else config
     params = _params(subjects, videos, frames, seed, empty_frames, unregistered, cfg)
-    man = root / MANIFEST
-    if man.is_file():
-        try:
-            have = json.loads(man.read_text()).get("params")
-        except (json.JSONDecodeError, AttributeError):
-            have = None
-        if have == params:
-            return root
-    if root.exists() and (not root.is_dir() or (any(root.iterdir()) and not man.is_file())):
-        raise ValueError(
-            f"root: {root} exists and is not a synthetic dataset (no {MANIFEST}); refusing to replace it"
-        )
+    if check_dataset_root(root, params):
+        return root
     root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.tmp-", dir=root.parent))
+    tmp = make_temp_dir(f".{root.name}.tmp-", root.parent)
     try:
         generate_dataset(tmp, subjects, videos, frames, seed, empty_frames, unregistered, cfg, progress)
-        atomic_write_json(tmp / MANIFEST, {"generator": "dpm4d_torch.data.synthetic", "params": params}, sort_keys=True)
+        atomic_write_json(tmp / MANIFEST, {"generator": _GENERATOR, "params": params, "files": _listing(tmp)},
+                          sort_keys=True)
         old = None
         if root.exists():
+            # checked again just before the move: nothing written into it meanwhile is lost
+            if check_dataset_root(root, params):
+                shutil.rmtree(tmp, ignore_errors=True)
+                return root
             old = Path(tempfile.mkdtemp(prefix=f".{root.name}.old-", dir=root.parent))
             os.replace(root, old / root.name)
         os.replace(tmp, root)

@@ -16,11 +16,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from dpm4d_torch.io import atomic_replace_dir, atomic_write_bytes, atomic_write_text
+from dpm4d_torch.io import atomic_replace_dir, atomic_write_bytes, atomic_write_text, dumps_json, make_temp_dir
 
 __all__ = ["PAPER_COLUMNS", "KEYPOINT_ROWS", "paper_table", "parse_paper_table", "write_report"]
 
@@ -206,7 +205,7 @@ def write_report(
             raise ValueError(f"figures: file name {name!r} must be a plain name ending in .png")
     table_md = paper_table(tables, extra_columns=extra_columns, digits=digits)
     out.parent.mkdir(parents=True, exist_ok=True)
-    staged = Path(tempfile.mkdtemp(prefix=f".{out.name}.new.", dir=out.parent))
+    staged = make_temp_dir(f".{out.name}.new.", out.parent)  # the umask's mode, not mkdtemp's 0700
     try:
         lines = [f"# {title}", "", table_md, ""]
         lines += [f"- {n}" for n in notes] + ([""] if notes else [])
@@ -221,9 +220,9 @@ def write_report(
             lines += [f"![{name}]({name})", ""]
         atomic_write_text(staged / "report.md", "\n".join(lines))
         payload = {"tables": tables, "extra_columns": extra_columns or {}}
-        atomic_write_text(staged / "tables.json", json.dumps(_json_safe(payload), indent=2) + "\n")
+        atomic_write_text(staged / "tables.json", dumps_json(_json_safe(payload), indent=2) + "\n")
         if metrics is not None:
-            atomic_write_text(staged / "metrics.json", json.dumps(_json_safe(metrics), indent=2) + "\n")
+            atomic_write_text(staged / "metrics.json", dumps_json(_json_safe(metrics), indent=2) + "\n")
         return atomic_replace_dir(staged, out)
     except BaseException:
         import shutil
