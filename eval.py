@@ -7,9 +7,14 @@ Examples::
 
     python eval.py data=cad60 data.root=DIR data.test_subjects=[4] checkpoint=OUT/model.pt hydra.run.dir=OUT2
     python eval.py +experiment=table2 hydra.run.dir=outputs/table2
+
+A bad setting or folder (:class:`dpm4d_torch._validation.ConfigError`, found before any
+work) is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
+
+import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -18,6 +23,7 @@ from omegaconf import DictConfig, open_dict
 
 @hydra.main(version_base="1.3", config_path="configs", config_name="eval")
 def main(cfg: DictConfig) -> None:
+    from dpm4d_torch._validation import ConfigError
     from dpm4d_torch.evaluation.run import run
 
     hc = HydraConfig.get()
@@ -28,7 +34,11 @@ def main(cfg: DictConfig) -> None:
     def composer(config_name: str, overrides: list[str]) -> DictConfig:
         return hydra.compose(config_name=config_name, overrides=list(overrides))
 
-    m = run(cfg, composer=composer, overrides=list(hc.overrides.task))
+    try:
+        m = run(cfg, composer=composer, overrides=list(hc.overrides.task))
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
     rows = m["rows"] if "rows" in m else {"model": m}
     for name, r in rows.items():
         pck = r.get("pck@0.1", {}).get("mean")

@@ -740,8 +740,11 @@ def _summary(groups: dict) -> dict:
 
 
 def write_json(path: str | os.PathLike, data: Any) -> Path:
-    """``data`` as indented JSON, atomically; NaN written as ``null``."""
-    return atomic_write_text(path, json.dumps(_json_safe(data), indent=2, sort_keys=False) + "\n")
+    """``data`` as indented JSON, atomically; NaN and infinity written as ``null``
+    (``dpm4d_torch.io.dumps_json``: strict JSON)."""
+    from dpm4d_torch.io import dumps_json
+
+    return atomic_write_text(path, dumps_json(_json_safe(data), indent=2, sort_keys=False) + "\n")
 
 
 def _json_safe(x: Any) -> Any:
@@ -868,10 +871,16 @@ def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str]
         unknown = [n for n in only if n not in names]
         if unknown:
             raise ValueError(f"experiment.only: unknown rows {unknown}; rows: {names}")
-    for row in exp.rows:
+    from dpm4d_torch._config_checks import check_eval_config, check_train_config
+
+    rows = [r for r in exp.rows if only is None or str(r.name) in only]
+    for row in rows:  # every row's configs checked before the first row's work
+        eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
+        check_eval_config(eval_cfg, checkpoint=row.get("checkpoint") is not None)
+        if train_cfg is not None:
+            check_train_config(train_cfg)
+    for row in rows:
         name = str(row.name)
-        if only is not None and name not in only:
-            continue
         eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
         ckpt = row.get("checkpoint")
         if ckpt is None:
@@ -904,12 +913,18 @@ def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] 
     """
     if cfg.get("out_dir") is None:
         raise ValueError("out_dir: where to write metrics.json / report.md is not set")
+    from dpm4d_torch._config_checks import check_eval_config
     from dpm4d_torch.allocator import retain_freed_memory
+    from dpm4d_torch.io import output_lock
 
+    check_eval_config(cfg)  # every setting, the model, data and output folders, before any work (ConfigError)
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
-    if cfg.get("experiment") is not None:
-        return run_experiment(cfg, composer, overrides)
-    return evaluate_config(cfg, cfg.out_dir).metrics
+    out = Path(str(cfg.out_dir))
+    out.mkdir(parents=True, exist_ok=True)
+    with output_lock(out, ".eval.lock", "an evaluation"):
+        if cfg.get("experiment") is not None:
+            return run_experiment(cfg, composer, overrides)
+        return evaluate_config(cfg, cfg.out_dir).metrics
 
 
 # --------------------------------------------------------------------------------------

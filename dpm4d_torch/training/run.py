@@ -38,6 +38,8 @@ The library never imports hydra; objects are built from ``_target_`` with the sm
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import dataclasses
 import json
 import math
@@ -49,6 +51,7 @@ from typing import Any, Sequence
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from dpm4d_torch.io import dumps_json, output_lock
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
 from dpm4d_torch.training.examples import (
@@ -315,6 +318,7 @@ def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interva
 class _Trainer:
     def __init__(self, cfg: dict, ctx: D.Context):
         self.cfg = cfg
+        self.given = copy.deepcopy(cfg)  # as given (before train.by_skeleton): what a resume compares
         self.tc = cfg["train"]
         self.ctx = ctx
         self.dtype = _DTYPES[str(self.tc.get("dtype", "float32"))]
@@ -742,6 +746,7 @@ class _Trainer:
             "alpha": self.alpha_state(),
             "log": self.log,
             "world": self.ctx.world,
+            "config": self.given,
         }
         _atomic_save(state, self.out / STATE_FILE)
 
@@ -932,7 +937,7 @@ class _Trainer:
             }
             self.log.append(rec)
             if self.ctx.main:
-                _atomic_text(self.out / "log.jsonl", "".join(json.dumps(x) + "\n" for x in self.log))
+                _atomic_text(self.out / "log.jsonl", "".join(dumps_json(x) + "\n" for x in self.log))
             bar.update(1)
             bar.set_postfix(obj=f"{obj:.3f}", neg=n_neg, pos=f"{rec['pos_score_mean']:.2f}" if pos_scores.numel() else "-")
             self.info(f"round {r}: objective {obj:.4f}, {n_pos} positives (mean score {rec['pos_score_mean']}), "
@@ -1112,9 +1117,13 @@ def run(cfg: Any) -> Path:
             raise ValueError(f"cfg.{key}: missing (configs/train.yaml composes model, features, data, segmentation, train)")
     if not c.get("out_dir"):
         raise ValueError("cfg.out_dir: missing (train.py sets it from hydra.run.dir)")
+    from dpm4d_torch._config_checks import check_resume, check_train_config
+
+    check_train_config(c)  # every setting, the data and output folders, before any work (ConfigError)
     out = Path(c["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
     ctx = D.init(c["train"].get("distributed", {}).get("backend") if c["train"].get("distributed") else None)
+    held = contextlib.ExitStack()
     # the same seed gives the same model: deterministic kernels (index_put with accumulation
     # in the backward of the template gathers is otherwise order-dependent on CPU)
     was_det = torch.are_deterministic_algorithms_enabled()
@@ -1128,6 +1137,9 @@ def run(cfg: Any) -> Path:
     if c["train"].get("compile") is not None:
         kernels.use_compiled(bool(c["train"]["compile"]))
     try:
+        if ctx.main:  # one training per output folder (the lock of a dead process is taken over)
+            held.enter_context(output_lock(out, ".train.lock", "a training"))
+        check_resume(c, out / STATE_FILE)  # the state of another config is refused, not mixed in
         trainer = _Trainer(c, ctx)
         trainer.setup()
         summary = trainer.train()
@@ -1138,4 +1150,5 @@ def run(cfg: Any) -> Path:
         torch.use_deterministic_algorithms(was_det, warn_only=was_warn)
         kernels.use_compiled(was_compiled)
         D.shutdown(ctx)
+        held.close()
     return out / "model.pt"

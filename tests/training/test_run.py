@@ -108,6 +108,15 @@ def test_same_seed_same_model_and_resume(trained, scenes, tmp_path):
     assert a.keys() == c.keys() and all(torch.equal(a[k], c[k]) for k in a)
     log = [json.loads(l) for l in (out_c / "log.jsonl").read_text().splitlines()]
     assert [r["round"] for r in log] == [0, 1]
+    # the state keeps its config: a resume with another one is refused, the state untouched
+    from dpm4d_torch._validation import ConfigError
+
+    other = tiny_cfg(root, out_c, rounds=3)
+    other.model.num_types = 3
+    state = (out_c / STATE_FILE).read_bytes()
+    with pytest.raises(ConfigError, match=r"model.num_types: 2 -> 3\); resuming would mix the two"):
+        run(other)
+    assert (out_c / STATE_FILE).read_bytes() == state
 
 
 def test_bad_config_names_the_key(tmp_path):
