@@ -26,7 +26,7 @@ from dpm4d_torch._validation import (
     setting_number,
 )
 
-__all__ = ["check_train_config", "check_eval_config", "check_resume", "RESUME_IGNORED"]
+__all__ = ["check_train_config", "check_eval_config", "check_resume", "check_model_file", "RESUME_IGNORED"]
 
 #: Settings that may change between a training run and its resumption: they do not change
 #: the model (bars, messages, pictures, the compiled kernels give the same numbers, where
@@ -75,6 +75,11 @@ def _subjects(value: Any, key: str) -> list[int]:
     if not isinstance(value, (list, tuple)) or not value:
         raise ConfigError(f"{key}: expected a non-empty list of subject numbers (e.g. [1, 2, 3]), got {value!r}")
     return [setting_int(v, f"{key}[{i}]", minimum=1) for i, v in enumerate(value)]
+
+
+def check_model_file(value: Any, key: str) -> Path:
+    """A model file named in a config (``shared:REL`` allowed) that exists."""
+    return _existing_file(value, key)
 
 
 def _existing_file(value: Any, key: str) -> Path:
@@ -208,7 +213,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     """Every setting ``evaluation.run.run`` reads, the model file, the data and the output folder.
 
     With ``cfg.experiment`` the rows' own configs are checked by ``run_experiment``; here the
-    run's ``eval`` settings, the output folder and the rows' named checkpoints.
+    run's ``eval`` settings, the output folder and ``experiment.model_cache``.
 
     Args:
         cfg: the composed ``configs/eval.yaml`` with ``out_dir`` set.
@@ -251,10 +256,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
             from dpm4d_torch.evaluation.run import resolve_path
 
             check_output_dir(resolve_path(exp["model_cache"]), "experiment.model_cache")
-        for i, row in enumerate(exp.get("rows") or []):
-            if isinstance(row, Mapping) and row.get("checkpoint") is not None:
-                _existing_file(row["checkpoint"], f"experiment.rows[{i}].checkpoint ({row.get('name')})")
-        return
+        return  # the rows (those experiment.only selects): run_experiment checks each one's configs
     if checkpoint:  # (an experiment row's model is trained first: no file yet)
         if c.get("checkpoint") is None:
             raise ConfigError("checkpoint: no model to evaluate (give checkpoint=OUT/model.pt or a pose-release .mat)")

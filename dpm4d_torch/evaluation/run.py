@@ -871,12 +871,14 @@ def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str]
         unknown = [n for n in only if n not in names]
         if unknown:
             raise ValueError(f"experiment.only: unknown rows {unknown}; rows: {names}")
-    from dpm4d_torch._config_checks import check_eval_config, check_train_config
+    from dpm4d_torch._config_checks import check_eval_config, check_model_file, check_train_config
 
     rows = [r for r in exp.rows if only is None or str(r.name) in only]
     for row in rows:  # every row's configs checked before the first row's work
         eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
-        check_eval_config(eval_cfg, checkpoint=row.get("checkpoint") is not None)
+        if row.get("checkpoint") is not None:
+            check_model_file(row.checkpoint, f"experiment.rows.{row.name}.checkpoint")
+        check_eval_config(eval_cfg, checkpoint=False)
         if train_cfg is not None:
             check_train_config(train_cfg)
     for row in rows:

@@ -332,3 +332,12 @@ def test_two_trainings_in_one_folder(tmp_path, capsys):
     assert _one_line(err) == (f"error: {out}: in use by a training of process {os.getpid()} (lock file {out}/.train.lock); "
                               "wait for it to end, or choose another output folder")
     assert _written(out) == set() and not data.exists()
+
+
+def test_experiment_rows_checked_before_the_first_row(tmp_path, capsys):
+    """+experiment=table3: a row's missing model file is found before any row trains or runs."""
+    out, missing = tmp_path / "out", tmp_path / "none.mat"
+    code, err = _app("eval.py", ["+experiment=table3", f"experiment.rows.0.checkpoint={missing}",
+                                 f"data.root={tmp_path / 'd'}", f"hydra.run.dir={out}"], capsys)
+    assert code == 2 and _one_line(err) == f"error: experiment.rows.dpm.checkpoint: no such file: {missing}"
+    assert _written(out) == set() and not (tmp_path / "d").exists()
