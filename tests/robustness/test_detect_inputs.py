@@ -133,6 +133,9 @@ def test_image_size_is_bounded_from_the_header(buffy, image, tmp_path, capsys):
     png = tmp_path / "p.png"
     cv2.imwrite(str(png), np.zeros((31, 47, 3), np.uint8))
     assert image_size(png) == (47, 31)
+    bmp = tmp_path / "p.bmp"  # other formats: PIL's lazy header read
+    cv2.imwrite(str(bmp), np.zeros((13, 17, 3), np.uint8))
+    assert image_size(bmp) == (17, 13)
     # a JPEG whose frame header claims 8000 x 8000: refused from the header, never decoded
     i = next(k for k in range(2, len(data) - 1) if data[k] == 0xFF and data[k + 1] in (0xC0, 0xC2))
     data[i + 5:i + 9] = (8000).to_bytes(2, "big") * 2
