@@ -183,9 +183,16 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
         if k in tc:
             setting_bool(tc[k], f"train.{k}")
     setting_bool(tc.get("compile"), "train.compile", optional=True)
-    if tc.get("init_from"):
-        _existing_file(tc["init_from"], "train.init_from")
+    for k in ("init_from", "init_rgb_from"):
+        if tc.get(k):
+            _existing_file(tc[k], f"train.{k}")
+    if tc.get("init_from") and tc.get("init_rgb_from"):
+        raise ConfigError("train.init_from and train.init_rgb_from: give one (a whole published model, or the RGB "
+                          "templates of its parts)")
     sg = _mapping(tc.get("sgd"), "train.sgd")
+    _opt(sg, "prior", "train.sgd", lambda v, k: setting_choice(str(v), k, ("auto", "zero", "init")))
+    if str(sg.get("prior", "auto")) == "init" and str(sg.get("solver", "")) == "dual":
+        raise ConfigError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use train.sgd.solver=full_batch")
     _opt(sg, "C", "train.sgd", setting_number, low=0, low_open=True)
     _opt(sg, "pos_weight", "train.sgd", setting_number, low=0, low_open=True)
     _opt(sg, "solver", "train.sgd", lambda v, k: setting_choice(str(v), k, ("dual", "full_batch", "minibatch")))
@@ -205,6 +212,9 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     for k in ("max_frames", "max_per_image", "per_round"):
         _opt(nc, k, "train.negatives", setting_int, minimum=1, optional=True)
     _opt(nc, "thresh", "train.negatives", setting_number)
+    strips = nc.get("from_positive_frames")
+    if not (strips is None or (isinstance(strips, str) and strips.strip().lower() == "all")):
+        setting_int(strips, "train.negatives.from_positive_frames (or 'all')", minimum=0)
     if data:
         check_data(c["data"], "train_subjects")
 

@@ -341,3 +341,31 @@ def test_experiment_rows_checked_before_the_first_row(tmp_path, capsys):
                                  f"data.root={tmp_path / 'd'}", f"hydra.run.dir={out}"], capsys)
     assert code == 2 and _one_line(err) == f"error: experiment.rows.dpm.checkpoint: no such file: {missing}"
     assert _written(out) == set() and not (tmp_path / "d").exists()
+
+
+def test_new_training_settings_are_checked_before_the_work():
+    """The prior, the RGB start and the background strips: a bad value names its key."""
+    import copy
+
+    import yaml
+
+    from dpm4d_torch._config_checks import ConfigError, check_train_config
+    from dpm4d_torch.paths import CONFIG_DIR
+
+    tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    base = {"model": {"skeleton": "dpm10", "num_types": 6, "filter_size": 5, "interval": 5}, "train": tc,
+            "features": {"_target_": "dpm4d_torch.features.backbone.HogRGBDBackbone"}, "segmentation": None, "data": {}}
+    for key, value, match in [(("sgd", "prior"), "centre", "train.sgd.prior"),
+                              (("negatives", "from_positive_frames"), -2, "from_positive_frames"),
+                              (("negatives", "from_positive_frames"), "most", "from_positive_frames"),
+                              (("init_rgb_from",), "/no/such/model.mat", "train.init_rgb_from")]:
+        cfg = copy.deepcopy(base)
+        node = cfg["train"]
+        for k in key[:-1]:
+            node = node[k]
+        node[key[-1]] = value
+        with pytest.raises(ConfigError, match=match):
+            check_train_config(cfg, data=False)
+    ok = copy.deepcopy(base)
+    ok["train"]["negatives"]["from_positive_frames"] = "all"
+    check_train_config(ok, data=False)
