@@ -1,0 +1,175 @@
+"""The IK candidate search of one batch (steps 3-4 of :func:`~dpm4d_torch.kinematics.lifting.lift_pose`).
+
+A candidate limb is the plain DH elbow/knee of one elbow branch (eqs. 9-11, the hand / foot
+the target), turned by a swivel angle about the base -> end line, with the base (shoulder /
+hip) and the end each moved along its viewing ray (the lifted depth is the surface's, the
+joint lies an unknown distance behind it). Candidates are scored by the depth evidence
+(:class:`~dpm4d_torch.kinematics.lifting.evidence._LimbEvidence`): one coarse grid of
+swivel x branch x end hypothesis x base shift x end shift, then finer grids around the
+cheapest candidate.
+
+Shapes: ``B`` frames, the four limbs, ``K`` candidates per limb; mm in the camera frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+
+from dpm4d_torch.kinematics.body import axis_angle_matrix
+from dpm4d_torch.kinematics.ik import _position_ik
+from dpm4d_torch.kinematics.lifting.temporal import _TemporalChooser
+
+
+def _rotate_about(v, axis, angle):
+    """Rotate ``v (..., 3)`` about unit ``axis (..., 3)`` by ``angle (...)``."""
+    return (axis_angle_matrix(axis, angle) @ v.unsqueeze(-1)).squeeze(-1)
+
+
+class _Choice(NamedTuple):
+    """The chosen candidate of each limb, ``(B, 4)`` or ``(B, 4, 3)``."""
+
+    swivel: torch.Tensor  # (B, 4) rad
+    branch: torch.Tensor  # 0: elbow +1, 1: elbow -1
+    end_hypothesis: torch.Tensor  # which end hypothesis (0: the lifted end)
+    base_shift: torch.Tensor  # mm along the base's viewing ray
+    end_shift: torch.Tensor  # mm along the end's viewing ray
+    cost: torch.Tensor
+    middle: torch.Tensor  # (B, 4, 3) the elbow / knee
+    base: torch.Tensor  # the shoulder / hip
+    end: torch.Tensor  # the hand / foot
+    q123: torch.Tensor  # (B, 4, 3)
+    reachable: torch.Tensor  # (B, 4)
+    admissible: torch.Tensor  # (B, 4) some candidate within the limits
+
+
+class _CandidateSearch:
+    """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays."""
+
+    def __init__(self, body, lengths, base_rot, base, ends, base_ray, evidence, st):
+        dt, dev = base.dtype, base.device
+        self.base_rot, self.base, self.base_ray, self.evidence, self.st = base_rot, base, base_ray, evidence, st
+        self.ends = ends  # (B, 4, G, 3): the end hypotheses, each moved along its own ray
+        self.end_rays = ends / ends.norm(dim=-1, keepdim=True)
+        self.hypotheses = ends.shape[2]
+        dh = body.dh_tables(dt, dev).unsqueeze(0).repeat(lengths.shape[0], 1, 1, 1)  # (B, 4, 6, 4)
+        dh[:, :, 1, 2], dh[:, :, 2, 2] = lengths[..., 0], lengths[..., 1]
+        self.dh = dh.unsqueeze(2)  # (B, 4, 1, 6, 4): broadcasts over (B, 4, K)
+        self.lim = body.limits.to(dt).to(dev)[:, None, :3]  # (4, 1, 3, 2)
+        self.len = lengths  # (B, 4, 2)
+        self.swl = body.swivel_limits.to(dt).to(dev)  # (4, 2)
+
+    def evaluate(self, phi, branch, hyp, ds, dh):
+        """All ``(B, 4, K)`` (swivel, branch, end hypothesis, base and end shifts) -> cost
+        ``(B, 4, K)``, elbow E, base S, end H ``(B, 4, K, 3)``, q123 ``(B, 4, K, 3)``, reach, admissible."""
+        S = self.base.unsqueeze(2) + ds.unsqueeze(-1) * self.base_ray.unsqueeze(2)
+        if self.hypotheses == 1:
+            H = self.ends + dh.unsqueeze(-1) * self.end_rays
+        else:
+            ix = hyp.unsqueeze(-1).expand(*hyp.shape, 3)
+            H = torch.gather(self.ends, 2, ix) + dh.unsqueeze(-1) * torch.gather(self.end_rays, 2, ix)
+        v = H - S
+        Rb = self.base_rot.unsqueeze(2)
+        p = (Rb.transpose(-1, -2) @ v.unsqueeze(-1)).squeeze(-1)
+        e = torch.where(branch == 0, 1.0, -1.0).to(p.dtype)
+        # the elbow point of branch e: (elbow e, shoulder +1) or, the same point, (elbow -e, shoulder -1)
+        qs, within = [], []
+        for ee, sgn in ((e, 1.0), (-e, -1.0)):
+            q123, ok, D = _position_ik(self.dh, p, ee, torch.full_like(e, sgn))
+            w = torch.remainder(q123 + math.pi, 2 * math.pi) - math.pi
+            within.append(((w >= self.lim[..., 0] - 1e-9) & (w <= self.lim[..., 1] + 1e-9)).all(-1))
+            qs.append(q123)
+        q = torch.where(within[0].unsqueeze(-1), qs[0], qs[1])
+        adm = within[0] | within[1]
+        reach = ok
+        th1 = qs[0][..., 0] + self.dh[..., 0, 0]
+        th2 = qs[0][..., 1] + self.dh[..., 1, 0]
+        a2 = self.len[..., :1]  # (B, 4, 1)
+        eb = a2.unsqueeze(-1) * torch.stack(
+            [torch.cos(th1) * torch.cos(th2), torch.sin(th1) * torch.cos(th2), torch.sin(th2)], -1)
+        e0 = (Rb @ eb.unsqueeze(-1)).squeeze(-1)
+        axis = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        E = S + _rotate_about(e0, axis, phi)
+        adm = adm & (phi >= self.swl[:, :1] - 1e-9) & (phi <= self.swl[:, 1:] + 1e-9)
+        cost = self.evidence.cost(S, E, H) + self.evidence.detected_cost(E) + self.st.swivel_prior * (phi / math.pi) ** 2
+        if self.st.depth_search > 0:
+            cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
+        return cost, E, S, H, q, reach, adm
+
+    def best(self, phi, branch, hyp, ds, dh, any_adm=None, extra=None, index=None) -> _Choice:
+        """The cheapest candidate; ``any_adm (B, 4)``: False where the limits are relaxed
+        (default: where no candidate given here is within them). ``extra(S, E) -> (B, 4, K)``
+        adds a cost; ``index(cost, E, S) -> (B, 4, 1)`` picks the candidate instead of the
+        argmin (the temporal smoothing)."""
+        cost, E, S, H, q, reach, adm = self.evaluate(phi, branch, hyp, ds, dh)
+        total = cost if extra is None else cost + extra(S, E)
+        if any_adm is None:
+            any_adm = adm.any(-1)
+        adm = adm | ~any_adm.unsqueeze(-1)
+        total = torch.where(adm, total, torch.full_like(total, float("inf")))
+        k = total.argmin(-1, keepdim=True) if index is None else index(total, E, S)
+
+        def pick(x):
+            if x.dim() == 3:
+                return torch.gather(x, -1, k).squeeze(-1)
+            return torch.gather(x, 2, k.unsqueeze(-1).expand(*k.shape, x.shape[-1])).squeeze(2)
+
+        return _Choice(pick(phi), pick(branch), pick(hyp), pick(ds), pick(dh), pick(cost), pick(E), pick(S), pick(H),
+                       pick(q), pick(reach), any_adm)
+
+
+def _search_limbs(search: _CandidateSearch, searched, inferred, temporal, st) -> _Choice:
+    """The coarse grid, then ``refine_rounds`` finer grids around its best (steps 3-4).
+
+    ``searched (B, 4)``: ends hidden behind an occluder, whose depth is searched over
+    ``± occluded_search`` mm instead of ``± depth_search``; ``temporal``: ``(sequence,
+    previous)`` or None (the coarse choice of keyed rows is then a Viterbi over the video).
+    """
+    base = search.base
+    B, dt, dev = base.shape[0], base.dtype, base.device
+    swl = search.swl
+    t = torch.linspace(0, 1, st.swivel_steps, dtype=dt, device=dev)
+    swivel_grid = swl[:, :1] + t * (swl[:, 1:] - swl[:, :1])  # (4, N)
+    shifts = torch.linspace(-st.depth_search, st.depth_search, st.depth_steps, dtype=dt, device=dev) \
+        if st.depth_steps > 1 else torch.zeros(1, dtype=dt, device=dev)
+    swivel_step = (swl[:, 1:] - swl[:, :1]) / max(st.swivel_steps - 1, 1)  # (4, 1)
+    # coarse: both branches x the coarse swivel grid x the end hypotheses x the base- and
+    # end-shift grids (the order matters: _TemporalChooser reads (swivel, branch) states first)
+    N, M, G = swivel_grid.shape[1], shifts.numel(), search.hypotheses
+    i_swivel, i_branch, i_hyp, i_base, i_end = torch.meshgrid(
+        torch.arange(N, device=dev), torch.arange(2, device=dev), torch.arange(G, device=dev),
+        torch.arange(M, device=dev), torch.arange(M, device=dev), indexing="ij")
+    phi = swivel_grid[:, i_swivel.flatten()].expand(B, 4, -1)
+    branch = i_branch.flatten().expand(B, 4, -1)
+    hyp = i_hyp.flatten().expand(B, 4, -1)
+    base_scale = st.base_depth_search / st.depth_search if st.depth_search > 0 else 1.0
+    # "search": a hidden end's depth along its ray is searched over +- occluded_search mm
+    end_scale = torch.where(searched, torch.full_like(base[..., 0], st.occluded_search / max(st.depth_search, 1e-9)),
+                            torch.ones_like(base[..., 0])).unsqueeze(-1)  # (B, 4, 1)
+    base_shift = (shifts * base_scale)[i_base.flatten()].expand(B, 4, -1)
+    end_shift = shifts[i_end.flatten()].expand(B, 4, -1) * end_scale
+    chooser = None
+    if temporal is not None:
+        chooser = _TemporalChooser(temporal[0], temporal[1], inferred, N, G * M * M, st)
+    best = search.best(phi, branch, hyp, base_shift, end_shift, index=chooser)
+    any_adm = best.admissible
+    refine_extra = None if chooser is None else chooser.neighbour_cost
+    three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
+    # fine: swivel +- one (then half, ...) coarse step, shifts +- half (then a quarter, ...)
+    # of a shift step; refine_rounds rounds
+    shift_step = (shifts[1] - shifts[0]) / 2 if shifts.numel() > 1 else torch.zeros((), dtype=dt, device=dev)
+    if st.refine_steps > 1:
+        f = torch.linspace(-1, 1, st.refine_steps, dtype=dt, device=dev)
+        g3 = three if shifts.numel() > 1 else torch.zeros(1, dtype=dt, device=dev)
+        f_swivel, f_base, f_end = torch.meshgrid(f, g3, g3, indexing="ij")
+        for r in range(max(st.refine_rounds, 1)):
+            shrink = 0.5 ** r
+            phi2 = (best.swivel.unsqueeze(-1) + f_swivel.flatten() * swivel_step * shrink).clamp(swl[:, :1], swl[:, 1:])
+            base2 = best.base_shift.unsqueeze(-1) + f_base.flatten() * shift_step * base_scale * shrink
+            end2 = best.end_shift.unsqueeze(-1) + f_end.flatten() * shift_step * shrink * end_scale
+            branch2 = best.branch.unsqueeze(-1).expand_as(phi2)
+            hyp2 = best.end_hypothesis.unsqueeze(-1).expand_as(phi2)
+            best = search.best(phi2, branch2, hyp2, base2, end2, any_adm, extra=refine_extra)
+    return best
