@@ -10,7 +10,8 @@
 2. The lifting step on a synthetic scene (:func:`synthetic_scene`: the body model posed at
    random, rendered as polispheres): elbow and knee 3-D error (median, 75th and 90th
    percentile, mm) from the true 2-D shoulders, hands, hips, feet and the rendered depth,
-   and the time per frame.
+   and the time per frame (median of warm calls; the process's first call, which imports
+   ``pytorch_kinematics`` and builds the body's chains, apart).
 """
 
 from __future__ import annotations
@@ -123,18 +124,22 @@ def main(argv: list[str] | None = None) -> int:
 
         sc = synthetic_scene(args.scene, seed=1)
         lj = sc.body.limb_joints
-        t0 = time.perf_counter()
         j2 = sc.joints_2d.clone()
         j2[:, lj[:, 1]] = float("nan")  # a model without elbow/knee parts
+        # the process's first call also imports pytorch_kinematics and builds the body's chains
+        t0 = time.perf_counter()
+        lift_pose(j2[:1], sc.depth[:1], sc.camera, sc.body, spec=sc.spec)
+        cold = time.perf_counter() - t0
         res = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec)
-        dt = time.perf_counter() - t0
+        dt = median_seconds(lambda: lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec), repeats=3, warmup=0)
         e = (res.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
         e_end = (res.joints_3d[:, lj[:, [0, 2]].flatten()] - sc.joints_3d[:, lj[:, [0, 2]].flatten()]).norm(dim=-1)
         print(
             f"lifting, {args.scene} synthetic frames (true 2-D ends + rendered depth): elbow/knee error "
             f"median {e.median():.1f} mm, q75 {e.quantile(0.75):.1f}, q90 {e.quantile(0.9):.1f} "
             f"(arms {e[:, :2].median():.1f}, legs {e[:, 2:].median():.1f}); shoulders/hands/hips/feet median "
-            f"{e_end.median():.1f} mm; {dt / args.scene * 1e3:.0f} ms per frame (one call)"
+            f"{e_end.median():.1f} mm; {dt / args.scene * 1e3:.1f} ms per frame ({args.scene} frames per call, median "
+            f"of 3; the process's first call, one frame: {cold:.2f} s)"
         )
     if args.videos > 0:
         _generator_check(args.videos)

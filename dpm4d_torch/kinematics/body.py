@@ -242,6 +242,14 @@ class BodyModel:
         t[:, 5, 1] = self.end_offset
         return t.to(dtype=dtype, device=device)
 
+    def chains(self, dtype: torch.dtype = torch.float64) -> tuple:
+        """The four limbs as ``pytorch_kinematics.SerialChain`` (``LIMBS`` order) built from
+        :meth:`dh_tables` (:func:`~dpm4d_torch.kinematics.dh.limb_chains`, cached); frame names
+        ``{limb}_frame0 .. {limb}_frame6`` (frame 2 the elbow / knee, 3 the wrist / ankle centre)."""
+        from dpm4d_torch.kinematics.dh import limb_chains
+
+        return limb_chains(self.dh_tables(dtype), LIMBS)
+
     def base_frames(self, root: torch.Tensor) -> torch.Tensor:
         """Each limb's base frame in the camera frame: ``root (B, 4, 4)`` -> ``(B, 4, 4, 4)``."""
         root = check_transform(root, "root")

@@ -12,20 +12,32 @@ link ``k``; joint ``k + 1`` turns about the z axis of frame ``k``. For the limb 
 origin, frame 2's origin is the elbow/knee, frame 3's origin the wrist/ankle centre (where
 the axes of joints 4-6 meet), and frame 6 the hand/foot (``d6`` beyond the wrist centre).
 
-Two views of the same kinematics are provided: :func:`forward_kinematics`, a batched
-tensor kernel, and :func:`build_chain`, a ``pytorch_kinematics`` chain (used for its
-Jacobian and as an independent check). ``pytorch_kinematics`` has no DH builder: each DH
-row becomes a revolute frame about z preceded by the fixed part ``Tz(d)·Tx(a)·Rx(alpha)`` of
-the row before it, with the theta offset folded into the joint's fixed offset.
+Three views of the same kinematics are provided: :func:`forward_kinematics`, a batched
+tensor kernel of eq. 8; :func:`build_chain` / :func:`limb_chains`, ``pytorch_kinematics``
+chains (the body's limbs on the joint-inference path: their Jacobian for the IK's numerical
+check and refinement); and :class:`ChainPoints`, the position of one frame of each of several
+chains generated from those chains' own parameters (their fixed offsets and joint axes), the
+lifting's candidate evaluator. ``pytorch_kinematics`` has no DH builder: each DH row becomes a
+revolute frame about z preceded by the fixed part ``Tz(d)·Tx(a)·Rx(alpha)`` of the row before
+it, with the theta offset folded into the joint's fixed offset.
+
+Why :class:`ChainPoints` beside the chains: the lifting scores some 60,000 candidate limbs a
+call, and for 15,600 joint vectors ``chain.forward_kinematics_tensor`` takes 37 ms to the
+elbow frame (204 ms for all 13 frames, float64, one thread: it multiplies every frame's 4 x 4
+matrices) where :class:`ChainPoints` carries one point right to left through the chain's
+fixed transforms and joint rotations in under 1 ms. It is tested equal to the chain to 1e-9
+mm in float64.
 """
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import torch
 
 from dpm4d_torch._validation import check_dh_table, check_finite, check_tensor
 
-__all__ = ["dh_matrices", "forward_kinematics", "build_chain", "DH_COLUMNS"]
+__all__ = ["dh_matrices", "forward_kinematics", "build_chain", "limb_chains", "sub_chain", "ChainPoints", "DH_COLUMNS"]
 
 #: Column order of a DH table row.
 DH_COLUMNS = ("theta_offset", "d", "a", "alpha")
@@ -175,3 +187,199 @@ def build_chain(dh_table: torch.Tensor, name: str = "limb"):
         parent = dframe
     chain = pk.Chain(root, dtype=dtype)
     return pk.SerialChain(chain, f"{name}_frame6", dtype=dtype)
+
+
+#: chains of :func:`limb_chains`, by their tables' values and dtype (built once per process)
+_CHAINS: dict = {}
+
+
+def limb_chains(dh_tables: torch.Tensor, names: Sequence[str] | None = None) -> tuple:
+    """One ``pytorch_kinematics.SerialChain`` per DH table (:func:`build_chain`), cached.
+
+    Args:
+        dh_tables: ``(L, 6, 4)`` DH tables (e.g. ``BodyModel.dh_tables()``: the body's four
+            limbs, ``configs/body/*.yaml``), floating; the chains have its dtype (on the CPU).
+        names: ``L`` frame-name prefixes (default ``limb0 .. limb{L-1}``).
+
+    Returns:
+        A tuple of ``L`` chains; the same objects for equal tables (the chains are built once).
+    """
+    dh = check_dh_table(dh_tables, "dh_tables")
+    if dh.dim() != 3:
+        raise ValueError(f"dh_tables: expected (L, 6, 4), got {tuple(dh.shape)}")
+    names = tuple(f"limb{i}" for i in range(dh.shape[0])) if names is None else tuple(names)
+    if len(names) != dh.shape[0]:
+        raise ValueError(f"names: expected {dh.shape[0]} names, got {len(names)}")
+    key = (tuple(dh.detach().cpu().double().flatten().tolist()), dh.dtype, names)
+    hit = _CHAINS.get(key)
+    if hit is None:
+        if len(_CHAINS) > 64:
+            _CHAINS.clear()
+        hit = _CHAINS[key] = tuple(build_chain(t.cpu(), n) for t, n in zip(dh, names))
+    return hit
+
+
+def _point_tables(chain, frame_name: str) -> tuple[list, list, list]:
+    """A serial chain's path to ``frame_name`` as ``(fixed, axes, point)``: per joint on the
+    path, the fixed ``(3, 4)`` transform in front of it (the product of the chain's static
+    offsets since the previous joint) and its unit axis ``(3,)``; and the frame's origin in
+    the last joint's frame. All from the chain's flattened parameters (``_static_offsets``,
+    ``joint_indices``, ``axes``, ``parents_indices``), as Python floats (the chain is float64)."""
+    if frame_name not in chain.frame_to_idx:
+        raise ValueError(f"frame_name: the chain has no frame {frame_name!r}")
+    path = chain.parents_indices[chain.frame_to_idx[frame_name]].tolist()
+    static = chain._static_offsets.to(torch.float64)
+    fixed, axes, joints = [], [], []
+    M = torch.eye(4, dtype=torch.float64)
+    for f in path:
+        M = M @ static[f]
+        j = int(chain.joint_indices[f])
+        if j >= 0:
+            if chain.joint_type_indices[f] != 1:
+                raise ValueError(f"chain: joint {j} is not revolute")
+            fixed.append(M[:3].tolist())
+            axes.append(chain.axes[j].to(torch.float64).tolist())
+            joints.append(j)
+            M = torch.eye(4, dtype=torch.float64)
+    if joints != list(range(len(joints))):
+        raise ValueError(f"chain: the joints on the path to {frame_name!r} are not 0..{len(joints) - 1} in order")
+    return fixed, axes, M[:3, 3].tolist()
+
+
+class ChainPoints:
+    """The origin of one frame of each of ``L`` serial chains, for batched joint angles.
+
+    ``p(q) = F_1 R_1(q_1) F_2 R_2(q_2) ··· F_n R_n(q_n) · o``: the fixed transforms ``F_i``,
+    axes of ``R_i`` and point ``o`` are read from the chains (their static offsets and joint
+    axes), so the chains are what this is built from; the kernel only carries the point right
+    to left, elementwise in a fixed order (no BLAS reduction: the same bits on every CPU).
+
+    Args:
+        chains: ``L`` ``pytorch_kinematics.SerialChain`` of revolute joints (e.g.
+            :func:`limb_chains`), whose paths to the frame have the same number ``n`` of joints.
+        frame: frame name suffix; chain ``l``'s frame is the one whose name ends with it (e.g.
+            ``"_frame2"``: the elbow / knee of :func:`build_chain`'s chains).
+
+    Call: ``q (..., L, K, n)`` rad (``L`` chains, ``K`` samples each), floating ->
+    ``(..., L, K, 3)`` in each chain's base frame (mm), same dtype and device.
+
+    Example:
+        >>> dh = torch.zeros(1, 6, 4, dtype=torch.float64); dh[0, 1, 2] = 300.0
+        >>> elbow = ChainPoints(limb_chains(dh), "_frame2")
+        >>> elbow(torch.zeros(1, 1, 2, dtype=torch.float64))[0, 0].tolist()
+        [300.0, 0.0, 0.0]
+    """
+
+    def __init__(self, chains: Sequence, frame: str):
+        tables = []
+        for c in chains:
+            names = [n for n in c.frame_to_idx if n.endswith(frame)]
+            if len(names) != 1:
+                raise ValueError(f"frame: expected one frame ending with {frame!r} per chain, got {names}")
+            tables.append(_point_tables(c, names[0]))
+        n = {len(t[0]) for t in tables}
+        if len(n) != 1:
+            raise ValueError(f"chains: the paths to {frame!r} have different numbers of joints {sorted(n)}")
+        self.joints = n.pop()
+        self.chains = len(tables)
+        L = self.chains
+        # per joint: fixed (3, 4) and axis (3,) as columns over the chains (Python floats), zeros
+        # dropped where they are zero for every chain
+        self._fixed = [[[[tables[l][0][i][r][c] for l in range(L)] for c in range(4)] for r in range(3)]
+                       for i in range(self.joints)]
+        self._axes = [[[tables[l][1][i][k] for l in range(L)] for k in range(3)] for i in range(self.joints)]
+        self._point = [[tables[l][2][k] for l in range(L)] for k in range(3)]
+        self._z = [all(self._axes[i][k] == [float(k == 2)] * L for k in range(3)) for i in range(self.joints)]
+        self._cache: dict = {}
+
+    def _const(self, vals: list, like: torch.Tensor) -> torch.Tensor | float | None:
+        """``(L, 1)`` constant of ``like``'s dtype (a float where all chains agree; None for 0)."""
+        if all(v == vals[0] for v in vals):
+            return None if vals[0] == 0.0 else vals[0]
+        key = (tuple(vals), like.dtype, like.device)
+        t = self._cache.get(key)
+        if t is None:
+            t = self._cache[key] = torch.tensor(vals, dtype=like.dtype, device=like.device).view(-1, 1)
+        return t
+
+    def __call__(self, q: torch.Tensor) -> torch.Tensor:
+        if q.dim() < 3 or q.shape[-3] != self.chains or q.shape[-1] != self.joints:
+            raise ValueError(f"q: expected (..., {self.chains}, K, {self.joints}), got {tuple(q.shape)}")
+        # the point's coordinates: None (exactly 0), a float or (L, 1) constant, or a tensor
+        x = [self._const(self._point[k], q) for k in range(3)]
+        for i in reversed(range(self.joints)):
+            c, s = torch.cos(q[..., i]), torch.sin(q[..., i])
+            x = self._rotate(x, c, s, i, q)
+            F = self._fixed[i]
+            x = [_add(_dot([(self._const(F[r][k], q), x[k]) for k in range(3)]), self._const(F[r][3], q))
+                 for r in range(3)]
+        shape = q.shape[:-1]
+        return torch.stack([torch.zeros(shape, dtype=q.dtype, device=q.device) if v is None
+                            else torch.as_tensor(v, dtype=q.dtype, device=q.device).expand(shape) for v in x], -1)
+
+    def _rotate(self, x, c, s, i, like):
+        """``R(axis_i, q_i) x`` (Rodrigues; about z: the plain 2-D rotation)."""
+        x0, x1, x2 = x
+        if self._z[i]:
+            return [_sub(_mul(x0, c), _mul(x1, s)), _add(_mul(x0, s), _mul(x1, c)), x2]
+        k = [self._const(v, like) for v in self._axes[i]]
+        dot = _dot([(k[0], x0), (k[1], x1), (k[2], x2)])
+        cross = [_sub(_mul(k[1], x2), _mul(k[2], x1)), _sub(_mul(k[2], x0), _mul(k[0], x2)),
+                 _sub(_mul(k[0], x1), _mul(k[1], x0))]
+        return [_add(_add(_mul(x[r], c), _mul(cross[r], s)), _mul(_mul(k[r], dot), 1 - c)) for r in range(3)]
+
+
+# Arithmetic on a point's coordinates where None is an exact 0 (constant folding of the chain's
+# zeros: a DH chain's fixed transforms are mostly 0 and 1).
+def _mul(a, b):
+    if a is None or b is None:
+        return None
+    if isinstance(a, float) and a == 1.0:
+        return b
+    if isinstance(b, float) and b == 1.0:
+        return a
+    return a * b
+
+
+def _add(a, b):
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return a + b
+
+
+def _sub(a, b):
+    if b is None:
+        return a
+    if a is None:
+        return -b
+    return a - b
+
+
+def _dot(terms):
+    """``sum a_k x_k`` in order, the zero terms skipped."""
+    out = None
+    for a, xk in terms:
+        out = _add(out, _mul(a, xk))
+    return out
+
+
+#: sub-chains of :func:`sub_chain`, by (chain identity, frame); the chains of limb_chains live on
+_SUB: dict = {}
+
+
+def sub_chain(chain, frame_name: str):
+    """The ``SerialChain`` from ``chain``'s base to its frame ``frame_name`` (e.g. a limb chain
+    of :func:`build_chain` cut at ``"{name}_frame3"``, the wrist / ankle centre), cached."""
+    import pytorch_kinematics as pk
+
+    key = (id(chain), frame_name)
+    hit = _SUB.get(key)
+    if hit is None or hit[0] is not chain:
+        if frame_name not in chain.frame_to_idx:
+            raise ValueError(f"frame_name: the chain has no frame {frame_name!r}")
+        if len(_SUB) > 256:
+            _SUB.clear()
+        hit = _SUB[key] = (chain, pk.SerialChain(chain, frame_name, dtype=chain.dtype))
+    return hit[1]

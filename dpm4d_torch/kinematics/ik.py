@@ -26,6 +26,11 @@ Orientation (eqs. 12-16 with atan2): ``³R₆ = (⁰R₃)ᵀ ⁰R₆`` and, for 
 At the wrist singularity (s5 = 0) only theta4 ± theta6 is fixed: theta4 is set to 0 and
 ``theta6 = atan2(r21, r22)``. With a clamped ``D`` the solution is the pose nearest the
 target along the base -> target ray (fully stretched or fully folded limb).
+
+:func:`refine_position_ik` is the numerical counterpart: damped least squares on a
+``pytorch_kinematics`` chain's Jacobian (the limb chains of
+:func:`~dpm4d_torch.kinematics.dh.limb_chains`), which the lifting uses to check the closed
+form's joints against the chain and to refine them where they miss the target.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ __all__ = [
     "inverse_kinematics",
     "swivel_angle",
     "elbow_circle_radius",
+    "refine_position_ik",
 ]
 
 _HALF_PI = math.pi / 2
@@ -298,3 +304,55 @@ def elbow_circle_radius(a2: torch.Tensor, a3: torch.Tensor, distance: torch.Tens
     """
     D = ((distance * distance - a2 * a2 - a3 * a3) / (2 * a2 * a3)).clamp(-1, 1)
     return a2 * a3 * torch.sqrt((1 - D * D).clamp_min(0)) / distance.clamp_min(1e-300)
+
+
+def refine_position_ik(
+    chain, q: torch.Tensor, target: torch.Tensor, iterations: int = 20, damping: float = 1.0, tol: float = 1e-9
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Joint angles placing a chain's end frame at ``target``: damped least squares from ``q``.
+
+    Each step solves ``(J Jᵀ + damping² I) y = e``, ``dq = Jᵀ y`` with ``J`` the position rows
+    of the chain's geometric Jacobian (``chain.jacobian``) and ``e`` the position error; items
+    within ``tol`` mm stop moving.
+
+    Args:
+        chain: a ``pytorch_kinematics.SerialChain`` of ``n`` joints whose end frame is the
+            point to place (e.g. :func:`~dpm4d_torch.kinematics.dh.sub_chain` of a limb chain at
+            its ``_frame3``, the wrist / ankle centre).
+        q: ``(N, n)`` start rad (e.g. the closed form's), floating.
+        target: ``(N, 3)`` mm in the chain's base frame.
+        iterations: at most this many steps. damping: mm (> 0). tol: mm.
+
+    Returns:
+        ``q (N, n)`` and the residual ``|FK(q) - target| (N,)`` mm, both of ``q``'s dtype; the
+        chain computes in its own dtype.
+
+    Example:
+        >>> from dpm4d_torch.kinematics.body import load_body
+        >>> from dpm4d_torch.kinematics.dh import limb_chains, sub_chain
+        >>> wrist = sub_chain(limb_chains(load_body().dh_tables())[0], "limb0_frame3")
+        >>> target = torch.tensor([[300.0, 50.0, 100.0]], dtype=torch.float64)
+        >>> q, res = refine_position_ik(wrist, torch.tensor([[0.1, 0.2, 1.0]], dtype=torch.float64), target)
+        >>> bool(res < 1e-6)
+        True
+    """
+    q = check_tensor(q, "q", ["N", chain.n_joints], floating=True)
+    target = check_tensor(target, "target", [q.shape[0], 3], floating=True)
+    check_finite(q, "q")
+    check_finite(target, "target")
+    if not float(damping) > 0:
+        raise ValueError(f"damping: expected a positive number of mm, got {damping}")
+    cd = chain.dtype
+    x, t = q.to(cd), target.to(cd)
+    eye = float(damping) ** 2 * torch.eye(3, dtype=cd, device=x.device)
+    for _ in range(max(int(iterations), 0) + 1):
+        J, T = chain.jacobian(x, ret_eef_pose=True)
+        e = t - T[:, :3, 3]
+        res = e.norm(dim=-1)
+        active = res > tol
+        if not bool(active.any()) or _ == iterations:
+            break
+        Jp = J[:, :3]
+        y = torch.linalg.solve(Jp @ Jp.transpose(1, 2) + eye, e.unsqueeze(-1))
+        x = torch.where(active.unsqueeze(-1), x + (Jp.transpose(1, 2) @ y).squeeze(-1), x)
+    return x.to(q.dtype), res.to(q.dtype)

@@ -191,3 +191,21 @@ def test_apply_swivel_zero_is_identity():
     F = forward_kinematics(body.dh_tables()[0], body.sample_q(3, gen)[:, 0])
     torch.testing.assert_close(apply_swivel(F, torch.zeros(3, dtype=torch.float64)), F)
     assert LIMBS == ("left_arm", "right_arm", "left_leg", "right_leg")
+
+
+def test_chains_are_the_dh_tables():
+    """body.chains(): the four limbs as pytorch-kinematics chains equal to eq. 8 of dh_tables()."""
+    from dpm4d_torch.kinematics.body import LIMBS
+    from dpm4d_torch.kinematics.dh import forward_kinematics
+
+    body = load_body("default")
+    chains = body.chains()
+    assert len(chains) == 4 and chains is body.chains()
+    q = body.sample_q(5, torch.Generator().manual_seed(3))
+    for l, limb in enumerate(LIMBS):
+        T = chains[l].forward_kinematics_tensor(q[:, l])
+        want = forward_kinematics(body.dh_tables()[l], q[:, l])
+        for k in range(7):
+            torch.testing.assert_close(T[chains[l].frame_to_idx[f"{limb}_frame{k}"]], want[:, k], atol=1e-9, rtol=0)
+    other = body.with_limb_lengths(body.limb_lengths * 1.1).chains()
+    assert other[0] is not chains[0]

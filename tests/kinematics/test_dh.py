@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from dpm4d_torch.kinematics.dh import build_chain, dh_matrices, forward_kinematics
+from dpm4d_torch.kinematics.dh import ChainPoints, build_chain, dh_matrices, forward_kinematics, limb_chains, sub_chain
 
 DTYPES = [torch.float32, torch.float64]
 
@@ -132,3 +132,88 @@ def test_gradcheck_float64():
     table = _random_table(gen, torch.float64)
     q = torch.randn(2, 6, generator=gen, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda x: forward_kinematics(table, x)[:, 6], (q,))
+
+
+class TestChainPoints:
+    """ChainPoints (the lifting's candidate evaluator) against the pytorch-kinematics chains it is built from."""
+
+    @staticmethod
+    def _chain_frame(chain, name, q):
+        return chain.forward_kinematics_tensor(q)[chain.frame_to_idx[name], :, :3, 3]
+
+    @pytest.mark.parametrize("config", ["default"])
+    def test_body_limbs_equal_the_chains_to_1e9_mm(self, config):
+        from dpm4d_torch.kinematics.body import LIMBS, load_body
+
+        body = load_body(config)
+        chains = limb_chains(body.dh_tables(torch.float64), LIMBS)
+        gen = torch.Generator().manual_seed(12)
+        q = (torch.rand(3, 4, 40, 6, generator=gen, dtype=torch.float64) - 0.5) * 2 * math.pi
+        for k in range(1, 7):
+            got = ChainPoints(chains, f"_frame{k}")(q[..., :k])
+            assert got.shape == (3, 4, 40, 3) and got.dtype == torch.float64
+            for l, limb in enumerate(LIMBS):
+                want = self._chain_frame(chains[l], f"{limb}_frame{k}", q[:, l].reshape(-1, 6))
+                assert (got[:, l].reshape(-1, 3) - want).abs().max() <= 1e-9
+        # and the chains are the DH product of eq. 8 (the body's tables)
+        T = forward_kinematics(body.dh_tables()[2], q[:, 2].reshape(-1, 6))
+        torch.testing.assert_close(ChainPoints(chains, "_frame6")(q)[:, 2].reshape(-1, 3), T[:, 6, :3, 3],
+                                   atol=1e-9, rtol=0)
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_random_tables(self, dtype):
+        gen = torch.Generator().manual_seed(13)
+        tables = torch.stack([_random_table(gen, torch.float64) for _ in range(3)])
+        chains = limb_chains(tables)
+        q = ((torch.rand(5, 3, 7, 6, generator=gen, dtype=torch.float64) - 0.5) * 6).to(dtype)
+        got = ChainPoints(chains, "_frame6")(q)
+        assert got.dtype == dtype
+        tol = 1e-9 if dtype == torch.float64 else 2e-3
+        for l in range(3):
+            want = self._chain_frame(chains[l], f"limb{l}_frame6", q[:, l].reshape(-1, 6).double())
+            torch.testing.assert_close(got[:, l].reshape(-1, 3).double(), want, atol=tol, rtol=0)
+
+    def test_general_axes(self):
+        """Joints about axes other than z (Rodrigues) against a hand-made pytorch-kinematics chain."""
+        import pytorch_kinematics as pk
+
+        gen = torch.Generator().manual_seed(14)
+        dt = torch.float64
+
+        def chain(axes):
+            root = pk.Frame("c_frame0", link=pk.Link("l0"), joint=pk.Joint(dtype=dt))
+            parent = root
+            for i, ax in enumerate(axes, start=1):
+                off = torch.eye(4, dtype=dt)
+                off[:3, 3] = torch.randn(3, generator=gen, dtype=dt) * 100
+                j = pk.Joint(f"q{i}", offset=pk.Transform3d(matrix=off.unsqueeze(0), dtype=dt), joint_type="revolute",
+                             axis=ax, dtype=dt)
+                f = pk.Frame(f"c_frame{i}", link=pk.Link(f"l{i}"), joint=j)
+                parent.add_child(f)
+                parent = f
+            return pk.SerialChain(pk.Chain(root, dtype=dt), f"c_frame{len(axes)}", dtype=dt)
+
+        axes = [(0.0, 1.0, 0.0), (0.6, 0.0, 0.8), (1.0, 0.0, 0.0)]
+        chains = (chain(axes), chain([(0.0, 0.0, 1.0), (0.0, 0.8, 0.6), (0.48, 0.6, 0.64)]))
+        q = torch.randn(2, 9, 3, generator=gen, dtype=dt)
+        got = ChainPoints(chains, "_frame3")(q.unsqueeze(0))[0]
+        for l in range(2):
+            torch.testing.assert_close(got[l], self._chain_frame(chains[l], "c_frame3", q[l]), atol=1e-9, rtol=0)
+
+    def test_chains_cached_and_errors(self):
+        from dpm4d_torch.kinematics.body import load_body
+
+        t = load_body().dh_tables()
+        assert limb_chains(t) is limb_chains(t.clone())
+        assert limb_chains(t)[0] is not limb_chains(t.float())[0]
+        cp = ChainPoints(limb_chains(t), "_frame2")
+        with pytest.raises(ValueError, match="q"):
+            cp(torch.zeros(4, 5, 3, dtype=torch.float64))
+        with pytest.raises(ValueError, match="frame"):
+            ChainPoints(limb_chains(t), "_frame9")
+        with pytest.raises(ValueError, match="dh_tables"):
+            limb_chains(t[0])
+        with pytest.raises(ValueError, match="frame_name"):
+            sub_chain(limb_chains(t)[0], "no_such_frame")
+        wrist = sub_chain(limb_chains(t)[0], "limb0_frame3")
+        assert wrist is sub_chain(limb_chains(t)[0], "limb0_frame3") and wrist.n_joints == 3

@@ -199,3 +199,32 @@ def test_structure_and_input_errors(body):
         position_ik(dh, torch.ones(1, 3, dtype=torch.float32))
     with pytest.raises(ValueError, match="R06"):
         orientation_ik(dh, torch.zeros(2, 3, dtype=torch.float64), torch.zeros(1, 3, 3, dtype=torch.float64))
+
+
+def test_refine_position_ik_on_the_chain_jacobian(body):
+    """refine_position_ik (damped least squares on the limb chain's Jacobian) from a perturbed start
+    reaches the wrist centre and lands on one of the closed form's position branches."""
+    from dpm4d_torch.kinematics.dh import limb_chains, sub_chain
+    from dpm4d_torch.kinematics.ik import refine_position_ik
+
+    dh = body.dh_tables(torch.float64)
+    wrist = sub_chain(limb_chains(dh)[1], "limb1_frame3")
+    gen = torch.Generator().manual_seed(10)
+    q_true = body.sample_q(30, gen)[:, 1, :3]
+    target = forward_kinematics(dh[1], torch.cat([q_true, torch.zeros_like(q_true)], -1))[:, 3, :3, 3]
+    start = q_true + 0.2 * torch.randn(q_true.shape, generator=gen, dtype=torch.float64)
+    q, res = refine_position_ik(wrist, start, target, iterations=50)
+    assert res.max() < 1e-6
+    reached = forward_kinematics(dh[1], torch.cat([q, torch.zeros_like(q)], -1))[:, 3, :3, 3]
+    torch.testing.assert_close(reached, target, atol=1e-6, rtol=0)
+    branches = torch.stack([position_ik(dh[1], target, elbow=e, shoulder=s)[0] for e in (1, -1) for s in (1, -1)])
+    assert _wrap(q.unsqueeze(0) - branches).abs().amax(-1).amin(0).max() < 1e-5
+    # a start already on the target does not move; float32 in, float32 out
+    q2, res2 = refine_position_ik(wrist, q_true, target)
+    assert torch.equal(q2, q_true) and res2.max() < 1e-9
+    q3, _ = refine_position_ik(wrist, start.float(), target.float())
+    assert q3.dtype == torch.float32
+    with pytest.raises(ValueError, match="q"):
+        refine_position_ik(wrist, start[:, :2], target)
+    with pytest.raises(ValueError, match="damping"):
+        refine_position_ik(wrist, start, target, damping=0.0)

@@ -784,3 +784,74 @@ def test_near_surface_hypothesis_recovers_a_hand_before_the_chest(scene64):
     assert err3(near) < 80.0
     assert err2(plain) == pytest.approx(float((shifted - hand).norm()))  # the detection, unmoved
     assert err2(near) < 0.5 * err2(plain)
+
+
+def _chain_limbs(res, body, dtype):
+    """The limbs of a LiftResult through the body's pytorch-kinematics chains: ``(elbow, wrist)``
+    ``(B, 4, 3)`` in the camera frame from the reported q1..q3, swivel, root and lengths."""
+    from dpm4d_torch.kinematics.body import LIMBS, axis_angle_matrix
+    from dpm4d_torch.kinematics.dh import limb_chains
+
+    lj = body.limb_joints
+    out = []
+    for l, limb in enumerate(LIMBS):
+        dh = body.dh_tables(torch.float64)[l].clone()
+        frames = []
+        for b in range(res.q.shape[0]):  # one chain per frame: the frame's own link lengths
+            dh[1, 2], dh[2, 2] = res.lengths[b, l].double()
+            chain = limb_chains(dh.unsqueeze(0), [limb])[0]
+            q = torch.nan_to_num(res.q[b : b + 1, l].double())
+            frames.append(chain.forward_kinematics_tensor(q)[:, 0])  # (frames, 4, 4)
+        F = torch.stack(frames)  # (B, frames, 4, 4)
+        idx = [chain.frame_to_idx[f"{limb}_frame{k}"] for k in (2, 3)]
+        p = F[:, idx, :3, 3]  # (B, 2, 3) elbow, wrist centre in the base frame
+        axis = p[:, 1] / p[:, 1].norm(dim=-1, keepdim=True)  # the swivel turns about base -> wrist
+        p = (axis_angle_matrix(axis, res.swivel[:, l].double()).unsqueeze(1) @ p.unsqueeze(-1)).squeeze(-1)
+        base = res.root.double() @ body.bases[l]
+        p = (base[:, None, :3, :3] @ p.unsqueeze(-1)).squeeze(-1) + res.joints_3d[:, None, lj[l, 0]].double()
+        out.append(p)  # (B, 2, 3)
+    out = torch.stack(out, 1)  # (B, 4, 2, 3)
+    return out[:, :, 0], out[:, :, 1]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_limbs_are_the_body_chains(scene64, results, dtype):
+    """The output elbows/knees are the body's pytorch-kinematics chains' frame 2 for the output
+    angles, and their frame 3 the hand/foot wherever reachable."""
+    sc, res = scene64, results[dtype]
+    elbow, wrist = _chain_limbs(res, sc.body, dtype)
+    lj = sc.body.limb_joints
+    tol = 1e-6 if dtype == torch.float64 else 0.2
+    torch.testing.assert_close(elbow, res.joints_3d[:, lj[:, 1]].double(), atol=tol, rtol=0)
+    ok = res.reachable
+    torch.testing.assert_close(wrist[ok], res.joints_3d[:, lj[:, 2]].double()[ok], atol=tol, rtol=0)
+
+
+def test_ik_check_refines_on_the_chain_jacobian(scene64, monkeypatch):
+    """Where the closed form misses the target (here made to, by perturbing its angles), the
+    check against the chains refines q1..q3 on their Jacobian: the reported angles reach the
+    hand/foot again and the elbow/knee is the chain's for them."""
+    from dpm4d_torch.kinematics.lifting import search
+
+    sc = scene64
+    j2 = _ends_only(sc.joints_2d[:3], sc.body)
+    exact = lift_pose(j2, sc.depth[:3], sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    real = search._position_ik
+
+    def off_by_a_bit(dh, p, elbow, shoulder):
+        q, ok, D = real(dh, p, elbow, shoulder)
+        return q + 0.03, ok, D
+
+    monkeypatch.setattr(search, "_position_ik", off_by_a_bit)
+    res = lift_pose(j2, sc.depth[:3], sc.camera, sc.body, spec=sc.spec, settings=FAST)
+    assert bool(res.reachable.any())
+    elbow, wrist = _chain_limbs(res, sc.body, torch.float64)
+    lj = sc.body.limb_joints
+    ok = res.reachable
+    torch.testing.assert_close(wrist[ok], res.joints_3d[:, lj[:, 2]][ok], atol=1e-5, rtol=0)
+    torch.testing.assert_close(elbow[ok], res.joints_3d[:, lj[:, 1]][ok], atol=1e-5, rtol=0)
+    # and the refined limbs are the closed form's where the search chose the same candidate
+    same = ok & exact.reachable & ((res.swivel - exact.swivel).abs() < 1e-9)
+    assert bool(same.any())
+    got, want = res.joints_3d[:, lj[:, 1]][same], exact.joints_3d[:, lj[:, 1]][same]
+    assert (got - want).norm(dim=-1).max() < 1e-3

@@ -171,12 +171,13 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     base_ray = base0 / base0.norm(dim=-1, keepdim=True)
 
     # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
-    lengths = _link_lengths(body, joints_3d, joints_2d, camera, st)
+    lengths, scale = _link_lengths(body, joints_3d, joints_2d, camera, st)
     mid_2d = joints_2d[:, lj[:, 1]] if st.detected_weight > 0 else None  # detected elbows/knees, if any
     evidence = _LimbEvidence(joints_3d, lj, spec, depth, camera, mask, st, mid_2d)
     hypotheses = _end_hypotheses(end0, inferred, joints_2d[:, lj[:, 2]], depth, camera, end_radii, mask, st)
-    search = _CandidateSearch(body, lengths, base_rot, base0, hypotheses, base_ray, evidence, st)
+    search = _CandidateSearch(body, lengths, base_rot, base0, hypotheses, base_ray, evidence, st, scale)
     best = _search_limbs(search, searched, inferred, temporal, st)
+    best, _ = search.check(best, inferred)  # the closed form against the chains (refined where it misses)
     any_adm = best.admissible
     reach_ok = best.reachable
     swivel = torch.where(reach_ok, best.swivel, torch.zeros_like(best.swivel))
@@ -280,17 +281,18 @@ def _lift_observed(joints_2d, depth, camera, body, mask, st, lj):
 
 
 def _link_lengths(body, joints_3d, joints_2d, camera, st):
-    """``(B, 4, 2)`` mm, the ``[a2, a3]`` of each limb: the body's, scaled per frame by the
-    observed torso where ``scale_to_torso``."""
+    """``lengths (B, 4, 2)`` mm, the ``[a2, a3]`` of each limb: the body's, scaled per frame by
+    the observed torso where ``scale_to_torso``; and that ``scale (B,)`` (None: not scaled)."""
     B = joints_3d.shape[0]
     lengths = body.limb_lengths.to(joints_3d.dtype).to(joints_3d.device).expand(B, 4, 2)
+    scale = None
     if st.scale_to_torso:
         if st.torso_length == "image":
             scale = _torso_scale_image(joints_3d, joints_2d, camera, body)
         else:
             scale = _torso_scale(joints_3d, body)
         lengths = lengths * scale.view(B, 1, 1)
-    return lengths
+    return lengths, scale
 
 
 def _end_hypotheses(end0, inferred, end_2d, depth, camera, end_radii, mask, st):

@@ -8,6 +8,14 @@ joint lies an unknown distance behind it). Candidates are scored by the depth ev
 swivel x branch x end hypothesis x base shift x end shift, then finer grids around the
 cheapest candidate.
 
+The limbs are the body's ``pytorch_kinematics`` chains (``body.chains()``, built by
+:func:`~dpm4d_torch.kinematics.dh.limb_chains` from ``body.dh_tables()``): a candidate's
+elbow / knee is the chains' frame 2 for its joint angles
+(:class:`~dpm4d_torch.kinematics.dh.ChainPoints`, the chains' batched forward kinematics to
+one frame, generated from their parameters), and the chosen candidates are checked against
+the chains' wrist / ankle centre (frame 3) and, where the closed form misses the target,
+refined on the chains' Jacobian (:func:`~dpm4d_torch.kinematics.ik.refine_position_ik`).
+
 Shapes: ``B`` frames, the four limbs, ``K`` candidates per limb; mm in the camera frame.
 """
 
@@ -18,8 +26,9 @@ from typing import NamedTuple
 
 import torch
 
-from dpm4d_torch.kinematics.body import axis_angle_matrix
-from dpm4d_torch.kinematics.ik import _position_ik
+from dpm4d_torch.kinematics.body import LIMBS, axis_angle_matrix
+from dpm4d_torch.kinematics.dh import ChainPoints, sub_chain
+from dpm4d_torch.kinematics.ik import _position_ik, refine_position_ik
 from dpm4d_torch.kinematics.lifting.temporal import _TemporalChooser
 
 
@@ -45,11 +54,33 @@ class _Choice(NamedTuple):
     admissible: torch.Tensor  # (B, 4) some candidate within the limits
 
 
-class _CandidateSearch:
-    """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays."""
+#: per tuple of limb chains (by identity): the elbow / knee and wrist / ankle kernels
+_KERNELS: dict = {}
 
-    def __init__(self, body, lengths, base_rot, base, ends, base_ray, evidence, st):
+
+def _limb_kernels(chains):
+    """``(elbow, wrist)``: :class:`ChainPoints` of the chains' frames 2 and 3, built once per chains."""
+    hit = _KERNELS.get(id(chains))
+    if hit is None or hit[0] is not chains:
+        if len(_KERNELS) > 64:
+            _KERNELS.clear()
+        hit = _KERNELS[id(chains)] = (chains, ChainPoints(chains, "_frame2"), ChainPoints(chains, "_frame3"))
+    return hit[1], hit[2]
+
+
+class _CandidateSearch:
+    """Candidate limbs: IK elbow of a branch, turned by the swivel, ends moved along their rays.
+
+    ``lengths (B, 4, 2)`` = the body's link lengths times ``scale (B,)`` (or ``scale`` None:
+    the body's); the chains have the body's lengths and, their frames 0-3 being linear in
+    ``a2, a3`` (``a1 = d1 = d2 = d3 = 0``, :func:`~dpm4d_torch.kinematics.ik.check_ik_structure`),
+    give the scaled limb's frames times ``scale``."""
+
+    def __init__(self, body, lengths, base_rot, base, ends, base_ray, evidence, st, scale=None):
         dt, dev = base.dtype, base.device
+        self.chains = body.chains()
+        self.elbow_fk, self.wrist_fk = _limb_kernels(self.chains)
+        self.scale = None if scale is None else scale.view(-1, 1, 1, 1)  # (B, 1, 1, 1)
         self.base_rot, self.base, self.base_ray, self.evidence, self.st = base_rot, base, base_ray, evidence, st
         self.ends = ends  # (B, 4, G, 3): the end hypotheses, each moved along its own ray
         self.end_rays = ends / ends.norm(dim=-1, keepdim=True)
@@ -58,7 +89,6 @@ class _CandidateSearch:
         dh[:, :, 1, 2], dh[:, :, 2, 2] = lengths[..., 0], lengths[..., 1]
         self.dh = dh.unsqueeze(2)  # (B, 4, 1, 6, 4): broadcasts over (B, 4, K)
         self.lim = body.limits.to(dt).to(dev)[:, None, :3]  # (4, 1, 3, 2)
-        self.len = lengths  # (B, 4, 2)
         self.swl = body.swivel_limits.to(dt).to(dev)  # (4, 2)
 
     def evaluate(self, phi, branch, hyp, ds, dh):
@@ -84,19 +114,53 @@ class _CandidateSearch:
         q = torch.where(within[0].unsqueeze(-1), qs[0], qs[1])
         adm = within[0] | within[1]
         reach = ok
-        th1 = qs[0][..., 0] + self.dh[..., 0, 0]
-        th2 = qs[0][..., 1] + self.dh[..., 1, 0]
-        a2 = self.len[..., :1]  # (B, 4, 1)
-        eb = a2.unsqueeze(-1) * torch.stack(
-            [torch.cos(th1) * torch.cos(th2), torch.sin(th1) * torch.cos(th2), torch.sin(th2)], -1)
-        e0 = (Rb @ eb.unsqueeze(-1)).squeeze(-1)
-        axis = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-        E = S + _rotate_about(e0, axis, phi)
+        E = self.elbow(qs[0], S, H, phi)
         adm = adm & (phi >= self.swl[:, :1] - 1e-9) & (phi <= self.swl[:, 1:] + 1e-9)
         cost = self.evidence.cost(S, E, H) + self.evidence.detected_cost(E) + self.st.swivel_prior * (phi / math.pi) ** 2
         if self.st.depth_search > 0:
             cost = cost + self.st.depth_prior * ((ds / self.st.depth_search) ** 2 + (dh / self.st.depth_search) ** 2)
         return cost, E, S, H, q, reach, adm
+
+    def elbow(self, q123, S, H, phi):
+        """The elbow / knee ``(B, 4, K, 3)`` of joint angles ``q123 (B, 4, K, 3)``: the chains'
+        frame 2 in the base frame, turned by the swivel ``phi (B, 4, K)`` about ``S -> H``."""
+        eb = self.elbow_fk(q123[..., :2])
+        if self.scale is not None:
+            eb = eb * self.scale
+        e0 = (self.base_rot.unsqueeze(2) @ eb.unsqueeze(-1)).squeeze(-1)
+        v = H - S
+        axis = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        return S + _rotate_about(e0, axis, phi)
+
+    def check(self, best: _Choice, limbs: torch.Tensor, tol: float | None = None) -> tuple[_Choice, torch.Tensor]:
+        """The IK's numerical check of the chosen candidates: the chains' wrist / ankle centre
+        for their ``q123`` against the target (the end, in the base frame); where a limb of
+        ``limbs (B, 4)`` that is reachable misses it by more than ``tol`` mm (default 1e-6 in
+        float64, 1e-2 in float32), ``q123`` is refined on the chains' Jacobian and the
+        elbow / knee recomputed. Returns the choice and the residual ``(B, 4)`` mm (NaN
+        outside ``limbs``)."""
+        dt = best.q123.dtype
+        tol = (1e-6 if dt == torch.float64 else 1e-2) if tol is None else tol
+        scale = torch.ones_like(best.cost) if self.scale is None else self.scale.view(-1, 1).expand_as(best.cost)
+        target = (self.base_rot.transpose(-1, -2) @ (best.end - best.base).unsqueeze(-1)).squeeze(-1)
+        target = target / scale.unsqueeze(-1)  # the body's (unscaled) chains
+        wrist = self.wrist_fk(best.q123.unsqueeze(2)).squeeze(2)
+        res = (wrist - target).norm(dim=-1) * scale
+        res = torch.where(limbs, res, torch.full_like(res, float("nan")))
+        bad = limbs & best.reachable & (res > tol)
+        if not bool(bad.any()):
+            return best, res
+        q = best.q123.clone()
+        for l in range(4):
+            rows = torch.nonzero(bad[:, l]).flatten()
+            if rows.numel() == 0:
+                continue
+            wrist_chain = sub_chain(self.chains[l], f"{LIMBS[l]}_frame3")
+            ql, rl = refine_position_ik(wrist_chain, q[rows, l].double(), target[rows, l].double())
+            q[rows, l] = ql.to(dt)
+            res[rows, l] = rl.to(dt) * scale[rows, l]
+        E = self.elbow(q.unsqueeze(2), best.base.unsqueeze(2), best.end.unsqueeze(2), best.swivel.unsqueeze(2)).squeeze(2)
+        return best._replace(q123=q, middle=torch.where(bad.unsqueeze(-1), E, best.middle)), res
 
     def best(self, phi, branch, hyp, ds, dh, any_adm=None, extra=None, index=None) -> _Choice:
         """The cheapest candidate; ``any_adm (B, 4)``: False where the limits are relaxed
