@@ -46,6 +46,10 @@ occluded_ends: search     # a hand/foot with no reading even then (behind an occ
                           # 4: 70; the first sphere sits at the hip), base 100; baseline's detected knees 98
 occluded_search: 400.0    # mm either side of the shoulder's/hip's depth
 occluded_min_spheres: 2
+far_depth: 300.0          # a hand/foot (shoulder/hip) whose depth puts it > this (mm) beyond its limb's reach from its
+                          # shoulder/hip (the TORSO joint) is off the body (a wall or object reading): NaN, limb not inferred
+mid_2d_fallback: none     # 2-D elbow/knee of a limb not inferred: NaN; detected: the input's; midpoint: that, else
+                          # mid shoulder-hand / hip-foot
 # Evidence added in session 5 (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
 # seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19 (the default); with it,
 # + self_occlusion 88/75/82/21 (knees 95/88/92/89 against 91/88/90/89); + near_window 21

@@ -501,9 +501,10 @@ def test_hand_pixel_off_the_limb_recovered_by_wider_window(scene64):
             break
     assert shifted is not None
     j2[0, o["LEFT_HAND"]] = shifted
+    # far_depth=inf: without the off-body test too (below: with it, that hand is dropped)
     no_retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
                          settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, retry_window=1,
-                                                   near_window=0))
+                                                   near_window=0, far_depth=float("inf")))
     retry = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
     assert not bool(no_retry.reachable[0, 0])
 
@@ -512,6 +513,11 @@ def test_hand_pixel_off_the_limb_recovered_by_wider_window(scene64):
 
     assert hand_err(no_retry) > 1000.0  # lifted onto the wall
     assert hand_err(retry) < 200.0  # the pixel is off sideways by a few cm; its depth is the hand's again
+    # no retry but the off-body test (the default): the wall hand is no joint; its limb is not inferred
+    dropped = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
+                        settings=LiftingSettings(swivel_steps=5, depth_steps=1, refine_steps=1, retry_window=1))
+    assert not bool(dropped.inferred[0, 0]) and "LEFT_HAND off the body" in dropped.reasons[0][0]
+    assert bool(torch.isnan(dropped.joints_3d[0, [o["LEFT_HAND"], o["LEFT_ELBOW"]]]).all())
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -855,3 +861,126 @@ def test_ik_check_refines_on_the_chain_jacobian(scene64, monkeypatch):
     assert bool(same.any())
     got, want = res.joints_3d[:, lj[:, 1]][same], exact.joints_3d[:, lj[:, 1]][same]
     assert (got - want).norm(dim=-1).max() < 1e-3
+
+
+class TestNoInventedJoints:
+    """The lifting outputs no joint far from the detected body (``far_depth``), and a joint it
+    places outside the image is reported not visible (NaN in 2-D), never clamped."""
+
+    @staticmethod
+    def _wall_hand(sc, frame=1, extra=1200.0, half=15):
+        """The left hand's depth window (and the retry window) on a wall ``extra`` mm behind it."""
+        o = {n: i for i, n in enumerate(sc.body.joint_order)}
+        depth = sc.depth[frame : frame + 1].clone()
+        u, v = sc.joints_2d[frame, o["LEFT_HAND"]].round().long().tolist()
+        wall = float(sc.joints_3d[frame, o["LEFT_HAND"], 2]) + extra
+        depth[0, 0, max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1] = wall
+        return depth, o
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_wall_reading_at_the_hand_gives_nan_with_reason(self, scene64, dtype):
+        sc = scene64
+        depth, o = self._wall_hand(sc)
+        j2 = _ends_only(sc.joints_2d[1:2], sc.body).to(dtype)
+        depth = depth.to(dtype)
+        S, E, H = o["LEFT_SHOULDER"], o["LEFT_ELBOW"], o["LEFT_HAND"]
+        # without the test (today's behaviour before it): the hand on the wall, the elbow clamped towards it
+        old = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec,
+                        settings=dataclasses.replace(FAST, far_depth=float("inf")))
+        assert bool(old.inferred[0, 0]) and not bool(old.reachable[0, 0])
+        reach = sc.body.limb_lengths[0].sum().item()
+        assert (old.joints_3d[0, H] - old.joints_3d[0, S]).norm() > 2 * reach  # far from the body
+        assert (old.joints_3d[0, E, 2] - sc.joints_3d[1, E, 2].to(dtype)) > 100.0  # the elbow pulled backwards
+        new = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+        assert not bool(new.inferred[0, 0]) and not bool(new.partial[0, 0])
+        assert new.reasons[0][0].startswith("not inferred: LEFT_HAND off the body")
+        assert bool(torch.isnan(new.joints_3d[0, [H, E]]).all()) and bool(torch.isnan(new.q[0, 0]).all())
+        assert bool(torch.isnan(new.joints_2d[0, E]).all())  # mid_2d_fallback "none": stays missing
+        torch.testing.assert_close(new.joints_2d[0, H], j2[0, H])  # the detection itself is passed through
+        assert bool(new.inferred[0, 1:].all())  # the other limbs as before
+        torch.testing.assert_close(new.joints_3d[0, S], old.joints_3d[0, S])
+
+    def test_fallback_of_the_2d_elbow(self, scene64):
+        sc = scene64
+        depth, o = self._wall_hand(sc)
+        S, E, H = o["LEFT_SHOULDER"], o["LEFT_ELBOW"], o["LEFT_HAND"]
+        ends = _ends_only(sc.joints_2d[1:2], sc.body)
+        mid = lift_pose(ends, depth, sc.camera, sc.body, spec=sc.spec,
+                        settings=dataclasses.replace(FAST, mid_2d_fallback="midpoint"))
+        assert not bool(mid.inferred[0, 0])
+        torch.testing.assert_close(mid.joints_2d[0, E], 0.5 * (ends[0, S] + ends[0, H]))
+        assert bool(torch.isnan(mid.joints_3d[0, E]).all())  # 2-D only: no 3-D made up
+        full = sc.joints_2d[1:2]  # a model with elbow parts: its detected elbow
+        for how in ("detected", "midpoint"):
+            det = lift_pose(full, depth, sc.camera, sc.body, spec=sc.spec,
+                            settings=dataclasses.replace(FAST, mid_2d_fallback=how))
+            assert not bool(det.inferred[0, 0])
+            torch.testing.assert_close(det.joints_2d[0, E], full[0, E])
+        none = lift_pose(ends, depth, sc.camera, sc.body, spec=sc.spec,
+                         settings=dataclasses.replace(FAST, mid_2d_fallback="detected"))
+        assert bool(torch.isnan(none.joints_2d[0, E]).all())
+        with pytest.raises(ValueError, match="mid_2d_fallback"):
+            lift_pose(ends, depth, sc.camera, sc.body, spec=sc.spec,
+                      settings=dataclasses.replace(FAST, mid_2d_fallback="clamp"))
+        with pytest.raises(ValueError, match="far_depth"):
+            lift_pose(ends, depth, sc.camera, sc.body, spec=sc.spec, settings=dataclasses.replace(FAST, far_depth=0.0))
+
+    def test_shoulder_on_the_wall(self, scene64):
+        """A shoulder whose windows see only the wall (torso_band finds nothing either)."""
+        sc = scene64
+        o = {n: i for i, n in enumerate(sc.body.joint_order)}
+        depth = sc.depth[1:2].clone()
+        u, v = sc.joints_2d[1, o["LEFT_SHOULDER"]].round().long().tolist()
+        depth[0, 0, v - 9 : v + 10, u - 9 : u + 10] = float(sc.joints_3d[1, o["TORSO"], 2]) + 1500.0
+        j2 = _ends_only(sc.joints_2d[1:2], sc.body)
+        res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+        assert not bool(res.inferred[0, 0])
+        assert "LEFT_SHOULDER off the body" in res.reasons[0][0] and "TORSO" in res.reasons[0][0]
+        assert bool(torch.isnan(res.joints_3d[0, [o["LEFT_SHOULDER"], o["LEFT_ELBOW"]]]).all())
+
+    def test_sideways_hand_still_clamped(self, scene64):
+        """A detected hand out of reach at the body's depth (a 2-D, not a depth, error) is not
+        off the body: inferred and clamped, as before (test_unreachable_hand_clamped_on_ray)."""
+        sc = scene64
+        o = {n: i for i, n in enumerate(sc.body.joint_order)}
+        j2 = sc.joints_2d[:1].clone()
+        depth = sc.depth[:1].clone()
+        far = j2[0, o["LEFT_SHOULDER"]] + torch.tensor([90.0, 0.0], dtype=j2.dtype)
+        j2[0, o["LEFT_HAND"]] = far
+        u, v = far.round().long().tolist()
+        depth[0, 0, v - 3 : v + 4, u - 3 : u + 4] = 3300.0
+        res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec, settings=FAST)
+        assert bool(res.inferred[0, 0]) and not bool(res.reachable[0, 0])
+
+    def test_every_output_joint_near_its_limb(self, scene64, results):
+        """On the scene: every finite elbow/knee lies a2 from its shoulder/hip and every hand/foot
+        within reach + far_depth (the outputs are the detected body's)."""
+        sc, res = scene64, results[torch.float64]
+        lj = sc.body.limb_joints
+        S, E, H = (res.joints_3d[:, lj[:, k]] for k in range(3))
+        reach = res.lengths.sum(-1)
+        ok = torch.isfinite(H).all(-1)
+        assert bool(((H - S).norm(dim=-1)[ok] <= reach[ok] + LiftingSettings().far_depth).all())
+        ok = torch.isfinite(E).all(-1)
+        assert bool((((E - S).norm(dim=-1) - res.lengths[..., 0])[ok].abs() < 1e-6).all())
+
+    def test_elbow_outside_the_image_is_not_visible(self, scene64):
+        """Crop the image so that frame 0's right elbow (17 px beside its shoulder and hand) falls
+        outside: its 2-D is NaN (not clamped to the border), its 3-D kept, the reason says so."""
+        sc = scene64
+        o = {n: i for i, n in enumerate(sc.body.joint_order)}
+        E, S, H = o["RIGHT_ELBOW"], o["RIGHT_SHOULDER"], o["RIGHT_HAND"]
+        j2 = sc.joints_2d[:1]
+        assert float(min(j2[0, S, 0], j2[0, H, 0]) - j2[0, E, 0]) > 15.0  # the scene's layout
+        c0 = int(j2[0, E, 0].round()) + 9
+        cam = sc.camera
+        crop = PinholeCamera(cam.fx, cam.fy, cam.cx - c0, cam.cy, cam.width - c0, cam.height)
+        j2c = _ends_only(j2, sc.body) - torch.tensor([float(c0), 0.0], dtype=j2.dtype)
+        res = lift_pose(j2c, sc.depth[:1, :, :, c0:].contiguous(), crop, sc.body, spec=sc.spec, settings=FAST)
+        assert bool(res.inferred[0, 1])
+        assert bool(torch.isfinite(res.joints_3d[0, E]).all())
+        assert float(crop.project(res.joints_3d[0, E])[0]) < -0.5  # the IK elbow lies outside the image
+        assert bool(torch.isnan(res.joints_2d[0, E]).all())
+        assert res.reasons[0][1].startswith("ok") and "RIGHT_ELBOW projects outside the image" in res.reasons[0][1]
+        err = (res.joints_3d[0, E] - sc.joints_3d[0, E]).norm()
+        assert err < 80.0

@@ -39,8 +39,13 @@ shoulder/hip between frames; :class:`KinematicLifter` carries the last frame's c
 its next call. The evaluation pipeline passes ``(subject, video)`` keys.
 
 A limb whose shoulder/hip or hand/foot is missing (NaN) or outside the image, or whose
-shoulder/hip has no valid depth around it, is **not inferred**: its elbow/knee and angles are
-NaN and the reason says why. A hand/foot without valid depth in its window is lifted again
+shoulder/hip has no valid depth around it, or one of them lifted **off the body** (its depth
+puts it more than ``far_depth`` mm beyond what its limb, or the torso, can reach along its
+viewing ray: a reading of the wall behind or of an object before it), is **not inferred**:
+its elbow/knee and angles are NaN (its off-body joint too) and the reason says why; its 2-D
+elbow/knee follows ``mid_2d_fallback``. No joint far from the detected body is output, and
+a joint placed here that projects outside the image is NaN in 2-D (not visible), never
+clamped to the border. A hand/foot without valid depth in its window is lifted again
 with the wider ``retry_window``; one without any reading even then (hidden behind an
 occluder that segmentation removed, e.g. legs behind a box) is searched along its viewing
 ray (``occluded_ends="search"``, the default): the limb is not inferred (no end, no angles:

@@ -115,6 +115,11 @@ def lift_pose(
             raise ValueError(f"body: joint_order lacks {n}")
     if settings.occluded_ends not in ("base", "none", "search"):
         raise ValueError(f"settings.occluded_ends: expected 'none', 'search' or 'base', got {settings.occluded_ends!r}")
+    if settings.mid_2d_fallback not in ("none", "detected", "midpoint"):
+        raise ValueError("settings.mid_2d_fallback: expected 'none', 'detected' or 'midpoint', "
+                         f"got {settings.mid_2d_fallback!r}")
+    if not settings.far_depth > 0:
+        raise ValueError(f"settings.far_depth: expected a positive number of mm (inf: off), got {settings.far_depth!r}")
     if settings.torso_length not in ("3d", "image"):
         raise ValueError(f"settings.torso_length: expected '3d' or 'image', got {settings.torso_length!r}")
     spec = _default_spec(body) if spec is None else spec
@@ -155,8 +160,23 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     lj = body.limb_joints.to(dev)  # (4, 3) base, middle, end
     nan = float("nan")
 
-    # 1. lift the observed joints (not elbows/knees)
+    # 1. lift the observed joints (not elbows/knees); shoulders / hips lifted off the body dropped
     joints_3d, jstatus, placed, end_radii = _lift_observed(joints_2d, depth, camera, body, mask, st, lj)
+    off = torch.full(jstatus.shape, nan, dtype=dt, device=dev)  # mm beyond reach of the joints off the body
+    _drop_off_body(joints_3d, jstatus, off, lj[:, 0], names.index("TORSO"),
+                   4.0 / 3.0 * body.bases[:, :3, 3].norm(dim=-1).to(dt).to(dev).expand(joints_3d.shape[0], 4),
+                   st.far_depth)
+    if bool((jstatus[:, lj[:, 0]] == 4).any()):  # an end placed at an off-body base's depth is no placement
+        unplace = placed & (jstatus[:, lj[:, 0]] == 4)
+        jstatus[:, lj[:, 2]] = torch.where(unplace, torch.full_like(jstatus[:, lj[:, 2]], 3), jstatus[:, lj[:, 2]])
+        joints_3d[:, lj[:, 2]] = torch.where(unplace.unsqueeze(-1), torch.full_like(joints_3d[:, lj[:, 2]], nan),
+                                             joints_3d[:, lj[:, 2]])
+        placed = placed & ~unplace
+    # hands / feet lifted off the body (beyond their limb's reach along their rays) dropped
+    lengths, scale = _link_lengths(body, joints_3d, joints_2d, camera, st)
+    for l in range(4):
+        _drop_off_body(joints_3d, jstatus, off, lj[l : l + 1, 2], int(lj[l, 0]), lengths[:, l : l + 1].sum(-1),
+                       st.far_depth)
 
     # 2. torso frame -> limb base frames
     root, _ = torso_frame(joints_3d, names)
@@ -171,7 +191,6 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     base_ray = base0 / base0.norm(dim=-1, keepdim=True)
 
     # 3-4. IK candidates (branch, swivel, end-point depth corrections) scored by the evidence
-    lengths, scale = _link_lengths(body, joints_3d, joints_2d, camera, st)
     mid_2d = joints_2d[:, lj[:, 1]] if st.detected_weight > 0 else None  # detected elbows/knees, if any
     evidence = _LimbEvidence(joints_3d, lj, spec, depth, camera, mask, st, mid_2d)
     hypotheses = _end_hypotheses(end0, inferred, joints_2d[:, lj[:, 2]], depth, camera, end_radii, mask, st)
@@ -214,9 +233,58 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     # a hand / foot moved to its nearest-surface hypothesis is reported where the fit put it
     moved = inferred & (best.end_hypothesis > 0)
     out_2d[:, lj[:, 2]] = torch.where(moved.unsqueeze(-1), proj[:, lj[:, 2]], out_2d[:, lj[:, 2]])
+    lifted = inferred | partial
+    if st.mid_2d_fallback != "none":  # a limb not lifted: its detected elbow / knee, or the midpoint
+        fallback = _fallback_middles(joints_2d, lj, st.mid_2d_fallback)
+        out_2d[:, lj[:, 1]] = torch.where(lifted.unsqueeze(-1), out_2d[:, lj[:, 1]], fallback)
+    # the joints placed here (elbows / knees, moved ends) that fall outside the image are not
+    # visible: NaN in 2-D (never clamped to the border); their 3-D stays
+    placed_2d = torch.zeros(jstatus.shape, dtype=torch.bool, device=dev)
+    placed_2d[:, lj[:, 1]] = True
+    placed_2d[:, lj[:, 2]] = moved
+    finite = torch.isfinite(out_2d).all(-1)
+    unseen = placed_2d & finite & ~camera.contains(torch.where(finite.unsqueeze(-1), out_2d, torch.zeros_like(out_2d)))
+    out_2d = torch.where(unseen.unsqueeze(-1), torch.full_like(out_2d, nan), out_2d)
+    unseen[:, lj[:, 1]] &= lifted
 
-    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed, partial, searched)
+    reasons = _reasons(jstatus, lj, names, inferred, reach_ok, any_adm, placed, partial, searched, off, unseen)
     return LiftResult(joints_3d, out_2d, q, swivel, inferred, reachable, cbest, reasons, root, lengths, det, partial)
+
+
+def _drop_off_body(joints_3d, jstatus, off, joints, ref, reach, far_depth):
+    """Joints lifted off the body, in place: ``joints`` (indices, ``(n,)``) whose lifted point
+    lies more than ``far_depth`` mm farther from the joint ``ref`` than the nearest point of
+    its viewing ray within ``reach (B, n)`` mm of it (where the ray passes farther, its closest
+    approach): the 2-D detection fixes the ray, so the excess is an error of depth (a reading
+    of the wall behind, of an object before the body). They become NaN, status 4, and ``off``
+    holds the excess (mm). Only lifted joints (status 0) with a lifted ``ref`` are judged."""
+    if not far_depth < float("inf"):
+        return
+    P = joints_3d[:, joints]  # (B, n, 3)
+    C = joints_3d[:, ref].unsqueeze(1)  # (B, 1, 3)
+    ok = (jstatus[:, joints] == 0) & (jstatus[:, ref] == 0).unsqueeze(1)
+    Ps, Cs = torch.nan_to_num(P, nan=1.0), torch.nan_to_num(C, nan=0.0)
+    u = Ps / Ps.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    along = (Cs * u).sum(-1)
+    d_ray = ((Cs * Cs).sum(-1) - along * along).clamp_min(0).sqrt()  # ref's distance from the ray
+    excess = (Ps - Cs).norm(dim=-1) - torch.maximum(reach, d_ray)
+    far = ok & (excess > far_depth)
+    if not bool(far.any()):
+        return
+    jstatus[:, joints] = torch.where(far, torch.full_like(jstatus[:, joints], 4), jstatus[:, joints])
+    joints_3d[:, joints] = torch.where(far.unsqueeze(-1), torch.full_like(P, float("nan")), P)
+    off[:, joints] = torch.where(far, excess, off[:, joints])
+
+
+def _fallback_middles(joints_2d, lj, how):
+    """``(B, 4, 2)`` px: the 2-D elbow / knee of limbs that are not lifted: the input's detected
+    one; with ``how == "midpoint"`` where there is none, the midpoint of the detected shoulder /
+    hip and hand / foot; else NaN."""
+    mid = joints_2d[:, lj[:, 1]]
+    if how == "midpoint":
+        half = 0.5 * (joints_2d[:, lj[:, 0]] + joints_2d[:, lj[:, 2]])  # NaN where either is missing
+        mid = torch.where(torch.isfinite(mid).all(-1, keepdim=True), mid, half)
+    return mid
 
 
 def _lift_observed(joints_2d, depth, camera, body, mask, st, lj):

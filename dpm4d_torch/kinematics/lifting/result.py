@@ -15,7 +15,9 @@ class LiftResult(NamedTuple):
     Attributes:
         joints_3d: ``(B, 15, 3)`` mm camera frame, CAD-60 order; NaN where not inferred.
         joints_2d: ``(B, 15, 2)`` pixels: the input parts, with elbows/knees (and any joint
-            lifted) replaced by the projection of the 3-D result; NaN where unknown.
+            lifted) replaced by the projection of the 3-D result; NaN where unknown and where
+            that projection falls outside the image (not visible; never clamped to the border).
+            Elbows/knees of limbs not inferred: ``settings.mid_2d_fallback``.
         q: ``(B, 4, 6)`` joint angles rad (limbs ``left_arm, right_arm, left_leg,
             right_leg``); NaN where not inferred, q4..q6 NaN without ``end_rotations``.
         swivel: ``(B, 4)`` rad about the base -> end line (NaN where not inferred).
@@ -23,7 +25,8 @@ class LiftResult(NamedTuple):
         reachable: ``(B, 4)`` bool (False also where not inferred).
         cost: ``(B, 4)`` the chosen candidate's evidence cost (NaN where not inferred).
         reasons: ``B`` lists of 4 strings, ``"ok"``, ``"ok: out of reach, clamped ..."`` or
-            ``"not inferred: ..."``.
+            ``"not inferred: ..."`` (e.g. ``"LEFT_HAND off the body: ..."``, see
+            ``LiftingSettings.far_depth``), ``"partial: ..."``.
         root: ``(B, 4, 4)`` the torso frame used (camera frame): each limb's DH base frame
             is ``root @ body.bases[l]`` with its origin moved to the output shoulder / hip,
             so ``apply_swivel(forward_kinematics(dh[l], q[:, l]), swivel[:, l])`` in that
@@ -53,25 +56,43 @@ class LiftResult(NamedTuple):
     partial: torch.Tensor | None = None
 
 
-_STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it"}
+_STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it", 4: "off the body"}
 
 
-def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None, partial=None, searched=None):
+def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None, partial=None, searched=None,
+             off=None, unseen=None):
+    """``B`` lists of 4 reason strings. ``off (B, J)``: mm a joint of status 4 lies beyond its
+    reach (NaN elsewhere); ``unseen (B, J)`` bool: joints the lifting placed that project
+    outside the image (reported NaN in 2-D)."""
     out = []
     js, inf_, ro, ad = jstatus.tolist(), inferred.tolist(), reach_ok.tolist(), admissible.tolist()
     none4 = [[False] * 4 for _ in js]
     pl = placed.tolist() if placed is not None else none4
     pa = partial.tolist() if partial is not None else none4
     se = searched.tolist() if searched is not None else none4
+    of = off.tolist() if off is not None else None
+    un = unseen.tolist() if unseen is not None else None
+
+    def status(b, l, j):
+        if js[b][j] != 4:
+            return f"{names[j]} {_STATUS[js[b][j]]}"
+        ref = "TORSO" if j == int(lj[l, 0]) else names[int(lj[l, 0])]
+        return (f"{names[j]} off the body: its depth puts it {of[b][j]:.0f} mm beyond what {ref} reaches along "
+                "its viewing ray (a reading of the background or of an object before it)")
+
+    def not_visible(b, l):
+        js_ = [j for j in (int(lj[l, 1]), int(lj[l, 2])) if un is not None and un[b][j]]
+        return [f"{names[j]} projects outside the image (not visible: NaN in 2-D)" for j in js_]
+
     for b in range(len(js)):
         row = []
         for l in range(4):
             if not inf_[b][l]:
-                bad = [f"{names[j]} {_STATUS[js[b][j]]}" for j in (int(lj[l, 0]), int(lj[l, 2])) if js[b][j] != 0]
+                bad = [status(b, l, j) for j in (int(lj[l, 0]), int(lj[l, 2])) if js[b][j] != 0]
                 mid = names[int(lj[l, 1])]
                 if pa[b][l]:
-                    row.append("partial: " + "; ".join(bad) + f"; {mid} alone, from the depth of the segment to it "
-                               "(the end's depth searched along its ray)")
+                    row.append("partial: " + "; ".join(bad + [f"{mid} alone, from the depth of the segment to it "
+                               "(the end's depth searched along its ray)"] + not_visible(b, l)))
                     continue
                 if se[b][l]:
                     bad.append(f"too little of the segment to {mid} on the observed surface")
@@ -85,6 +106,7 @@ def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None, pa
                 notes.append("out of reach, clamped along the base->end ray")
             elif not ad[b][l]:
                 notes.append("no candidate within the joint limits (limits relaxed)")
+            notes += not_visible(b, l)
             row.append("ok: " + "; ".join(notes) if notes else "ok")
         out.append(row)
     return out

@@ -88,6 +88,19 @@ class LiftingSettings:
             depth), searched like the first; where it wins, the hand's reported 2-D point
             moves there (a hand held before the chest that the part's pixel just misses has
             the torso behind as its depth). 0 (default): off.
+        far_depth: mm; no joint far from the detected body is output. The 2-D detection fixes a
+            joint's viewing ray, so only its depth can be wrong: a hand / foot is **off the body**
+            where it lies more than ``far_depth`` mm farther from its shoulder / hip than the
+            nearest point of its ray that the limb can reach (``a2 + a3``, the lengths used; where
+            the ray passes out of reach, its closest approach), and a shoulder / hip likewise from
+            the TORSO joint (reach ``4/3 ·`` the model's TORSO -> base distance, the largest torso
+            scale). Such a reading is of the background or of an object before the body (a depth
+            sample on the wall behind the hand); the joint is NaN with that reason and its limb is
+            not inferred. ``inf`` turns the test off.
+        mid_2d_fallback: the 2-D elbow / knee of a limb that is not inferred (nor ``partial``):
+            ``"none"`` (NaN), ``"detected"`` (the input's elbow / knee where it has one, else NaN)
+            or ``"midpoint"`` (that, else the midpoint of the detected shoulder / hip and hand /
+            foot). Either way inside the image or NaN.
         temporal_weight, temporal_sigma, temporal_cap: temporal smoothing of the elbow/knee
             choice over a video (used only where ``lift_pose`` is given ``sequence``): the
             branch x swivel choice of consecutive frames of one sequence is made jointly
@@ -135,6 +148,8 @@ class LiftingSettings:
     near_band: float = 60.0
     near_feet: bool = False
     self_occlusion: bool = False
+    far_depth: float = 300.0
+    mid_2d_fallback: str = "none"
     collision_weight: float = 1.0
     collision_margin: float = 20.0
     temporal_weight: float = 2.0
