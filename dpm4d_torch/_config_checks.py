@@ -215,6 +215,9 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     strips = nc.get("from_positive_frames")
     if not (strips is None or (isinstance(strips, str) and strips.strip().lower() == "all")):
         setting_int(strips, "train.negatives.from_positive_frames (or 'all')", minimum=0)
+    rooms = nc.get("generated_rooms", 0)
+    if not (isinstance(rooms, str) and rooms.strip().lower() == "auto"):
+        setting_int(rooms, "train.negatives.generated_rooms (or 'auto')", minimum=0)
     if data:
         check_data(c["data"], "train_subjects")
 

@@ -46,6 +46,8 @@ negatives:
   max_frames: null     # person-free frames used (ROOT/negatives), null: all
   segmented: true      # segmentation.train applies to the negatives too; false: their raw depth (walls, furniture)
   from_positive_frames: all  # background strips of this many positive frames (an int, or all)
+  generated_rooms: auto      # person-free rooms of the synthetic generator added to the negatives: an int, or auto
+                             # (40 where the data have no person-free frames, as real CAD-60; else none)
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows

@@ -1099,6 +1099,31 @@ def _refit_room(room: Room, pz: float, config: Mapping) -> Room:
 # --- datasets ------------------------------------------------------------------------------------
 
 
+def empty_rooms(count: int, seed: int = 0, config: Mapping | str | os.PathLike | None = None,
+                unregistered: bool = False) -> list[dict[str, torch.Tensor]]:
+    """``count`` person-free frames, each its own room (negatives for a training set that has
+    none, as real CAD-60), in memory: the frames ``generate_dataset`` writes to ``negatives/``.
+
+    Args:
+        count: number of rooms (>= 0).
+        seed: the rooms' seed; config: as :func:`generate_dataset`.
+        unregistered: render with the offset depth camera (:func:`make_rig`).
+
+    Returns:
+        ``[{"rgb": (3, H, W) uint8, "depth": (1, H, W) float32 mm (0: no reading)}, ...]``.
+    """
+    count = _check_count(count, "count", 0)
+    cfg = _config(config)
+    rig = make_rig(unregistered, cfg)
+    act = next(iter(cfg["generator"]["activities"]))
+    out = []
+    with _threads(1):
+        for r in range(count):
+            vid = generate_video(make_subject(1, seed, cfg), act, 1, _gen(seed, "negatives", r), rig, cfg, person=False)
+            out.append({"rgb": vid.rgb[0], "depth": vid.depth[0].float()})
+    return out
+
+
 def _video_id(subject: int, seed: int, video: int) -> str:
     return f"{subject:02d}{seed % 10000:04d}{video:04d}"
 

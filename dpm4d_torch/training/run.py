@@ -273,6 +273,29 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print
     return out
 
 
+def _room_count(value, have_frames: bool) -> int:
+    """``negatives.generated_rooms``: an int >= 0, or ``auto`` (40 where the data have no
+    person-free frames, else 0)."""
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return 0 if have_frames else 40
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"train.negatives.generated_rooms: expected an int >= 0 or 'auto', got {value!r}")
+    return int(value)
+
+
+def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> list[dict]:
+    """Person-free rooms of the synthetic generator (its default settings) as negative frames."""
+    from dpm4d_torch.data.synthetic import empty_rooms
+
+    out = []
+    for it in empty_rooms(count, seed=0):
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = _segmented(depth, segmenter, background)
+        out.append({"rgb": it["rgb"], "depth": depth})
+    return out
+
+
 # --------------------------------------------------------------------------------------
 # positives
 
@@ -435,6 +458,10 @@ class _Trainer:
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if bool(nc.get("segmented", True)) else None
         negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info, bg)
+        rooms = _room_count(nc.get("generated_rooms", 0), bool(negs))
+        if rooms:
+            negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
+            self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
         for f in [frames[i] for i in _even_subset(len(frames), _strip_frames(nc.get("from_positive_frames"), len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]

@@ -358,6 +358,7 @@ def test_new_training_settings_are_checked_before_the_work():
     for key, value, match in [(("sgd", "prior"), "centre", "train.sgd.prior"),
                               (("negatives", "from_positive_frames"), -2, "from_positive_frames"),
                               (("negatives", "from_positive_frames"), "most", "from_positive_frames"),
+                              (("negatives", "generated_rooms"), "lots", "generated_rooms"),
                               (("init_rgb_from",), "/no/such/model.mat", "train.init_rgb_from")]:
         cfg = copy.deepcopy(base)
         node = cfg["train"]

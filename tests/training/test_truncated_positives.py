@@ -68,3 +68,30 @@ def test_strip_frames(value, n, want):
 def test_strip_frames_refuses(value):
     with pytest.raises(ValueError, match="from_positive_frames"):
         tr._strip_frames(value, 5)
+
+
+@pytest.mark.parametrize("value,have,want", [("auto", False, 40), ("auto", True, 0), (0, False, 0), (7, True, 7)])
+def test_generated_rooms_count(value, have, want):
+    assert tr._room_count(value, have) == want
+
+
+@pytest.mark.parametrize("value", [-1, 2.5, True, "many"])
+def test_generated_rooms_refuses(value):
+    with pytest.raises(ValueError, match="generated_rooms"):
+        tr._room_count(value, False)
+
+
+def test_generated_rooms_are_the_generators_person_free_frames(tmp_path):
+    """The in-memory rooms are the frames generate_dataset writes to negatives/, bit for bit."""
+    import cv2
+    import numpy as np
+
+    from dpm4d_torch.data import synthetic as sy
+
+    sy.generate_dataset(tmp_path / "d", subjects=1, videos=1, frames=1, seed=0, empty_frames=2)
+    rooms = tr._generated_rooms(2, None, torch.float32)
+    for n, room in enumerate(rooms, 1):
+        rgb = cv2.cvtColor(cv2.imread(str(tmp_path / "d" / "negatives" / f"RGB_{n}.png")), cv2.COLOR_BGR2RGB)
+        dep = cv2.imread(str(tmp_path / "d" / "negatives" / f"Depth_{n}.png"), cv2.IMREAD_UNCHANGED)
+        assert torch.equal(room["rgb"], torch.from_numpy(rgb).permute(2, 0, 1))
+        assert torch.equal(room["depth"], torch.from_numpy(dep.astype(np.float32))[None])
