@@ -26,6 +26,8 @@ eval:
   batch_size: 4          # frames per detect() call (equal-size frames only)
   num_workers: 2         # DataLoader worker processes (0: read in the main process)
   thresh: null           # detection threshold on the score of eq. 2; null: the model's own
+  depth_support: 0.5     # RGB-D models: keep a detection only where this fraction of its parts has depth at
+                         # its centre (after MSER: on the foreground); 0: off, null: the model's own (not the paper's)
   alphas: [0.1, 0.2]     # PCK / APK thresholds, alpha * max(h, w) of the ground-truth box
   report_alpha: 0.1      # the alpha of the paper-layout table in report.md
   max_frames: null       # evaluate the first N test frames only (null: all)

@@ -283,6 +283,7 @@ def _check_args(args) -> dict:
     if not args.images:
         raise ConfigError("IMAGE: give at least one image")
     thresh = setting_number(args.thresh, "--thresh", optional=True)
+    support = setting_number(getattr(args, "depth_support", 0.5), "--depth-support", low=0, high=1)
     max_pixels = setting_int(getattr(args, "max_pixels", DEFAULT_MAX_PIXELS), "--max-pixels", minimum=1)
     scale = getattr(args, "depth_scale", None)
     if scale is not None:
@@ -317,7 +318,7 @@ def _check_args(args) -> dict:
     for d in args.depth or []:
         if not Path(d).is_file():
             raise ValueError(f"--depth: no such file: {d}")
-    return {"thresh": thresh, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
+    return {"thresh": thresh, "depth_support": support, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
             "names": names}
 
 
@@ -344,6 +345,7 @@ def run(args) -> dict:
     checked = _check_args(args)
     est = load_estimator(args.model)
     est = est.to(dtype)
+    est.depth_support = checked["depth_support"]
     if est.uses_depth and not args.depth:
         raise ValueError("--depth: this model uses depth (RGB-D); give one depth image per image (millimetres, "
                          "registered to the image)")
@@ -431,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mm per stored depth unit (as CAD60Dataset's depth_scale): 1000 for metres, 'cad60' for "
                          "Cornell's 8-bit PNGs (20000/255); default 1")
     ap.add_argument("--thresh", type=float, default=None, help="root score threshold (default: the model's)")
+    ap.add_argument("--depth-support", type=float, default=0.5, metavar="F",
+                    help="RGB-D models: keep a detection only where this fraction of its parts has a depth reading "
+                         "at its centre (default 0.5; 0: off)")
     ap.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS, metavar="N",
                     help=f"refuse larger images, from their header (default {DEFAULT_MAX_PIXELS}: 1920 x 1080 fits; "
                          "detection holds up to about 0.5 KB per pixel)")

@@ -40,6 +40,7 @@ from typing import Any, Callable, Iterable, Sequence
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from dpm4d_torch._validation import setting_number
 from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
 
 __all__ = [
@@ -611,6 +612,8 @@ def evaluate_config(
         estimator = estimator.to(dtype)
     if hasattr(estimator, "eval"):
         estimator.eval()
+    if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
+        estimator.depth_support = setting_number(ev["depth_support"], "eval.depth_support", low=0, high=1)
     if dataset is None:
         dataset = build_test_set(cfg)
     rig = getattr(dataset, "camera", None)

@@ -86,6 +86,7 @@ def save_checkpoint(path: str | os.PathLike, estimator, extra: dict | None = Non
         "estimator": {
             "radius": None if estimator.radius is None else [int(r) for r in estimator.radius],
             "nms_overlap": float(estimator.nms_overlap),
+            "depth_support": float(getattr(estimator, "depth_support", 0.0)),
             "nms_variant": str(estimator.nms_variant),
         },
         "skeleton": getattr(estimator.skeleton, "name", estimator.skeleton if isinstance(estimator.skeleton, str) else None),
@@ -149,7 +150,8 @@ def load_checkpoint(path: str | os.PathLike):
         bb = BACKBONES[name](**bbd["kwargs"])
         bb.load_state_dict(bbd["state"])
         est = DPMPoseEstimator(
-            bb, mix, sk, radius=estd["radius"], nms_overlap=estd["nms_overlap"], nms_variant=estd["nms_variant"]
+            bb, mix, sk, radius=estd["radius"], nms_overlap=estd["nms_overlap"], nms_variant=estd["nms_variant"],
+            depth_support=float(estd.get("depth_support", 0.0))
         )
     except KeyError as e:
         raise ValueError(f"{p}: missing field {e.args[0]!r}") from None

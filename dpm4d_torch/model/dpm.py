@@ -393,6 +393,11 @@ class DPMPoseEstimator(nn.Module):
             ``None`` searches exhaustively. Exact in every case.
         nms_overlap: NMS threshold (0.1 as the reference demo).
         nms_variant: ``"v1.4"`` or ``"v1.3"`` (default from the model's origin).
+        depth_support: RGB-D models: a detection is kept (before NMS) only when at least
+            this fraction of its parts has a depth reading at its box centre (0: off; not
+            the paper's). A person is a surface in front of the sensor: a pose laid over
+            the empty part of an MSER-segmented map, or over the sky of an outdoor frame,
+            has no depth under it, while HOG of a blank depth map scores 0 and cannot veto.
     """
 
     def __init__(
@@ -404,6 +409,7 @@ class DPMPoseEstimator(nn.Module):
         radius: int | tuple[int, int] | None = (7, 8),
         nms_overlap: float = 0.1,
         nms_variant: str | None = None,
+        depth_support: float = 0.0,
     ) -> None:
         super().__init__()
         if int(backbone.channels) != mixture.channels:
@@ -420,6 +426,9 @@ class DPMPoseEstimator(nn.Module):
         if nms_variant is None:
             nms_variant = "v1.3" if str(mixture.meta.get("format", "")).endswith("v1.3") else "v1.4"
         self.nms_variant = nms_variant
+        self.depth_support = float(depth_support)
+        if not 0.0 <= self.depth_support <= 1.0:
+            raise ValueError(f"depth_support: expected a fraction in [0, 1], got {depth_support!r}")
 
     @property
     def uses_depth(self) -> bool:
@@ -485,7 +494,9 @@ class DPMPoseEstimator(nn.Module):
         if not isinstance(rgb, torch.Tensor) or rgb.dim() != 4 or rgb.shape[0] == 0:
             raise ValueError(f"rgb: expected a non-empty batch (B, 3, H, W), got {getattr(rgb, 'shape', type(rgb))}")
         out = []
-        for raw in self.detect_raw(rgb, depth, thresh, allowed=allowed):
+        for b, raw in enumerate(self.detect_raw(rgb, depth, thresh, allowed=allowed)):
+            if len(raw) and self.depth_support > 0 and depth is not None and self.uses_depth:
+                raw = _with_depth_support(raw, depth[b, 0], self.depth_support)
             if len(raw) == 0:
                 out.append([])
                 continue
@@ -518,6 +529,28 @@ class DPMPoseEstimator(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> list[list[Detection]]:  # noqa: D102
         return self.detect(rgb, depth)
+
+
+def part_depth_support(boxes: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` fraction of each detection's parts with a depth reading at its box centre.
+
+    Args:
+        boxes: ``(N, P, 4)`` part boxes ``x1, y1, x2, y2`` (pixels, 0-based).
+        depth: ``(H, W)`` mm, 0 = no reading; a centre outside the image has none.
+    """
+    H, W = depth.shape[-2:]
+    cx = torch.floor((boxes[..., 0] + boxes[..., 2]) / 2 + 0.5).long()
+    cy = torch.floor((boxes[..., 1] + boxes[..., 3]) / 2 + 0.5).long()
+    inside = (cx >= 0) & (cx < W) & (cy >= 0) & (cy < H)
+    d = depth[cy.clamp(0, H - 1), cx.clamp(0, W - 1)]
+    return ((d > 0) & inside).to(torch.float64).mean(-1)
+
+
+def _with_depth_support(raw, depth: torch.Tensor, fraction: float):
+    from dpm4d_torch.inference.detect import RawDetections
+
+    keep = (part_depth_support(raw.boxes, depth.to(raw.boxes.device)) >= fraction).nonzero().flatten()
+    return RawDetections(raw.scores[keep], raw.types[keep], raw.level[keep], raw.cells[keep], raw.boxes[keep])
 
 
 def _to_estimator(self: MixtureOfParts, skeleton: Any = None) -> DPMPoseEstimator:

@@ -198,3 +198,46 @@ class TestEstimator:
 
         with pytest.raises(ValueError, match="channels"):
             DPMPoseEstimator(HogRGBDBackbone(4), est.mixture)
+
+
+class TestDepthSupport:
+    """RGB-D detections need depth under their parts (``depth_support``)."""
+
+    def test_fraction_by_hand(self):
+        from dpm4d_torch.model.dpm import part_depth_support
+
+        depth = torch.zeros(10, 12)
+        depth[2:6, 3:8] = 2500.0
+        # centres (5, 3) in, (1, 1) out of the blob, (20, 4) outside the image, (4.6, 5.4) -> (5, 5) in
+        boxes = torch.tensor([[[4.0, 2.0, 6.0, 4.0], [0.0, 0.0, 2.0, 2.0], [19.0, 3.0, 21.0, 5.0], [3.6, 4.4, 5.6, 6.4]]],
+                             dtype=torch.float64)
+        assert part_depth_support(boxes, depth).tolist() == [0.5]
+
+    @pytest.mark.parametrize("dtype", DTYPES)
+    def test_detections_over_no_depth_are_dropped(self, dtype):
+        torch.manual_seed(0)
+        est = build_estimator("dpm10", features="hog_rgbd").to(dtype)
+        g = torch.Generator().manual_seed(1)
+        rgb = (torch.rand(1, 3, 96, 80, generator=g, dtype=torch.float64) * 255).to(dtype)
+        depth = torch.full((1, 1, 96, 80), 2000.0, dtype=dtype)
+        depth[..., :, 40:] = 0.0  # no reading on the right half
+        base = est.detect(rgb, depth, -1e9, nms=False)[0]
+        assert base
+        est.depth_support = 1.0
+        kept = est.detect(rgb, depth, -1e9, nms=False)[0]
+        from dpm4d_torch.model.dpm import part_depth_support
+
+        frac = part_depth_support(torch.stack([d.boxes for d in base]), depth[0, 0])
+        assert len(kept) == int((frac >= 1.0).sum()) < len(base)
+        assert all(float(part_depth_support(d.boxes[None], depth[0, 0])) == 1.0 for d in kept)
+        with pytest.raises(ValueError, match="depth_support"):
+            DPMPoseEstimator(est.backbone, est.mixture, depth_support=1.5)
+
+    def test_checkpoint_keeps_it(self, tmp_path):
+        from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
+
+        est = build_estimator("dpm10", features="hog_rgbd")
+        est.depth_support = 0.7
+        save_checkpoint(tmp_path / "m.pt", est)
+        again, _ = load_checkpoint(tmp_path / "m.pt")
+        assert again.depth_support == 0.7
