@@ -421,6 +421,13 @@ class CAD60Dataset(Dataset):
         fr = self.frames[index]
         return _read_png(fr.folder / f"Depth_{fr.frame}.png", "depth", self.camera.depth.width, self.camera.depth.height)
 
+    def frame_files(self, index: int) -> dict[str, str]:
+        """The image files of frame ``index``, relative to ``root`` (``/``-separated):
+        ``{"rgb_file": "dataK/<id>/RGB_<n>.png", "depth_file": "dataK/<id>/Depth_<n>.png"}``."""
+        fr = self.frames[index]
+        rel = fr.folder.relative_to(self.root).as_posix()
+        return {"rgb_file": f"{rel}/RGB_{fr.frame}.png", "depth_file": f"{rel}/Depth_{fr.frame}.png"}
+
     def skeleton(self, index: int) -> dict[str, torch.Tensor]:
         """The skeleton of frame ``index`` in the project frame (no image reading); see the class docstring."""
         fr = self.frames[index]

@@ -86,6 +86,9 @@ class FramePoses:
         mask: ``(B, 1, H, W)`` bool foreground mask, or ``None`` without segmentation.
         extras: per frame whatever the lifter returned besides the joints (e.g. the IK
             angles and polisphere body for the pictures), ``None`` where nothing.
+        candidate_boxes: per frame ``(D_b, 4)`` float64 ``x1 y1 x2 y2`` of every detection
+            (the union of its part boxes, 0-based inclusive pixels), or ``None`` where the
+            estimator's detections carry no part boxes.
     """
 
     joints_2d: torch.Tensor
@@ -98,6 +101,7 @@ class FramePoses:
     mask: torch.Tensor | None = None
     extras: list[Any] = field(default_factory=list)
     candidates_3d: list[torch.Tensor] | None = None
+    candidate_boxes: list[torch.Tensor] | None = None
 
 
 def segment_depth(
@@ -248,6 +252,7 @@ def estimate_poses(
     J = int(skeleton.to_joints[target].shape[0])
     cand_parts: list[torch.Tensor] = []
     cand_scores: list[torch.Tensor] = []
+    cand_boxes: list[torch.Tensor] | None = []
     for frame in dets:
         frame = sorted(frame, key=lambda d: -float(d.score))
         if frame:
@@ -258,6 +263,8 @@ def estimate_poses(
             parts = torch.zeros((0, P, 2), dtype=rgb.dtype)
         cand_parts.append(parts)
         cand_scores.append(torch.tensor([float(d.score) for d in frame], dtype=torch.float64))
+        if cand_boxes is not None:
+            cand_boxes = _append_boxes(cand_boxes, frame)
     candidates = [joints_from_detections(skeleton, p, target) for p in cand_parts]
 
     nan = float("nan")
@@ -310,7 +317,22 @@ def estimate_poses(
         mask=mask,
         extras=extras,
         candidates_3d=candidates_3d,
+        candidate_boxes=cand_boxes,
     )
+
+
+def _append_boxes(boxes: list[torch.Tensor], frame: Sequence[Any]) -> list[torch.Tensor] | None:
+    """``boxes`` with this frame's ``(D, 4)`` detection boxes (union of the part boxes)
+    appended; ``None`` when a detection has no ``(P, 4)`` part boxes."""
+    rows = []
+    for d in frame:
+        b = getattr(d, "boxes", None)
+        if not isinstance(b, torch.Tensor) or b.dim() != 2 or b.shape[-1] != 4 or b.shape[0] == 0:
+            return None
+        b = b.to(torch.float64)
+        rows.append(torch.cat([b[:, :2].amin(0), b[:, 2:].amax(0)]))
+    boxes.append(torch.stack(rows) if rows else torch.zeros((0, 4), dtype=torch.float64))
+    return boxes
 
 
 def joints_from_detections(skeleton: Any, parts: torch.Tensor, target: str = "cad60") -> torch.Tensor:

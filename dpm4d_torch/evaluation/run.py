@@ -11,7 +11,9 @@ The library side of ``python eval.py``. One evaluation:
    Algorithm 1 per batch (:mod:`dpm4d_torch.evaluation.pipeline`), a tqdm bar;
 4. PCK and APK at every ``eval.alphas`` (percent), mean joint errors in pixels and in
    millimetres (section 3), grouped head ... ankle by :mod:`dpm4d_torch.evaluation.metrics`;
-5. ``OUT/metrics.json``, ``OUT/report.md`` (the paper's table layout) and the pictures.
+5. ``OUT/metrics.json``, ``OUT/report.md`` (the paper's table layout) and the pictures;
+   ``OUT/predictions.jsonl``, every frame's predictions (:mod:`dpm4d_torch.evaluation.predictions`),
+   from which ``python -m dpm4d_torch.evaluation.score`` recomputes metrics.json.
 
 With ``cfg.experiment`` (``+experiment=table1`` ...; ``configs/experiment/``) it runs the
 experiment's rows instead (:func:`run_experiment`): each row's train/eval configs composed
@@ -301,6 +303,7 @@ def evaluate(
     keep_frames: Sequence[int] = (),
     progress: bool = False,
     total: int | None = None,
+    on_batch: Callable[[dict, FramePoses, int], None] | None = None,
 ) -> Predictions:
     """Run Algorithm 1 over a stream of collated batches and gather the predictions.
 
@@ -316,6 +319,9 @@ def evaluate(
         keep_frames: 0-based frame numbers (in stream order) to keep for the pictures.
         progress: show a tqdm bar.
         total: frames expected (for the bar).
+        on_batch: called as ``on_batch(batch, poses, offset)`` after each batch, ``offset``
+            the data set index of its loader batch's first item (``offset + batch["index"]``
+            are the frames' data set indices): the predictions file's records.
 
     Returns:
         :class:`Predictions`, frames in stream order.
@@ -327,10 +333,12 @@ def evaluate(
     boxes, vis, cands3 = [], [], []
     seconds = 0.0
     n = 0
+    offset = 0  # data set index of the loader batch's first item
     bar = tqdm(total=total, unit="frame", disable=not progress, desc="eval")
     try:
         for group in batches:
-            for batch in group if isinstance(group, list) else [group]:
+            group = group if isinstance(group, list) else [group]
+            for batch in group:
                 rgb = batch["rgb"].to(dtype)
                 depth = batch["depth"].to(dtype) if batch.get("depth") is not None else None
                 seq = _sequence_keys(batch, rgb.shape[0])
@@ -370,8 +378,11 @@ def evaluate(
                                 "extras": poses.extras[b] if poses.extras else None,
                             }
                         )
+                if on_batch is not None:
+                    on_batch(batch, poses, offset)
                 n += B
                 bar.update(B)
+            offset += sum(len(b.get("index") or range(b["rgb"].shape[0])) for b in group)
     finally:
         bar.close()
     if n == 0:
@@ -638,7 +649,10 @@ def evaluate_config(
         use_compiled(bool(ev.get("compile")))
     mixture = getattr(estimator, "mixture", None)
     warm_up(getattr(estimator, "radius", None), dtype, num_types=getattr(mixture, "num_types", None))
-    pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames)
+    records: list[dict] = []
+    on_batch = _recorder(records, skeleton) if write else None
+    pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames,
+                    on_batch=on_batch)
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
         from dpm4d_torch.geometry.rigid import transform_points
@@ -664,7 +678,44 @@ def evaluate_config(
                         report_alpha=float(ev.get("report_alpha", 0.1)))
     if write:
         write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
+        _write_predictions(out_dir / "predictions.jsonl", records, dataset, metrics, pred)
     return result
+
+
+def _recorder(records: list, skeleton: Any) -> Callable[[dict, FramePoses, int], None]:
+    """An ``on_batch`` for :func:`evaluate` appending each frame's predictions record
+    (:func:`dpm4d_torch.evaluation.predictions.frame_records`) to ``records``."""
+    from dpm4d_torch.evaluation.predictions import frame_records
+    from dpm4d_torch.model.skeleton import load_joint_set
+
+    names = list(load_joint_set("cad60").names)
+    available = skeleton.joint_available.get("cad60") if hasattr(skeleton, "joint_available") else None
+
+    def on_batch(batch: dict, poses: FramePoses, offset: int) -> None:
+        J = int(poses.joints_2d.shape[1])
+        records.extend(frame_records(batch, poses, names=names if J == len(names) else [str(j) for j in range(J)],
+                                     offset=offset, available=available if J == len(names) else None))
+
+    return on_batch
+
+
+def _write_predictions(path: Path, records: list[dict], dataset: Any, metrics: dict, pred: Predictions) -> None:
+    """``predictions.jsonl`` of one evaluation (:mod:`dpm4d_torch.evaluation.predictions`):
+    the header carries what metrics.json holds besides the metrics (model, config, timings),
+    so that ``python -m dpm4d_torch.evaluation.score`` rebuilds metrics.json from it."""
+    from dpm4d_torch.evaluation.predictions import make_header, write_predictions
+    from dpm4d_torch.model.skeleton import load_joint_set
+
+    files = getattr(dataset, "frame_files", None)
+    if callable(files):
+        for r in records:
+            r["id"].update(files(r["index"]))
+    J = int(pred.gt_2d.shape[1])
+    names = list(load_joint_set("cad60").names)
+    header = make_header(names if J == len(names) else [str(j) for j in range(J)], model=metrics["model"],
+                         config=metrics["config"], seconds=pred.seconds, seconds_total=metrics["seconds_total"],
+                         frames=pred.frames)
+    write_predictions(path, header, records)
 
 
 # --------------------------------------------------------------------------------------
