@@ -26,24 +26,9 @@ import numpy as np
 import torch
 
 from dpm4d_torch.io import atomic_write_bytes
+from dpm4d_torch.model.loading import load_estimator
 
 __all__ = ["main", "load_estimator", "read_image", "read_depth", "draw_overlay"]
-
-
-def load_estimator(path: str | os.PathLike):
-    """A :class:`DPMPoseEstimator` from a pose-release ``.mat`` or a project checkpoint."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"MODEL: no such file: {p}")
-    with open(p, "rb") as fh:
-        head = fh.read(128)
-    if head.startswith(b"MATLAB"):
-        from dpm4d_torch.compat.pose_release import load_model
-
-        return load_model(p).to_estimator()
-    from dpm4d_torch.model.checkpoint import load_checkpoint
-
-    return load_checkpoint(p)[0]
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -108,7 +93,7 @@ def run(args) -> dict:
     from tqdm import tqdm
 
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
-    est = load_estimator(args.model)
+    est = load_estimator(args.model, argument="MODEL")[0]
     est = est.to(dtype)
     if not args.images:
         raise ValueError("IMAGE: give at least one image")

@@ -76,7 +76,7 @@ def _set_threshold(est, rgb, depth, k: int) -> float:
 
 def _load_trained(paths: list[str]) -> tuple:
     """The two ``--checkpoints``: a 26-part RGB and a 10-part RGB-D estimator (ValueError naming the argument)."""
-    from dpm4d_torch.evaluation.run import load_estimator
+    from dpm4d_torch.model.loading import load_estimator
 
     out = []
     for path, (arg, parts, depth) in zip(paths, (("RGB26", 26, False), ("RGBD10", 10, True))):

@@ -20,7 +20,7 @@ Command line::
     python -m dpm4d_torch.evaluation.realphotos --model OUT/model.pt --out OUT/realphotos.json
 
 ``--model``: a pose-release ``.mat`` or a ``model.pt`` of ``train.py``
-(``evaluation.run.load_estimator``); RGB models only (the photos have no depth).
+(``model.loading.load_estimator``); RGB models only (the photos have no depth).
 """
 
 from __future__ import annotations
@@ -159,7 +159,8 @@ def realphoto_check(
         with ``score`` as :func:`score_predictions` returns it.
     """
     from dpm4d_torch.evaluation.pipeline import PosePipeline
-    from dpm4d_torch.evaluation.run import collate_frames, evaluate, load_estimator
+    from dpm4d_torch.evaluation.run import collate_frames, evaluate
+    from dpm4d_torch.model.loading import load_estimator
 
     if isinstance(model, (str, os.PathLike)):
         est, skeleton, info = load_estimator(model)

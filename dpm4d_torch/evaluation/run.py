@@ -43,6 +43,7 @@ import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
+from dpm4d_torch.model.loading import load_estimator  # re-exported: the one loader of every entry point
 
 __all__ = [
     "run",
@@ -444,65 +445,6 @@ def build_segmenter(cfg: Any, rig: Any = None) -> Callable[[torch.Tensor], torch
     if rig is not None:
         return functools.partial(segmenter, camera=rig.depth)
     return segmenter
-
-
-def _is_mat(path: Path) -> bool:
-    return path.suffix.lower() == ".mat"
-
-
-def load_estimator(checkpoint: str | os.PathLike, cfg: Any | None = None) -> tuple[Any, Any, dict]:
-    """The estimator and its skeleton from a checkpoint.
-
-    Args:
-        checkpoint: ``model.pt`` written by ``train.py`` (``model.dpm.load_checkpoint``) or a
-            published pose-release ``.mat`` (``compat.pose_release.load_model``; RGB, PARSE
-            26-part tree, mapped to CAD-60 joints through ``configs/skeleton/parse26.yaml``).
-        cfg: the eval config (unused by ``.pt``, whose config travels in the file).
-
-    Returns:
-        ``(estimator, skeleton, info)`` with ``info`` plain data describing the model.
-    """
-    path = resolve_path(checkpoint)
-    if path is None or not path.is_file():
-        raise ValueError(f"checkpoint: no such file: {path}")
-    from dpm4d_torch.model.skeleton import load_skeleton
-
-    if _is_mat(path):
-        from dpm4d_torch.compat.pose_release import load_model
-
-        est = load_model(str(path))
-        est = _as_estimator(est)
-        sk = getattr(est, "skeleton", None) or getattr(getattr(est, "model", None), "skeleton", None)
-        if sk is None:
-            parts = int(getattr(est, "num_parts", getattr(getattr(est, "model", None), "num_parts", 26)))
-            sk = load_skeleton({26: "parse26", 18: "buffy18", 14: "dpm14", 10: "dpm10"}[parts])
-        info = {"checkpoint": str(path), "kind": "pose-release .mat", "skeleton": sk.name}
-        return est, sk, info
-    from dpm4d_torch.model.dpm import load_checkpoint
-
-    loaded = load_checkpoint(str(path))
-    est, extra = (loaded if isinstance(loaded, tuple) else (loaded, {}))
-    sk = getattr(est, "skeleton", None) or getattr(getattr(est, "model", None), "skeleton", None)
-    if sk is None:
-        name = (extra or {}).get("skeleton") or ((extra or {}).get("config") or {}).get("model", {}).get("skeleton")
-        if name is None:
-            raise ValueError(f"checkpoint: {path} names no skeleton (neither the estimator nor its extra data)")
-        sk = load_skeleton(name)
-    elif isinstance(sk, str):
-        sk = load_skeleton(sk)
-    info = {"checkpoint": str(path), "kind": "model.pt", "skeleton": sk.name}
-    return est, sk, info
-
-
-def _as_estimator(obj: Any) -> Any:
-    """A DPMPoseEstimator from what ``compat.pose_release.load_model`` returned."""
-    if hasattr(obj, "detect"):
-        return obj
-    for attr in ("estimator", "to_estimator"):
-        v = getattr(obj, attr, None)
-        if v is not None:
-            return v() if callable(v) else v
-    raise ValueError(f"checkpoint: the loaded model ({type(obj).__name__}) has no detect()")
 
 
 def build_lifter(cfg: Any, skeleton: Any) -> Any:
