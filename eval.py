@@ -1,42 +1,14 @@
 """``python eval.py [overrides]``: evaluate a pose model (Algorithm 1, then PCK/APK/errors).
 
-A thin hydra entry point: it fills ``out_dir`` from ``hydra.run.dir`` and calls
-:func:`dpm4d_torch.evaluation.run.run`, giving it a ``composer`` (hydra's compose API) with
-which experiments (``+experiment=table1`` ...) compose the train/eval configs of their rows.
-Examples::
+A thin entry point from a clone: the hydra app is :func:`dpm4d_torch.apps.eval.main` (also
+the ``dpm4d-eval`` console script), which fills ``out_dir`` from ``hydra.run.dir`` and calls
+:func:`dpm4d_torch.evaluation.run.run`. Examples::
 
     python eval.py data=cad60 data.root=DIR data.test_subjects=[4] checkpoint=OUT/model.pt hydra.run.dir=OUT2
     python eval.py +experiment=table2 hydra.run.dir=outputs/table2
 """
 
-from __future__ import annotations
-
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, open_dict
-
-
-@hydra.main(version_base="1.3", config_path="configs", config_name="eval")
-def main(cfg: DictConfig) -> None:
-    from dpm4d_torch.evaluation.run import run
-
-    hc = HydraConfig.get()
-    with open_dict(cfg):
-        if cfg.get("out_dir") is None:
-            cfg.out_dir = hc.runtime.output_dir
-
-    def composer(config_name: str, overrides: list[str]) -> DictConfig:
-        return hydra.compose(config_name=config_name, overrides=list(overrides))
-
-    m = run(cfg, composer=composer, overrides=list(hc.overrides.task))
-    rows = m["rows"] if "rows" in m else {"model": m}
-    for name, r in rows.items():
-        pck = r.get("pck@0.1", {}).get("mean")
-        apk = r.get("apk@0.1", {}).get("mean")
-        print(f"{name}: {r['frames']} frames, {r['seconds_per_frame']:.3f} s/frame, "
-              f"PCK@0.1 mean {'n/a' if pck is None else f'{pck:.2f}'}, APK@0.1 mean {'n/a' if apk is None else f'{apk:.2f}'}")
-    print(f"metrics.json and report.md in {cfg.out_dir}")
-
+from dpm4d_torch.apps.eval import main
 
 if __name__ == "__main__":
     main()

@@ -6,6 +6,7 @@ defaults:
   - data: synthetic
   - segmentation: mser
   - train: default
+  - override hydra/help: eval
   - _self_
 
 # A trained checkpoint (OUT/model.pt from train.py) or a published pose-release .mat

@@ -7,6 +7,7 @@ defaults:
   - data: synthetic
   - segmentation: mser
   - train: default
+  - override hydra/help: train
   - _self_
 
 out_dir: null   # set by train.py from hydra.run.dir

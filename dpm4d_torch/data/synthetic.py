@@ -1263,12 +1263,16 @@ def ensure_dataset(
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m dpm4d_torch.data.synthetic OUT --subjects S --videos V --frames N --seed K [--empty E] [--unregistered]``."""
-    p = argparse.ArgumentParser(prog="python -m dpm4d_torch.data.synthetic", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m dpm4d_torch.data.synthetic",
+        description="Generate synthetic Kinect-like RGB-D people (polisphere bodies posed by the DH body model, "
+                    "in furnished rooms, with Kinect v1 depth noise) in CAD-60 layout, with joint labels and masks "
+                    "(also dpm4d-synth). A folder already holding the same data set is left as it is.")
     p.add_argument("out", help="output folder (CAD-60 layout)")
-    p.add_argument("--subjects", type=int, default=4)
-    p.add_argument("--videos", type=int, default=2)
-    p.add_argument("--frames", type=int, default=25)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--subjects", type=int, default=4, help="subjects data1..dataS (default 4)")
+    p.add_argument("--videos", type=int, default=2, help="videos per subject (default 2)")
+    p.add_argument("--frames", type=int, default=25, help="frames per video (default 25)")
+    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed, the same data set")
     p.add_argument("--empty", type=int, default=0, help="empty scenes written to OUT/negatives")
     p.add_argument("--unregistered", action="store_true", help="offset depth camera (rig in camera.json)")
     p.add_argument("--config", default=None, help="YAML with generator/polisphere blocks (default configs/data/synthetic.yaml)")

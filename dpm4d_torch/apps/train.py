@@ -1,0 +1,34 @@
+"""Train a pose model: ``dpm4d-train [group=option ...] hydra.run.dir=OUT`` (= ``python train.py``).
+
+Composes ``configs/train.yaml`` and calls :func:`dpm4d_torch.training.run.run`, which
+writes ``OUT/model.pt`` and friends; hydra's log of the run is ``OUT/train.log``. Without an
+explicit ``features=...`` the model's own backbone is used
+(:func:`dpm4d_torch.training.run.features_for_model`). ``python -m dpm4d_torch.apps.train``
+is the same app.
+"""
+
+from __future__ import annotations
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from dpm4d_torch.paths import CONFIG_DIR
+
+__all__ = ["main"]
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
+def main(cfg: DictConfig) -> None:
+    from dpm4d_torch.training.run import features_for_model, run
+
+    hc = HydraConfig.get()
+    OmegaConf.set_struct(cfg, False)
+    cfg.features = features_for_model(cfg, hc.overrides.task)
+    if not cfg.get("out_dir"):
+        cfg.out_dir = hc.runtime.output_dir
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
