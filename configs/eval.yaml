@@ -7,6 +7,7 @@ defaults:
   - segmentation: mser
   - train: default
   - override hydra/help: eval
+  - override hydra/job_logging: dpm4d
   - _self_
 
 # A trained checkpoint (OUT/model.pt from train.py) or a published pose-release .mat

@@ -8,6 +8,7 @@ defaults:
   - segmentation: mser
   - train: default
   - override hydra/help: train
+  - override hydra/job_logging: dpm4d
   - _self_
 
 out_dir: null   # set by train.py from hydra.run.dir

@@ -16,7 +16,7 @@ compile: null          # true: fuse inference's message-passing loops with torch
                        # ~10-35 s of compiling per process); null: the DPM4D_COMPILE environment variable
 thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
 progress: true         # tqdm bars
-verbose: true
+verbose: true          # progress messages at INFO (console, OUT/train.log); false: at DEBUG (hydra.verbose=dpm4d_torch shows them)
 pictures: true         # templates.png (Fig. 1a), tree_type<k>.png (Fig. 1b)
 distributed:
   backend: null        # null: gloo on CPU, nccl on CUDA (only under torchrun)

@@ -48,6 +48,7 @@ import argparse
 import copy
 import hashlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -88,6 +89,8 @@ __all__ = [
 
 #: Name of the manifest file in a generated root.
 MANIFEST = "synthetic.json"
+
+logger = logging.getLogger(__name__)
 _VERSION = 1
 _CONFIG = CONFIG_DIR / "data" / "synthetic.yaml"
 
@@ -1139,7 +1142,7 @@ def generate_dataset(
         unregistered: write an offset depth camera (:func:`make_rig`).
         config: :func:`load_generator_config` output, a YAML path or the name of a file
             under ``configs/data`` (default: ``configs/data/synthetic.yaml``).
-        progress: print one line per video.
+        progress: log one line per video (INFO, this module's logger).
 
     Returns:
         ``Path(out)``.
@@ -1186,7 +1189,7 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
                         mask=part["mask"][i, 0].numpy(),
                     )
             if progress:
-                print(f"data{k}/{vid_id} {act!r}: {frames} frames in {time.perf_counter() - t0:.2f} s")
+                logger.info("data%d/%s %r: %d frames in %.2f s", k, vid_id, act, frames, time.perf_counter() - t0)
     writer.close()
     if empty_frames:
         neg = out / "negatives"
@@ -1278,6 +1281,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default=None, help="YAML with generator/polisphere blocks (default configs/data/synthetic.yaml)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
+    if not a.quiet:  # the per-video progress lines of the library's logger, as plain lines
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     cfg = load_generator_config(a.config)
     t0 = time.perf_counter()
     ensure_dataset(a.out, a.subjects, a.videos, a.frames, a.seed, a.empty, a.unregistered, cfg, progress=not a.quiet)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import logging
 import math
 import os
 import time
@@ -44,6 +45,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator  # re-exported: the one loader of every entry point
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "run",
@@ -581,6 +584,8 @@ def evaluate_config(
     )
     loader = frame_loader(dataset, cfg)
     n_frames = len(loader.dataset)
+    logger.info("evaluating %s (%s, skeleton %s) on %d frames", name, info.get("checkpoint") or info.get("kind"),
+                skeleton.name, n_frames)
     keep = _keep_indices(n_frames, int(ev.get("qualitative_frames", 6)) if ev.get("pictures", True) else 0)
     t0 = time.perf_counter()
     # eval.compile: the fused message-passing loops, compiled before the clock starts
@@ -621,6 +626,8 @@ def evaluate_config(
     if write:
         write_evaluation(result, float(ev.get("report_alpha", 0.1)), pictures=bool(ev.get("pictures", True)))
         _write_predictions(out_dir / "predictions.jsonl", records, dataset, metrics, pred)
+        logger.info("%s: %d frames, %.3f s/frame; metrics.json, report.md, predictions.jsonl in %s", name,
+                    pred.frames, metrics["seconds_per_frame"], out_dir)
     return result
 
 

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 import time
@@ -90,6 +91,8 @@ __all__ = ["run", "features_for_model", "STATE_FILE"]
 
 STATE_FILE = "train_state.pt"
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+logger = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------------------
@@ -248,7 +251,7 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
     return frames
 
 
-def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=print, background: float = 0.0) -> list[dict]:
+def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=logger.info, background: float = 0.0) -> list[dict]:
     folder = root / "negatives"
     if not folder.is_dir():
         return []
@@ -373,8 +376,11 @@ class _Trainer:
 
     # ---------------------------------------------------------------- logging
     def info(self, msg: str) -> None:
-        if self.ctx.main and self.tc.get("verbose", True):
-            print(f"[train {time.perf_counter() - self.t0:7.1f}s] {msg}", flush=True)
+        """A progress message (rank 0 only) to this module's logger: INFO with
+        ``train.verbose`` (hydra's console and ``OUT/train.log``), DEBUG without."""
+        if self.ctx.main:
+            level = logging.INFO if self.tc.get("verbose", True) else logging.DEBUG
+            logger.log(level, "[train %7.1fs] %s", time.perf_counter() - self.t0, msg)
 
     def bar(self, total: int, desc: str):
         from tqdm import tqdm

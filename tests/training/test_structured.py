@@ -89,13 +89,16 @@ def test_structured_training_mines_constraints_finds_the_person_and_resumes(scen
     assert log_b[1]["structured_hinge"] == log[1]["structured_hinge"]
 
 
-def test_structured_is_off_with_the_dual_solver_and_says_so(scenes, tmp_path, capsys):
+def test_structured_is_off_with_the_dual_solver_and_says_so(scenes, tmp_path, caplog):
+    import logging
+
     from dpm4d_torch.training.run import run
 
     cfg = _structured(scenes, tmp_path / "d", rounds=1)
     cfg.train.sgd.solver = "dual"
     cfg.train.verbose = True
-    run(cfg)
-    assert "train.structured: off with sgd.solver='dual'" in capsys.readouterr().out
+    with caplog.at_level(logging.INFO, logger="dpm4d_torch.training.run"):  # the trainer's messages are logged
+        run(cfg)
+    assert "train.structured: off with sgd.solver='dual'" in caplog.text
     log = [json.loads(l) for l in (tmp_path / "d" / "log.jsonl").read_text().splitlines()]
     assert log[0]["structured"] is False and log[0]["structured_violated"] == 0
