@@ -30,7 +30,7 @@ template: |-
     train.device=cuda             cpu | cuda | auto
     train.dtype=float64           float32 | float64
     train.progress=false          no tqdm bars
-    train.verbose=false           only warnings in the log
+    train.verbose=false           progress messages at DEBUG (hidden; hydra.verbose=dpm4d_torch)
     hydra.run.dir=OUT             the output folder (default outputs/train/<date>_<time>)
 
   ${hydra.help.footer}
