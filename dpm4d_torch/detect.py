@@ -48,6 +48,7 @@ from dpm4d_torch._validation import (
     setting_number,
 )
 from dpm4d_torch.io import atomic_write_bytes, dumps_json
+from dpm4d_torch.model.loading import load_estimator
 
 __all__ = ["main", "load_estimator", "read_image", "read_depth", "draw_overlay", "image_size", "check_complete",
            "overlay_names", "DEFAULT_MAX_PIXELS"]
@@ -55,22 +56,6 @@ __all__ = ["main", "load_estimator", "read_image", "read_depth", "draw_overlay",
 #: ``--max-pixels`` by default: 1920 x 1080 (2 073 600) and 1600 x 1200 fit, 2048 x 1536 does not.
 DEFAULT_MAX_PIXELS = 2_100_000
 _CORNELL_8BIT = 20000.0 / 255.0  # data.cad60.DEPTH_8BIT_MM_PER_UNIT
-
-
-def load_estimator(path: str | os.PathLike):
-    """A :class:`DPMPoseEstimator` from a pose-release ``.mat`` or a project checkpoint."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"MODEL: no such file: {p}")
-    with open(p, "rb") as fh:
-        head = fh.read(128)
-    if head.startswith(b"MATLAB"):
-        from dpm4d_torch.compat.pose_release import load_model
-
-        return load_model(p).to_estimator()
-    from dpm4d_torch.model.checkpoint import load_checkpoint
-
-    return load_checkpoint(p)[0]
 
 
 def _png_size(fh) -> tuple[int, int] | None:
@@ -343,7 +328,7 @@ def run(args) -> dict:
 
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
     checked = _check_args(args)
-    est = load_estimator(args.model)
+    est = load_estimator(args.model, argument="MODEL")[0]
     est = est.to(dtype)
     est.depth_support = checked["depth_support"]
     if est.uses_depth and not args.depth:

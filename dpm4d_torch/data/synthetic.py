@@ -48,6 +48,7 @@ import argparse
 import copy
 import hashlib
 import json
+import logging
 import math
 import os
 import re
@@ -90,6 +91,8 @@ __all__ = [
 
 #: Name of the manifest file in a generated root.
 MANIFEST = "synthetic.json"
+
+logger = logging.getLogger(__name__)
 _VERSION = 1
 _CONFIG = CONFIG_DIR / "data" / "synthetic.yaml"
 
@@ -1166,7 +1169,7 @@ def generate_dataset(
         unregistered: write an offset depth camera (:func:`make_rig`).
         config: :func:`load_generator_config` output, a YAML path or the name of a file
             under ``configs/data`` (default: ``configs/data/synthetic.yaml``).
-        progress: print one line per video.
+        progress: log one line per video (INFO, this module's logger).
 
     Returns:
         ``Path(out)``.
@@ -1213,7 +1216,7 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
                         mask=part["mask"][i, 0].numpy(),
                     )
             if progress:
-                print(f"data{k}/{vid_id} {act!r}: {frames} frames in {time.perf_counter() - t0:.2f} s")
+                logger.info("data%d/%s %r: %d frames in %.2f s", k, vid_id, act, frames, time.perf_counter() - t0)
     writer.close()
     if empty_frames:
         neg = out / "negatives"
@@ -1383,17 +1386,23 @@ def ensure_dataset(
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m dpm4d_torch.data.synthetic OUT --subjects S --videos V --frames N --seed K [--empty E] [--unregistered]``."""
-    p = argparse.ArgumentParser(prog="python -m dpm4d_torch.data.synthetic", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m dpm4d_torch.data.synthetic",
+        description="Generate synthetic Kinect-like RGB-D people (polisphere bodies posed by the DH body model, "
+                    "in furnished rooms, with Kinect v1 depth noise) in CAD-60 layout, with joint labels and masks "
+                    "(also dpm4d-synth). A folder already holding the same data set is left as it is.")
     p.add_argument("out", help="output folder (CAD-60 layout)")
-    p.add_argument("--subjects", type=int, default=4)
-    p.add_argument("--videos", type=int, default=2)
-    p.add_argument("--frames", type=int, default=25)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--subjects", type=int, default=4, help="subjects data1..dataS (default 4)")
+    p.add_argument("--videos", type=int, default=2, help="videos per subject (default 2)")
+    p.add_argument("--frames", type=int, default=25, help="frames per video (default 25)")
+    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed, the same data set")
     p.add_argument("--empty", type=int, default=0, help="empty scenes written to OUT/negatives")
     p.add_argument("--unregistered", action="store_true", help="offset depth camera (rig in camera.json)")
     p.add_argument("--config", default=None, help="YAML with generator/polisphere blocks (default configs/data/synthetic.yaml)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
+    if not a.quiet:  # the per-video progress lines of the library's logger, as plain lines
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     cfg = load_generator_config(a.config)
     t0 = time.perf_counter()
     ensure_dataset(a.out, a.subjects, a.videos, a.frames, a.seed, a.empty, a.unregistered, cfg, progress=not a.quiet)
