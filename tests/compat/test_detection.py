@@ -83,6 +83,45 @@ def test_v13_models_run(pose_release, name, dtype):
     assert best.boxes.shape == (model.num_parts, 4) and best.joints.shape == (model.num_parts, 2)
 
 
+@pytest.mark.parametrize("version", ["v1.4", "v1.3"])
+def test_no_detection_is_empty(pose_release, version):
+    """BUFFY finds nothing over -1 in im0111: an empty (0, kP + 2) array, which nms takes."""
+    model = load_model(pose_release / version / "BUFFY_model.mat")
+    k = 5 if version == "v1.4" else 4
+    rows = detect_fast(_image(pose_release, version, "im0111.jpg"), model, -1.0)
+    assert rows.shape == (0, k * 18 + 2) and rows.dtype == np.float64
+    assert nms(rows, 0.1, version).shape == (0, k * 18 + 2)
+
+
+def test_nothing_over_threshold(parse14, oracle):
+    rows = detect_fast(oracle["image"][:100, :80], parse14, float("inf"))
+    assert rows.shape == (0, 132)
+
+
+def test_v13_rows_layout(pose_release):
+    """A v1.3 model gives v1.3's rows ([x1 y1 x2 y2] x P, component, score): the v1.4-layout
+    rows of the same detections without the type columns; the demo's nms(rows, .1) runs."""
+    from dpm4d_torch.compat.pose_release.detection import rows_from_detections
+
+    model = load_model(pose_release / "v1.3" / "BUFFY_model.mat")
+    im = _image(pose_release, "v1.3", "im0110.jpg")
+    rows = detect_fast(im, model, -1.0)
+    assert rows.shape[1] == 4 * 18 + 2 and len(rows) >= 2
+    from dpm4d_torch.inference.detect import detect_pyramid
+
+    pyr = model.to_estimator().pyramid(torch.from_numpy(im).permute(2, 0, 1)[None].double())
+    with torch.no_grad():
+        raw = detect_pyramid(model, pyr.levels, pyr.scales, pyr.padx, pyr.pady, -1.0, drop_single_level=True)[0]
+    r14 = rows_from_detections(raw, "v1.4")
+    assert r14.shape == (len(rows), 5 * 18 + 2)
+    np.testing.assert_array_equal(rows[:, :72], r14[:, :90].reshape(-1, 18, 5)[:, :, :4].reshape(-1, 72))
+    np.testing.assert_array_equal(rows[:, -2:], r14[:, -2:])
+    top = nms(rows, 0.1, "v1.3")
+    assert top.shape[1] == 74 and top[0, -1] == rows[:, -1].max()
+    with pytest.raises(ValueError, match="release"):
+        rows_from_detections(raw, "v2")
+
+
 def test_errors(parse14):
     with pytest.raises(ValueError, match="im"):
         detect_fast(np.zeros((10, 10, 4)), parse14, -1.0)

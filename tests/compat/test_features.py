@@ -50,6 +50,20 @@ def test_featpyramid_mat_struct(oracle, parse_model):
         np.testing.assert_allclose(a, b, atol=1e-6, rtol=0, err_msg=f"level {lvl}")
 
 
+def test_featpyramid_loaded_model(oracle, parse_model, pose_release):
+    """featpyramid takes what load_model returns: the same pyramid as the raw .mat struct."""
+    from dpm4d_torch.compat.pose_release import load_model
+
+    model = load_model(pose_release / "v1.4" / "PARSE_model.mat")
+    feat, scale = featpyramid(oracle["image"], model)
+    raw, raw_scale = featpyramid(oracle["image"], parse_model)
+    assert len(feat) == len(raw) == len(oracle["pyra_feat"]) == 16
+    np.testing.assert_array_equal(scale, raw_scale)
+    for lvl, (a, b, ref) in enumerate(zip(feat, raw, oracle["pyra_feat"])):
+        np.testing.assert_array_equal(a, b, err_msg=f"level {lvl}")
+        np.testing.assert_allclose(a, ref, atol=1e-6, rtol=0, err_msg=f"level {lvl}")
+
+
 def test_featpyramid_dict_and_object(oracle):
     class M:
         sbin, interval, maxsize = 4, 5, 5

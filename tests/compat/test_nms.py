@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from dpm4d_torch.compat.pose_release import nms as nms_export
-from dpm4d_torch.compat.pose_release.nms import nms, split_rows
+from dpm4d_torch.compat.pose_release.nms import nms, row_layout, split_rows
 from dpm4d_torch.inference.nms import nms as torch_nms
 
 
@@ -64,11 +64,37 @@ def test_v13_rows(oracle, overlap):
     assert len(keep) <= len(nms(r14, overlap, "v1.4"))
 
 
+@pytest.mark.parametrize("variant", ["v1.4", "v1.3"])
+def test_both_layouts(oracle, variant):
+    """Either variant takes v1.4's 5P + 2 rows and v1.3's 4P + 2 (detect_fast's layout for a
+    v1.3 model): the same picks, each returned in its own layout."""
+    r14 = oracle["boxes_thresh_minus1"]
+    p = (r14.shape[1] - 2) // 5
+    r13 = np.concatenate((r14[:, : 5 * p].reshape(-1, p, 5)[:, :, :4].reshape(-1, 4 * p), r14[:, -2:]), axis=1)
+    a, b = nms(r14, 0.1, variant), nms(r13, 0.1, variant)
+    assert a.shape[1] == 5 * p + 2 and b.shape[1] == 4 * p + 2 and len(a) == len(b) >= 1
+    np.testing.assert_array_equal(a[:, : 5 * p].reshape(-1, p, 5)[:, :, :4], b[:, : 4 * p].reshape(-1, p, 4))
+    np.testing.assert_array_equal(a[:, -2:], b[:, -2:])
+
+
+def test_ambiguous_width():
+    """22 columns fit 5 parts of 4 (v1.3) and 4 parts of 5 (v1.4): the variant's own layout,
+    unless parts= says which."""
+    assert row_layout(22, "v1.3") == (4, 5) and row_layout(22, "v1.4") == (5, 4)
+    assert row_layout(22, "v1.4", parts=5) == (4, 5) and row_layout(22, "v1.3", parts=4) == (5, 4)
+    assert row_layout(92) == (5, 18) and row_layout(74, "v1.4") == (4, 18)
+    with pytest.raises(ValueError, match="rows: 3 parts need 14 .* or 17"):
+        row_layout(22, parts=3)
+
+
 def test_bad_rows():
     with pytest.raises(ValueError, match="rows"):
         nms(np.zeros((3, 131)), 0.1, "v1.4")
     with pytest.raises(ValueError, match="rows"):
-        nms(np.zeros((3, 132)), 0.1, "v1.3")
+        nms(np.zeros((3, 133)), 0.1, "v1.3")  # 131 = neither 4P nor 5P
     with pytest.raises(ValueError, match="rows"):
         nms(np.zeros(7), 0.1)
+    with pytest.raises(ValueError, match="rows"):
+        nms(np.zeros((0, 133)), 0.1)  # an empty result still has a layout's width
     assert nms(np.zeros((0, 132)), 0.1).shape == (0, 132)
+    assert nms(np.zeros((0, 106)), 0.1, "v1.3").shape == (0, 106)

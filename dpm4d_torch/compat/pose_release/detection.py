@@ -5,10 +5,12 @@
   ``Ix``/``Iy`` the 1-based arg-max column/row (fmp-reference.md "Generalised distance
   transform"); a thin layer over :func:`dpm4d_torch.inference.distance_transform.distance_transform`.
 - ``detect_fast(im, model, thresh) -> rows``: every root location scoring ``>= thresh``
-  backtracked, one row per detection in the reference's layout
-  ``[x1 y1 x2 y2 type] × P, component, score`` (1-based inclusive pixels, 1-based types,
-  component 1), in the reference's row order (level, then column, then row), with its
-  single-detection-level quirk. ``im`` is ``H × W × 3`` (0..255).
+  backtracked, one row per detection in the layout of the model's release: v1.4
+  ``[x1 y1 x2 y2 type] × P, component, score`` (``5P + 2`` columns), v1.3
+  ``[x1 y1 x2 y2] × P, component, score`` (``4P + 2``, no type column); 1-based inclusive
+  pixels, 1-based types, component 1; in the reference's row order (level, then column,
+  then row), with its single-detection-level quirk; ``(0, kP + 2)`` where nothing scores
+  ``>= thresh``. ``im`` is ``H × W × 3`` (0..255).
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dpm4d_torch._validation import check_tensor
+from dpm4d_torch._validation import check_in, check_tensor
 from dpm4d_torch.inference.detect import detect_pyramid
 from dpm4d_torch.inference.distance_transform import distance_transform
 
-__all__ = ["shiftdt", "detect_fast", "rows_from_detections"]
+__all__ = ["shiftdt", "detect_fast", "rows_from_detections", "model_release"]
+
+_RELEASES = ("v1.4", "v1.3")
 
 
 def shiftdt(score, w1, w2, w3, w4, startx, starty, Nx, Ny, step):
@@ -39,15 +43,38 @@ def shiftdt(score, w1, w2, w3, w4, startx, starty, Nx, Ny, step):
     return m[0].numpy(), ix[0].numpy().astype(np.float64) + 1, iy[0].numpy().astype(np.float64) + 1
 
 
-def rows_from_detections(det) -> np.ndarray:
-    """Reference rows ``(D, 5P + 2)`` from a :class:`dpm4d_torch.inference.detect.RawDetections`."""
+def model_release(model) -> str:
+    """``"v1.3"`` for a model read from a v1.3 ``.mat`` (``meta["format"]``), else ``"v1.4"``
+    (the rule of :class:`dpm4d_torch.model.dpm.DPMPoseEstimator`'s ``nms_variant``)."""
+    return "v1.3" if str(getattr(model, "meta", {}).get("format", "")).endswith("v1.3") else "v1.4"
+
+
+def rows_from_detections(det, release: str = "v1.4", num_parts: int | None = None) -> np.ndarray:
+    """Reference rows from a :class:`dpm4d_torch.inference.detect.RawDetections`.
+
+    Args:
+        det: the detections of one image.
+        release: ``"v1.4"``: ``(D, 5P + 2)`` rows ``[x1 y1 x2 y2 type] × P, 1, score``;
+            ``"v1.3"``: ``(D, 4P + 2)`` rows ``[x1 y1 x2 y2] × P, 1, score``.
+        num_parts: P, needed only where ``det`` is empty and its tensors do not say it.
+
+    Returns:
+        float64 rows, 1-based inclusive pixel boxes and 1-based types.
+    """
+    check_in(release, "release", _RELEASES)
     d = len(det)
-    boxes = det.boxes.detach().double().cpu().numpy() + 1.0
-    types = det.types.cpu().numpy().astype(np.float64)[..., None] + 1.0
-    parts = np.concatenate([boxes, types], axis=-1).reshape(d, -1)
-    return np.concatenate(
-        [parts, np.ones((d, 1)), det.scores.detach().double().cpu().numpy()[:, None]], axis=1
-    )
+    boxes = det.boxes.detach().double().cpu().numpy()
+    if num_parts is None:
+        if boxes.ndim != 3:
+            raise ValueError(f"det.boxes: expected (D, P, 4), got shape {boxes.shape}; pass num_parts")
+        num_parts = boxes.shape[1]
+    boxes = boxes.reshape(d, num_parts, 4) + 1.0
+    if release == "v1.4":
+        types = det.types.cpu().numpy().astype(np.float64).reshape(d, num_parts, 1) + 1.0
+        boxes = np.concatenate([boxes, types], axis=-1)
+    parts = boxes.reshape(d, boxes.shape[1] * boxes.shape[2])
+    scores = det.scores.detach().double().cpu().numpy().reshape(d, 1)
+    return np.concatenate([parts, np.ones((d, 1)), scores], axis=1)
 
 
 def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | None = 6) -> np.ndarray:
@@ -61,7 +88,8 @@ def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | 
         radius: distance-transform window before its exactness certificate.
 
     Returns:
-        ``(D, 5P + 2)`` float64 rows.
+        float64 rows, ``(D, 5P + 2)`` for a v1.4 model, ``(D, 4P + 2)`` for a v1.3 one
+        (:func:`model_release`), ``D = 0`` where no root location scores ``>= thresh``.
     """
     from dpm4d_torch.features.backbone import HogBackbone
     from dpm4d_torch.features.pyramid import feature_pyramid
@@ -79,7 +107,7 @@ def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | 
         det = detect_pyramid(
             mdl, pyr.levels, pyr.scales, pyr.padx, pyr.pady, float(thresh), radius=radius, drop_single_level=True
         )[0]
-    return rows_from_detections(det)
+    return rows_from_detections(det, model_release(model), model.num_parts)
 
 
 def _cast(model, dtype):

@@ -18,6 +18,7 @@ from dpm4d_torch.features import resample as _rs
 from dpm4d_torch.features.backbone import HogBackbone
 from dpm4d_torch.features.hog import hog
 from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.model.dpm import MixtureOfParts
 
 __all__ = ["features", "resize", "reduce", "featpyramid"]
 
@@ -83,8 +84,10 @@ def featpyramid(im: Any, model: Any) -> tuple[list[np.ndarray], np.ndarray]:
 
     Args:
         im: ``H × W × 3`` (or grey) image, 0..255.
-        model: anything with ``sbin``, ``interval``, ``maxsize`` as attributes or dict keys
-            (a scipy ``mat_struct`` of a published model works); ``maxsize`` a scalar or
+        model: a :class:`dpm4d_torch.model.dpm.MixtureOfParts` (what :func:`load_model`
+            returns; ``maxsize`` from its ``meta``, else its template size), or anything with
+            ``sbin``, ``interval``, ``maxsize`` as attributes or dict keys (a scipy
+            ``mat_struct`` of a published model works); ``maxsize`` a scalar or
             ``[maxsize_y maxsize_x]``; pad = ``max(maxsize − 2, 0)`` cells per axis.
 
     Returns:
@@ -92,9 +95,14 @@ def featpyramid(im: Any, model: Any) -> tuple[list[np.ndarray], np.ndarray]:
         ``pad + 1`` cells with the truncation feature (32nd) set to 1 there, and ``scale``
         ``(L,)`` float64 image pixels per cell (``pyra.scale``). ``pyra.padx = pyra.pady = pad``.
     """
-    sbin = _int_field(model, "sbin")
-    interval = _int_field(model, "interval")
-    ms = np.asarray(_field(model, "maxsize"), dtype=np.float64).ravel()
+    if isinstance(model, MixtureOfParts):
+        # load_model's model: the .mat's maxsize is the template size (checked at load)
+        sbin, interval = model.sbin, model.interval
+        ms = np.asarray(model.meta.get("maxsize", [model.filter_size] * 2), dtype=np.float64).ravel()
+    else:
+        sbin = _int_field(model, "sbin")
+        interval = _int_field(model, "interval")
+        ms = np.asarray(_field(model, "maxsize"), dtype=np.float64).ravel()
     if ms.size not in (1, 2) or not all(float(m).is_integer() for m in ms):
         raise ValueError(f"model: field 'maxsize': expected 1 or 2 integers, got {ms.tolist()}")
     my, mx = (int(ms[0]), int(ms[0])) if ms.size == 1 else (int(ms[0]), int(ms[1]))
