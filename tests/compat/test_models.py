@@ -136,3 +136,58 @@ class TestBadFiles:
 
         with pytest.raises(ValueError, match=r"defid"):
             load_model(_write_model(tmp_path, mut))
+
+
+@pytest.mark.parametrize("field,value,msg", [
+    ("sbin", 0.0, r"expected an integer in 1\.\.256, got 0"),
+    ("sbin", 4.5, "expected an integer, got 4.5"),
+    ("sbin", "x", "expected real numbers"),
+    ("sbin", np.nan, "expected a finite number"),
+    ("sbin", np.array([[4.0, 4.0]]), "expected a scalar, got 2 values"),
+    ("interval", 0.0, r"expected an integer in 1\.\.100, got 0"),
+    ("interval", -5.0, r"expected an integer in 1\.\.100, got -5"),
+    ("len", -1.0, "expected an integer >= 0"),
+    ("thresh", np.inf, "expected a finite number"),
+    ("thresh", "low", "expected real numbers"),
+    ("lb", np.nan, "expected a finite number"),
+    ("ub", np.array([[1.0, 2.0]]), "expected a scalar, got 2 values"),
+    ("maxsize", "55", "expected real numbers"),
+])
+def test_bad_scalar_field(tmp_path, pose_release, field, value, msg):
+    """Every scalar field is checked at load, the error naming the file and the field."""
+
+    def mut(m):
+        m[field] = np.asarray(value) if isinstance(value, str) else np.atleast_2d(value)
+
+    with pytest.raises(ValueError, match=rf"bad\.mat: field '{field}': {msg}"):
+        load_model(_write_model(tmp_path, mut))
+
+
+@pytest.mark.parametrize("where,mutate", [
+    (r"filters\(3\)\.i", lambda m: m["filters"][0, 2].__setitem__("i", np.array([[0.0]]))),
+    (r"bias\(2\)\.i", lambda m: m["bias"][0, 1].__setitem__("i", np.array([[1.5]]))),
+    (r"defs\(1\)\.i", lambda m: m["defs"][0, 0].__setitem__("i", np.array(["a"]))),
+    (r"filters\(2\)\.w", lambda m: m["filters"][0, 1].__setitem__("w", np.array(["abc"]))),
+    (r"defs\(4\)\.anchor", lambda m: m["defs"][0, 3].__setitem__("anchor", np.array([[np.nan, 1.0, 0.0]]))),
+    (r"components\{1\}\(5\)\.parent", lambda m: m["components"][0, 0][0, 4].__setitem__("parent", np.array([[3.5]]))),
+    ("parent", lambda m: m.__setitem__("parent", np.array(["x"]))),
+])
+def test_bad_nested_field(tmp_path, pose_release, where, mutate):
+    with pytest.raises(ValueError, match=rf"bad\.mat: field '{where}'"):
+        load_model(_write_model(tmp_path, mutate))
+
+
+def test_complex_numbers(tmp_path, pose_release):
+    def mut(m):
+        m["ub"] = np.array([[1 + 2j]])
+
+    with pytest.raises(ValueError, match=r"bad\.mat: holds complex numbers"):
+        load_model(_write_model(tmp_path, mut))
+
+
+def test_loaded_scalars_unchanged(pose_release):
+    """The checks leave the published values as they were (exact doubles)."""
+    raw = _read(pose_release / "v1.3" / "PARSE_model.mat")["model"]
+    m = load_model(pose_release / "v1.3" / "PARSE_model.mat")
+    assert (m.sbin, m.interval, m.thresh) == (int(raw.sbin), int(raw.interval), float(raw.thresh))
+    assert m.meta["len"] == float(raw.len) and m.meta["extra"] == {"obj": float(raw.obj)}
