@@ -21,20 +21,42 @@ import torch
 from dpm4d_torch._validation import check_in, check_tensor
 from dpm4d_torch.inference.detect import detect_pyramid
 from dpm4d_torch.inference.distance_transform import distance_transform
+from dpm4d_torch.model.dpm import MixtureOfParts
 
 __all__ = ["shiftdt", "detect_fast", "rows_from_detections", "model_release"]
 
 _RELEASES = ("v1.4", "v1.3")
 
 
+def _real_array(x, name: str) -> np.ndarray:
+    """``x`` as a float64 array, or ``ValueError`` naming ``name`` (text, objects, complex)."""
+    a = np.asarray(x)
+    if a.dtype == object or np.iscomplexobj(a) or not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+        raise ValueError(f"{name}: expected real numbers, got an array of dtype {a.dtype}")
+    return a.astype(np.float64, copy=False)
+
+
+def _real_number(x, name: str) -> float:
+    a = _real_array(x, name)
+    if a.size != 1:
+        raise ValueError(f"{name}: expected one number, got shape {a.shape}")
+    return float(a.ravel()[0])
+
+
 def shiftdt(score, w1, w2, w3, w4, startx, starty, Nx, Ny, step):
     """Reference ``shiftdt``: see the module docstring. Returns float64 ``M`` and float64
     ``Ix, Iy`` holding 1-based integers (as the oracle stores them)."""
-    s = np.asarray(score, dtype=np.float64)
+    s = _real_array(score, "score")
     if s.ndim != 2 or s.size == 0:
         raise ValueError(f"score: expected a non-empty 2-D map, got shape {s.shape}")
+    if np.isnan(s).any():
+        raise ValueError("score: contains NaN (-inf, a forbidden cell, is allowed)")
+    for name, v in (("w1", w1), ("w2", w2), ("w3", w3), ("w4", w4)):
+        if not np.isfinite(_real_number(v, name)):
+            raise ValueError(f"{name}: expected a finite spring weight, got {v}")
     for name, v in (("startx", startx), ("starty", starty), ("Nx", Nx), ("Ny", Ny), ("step", step)):
-        if float(v) != round(float(v)):
+        f = _real_number(v, name)
+        if not np.isfinite(f) or f != round(f):
             raise ValueError(f"{name}: expected an integer, got {v}")
     st = torch.from_numpy(np.ascontiguousarray(s))[None]
     w = torch.tensor([[w1, w2, w3, w4]], dtype=torch.float64)
@@ -94,18 +116,25 @@ def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | 
     from dpm4d_torch.features.backbone import HogBackbone
     from dpm4d_torch.features.pyramid import feature_pyramid
 
-    a = np.asarray(im)
+    if not isinstance(model, MixtureOfParts):
+        raise ValueError(f"model: expected a MixtureOfParts (e.g. from load_model), got {type(model).__name__}")
+    t = _real_number(thresh, "thresh")
+    if np.isnan(t):
+        raise ValueError("thresh: expected a number (-inf keeps every root location), got nan")
+    a = _real_array(im, "im")
     if a.ndim == 2:
         a = np.repeat(a[..., None], 3, axis=2)
     if a.ndim != 3 or a.shape[2] != 3:
         raise ValueError(f"im: expected an H x W x 3 image, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"im: contains {int((~np.isfinite(a)).sum())} NaN or infinite values")
     rgb = torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)).permute(2, 0, 1)[None].to(dtype).contiguous()
     check_tensor(rgb, "im", [1, 3, "H", "W"], floating=True)
     with torch.no_grad():
         pyr = feature_pyramid(HogBackbone(model.sbin), rgb, interval=model.interval, pad=model.pad)
         mdl = model if model.filters.dtype == dtype else _cast(model, dtype)
         det = detect_pyramid(
-            mdl, pyr.levels, pyr.scales, pyr.padx, pyr.pady, float(thresh), radius=radius, drop_single_level=True
+            mdl, pyr.levels, pyr.scales, pyr.padx, pyr.pady, t, radius=radius, drop_single_level=True
         )[0]
     return rows_from_detections(det, model_release(model), model.num_parts)
 

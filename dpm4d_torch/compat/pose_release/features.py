@@ -72,8 +72,15 @@ def _field(model: Any, name: str) -> Any:
     return getattr(model, name)
 
 
+def _num_field(model: Any, name: str) -> np.ndarray:
+    v = np.asarray(_field(model, name))
+    if v.dtype == object or np.iscomplexobj(v) or not (np.issubdtype(v.dtype, np.number) or v.dtype == bool):
+        raise ValueError(f"model: field {name!r}: expected real numbers, got {v.dtype} {v.tolist()!r:.60}")
+    return v.astype(np.float64).ravel()
+
+
 def _int_field(model: Any, name: str) -> int:
-    v = np.asarray(_field(model, name), dtype=np.float64).ravel()
+    v = _num_field(model, name)
     if v.size != 1 or not float(v[0]).is_integer():
         raise ValueError(f"model: field {name!r}: expected one integer, got {v.tolist()}")
     return int(v[0])
@@ -102,12 +109,14 @@ def featpyramid(im: Any, model: Any) -> tuple[list[np.ndarray], np.ndarray]:
     else:
         sbin = _int_field(model, "sbin")
         interval = _int_field(model, "interval")
-        ms = np.asarray(_field(model, "maxsize"), dtype=np.float64).ravel()
+        ms = _num_field(model, "maxsize")
     if ms.size not in (1, 2) or not all(float(m).is_integer() for m in ms):
         raise ValueError(f"model: field 'maxsize': expected 1 or 2 integers, got {ms.tolist()}")
     my, mx = (int(ms[0]), int(ms[0])) if ms.size == 1 else (int(ms[0]), int(ms[1]))
     pad = (max(my - 2, 0), max(mx - 2, 0))
     rgb = _to_tensor(im, channels=(1, 3))
+    if not bool(torch.isfinite(rgb).all()):
+        raise ValueError("im: contains NaN or infinite values")
     if rgb.shape[1] == 1:
         rgb = rgb.expand(-1, 3, -1, -1).contiguous()
     pyr = feature_pyramid(HogBackbone(sbin), rgb, interval=interval, pad=pad)

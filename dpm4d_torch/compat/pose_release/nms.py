@@ -17,6 +17,13 @@ __all__ = ["nms", "split_rows", "row_layout"]
 _COLS_PER_PART = {"v1.4": 5, "v1.3": 4}
 
 
+def _rows_array(rows) -> np.ndarray:
+    a = np.asarray(rows)
+    if a.dtype == object or np.iscomplexobj(a) or not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+        raise ValueError(f"rows: expected real numbers, got an array of dtype {a.dtype}")
+    return a.astype(np.float64, copy=False)
+
+
 def row_layout(columns: int, variant: str = "v1.4", parts: int | None = None) -> tuple[int, int]:
     """``(k, P)``: numbers per part and parts of reference rows with ``columns`` columns.
 
@@ -55,7 +62,7 @@ def split_rows(rows: np.ndarray, variant: str = "v1.4", *, parts: int | None = N
         ``boxes (N, P, 4)`` and ``scores (N,)``, float64, coordinates unchanged (1-based).
     """
     check_in(variant, "variant", tuple(_COLS_PER_PART))
-    a = np.asarray(rows, dtype=np.float64)
+    a = _rows_array(rows)
     if a.ndim == 1 and a.size == 0:
         a = a.reshape(0, 0)
     if a.ndim != 2:
@@ -87,7 +94,7 @@ def nms(rows: np.ndarray, overlap: float, variant: str = "v1.4", *, parts: int |
     """
     check_in(variant, "variant", tuple(VARIANT_CAPS))
     check_positive(overlap, "overlap", strict=False)
-    a = np.asarray(rows, dtype=np.float64)
+    a = _rows_array(rows)
     boxes, scores = split_rows(a, variant, parts=parts)
     if boxes.shape[0] == 0:
         return a.reshape(0, a.shape[1] if a.ndim == 2 else 0)
