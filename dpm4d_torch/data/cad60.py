@@ -54,6 +54,9 @@ __all__ = [
     "NUM_JOINTS",
     "NUM_FIELDS",
     "DEPTH_8BIT_MM_PER_UNIT",
+    "MAX_ABS_VALUE",
+    "MAX_FRAME",
+    "ORTHONORMAL_TOL",
     "CAD60Dataset",
     "CAD60Writer",
     "parse_activity_labels",
@@ -76,6 +79,15 @@ NUM_FIELDS = 171
 #: Cornell's raw-text-to-PNG tool: 8-bit value = min(255, mm * 255 / 20000).
 DEPTH_8BIT_MM_PER_UNIT = 20000.0 / 255.0
 
+#: Largest magnitude of any skeleton value but the frame number (mm for positions; 100 m is
+#: far beyond any depth sensor, and keeps every value finite in float32).
+MAX_ABS_VALUE = 1e5
+#: Largest frame number (``RGB_<n>.png``).
+MAX_FRAME = 2**31 - 1
+#: A confident orientation ``R`` must have ``max |R Rᵀ − I| <=`` this (the files print
+#: rotations to a few digits; a reflection is orthonormal too and passes).
+ORTHONORMAL_TOL = 1e-2
+
 _FLIP_Y = np.array([1.0, -1.0, 1.0])
 _VIDEO_ID = re.compile(r"^[A-Za-z0-9_\-]+$")
 _TORSO = JOINT_NAMES.index("TORSO")
@@ -97,19 +109,42 @@ _ORI_COLS, _ORI_CONF_COLS, _POS_COLS, _POS_CONF_COLS = _columns()
 # --- text formats -----------------------------------------------------------------------------
 
 
+def _text_lines(path: Path, what: str) -> list[tuple[int, str | ValueError]]:
+    """The lines of a text file, 1-based: ``(n, text)``, or ``(n, ValueError)`` for a line
+    that is not UTF-8 (its file, line, byte and column named); a UTF-8 byte-order mark is
+    dropped. Lines end at LF, CRLF or CR."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read {what} ({e.strerror or e})") from None
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    out: list[tuple[int, str | ValueError]] = []
+    for n, raw in enumerate(data.splitlines(), start=1):
+        try:
+            out.append((n, raw.decode("utf-8")))
+        except UnicodeDecodeError as e:
+            out.append((n, ValueError(f"{path}: line {n}: not UTF-8 text (byte 0x{raw[e.start]:02x} at column "
+                                      f"{e.start + 1}); is this a {what}?")))
+    return out
+
+
 def parse_activity_labels(path: str | os.PathLike) -> list[tuple[str, str, int]]:
     """Parse an ``activityLabel.txt``: ``[(video_id, activity, line_number), ...]``.
 
     Lines are ``<id>,<activity>`` with or without a trailing comma; an ``END`` line ends the
     file (optional); blank lines are ignored. ``ValueError`` naming the file and the 1-based
-    line for a line without an id and an activity, a bad id, or a repeated id.
+    line for a line without an id and an activity, a bad id, a repeated id, or bytes that
+    are not UTF-8 text.
     """
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: activity label file not found")
     out: list[tuple[str, str, int]] = []
     seen: set[str] = set()
-    for n, raw in enumerate(path.read_text().splitlines(), start=1):
+    for n, raw in _text_lines(path, "activity label file"):
+        if isinstance(raw, ValueError):
+            raise raw
         line = raw.strip()
         if not line:
             continue
@@ -135,7 +170,9 @@ def parse_skeleton_line(line: str, where: str = "line") -> np.ndarray:
 
     The trailing comma is expected (a missing one is tolerated). ``ValueError`` naming
     ``where`` (``"<file>: line <n>"``) for a wrong count, a non-numeric or non-finite field,
-    or a frame number that is not a positive integer.
+    a frame number that is not an integer in 1..``MAX_FRAME``, any other value beyond
+    ``±MAX_ABS_VALUE``, a confidence other than 0 or 1 (FORMAT.md: a boolean flag), or a
+    confident orientation that is not orthonormal (``ORTHONORMAL_TOL``).
     """
     fields = [f.strip() for f in line.strip().split(",")]
     if fields and fields[-1] == "":
@@ -150,9 +187,34 @@ def parse_skeleton_line(line: str, where: str = "line") -> np.ndarray:
             raise ValueError(f"{where}: field {i + 1} is not a number: {f!r}") from None
         if not math.isfinite(vals[i]):
             raise ValueError(f"{where}: field {i + 1} is not finite: {f!r}")
-    if vals[0] < 1 or vals[0] != int(vals[0]):
-        raise ValueError(f"{where}: frame number must be a positive integer, got {fields[0]!r}")
+    if vals[0] < 1 or vals[0] != int(vals[0]) or vals[0] > MAX_FRAME:
+        raise ValueError(f"{where}: frame number must be a positive integer (at most {MAX_FRAME}), got {fields[0]!r}")
+    _check_values(vals, fields, where)
     return vals
+
+
+def _check_values(vals: np.ndarray, fields: list[str], where: str) -> None:
+    """Magnitudes, 0/1 confidences and orthonormal confident orientations of one parsed line."""
+    big = np.flatnonzero(np.abs(vals[1:]) > MAX_ABS_VALUE)
+    if big.size:
+        i = int(big[0]) + 1
+        raise ValueError(f"{where}: field {i + 1} = {fields[i]!r} is beyond ±{MAX_ABS_VALUE:g} "
+                         "(positions are mm; not a CAD-60 value)")
+    for cols, kind in ((_POS_CONF_COLS, "position"), (_ORI_CONF_COLS, "orientation")):
+        c = vals[cols]
+        bad = np.flatnonzero((c != 0) & (c != 1))
+        if bad.size:
+            j = int(bad[0])
+            raise ValueError(f"{where}: {JOINT_NAMES[j]} {kind} confidence (field {cols[j] + 1}) is "
+                             f"{fields[cols[j]]!r}, expected 0 or 1")
+    rot = vals[_ORI_COLS].reshape(ORIENTED_JOINTS, 3, 3)
+    err = np.abs(rot @ rot.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((vals[_ORI_CONF_COLS] == 1) & (err > ORTHONORMAL_TOL))
+    if bad.size:
+        j = int(bad[0])
+        raise ValueError(f"{where}: {JOINT_NAMES[j]} orientation (fields {_ORI_COLS[j, 0] + 1}-{_ORI_COLS[j, -1] + 1}) "
+                         f"has confidence 1 but is not orthonormal (max |R R^T - I| = {err[j]:.3g} > "
+                         f"{ORTHONORMAL_TOL:g})")
 
 
 def _fmt(v: float) -> str:
@@ -189,18 +251,22 @@ def parse_skeleton_file(path: str | os.PathLike, *, strict: bool = True,
                         skipped: list | None = None) -> list[tuple[int, np.ndarray]]:
     """Read a skeleton file: ``[(line_number, values (171,) float64), ...]`` in file order.
 
-    Stops at an ``END`` line; blank lines are ignored. A repeated frame number is an error.
-    With ``strict=False`` bad lines are appended to ``skipped`` as ``(file, line, reason)``.
+    Stops at an ``END`` line; blank lines are ignored. A repeated frame number is an error,
+    and so is a line that is not UTF-8 text (see :func:`parse_skeleton_line` for the rest).
+    With ``strict=False`` bad lines are appended to ``skipped`` as ``(file, line, reason)``
+    (``CAD60Dataset`` then warns once) and the other lines are read.
     """
     path = Path(path)
     rows: list[tuple[int, np.ndarray]] = []
     frames: dict[int, int] = {}
-    for n, raw in enumerate(path.read_text().splitlines(), start=1):
-        if not raw.strip():
+    for n, raw in _text_lines(path, "skeleton file"):
+        if isinstance(raw, str) and not raw.strip():
             continue
-        if raw.strip() == "END":
+        if isinstance(raw, str) and raw.strip() == "END":
             break
         try:
+            if isinstance(raw, ValueError):
+                raise raw
             vals = parse_skeleton_line(raw, f"{path}: line {n}")
             f = int(vals[0])
             if f in frames:
@@ -636,6 +702,20 @@ class CAD60Writer:
         conf = np.ones(NUM_JOINTS) if confidence is None else _as_numpy(confidence, "confidence").astype(np.float64)
         if conf.shape != (NUM_JOINTS,) or not np.isfinite(conf).all():
             raise ValueError(f"confidence: expected finite (15,), got {conf.shape}")
+        # what the reader would refuse is refused here, before anything is written
+        if frame > MAX_FRAME:
+            raise ValueError(f"frame: at most {MAX_FRAME}, got {frame}")
+        for name, v in (("joints_3d", joints), ("orientations", ori)):
+            if np.abs(v).max() > MAX_ABS_VALUE:
+                raise ValueError(f"{name}: values beyond ±{MAX_ABS_VALUE:g} (mm for joints)")
+        for name, v in (("confidence", conf), ("orientation_confidence", ori_conf)):
+            if not np.isin(v, (0.0, 1.0)).all():
+                raise ValueError(f"{name}: expected 0 or 1 per joint (CAD-60's flags), got {sorted(set(v.tolist()))}")
+        err = np.abs(ori @ ori.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+        if ((ori_conf == 1) & (err > ORTHONORMAL_TOL)).any():
+            j = int(np.flatnonzero((ori_conf == 1) & (err > ORTHONORMAL_TOL))[0])
+            raise ValueError(f"orientations: {JOINT_NAMES[j]} has confidence 1 but is not orthonormal "
+                             f"(max |R R^T - I| = {err[j]:.3g})")
         key = (subject, video_id)
         vid = self._videos.setdefault(key, {"activity": activity, "lines": {}})
         if vid["activity"] != activity:

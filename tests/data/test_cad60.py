@@ -95,31 +95,55 @@ class TestLabels:
 
 
 class TestSkeletonLine:
-    def test_columns_follow_format_md(self, tmp_path):
-        # each field holds its own 0-based column index, frame = 7
-        vals = np.arange(171, dtype=np.float64)
-        vals[0] = 7
+    @staticmethod
+    def _read_one(root, vals):
         line = ",".join(str(int(v)) for v in vals) + ","
         assert len(line.split(",")) == 172
-        root = tmp_path
-        (root / "data1" / "0000000001").mkdir(parents=True)
+        (root / "data1" / "0000000001").mkdir(parents=True, exist_ok=True)
         (root / "data1" / "activityLabel.txt").write_text("0000000001,still,\nEND\n")
         (root / "data1" / "0000000001.txt").write_text(line + "\nEND\n")
         cv2.imwrite(str(root / "data1/0000000001/RGB_7.png"), np.zeros((240, 320, 3), np.uint8))
         cv2.imwrite(str(root / "data1/0000000001/Depth_7.png"), np.zeros((240, 320), np.uint16))
-        ds = CAD60Dataset(root, subjects=[1])
-        sk = ds.skeleton(0)
-        for j in range(11):  # joints 1..11 (1-based in FORMAT.md)
-            b = 14 * j
-            assert sk["joints_3d"][j].tolist() == [11 + b, -(12 + b), 13 + b]
-            assert sk["confidence"][j] == 14 + b and sk["orientation_confidence"][j] == 10 + b
-            raw = np.arange(1 + b, 10 + b, dtype=np.float64).reshape(3, 3)
-            f = np.diag([1.0, -1.0, 1.0])
-            assert np.array_equal(sk["orientations"][j].numpy(), (f @ raw @ f).astype(np.float32))
-        for j in range(4):
-            b = 4 * j
-            assert sk["joints_3d"][11 + j].tolist() == [155 + b, -(156 + b), 157 + b]
-            assert sk["confidence"][11 + j] == 158 + b
+        return CAD60Dataset(root, subjects=[1])
+
+    def test_columns_follow_format_md(self, tmp_path):
+        # each field holds its own 0-based column index, frame = 7, except the confidence
+        # flags (0 or 1 only): there, run k writes bit k of the 1-based joint number
+        f = np.diag([1.0, -1.0, 1.0])
+        for k in range(4):
+            vals = np.arange(171, dtype=np.float64)
+            vals[0] = 7
+            bit = lambda j: float(((j + 1) >> k) & 1)  # noqa: E731
+            for j in range(11):
+                vals[14 + 14 * j] = bit(j)
+                vals[10 + 14 * j] = 0.0  # unconfident: the column-index "rotations" are read as they are
+            for j in range(4):
+                vals[158 + 4 * j] = bit(11 + j)
+            ds = self._read_one(tmp_path, vals)
+            sk = ds.skeleton(0)
+            for j in range(11):  # joints 1..11 (1-based in FORMAT.md)
+                b = 14 * j
+                assert sk["joints_3d"][j].tolist() == [11 + b, -(12 + b), 13 + b]
+                assert sk["confidence"][j] == bit(j) and sk["orientation_confidence"][j] == 0
+                raw = np.arange(1 + b, 10 + b, dtype=np.float64).reshape(3, 3)
+                assert np.array_equal(sk["orientations"][j].numpy(), (f @ raw @ f).astype(np.float32))
+            for j in range(4):
+                b = 4 * j
+                assert sk["joints_3d"][11 + j].tolist() == [155 + b, -(156 + b), 157 + b]
+                assert sk["confidence"][11 + j] == bit(11 + j)
+        # orientation confidences: confident joints carry rotations (here permutations)
+        for k in range(4):
+            vals = np.arange(171, dtype=np.float64)
+            vals[0] = 7
+            vals[[14 + 14 * j for j in range(11)] + [158 + 4 * j for j in range(4)]] = 1.0
+            for j in range(11):
+                vals[10 + 14 * j] = float(((j + 1) >> k) & 1)
+                vals[1 + 14 * j : 10 + 14 * j] = np.eye(3)[np.roll(np.arange(3), j)].ravel()
+            sk = self._read_one(tmp_path, vals).skeleton(0)
+            for j in range(11):
+                assert sk["orientation_confidence"][j] == ((j + 1) >> k) & 1
+                want = f @ np.eye(3)[np.roll(np.arange(3), j)] @ f
+                assert np.array_equal(sk["orientations"][j].numpy(), want.astype(np.float32))
         item = ds[0]
         assert item["frame"] == 7 and item["activity"] == "still" and item["video"] == "0000000001"
 
@@ -137,9 +161,19 @@ class TestSkeletonLine:
         (lambda f: f[:20] + ["abc"] + f[21:], "field 21 is not a number: 'abc'"),
         (lambda f: f[:20] + ["nan"] + f[21:], "field 21 is not finite"),
         (lambda f: ["2.5"] + f[1:], "frame number must be a positive integer"),
+        (lambda f: ["1e12"] + f[1:], "frame number must be a positive integer"),
+        (lambda f: f[:11] + ["1e300"] + f[12:], r"field 12 = '1e300' is beyond ±100000"),
+        (lambda f: f[:160] + ["-2e5"] + f[161:], "field 161 = '-2e5' is beyond"),
+        (lambda f: f[:14] + ["0.5"] + f[15:], r"HEAD position confidence \(field 15\) is '0.5', expected 0 or 1"),
+        (lambda f: f[:158] + ["2"] + f[159:], "LEFT_HAND position confidence .* is '2'"),
+        (lambda f: f[:24] + ["-1"] + f[25:], "NECK orientation confidence .* is '-1'"),
+        (lambda f: f[:1] + ["2", "0", "0", "0", "1", "0", "0", "0", "1"] + f[10:],
+         r"HEAD orientation \(fields 2-10\) has confidence 1 but is not orthonormal"),
     ])
     def test_bad_line(self, mutate, msg):
-        f = ["1"] + ["0.5"] * 170
+        # a valid line: identity rotations, all confidences 1, positions 0.5 mm
+        f = ["1"] + (["1", "0", "0", "0", "1", "0", "0", "0", "1", "1"] + ["0.5"] * 3 + ["1"]) * 11 + (["0.5"] * 3 + ["1"]) * 4
+        assert parse_skeleton_line(",".join(f) + ",")[14] == 1
         with pytest.raises(ValueError, match=rf"x.txt: line 4: {msg}"):
             parse_skeleton_line(",".join(mutate(f)) + ",", "x.txt: line 4")
 
@@ -372,6 +406,71 @@ class TestMalformed:
     def test_duplicate_frame(self, root):
         self._edit_line(root, 2, lambda l: "1" + l[l.index(","):])
         self._expect(root, r"line 2: frame 1 already given on line 1")
+
+    def _skeleton_file(self, root):
+        return root / "data1" / f"{self._vid(root).name}.txt"
+
+    @pytest.mark.parametrize("bad", [b"\xff", b"\xc3(", b"\x80\x80"])
+    def test_non_utf8_byte_in_skeleton(self, root, bad):
+        f = self._skeleton_file(root)
+        lines = f.read_bytes().split(b"\n")
+        lines[1] = lines[1][:30] + bad + lines[1][30:]
+        f.write_bytes(b"\n".join(lines))
+        ds = self._expect(root, r"\.txt: line 2: not UTF-8 text \(byte 0x[0-9a-f]{2} at column 31\)")
+        assert [fr.frame for fr in ds.frames] == [1, 3] and ds.skipped[0][1] == 2
+
+    def test_non_utf8_byte_in_labels(self, root):
+        lab = root / "data1" / "activityLabel.txt"
+        lab.write_bytes(lab.read_bytes().replace(b"brushing", b"brush\xe9ing"))
+        with pytest.raises(ValueError, match=r"activityLabel.txt: line 1: not UTF-8 text \(byte 0xe9 at column"):
+            CAD60Dataset(root, subjects=[1])
+        with pytest.warns(UserWarning, match="skipped 1 malformed entry.*activityLabel.txt: line 1: not UTF-8"):
+            ds = CAD60Dataset(root, subjects=[1], strict=False)
+        assert len(ds) == 0 and ds.skipped[0][1] == 1
+
+    def test_utf8_bom_and_crlf(self, root):
+        f = self._skeleton_file(root)
+        f.write_bytes(b"\xef\xbb\xbf" + f.read_bytes().replace(b"\n", b"\r\n"))
+        lab = root / "data1" / "activityLabel.txt"
+        lab.write_bytes(b"\xef\xbb\xbf" + lab.read_bytes())
+        assert len(CAD60Dataset(root, subjects=[1])) == 3
+
+    @pytest.mark.parametrize("col,value,msg", [
+        (14, "0.5", "HEAD position confidence"),
+        (10, "0.7", "HEAD orientation confidence"),
+        (11, "1e300", "field 12 = '1e300' is beyond"),
+        (1, "3", "HEAD orientation .* not orthonormal"),
+    ])
+    def test_bad_values_at_index_time(self, root, col, value, msg):
+        """Confidences, rotations and absurd values fail when the dataset is built (naming the
+        file and line), not when an item is read; strict=False skips the line with a warning."""
+        def edit(line):
+            f = line.split(",")
+            f[col] = value
+            if col == 1:
+                f[10] = "1"  # a confident orientation
+            return ",".join(f)
+
+        self._edit_line(root, 3, edit)
+        ds = self._expect(root, rf"\.txt: line 3: {msg}")
+        assert [fr.frame for fr in ds.frames] == [1, 2]
+        assert all(torch.isfinite(ds.skeleton(i)["joints_3d"]).all() for i in range(len(ds)))
+
+    def test_writer_refuses_what_the_reader_refuses(self, tmp_path):
+        rng = np.random.default_rng(9)
+        j, ori, conf, oconf = _random_skeleton(rng, 1)
+        rgb, depth = np.zeros((24, 32, 3), np.uint8), np.zeros((24, 32), np.uint16)
+        with CAD60Writer(tmp_path) as w:
+            with pytest.raises(ValueError, match="confidence: expected 0 or 1"):
+                w.add_frame(1, "v1", "still", 1, rgb, depth, j[0], ori[0], np.full(15, 0.5))
+            with pytest.raises(ValueError, match="orientation_confidence: expected 0 or 1"):
+                w.add_frame(1, "v1", "still", 1, rgb, depth, j[0], ori[0], conf[0], orientation_confidence=np.full(11, 0.3))
+            with pytest.raises(ValueError, match="orientations: HEAD has confidence 1 but is not orthonormal"):
+                w.add_frame(1, "v1", "still", 1, rgb, depth, j[0], ori[0] * 2, conf[0], orientation_confidence=np.ones(11))
+            with pytest.raises(ValueError, match="joints_3d: values beyond"):
+                w.add_frame(1, "v1", "still", 1, rgb, depth, j[0] * 1e6, ori[0], conf[0])
+            w.add_frame(1, "v1", "still", 1, rgb, depth, j[0], ori[0], conf[0], orientation_confidence=oconf[0])
+        assert not (tmp_path / "data1" / "v1" / "RGB_2.png").exists()
 
     def test_bad_arguments(self, root):
         with pytest.raises(ValueError, match="root"):
