@@ -18,6 +18,7 @@ from dpm4d_torch.features import resample as _rs
 from dpm4d_torch.features.backbone import HogBackbone
 from dpm4d_torch.features.hog import hog
 from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.model.dpm import MixtureOfParts
 
 __all__ = ["features", "resize", "reduce", "featpyramid"]
 
@@ -71,8 +72,15 @@ def _field(model: Any, name: str) -> Any:
     return getattr(model, name)
 
 
+def _num_field(model: Any, name: str) -> np.ndarray:
+    v = np.asarray(_field(model, name))
+    if v.dtype == object or np.iscomplexobj(v) or not (np.issubdtype(v.dtype, np.number) or v.dtype == bool):
+        raise ValueError(f"model: field {name!r}: expected real numbers, got {v.dtype} {v.tolist()!r:.60}")
+    return v.astype(np.float64).ravel()
+
+
 def _int_field(model: Any, name: str) -> int:
-    v = np.asarray(_field(model, name), dtype=np.float64).ravel()
+    v = _num_field(model, name)
     if v.size != 1 or not float(v[0]).is_integer():
         raise ValueError(f"model: field {name!r}: expected one integer, got {v.tolist()}")
     return int(v[0])
@@ -83,8 +91,10 @@ def featpyramid(im: Any, model: Any) -> tuple[list[np.ndarray], np.ndarray]:
 
     Args:
         im: ``H × W × 3`` (or grey) image, 0..255.
-        model: anything with ``sbin``, ``interval``, ``maxsize`` as attributes or dict keys
-            (a scipy ``mat_struct`` of a published model works); ``maxsize`` a scalar or
+        model: a :class:`dpm4d_torch.model.dpm.MixtureOfParts` (what :func:`load_model`
+            returns; ``maxsize`` from its ``meta``, else its template size), or anything with
+            ``sbin``, ``interval``, ``maxsize`` as attributes or dict keys (a scipy
+            ``mat_struct`` of a published model works); ``maxsize`` a scalar or
             ``[maxsize_y maxsize_x]``; pad = ``max(maxsize − 2, 0)`` cells per axis.
 
     Returns:
@@ -92,14 +102,21 @@ def featpyramid(im: Any, model: Any) -> tuple[list[np.ndarray], np.ndarray]:
         ``pad + 1`` cells with the truncation feature (32nd) set to 1 there, and ``scale``
         ``(L,)`` float64 image pixels per cell (``pyra.scale``). ``pyra.padx = pyra.pady = pad``.
     """
-    sbin = _int_field(model, "sbin")
-    interval = _int_field(model, "interval")
-    ms = np.asarray(_field(model, "maxsize"), dtype=np.float64).ravel()
+    if isinstance(model, MixtureOfParts):
+        # load_model's model: the .mat's maxsize is the template size (checked at load)
+        sbin, interval = model.sbin, model.interval
+        ms = np.asarray(model.meta.get("maxsize", [model.filter_size] * 2), dtype=np.float64).ravel()
+    else:
+        sbin = _int_field(model, "sbin")
+        interval = _int_field(model, "interval")
+        ms = _num_field(model, "maxsize")
     if ms.size not in (1, 2) or not all(float(m).is_integer() for m in ms):
         raise ValueError(f"model: field 'maxsize': expected 1 or 2 integers, got {ms.tolist()}")
     my, mx = (int(ms[0]), int(ms[0])) if ms.size == 1 else (int(ms[0]), int(ms[1]))
     pad = (max(my - 2, 0), max(mx - 2, 0))
     rgb = _to_tensor(im, channels=(1, 3))
+    if not bool(torch.isfinite(rgb).all()):
+        raise ValueError("im: contains NaN or infinite values")
     if rgb.shape[1] == 1:
         rgb = rgb.expand(-1, 3, -1, -1).contiguous()
     pyr = feature_pyramid(HogBackbone(sbin), rgb, interval=interval, pad=pad)
