@@ -102,7 +102,8 @@ def check_data(data: Any, subjects_key: str) -> None:
     data = _mapping(data, "data")
     if data.get("root") is None:
         raise ConfigError("data.root: not set (the dataset folder)")
-    _subjects(data.get(subjects_key), f"data.{subjects_key}")
+    if subjects_key in data:  # photo sets (data=coco_keypoints, mpii) have no subjects
+        _subjects(data.get(subjects_key), f"data.{subjects_key}")
     root = resolve_path(data["root"])
     gen = data.get("generate")
     if gen is None:
@@ -119,7 +120,7 @@ def check_data(data: Any, subjects_key: str) -> None:
         setting_int(gen["empty_frames"], "data.generate.empty_frames", minimum=0)
     from dpm4d_torch.data import synthetic as S
 
-    cfg = S.load_generator_config() if gen.get("config") is None else gen["config"]
+    cfg = S._config(gen.get("config"))  # a name or path (configs/data/synthetic_b.yaml) as ensure_dataset reads it
     import inspect
 
     full = {k: v.default for k, v in inspect.signature(S.ensure_dataset).parameters.items()}

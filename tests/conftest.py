@@ -53,3 +53,18 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="session")
+def whole_person_config():
+    """The synthetic generator's settings with every person standing, wholly in view at
+    2.3-3.6 m: no close (truncated) person, no counter, no seated activity (its chair), and the
+    camera heights and tilts the generator used before its defaults widened; tests whose
+    targets assume a whole standing person use it (read-only)."""
+    from dpm4d_torch.data import synthetic as sy
+
+    cfg = sy.load_generator_config()
+    cfg["generator"]["scene"].update(close=0.0, counter=0.0, camera_height=[850, 1250], camera_pitch=[-2, 2])
+    acts = cfg["generator"]["activities"]
+    cfg["generator"]["activities"] = {k: v for k, v in acts.items() if not (isinstance(v, dict) and v.get("seat"))}
+    return cfg

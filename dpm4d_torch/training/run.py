@@ -248,7 +248,11 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
         j2d = it["joints_2d"].to(torch.float64)
         # labelled joints, in the image or not: a truncated person's joints beyond the frame
         # still place its parts (in the crop's padding, as the reference's labels do)
-        labelled = (it["confidence"] > 0) & (it["joints_3d"][:, 2] > 0) & torch.isfinite(j2d).all(-1)
+        labelled = torch.isfinite(j2d).all(-1)
+        if "confidence" in it and "joints_3d" in it:  # CAD-60 layout (photo sets: their visible = labelled)
+            labelled &= (it["confidence"] > 0) & (it["joints_3d"][:, 2] > 0)
+        else:
+            labelled &= it["visible"].bool()
         frames.append({"rgb": it["rgb"], "depth": depth, "joints": j2d, "visible": it["visible"].bool(),
                        "labelled": labelled | it["visible"].bool(), "index": i})
     return frames

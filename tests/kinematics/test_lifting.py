@@ -347,14 +347,11 @@ def test_lifter_wrappers_and_length_tracking(scene64):
 
 
 @pytest.fixture(scope="module")
-def generator_video():
+def generator_video(whole_person_config):
     """One short video of the synthetic generator (Kinect noise model, room, furniture)."""
     from dpm4d_torch.data import synthetic as sy
 
-    cfg = sy.load_generator_config()
-    # a whole person in view at 2.3-3.6 m: no close (truncated) person, no counter, the camera
-    # heights and tilts of the generator's earlier defaults (the same video as before they widened)
-    cfg["generator"]["scene"].update(close=0.0, counter=0.0, camera_height=[850, 1250], camera_pitch=[-2, 2])
+    cfg = whole_person_config
     rig = sy.make_rig(config=cfg)
     subject = sy.make_subject(2, 0, cfg)
     video = sy.generate_video(subject, "reaching", 8, torch.Generator().manual_seed(1), rig, cfg)

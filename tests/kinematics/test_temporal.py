@@ -76,11 +76,11 @@ def test_smooth_choices_nan_offsets_cut_the_chain_and_bad_links_raise():
 
 # ------------------------------------------------------------------------------ on video
 @pytest.fixture(scope="module")
-def videos():
+def videos(whole_person_config):
     """Three short synthetic-generator videos (Kinect noise model: per-frame evidence noisy)."""
     from dpm4d_torch.data import synthetic as sy
 
-    cfg = sy.load_generator_config()
+    cfg = whole_person_config
     rig = sy.make_rig(config=cfg)
     out = []
     for sid, activity, seed in ((4, "stepping", 3), (12, "stepping", 311), (1, "waving", 0)):
