@@ -216,6 +216,7 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     strips = nc.get("from_positive_frames")
     if not (strips is None or (isinstance(strips, str) and strips.strip().lower() == "all")):
         setting_int(strips, "train.negatives.from_positive_frames (or 'all')", minimum=0)
+    _opt(nc, "positive_frames", "train.negatives", lambda v, k: setting_choice(str(v), k, ("strips", "frames")))
     rooms = nc.get("generated_rooms", 0)
     if not (isinstance(rooms, str) and rooms.strip().lower() == "auto"):
         setting_int(rooms, "train.negatives.generated_rooms (or 'auto')", minimum=0)

@@ -46,6 +46,8 @@ negatives:
   max_frames: null     # person-free frames used (ROOT/negatives), null: all
   segmented: true      # segmentation.train applies to the negatives too; false: their raw depth (walls, furniture)
   from_positive_frames: all  # background strips of this many positive frames (an int, or all)
+  positive_frames: strips    # strips: those strips (min_size, margin_fraction away from the person); frames: the whole
+                             # frames, mined only for configurations off the person's box grown by margin_fraction
   generated_rooms: auto      # person-free rooms of the synthetic generator added to the negatives: an int, or auto
                              # (40 where the data have no person-free frames, as real CAD-60; else none)
   min_size: 48         # smallest strip side (pixels)

@@ -63,6 +63,7 @@ from dpm4d_torch.training.examples import (
     recrop_configuration,
     score_batch,
 )
+from dpm4d_torch.inference.detect import part_boxes as detection_boxes
 from dpm4d_torch.training.initial_model import initial_mixture
 from dpm4d_torch.training.latent import hard_negatives, latent_positives
 from dpm4d_torch.training.latent_svm import (
@@ -280,6 +281,32 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=logge
     return out
 
 
+def _positive_frame_mode(value) -> str:
+    """``negatives.positive_frames``: ``strips`` (the background strips of the positive
+    frames) or ``frames`` (the whole frames, mined outside the people's boxes)."""
+    if value not in ("strips", "frames"):
+        raise ValueError(f"train.negatives.positive_frames: expected 'strips' or 'frames', got {value!r}")
+    return str(value)
+
+
+def _overlaps(boxes: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` whether the union of each row's boxes ``(N, P, 4)`` (or ``(N, 4)``) meets ``box`` ``(4,)``."""
+    if boxes.dim() == 3:
+        boxes = torch.cat([boxes[..., :2].amin(1), boxes[..., 2:].amax(1)], -1)
+    b = box.to(boxes)
+    return ~((boxes[:, 2] < b[0]) | (boxes[:, 0] > b[2]) | (boxes[:, 3] < b[1]) | (boxes[:, 1] > b[3]))
+
+
+def _off_the_person(d: dict, boxes: torch.Tensor, exclude: torch.Tensor, keep: int | None) -> dict:
+    """``hard_negatives``' result of one image without the configurations that meet
+    ``exclude`` (the person, with a margin), at most ``keep`` of the rest (best first as given)."""
+    n = int(d["scores"].shape[0])
+    sel = (~_overlaps(boxes, exclude)).nonzero().flatten() if n else torch.zeros(0, dtype=torch.int64)
+    if keep is not None:
+        sel = sel[: int(keep)]
+    return {k: (v[sel] if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == n else v) for k, v in d.items()}
+
+
 def _room_count(value, have_frames: bool) -> int:
     """``negatives.generated_rooms``: an int >= 0, or ``auto`` (40 where the data have no
     person-free frames, else 0)."""
@@ -472,12 +499,18 @@ class _Trainer:
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
+        whole = _positive_frame_mode(nc.get("positive_frames", "strips")) == "frames"
         for f in [frames[i] for i in _even_subset(len(frames), _strip_frames(nc.get("from_positive_frames"), len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
             depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
             margin = float(nc.get("margin_fraction", 0.25)) * float((j.amax(0) - j.amin(0)).max())
-            for (x1, y1, x2, y2) in background_boxes(h, w, torch.cat([j.amin(0), j.amax(0)]), int(nc.get("min_size", 48)), margin):
+            person = torch.cat([j.amin(0), j.amax(0)])
+            if whole:  # the whole frame, mined outside the person's box grown by the margin
+                exclude = person + torch.tensor([-margin, -margin, margin, margin], dtype=person.dtype)
+                negs.append({"rgb": f["rgb"], "depth": depth, "exclude": exclude.to(torch.float64)})
+                continue
+            for (x1, y1, x2, y2) in background_boxes(h, w, person, int(nc.get("min_size", 48)), margin):
                 negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": depth[:, y1:y2 + 1, x1:x2 + 1]})
         negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
         if self.learned:  # person-free tiles of the positives' crop size, so they batch with them
@@ -485,7 +518,7 @@ class _Trainer:
             tiles = []
             for n in negs:
                 h, w = n["rgb"].shape[-2:]
-                if h < side or w < side:
+                if h < side or w < side or "exclude" in n:  # a tile could hold the person
                     continue
                 for y in sorted({*range(0, h - side + 1, side), h - side}):
                     for x in sorted({*range(0, w - side + 1, side), w - side}):
@@ -569,7 +602,11 @@ class _Trainer:
         neg_w = []
         for i in range(len(self.negs)):
             pyr = self.neg_pyramid(i)
-            lv, cells = random_placements([tuple(l.shape[-2:]) for l in pyr.levels], per, self.fs, g)
+            ex = self.negs[i].get("exclude")
+            lv, cells = random_placements([tuple(l.shape[-2:]) for l in pyr.levels], per if ex is None else 3 * per, self.fs, g)
+            if ex is not None:  # windows off the person only
+                off = ~_overlaps(detection_boxes(cells[:, None], lv, pyr.scales, pyr.padx, pyr.pady, self.fs)[:, 0], ex)
+                lv, cells = lv[off][:per], cells[off][:per]
             for l, (x, y) in zip(lv.tolist(), cells.tolist()):
                 neg_w.append(pyr.levels[l][0, :, y:y + self.fs, x:x + self.fs].cpu())
         neg_w = torch.stack(neg_w)
@@ -719,10 +756,14 @@ class _Trainer:
         for i in todo:
             pyr = self.neg_pyramid(i)
             mx = nc.get("max_per_image")
+            ex = self.negs[i].get("exclude")
+            want = max(int(mx), int(seed)) if (seeding and mx is not None) else mx
             d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
-                               max(int(mx), int(seed)) if (seeding and mx is not None) else mx, radius=self.tc.get("radius", 8),
+                               want if (ex is None or want is None) else 3 * int(want), radius=self.tc.get("radius", 8),
                                min_per_image=int(seed) if seeding else None, spread=str(nc.get("select", "hardest")) in ("spread", "mixed"),
                                hardest_share=0.5 if str(nc.get("select", "hardest")) == "mixed" else 0.0)[0]
+            if ex is not None:  # a whole positive frame: only configurations that keep off the person
+                d = _off_the_person(d, detection_boxes(d["cells"], d["level"], pyr.scales, pyr.padx, pyr.pady, self.fs), ex, want)
             viol += d["violating"]
             cells += d["cells_total"]
             if len(d["scores"]) == 0:

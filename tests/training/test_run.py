@@ -365,3 +365,50 @@ def test_prior_settings_are_checked(scenes, tmp_path, pose_release):
         run(tiny_cfg(root, tmp_path / "p", rounds=1, sgd={**tiny_cfg(root, tmp_path).train.sgd, "prior": "centre"}))
     with pytest.raises(ValueError, match="init_from and train.init_rgb_from"):
         run(tiny_cfg(root, tmp_path / "q", rounds=1, init_from=str(mat), init_rgb_from=str(mat)))
+
+
+def test_whole_positive_frames_as_negatives_keep_off_the_person(scenes, tmp_path, monkeypatch):
+    """negatives.positive_frames=frames: the training frames themselves are mined, and no
+    configuration that meets the person's box (grown by the margin) enters the cache; the
+    model still finds the person."""
+    import dpm4d_torch.training.run as tr
+
+    root, _ = scenes
+    seen = []
+    real = tr._off_the_person
+
+    def spy(d, boxes, exclude, keep):
+        out = real(d, boxes, exclude, keep)
+        kept = torch.isin(d["scores"], out["scores"])
+        seen.append((int(d["scores"].shape[0]), int(out["scores"].shape[0]), bool(tr._overlaps(boxes[kept], exclude).any())))
+        return out
+
+    monkeypatch.setattr(tr, "_off_the_person", spy)
+    cfg = tiny_cfg(root, tmp_path / "whole")
+    cfg.train.negatives.positive_frames = "frames"
+    cfg.train.negatives.per_round = None  # every image every round
+    run(cfg)
+    assert seen, "no whole positive frame was mined"
+    # the person fills most of these 160x120 frames: candidates were found and those on it dropped
+    assert sum(n_in for n_in, _, _ in seen) > sum(n_out for _, n_out, _ in seen)
+    assert not any(hit for _, _, hit in seen)
+    errs = held_out_errors(tmp_path / "whole" / "model.pt", root)
+    assert sum(errs) / len(errs) < 0.2, errs
+
+
+def test_off_the_person_by_hand():
+    import dpm4d_torch.training.run as tr
+
+    ex = torch.tensor([10.0, 10.0, 20.0, 20.0], dtype=torch.float64)
+    boxes = torch.tensor([[[0, 0, 5, 5], [6, 6, 9, 9]],      # off
+                          [[0, 0, 5, 5], [18, 0, 25, 12]],   # one part meets it
+                          [[0, 0, 9, 9], [21, 21, 30, 30]],  # parts off, their union's box over it: kept out
+                          [[30, 30, 40, 40], [41, 41, 50, 50]]], dtype=torch.float64)  # off
+    assert tr._overlaps(boxes, ex).tolist() == [False, True, True, False]
+    d = {"scores": torch.tensor([4.0, 3.0, 2.0, 1.0]), "level": torch.arange(4), "cells": torch.zeros(4, 2, 2),
+         "types": torch.zeros(4, 2), "violating": 7, "cells_total": 9}
+    out = tr._off_the_person(d, boxes, ex, None)
+    assert out["scores"].tolist() == [4.0, 1.0] and out["level"].tolist() == [0, 3] and out["violating"] == 7
+    assert tr._off_the_person(d, boxes, ex, 1)["scores"].tolist() == [4.0]
+    with pytest.raises(ValueError, match="positive_frames"):
+        tr._positive_frame_mode("halves")
