@@ -137,3 +137,5 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
       per_configuration: true
       max_per_image: 150
       cache_size: 20000
+      from_positive_frames: 10  # the strips of every frame (167 images on the default set) collapse it: PCK@0.2 2.1
+                                # on A's test subject, every negative root cell above -1 after 4 rounds; 10 frames: 86.7

@@ -312,6 +312,8 @@ def test_by_skeleton_settings_are_merged_and_checked():
     assert base["negatives"]["select"] == "spread" and base["negatives"]["cache_size"] == 20000
     assert base["rounds"] == 4 and shipped["rounds"] == 6  # the baseline keeps its 4 rounds
     assert base["sgd"]["C"] == 0.002 and shipped["sgd"]["C"] == 0.001  # and the reference's C
+    # and the strips of 10 frames (the strips of every frame, the 10-part default, collapse it)
+    assert base["negatives"]["from_positive_frames"] == 10 and shipped["negatives"]["from_positive_frames"] == "all"
 
 
 def _rgb_distance_to(est, published, pairs):
