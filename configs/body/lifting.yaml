@@ -38,7 +38,7 @@ detected_cap: 10.0
 push_to_centre: true
 empty_retry: true         # a hand/foot with no reading in its window: lifted again with retry_window
 occluded_ends: search     # a hand/foot with no reading even then (behind an occluder): its depth along its ray is
-                          # searched with the limb; the limb is not inferred (no end, no angles: issue #6, never a
+                          # searched with the limb; the limb is not inferred (no end, no angles, never a
                           # made-up joint) but where >= occluded_min_spheres spheres of the upper arm / thigh lie on
                           # the observed surface its elbow/knee is given ("partial"). "none": nothing; "base": the
                           # end at the shoulder's/hip's depth (an assumed depth). T10v2 on subject 4 (a box before
@@ -50,7 +50,7 @@ far_depth: 300.0          # a hand/foot (shoulder/hip) whose depth puts it > thi
                           # shoulder/hip (the TORSO joint) is off the body (a wall or object reading): NaN, limb not inferred
 mid_2d_fallback: none     # 2-D elbow/knee of a limb not inferred: NaN; detected: the input's; midpoint: that, else
                           # mid shoulder-hand / hip-foot
-# Evidence added in session 5 (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
+# The lifting's further evidence (LiftingSettings docstring). Measured on Table 2 (T10v2 and its
 # seeds 1-3, elbow PCK@0.2): none 79/41/44/15; collision 88/63/82/19 (the default); with it,
 # + self_occlusion 88/75/82/21 (knees 95/88/92/89 against 91/88/90/89); + near_window 21
 # (hands) 89/68/80/58 (wrists 74/38/47/20 against 74/36/48/22). The random-pose bench scene

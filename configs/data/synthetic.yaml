@@ -1,4 +1,4 @@
-# Synthetic Kinect-like RGB-D people (issue #4), written in CAD-60 layout.
+# Synthetic Kinect-like RGB-D people, written in CAD-60 layout.
 # `make demo` / training call dpm4d_torch.data.synthetic.ensure_dataset(root, **generate)
 # which generates the dataset on first use (and skips when a complete one with the same
 # parameters exists), then the dataset is built as instantiate(dataset, root=..., subjects=...).

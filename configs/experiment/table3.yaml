@@ -22,7 +22,7 @@ experiment:
     # round solved exactly in the dual as the reference does (train.sgd.solver=dual). The
     # full-batch Adam solver, the default for training from scratch, walks away from the
     # published optimum (PCK@0.1 mean 38.4 with the parse26 mining, 53.6 with the hardest
-    # first); the dual solver gives 82.8 (session 4, docs/results).
+    # first); the dual solver gives 82.8 (docs/results).
     - {name: dpm_t, label: DPM-t,
        overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false],
        train: ["train.init_from=shared:refdata/pose-release/v1.4/PARSE_model.mat", "train.sgd.solver=dual"]}

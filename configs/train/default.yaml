@@ -129,7 +129,7 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
-    sgd: {C: 0.002}    # the reference's C (0.001: docs/training.md, session 8)
+    sgd: {C: 0.002}    # the reference's C (0.001: docs/results/training.md)
     negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
                        # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
       select: spread

@@ -1,5 +1,5 @@
 # The reference's training (fmp-reference "Training") for every model: the default without the
-# two additions of session 6 (docs/training.md, "Wrong-pose constraints and occluded copies"):
+# two additions of this project (docs/training.md: wrong-pose constraints and occluded copies):
 # no wrong-pose constraints (train.structured) and no occluded copies of the positives
 # (train.positives.occluders), its 4 rounds (the default's 6 are for the constraints) and its C = 0.002.
 # python train.py train=reference

@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (default 1: on the 2-core machine a second OpenMP thread made the 10-part "
-                         "pipeline slower, 0.151 against 0.130 s, session 5; 0: leave torch's)")
+                         "pipeline slower, 0.151 against 0.130 s; 0: leave torch's)")
     ap.add_argument("--kernel-threads", type=int, default=0,
                     help="threads of the C kernels of message passing (0: as torch; see inference.native.num_threads)")
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")

@@ -1,4 +1,4 @@
-"""Synthetic Kinect-like RGB-D people in CAD-60 layout (issue #4).
+"""Synthetic Kinect-like RGB-D people in CAD-60 layout.
 
 A person is the polisphere body of :mod:`dpm4d_torch.kinematics.polisphere` (paper §2.4)
 posed by the project's kinematic body model (:class:`dpm4d_torch.kinematics.body.BodyModel`,

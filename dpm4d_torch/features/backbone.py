@@ -152,7 +152,7 @@ class HogRGBDBackbone(Backbone):
     0 there, the padding keeps 1), so templates can score "no body here" (outside the MSER
     foreground) apart from "smooth body here": depth HOG is near 0 for both. Off (False): the
     published features, and every checkpoint saved before the option existed (on, the
-    default synthetic set's test subject got worse: docs/training.md, session 8).
+    default synthetic set's test subject got worse: docs/results/training.md).
     """
 
     def __init__(self, sbin: int = 4, depth_scale: float = DEFAULT_DEPTH_SCALE, fill_iterations: int = 4,

@@ -5,7 +5,7 @@ or byte) or the argument: truncated and byte-corrupted ``.mat`` files, fields of
 type, files of other formats, and bad images, thresholds, rows and model dicts. The
 byte-flip fuzz runs in a child process, so that a reader crash (scipy's v5 reader can
 segfault on some corrupt bytes; ``compat/pose_release/_mat5.py`` refuses them first) is a
-test failure instead of the end of the test session.
+test failure instead of the end of the whole test run.
 """
 
 from __future__ import annotations
