@@ -1220,18 +1220,9 @@ def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, c
     writer.close()
     if empty_frames:
         neg = out / "negatives"
-        per_room = 1  # every empty frame its own room: more varied negatives
-        n = 0
-        r = 0
-        while n < empty_frames:
-            cnt = min(per_room, empty_frames - n)
-            g = _gen(seed, "negatives", r)
-            vid = generate_video(make_subject(1, seed, cfg), activities[0], cnt, g, rig, cfg, person=False)
-            for i in range(cnt):
-                n += 1
-                atomic_write_png(neg / f"RGB_{n}.png", cv2.cvtColor(vid.rgb[i].permute(1, 2, 0).numpy(), cv2.COLOR_RGB2BGR))
-                atomic_write_png(neg / f"Depth_{n}.png", vid.depth[i, 0].numpy().astype(np.uint16))
-            r += 1
+        for n, room in enumerate(empty_rooms(empty_frames, seed, cfg, unregistered), 1):
+            atomic_write_png(neg / f"RGB_{n}.png", cv2.cvtColor(room["rgb"].permute(1, 2, 0).numpy(), cv2.COLOR_RGB2BGR))
+            atomic_write_png(neg / f"Depth_{n}.png", room["depth"][0].numpy().astype(np.uint16))
 
 
 _GENERATOR = "dpm4d_torch.data.synthetic"
