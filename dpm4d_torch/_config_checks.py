@@ -148,6 +148,30 @@ def _train_settings(c: Mapping) -> dict:
     return tc
 
 
+def strip_frame_count(value: Any, n: int) -> int:
+    """How many of ``n`` positive frames give negatives (``train.negatives.from_positive_frames``:
+    an int >= 0, ``all``, or null for none)."""
+    if value is None:
+        return 0
+    if isinstance(value, str) and value.strip().lower() == "all":
+        return n
+    return min(int(setting_int(value, "train.negatives.from_positive_frames (or 'all')", minimum=0)), n)
+
+
+def positive_frame_mode(value: Any) -> str:
+    """``train.negatives.positive_frames``: ``strips`` (the background strips of the positive
+    frames) or ``frames`` (the whole frames, mined outside the people's boxes)."""
+    return setting_choice(str(value), "train.negatives.positive_frames", ("strips", "frames"))
+
+
+def generated_room_count(value: Any, have_frames: bool) -> int:
+    """``train.negatives.generated_rooms``: an int >= 0, or ``auto`` (40 where the data have no
+    person-free frames, else 0)."""
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return 0 if have_frames else 40
+    return int(setting_int(value, "train.negatives.generated_rooms (or 'auto')", minimum=0))
+
+
 def check_train_config(cfg: Any, *, data: bool = True) -> None:
     """Every setting ``training.run.run`` reads, the data folder and the output folder.
 
@@ -213,13 +237,9 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     for k in ("max_frames", "max_per_image", "per_round"):
         _opt(nc, k, "train.negatives", setting_int, minimum=1, optional=True)
     _opt(nc, "thresh", "train.negatives", setting_number)
-    strips = nc.get("from_positive_frames")
-    if not (strips is None or (isinstance(strips, str) and strips.strip().lower() == "all")):
-        setting_int(strips, "train.negatives.from_positive_frames (or 'all')", minimum=0)
-    _opt(nc, "positive_frames", "train.negatives", lambda v, k: setting_choice(str(v), k, ("strips", "frames")))
-    rooms = nc.get("generated_rooms", 0)
-    if not (isinstance(rooms, str) and rooms.strip().lower() == "auto"):
-        setting_int(rooms, "train.negatives.generated_rooms (or 'auto')", minimum=0)
+    strip_frame_count(nc.get("from_positive_frames"), 1)
+    positive_frame_mode(nc.get("positive_frames", "strips"))
+    generated_room_count(nc.get("generated_rooms", 0), False)
     if data:
         check_data(c["data"], "train_subjects")
 

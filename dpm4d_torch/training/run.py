@@ -63,6 +63,7 @@ from dpm4d_torch.training.examples import (
     recrop_configuration,
     score_batch,
 )
+from dpm4d_torch._config_checks import generated_room_count, positive_frame_mode, strip_frame_count
 from dpm4d_torch.inference.detect import part_boxes as detection_boxes
 from dpm4d_torch.training.initial_model import initial_mixture
 from dpm4d_torch.training.latent import hard_negatives, latent_positives
@@ -225,18 +226,6 @@ def _even_subset(n: int, k: int | None) -> list[int]:
     return sorted({int(round(i * (n - 1) / max(k - 1, 1))) for i in range(k)})
 
 
-def _strip_frames(value, n: int) -> int:
-    """How many positive frames give background strips: ``negatives.from_positive_frames``
-    (an int >= 0, or ``all``)."""
-    if value is None:
-        return 0
-    if isinstance(value, str) and value.strip().lower() == "all":
-        return n
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"train.negatives.from_positive_frames: expected an int >= 0 or 'all', got {value!r}")
-    return min(int(value), n)
-
-
 def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0.0) -> list[dict]:
     frames = []
     for i in indices:
@@ -281,14 +270,6 @@ def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=logge
     return out
 
 
-def _positive_frame_mode(value) -> str:
-    """``negatives.positive_frames``: ``strips`` (the background strips of the positive
-    frames) or ``frames`` (the whole frames, mined outside the people's boxes)."""
-    if value not in ("strips", "frames"):
-        raise ValueError(f"train.negatives.positive_frames: expected 'strips' or 'frames', got {value!r}")
-    return str(value)
-
-
 def _overlaps(boxes: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
     """``(N,)`` whether the union of each row's boxes ``(N, P, 4)`` (or ``(N, 4)``) meets ``box`` ``(4,)``."""
     if boxes.dim() == 3:
@@ -307,16 +288,6 @@ def _off_the_person(d: dict, boxes: torch.Tensor, exclude: torch.Tensor, keep: i
     return {k: (v[sel] if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == n else v) for k, v in d.items()}
 
 
-def _room_count(value, have_frames: bool) -> int:
-    """``negatives.generated_rooms``: an int >= 0, or ``auto`` (40 where the data have no
-    person-free frames, else 0)."""
-    if isinstance(value, str) and value.strip().lower() == "auto":
-        return 0 if have_frames else 40
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"train.negatives.generated_rooms: expected an int >= 0 or 'auto', got {value!r}")
-    return int(value)
-
-
 def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> list[dict]:
     """Person-free rooms of the synthetic generator (its default settings) as negative frames."""
     from dpm4d_torch.data.synthetic import empty_rooms
@@ -332,6 +303,15 @@ def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> l
 
 # --------------------------------------------------------------------------------------
 # positives
+
+
+def _published_mixture(path: str):
+    """The :class:`MixtureOfParts` of a pose-release ``.mat`` (``shared:`` paths allowed)."""
+    from dpm4d_torch.compat.pose_release import load_model
+    from dpm4d_torch.evaluation.run import resolve_path
+
+    m = load_model(str(resolve_path(path)))
+    return getattr(m, "mixture", m)
 
 
 def published_parts(skeleton, published) -> list[tuple[int, int]]:
@@ -495,12 +475,12 @@ class _Trainer:
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if bool(nc.get("segmented", True)) else None
         negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info, bg)
-        rooms = _room_count(nc.get("generated_rooms", 0), bool(negs))
+        rooms = generated_room_count(nc.get("generated_rooms", 0), bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
-        whole = _positive_frame_mode(nc.get("positive_frames", "strips")) == "frames"
-        for f in [frames[i] for i in _even_subset(len(frames), _strip_frames(nc.get("from_positive_frames"), len(frames)))]:
+        whole = positive_frame_mode(nc.get("positive_frames", "strips")) == "frames"
+        for f in [frames[i] for i in _even_subset(len(frames), strip_frame_count(nc.get("from_positive_frames"), len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
             depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
@@ -628,12 +608,7 @@ class _Trainer:
                   f"{neg_w.shape[0]} random negative windows")
 
     def from_published(self, path: str) -> None:
-        from dpm4d_torch.compat.pose_release import load_model
-
-        from dpm4d_torch.evaluation.run import resolve_path
-
-        m = load_model(str(resolve_path(path)))
-        mix = getattr(m, "mixture", m)
+        mix = _published_mixture(path)
         if mix.num_parts != self.skeleton.num_parts:
             raise ValueError(f"train.init_from: {path} has {mix.num_parts} parts, model.skeleton {self.skeleton.name!r} "
                              f"has {self.skeleton.num_parts}")
@@ -657,12 +632,9 @@ class _Trainer:
         ``sgd.prior`` auto or init the regulariser is then ``½‖w − w₀‖²`` with ``w₀`` these
         RGB templates (the rest: 0), so stage 2 keeps them where the data do not object.
         """
-        from dpm4d_torch.compat.pose_release import load_model
-        from dpm4d_torch.evaluation.run import resolve_path
         from dpm4d_torch.model.skeleton import load_skeleton
 
-        m = load_model(str(resolve_path(path)))
-        pub = getattr(m, "mixture", m)
+        pub = _published_mixture(path)
         rgb = self.mixture.groups.get("rgb")
         if rgb is None:
             raise ValueError(f"train.init_rgb_from: the features have no 'rgb' channel group ({dict(self.mixture.groups)})")

@@ -412,5 +412,7 @@ def test_off_the_person_by_hand():
     out = tr._off_the_person(d, boxes, ex, None)
     assert out["scores"].tolist() == [4.0, 1.0] and out["level"].tolist() == [0, 3] and out["violating"] == 7
     assert tr._off_the_person(d, boxes, ex, 1)["scores"].tolist() == [4.0]
+    from dpm4d_torch._config_checks import positive_frame_mode
+
     with pytest.raises(ValueError, match="positive_frames"):
-        tr._positive_frame_mode("halves")
+        positive_frame_mode("halves")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from dpm4d_torch import _config_checks as cc
 from dpm4d_torch.data.cad60 import JOINT_NAMES
 from dpm4d_torch.model.skeleton import load_skeleton
 from dpm4d_torch.training import run as tr
@@ -61,24 +62,24 @@ def test_placed_joints_fall_back_to_visible():
 
 @pytest.mark.parametrize("value,n,want", [(None, 7, 0), (0, 7, 0), (3, 7, 3), (30, 7, 7), ("all", 7, 7), ("ALL", 2, 2)])
 def test_strip_frames(value, n, want):
-    assert tr._strip_frames(value, n) == want
+    assert cc.strip_frame_count(value, n) == want
 
 
 @pytest.mark.parametrize("value", [-1, 1.5, True, "some"])
 def test_strip_frames_refuses(value):
     with pytest.raises(ValueError, match="from_positive_frames"):
-        tr._strip_frames(value, 5)
+        cc.strip_frame_count(value, 5)
 
 
 @pytest.mark.parametrize("value,have,want", [("auto", False, 40), ("auto", True, 0), (0, False, 0), (7, True, 7)])
 def test_generated_rooms_count(value, have, want):
-    assert tr._room_count(value, have) == want
+    assert cc.generated_room_count(value, have) == want
 
 
 @pytest.mark.parametrize("value", [-1, 2.5, True, "many"])
 def test_generated_rooms_refuses(value):
     with pytest.raises(ValueError, match="generated_rooms"):
-        tr._room_count(value, False)
+        cc.generated_room_count(value, False)
 
 
 def test_generated_rooms_are_the_generators_person_free_frames(tmp_path):
