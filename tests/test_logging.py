@@ -80,7 +80,9 @@ def test_verbose_is_the_messages_level(stick, tmp_path, caplog, verbose, level):
     assert any("positives" in r.getMessage() for r in mine)
 
 
-LIBRARY = ["dpm4d_torch/training/run.py", "dpm4d_torch/evaluation/run.py", "dpm4d_torch/data/synthetic.py"]
+LIBRARY = ["dpm4d_torch/training/run/__init__.py", "dpm4d_torch/evaluation/run.py", "dpm4d_torch/data/synthetic.py"]
+#: the modules split out of the LIBRARY modules: no print() outside a main() either
+PACKAGES = ["dpm4d_torch/training/run"]
 
 
 @pytest.mark.parametrize("path", LIBRARY)
@@ -95,3 +97,19 @@ def test_library_code_does_not_print(path):
               and id(n) not in allowed]
     assert not prints, f"{path}: print() at lines {prints}"
     assert "info=print" not in src
+
+
+@pytest.mark.parametrize("path", sorted(str(p.relative_to(REPO_ROOT)) for d in PACKAGES for p in (REPO_ROOT / d).glob("*.py")))
+def test_package_modules_do_not_print(path):
+    """The modules of a split LIBRARY package: print() only in a main(), any logger the package's."""
+    src = (REPO_ROOT / path).read_text()
+    tree = ast.parse(src)
+    mains = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == "main"]
+    allowed = {id(x) for m in mains for x in ast.walk(m)}
+    prints = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"
+              and id(n) not in allowed]
+    assert not prints, f"{path}: print() at lines {prints}"
+    assert "info=print" not in src
+    loggers = [l.strip() for l in src.splitlines() if l.startswith("logger = ")]
+    assert all(l.startswith(("logger = logging.getLogger(__name__)", "logger = logging.getLogger(__package__)"))
+               for l in loggers), loggers

@@ -385,7 +385,7 @@ def test_whole_positive_frames_as_negatives_keep_off_the_person(scenes, tmp_path
         seen.append((int(d["scores"].shape[0]), int(out["scores"].shape[0]), bool(tr._overlaps(boxes[kept], exclude).any())))
         return out
 
-    monkeypatch.setattr(tr, "_off_the_person", spy)
+    monkeypatch.setattr(tr.stage2, "_off_the_person", spy)  # where the mining looks it up
     cfg = tiny_cfg(root, tmp_path / "whole")
     cfg.train.negatives.positive_frames = "frames"
     cfg.train.negatives.per_round = None  # every image every round

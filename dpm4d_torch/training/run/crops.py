@@ -1,0 +1,92 @@
+"""Positives: the warped, augmented crops, a published model's parts, the feature pyramids."""
+
+from __future__ import annotations
+
+import torch
+
+from dpm4d_torch.training.positives import box_size_from_joints, flip_example, occlude_lower_body, warp_crop
+
+
+def _published_mixture(path: str):
+    """The :class:`MixtureOfParts` of a pose-release ``.mat`` (``shared:`` paths allowed)."""
+    from dpm4d_torch.compat.pose_release import load_model
+    from dpm4d_torch.evaluation.run import resolve_path
+
+    m = load_model(str(resolve_path(path)))
+    return getattr(m, "mixture", m)
+
+
+def published_parts(skeleton, published) -> list[tuple[int, int]]:
+    """``(part, published part)`` index pairs of the parts of ``skeleton`` that sit at the
+    joint of a part of ``published`` (equal ``from_joints["parse"]`` rows: one joint each)."""
+    a, b = skeleton.from_joints.get("parse"), published.from_joints.get("parse")
+    if a is None or b is None:
+        return []
+    pairs = []
+    for p in range(a.shape[0]):
+        same = [q for q in range(b.shape[0]) if torch.equal(a[p], b[q])]
+        if same and int((a[p] != 0).sum()) == 1:
+            pairs.append((p, same[0]))
+    return pairs
+
+
+def _placed_joints(f: dict) -> torch.Tensor:
+    """``(J,)`` bool: the joints that place a positive's parts: the labelled ones, in the frame
+    or beyond it (``labelled``; frames without it: the visible ones)."""
+    return f.get("labelled", f["visible"]) & torch.isfinite(f["joints"]).all(-1)
+
+
+def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, dtype) -> dict:
+    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2)."""
+    pc = tc["positives"]
+    k0 = float(pc.get("label_scale", 1.0))
+    box_px = fs * sbin * k0
+    side = int(round(float(pc["crop_boxes"]) * box_px))
+    flip_perm = skeleton.flip_tensor() if pc.get("flip", True) else None
+    angles = [0.0] + [float(a) for a in pc.get("angles", [])]
+    oc = dict(pc.get("occluders") or {})
+    occ_p = float(oc.get("copies", 0.0) or 0.0)
+    if not 0 <= occ_p <= 1:
+        raise ValueError(f"train.positives.occluders.copies: expected a fraction in [0, 1], got {occ_p}")
+    occ_gen = torch.Generator().manual_seed(int(tc.get("seed", 0)) + 17)
+    truncated = bool(pc.get("keep_truncated", True))
+    rgbs, deps, pts, src = [], [], [], []
+    for f in frames:
+        vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
+        if int(vis.sum()) < 2:
+            continue
+        placed = _placed_joints(f) if truncated else vis
+        joints = torch.where(placed[:, None], f["joints"], torch.zeros_like(f["joints"]))
+        points = skeleton.part_points(joints[None], "cad60")[0].to(torch.float64)
+        s = float(box_size_from_joints(f["joints"][None], float(pc["box_fraction"]), vis[None])[0])
+        variants = [(f["rgb"], f["depth"], points)]
+        if flip_perm is not None:
+            variants.append(flip_example(f["rgb"], f["depth"], points, flip_perm))
+        for rgb, dep, p in variants:
+            centre = (p.amin(0) + p.amax(0)) / 2
+            for a in angles:
+                r, d, q = warp_crop(rgb, dep, p, centre, box_px / s, side, a)
+                rgbs.append(r)
+                deps.append(d)
+                pts.append(q)
+                src.append(f["index"])
+                # a copy with a box in front of the legs (positives.occluders)
+                if occ_p > 0 and float(torch.rand((), generator=occ_gen)) < occ_p:
+                    ro, do = occlude_lower_body(r, d, q, occ_gen, tuple(oc.get("top", (0.5, 0.8))), tuple(oc.get("margin", (0.05, 0.4))))
+                    rgbs.append(ro)
+                    deps.append(do)
+                    pts.append(q)
+                    src.append(f["index"])
+    if not rgbs:
+        raise ValueError("data: no training frame has at least 2 visible joints")
+    return {"rgb": torch.stack(rgbs), "depth": torch.stack(deps).to(dtype), "points": torch.stack(pts),
+            "box": box_px, "cell": sbin * k0, "source": torch.tensor(src, dtype=torch.int64)}
+
+
+def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interval: int, pad: int, dtype, device):
+    from dpm4d_torch.features.pyramid import feature_pyramid
+
+    rgb = rgb_u8.to(device=device, dtype=dtype)
+    dep = depth.to(device=device, dtype=dtype) if (depth is not None and backbone.uses_depth) else None
+    with torch.no_grad():
+        return feature_pyramid(backbone, rgb, dep, interval=interval, pad=pad)

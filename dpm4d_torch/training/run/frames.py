@@ -1,0 +1,126 @@
+"""The training frames: the dataset, its segmented depth, the negative images and the person-free rooms."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import torch
+from dpm4d_torch.training.run.config import _instantiate
+
+logger = logging.getLogger(__package__)  # the trainer's messages keep the name dpm4d_torch.training.run
+
+
+def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
+    data = cfg["data"]
+    root = Path(os.path.expanduser(str(data["root"])))
+    if data.get("generate"):
+        from dpm4d_torch.data.synthetic import ensure_dataset
+
+        ensure_dataset(root, **data["generate"])
+    if not root.is_dir():
+        raise ValueError(f"data.root: no such folder: {root}")
+    if data.get(subjects_key) is None:  # photo sets (data=coco_keypoints, data=mpii) have no subjects
+        return root, _instantiate(data["dataset"], root=str(root))
+    return root, _instantiate(data["dataset"], root=str(root), subjects=list(data[subjects_key]))
+
+
+def _segmenter(cfg: dict):
+    seg = cfg.get("segmentation")
+    if not seg or not bool(seg.get("train", False)):
+        return None
+    return _instantiate({k: v for k, v in seg.items() if k not in ("train", "test")})
+
+
+def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch.Tensor:
+    """``depth (1, H, W)`` with the readings outside the segmenter's foreground set to ``background``
+    mm (0: no reading, as the evaluation pipeline does; holes stay holes)."""
+    from dpm4d_torch.evaluation.pipeline import segment_depth  # the pipeline's own line 8
+
+    out, keep = segment_depth(depth[None], segmenter)
+    out, keep = out[0], keep[0]
+    if background:
+        out = torch.where(~keep & (depth > 0), torch.full((), float(background), dtype=depth.dtype), out)
+    return out
+
+
+def _even_subset(n: int, k: int | None) -> list[int]:
+    if k is None or k >= n:
+        return list(range(n))
+    return sorted({int(round(i * (n - 1) / max(k - 1, 1))) for i in range(k)})
+
+
+def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0.0) -> list[dict]:
+    frames = []
+    for i in indices:
+        it = ds[i]
+        if it.get("depth") is None:  # an RGB photo (data.photos): no reading anywhere, for RGB models
+            it["depth"] = torch.zeros((1, *it["rgb"].shape[-2:]), dtype=dtype)
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = _segmented(depth, segmenter, background)
+        j2d = it["joints_2d"].to(torch.float64)
+        # labelled joints, in the image or not: a truncated person's joints beyond the frame
+        # still place its parts (in the crop's padding, as the reference's labels do)
+        labelled = torch.isfinite(j2d).all(-1)
+        if "confidence" in it and "joints_3d" in it:  # CAD-60 layout (photo sets: their visible = labelled)
+            labelled &= (it["confidence"] > 0) & (it["joints_3d"][:, 2] > 0)
+        else:
+            labelled &= it["visible"].bool()
+        frames.append({"rgb": it["rgb"], "depth": depth, "joints": j2d, "visible": it["visible"].bool(),
+                       "labelled": labelled | it["visible"].bool(), "index": i})
+    return frames
+
+
+def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=logger.info, background: float = 0.0) -> list[dict]:
+    folder = root / "negatives"
+    if not folder.is_dir():
+        return []
+    try:
+        from dpm4d_torch.data.negatives import NegativeFrames
+    except ImportError:
+        info(f"dpm4d_torch.data.negatives.NegativeFrames is not available: {folder} NOT used "
+             "(negatives from the background of positive frames only)")
+        return []
+
+    nf = NegativeFrames(root)
+    out = []
+    for i in _even_subset(len(nf), limit):
+        it = nf[i]
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = _segmented(depth, segmenter, background)
+        out.append({"rgb": it["rgb"], "depth": depth})
+    return out
+
+
+def _overlaps(boxes: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` whether the union of each row's boxes ``(N, P, 4)`` (or ``(N, 4)``) meets ``box`` ``(4,)``."""
+    if boxes.dim() == 3:
+        boxes = torch.cat([boxes[..., :2].amin(1), boxes[..., 2:].amax(1)], -1)
+    b = box.to(boxes)
+    return ~((boxes[:, 2] < b[0]) | (boxes[:, 0] > b[2]) | (boxes[:, 3] < b[1]) | (boxes[:, 1] > b[3]))
+
+
+def _off_the_person(d: dict, boxes: torch.Tensor, exclude: torch.Tensor, keep: int | None) -> dict:
+    """``hard_negatives``' result of one image without the configurations that meet
+    ``exclude`` (the person, with a margin), at most ``keep`` of the rest (best first as given)."""
+    n = int(d["scores"].shape[0])
+    sel = (~_overlaps(boxes, exclude)).nonzero().flatten() if n else torch.zeros(0, dtype=torch.int64)
+    if keep is not None:
+        sel = sel[: int(keep)]
+    return {k: (v[sel] if isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == n else v) for k, v in d.items()}
+
+
+def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> list[dict]:
+    """Person-free rooms of the synthetic generator (its default settings) as negative frames."""
+    from dpm4d_torch.data.synthetic import empty_rooms
+
+    out = []
+    for it in empty_rooms(count, seed=0):
+        depth = it["depth"].to(dtype)
+        if segmenter is not None:
+            depth = _segmented(depth, segmenter, background)
+        out.append({"rgb": it["rgb"], "depth": depth})
+    return out
