@@ -80,9 +80,9 @@ def test_verbose_is_the_messages_level(stick, tmp_path, caplog, verbose, level):
     assert any("positives" in r.getMessage() for r in mine)
 
 
-LIBRARY = ["dpm4d_torch/training/run/__init__.py", "dpm4d_torch/evaluation/run.py", "dpm4d_torch/data/synthetic.py"]
+LIBRARY = ["dpm4d_torch/training/run/__init__.py", "dpm4d_torch/evaluation/run/__init__.py", "dpm4d_torch/data/synthetic.py"]
 #: the modules split out of the LIBRARY modules: no print() outside a main() either
-PACKAGES = ["dpm4d_torch/training/run"]
+PACKAGES = ["dpm4d_torch/training/run", "dpm4d_torch/evaluation/run"]
 
 
 @pytest.mark.parametrize("path", LIBRARY)
