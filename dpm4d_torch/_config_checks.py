@@ -94,6 +94,18 @@ def _existing_file(value: Any, key: str) -> Path:
     return p
 
 
+def _existing_dir(value: Any, key: str) -> Path:
+    from dpm4d_torch.evaluation.run import resolve_path
+
+    try:
+        p = resolve_path(value)
+    except ValueError as e:
+        raise ConfigError(f"{key}: {e}") from None
+    if p is None or not p.is_dir():
+        raise ConfigError(f"{key}: no such folder: {p}")
+    return p
+
+
 def check_data(data: Any, subjects_key: str) -> None:
     """``data``: the subjects, and the folder (a generated one: :func:`check_dataset_root`,
     which refuses to replace a folder holding anything the generator did not write)."""
@@ -204,7 +216,7 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     setting_int(tc.get("num_frames"), "train.num_frames", minimum=1, optional=True)
     setting_number(tc.get("thresh_percentile", 5.0), "train.thresh_percentile", low=0, high=100)
     setting_number(tc.get("segmented_background", 0.0) or 0.0, "train.segmented_background", low=0)
-    for k in ("resume", "progress", "verbose", "pictures"):
+    for k in ("resume", "progress", "verbose", "pictures", "thresh_at_most_published"):
         if k in tc:
             setting_bool(tc[k], f"train.{k}")
     setting_bool(tc.get("compile"), "train.compile", optional=True)
@@ -219,6 +231,8 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     if str(sg.get("prior", "auto")) == "init" and str(sg.get("solver", "")) == "dual":
         raise ConfigError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use train.sgd.solver=full_batch")
     _opt(sg, "C", "train.sgd", setting_number, low=0, low_open=True)
+    if sg.get("prior_C") is not None:
+        setting_number(sg["prior_C"], "train.sgd.prior_C", low=0, low_open=True)
     _opt(sg, "pos_weight", "train.sgd", setting_number, low=0, low_open=True)
     _opt(sg, "solver", "train.sgd", lambda v, k: setting_choice(str(v), k, ("dual", "full_batch", "minibatch")))
     for k in ("steps", "pos_batch", "neg_batch", "max_steps", "max_epochs", "window"):
@@ -240,6 +254,9 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     strip_frame_count(nc.get("from_positive_frames"), 1)
     positive_frame_mode(nc.get("positive_frames", "strips"))
     generated_room_count(nc.get("generated_rooms", 0), False)
+    _opt(nc, "photos_max_side", "train.negatives", setting_int, minimum=16)
+    if nc.get("photos"):
+        _existing_dir(nc["photos"], "train.negatives.photos")
     if data:
         check_data(c["data"], "train_subjects")
 

@@ -15,6 +15,9 @@ radius: 8              # distance-transform window (exact either way)
 compile: null          # true: fuse inference's message-passing loops with torch.compile (same model;
                        # ~10-35 s of compiling per process); null: the DPM4D_COMPILE environment variable
 thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
+thresh_at_most_published: true  # with init_from, model.thresh is at most the published model's own: a fine-tuned
+                       # model's percentile lies above what it scores another domain's people (domain B: no pose
+                       # found at 1.00; 94.3 PCK@0.2 at PARSE's -0.76; docs/results/crossdomain.md)
 progress: true         # tqdm bars
 verbose: true          # progress messages at INFO (console, OUT/train.log); false: at DEBUG (hydra.verbose=dpm4d_torch shows them)
 pictures: true         # templates.png (Fig. 1a), tree_type<k>.png (Fig. 1b)
@@ -50,6 +53,10 @@ negatives:
                              # frames, mined only for configurations off the person's box grown by margin_fraction
   generated_rooms: auto      # person-free rooms of the synthetic generator added to the negatives: an int, or auto
                              # (40 where the data have no person-free frames, as real CAD-60; else none)
+  photos: null               # a folder of real person-free photos (jpg/png) added as negatives, RGB models only (the
+                             # reference's 1,218 INRIA photos; e.g. the sample images python packages ship:
+                             # docs/results/crossdomain.md); null: none
+  photos_max_side: 320       # photos are shrunk (area average) to at most this many pixels on their longer side
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows
@@ -94,6 +101,8 @@ sgd:
   C: 0.001              # SVM constant (the reference's 0.002: train=reference and the 26-part baseline keep it); with the
                        # wrong-pose constraints 0.001 generalises better: PCK@0.2 mean of seeds 0-3 96.1 vs 94.75 (docs/training.md)
   pos_weight: 2.0
+  prior_C: null        # C while the regulariser is centred on a published model (prior init, or auto with
+                       # init_from / init_rgb_from); null: C. The 26-part fine-tuning sets 0.0001 (by_skeleton)
   prior: auto          # the regulariser's centre: zero (½‖w‖², the reference), init (½‖w − w₀‖² about the published
                        # weights of init_from / init_rgb_from, so fine-tuning keeps what they know where the data do not
                        # object), auto (init when starting from a published model, except with the dual solver)
@@ -129,7 +138,8 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
-    sgd: {C: 0.002}    # the reference's C (0.001: docs/results/training.md)
+    sgd: {C: 0.002, prior_C: 0.0001}  # the reference's C (0.001: docs/results/training.md); fine-tuning PARSE
+                       # (init_from) at 0.0001 keeps 63.8 of its 66.2 PCK@0.2 on real photos, 51.2 at 0.002
     negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
                        # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
       select: spread

@@ -16,3 +16,5 @@ positives:
 rounds: 4
 sgd:
   C: 0.002
+  prior_C: null        # fine-tuning keeps C
+thresh_at_most_published: false  # the reference's threshold: the positives' percentile only

@@ -1,6 +1,8 @@
-"""Frames with no person in them (training negatives), as written by the synthetic generator.
+"""Images with no person in them (training negatives): the synthetic generator's empty
+frames (:class:`NegativeFrames`) and a folder of real person-free photos
+(:class:`NegativePhotos`).
 
-Layout (``dpm4d_torch.data.synthetic``)::
+Layout of the generator's (``dpm4d_torch.data.synthetic``)::
 
     ROOT/negatives/RGB_<n>.png      3-channel 8-bit colour
     ROOT/negatives/Depth_<n>.png    1-channel 16-bit depth, millimetres (0 = no reading)
@@ -20,9 +22,15 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-__all__ = ["NegativeFrames"]
+# the labelled sets' photo reader: one decoding rule for every photo
+from dpm4d_torch.data.photos import read_photo
+
+__all__ = ["NegativeFrames", "NegativePhotos", "PHOTO_SUFFIXES"]
 
 _NAME = re.compile(r"^(RGB|Depth)_(\d+)\.png$")
+
+#: the file name endings :class:`NegativePhotos` reads (lower case)
+PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
 
 class NegativeFrames(Dataset):
@@ -89,3 +97,62 @@ class NegativeFrames(Dataset):
             "index": n,
         }
         return self.transform(item) if self.transform is not None else item
+
+
+class NegativePhotos(Dataset):
+    """Real person-free photos in a folder (the role of the reference's 1,218 INRIA
+    negatives), as RGB-only training negatives.
+
+    Every file of ``folder`` whose name ends in one of :data:`PHOTO_SUFFIXES` (any case) is
+    read, in sorted name order; sub-folders are not entered. Photos larger than
+    ``max_side`` on their longer side are shrunk to it by area averaging (OpenCV's
+    ``INTER_AREA``, deterministic), so that a folder of multi-megapixel photos costs what a
+    folder of frames costs; smaller ones keep their size.
+
+    Args:
+        folder: the folder of photos.
+        max_side: the longest side kept, pixels (>= 16).
+
+    Items (dicts): ``rgb`` (3, H, W) uint8 RGB (grey photos repeated); ``depth``
+    (1, H, W) float32 zeros (no reading: photos have no depth, so only RGB models take
+    them); ``name`` the file name.
+
+    Raises:
+        ValueError: the folder is missing or holds no photo, ``max_side`` is not an integer
+            >= 16, or (on reading) a file cannot be decoded; the message names the file.
+
+    Example:
+        >>> import tempfile, cv2, numpy as np
+        >>> d = tempfile.mkdtemp()
+        >>> _ = cv2.imwrite(f"{d}/wall.png", np.full((60, 400, 3), 128, np.uint8))
+        >>> NegativePhotos(d, max_side=200)[0]["rgb"].shape
+        torch.Size([3, 30, 200])
+    """
+
+    def __init__(self, folder: str | os.PathLike, max_side: int = 320) -> None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ValueError(f"negative photos: no folder {folder}")
+        if isinstance(max_side, bool) or not isinstance(max_side, int) or max_side < 16:
+            raise ValueError(f"negative photos: max_side: expected an integer >= 16, got {max_side!r}")
+        self.files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in PHOTO_SUFFIXES)
+        if not self.files:
+            raise ValueError(f"negative photos: no {'/'.join(PHOTO_SUFFIXES)} file in {folder}")
+        self.folder = folder
+        self.max_side = max_side
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, i: int) -> dict:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} negative photos")
+        p = self.files[i]
+        rgb = read_photo(p, "negative photos")
+        h, w = rgb.shape[:2]
+        if max(h, w) > self.max_side:
+            f = self.max_side / max(h, w)
+            size = (max(1, round(w * f)), max(1, round(h * f)))
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        rgb = np.ascontiguousarray(rgb.transpose(2, 0, 1))
+        return {"rgb": torch.from_numpy(rgb), "depth": torch.zeros((1,) + rgb.shape[1:], dtype=torch.float32), "name": p.name}

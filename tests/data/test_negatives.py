@@ -1,4 +1,4 @@
-"""Tests of dpm4d_torch.data.negatives.NegativeFrames."""
+"""Tests of dpm4d_torch.data.negatives: NegativeFrames and NegativePhotos."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from dpm4d_torch.data.negatives import NegativeFrames
+from dpm4d_torch.data.negatives import NegativeFrames, NegativePhotos
 from dpm4d_torch.data import synthetic as sy
 
 
@@ -76,3 +76,39 @@ def test_generated_negatives_are_empty_rooms(tmp_path):
         valid = d > 0
         assert float(valid.double().mean()) > 0.5  # mostly readings (room within range)
         assert float(d[valid].min()) >= 500 and float(d[valid].max()) <= 4500
+
+
+def test_negative_photos_read_sorted_shrunk_and_grey_repeated(tmp_path):
+    g = np.random.default_rng(1)
+    big = g.integers(0, 256, (300, 600, 3), dtype=np.uint8)
+    small = g.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    grey = g.integers(0, 256, (30, 20), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "b.png"), big[:, :, ::-1])
+    cv2.imwrite(str(tmp_path / "a.PNG"), small[:, :, ::-1])
+    cv2.imwrite(str(tmp_path / "c.png"), grey)
+    (tmp_path / "notes.txt").write_text("not a photo")
+    (tmp_path / "sub").mkdir()
+    cv2.imwrite(str(tmp_path / "sub" / "d.png"), small)
+    ph = NegativePhotos(tmp_path, max_side=200)
+    assert [p.name for p in ph.files] == ["a.PNG", "b.png", "c.png"]  # sorted, any case, no sub-folders
+    a, b, c = ph[0], ph[1], ph[2]
+    assert torch.equal(a["rgb"], torch.from_numpy(small.transpose(2, 0, 1).copy()))  # small: kept as is
+    assert b["rgb"].shape == (3, 100, 200) and b["rgb"].dtype == torch.uint8
+    want = cv2.resize(big, (200, 100), interpolation=cv2.INTER_AREA)
+    assert torch.equal(b["rgb"], torch.from_numpy(want.transpose(2, 0, 1).copy()))
+    assert torch.equal(c["rgb"][0], c["rgb"][2]) and torch.equal(c["rgb"][1], torch.from_numpy(grey))
+    assert torch.equal(b["depth"], torch.zeros(1, 100, 200)) and b["name"] == "b.png"
+    with pytest.raises(IndexError):
+        ph[3]
+
+
+def test_negative_photos_refuse_bad_input_naming_it(tmp_path):
+    with pytest.raises(ValueError, match="no folder"):
+        NegativePhotos(tmp_path / "absent")
+    with pytest.raises(ValueError, match="no .jpg"):
+        NegativePhotos(tmp_path)
+    (tmp_path / "broken.jpg").write_bytes(b"\xff\xd8 not really a jpeg")
+    with pytest.raises(ValueError, match="max_side"):
+        NegativePhotos(tmp_path, max_side=8)
+    with pytest.raises(ValueError, match="broken.jpg"):
+        NegativePhotos(tmp_path)[0]

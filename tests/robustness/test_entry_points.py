@@ -359,7 +359,12 @@ def test_new_training_settings_are_checked_before_the_work():
                               (("negatives", "from_positive_frames"), -2, "from_positive_frames"),
                               (("negatives", "from_positive_frames"), "most", "from_positive_frames"),
                               (("negatives", "generated_rooms"), "lots", "generated_rooms"),
-                              (("init_rgb_from",), "/no/such/model.mat", "train.init_rgb_from")]:
+                              (("init_rgb_from",), "/no/such/model.mat", "train.init_rgb_from"),
+                              (("sgd", "prior_C"), 0.0, "train.sgd.prior_C"),
+                              (("sgd", "prior_C"), "small", "train.sgd.prior_C"),
+                              (("thresh_at_most_published",), "yes", "train.thresh_at_most_published"),
+                              (("negatives", "photos"), "/no/such/folder", "train.negatives.photos"),
+                              (("negatives", "photos_max_side"), 4, "train.negatives.photos_max_side")]:
         cfg = copy.deepcopy(base)
         node = cfg["train"]
         for k in key[:-1]:

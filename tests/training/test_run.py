@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import cv2
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -191,6 +193,51 @@ def test_fine_tune_published_parse_model(tmp_path, pose_release):
     assert (tmp_path / "ft" / "model.mat").is_file()
     again = load_model(tmp_path / "ft" / "model.mat")
     torch.testing.assert_close(again.filters.double(), est.mixture.filters.double())
+    # the threshold is at most the published one (thresh_at_most_published), and the 26-part
+    # fine-tuning's C is sgd.prior_C (by_skeleton) while the prior is about PARSE's weights
+    assert est.mixture.thresh <= start.thresh
+    assert extra["config"]["train"]["by_skeleton"]["parse26"]["sgd"]["prior_C"] == 0.0001
+
+
+def test_fine_tuning_constant_and_threshold_rules():
+    """svm_constant: sgd.prior_C only while the regulariser is centred on published weights;
+    final_threshold: the positives' percentile, capped by the published threshold only after
+    init_from with thresh_at_most_published."""
+    from dpm4d_torch.training.run.stage1 import _Stage1
+
+    class T(_Stage1):
+        def __init__(self, tc, published=None):
+            self.tc, self.said = tc, []
+            if published is not None:
+                self.published_thresh = published
+
+        def info(self, msg):
+            self.said.append(msg)
+
+    sg = {"C": 0.002, "prior_C": 0.0001}
+    assert T({"sgd": sg}).svm_constant(True) == 0.0001
+    assert T({"sgd": sg}).svm_constant(False) == 0.002
+    assert T({"sgd": {"C": 0.002, "prior_C": None}}).svm_constant(True) == 0.002
+    scores = torch.arange(1, 101, dtype=torch.float64) / 100  # 5th percentile: 0.0595
+    t = T({"init_from": "m.mat", "thresh_percentile": 5.0}, published=-0.76)
+    assert t.final_threshold(scores) == -0.76 and "lowered" in t.said[0]
+    assert T({"init_from": "m.mat", "thresh_at_most_published": False}, published=-0.76).final_threshold(scores) == pytest.approx(0.0595)
+    assert T({"init_from": "m.mat"}, published=0.5).final_threshold(scores) == pytest.approx(0.0595)  # lower already
+    assert T({"init_rgb_from": "m.mat"}, published=-0.76).final_threshold(scores) == pytest.approx(0.0595)
+    assert T({}).final_threshold(scores[:0]) == -1.0
+
+
+def test_negative_photos_join_the_negatives_of_an_rgb_model_only(tmp_path):
+    import dpm4d_torch.training.run as tr
+
+    g = np.random.default_rng(0)
+    for n in ("wall.png", "floor.jpg"):
+        cv2.imwrite(str(tmp_path / n), g.integers(0, 256, (90, 400, 3), dtype=np.uint8))
+    got = tr._negative_photos(str(tmp_path), 200, False, torch.float32)
+    assert [tuple(n["rgb"].shape) for n in got] == [(3, 45, 200)] * 2 and got[0]["depth"].dtype == torch.float32
+    assert tr._negative_photos(None, 200, False, torch.float32) == []
+    with pytest.raises(ValueError, match="train.negatives.photos: .*no depth"):
+        tr._negative_photos(str(tmp_path), 200, True, torch.float32)
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")

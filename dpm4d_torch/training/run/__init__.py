@@ -69,6 +69,7 @@ from dpm4d_torch.training.run.frames import (  # noqa: F401
     _dataset,
     _even_subset,
     _generated_rooms,
+    _negative_photos,
     _load_frames,
     _negative_frames,
     _off_the_person,

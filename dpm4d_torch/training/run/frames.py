@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import torch
+from dpm4d_torch.data.negatives import NegativePhotos
 from dpm4d_torch.training.run.config import _instantiate
 
 logger = logging.getLogger(__package__)  # the trainer's messages keep the name dpm4d_torch.training.run
@@ -124,3 +125,19 @@ def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> l
             depth = _segmented(depth, segmenter, background)
         out.append({"rgb": it["rgb"], "depth": depth})
     return out
+
+
+def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype) -> list[dict]:
+    """``train.negatives.photos``: a folder of real person-free photos as negative images
+    (:class:`~dpm4d_torch.data.negatives.NegativePhotos`), for RGB models only: photos have no
+    depth, and RGB-D negatives without depth would only teach that a person has depth."""
+    if not folder:
+        return []
+    if uses_depth:
+        raise ValueError(f"train.negatives.photos: {folder}: photos have no depth; the features use it "
+                         "(an RGB model takes them, e.g. model=dpm26_rgb features=hog)")
+    from dpm4d_torch.evaluation.run import resolve_path
+
+    photos = NegativePhotos(resolve_path(str(folder)), max_side=int(max_side))
+    return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in (photos[i] for i in range(len(photos)))]
+

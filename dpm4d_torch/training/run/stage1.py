@@ -11,6 +11,7 @@ from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.clustering import cluster_part_types, cooccurrence, init_anchors
 from dpm4d_torch.inference.detect import part_boxes as detection_boxes
 from dpm4d_torch.training.initial_model import initial_mixture
+from dpm4d_torch.training.latent_svm import positive_threshold
 from dpm4d_torch.training.negatives import random_placements
 from dpm4d_torch.training.positives import label_placement
 from dpm4d_torch.training.rigid import train_rigid_templates
@@ -87,6 +88,7 @@ class _Stage1:
         self.interval = int(mix.interval)
         self.pos_types = None
         self.prior = {k: v.detach().clone() for k, v in self.mixture.named_parameters() if v.requires_grad}
+        self.published_thresh = float(mix.thresh)
         self.info(f"starting from {path} ({mix.num_parts} parts, types latent)")
 
     def rgb_from_published(self, path: str) -> None:
@@ -153,3 +155,29 @@ class _Stage1:
         named = dict(self.mixture.named_parameters())
         by_id = {id(v): k for k, v in named.items()}
         return [self.prior.get(by_id.get(id(p))) if id(p) in by_id else None for p in params]
+
+    def svm_constant(self, centred: bool) -> float:
+        """The SVM constant of the rounds: ``sgd.prior_C`` while the regulariser is centred on
+        a published model's weights (``centred``) and it is set, else ``sgd.C``. The smaller
+        constant of a fine-tuning keeps more of what the published model knew: the 26-part
+        model fine-tuned on domain A keeps 63.8 of PARSE's 66.2 PCK@0.2 on real photos at
+        0.0001, 51.2 at the reference's 0.002 (docs/results/crossdomain.md)."""
+        sg = self.tc["sgd"]
+        pc = sg.get("prior_C")
+        return float(pc) if centred and pc is not None else float(sg["C"])
+
+    def final_threshold(self, pos_scores: torch.Tensor) -> float:
+        """The detection threshold saved with the model: the ``thresh_percentile``-th
+        percentile of the positives' scores (the reference), and, after ``init_from`` with
+        ``thresh_at_most_published``, at most the published model's own. A fine-tuned model
+        scores its own training frames high, so their percentile lies above the scores it
+        gives another domain's people (domain B: no pose found at it); the published
+        threshold was set by its authors on real photos."""
+        tc = self.tc
+        thresh = positive_threshold(pos_scores, float(tc.get("thresh_percentile", 5.0))) if pos_scores.numel() else -1.0
+        pub = getattr(self, "published_thresh", None)
+        if tc.get("init_from") and pub is not None and bool(tc.get("thresh_at_most_published", True)) and pub < thresh:
+            self.info(f"threshold {thresh:.4f} (the positives' percentile) lowered to the published model's {pub:.4f} "
+                      "(train.thresh_at_most_published)")
+            thresh = pub
+        return float(thresh)

@@ -35,6 +35,7 @@ from dpm4d_torch.training.run.frames import (
     _dataset,
     _even_subset,
     _generated_rooms,
+    _negative_photos,
     _load_frames,
     _negative_frames,
     _segmenter,
@@ -132,6 +133,11 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
+        photos = _negative_photos(nc.get("photos"), int(nc.get("photos_max_side", 320)),
+                                  bool(getattr(self.backbone, "uses_depth", False)), self.dtype)
+        if photos:
+            negs += photos
+            self.info(f"{len(photos)} person-free photos from {nc.get('photos')} (negatives.photos)")
         whole = positive_frame_mode(nc.get("positive_frames", "strips")) == "frames"
         for f in [frames[i] for i in _even_subset(len(frames), strip_frame_count(nc.get("from_positive_frames"), len(frames)))]:
             j = f["joints"][_placed_joints(f)]
@@ -237,6 +243,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         if saved is not None and saved.get("prior") is not None:
             self.prior = {k: v.to(device=self.device, dtype=self.dtype) for k, v in saved["prior"].items()}
         centres = self.prior_centres(params)
+        C = self.svm_constant(centres is not None)
+        if C != float(tc["sgd"]["C"]):
+            self.info(f"train.sgd.prior_C: C = {C:g} while fine-tuning about the published weights (sgd.C {float(tc['sgd']['C']):g})")
         opt = _instantiate(tc["optimizer"])(params)
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
         nc = tc["negatives"]
@@ -256,7 +265,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             self.info(f"resumed after round {start - 1} from {state_file}")
         scorer = D.wrap(D.Scorer(self.mixture, self.backbone if self.learned else None), self.ctx, self.device)
         sg = tc["sgd"]
-        settings = SGDSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
+        settings = SGDSettings(C=C, pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
                                pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
         solver = str(sg.get("solver", "minibatch"))
         if solver not in ("dual", "full_batch", "minibatch"):
@@ -275,9 +284,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                       "and a fixed backbone)")
             self.poses = PoseConstraints(dataclasses.replace(self.poses.settings, weight=0.0))
         floor = self.spring_floor
-        ds = DualSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
+        ds = DualSettings(C=C, pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
                           max_epochs=int(sg.get("max_epochs", 50)), spring_floor=floor)
-        fb = FullBatchSettings(C=float(sg["C"]), pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
+        fb = FullBatchSettings(C=C, pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
                                tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 10)),
                                decay=float(sg.get("decay", 0.5)), min_lr_factor=float(sg.get("min_lr_factor", 0.05)))
         rounds = int(tc["rounds"])
@@ -337,13 +346,13 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             struct_hinge, struct_left = 0.0, 0
             if self.poses.settings.active:
                 struct_left = self.poses.rescore(self.mixture, dict(zip(bank.meta[:, 0].tolist(), pos_local.tolist())), self.device)
-                struct_hinge = float(D.all_sum(self.poses.objective_term(bank.meta[:, 0], float(sg["C"])), self.ctx))
+                struct_hinge = float(D.all_sum(self.poses.objective_term(bank.meta[:, 0], C), self.ctx))
                 self.poses.cache.shrink(evict_easy=False)
             neg_scores = torch.cat(D.all_gather_objects(cache.scores.clone(), self.ctx))
             # a root location's cached configurations share one slack (its highest score)
             neg_root = torch.cat(D.all_gather_objects(_root_max(cache.keys, cache.scores), self.ctx))
             with torch.no_grad():
-                hinge = float(sg["C"]) * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
+                hinge = C * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
                 obj = float(regularizer(params, centres)) + float(hinge) + struct_hinge
             kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
             rec = {
@@ -381,7 +390,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         if bank is None:
             bank = self.relabel()
         pos_scores = torch.cat(D.all_gather_objects(self.scores_of(bank), self.ctx))
-        thresh = positive_threshold(pos_scores, float(tc.get("thresh_percentile", 5.0))) if pos_scores.numel() else -1.0
+        thresh = self.final_threshold(pos_scores)
         self.mixture.thresh = float(thresh)
         return {"thresh": thresh, "positives": int(pos_scores.numel())}
 
