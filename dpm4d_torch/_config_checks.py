@@ -83,7 +83,7 @@ def check_model_file(value: Any, key: str) -> Path:
 
 
 def _existing_file(value: Any, key: str) -> Path:
-    from dpm4d_torch.evaluation.run import resolve_path
+    from dpm4d_torch.config import resolve_path
 
     try:
         p = resolve_path(value)
@@ -95,7 +95,7 @@ def _existing_file(value: Any, key: str) -> Path:
 
 
 def _existing_dir(value: Any, key: str) -> Path:
-    from dpm4d_torch.evaluation.run import resolve_path
+    from dpm4d_torch.config import resolve_path
 
     try:
         p = resolve_path(value)
@@ -109,7 +109,7 @@ def _existing_dir(value: Any, key: str) -> Path:
 def check_data(data: Any, subjects_key: str) -> None:
     """``data``: the subjects, and the folder (a generated one: :func:`check_dataset_root`,
     which refuses to replace a folder holding anything the generator did not write)."""
-    from dpm4d_torch.evaluation.run import resolve_path
+    from dpm4d_torch.config import resolve_path
 
     data = _mapping(data, "data")
     if data.get("root") is None:
@@ -143,6 +143,17 @@ def check_data(data: Any, subjects_key: str) -> None:
         check_output_dir(root, "data.root")
 
 
+def _merge_settings(base: dict, over: dict, path: str) -> None:
+    """Deep-merge ``over`` into ``base`` in place; a key ``base`` lacks is an error naming it."""
+    for k, v in over.items():
+        if k not in base:
+            raise ValueError(f"{path}.{k}: unknown setting (train.by_skeleton overrides existing settings only)")
+        if isinstance(v, dict) and isinstance(base[k], dict):
+            _merge_settings(base[k], v, f"{path}.{k}")
+        else:
+            base[k] = v
+
+
 def _train_settings(c: Mapping) -> dict:
     """``train`` as the run will use it: ``train.by_skeleton`` merged for the model's skeleton."""
     tc = copy.deepcopy(_mapping(c.get("train"), "train"))
@@ -151,8 +162,6 @@ def _train_settings(c: Mapping) -> dict:
         raise ConfigError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {top!r}")
     sk = _get(c, "model.skeleton")
     if isinstance(sk, str) and isinstance(top.get(sk), Mapping):
-        from dpm4d_torch.training.run import _merge_settings
-
         try:
             _merge_settings(tc, copy.deepcopy(dict(top[sk])), "train")
         except ValueError as e:
@@ -305,7 +314,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     if exp is not None:
         exp = _mapping(exp, "experiment")
         if exp.get("model_cache") is not None:
-            from dpm4d_torch.evaluation.run import resolve_path
+            from dpm4d_torch.config import resolve_path
 
             check_output_dir(resolve_path(exp["model_cache"]), "experiment.model_cache")
         return  # the rows (those experiment.only selects): run_experiment checks each one's configs

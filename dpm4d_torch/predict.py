@@ -193,7 +193,7 @@ def predict_frames(
     sequences: bool = False,
     progress: bool = False,
 ) -> tuple[list[dict], float]:
-    """Algorithm 1 (lines 8-12, :class:`~dpm4d_torch.evaluation.pipeline.PosePipeline`) on
+    """Algorithm 1 (lines 8-12, :class:`~dpm4d_torch.pipeline.PosePipeline`) on
     every frame, in order; the predictions records of each.
 
     Args:
@@ -218,7 +218,7 @@ def predict_frames(
     """
     from tqdm import tqdm
 
-    from dpm4d_torch.evaluation.pipeline import PosePipeline
+    from dpm4d_torch.pipeline import PosePipeline
     from dpm4d_torch.evaluation.predictions import frame_records
     from dpm4d_torch.evaluation.run import _sequence_keys, collate_frames
     from dpm4d_torch.model.skeleton import load_joint_set

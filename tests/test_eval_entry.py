@@ -12,6 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from dpm4d_torch import experiments as E
 from dpm4d_torch.evaluation import run as R
 from dpm4d_torch.paths import CONFIG_DIR, REPO_ROOT
 
@@ -80,7 +81,7 @@ def test_experiment_composes_and_instantiates(experiment, tiny_cad60):
         OmegaConf.set_struct(cfg, False)
         cfg.out_dir = "unused"
         for row in exp.rows:
-            eval_cfg, train_cfg = R.row_configs(cfg, row, _composer, cli)
+            eval_cfg, train_cfg = E.row_configs(cfg, row, _composer, cli)
             assert eval_cfg.eval.num_workers == 0 and "experiment" not in eval_cfg
             assert (train_cfg is None) == (row.get("checkpoint") is not None)
             if train_cfg is not None:
@@ -137,7 +138,7 @@ def small_cad60(tmp_path_factory):
 def test_eval_py_subprocess(small_cad60, tmp_path):
     """python eval.py data=cad60 ... checkpoint=model.pt writes metrics.json and report.md."""
     from dpm4d_torch.evaluation.report import parse_paper_table
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     est = build_estimator("dpm10", features="hog_rgbd")
     g = torch.Generator().manual_seed(0)
@@ -175,7 +176,7 @@ def test_experiment_run_reuses_models_by_hash(small_cad60, tmp_path):
     """+experiment=table2 end to end: models found under their config hash are reused (not
     trained), both rows evaluated, the paper-layout table and the comparison written."""
     from dpm4d_torch.evaluation.report import parse_paper_table
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     out = tmp_path / "exp"
     # untrained models: a threshold no root reaches keeps the test about the orchestration
@@ -189,14 +190,14 @@ def test_experiment_run_reuses_models_by_hash(small_cad60, tmp_path):
         cfg.out_dir = str(out)
         placed = {}
         for row in cfg.experiment.rows:
-            _, tcfg = R.row_configs(cfg, row, _composer, cli)
+            _, tcfg = E.row_configs(cfg, row, _composer, cli)
             assert tcfg.data.root == str(small_cad60)
             est = build_estimator(tcfg.model.skeleton, features=tcfg.model.features)
             path = out / "models" / f"{row.name}-{R.config_hash(tcfg)}" / "model.pt"
             path.parent.mkdir(parents=True)
             save_checkpoint(path, est)
             placed[str(row.name)] = path
-        summary = R.run(cfg, composer=_composer, overrides=cli)
+        summary = E.run(cfg, composer=_composer, overrides=cli)
     assert summary["experiment"] == "table2" and set(summary["rows"]) == {"dpm", "ours"}
     for name, path in placed.items():
         assert summary["rows"][name]["model"]["checkpoint"] == str(path)  # reused, not retrained
@@ -223,7 +224,7 @@ def test_table1_rows_share_models_across_segmentation_test():
         cfg = compose(config_name="eval", overrides=cli)
         OmegaConf.set_struct(cfg, False)
         cfg.out_dir = "unused"
-        pairs = [R.row_configs(cfg, row, _composer, cli) for row in cfg.experiment.rows]
+        pairs = [E.row_configs(cfg, row, _composer, cli) for row in cfg.experiment.rows]
     hashes = [R.config_hash(t) for _, t in pairs]
     assert hashes[0] == hashes[1] != hashes[2] == hashes[3]
     assert [e.segmentation.test for e, _ in pairs] == [False, True, False, True]

@@ -51,7 +51,7 @@ def small_cad60(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def random_model(tmp_path_factory):
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     est = build_estimator("dpm10", features="hog_rgbd")
     g = torch.Generator().manual_seed(0)

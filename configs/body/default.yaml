@@ -83,9 +83,8 @@ radii:
   foot: 0.028
 spheres_per_link: 5
 
-# CAD-60 joint order (FORMAT.md) and which joints each limb gives [base, middle, end].
-joint_order: [HEAD, NECK, TORSO, LEFT_SHOULDER, LEFT_ELBOW, RIGHT_SHOULDER, RIGHT_ELBOW,
-              LEFT_HIP, LEFT_KNEE, RIGHT_HIP, RIGHT_KNEE, LEFT_HAND, RIGHT_HAND, LEFT_FOOT, RIGHT_FOOT]
+# Which joints (CAD-60 names, dpm4d_torch.joints; a `joint_order:` list here would give another
+# order of the 15) each limb gives [base, middle, end].
 limbs:
   left_arm: [LEFT_SHOULDER, LEFT_ELBOW, LEFT_HAND]
   right_arm: [RIGHT_SHOULDER, RIGHT_ELBOW, RIGHT_HAND]
@@ -94,7 +93,7 @@ limbs:
 
 # How far (fraction of height) each joint lifted from depth lies behind the observed
 # surface at its pixel (lifting adds it along the viewing ray). Medians of (true z - robust
-# depth) over 200 random poses of this body rendered as polispheres (configs/data/synthetic.yaml
+# depth) over 200 random poses of this body rendered as polispheres (configs/body/polisphere.yaml
 # layout): the torso grid's radius dominates at the shoulders and hips.
 surface_offset:
   HEAD: 0.058

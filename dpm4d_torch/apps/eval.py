@@ -1,7 +1,7 @@
 """Evaluate a pose model: ``dpm4d-eval [overrides]`` (= ``python eval.py``).
 
 Algorithm 1, then PCK / APK / errors. Fills ``out_dir`` from ``hydra.run.dir`` and calls
-:func:`dpm4d_torch.evaluation.run.run`, giving it a ``composer`` (hydra's compose API) with
+:func:`dpm4d_torch.experiments.run`, giving it a ``composer`` (hydra's compose API) with
 which experiments (``+experiment=table1`` ...) compose the train/eval configs of their rows;
 hydra's log of the run is ``OUT/eval.log``. Examples::
 
@@ -29,7 +29,7 @@ __all__ = ["main"]
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="eval")
 def main(cfg: DictConfig) -> None:
     from dpm4d_torch._validation import ConfigError
-    from dpm4d_torch.evaluation.run import run
+    from dpm4d_torch.experiments import run
 
     hc = HydraConfig.get()
     with open_dict(cfg):

@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         native.set_num_threads(args.kernel_threads)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
 
-    from dpm4d_torch.evaluation.pipeline import estimate_poses
+    from dpm4d_torch.pipeline import estimate_poses
     from dpm4d_torch.evaluation.run import build_lifter
     from dpm4d_torch.segmentation.mser import MSERSegmenter
 

@@ -47,6 +47,7 @@ from torch.utils.data import Dataset
 from ..geometry.camera import CameraRig, cad60_rig, load_rig
 from ..geometry.rigid import _transform_points
 from ..io import atomic_write_bytes, atomic_write_png
+from ..joints import CAD60_JOINT_NAMES
 
 __all__ = [
     "JOINT_NAMES",
@@ -66,11 +67,8 @@ __all__ = [
     "estimate_depth_scale",
 ]
 
-#: The 15 joints in file order (FORMAT.md, 1-based there, 0-based here).
-JOINT_NAMES: tuple[str, ...] = (
-    "HEAD", "NECK", "TORSO", "LEFT_SHOULDER", "LEFT_ELBOW", "RIGHT_SHOULDER", "RIGHT_ELBOW",
-    "LEFT_HIP", "LEFT_KNEE", "RIGHT_HIP", "RIGHT_KNEE", "LEFT_HAND", "RIGHT_HAND", "LEFT_FOOT", "RIGHT_FOOT",
-)
+#: The 15 joints in file order (FORMAT.md, 1-based there, 0-based here): :mod:`dpm4d_torch.joints`.
+JOINT_NAMES: tuple[str, ...] = CAD60_JOINT_NAMES
 NUM_JOINTS = 15
 #: Joints 1..11 (0-based 0..10) carry an orientation.
 ORIENTED_JOINTS = 11

@@ -170,7 +170,7 @@ def frame_records(
     Args:
         batch: the batch dict: ``index`` (positions within the loader's batch) and the items'
             other keys as lists (``subject``, ``video``, ``frame`` ...).
-        poses: the batch's :class:`~dpm4d_torch.evaluation.pipeline.FramePoses`.
+        poses: the batch's :class:`~dpm4d_torch.pipeline.FramePoses`.
         names: the ``J`` joint names.
         offset: the data set index of the loader batch's first item (``index`` is added).
         available: ``(J,)`` bool joints the model has a part for (for the reasons).
@@ -242,10 +242,22 @@ def make_header(names: Sequence[str], *, model: dict, config: Any = None, second
     }
 
 
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, torch.Tensor):
+        return _json_safe(x.tolist())
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
 def dumps_line(data: Any) -> str:
     """One line of strict JSON (``allow_nan=False``; non-finite floats written as ``null``)."""
-    from dpm4d_torch.evaluation.run import _json_safe
-
     return json.dumps(_json_safe(data), allow_nan=False, separators=(",", ":"))
 
 

@@ -66,7 +66,7 @@ def realdata_sets(root: str | os.PathLike | None = None, **dataset_kwargs: Any) 
     Raises:
         ValueError: the root is absent or holds none of the sub-folders.
     """
-    from dpm4d_torch.evaluation.run import _locate
+    from dpm4d_torch.config import _locate
 
     root = Path(root) if root is not None else _default_root()
     if not root.is_dir():
@@ -158,7 +158,7 @@ def realphoto_check(
         "skipped": {name: [(where, reason)]}, "predictions": {name: [per-person records]}}``
         with ``score`` as :func:`score_predictions` returns it.
     """
-    from dpm4d_torch.evaluation.pipeline import PosePipeline
+    from dpm4d_torch.pipeline import PosePipeline
     from dpm4d_torch.evaluation.run import collate_frames, evaluate
     from dpm4d_torch.model.loading import load_estimator
 

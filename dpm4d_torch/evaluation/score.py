@@ -241,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from dpm4d_torch.evaluation.predictions import write_new_file
-    from dpm4d_torch.evaluation.run import _json_safe
+    from dpm4d_torch.evaluation.predictions import _json_safe
 
     import json
 

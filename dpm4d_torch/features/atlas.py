@@ -25,7 +25,6 @@ votes and normalisation then run in the output dtype.
 from __future__ import annotations
 
 import math
-import threading
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -34,25 +33,20 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from dpm4d_torch.features.resample import _cround
+from dpm4d_torch.features.scratch import Workspace, clear_scratch, thread_local  # noqa: F401  (clear_scratch: re-exported)
+
 __all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "hog_graph",
            "needs_graph", "native_hog", "paste", "clear_scratch"]
 
-# Per-thread scratch memory reused from call to call: the large temporaries of a pyramid
-# (canvases, bins, vote indices, histograms) would otherwise be fresh allocations each time,
-# whose page mapping costs as much as the work on them. Nothing returned to a caller lives
-# there. ``clear_scratch()`` releases it.
-_TLS = threading.local()
+# Scratch memory (:mod:`dpm4d_torch.features.scratch`): this thread's workspace of the
+# atlas and its zeroed canvases.
 _CANVAS_CACHE = 2  # zeroed canvases kept per thread (one per recent layout and shape)
 _CANVAS_MAX_BYTES = 1 << 26
 
 
 def _workspace():
-    ws = getattr(_TLS, "ws", None)
-    if ws is None:
-        from dpm4d_torch.features.hog import Workspace
-
-        ws = _TLS.ws = Workspace()
-    return ws
+    return thread_local("atlas", Workspace)
 
 
 def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
@@ -64,9 +58,7 @@ def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, de
     """
     if math.prod(shape) * torch.empty((), dtype=dtype).element_size() > _CANVAS_MAX_BYTES:
         return torch.zeros(shape, dtype=dtype, device=device)
-    cache = getattr(_TLS, "canvases", None)
-    if cache is None:
-        cache = _TLS.canvases = OrderedDict()
+    cache = thread_local("atlas.canvases", OrderedDict)
     key = (layout, tuple(shape), dtype, str(device))
     t = cache.get(key)
     if t is None:
@@ -78,12 +70,6 @@ def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, de
     return t
 
 
-def clear_scratch() -> None:
-    """Release this thread's reusable scratch memory of the feature pyramids (HOG and resampling)."""
-    from dpm4d_torch.features import resample
-
-    _TLS.__dict__.clear()
-    resample._TLS.__dict__.clear()
 
 _UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
 _VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
@@ -101,10 +87,6 @@ _BAND = 0.005
 # strict scan keeps the first, bin 4 (dy > 0) or 13. Tinier dy go through the scan (their
 # rounded products can tie earlier).
 _VERTICAL_MIN_DY_TINY = 2.0**24
-
-
-def _cround(x: float) -> int:
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
 
 
 @dataclass(frozen=True)
@@ -378,7 +360,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
         grad_fns: callables ``f(r0, r1, ws) -> (gx, gy, m2)`` giving ``(B_k, r1 − r0, CW − 2)``
             float64 gradients of canvas-interior rows ``r0 .. r1 − 1`` (entry ``(i, j)`` is canvas
             pixel ``(r0 + i + 1, j + 1)``) and ``m2 = gx·gx + gy·gy``, as contiguous scratch
-            tensors (``ws``, a :class:`dpm4d_torch.features.hog.Workspace`, which this function
+            tensors (``ws``, a :class:`dpm4d_torch.features.scratch.Workspace`, which this function
             overwrites; see ``hog._gradients_sq``); their batches are stacked (e.g. RGB then depth).
         layout: the canvas layout.
         dtype: dtype of the votes, normalisation and output.

@@ -205,7 +205,7 @@ def _masked_gradients_sq(filled: torch.Tensor, depth_scale: float, ws) -> tuple[
 
     The same operations (a product with the 0/1 mask instead of with the bool mask cast to
     the dtype: the same numbers), into scratch tensors of ``ws``
-    (:class:`dpm4d_torch.features.hog.Workspace`). ``(B, 1, H, W)`` -> three ``(B, H − 2, W − 2)``.
+    (:class:`dpm4d_torch.features.scratch.Workspace`). ``(B, 1, H, W)`` -> three ``(B, H − 2, W − 2)``.
     """
     B, _, H, W = filled.shape
     h, w = H - 2, W - 2

@@ -35,6 +35,8 @@ import torch
 from kornia.filters import get_spatial_gradient_kernel2d, spatial_gradient
 
 from dpm4d_torch.features import atlas as _atlas
+from dpm4d_torch.features.resample import _cround
+from dpm4d_torch.features.scratch import Workspace  # noqa: F401  (re-exported: the kernels' scratch buffers)
 from dpm4d_torch._validation import check_image, check_image_size, check_int
 
 __all__ = ["hog", "hog_cells", "gradients", "hog_from_gradients", "hog_levels", "HOG", "NUM_FEATURES", "TRUNCATION_CHANNEL"]
@@ -45,11 +47,6 @@ NUM_FEATURES = 32
 TRUNCATION_CHANNEL = 31
 """0-based index of the truncation channel (feature 32 of the reference)."""
 
-
-
-def _cround(x: float) -> int:
-    """C ``round``: halves away from zero (Python's ``round`` rounds halves to even)."""
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
 
 
 def hog_cells(height: int, width: int, sbin: int) -> tuple[int, int]:
@@ -69,40 +66,6 @@ def _check(image: object, name: str, sbin: object, channels=(1, 3)) -> int:
     m = min_image_size(sbin)
     check_image_size(image, name, m, m, f"one HOG cell with sbin = {sbin} needs C-round(size / sbin) >= 3")
     return sbin
-
-
-class Workspace:
-    """Reusable scratch buffers by name (band-by-band kernels reuse them instead of allocating).
-
-    ``get(name, shape, dtype)`` returns a contiguous tensor of that shape, a view of the first
-    elements of one flat buffer per name that grows as needed. Values are not preserved.
-    The views are kept too (the band loops ask for the same few shapes over and over; making
-    a view costs more than the lookup), so callers must not resize what they get.
-    """
-
-    _MAX_VIEWS = 512
-
-    def __init__(self) -> None:
-        self._bufs: dict = {}
-        self._views: dict = {}
-
-    def get(self, name: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-        vkey = (name, tuple(shape), dtype, device)
-        v = self._views.get(vkey)
-        if v is not None:
-            return v
-        n = math.prod(shape)
-        key = (name, dtype, device)
-        buf = self._bufs.get(key)
-        if buf is None or buf.numel() < n:
-            buf = torch.empty(max(n, 1), dtype=dtype, device=device)
-            self._bufs[key] = buf
-            # views of the replaced buffer would keep it alive
-            self._views = {k: t for k, t in self._views.items() if k[0] != name or k[2] != dtype or k[3] != device}
-        if len(self._views) >= self._MAX_VIEWS:
-            self._views.clear()
-        v = self._views[vkey] = buf[:n].view(shape)
-        return v
 
 
 def _gradients_sq(

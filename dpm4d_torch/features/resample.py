@@ -16,18 +16,19 @@ edge formulas.
 from __future__ import annotations
 
 import math
-import threading
 from functools import lru_cache
 
 import torch
 
 from dpm4d_torch._validation import check_image, check_image_size
+from dpm4d_torch.features.scratch import Workspace, thread_local
 
 __all__ = ["resize", "reduce", "resize_size", "reduce_size", "resize_table", "reduce_table", "Resize", "Reduce"]
 
 
 def _cround(x: float) -> int:
-    """C ``round`` (halves away from zero)."""
+    """C ``round``: halves away from zero (Python's ``round`` rounds halves to even). The one
+    rounding of the features' sizes: resampled images, HOG cells, atlas slots."""
     return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
 
 
@@ -254,19 +255,14 @@ def _native_separable(x: torch.Tensor, rows_terms, cols_terms, out: torch.Tensor
 # Per-thread scratch of the exact passes (the pyramid resizes the same frame sizes again and
 # again; fresh temporaries of a few MB each would cost page mapping every time). Temporaries
 # over _SCRATCH_MAX_BYTES (large frames) are fresh each time instead of being kept.
-# ``atlas.clear_scratch()`` releases it.
-_TLS = threading.local()
+# ``scratch.clear_scratch()`` releases it.
 _SCRATCH_MAX_BYTES = 1 << 26
 
 
 def _scratch(name: str, shape: tuple[int, ...], x: torch.Tensor) -> torch.Tensor:
     if math.prod(shape) * x.element_size() > _SCRATCH_MAX_BYTES:
         return torch.empty(shape, dtype=x.dtype, device=x.device)
-    ws = getattr(_TLS, "ws", None)
-    if ws is None:
-        from dpm4d_torch.features.hog import Workspace
-
-        ws = _TLS.ws = Workspace()
+    ws = thread_local("resample", Workspace)
     return ws.get(name, shape, x.dtype, x.device)
 
 

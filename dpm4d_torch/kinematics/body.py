@@ -35,6 +35,7 @@ import torch
 from dpm4d_torch._validation import check_finite, check_int, check_positive, check_tensor, check_transform
 from dpm4d_torch.kinematics.dh import _forward_kinematics
 from dpm4d_torch.io import load_yaml
+from dpm4d_torch.joints import CAD60_JOINT_NAMES
 from dpm4d_torch.paths import CONFIG_DIR
 
 __all__ = ["LIMBS", "BodyModel", "load_body", "axis_angle_matrix", "apply_swivel"]
@@ -120,7 +121,9 @@ class BodyModel:
         spheres_per_link: polisphere spheres per link (including both ends).
         surface_offset: mm behind the observed depth surface of each joint lifted from
             depth, by CAD-60 name (missing names: 0).
-        joint_order: the 15 CAD-60 joint names; ``limb_joints (4, 3)`` their indices per limb.
+        joint_order: the 15 joint names of ``pose``'s output (config ``joint_order``; default
+            the CAD-60 order, :data:`dpm4d_torch.joints.CAD60_JOINT_NAMES`);
+            ``limb_joints (4, 3)`` their indices per limb.
     """
 
     name: str
@@ -200,7 +203,7 @@ class BodyModel:
         sw_l = _kind_ranges(_get(cfg, "swivel_limits", where), f"{where}: swivel_limits")
         sw_n = _kind_ranges(_get(cfg, "swivel_natural", where), f"{where}: swivel_natural")
         radii = {str(k): float(v) * h for k, v in dict(_get(cfg, "radii", where)).items()}
-        order = tuple(str(n) for n in _get(cfg, "joint_order", where))
+        order = tuple(str(n) for n in cfg.get("joint_order", CAD60_JOINT_NAMES))
         if len(order) != 15:
             raise ValueError(f"{where}: joint_order must list the 15 CAD-60 joints, got {len(order)}")
         lj = []

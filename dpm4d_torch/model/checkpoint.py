@@ -22,7 +22,9 @@ from pathlib import Path
 import torch
 
 from dpm4d_torch._validation import check_file
+from dpm4d_torch.features.backbone import BACKBONES
 from dpm4d_torch.io import atomic_path
+from dpm4d_torch.model.dpm import DPMPoseEstimator, MixtureOfParts
 
 __all__ = ["save_checkpoint", "load_checkpoint", "FORMAT"]
 
@@ -107,9 +109,6 @@ def load_checkpoint(path: str | os.PathLike):
         ValueError: missing file, not a checkpoint of this kind, missing or inconsistent
             fields (named with the file).
     """
-    from dpm4d_torch.features.backbone import BACKBONES
-    from dpm4d_torch.model.dpm import DPMPoseEstimator, MixtureOfParts
-
     p = check_file(path, "path")
     try:
         blob = torch.load(str(p), map_location="cpu", weights_only=True)

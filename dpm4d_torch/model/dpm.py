@@ -46,8 +46,6 @@ __all__ = [
     "tree_depths",
     "mixture_from_skeleton",
     "build_estimator",
-    "save_checkpoint",
-    "load_checkpoint",
 ]
 
 FORBIDDEN = -1e10  # score of a (parent type, child type) pair that never co-occurred
@@ -613,17 +611,3 @@ def build_estimator(
         interval=interval, groups=getattr(backbone, "groups", None), thresh=thresh,
     )
     return DPMPoseEstimator(backbone, mix, skeleton)
-
-
-def save_checkpoint(path, estimator, extra: dict | None = None) -> None:
-    """See :func:`dpm4d_torch.model.checkpoint.save_checkpoint`."""
-    from dpm4d_torch.model.checkpoint import save_checkpoint as _save
-
-    _save(path, estimator, extra)
-
-
-def load_checkpoint(path):
-    """See :func:`dpm4d_torch.model.checkpoint.load_checkpoint`."""
-    from dpm4d_torch.model.checkpoint import load_checkpoint as _load
-
-    return _load(path)

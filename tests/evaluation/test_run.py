@@ -10,6 +10,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from dpm4d_torch import experiments as E
 from dpm4d_torch.evaluation import run as R
 from dpm4d_torch.evaluation.pipeline import FramePoses
 from dpm4d_torch.model.dpm import Detection
@@ -80,7 +81,7 @@ class TestConfigHelpers:
         assert len(R.config_hash(a)) == 16
 
     def test_split_overrides(self):
-        ev, tr = R.split_overrides(
+        ev, tr = E.split_overrides(
             ["+experiment=table2", "data.root=/d", "checkpoint=x.pt", "eval.num_workers=0", "hydra.run.dir=o", "model=dpm26_rgb"]
         )
         assert ev == ["data.root=/d", "checkpoint=x.pt", "eval.num_workers=0", "model=dpm26_rgb"]
@@ -314,7 +315,7 @@ def test_evaluate_config_10_part_with_mser_and_kinematics(tiny_synthetic, tmp_pa
 
 def test_load_estimator_published_mat_and_checkpoint(pose_release, tmp_path):
     """A published .mat becomes an RGB estimator on the parse26 tree; a model.pt round-trips."""
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     est, sk, info = R.load_estimator("shared:refdata/pose-release/v1.4/PARSE_model.mat")
     assert sk.name == "parse26" and not est.uses_depth and info["kind"] == "pose-release .mat"

@@ -28,7 +28,7 @@ RADII = {"head": 0.06, "neck": 0.03, "torso": 0.08, "shoulder": 0.03, "elbow": 0
 def _layout():
     import yaml
 
-    return yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
+    return yaml.safe_load((CONFIG_DIR / "body" / "polisphere.yaml").read_text())
 
 
 def _spec(height=1750.0):

@@ -12,7 +12,7 @@ from dpm4d_torch.paths import REPO_ROOT
 
 
 def test_checkpoint_round_trip(tmp_path):
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     built = build_estimator("dpm10", features="hog_rgbd")
     save_checkpoint(tmp_path / "model.pt", built)

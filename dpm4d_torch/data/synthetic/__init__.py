@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="random seed: the same seed, the same data set")
     p.add_argument("--empty", type=int, default=0, help="empty scenes written to OUT/negatives")
     p.add_argument("--unregistered", action="store_true", help="offset depth camera (rig in camera.json)")
-    p.add_argument("--config", default=None, help="YAML with generator/polisphere blocks (default configs/data/synthetic.yaml)")
+    p.add_argument("--config", default=None, help="YAML with a generator block, optionally polisphere (default configs/data/synthetic.yaml)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     if not a.quiet:  # the per-video progress lines of the library's logger, as plain lines

@@ -10,6 +10,8 @@ from typing import Any, Mapping, Sequence
 import torch
 
 from dpm4d_torch.io import load_yaml
+from dpm4d_torch.joints import CAD60_JOINT_NAMES
+from dpm4d_torch.kinematics.polisphere import load_polisphere_layout
 from dpm4d_torch.paths import CONFIG_DIR
 
 
@@ -20,9 +22,10 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
     """The generator's settings: ``{"generator": ..., "polisphere": ..., "body": ...}``.
 
     Args:
-        path: a YAML file with ``generator`` and ``polisphere`` blocks (default
+        path: a YAML file with a ``generator`` block (default
             ``configs/data/synthetic.yaml``); the body config named by ``generator.body`` is
-            read from ``configs/body/<name>.yaml`` (or a path).
+            read from ``configs/body/<name>.yaml`` (or a path), the polisphere layout from
+            ``configs/body/polisphere.yaml`` unless the file has a ``polisphere`` block.
 
     Raises:
         ValueError: missing file or block, invalid YAML (the message names the file).
@@ -31,16 +34,21 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
     if not p.is_file():
         raise ValueError(f"path: no such file: {p}")
     data = load_yaml(p)
-    for key in ("generator", "polisphere"):
-        if not isinstance(data, dict) or not isinstance(data.get(key), dict):
-            raise ValueError(f"{p}: missing the {key!r} block")
+    if not isinstance(data, dict) or not isinstance(data.get("generator"), dict):
+        raise ValueError(f"{p}: missing the 'generator' block")
+    if "polisphere" in data and not isinstance(data["polisphere"], dict):
+        raise ValueError(f"{p}: 'polisphere': expected a mapping of body parts (or none: configs/body/polisphere.yaml)")
     gen = data["generator"]
     name = gen.get("body", "default")
     bp = Path(name) if str(name).endswith((".yaml", ".yml")) else CONFIG_DIR / "body" / f"{name}.yaml"
     if not bp.is_file():
         raise ValueError(f"{p}: generator.body: no such body config {bp}")
     body = load_yaml(bp)
-    return {"generator": gen, "polisphere": data["polisphere"], "body": body}
+    if isinstance(body, dict):
+        # the joint order the body model uses, spelled out (the data set's config hash covers it)
+        body.setdefault("joint_order", list(CAD60_JOINT_NAMES))
+    layout = data["polisphere"] if "polisphere" in data else load_polisphere_layout()
+    return {"generator": gen, "polisphere": layout, "body": body}
 
 
 def _config(config: Mapping | str | os.PathLike | None) -> dict:

@@ -8,39 +8,40 @@ The library side of ``python eval.py``. One evaluation:
    pose-release ``.mat`` (RGB models; their parts are mapped to the CAD-60 joints through
    the skeleton's joint mapping);
 3. a torch ``DataLoader`` (``eval.num_workers`` workers, batches of equal-size frames),
-   Algorithm 1 per batch (:mod:`dpm4d_torch.evaluation.pipeline`), a tqdm bar;
+   Algorithm 1 per batch (:mod:`dpm4d_torch.pipeline`), a tqdm bar;
 4. PCK and APK at every ``eval.alphas`` (percent), mean joint errors in pixels and in
    millimetres (section 3), grouped head ... ankle by :mod:`dpm4d_torch.evaluation.metrics`;
 5. ``OUT/metrics.json``, ``OUT/report.md`` (the paper's table layout) and the pictures;
    ``OUT/predictions.jsonl``, every frame's predictions (:mod:`dpm4d_torch.evaluation.predictions`),
    from which ``python -m dpm4d_torch.evaluation.score`` recomputes metrics.json.
 
-With ``cfg.experiment`` (``+experiment=table1`` ...; ``configs/experiment/``) it runs the
-experiment's rows instead (:func:`run_experiment`): each row's train/eval configs composed
-from the experiment's overrides, its model trained by ``training.run.run`` unless one with
-the same config hash exists (:func:`train_or_reuse`), every row evaluated as above, then
-the table over the rows, the seconds per frame, the comparison with the paper's numbers
-(quoted in the YAML) and the two-model pictures.
+An experiment (``cfg.experiment``: ``+experiment=table1`` ...; ``configs/experiment/``)
+trains its rows' models and evaluates each as above: :mod:`dpm4d_torch.experiments`, the
+level above training and evaluation (``python eval.py`` runs :func:`dpm4d_torch.experiments.run`).
 
-The library never imports hydra: ``eval.py`` passes a ``composer(config_name, overrides)``
-(hydra's compose API) for the experiments, and objects are built from ``_target_`` by the
-small :func:`instantiate` (:mod:`.config`).
+The library never imports hydra: objects are built from ``_target_`` by the small
+:func:`dpm4d_torch.config.instantiate`.
 
-The package's modules: :mod:`.config` (the config toolkit), :mod:`.frames` (collation),
+The package's modules: :mod:`.frames` (collation),
 :mod:`.records` (:class:`Predictions`, :class:`Evaluation`), :mod:`.loop` (:func:`evaluate`),
 :mod:`.builders` (test set, segmenter, lifter), :mod:`.single` (:func:`evaluate_config`),
-:mod:`.outputs` (metrics, JSON), :mod:`.experiments` and :mod:`.reporting` (report.md,
-pictures). Every module logs to this package's logger (``dpm4d_torch.evaluation.run``).
+:mod:`.outputs` (metrics, JSON) and :mod:`.reporting` (report.md, the pictures, the
+experiments' table). Every module logs to this package's logger (``dpm4d_torch.evaluation.run``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator
+
+from dpm4d_torch._config_checks import check_eval_config
+from dpm4d_torch.allocator import retain_freed_memory
+from dpm4d_torch.io import output_lock
 
 from dpm4d_torch.model.loading import load_estimator  # noqa: F401  (re-exported: the one loader of every entry point)
-from dpm4d_torch.evaluation.run.config import (  # noqa: F401  (the names callers and tests import from here)
+from dpm4d_torch.config import (  # noqa: F401  (the names callers and tests import from here)
     atomic_write_text,
     _build_nested,
     config_hash,
@@ -75,22 +76,13 @@ from dpm4d_torch.evaluation.run.single import (  # noqa: F401
     _recorder,
     _write_predictions,
 )
+from dpm4d_torch.evaluation.predictions import _json_safe  # noqa: F401
 from dpm4d_torch.evaluation.run.outputs import (  # noqa: F401
     evaluated_poses,
-    _json_safe,
     metrics_dict,
     _num,
     _summary,
     write_json,
-)
-from dpm4d_torch.evaluation.run.experiments import (  # noqa: F401
-    Composer,
-    _override_key,
-    row_configs,
-    run_experiment,
-    split_overrides,
-    _TRAIN_GROUPS,
-    train_or_reuse,
 )
 from dpm4d_torch.evaluation.run.reporting import (  # noqa: F401
     comparison_markdown,
@@ -112,6 +104,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "run",
+    "evaluation_output",
     "evaluate",
     "collate_frames",
     "instantiate",
@@ -123,10 +116,6 @@ __all__ = [
     "evaluate_config",
     "evaluated_poses",
     "metrics_dict",
-    "run_experiment",
-    "row_configs",
-    "train_or_reuse",
-    "split_overrides",
     "load_estimator",
     "build_test_set",
     "build_segmenter",
@@ -144,30 +133,35 @@ __all__ = [
 ]
 
 
-def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] = ()) -> dict:
-    """Evaluate as ``cfg`` says (``python eval.py``); returns the metrics dict written.
-
-    Args:
-        cfg: the composed ``configs/eval.yaml`` (``out_dir`` set: eval.py fills it from
-            ``hydra.run.dir``).
-        composer: ``composer(config_name, overrides) -> cfg`` (hydra's compose API, passed by
-            eval.py), needed by experiments to compose their rows' train/eval configs.
-        overrides: the command line's overrides (experiment rows inherit them).
-
-    Returns:
-        The metrics.json content: one evaluation's, or ``{"experiment", "rows": {...}}``.
-    """
+@contextlib.contextmanager
+def evaluation_output(cfg: Any) -> Iterator[Path]:
+    """The checks and the output folder of an evaluation or an experiment: every setting,
+    the model, data and output folders checked before any work (``ConfigError``), freed
+    memory retained (:mod:`dpm4d_torch.allocator`), ``cfg.out_dir`` made and locked (one
+    evaluation per folder) while the block runs."""
     if cfg.get("out_dir") is None:
         raise ValueError("out_dir: where to write metrics.json / report.md is not set")
-    from dpm4d_torch._config_checks import check_eval_config
-    from dpm4d_torch.allocator import retain_freed_memory
-    from dpm4d_torch.io import output_lock
-
     check_eval_config(cfg)  # every setting, the model, data and output folders, before any work (ConfigError)
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     out = Path(str(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)
     with output_lock(out, ".eval.lock", "an evaluation"):
-        if cfg.get("experiment") is not None:
-            return run_experiment(cfg, composer, overrides)
+        yield out
+
+
+def run(cfg: Any) -> dict:
+    """Evaluate the model of ``cfg`` on its test set; returns the metrics dict written.
+
+    Args:
+        cfg: the composed ``configs/eval.yaml`` (``out_dir`` set: eval.py fills it from
+            ``hydra.run.dir``). An experiment (``cfg.experiment``) trains its rows' models:
+            :func:`dpm4d_torch.experiments.run` runs it (``python eval.py`` does).
+
+    Returns:
+        The metrics.json content.
+    """
+    if cfg.get("experiment") is not None:
+        raise ValueError("cfg.experiment: an experiment trains its rows' models; dpm4d_torch.experiments.run(cfg, "
+                         "composer=..., overrides=...) runs it (python eval.py +experiment=NAME does)")
+    with evaluation_output(cfg):
         return evaluate_config(cfg, cfg.out_dir).metrics

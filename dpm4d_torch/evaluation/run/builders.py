@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import torch
-from dpm4d_torch.evaluation.run.config import _plain, instantiate, resolve_path
+from dpm4d_torch.config import _plain, instantiate, resolve_path
 
 
 def build_test_set(cfg: Any) -> Any:

@@ -7,7 +7,7 @@ from typing import Callable, Iterable, Sequence
 
 import torch
 
-from dpm4d_torch.evaluation.pipeline import FramePoses
+from dpm4d_torch.pipeline import FramePoses
 from dpm4d_torch.evaluation.run.records import Predictions
 
 
@@ -36,7 +36,7 @@ def evaluate(
 
     Args:
         pipeline: ``(rgb (B, 3, H, W), depth (B, 1, H, W) | None) -> FramePoses``
-            (a :class:`~dpm4d_torch.evaluation.pipeline.PosePipeline`). One that declares
+            (a :class:`~dpm4d_torch.pipeline.PosePipeline`). One that declares
             ``accepts_sequence`` also gets ``sequence=`` the ``(subject, video)`` key of each
             frame (from the batch's ``video`` / ``subject`` lists; frames come in dataset
             order), for the lifter's temporal smoothing.

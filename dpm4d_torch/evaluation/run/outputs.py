@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
-from dpm4d_torch.evaluation.run.config import atomic_write_text
+from dpm4d_torch.config import atomic_write_text
+from dpm4d_torch.evaluation.predictions import _json_safe
 from dpm4d_torch.evaluation.run.records import Predictions
 
 
@@ -92,17 +93,3 @@ def write_json(path: str | os.PathLike, data: Any) -> Path:
     from dpm4d_torch.io import dumps_json
 
     return atomic_write_text(path, dumps_json(_json_safe(data), indent=2, sort_keys=False) + "\n")
-
-
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, torch.Tensor):
-        return _json_safe(x.tolist())
-    if isinstance(x, Path):
-        return str(x)
-    return x

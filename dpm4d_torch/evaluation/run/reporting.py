@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
-from dpm4d_torch.evaluation.run.config import _plain, atomic_write_text
+from dpm4d_torch.config import _plain, atomic_write_text
 from dpm4d_torch.evaluation.run.records import Evaluation
 from dpm4d_torch.evaluation.run.outputs import write_json
 
@@ -91,7 +91,7 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     Returns:
         ``(B, 3, H, W)`` float 0..255 RGB with the shaded spheres blended in
         (``kinematics.polisphere.render`` + ``overlay``; layout from
-        ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the
+        ``configs/body/polisphere.yaml``, radii from ``configs/body/default.yaml``), and the
         frame numbers drawn. A sphere placed from a joint that is not in 3-D (a limb not
         inferred, the hidden foot of a partial leg) is left out; a frame without the torso's
         joints is left out; ``(None, [])`` when no frame is left.
@@ -104,7 +104,7 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     import yaml
 
     body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
-    layout = yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
+    layout = PS.load_polisphere_layout()
     spec = PS.body_polisphere_spec(body, layout)
     used = ((spec.weights != 0) | (spec.dir_weights != 0)).to(torch.float64)  # (S, J): joints each sphere uses
     torso = (spec.part_id == PS.PART_NAMES.index("torso")).to(torch.float64)

@@ -11,9 +11,9 @@ from typing import Any, Callable
 import torch
 
 from dpm4d_torch._validation import setting_number
-from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
+from dpm4d_torch.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
-from dpm4d_torch.evaluation.run.config import _plain
+from dpm4d_torch.config import _plain
 from dpm4d_torch.evaluation.run.frames import collate_frames
 from dpm4d_torch.evaluation.run.records import Evaluation, Predictions
 from dpm4d_torch.evaluation.run.loop import evaluate

@@ -123,10 +123,10 @@ def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
 
 
 def _default_spec(body: BodyModel):
-    from dpm4d_torch.kinematics.polisphere import load_polisphere_spec
+    from dpm4d_torch.kinematics.polisphere import POLISPHERE_LAYOUT, load_polisphere_spec
 
     radii = {k: v / body.height for k, v in body.radii.items()}
-    return load_polisphere_spec(CONFIG_DIR / "data" / "synthetic.yaml", radii=radii, height=body.height,
+    return load_polisphere_spec(POLISPHERE_LAYOUT, key=None, radii=radii, height=body.height,
                                 joint_names=body.joint_order)
 
 

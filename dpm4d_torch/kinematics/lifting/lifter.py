@@ -19,7 +19,7 @@ __all__ = ["lift_joints", "KinematicLifter", "make_lifter"]
 
 
 def lift_joints(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any, body: BodyModel | None = None, **kw):
-    """The evaluation pipeline's lifter (``evaluation.pipeline.Lifter``): see :func:`lift_pose`.
+    """The evaluation pipeline's lifter (``dpm4d_torch.pipeline.Lifter``): see :func:`lift_pose`.
 
     Returns:
         ``(joints_3d (B, 15, 3), joints_2d (B, 15, 2), extras)`` with ``extras`` a dict of
@@ -49,7 +49,7 @@ class KinematicLifter(nn.Module):
     explicit ``settings``, the lengths are scaled per frame by the torso (``scale_to_torso``).
 
     Video path: called with ``sequence`` (one key per row, rows in time order, e.g.
-    ``(subject, video)``; ``evaluation.pipeline`` passes them because ``accepts_sequence``)
+    ``(subject, video)``; ``dpm4d_torch.pipeline`` passes them because ``accepts_sequence``)
     and ``settings.temporal_weight > 0``, the elbow/knee choices of each sequence's frames
     are smoothed jointly within the call (:func:`smooth_choices`) and, across calls, towards
     the last keyed frame of the previous call when the key continues (an online carry:

@@ -62,7 +62,7 @@ def lift_pose(
             ``load_body("default")``. Use :class:`~dpm4d_torch.kinematics.limb_lengths.LimbLengthEstimator`
             and ``body.with_limb_lengths`` for per-subject lengths.
         mask: ``(B, 1, H, W)`` bool foreground (e.g. MSER), or None.
-        spec: a ``polisphere.PolisphereSpec`` (default: ``configs/data/synthetic.yaml``'s
+        spec: a ``polisphere.PolisphereSpec`` (default: ``configs/body/polisphere.yaml``'s
             layout with the body's radii).
         end_rotations: ``(B, 4, 3, 3)`` hand/foot orientations ⁰R₆ in the camera frame, or
             None (then q4..q6 are NaN).

@@ -19,7 +19,7 @@ Every sphere centre is a fixed linear combination of the 15 CAD-60 joints (plus,
 extremities, a fixed length along a unit direction), so a whole batch is one matrix product:
 ``body_spheres(joints_3d (B, 15, 3), spec) -> centres (B, S, 3), radii (B, S), part_id (S,)``.
 The layout (joints, sphere counts, radii) is data: a mapping read from YAML
-(``configs/data/synthetic.yaml``, key ``polisphere``), see :func:`polisphere_spec`.
+(``configs/body/polisphere.yaml``, :func:`load_polisphere_layout`), see :func:`polisphere_spec`.
 
 Rendering (the paper's Figures 3, 4 and 8) is exact ray casting: a pixel ``(u, v)`` (0-based
 centre) looks along ``d = ((u - cx)/fx, (v - cy)/fy, 1)``; a sphere ``(c, r)`` is hit at the
@@ -46,7 +46,9 @@ from dpm4d_torch.kinematics.polisphere.spec import (  # noqa: F401  (the names c
     _cad60_joint_names,
     _count,
     _joint_index,
+    load_polisphere_layout,
     load_polisphere_spec,
+    POLISPHERE_LAYOUT,
     _num,
     PART_NAMES,
     polisphere_spec,
@@ -93,6 +95,8 @@ __all__ = [
     "PolisphereRender",
     "polisphere_spec",
     "load_polisphere_spec",
+    "load_polisphere_layout",
+    "POLISPHERE_LAYOUT",
     "body_polisphere_spec",
     "body_spheres",
     "sphere_boxes",

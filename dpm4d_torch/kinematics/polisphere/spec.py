@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import torch
+
+from dpm4d_torch.io import load_yaml
+from dpm4d_torch.joints import CAD60_JOINT_NAMES
+from dpm4d_torch.paths import CONFIG_DIR
 
 
 #: The body parts, in part-id order. ``torso`` is the shoulder/hip grid.
@@ -51,10 +57,33 @@ _ADJACENT: tuple[tuple[str, str], ...] = (
 )
 
 
-def _cad60_joint_names() -> tuple[str, ...]:
-    from dpm4d_torch.data.cad60 import JOINT_NAMES  # the data domain owns the joint list
+#: The body's polisphere layout (parts, sphere counts, radii), read by inference and the
+#: synthetic generator alike: :func:`load_polisphere_layout`.
+POLISPHERE_LAYOUT = CONFIG_DIR / "body" / "polisphere.yaml"
 
-    return tuple(JOINT_NAMES)
+
+def _cad60_joint_names() -> tuple[str, ...]:
+    return CAD60_JOINT_NAMES
+
+
+def load_polisphere_layout(path: str | os.PathLike | None = None) -> dict:
+    """The polisphere layout mapping (parts -> chains) of ``path`` (default
+    ``configs/body/polisphere.yaml``), for :func:`polisphere_spec` / :func:`body_polisphere_spec`.
+
+    Raises:
+        ValueError: a missing file, not YAML or not a mapping (the message names the file).
+
+    Example:
+        >>> sorted(load_polisphere_layout())[:3]
+        ['head', 'left_foot', 'left_forearm']
+    """
+    p = Path(path) if path is not None else POLISPHERE_LAYOUT
+    if not p.is_file():
+        raise ValueError(f"path: no such file: {p}")
+    data = load_yaml(p)
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{p}: expected a mapping of body parts to sphere chains")
+    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -137,7 +166,7 @@ def polisphere_spec(
 
     Args:
         layout: mapping with one entry per part name of :data:`PART_NAMES` (the YAML
-            ``polisphere`` block of ``configs/data/synthetic.yaml``):
+            ``configs/body/polisphere.yaml``, :func:`load_polisphere_layout`):
 
             * ``torso: {rows, cols, radii: [r_shoulder_row, r_hip_row], inset_x, inset_top}``
               — the grid filling LEFT_SHOULDER, RIGHT_SHOULDER, RIGHT_HIP, LEFT_HIP; the
@@ -286,18 +315,14 @@ def load_polisphere_spec(
     """Read a YAML file and build the spec from its ``key`` block (the whole file if ``key`` is None).
 
     Args:
-        path: the YAML file (e.g. ``configs/data/synthetic.yaml``).
-        key: the block holding the layout.
+        path: the YAML file (e.g. ``configs/body/polisphere.yaml`` with ``key=None``).
+        key: the block holding the layout (None: the whole file).
         radii, height, joint_names: as :func:`polisphere_spec`.
 
     Raises:
         ValueError: the file is missing, not YAML, lacks ``key``, or the block is invalid
             (the message names the file).
     """
-    from pathlib import Path
-
-    from dpm4d_torch.io import load_yaml
-
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"path: no such file: {p}")

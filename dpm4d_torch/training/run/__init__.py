@@ -32,7 +32,7 @@ The stages of the reference training (fmp-reference "Training"; paper section 2.
 clustering or stage 1, types latent in the positives.
 
 The library never imports hydra; objects are built from ``_target_`` with the small
-:func:`dpm4d_torch.evaluation.run.instantiate`. Distributed under torchrun: see
+:func:`dpm4d_torch.config.instantiate`. Distributed under torchrun: see
 :mod:`dpm4d_torch.training.distributed` and ``docs/training.md``.
 
 The package's modules: :mod:`.config` (config helpers, atomic writes), :mod:`.frames`

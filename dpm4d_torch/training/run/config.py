@@ -7,23 +7,17 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import OmegaConf
+
+from dpm4d_torch._config_checks import _merge_settings  # noqa: F401  (the trainer's train.by_skeleton)
+from dpm4d_torch.config import _plain
+from dpm4d_torch.config import atomic_write_text as _atomic_text
+from dpm4d_torch.config import instantiate as _instantiate
+from dpm4d_torch.paths import CONFIG_DIR
 
 
 STATE_FILE = "train_state.pt"
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
-
-
-def _plain(node: Any) -> Any:
-    if isinstance(node, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(node, resolve=True)
-    return node
-
-
-def _instantiate(node: Any, **kwargs):
-    from dpm4d_torch.evaluation.run import instantiate
-
-    return instantiate(node, **kwargs)
 
 
 def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: bool | None = None) -> Any:
@@ -36,8 +30,6 @@ def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: boo
     own ``features.<key>=<value>`` overrides are then applied to it, so that none is lost
     (others are ignored). Returns a plain dict.
     """
-    from dpm4d_torch.paths import CONFIG_DIR
-
     if explicit is None:
         explicit = any(str(o).split("=", 1)[0].lstrip("+~") == "features" for o in overrides)
 
@@ -66,12 +58,6 @@ def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: boo
     return _plain(node)
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    from dpm4d_torch.evaluation.run import atomic_write_text
-
-    atomic_write_text(path, text)
-
-
 def _atomic_save(obj, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -80,14 +66,3 @@ def _atomic_save(obj, path: Path) -> None:
     finally:
         if tmp.exists():
             tmp.unlink()
-
-
-def _merge_settings(base: dict, over: dict, path: str) -> None:
-    """Deep-merge ``over`` into ``base`` in place; a key ``base`` lacks is an error naming it."""
-    for k, v in over.items():
-        if k not in base:
-            raise ValueError(f"{path}.{k}: unknown setting (train.by_skeleton overrides existing settings only)")
-        if isinstance(v, dict) and isinstance(base[k], dict):
-            _merge_settings(base[k], v, f"{path}.{k}")
-        else:
-            base[k] = v

@@ -10,7 +10,7 @@ from dpm4d_torch.training.positives import box_size_from_joints, flip_example, o
 def _published_mixture(path: str):
     """The :class:`MixtureOfParts` of a pose-release ``.mat`` (``shared:`` paths allowed)."""
     from dpm4d_torch.compat.pose_release import load_model
-    from dpm4d_torch.evaluation.run import resolve_path
+    from dpm4d_torch.config import resolve_path
 
     m = load_model(str(resolve_path(path)))
     return getattr(m, "mixture", m)

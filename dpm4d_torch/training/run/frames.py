@@ -7,7 +7,9 @@ import os
 from pathlib import Path
 
 import torch
+
 from dpm4d_torch.data.negatives import NegativePhotos
+from dpm4d_torch.segmentation import segment_depth  # Algorithm 1's own line 8
 from dpm4d_torch.training.run.config import _instantiate
 
 logger = logging.getLogger(__package__)  # the trainer's messages keep the name dpm4d_torch.training.run
@@ -37,8 +39,6 @@ def _segmenter(cfg: dict):
 def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch.Tensor:
     """``depth (1, H, W)`` with the readings outside the segmenter's foreground set to ``background``
     mm (0: no reading, as the evaluation pipeline does; holes stay holes)."""
-    from dpm4d_torch.evaluation.pipeline import segment_depth  # the pipeline's own line 8
-
     out, keep = segment_depth(depth[None], segmenter)
     out, keep = out[0], keep[0]
     if background:
@@ -136,7 +136,7 @@ def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype)
     if uses_depth:
         raise ValueError(f"train.negatives.photos: {folder}: photos have no depth; the features use it "
                          "(an RGB model takes them, e.g. model=dpm26_rgb features=hog)")
-    from dpm4d_torch.evaluation.run import resolve_path
+    from dpm4d_torch.config import resolve_path
 
     photos = NegativePhotos(resolve_path(str(folder)), max_side=int(max_side))
     return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in (photos[i] for i in range(len(photos)))]

@@ -1,4 +1,9 @@
-"""The config toolkit of the library: ``_target_`` objects, ``shared:`` paths, config hashes, atomic text writes."""
+"""The config toolkit of the library: ``_target_`` objects, ``shared:`` paths, config hashes, atomic text writes.
+
+The hydra helpers of training, evaluation and the experiments, in one module below them all.
+The library never imports hydra: it reads composed configs (``DictConfig`` or plain
+mappings) and builds objects from ``_target_`` with :func:`instantiate`.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +16,12 @@ from typing import Any, Iterable
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from dpm4d_torch.io import atomic_write_text as _write
+
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temp file in the same folder + ``os.replace``;
     ``dpm4d_torch.io.atomic_write_text``), creating the folder."""
-    from dpm4d_torch.io import atomic_write_text as _write
-
     return _write(path, text)
 
 

@@ -1,4 +1,12 @@
-"""Experiments (``configs/experiment/*.yaml``): each row's configs composed, its model trained or reused, every row evaluated."""
+"""Experiments (``configs/experiment/*.yaml``): each row's configs composed, its model trained or reused, every row evaluated.
+
+The level above training and evaluation: a row's model comes from
+:func:`dpm4d_torch.training.run.run` (or a checkpoint), its numbers from
+:func:`dpm4d_torch.evaluation.run.evaluate_config`, the table from
+:func:`dpm4d_torch.evaluation.run.write_experiment_report`. ``python eval.py
++experiment=NAME`` runs :func:`run`, which is :func:`dpm4d_torch.evaluation.run.run` for a
+config without an experiment.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +15,21 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from omegaconf import OmegaConf
-from dpm4d_torch.evaluation.run.config import _plain, config_hash, resolve_path
-from dpm4d_torch.evaluation.run.records import Evaluation
-from dpm4d_torch.evaluation.run.single import evaluate_config
-from dpm4d_torch.evaluation.run.outputs import write_json
-from dpm4d_torch.evaluation.run.reporting import write_experiment_report
+
+from dpm4d_torch._config_checks import check_eval_config, check_model_file, check_train_config
+from dpm4d_torch.config import _plain, config_hash, resolve_path
+from dpm4d_torch.evaluation.run import (
+    Evaluation,
+    evaluate_config,
+    evaluation_output,
+    write_experiment_report,
+    write_json,
+)
+from dpm4d_torch.evaluation.run import run as evaluate
+from dpm4d_torch.training.run import features_for_model
+from dpm4d_torch.training.run import run as train_run
+
+__all__ = ["Composer", "run", "run_experiment", "row_configs", "train_or_reuse", "split_overrides"]
 
 
 Composer = Callable[[str, Sequence[str]], Any]
@@ -55,8 +73,6 @@ def train_or_reuse(train_cfg: Any, cache_dir: str | os.PathLike, name: str) -> P
     model = folder / "model.pt"
     if model.is_file():
         return model
-    from dpm4d_torch.training.run import run as train_run
-
     cfg = OmegaConf.create(_plain(train_cfg))
     OmegaConf.set_struct(cfg, False)
     cfg.out_dir = str(folder)
@@ -94,8 +110,6 @@ def row_configs(cfg: Any, row: Any, composer: Composer, overrides: Sequence[str]
     train_over = train_over + list(_plain(row.get("train", [])) or [])
     train_cfg = composer("train", train_over)
     # as train.py: without an explicit features=..., the model's own backbone
-    from dpm4d_torch.training.run import features_for_model
-
     OmegaConf.set_struct(train_cfg, False)
     train_cfg.features = features_for_model(train_cfg, train_over)
     return eval_cfg, train_cfg
@@ -122,8 +136,6 @@ def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str]
         unknown = [n for n in only if n not in names]
         if unknown:
             raise ValueError(f"experiment.only: unknown rows {unknown}; rows: {names}")
-    from dpm4d_torch._config_checks import check_eval_config, check_model_file, check_train_config
-
     rows = [r for r in exp.rows if only is None or str(r.name) in only]
     for row in rows:  # every row's configs checked before the first row's work
         eval_cfg, train_cfg = row_configs(cfg, row, composer, overrides)
@@ -149,3 +161,24 @@ def run_experiment(cfg: Any, composer: Composer | None, overrides: Sequence[str]
     write_json(out / "metrics.json", summary)
     write_experiment_report(cfg, results)
     return summary
+
+
+def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] = ()) -> dict:
+    """Evaluate as ``cfg`` says (``python eval.py``): an experiment's rows, or one evaluation.
+
+    Args:
+        cfg: the composed ``configs/eval.yaml`` (``out_dir`` set: eval.py fills it from
+            ``hydra.run.dir``), with ``experiment`` for an experiment
+            (``+experiment=table1`` ...).
+        composer: ``composer(config_name, overrides) -> cfg`` (hydra's compose API, passed by
+            eval.py), needed by experiments to compose their rows' train/eval configs.
+        overrides: the command line's overrides (experiment rows inherit them).
+
+    Returns:
+        The metrics.json content: ``{"experiment", "title", "rows": {...}}``, or without
+        ``cfg.experiment`` the one evaluation's (:func:`dpm4d_torch.evaluation.run.run`).
+    """
+    if cfg.get("experiment") is None:
+        return evaluate(cfg)
+    with evaluation_output(cfg):
+        return run_experiment(cfg, composer, overrides)
