@@ -25,6 +25,9 @@ from dpm4d_torch._validation import (
     setting_int,
     setting_number,
 )
+from dpm4d_torch.config import resolve_path
+from dpm4d_torch.data import synthetic as S
+from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = ["check_train_config", "check_eval_config", "check_resume", "check_model_file", "RESUME_IGNORED"]
 
@@ -83,8 +86,6 @@ def check_model_file(value: Any, key: str) -> Path:
 
 
 def _existing_file(value: Any, key: str) -> Path:
-    from dpm4d_torch.config import resolve_path
-
     try:
         p = resolve_path(value)
     except ValueError as e:
@@ -95,8 +96,6 @@ def _existing_file(value: Any, key: str) -> Path:
 
 
 def _existing_dir(value: Any, key: str) -> Path:
-    from dpm4d_torch.config import resolve_path
-
     try:
         p = resolve_path(value)
     except ValueError as e:
@@ -109,8 +108,6 @@ def _existing_dir(value: Any, key: str) -> Path:
 def check_data(data: Any, subjects_key: str) -> None:
     """``data``: the subjects, and the folder (a generated one: :func:`check_dataset_root`,
     which refuses to replace a folder holding anything the generator did not write)."""
-    from dpm4d_torch.config import resolve_path
-
     data = _mapping(data, "data")
     if data.get("root") is None:
         raise ConfigError("data.root: not set (the dataset folder)")
@@ -130,7 +127,6 @@ def check_data(data: Any, subjects_key: str) -> None:
         setting_int(gen["seed"], "data.generate.seed", minimum=0)
     if "empty_frames" in gen:
         setting_int(gen["empty_frames"], "data.generate.empty_frames", minimum=0)
-    from dpm4d_torch.data import synthetic as S
 
     cfg = S._config(gen.get("config"))  # a name or path (configs/data/synthetic_b.yaml) as ensure_dataset reads it
     import inspect
@@ -314,8 +310,6 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     if exp is not None:
         exp = _mapping(exp, "experiment")
         if exp.get("model_cache") is not None:
-            from dpm4d_torch.config import resolve_path
-
             check_output_dir(resolve_path(exp["model_cache"]), "experiment.model_cache")
         return  # the rows (those experiment.only selects): run_experiment checks each one's configs
     if checkpoint:  # (an experiment row's model is trained first: no file yet)
@@ -381,7 +375,6 @@ def check_resume(cfg: Any, state_file: str | Path) -> None:
             want = int(_get(c, "model.num_types", 6))
             if int(fi.shape[1]) != want:
                 diffs.append(f"model.num_types: {int(fi.shape[1])} -> {want}")
-            from dpm4d_torch.model.skeleton import load_skeleton
 
             try:
                 parts = load_skeleton(_get(c, "model.skeleton")).num_parts

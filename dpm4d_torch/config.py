@@ -17,6 +17,7 @@ from typing import Any, Iterable
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.io import atomic_write_text as _write
+from dpm4d_torch.paths import shared_dir
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -91,8 +92,6 @@ def resolve_path(p: str | os.PathLike | None) -> Path | None:
         return None
     s = str(p)
     if s.startswith("shared:"):
-        from dpm4d_torch.paths import shared_dir
-
         root = shared_dir()
         if root is None:
             raise ValueError(f"checkpoint: {s!r} names the shared folder, which is absent (set DPM4D_SHARED)")

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 from dpm4d_torch.paths import REPO_ROOT, pose_release_dir
+from dpm4d_torch.config import atomic_write_text
 
 
 def _has(module: str, attr: str | None = None) -> bool:
@@ -129,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     if ran and rep.is_file():
         lines += ["## Report", "", f"(from {rep}; pictures beside it)", "", rep.read_text(), ""]
     lines.append(f"Total {time.perf_counter() - t0:.1f} s.")
-    from dpm4d_torch.config import atomic_write_text
 
     atomic_write_text(out / "demo.md", "\n".join(lines) + "\n")
     print(f"demo: {len(ran)} stage(s) run, {len(skipped)} skipped; summary in {out / 'demo.md'}")

@@ -49,6 +49,8 @@ from dpm4d_torch._validation import (
 )
 from dpm4d_torch.io import atomic_write_bytes, dumps_json
 from dpm4d_torch.model.loading import load_estimator
+from dpm4d_torch.allocator import retain_freed_memory
+from dpm4d_torch.inference import kernels
 
 __all__ = ["main", "load_estimator", "read_image", "read_depth", "draw_overlay", "image_size", "check_complete",
            "overlay_names", "DEFAULT_MAX_PIXELS"]
@@ -436,13 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from dpm4d_torch.allocator import retain_freed_memory
 
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     if args.compile:
-        from dpm4d_torch.inference.kernels import use_compiled
-
-        use_compiled(True)
+        kernels.use_compiled(True)
     try:
         run(args)
     except ValueError as e:

@@ -50,6 +50,30 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from dpm4d_torch.allocator import retain_freed_memory
+from dpm4d_torch.data.cad60 import (
+    _FLIP_Y,
+    CAD60Dataset,
+    DEPTH_8BIT_MM_PER_UNIT,
+    format_skeleton_line,
+    NUM_JOINTS,
+)
+from dpm4d_torch.evaluation.predictions import frame_records, make_header, predictions_text, write_new_file
+from dpm4d_torch.evaluation.run import (
+    _sequence_keys,
+    build_lifter,
+    build_segmenter,
+    collate_frames,
+    depth_lifter,
+)
+from dpm4d_torch.geometry.camera import cad60_rig, load_rig, save_rig
+from dpm4d_torch.geometry.rigid import invert_transform, transform_points
+from dpm4d_torch.io import atomic_write_text
+from dpm4d_torch.model.loading import load_estimator
+from dpm4d_torch.model.skeleton import load_joint_set
+from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.pipeline import PosePipeline
+
 __all__ = ["main", "build_parser", "read_pairs", "PairFrames", "ImageFrames", "predict_frames", "skeleton_files",
            "write_skeleton_dir"]
 
@@ -104,8 +128,6 @@ def _read_rgb(path: Path, where: str) -> np.ndarray:
 
 def _read_depth(path: Path, where: str, scale: float | None) -> np.ndarray:
     import cv2
-
-    from dpm4d_torch.data.cad60 import DEPTH_8BIT_MM_PER_UNIT
 
     d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if d is None:
@@ -218,11 +240,6 @@ def predict_frames(
     """
     from tqdm import tqdm
 
-    from dpm4d_torch.pipeline import PosePipeline
-    from dpm4d_torch.evaluation.predictions import frame_records
-    from dpm4d_torch.evaluation.run import _sequence_keys, collate_frames
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     names = list(load_joint_set("cad60").names)
     available = skeleton.joint_available.get("cad60") if hasattr(skeleton, "joint_available") else None
     pipeline = PosePipeline(estimator, skeleton, target="cad60", rig=rig, segmenter=segmenter, lifter=lifter,
@@ -265,9 +282,6 @@ def skeleton_files(records: Sequence[dict], rig: Any) -> dict[str, str]:
     Raises:
         ValueError: a record without 3-D joints (the frames had no depth).
     """
-    from dpm4d_torch.data.cad60 import _FLIP_Y, NUM_JOINTS, format_skeleton_line
-    from dpm4d_torch.geometry.rigid import invert_transform, transform_points
-
     depth_from_rgb = invert_transform(rig.transform(torch.float64)) if rig is not None else None
     videos: dict[tuple[int, str], dict] = {}
     for r in records:
@@ -317,8 +331,6 @@ def write_skeleton_dir(path: str | os.PathLike, files: dict[str, str], rig: Any 
     import shutil
     import tempfile
 
-    from dpm4d_torch.io import atomic_write_text
-
     path = Path(path)
     _check_new_dir(path, "--skeletons")
     stage = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
@@ -327,8 +339,6 @@ def write_skeleton_dir(path: str | os.PathLike, files: dict[str, str], rig: Any 
         for rel, text in files.items():
             atomic_write_text(stage / rel, text)
         if rig is not None:
-            from dpm4d_torch.geometry.camera import save_rig
-
             save_rig(stage / "camera.json", rig)
         os.rename(stage, path)
     except BaseException:
@@ -423,11 +433,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def _frames(args: argparse.Namespace) -> tuple[Any, Any, bool]:
     """``(frames, rig, sequences)`` of the chosen source, every file checked."""
-    from dpm4d_torch.geometry.camera import cad60_rig, load_rig
-
     if args.cad60 is not None:
-        from dpm4d_torch.data.cad60 import CAD60Dataset
-
         root = Path(args.cad60)
         if not root.is_dir():
             raise ValueError(f"--cad60: no such folder: {root}")
@@ -445,12 +451,6 @@ def _frames(args: argparse.Namespace) -> tuple[Any, Any, bool]:
 def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     """Check, predict, write; returns ``(header, records)``."""
     import yaml
-
-    from dpm4d_torch.evaluation.predictions import make_header, predictions_text, write_new_file
-    from dpm4d_torch.evaluation.run import build_lifter, build_segmenter, depth_lifter
-    from dpm4d_torch.model.loading import load_estimator
-    from dpm4d_torch.model.skeleton import load_joint_set
-    from dpm4d_torch.paths import CONFIG_DIR
 
     _check_args(args)
     frames, rig, sequences = _frames(args)
@@ -503,7 +503,6 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m dpm4d_torch.predict`` / ``dpm4d-predict``; 0 on success, 2 on bad input."""
     args = build_parser().parse_args(argv)
-    from dpm4d_torch.allocator import retain_freed_memory
 
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     try:

@@ -1,5 +1,6 @@
 """The package's import graph, read from the source (every ``import``, function-local ones
-included): no cycles."""
+included): no cycles, and no function-local import of the package's own modules except a
+deferred heavy or optional dependency that says so (``# deferred: <why>``)."""
 
 from __future__ import annotations
 
@@ -152,3 +153,16 @@ def test_no_import_cycles():
                 if t in comp:
                     lines.append(f"  {m}:{line} -> {t}{' (function-local)' if local else ''}")
     assert not cycles, "import cycles:\n" + "\n".join(lines)
+
+
+def test_function_local_imports_of_the_package_say_why():
+    """A function-local import of the package's own modules defers a heavy or optional
+    dependency, and its line (or the line above) says so: ``# deferred: <why>``."""
+    mods = _modules()
+    bad = []
+    for m, path in mods.items():
+        src = path.read_text().splitlines()
+        for t, line, local in imports(m, mods):
+            if local and "# deferred:" not in src[line - 1] and "# deferred:" not in src[line - 2]:
+                bad.append(f"{path.relative_to(REPO_ROOT)}:{line} imports {t}")
+    assert not bad, "function-local imports without '# deferred: <why>':\n" + "\n".join(bad)

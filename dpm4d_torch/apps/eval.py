@@ -22,15 +22,14 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
 from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch._validation import ConfigError
+from dpm4d_torch.experiments import run
 
 __all__ = ["main"]
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="eval")
 def main(cfg: DictConfig) -> None:
-    from dpm4d_torch._validation import ConfigError
-    from dpm4d_torch.experiments import run
-
     hc = HydraConfig.get()
     with open_dict(cfg):
         if cfg.get("out_dir") is None:

@@ -6,6 +6,9 @@ import statistics
 import time
 from typing import Callable
 
+from dpm4d_torch.inference import native
+from dpm4d_torch.inference.kernels import compiled_enabled, use_compiled, warm_up
+
 
 def median_seconds(fn: Callable[[], object], repeats: int = 7, warmup: int = 1) -> float:
     """Median wall-clock seconds of ``fn()`` over ``repeats`` runs after ``warmup`` runs."""
@@ -44,9 +47,6 @@ KERNEL_HELP = ("inner loops of message passing: native (the C kernel of dpm4d_to
 def select_kernel(name: str, radius=None, dtype=None, num_types: int | None = None) -> str:
     """Switch message passing's inner loops to ``name`` (see :data:`KERNELS`) for this
     process, compiling first where that is the choice; returns what runs, for the printout."""
-    from dpm4d_torch.inference import native
-    from dpm4d_torch.inference.kernels import compiled_enabled, use_compiled, warm_up
-
     native.use_native(name == "native")
     use_compiled(name == "compiled")
     if name == "native":

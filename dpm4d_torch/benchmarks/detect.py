@@ -17,14 +17,14 @@ import numpy as np
 import torch
 
 from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, median_seconds, select_kernel
+from dpm4d_torch.inference.detect import backtrack, part_boxes, part_responses
+from dpm4d_torch.inference.message_passing import pass_messages
+from dpm4d_torch.paths import pose_release_dir
 
 REFERENCE_SECONDS = {"im0110.jpg": 2.29, "im0111.jpg": 1.95, "im0124.jpg": 2.91}
 
 
 def _stages(est, rgb, thresh):
-    from dpm4d_torch.inference.detect import backtrack, part_boxes, part_responses
-    from dpm4d_torch.inference.message_passing import pass_messages
-
     t = {}
     c0 = time.process_time()
     t0 = time.perf_counter()
@@ -56,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     import cv2
 
-    from dpm4d_torch.compat.pose_release import load_model
-    from dpm4d_torch.paths import pose_release_dir
+    from dpm4d_torch.compat.pose_release import load_model  # deferred: scipy (compat.pose_release), for .mat models only
 
     root = pose_release_dir()
     if root is None:

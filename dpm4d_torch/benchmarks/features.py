@@ -18,6 +18,7 @@ import torch
 from dpm4d_torch.benchmarks._timing import median_seconds
 from dpm4d_torch.features.backbone import HogBackbone, HogRGBDBackbone
 from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.features import native
 
 
 def _frame(height: int, width: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
@@ -45,7 +46,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    from dpm4d_torch.features import native
 
     native.use_native(args.kernel == "native")
     kernel = "native" if native.native_enabled() and native._lib() is not None else "tensor"

@@ -22,6 +22,19 @@ from typing import NamedTuple
 import torch
 
 from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.data import synthetic as sy
+from dpm4d_torch.geometry.camera import cad60_perspective
+from dpm4d_torch.kinematics.body import axis_angle_matrix, load_body
+from dpm4d_torch.kinematics.dh import _forward_kinematics, forward_kinematics
+from dpm4d_torch.kinematics.ik import _inverse_kinematics, inverse_kinematics
+from dpm4d_torch.kinematics.lifting import (
+    _default_spec,
+    KinematicLifter,
+    lift_pose,
+    LiftingSettings,
+    load_lifting_settings,
+)
+from dpm4d_torch.kinematics.polisphere import body_spheres, render_depth
 
 __all__ = ["Scene", "synthetic_scene", "main"]
 
@@ -49,11 +62,6 @@ def synthetic_scene(frames: int = 16, seed: int = 0, dtype: torch.dtype = torch.
     the body's natural ranges; depth = exact ray-cast of its polisphere body
     (:func:`dpm4d_torch.kinematics.polisphere.render_depth`), 320 x 240.
     """
-    from dpm4d_torch.geometry.camera import cad60_perspective
-    from dpm4d_torch.kinematics.body import axis_angle_matrix, load_body
-    from dpm4d_torch.kinematics.lifting import _default_spec
-    from dpm4d_torch.kinematics.polisphere import body_spheres, render_depth
-
     body = load_body("default")
     cam = cad60_perspective()
     spec = _default_spec(body)
@@ -73,9 +81,6 @@ def synthetic_scene(frames: int = 16, seed: int = 0, dtype: torch.dtype = torch.
 
 
 def _ik_inputs(frames: int, dtype: torch.dtype):
-    from dpm4d_torch.kinematics.body import load_body
-    from dpm4d_torch.kinematics.dh import forward_kinematics
-
     body = load_body("default")
     g = torch.Generator().manual_seed(0)
     q = body.sample_q(frames, g).reshape(frames * 4, 6).to(dtype)
@@ -100,9 +105,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.threads > 0:
         torch.set_num_threads(args.threads)
 
-    from dpm4d_torch.kinematics.dh import _forward_kinematics
-    from dpm4d_torch.kinematics.ik import _inverse_kinematics, inverse_kinematics
-
     print(f"threads: {torch.get_num_threads()}  (machine shared: figures as measured)")
     for dtype in (torch.float32, torch.float64):
         dh, q, T = _ik_inputs(args.frames, dtype)
@@ -119,8 +121,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.scene > 0:
         import time
-
-        from dpm4d_torch.kinematics.lifting import lift_pose
 
         sc = synthetic_scene(args.scene, seed=1)
         lj = sc.body.limb_joints
@@ -157,10 +157,6 @@ def _temporal_check(videos: int, frames: int, chunk: int = 4, first: int = 40) -
     first + videos - 1`` (subject ``k + 1``, seed ``k``): held out from the videos the
     smoothing's settings were chosen on (0-7 and 3-18)."""
     import dataclasses
-
-    from dpm4d_torch.data import synthetic as sy
-    from dpm4d_torch.kinematics.body import load_body
-    from dpm4d_torch.kinematics.lifting import KinematicLifter, lift_pose, load_lifting_settings
 
     cfg = sy.load_generator_config()
     rig = sy.make_rig(config=cfg)
@@ -205,10 +201,6 @@ def _temporal_check(videos: int, frames: int, chunk: int = 4, first: int = 40) -
 def _generator_check(videos: int, frames: int = 6) -> None:
     """Lifting on the synthetic generator's videos (Kinect noise model): the subject's own link
     lengths vs. the default body with per-frame torso scaling."""
-    from dpm4d_torch.data import synthetic as sy
-    from dpm4d_torch.kinematics.body import load_body
-    from dpm4d_torch.kinematics.lifting import LiftingSettings, lift_pose
-
     cfg = sy.load_generator_config()
     rig = sy.make_rig(config=cfg)
     cam = rig.rgb

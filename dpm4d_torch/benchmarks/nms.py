@@ -16,18 +16,18 @@ import torch
 
 from dpm4d_torch.benchmarks._timing import median_seconds
 from dpm4d_torch.inference import nms as N
+from dpm4d_torch.paths import pose_release_dir
 
 
 def _cases(n_worst: int) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     cases = {}
-    from dpm4d_torch.paths import pose_release_dir
 
     pr = pose_release_dir()
     f = None if pr is None else pr / "oracle" / "im0110_v14_PARSE.mat"
     if f is not None and f.is_file():
         import scipy.io as sio
 
-        from dpm4d_torch.compat.pose_release.nms import split_rows
+        from dpm4d_torch.compat.pose_release.nms import split_rows  # deferred: scipy (compat.pose_release), for .mat models only
 
         o = sio.loadmat(str(f), mat_dtype=True, squeeze_me=True, struct_as_record=False)
         for key, name in (("boxes_thresh_minus1", "im0110 872 rows"), ("all_boxes_thresh_minus_inf", "im0110 11377 rows")):

@@ -35,11 +35,16 @@ import sys
 import torch
 
 from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, interleaved_seconds, median_seconds, select_kernel
+from dpm4d_torch.data import synthetic as S
+from dpm4d_torch.evaluation.run import build_lifter
+from dpm4d_torch.inference import native
+from dpm4d_torch.model.dpm import build_estimator
+from dpm4d_torch.model.loading import load_estimator
+from dpm4d_torch.pipeline import estimate_poses
+from dpm4d_torch.segmentation.mser import MSERSegmenter
 
 
 def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
-    from dpm4d_torch.data import synthetic as S
-
     cfg = S.load_generator_config()
     rig = S.make_rig(config=cfg)
     subject = S.make_subject(1, seed, cfg)
@@ -49,8 +54,6 @@ def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
 
 
 def _random_estimator(skeleton: str, features: str, seed: int):
-    from dpm4d_torch.model.dpm import build_estimator
-
     est = build_estimator(skeleton, num_types=6, filter_size=5, interval=5, features=features)
     g = torch.Generator().manual_seed(seed)
     mix = est.mixture
@@ -76,8 +79,6 @@ def _set_threshold(est, rgb, depth, k: int) -> float:
 
 def _load_trained(paths: list[str]) -> tuple:
     """The two ``--checkpoints``: a 26-part RGB and a 10-part RGB-D estimator (ValueError naming the argument)."""
-    from dpm4d_torch.model.loading import load_estimator
-
     out = []
     for path, (arg, parts, depth) in zip(paths, (("RGB26", 26, False), ("RGBD10", 10, True))):
         try:
@@ -110,15 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    from dpm4d_torch.inference import native
 
     if args.kernel_threads > 0:
         native.set_num_threads(args.kernel_threads)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
-
-    from dpm4d_torch.pipeline import estimate_poses
-    from dpm4d_torch.evaluation.run import build_lifter
-    from dpm4d_torch.segmentation.mser import MSERSegmenter
 
     rgb64, depth64, rig = _frame()
     rgb, depth = rgb64.to(dtype), depth64.to(dtype)

@@ -32,12 +32,14 @@ import numpy as np
 import torch
 
 from ._timing import median_seconds
+from dpm4d_torch.data.cad60 import CAD60Dataset
+from dpm4d_torch.data.synthetic import generate_dataset
+from dpm4d_torch.geometry.camera import cad60_perspective
+from dpm4d_torch.segmentation import mser as M
+from dpm4d_torch.segmentation.scenes import render_person_scene
 
 
 def _frames_synthetic(args, tmp: str) -> tuple[list[np.ndarray], list[np.ndarray], object, str]:
-    from ..data.cad60 import CAD60Dataset
-    from ..data.synthetic import generate_dataset
-
     t0 = time.perf_counter()
     generate_dataset(tmp, subjects=args.subjects, videos=args.videos, frames=args.frames, seed=args.seed)
     gen_s = time.perf_counter() - t0
@@ -54,9 +56,6 @@ def _frames_synthetic(args, tmp: str) -> tuple[list[np.ndarray], list[np.ndarray
 
 
 def _frames_scenes(args) -> tuple[list[np.ndarray], list[np.ndarray], object, str]:
-    from ..geometry.camera import cad60_perspective
-    from ..segmentation.scenes import render_person_scene
-
     n = args.subjects * args.videos * args.frames
     sc = [render_person_scene(args.seed * 1000 + i) for i in range(n)]
     return [s.depth for s in sc], [s.mask for s in sc], cad60_perspective(), f"analytic scenes ({n} frames)"
@@ -70,8 +69,6 @@ def _cpu_seconds(fn) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..segmentation import mser as M
-
     p = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench segmentation")
     p.add_argument("--source", choices=("synthetic", "scenes"), default="synthetic")
     p.add_argument("--subjects", type=int, default=2)

@@ -22,6 +22,8 @@ from pathlib import Path
 import torch
 
 from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.data import synthetic as sy
+from dpm4d_torch.kinematics import polisphere as ps
 
 
 def _brute_depth(centres: torch.Tensor, radii: torch.Tensor, cam, H: int, W: int) -> torch.Tensor:
@@ -44,9 +46,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=25)
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
-
-    from dpm4d_torch.data import synthetic as sy
-    from dpm4d_torch.kinematics import polisphere as ps
 
     old = torch.get_num_threads()
     torch.set_num_threads(a.threads)

@@ -22,12 +22,17 @@ import argparse
 import torch
 
 from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.features.backbone import HogRGBDBackbone
+from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.model.skeleton import load_skeleton
+from dpm4d_torch.training.examples import score_batch
+from dpm4d_torch.training.initial_model import initial_mixture
+from dpm4d_torch.training.latent import hard_negatives, latent_positives
+from dpm4d_torch.training.latent_svm import project_springs_, regularizer
+from dpm4d_torch.training.positives import part_boxes
 
 
 def _model(dtype):
-    from dpm4d_torch.model.skeleton import load_skeleton
-    from dpm4d_torch.training.initial_model import initial_mixture
-
     sk = load_skeleton("dpm10")
     p, t = sk.num_parts, 6
     g = torch.Generator().manual_seed(0)
@@ -40,13 +45,6 @@ def _model(dtype):
 
 
 def _bench(dtype, repeats: int) -> dict:
-    from dpm4d_torch.features.backbone import HogRGBDBackbone
-    from dpm4d_torch.features.pyramid import feature_pyramid
-    from dpm4d_torch.training.examples import score_batch
-    from dpm4d_torch.training.latent import hard_negatives, latent_positives
-    from dpm4d_torch.training.latent_svm import project_springs_, regularizer
-    from dpm4d_torch.training.positives import part_boxes
-
     sk, m = _model(dtype)
     g = torch.Generator().manual_seed(1)
     p = m.num_parts

@@ -48,6 +48,7 @@ from ..geometry.camera import CameraRig, cad60_rig, load_rig
 from ..geometry.rigid import _transform_points
 from ..io import atomic_write_bytes, atomic_write_png
 from ..joints import CAD60_JOINT_NAMES
+from dpm4d_torch.geometry.camera import save_rig
 
 __all__ = [
     "JOINT_NAMES",
@@ -627,8 +628,6 @@ class CAD60Writer:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         if rig is not None:
-            from ..geometry.camera import save_rig
-
             save_rig(self.root / "camera.json", rig)
         self._videos: dict[tuple[int, str], dict] = {}
         self._closed = False

@@ -31,6 +31,7 @@ from torch.utils.data import Dataset
 
 from dpm4d_torch._validation import check_positive
 from dpm4d_torch.data.joint_maps import JointMap, load_joint_map
+from dpm4d_torch.features.resample import _resize
 
 __all__ = [
     "PersonLabel", "PersonCrops", "crop_box", "crop_person", "read_photo", "usable_people",
@@ -193,8 +194,6 @@ def crop_person(
     if oh < 1 or ow < 1:
         raise ValueError(f"the {pw}x{ph} crop scaled by {s:.4g} is empty")
     if s <= 1:
-        from dpm4d_torch.features.resample import _resize
-
         # the reference's area average, terms added in its order (the same bits on every CPU)
         out = _resize(patch, s, exact=True) if (oh, ow) != (ph, pw) else patch
     else:

@@ -40,6 +40,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_positive, check_tensor, check_tensor_list
+from dpm4d_torch.model.skeleton import load_joint_set
 
 __all__ = [
     "GROUPS",
@@ -438,8 +439,6 @@ def joint_errors(pred: torch.Tensor, gt: torch.Tensor, visible: torch.Tensor | N
 # grouping
 # ----------------------------------------------------------------------------------------
 def _joint_groups(joint_set: str | None, J: int) -> tuple[str, tuple[str | None, ...]]:
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     if joint_set is None:
         joint_set = {15: "cad60", 14: "parse"}.get(J)
         if joint_set is None:

@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.io import atomic_write_bytes
 from dpm4d_torch.evaluation.metrics import GROUPS, PRCurve
+from dpm4d_torch.model.skeleton import load_joint_set
 
 __all__ = [
     "QualitativeFrame",
@@ -65,8 +66,6 @@ def save_png(fig: Figure, path: str | os.PathLike) -> Path:
 
 
 def _names(joint_names: Sequence[str] | str, J: int) -> tuple[tuple[str, ...], tuple[str | None, ...]]:
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     if isinstance(joint_names, str):
         js = load_joint_set(joint_names)
         names, groups = js.names, js.groups
@@ -254,8 +253,6 @@ def plot_qualitative(
     if not rows:
         raise ValueError("rows: expected at least one (label, frames) row")
     if isinstance(bones, str):
-        from dpm4d_torch.model.skeleton import load_joint_set
-
         bones = load_joint_set(bones).bones
     counts = {len(frames) for _, frames in rows}
     if len(counts) != 1 or 0 in counts:

@@ -42,6 +42,8 @@ from typing import Any, Iterable, Sequence
 
 import torch
 
+from dpm4d_torch.io import atomic_write_bytes, atomic_write_text
+
 __all__ = [
     "FORMAT",
     "VERSION",
@@ -275,8 +277,6 @@ def write_predictions(path: str | os.PathLike, header: dict, records: Iterable[d
             ``path``, which fails if something is there (``FileExistsError``), so a file
             that appears while writing is not clobbered either.
     """
-    from dpm4d_torch.io import atomic_write_text
-
     path = Path(path)
     text = predictions_text(header, records)
     if overwrite:
@@ -289,8 +289,6 @@ def write_new_file(path: str | os.PathLike, data: bytes) -> Path:
     temp file beside it (``dpm4d_torch.io.atomic_write_bytes``, the umask's mode), then
     hard-linked to ``path`` (``FileExistsError`` if something is there by then) and unlinked."""
     import tempfile
-
-    from dpm4d_torch.io import atomic_write_bytes
 
     path = Path(path)
     fd, stage = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".new", dir=path.parent)

@@ -34,6 +34,14 @@ from typing import Any, Sequence
 
 import torch
 
+from dpm4d_torch.config import _locate
+from dpm4d_torch.evaluation import metrics as M
+from dpm4d_torch.evaluation.run import collate_frames, evaluate, evaluated_poses, Predictions, write_json
+from dpm4d_torch.model.loading import load_estimator
+from dpm4d_torch.model.skeleton import load_joint_set
+from dpm4d_torch.paths import shared_dir
+from dpm4d_torch.pipeline import PosePipeline
+
 __all__ = ["JOINT_GROUPS", "REALDATA_SETS", "realdata_sets", "score_predictions", "realphoto_check", "format_table", "main"]
 
 #: The groups of the real-photo metric (the head, neck and torso are not scored).
@@ -48,8 +56,6 @@ REALDATA_SETS = (
 
 
 def _default_root() -> Path:
-    from dpm4d_torch.paths import shared_dir
-
     s = shared_dir()
     if s is None:
         raise ValueError("root: not given and the shared folder (../shared, DPM4D_SHARED) is absent")
@@ -66,8 +72,6 @@ def realdata_sets(root: str | os.PathLike | None = None, **dataset_kwargs: Any) 
     Raises:
         ValueError: the root is absent or holds none of the sub-folders.
     """
-    from dpm4d_torch.config import _locate
-
     root = Path(root) if root is not None else _default_root()
     if not root.is_dir():
         raise ValueError(f"root: no such folder: {root}")
@@ -87,10 +91,6 @@ def score_predictions(pred: Any, alpha: float = 0.2, joint_set: str = "cad60") -
         ``{"people", "per_joint": {joint: PCK}, "groups": {group: PCK}, "mean", "pooled",
         "counted": {joint: labelled joints}}``, percent, ``None`` where nothing is counted.
     """
-    from dpm4d_torch.evaluation import metrics as M
-    from dpm4d_torch.evaluation.run import evaluated_poses
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     js = load_joint_set(joint_set)
     pose, _ = evaluated_poses(pred)
     per_joint = M.pck(pose, pred.gt_2d, pred.bbox, alpha=alpha, visible=pred.visible)
@@ -118,8 +118,6 @@ def score_predictions(pred: Any, alpha: float = 0.2, joint_set: str = "cad60") -
 
 
 def _concat(preds: Sequence[Any]) -> Any:
-    from dpm4d_torch.evaluation.run import Predictions
-
     cat = lambda xs: torch.cat(xs) if all(x is not None for x in xs) else None  # noqa: E731
     return Predictions(
         pred_2d=cat([p.pred_2d for p in preds]), gt_2d=cat([p.gt_2d for p in preds]), pred_3d=None, gt_3d=None,
@@ -158,10 +156,6 @@ def realphoto_check(
         "skipped": {name: [(where, reason)]}, "predictions": {name: [per-person records]}}``
         with ``score`` as :func:`score_predictions` returns it.
     """
-    from dpm4d_torch.pipeline import PosePipeline
-    from dpm4d_torch.evaluation.run import collate_frames, evaluate
-    from dpm4d_torch.model.loading import load_estimator
-
     if isinstance(model, (str, os.PathLike)):
         est, skeleton, info = load_estimator(model)
     else:
@@ -195,8 +189,6 @@ def realphoto_check(
 
 def _records(ds: Any, pred: Any) -> list[dict]:
     """Per person: what was scored (crop-pixel joints, truth, box, score), for recomputing."""
-    from dpm4d_torch.evaluation.run import evaluated_poses
-
     pose, _ = evaluated_poses(pred)
     recs = []
     for i, person in enumerate(ds.people):
@@ -255,8 +247,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if skipped:
         print(f"\n{skipped} annotation(s) gave no crop (no or one labelled keypoint, crowds): see 'skipped' in --out")
     if args.out is not None:
-        from dpm4d_torch.evaluation.run import write_json
-
         write_json(args.out, res)
         print(f"written: {args.out}")
     return 0

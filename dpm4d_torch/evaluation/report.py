@@ -213,7 +213,7 @@ def write_report(
             if isinstance(fig, (bytes, bytearray)):
                 data = bytes(fig)
             else:
-                from dpm4d_torch.evaluation.plots import figure_png
+                from dpm4d_torch.evaluation.plots import figure_png  # deferred: matplotlib, for the pictures only
 
                 data = figure_png(fig)
             atomic_write_bytes(staged / name, data)

@@ -27,6 +27,11 @@ from typing import Any, Sequence
 
 import torch
 
+from dpm4d_torch.evaluation.predictions import _json_safe, read_predictions, write_new_file
+from dpm4d_torch.evaluation.run import build_test_set, metrics_dict, Predictions
+from dpm4d_torch.geometry.rigid import transform_points
+from dpm4d_torch.paths import CONFIG_DIR
+
 __all__ = ["score", "predictions_from_records", "data_config", "main"]
 
 logger = logging.getLogger(__name__)
@@ -46,8 +51,6 @@ def data_config(header_config: dict | None, data: str | None = None, root: str |
         ValueError: no data config to be had, an unknown name, a YAML without a ``dataset``.
     """
     from omegaconf import OmegaConf
-
-    from dpm4d_torch.paths import CONFIG_DIR
 
     if data is None:
         node = (header_config or {}).get("data")
@@ -126,8 +129,6 @@ def predictions_from_records(header: dict, records: Sequence[dict], dataset: Any
         ValueError: a record whose index is outside the test set, whose id differs from the
             test set's frame, or whose joints are malformed (the line named).
     """
-    from dpm4d_torch.evaluation.run import Predictions
-
     J = len(header.get("joints") or [])
     if J == 0:
         raise ValueError(f"{where}: the header names no joints")
@@ -171,8 +172,6 @@ def predictions_from_records(header: dict, records: Sequence[dict], dataset: Any
     gt_3d = torch.stack(gt3) if have3 else None
     rig = getattr(dataset, "camera", None)
     if gt_3d is not None and rig is not None:
-        from dpm4d_torch.geometry.rigid import transform_points
-
         # as evaluate_config: ground truth in the depth camera's frame, predictions in the RGB camera's
         gt_3d = transform_points(rig.transform(torch.float64), gt_3d)
     return Predictions(
@@ -204,9 +203,6 @@ def score(path: str | Path, *, data: str | None = None, root: str | None = None,
         ``config`` (the header's).
     """
     from omegaconf import OmegaConf
-
-    from dpm4d_torch.evaluation.predictions import read_predictions
-    from dpm4d_torch.evaluation.run import build_test_set, metrics_dict
 
     header, records = read_predictions(path)
     cfg = header.get("config") or {}
@@ -240,8 +236,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from dpm4d_torch.evaluation.predictions import write_new_file
-    from dpm4d_torch.evaluation.predictions import _json_safe
 
     import json
 

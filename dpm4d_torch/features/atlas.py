@@ -35,6 +35,7 @@ import torch
 
 from dpm4d_torch.features.resample import _cround
 from dpm4d_torch.features.scratch import Workspace, clear_scratch, thread_local  # noqa: F401  (clear_scratch: re-exported)
+from dpm4d_torch.features import native as _native
 
 __all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "hog_graph",
            "needs_graph", "native_hog", "paste", "clear_scratch"]
@@ -440,8 +441,6 @@ def native_hog(rgb_canvas: torch.Tensor | None, depth_canvas: torch.Tensor | Non
             gradients are those of ``depth_scale · depth``, masked (``depth._masked_gradients_sq``).
         layout, dtype, pad, groups: as :func:`hog_bands` (the batches stacked RGB then depth).
     """
-    from dpm4d_torch.features import native as _native
-
     srcs = [c for c in (rgb_canvas, depth_canvas) if c is not None]
     if (dtype not in (torch.float32, torch.float64) or not srcs
             or not all(_native.usable(c) and c.stride(-1) == 1 and c.stride(-2) == c.shape[-1] for c in srcs)):
@@ -607,7 +606,6 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     ncell = chc * cwc
     mg = mag.reshape(B, -1)
     ws = _workspace()
-    from dpm4d_torch.features import native as _native
 
     if (obin.dtype == torch.uint8 and dtype in (torch.float32, torch.float64) and mag.dtype == dtype
             and _native.native_enabled() and dev.type == "cpu" and _native._lib() is not None):
@@ -656,7 +654,6 @@ def _features(hist: torch.Tensor, B: int, layout: Layout, dtype: torch.dtype, pa
     py, px = (0, 0) if pad is None else (pad[0] + 1, pad[1] + 1)
     # histogram cell (1, 1) of a level is atlas (cy + 1, cx + 1): output cell (cy, cx)
     crops = [(oy // sbin, ox // sbin, hc - 2, wc - 2) for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins)]
-    from dpm4d_torch.features import native as _native
 
     if _native_normalise_agrees(dtype):
         # the C kernel: each level's features straight into its padded map (the same numbers)
@@ -696,7 +693,6 @@ def normalise(hist: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tens
     B, _, hc, wc = hist.shape
     if out is None:
         out = torch.empty(B, 32, hc - 2, wc - 2, dtype=hist.dtype, device=hist.device)
-    from dpm4d_torch.features import native as _native
 
     if _native_normalise_agrees(hist.dtype) and _native.normalise(hist, out, _EPS):
         return out
@@ -714,7 +710,6 @@ def _native_normalise_agrees(dtype: torch.dtype) -> bool:
     known = _NORMALISE_AGREES.get(dtype)
     if known is not None:
         return known
-    from dpm4d_torch.features import native as _native
 
     g = torch.Generator().manual_seed(0)
     hist = (torch.rand(2, 18, 7, 40, generator=g, dtype=torch.float64) ** 4 * 300).to(dtype)

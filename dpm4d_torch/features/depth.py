@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from dpm4d_torch._validation import check_depth, check_image_size, check_int
 from dpm4d_torch.features import hog as _hog
 from dpm4d_torch.features import resample as _rs
+from dpm4d_torch.features import atlas as _atlas, native as _native
 
 __all__ = [
     "DEFAULT_DEPTH_SCALE",
@@ -140,8 +141,6 @@ def _sparse_fill(d: torch.Tensor, v: torch.Tensor, holes: torch.Tensor, iteratio
 
 def _fill_holes(depth: torch.Tensor, iterations: int, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Fill without checks."""
-    from dpm4d_torch.features import native as _native
-
     v = (depth > 0).to(depth.dtype)
     d = depth * v
     if _native.usable(depth):  # the C kernel: the same rounds, sums and order
@@ -366,8 +365,6 @@ def missing_fraction(depth: torch.Tensor, sbin: int) -> torch.Tensor:
         ``[(i+1)·sbin, (i+2)·sbin) × [(j+1)·sbin, (j+2)·sbin)``, the HOG grid with its 1-cell
         border dropped; pixels of a partial last cell beyond the image count as missing.
     """
-    from dpm4d_torch.features import atlas as _atlas
-
     sbin = _hog._check(depth, "depth", sbin, channels=(1,))
     check_depth(depth, "depth")
     layout = _atlas.make_layout(((int(depth.shape[-2]), int(depth.shape[-1])),), sbin)

@@ -39,6 +39,7 @@ import torch
 
 from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
+from dpm4d_torch.features import atlas as _atlas
 
 __all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "level_sizes", "pad_features",
            "PyramidBuilder"]
@@ -227,8 +228,6 @@ def _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, dtype, 
     and pasting (no per-level images, no copies). The depth canvas is ``num / den`` over the
     whole canvas at once (0 in the gaps, as where no valid reading contributes).
     """
-    from dpm4d_torch.features import atlas as _atlas
-
     H, W = int(img0.shape[-2]), int(img0.shape[-1])
     sizes = level_sizes(H, W, n, interval)
     layout = _atlas.make_layout(tuple(sizes), int(backbone.sbin))

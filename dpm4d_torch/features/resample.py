@@ -22,6 +22,7 @@ import torch
 
 from dpm4d_torch._validation import check_image, check_image_size
 from dpm4d_torch.features.scratch import Workspace, thread_local
+from dpm4d_torch.features import native as _native
 
 __all__ = ["resize", "reduce", "resize_size", "reduce_size", "resize_table", "reduce_table", "Resize", "Reduce"]
 
@@ -228,8 +229,6 @@ def _native_terms(kind: str, src: int, dst: int | None = None):
     ``"reduce"``: :func:`reduce_table` (the strided passes' terms, unpadded). Keyed by sizes
     (hashing the tables themselves on every call would cost more than the pass).
     """
-    from dpm4d_torch.features import native as _native
-
     if kind == "resize":
         table = resize_table(src, dst)
         T = max(len(r) for r in table)
@@ -242,8 +241,6 @@ def _native_terms(kind: str, src: int, dst: int | None = None):
 def _native_separable(x: torch.Tensor, rows_terms, cols_terms, out: torch.Tensor | None) -> torch.Tensor | None:
     """Both passes with the C kernel (``features/native``; the same numbers), or None where it
     is off or cannot take the layouts (float64 CPU only). ``*_terms``: :func:`_native_terms`."""
-    from dpm4d_torch.features import native as _native
-
     if not _native.usable(x) or (out is not None and out.dtype != x.dtype):
         return None
     B, C = x.shape[:2]

@@ -27,6 +27,8 @@ import warnings
 
 import torch
 
+from dpm4d_torch.inference import native
+
 __all__ = ["window_max", "window_size", "best_child", "use_compiled", "compiled_enabled", "warm_up"]
 
 _BLOCK_ELEMS = 1 << 22  # outputs per block of maps in the eager loop (bounds its temporaries)
@@ -123,8 +125,6 @@ def best_child(vals: torch.Tensor, idx: torch.Tensor, bias: torch.Tensor, forb: 
         ``(msg, kbest)``, both ``(B, M, RC)``: ``msg`` in ``vals``' dtype, ``kbest``
         integer-valued in ``type_dtype``.
     """
-    from dpm4d_torch.inference import native
-
     if native.usable(vals):
         res = native.best_child(vals, idx, bias, forb, type_dtype=type_dtype)
         if res is not None:

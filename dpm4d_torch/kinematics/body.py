@@ -37,6 +37,7 @@ from dpm4d_torch.kinematics.dh import _forward_kinematics
 from dpm4d_torch.io import load_yaml
 from dpm4d_torch.joints import CAD60_JOINT_NAMES
 from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.kinematics.dh import limb_chains
 
 __all__ = ["LIMBS", "BodyModel", "load_body", "axis_angle_matrix", "apply_swivel"]
 
@@ -249,8 +250,6 @@ class BodyModel:
         """The four limbs as ``pytorch_kinematics.SerialChain`` (``LIMBS`` order) built from
         :meth:`dh_tables` (:func:`~dpm4d_torch.kinematics.dh.limb_chains`, cached); frame names
         ``{limb}_frame0 .. {limb}_frame6`` (frame 2 the elbow / knee, 3 the wrist / ankle centre)."""
-        from dpm4d_torch.kinematics.dh import limb_chains
-
         return limb_chains(self.dh_tables(dtype), LIMBS)
 
     def base_frames(self, root: torch.Tensor) -> torch.Tensor:

@@ -25,6 +25,7 @@ from dpm4d_torch._validation import check_file
 from dpm4d_torch.features.backbone import BACKBONES
 from dpm4d_torch.io import atomic_path
 from dpm4d_torch.model.dpm import DPMPoseEstimator, MixtureOfParts
+from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = ["save_checkpoint", "load_checkpoint", "FORMAT"]
 
@@ -47,8 +48,6 @@ def _plain(x, where: str):
 
 
 def _backbone_spec(bb) -> dict:
-    from dpm4d_torch.features.backbone import BACKBONES
-
     name = next((k for k, c in BACKBONES.items() if type(bb) is c), type(bb).__name__)
     kwargs = {}
     for pname, par in inspect.signature(type(bb).__init__).parameters.items():
@@ -122,8 +121,6 @@ def load_checkpoint(path: str | os.PathLike):
         skeleton = blob.get("skeleton")
         sk = None
         if skeleton is not None:
-            from dpm4d_torch.model.skeleton import load_skeleton
-
             sk = load_skeleton(skeleton)
         mix = MixtureOfParts(
             cfg["parents"],

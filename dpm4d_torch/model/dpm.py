@@ -37,6 +37,12 @@ import torch
 from torch import nn
 
 from dpm4d_torch._validation import check_tensor
+from dpm4d_torch.features.backbone import build_backbone, HogBackbone
+from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.inference.detect import detect_pyramid, RawDetections
+from dpm4d_torch.inference.distance_transform import window_radii
+from dpm4d_torch.inference.nms import nms as _nms
+from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = [
     "FORBIDDEN",
@@ -319,8 +325,6 @@ def mixture_from_skeleton(
         dtype: parameter dtype.
     """
     if isinstance(skeleton, str):
-        from dpm4d_torch.model.skeleton import load_skeleton
-
         skeleton = load_skeleton(skeleton)
     parents = [int(v) for v in skeleton.parents]
     p, t, fs = len(parents), int(num_types), int(filter_size)
@@ -417,7 +421,6 @@ class DPMPoseEstimator(nn.Module):
         self.backbone = backbone
         self.mixture = mixture
         self.skeleton = skeleton if skeleton is not None else mixture.skeleton
-        from dpm4d_torch.inference.distance_transform import window_radii
 
         self.radius = window_radii(radius)
         self.nms_overlap = float(nms_overlap)
@@ -436,8 +439,6 @@ class DPMPoseEstimator(nn.Module):
     def pyramid(self, rgb: torch.Tensor, depth: torch.Tensor | None = None):
         """The padded feature pyramid (``FeaturePyramid``) of ``rgb (B, 3, H, W)`` 0..255 and
         ``depth (B, 1, H, W)`` mm, in ``rgb``'s dtype."""
-        from dpm4d_torch.features.pyramid import feature_pyramid
-
         if self.uses_depth and depth is None:
             raise ValueError("depth: this model's backbone uses depth; give depth (B, 1, H, W) in mm")
         return feature_pyramid(self.backbone, rgb, depth, interval=self.mixture.interval, pad=self.mixture.pad)
@@ -454,8 +455,6 @@ class DPMPoseEstimator(nn.Module):
         """Every root cell over ``thresh`` backtracked, before NMS (per image a
         :class:`dpm4d_torch.inference.detect.RawDetections`). ``allowed``: per level
         ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool masks of allowed part cells."""
-        from dpm4d_torch.inference.detect import detect_pyramid
-
         thresh = self.mixture.thresh if thresh is None else float(thresh)
         with torch.no_grad():
             pyr = self.pyramid(rgb, depth)
@@ -487,8 +486,6 @@ class DPMPoseEstimator(nn.Module):
         Returns:
             per image a list of :class:`Detection`, best first.
         """
-        from dpm4d_torch.inference.nms import nms as _nms
-
         if not isinstance(rgb, torch.Tensor) or rgb.dim() != 4 or rgb.shape[0] == 0:
             raise ValueError(f"rgb: expected a non-empty batch (B, 3, H, W), got {getattr(rgb, 'shape', type(rgb))}")
         out = []
@@ -545,8 +542,6 @@ def part_depth_support(boxes: torch.Tensor, depth: torch.Tensor) -> torch.Tensor
 
 
 def _with_depth_support(raw, depth: torch.Tensor, fraction: float):
-    from dpm4d_torch.inference.detect import RawDetections
-
     keep = (part_depth_support(raw.boxes, depth.to(raw.boxes.device)) >= fraction).nonzero().flatten()
     return RawDetections(raw.scores[keep], raw.types[keep], raw.level[keep], raw.cells[keep], raw.boxes[keep])
 
@@ -555,17 +550,11 @@ def _to_estimator(self: MixtureOfParts, skeleton: Any = None) -> DPMPoseEstimato
     """A :class:`DPMPoseEstimator` with a HOG backbone of the model's ``sbin`` (RGB models,
     e.g. the published ones). ``skeleton`` defaults to ``self.skeleton``, else the
     published skeleton of the same part count (parse26, buffy18)."""
-    from dpm4d_torch.features.backbone import HogBackbone
-
     if skeleton is None:
         skeleton = self.skeleton
     if skeleton is None and self.num_parts in (26, 18):
-        from dpm4d_torch.model.skeleton import load_skeleton
-
         skeleton = load_skeleton({26: "parse26", 18: "buffy18"}[self.num_parts])
     if isinstance(skeleton, str):
-        from dpm4d_torch.model.skeleton import load_skeleton
-
         skeleton = load_skeleton(skeleton)
     bb = HogBackbone(self.sbin)
     if bb.channels != self.channels:
@@ -597,13 +586,10 @@ def build_estimator(
         thresh: initial detection threshold.
     """
     if isinstance(skeleton, str):
-        from dpm4d_torch.model.skeleton import load_skeleton
-
         skeleton = load_skeleton(skeleton)
     if backbone is None:
         if features is None:
             raise ValueError("features: give a backbone name or backbone=")
-        from dpm4d_torch.features.backbone import build_backbone
 
         backbone = build_backbone(str(features))
     mix = mixture_from_skeleton(

@@ -21,6 +21,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+from dpm4d_torch.model.checkpoint import load_checkpoint
+from dpm4d_torch.model.skeleton import load_skeleton
+from dpm4d_torch.paths import shared_dir
+
 __all__ = ["load_estimator", "resolve_model_path", "is_pose_release_mat"]
 
 _PARTS_TO_SKELETON = {26: "parse26", 18: "buffy18", 14: "dpm14", 10: "dpm10"}
@@ -35,8 +39,6 @@ def resolve_model_path(path: str | os.PathLike, argument: str = "checkpoint") ->
     """
     s = os.fspath(path)
     if s.startswith("shared:"):
-        from dpm4d_torch.paths import shared_dir
-
         root = shared_dir()
         if root is None:
             raise ValueError(f"{argument}: {s!r} names the shared folder, which is absent (set DPM4D_SHARED)")
@@ -80,18 +82,15 @@ def load_estimator(path: str | os.PathLike, cfg: Any | None = None, *,
         >>> sk.name, info["kind"]  # doctest: +SKIP
         ('parse26', 'pose-release .mat')
     """
-    from dpm4d_torch.model.skeleton import load_skeleton
-
     p = resolve_model_path(path, argument)
     if p.suffix.lower() == ".mat" or is_pose_release_mat(p):
-        from dpm4d_torch.compat.pose_release import load_model
+        from dpm4d_torch.compat.pose_release import load_model  # deferred: scipy (compat.pose_release), for .mat models only
 
         est = load_model(str(p)).to_estimator()
         sk = _skeleton_of(est)
         if sk is None:
             sk = load_skeleton(_PARTS_TO_SKELETON[int(est.mixture.num_parts)])
         return est, sk, {"checkpoint": str(p), "kind": "pose-release .mat", "skeleton": sk.name}
-    from dpm4d_torch.model.checkpoint import load_checkpoint
 
     est, extra = load_checkpoint(p)
     sk = _skeleton_of(est)

@@ -77,6 +77,7 @@ import torch
 
 from .._validation import check_depth, check_image, check_tensor
 from ..geometry.camera import CameraRig, PinholeCamera, cad60_perspective, camera_from_dict
+from dpm4d_torch.geometry.registration import register_depth
 
 __all__ = ["MSERSettings", "MSERSegmenter", "foreground_mask", "apply_mask", "mask_iou", "to_gray8"]
 
@@ -665,8 +666,6 @@ def apply_mask(
             )
         rgb_mask = mask
     else:
-        from ..geometry.registration import register_depth
-
         reg = register_depth(depth_m, rig.depth, rig.rgb, rig.transform(depth.dtype, depth.device),
                              tuple(rgb.shape[-2:]))
         m = (reg > 0).to(depth.dtype)

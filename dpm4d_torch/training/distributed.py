@@ -18,6 +18,8 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from dpm4d_torch.features.pyramid import feature_pyramid
+
 __all__ = ["Context", "init", "shard", "all_gather_objects", "all_sum", "all_sum_tensor", "Scorer", "wrap", "shutdown"]
 
 
@@ -115,8 +117,6 @@ class Scorer(nn.Module):
         """Scores ``(N,)``; with ``rgb (B, 3, H, W)`` (and ``depth``) the levels are first
         computed by the backbone (end-to-end training, gradients to the backbone)."""
         if rgb is not None:
-            from dpm4d_torch.features.pyramid import feature_pyramid
-
             levels = feature_pyramid(self.backbone, rgb, depth, interval=interval, pad=pad).levels
         return self.mixture.score_configuration(levels, image_index, level_index, positions, types)
 

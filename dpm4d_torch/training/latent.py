@@ -28,6 +28,7 @@ from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.inference.detect import backtrack, pack_masks, part_responses
 from dpm4d_torch.inference.message_passing import pass_messages, repass_messages
 from dpm4d_torch.training.positives import overlap_masks
+from dpm4d_torch.model.dpm import MixtureOfParts
 
 __all__ = ["latent_positives", "hard_negatives", "most_violated", "best_configurations", "specialise", "MASKED"]
 
@@ -44,8 +45,6 @@ def specialise(model, types: torch.Tensor):
     transforms instead of one per allowed type pair. Returns None when a pair of the
     assignment is forbidden.
     """
-    from dpm4d_torch.model.dpm import MixtureOfParts
-
     t = [int(v) for v in types.tolist()]
     par = [int(v) for v in model.parents.tolist()]
     p = len(par)

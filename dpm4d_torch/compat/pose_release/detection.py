@@ -22,6 +22,8 @@ from dpm4d_torch._validation import check_in, check_tensor
 from dpm4d_torch.inference.detect import detect_pyramid
 from dpm4d_torch.inference.distance_transform import distance_transform
 from dpm4d_torch.model.dpm import MixtureOfParts
+from dpm4d_torch.features.backbone import HogBackbone
+from dpm4d_torch.features.pyramid import feature_pyramid
 
 __all__ = ["shiftdt", "detect_fast", "rows_from_detections", "model_release"]
 
@@ -113,9 +115,6 @@ def detect_fast(im, model, thresh: float, *, dtype=torch.float64, radius: int | 
         float64 rows, ``(D, 5P + 2)`` for a v1.4 model, ``(D, 4P + 2)`` for a v1.3 one
         (:func:`model_release`), ``D = 0`` where no root location scores ``>= thresh``.
     """
-    from dpm4d_torch.features.backbone import HogBackbone
-    from dpm4d_torch.features.pyramid import feature_pyramid
-
     if not isinstance(model, MixtureOfParts):
         raise ValueError(f"model: expected a MixtureOfParts (e.g. from load_model), got {type(model).__name__}")
     t = _real_number(thresh, "thresh")

@@ -21,6 +21,8 @@ from dpm4d_torch.io import atomic_write_json, atomic_write_png, make_temp_dir
 from dpm4d_torch.data.synthetic.config import _config, _gen, _threads
 from dpm4d_torch.data.synthetic.subjects import make_rig, make_subject
 from dpm4d_torch.data.synthetic.videos import _CHUNK, _plan_video, _render_chunk, generate_video
+from dpm4d_torch._validation import ConfigError
+from dpm4d_torch.data.cad60 import CAD60Writer
 
 logger = logging.getLogger(__package__)  # the generator's messages keep the name dpm4d_torch.data.synthetic
 
@@ -117,8 +119,6 @@ def generate_dataset(
 
 
 def _generate(out, subjects, videos, frames, seed, empty_frames, unregistered, cfg, progress) -> None:
-    from dpm4d_torch.data.cad60 import CAD60Writer
-
     rig = make_rig(unregistered, cfg)
     activities = list(cfg["generator"]["activities"])
     writer = CAD60Writer(out, rig=rig)
@@ -215,8 +215,6 @@ def check_dataset_root(root: str | os.PathLike, params: dict) -> bool:
             generator), or a generated dataset with other files in it; the message names the
             folder, what differs and the files in the way. Nothing is deleted.
     """
-    from dpm4d_torch._validation import ConfigError
-
     root = Path(root)
     if not root.exists():
         if root.is_symlink():

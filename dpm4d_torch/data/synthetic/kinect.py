@@ -6,6 +6,8 @@ from typing import Mapping
 
 import torch
 
+from dpm4d_torch._validation import check_depth
+
 
 def kinect_depth(
     depth: torch.Tensor,
@@ -40,8 +42,6 @@ def kinect_depth(
     Returns:
         ``(B, 1, H, W)`` mm, whole millimetres, 0 = no reading; same dtype.
     """
-    from dpm4d_torch._validation import check_depth
-
     check_depth(depth, "depth")
     return _kinect_depth(depth, float(fx), generator, focal_px, baseline_mm, disparity_step_px, disparity_noise_px,
                          min_mm, max_mm, shadow, edge_jump_mm, edge_drop, random_drop)

@@ -6,6 +6,10 @@ from typing import Any, Callable
 
 import torch
 from dpm4d_torch.config import _plain, instantiate, resolve_path
+from dpm4d_torch.data.synthetic import ensure_dataset
+from dpm4d_torch.kinematics import lifting
+from dpm4d_torch.kinematics.lifting import lift_points
+from dpm4d_torch.model.skeleton import load_joint_set
 
 
 def build_test_set(cfg: Any) -> Any:
@@ -19,8 +23,6 @@ def build_test_set(cfg: Any) -> Any:
     data = cfg.data
     root = resolve_path(data.root)
     if data.get("generate") is not None:
-        from dpm4d_torch.data.synthetic import ensure_dataset
-
         ensure_dataset(root, **_plain(data.generate))
     if data.get("test_subjects") is None:
         return instantiate(data.dataset, root=str(root))
@@ -55,10 +57,7 @@ def build_lifter(cfg: Any, skeleton: Any) -> Any:
     - a skeleton with them (the 26-part RGB DPM): every detected joint lifted through the
       depth (``kinematics.lifting.lift_points``), the 2-D joints kept as detected.
     """
-    from dpm4d_torch.kinematics import lifting
-
     avail = skeleton.joint_available["cad60"]
-    from dpm4d_torch.model.skeleton import load_joint_set
 
     names = list(load_joint_set("cad60").names)
     limbs = [names.index(n) for n in ("LEFT_ELBOW", "RIGHT_ELBOW", "LEFT_KNEE", "RIGHT_KNEE")]
@@ -72,7 +71,5 @@ def build_lifter(cfg: Any, skeleton: Any) -> Any:
 def depth_lifter(joints_2d: torch.Tensor, depth: torch.Tensor, camera: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """Line 11 of Algorithm 1 alone: every joint back-projected with its robust depth
     (``kinematics.lifting.lift_points``); ``(joints_3d (N, J, 3) mm, joints_2d unchanged)``."""
-    from dpm4d_torch.kinematics.lifting import lift_points
-
     pts, _, _ = lift_points(joints_2d.to(depth.dtype), depth, camera)
     return pts, joints_2d

@@ -11,6 +11,9 @@ import torch
 from dpm4d_torch.config import atomic_write_text
 from dpm4d_torch.evaluation.predictions import _json_safe
 from dpm4d_torch.evaluation.run.records import Predictions
+from dpm4d_torch.evaluation import metrics as M
+from dpm4d_torch.io import dumps_json
+from dpm4d_torch.model.skeleton import load_joint_set
 
 
 def evaluated_poses(pred: Predictions) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -22,8 +25,6 @@ def evaluated_poses(pred: Predictions) -> tuple[torch.Tensor, torch.Tensor | Non
         ``(N, J, 2)`` pixels and ``(N, J, 3)`` mm (or ``None`` without 3-D), NaN where no
         detection qualifies.
     """
-    from dpm4d_torch.evaluation import metrics as M
-
     N, J = pred.gt_2d.shape[:2]
     p2 = torch.full((N, J, 2), float("nan"), dtype=torch.float64)
     p3 = torch.full((N, J, 3), float("nan"), dtype=torch.float64) if pred.candidates_3d is not None else None
@@ -51,9 +52,6 @@ def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dic
     :func:`evaluated_poses`; APK ranks every detection of every frame. All numbers come from
     :mod:`dpm4d_torch.evaluation.metrics`.
     """
-    from dpm4d_torch.evaluation import metrics as M
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     names = list(load_joint_set("cad60").names) if pred.gt_2d.shape[1] == 15 else [str(j) for j in range(pred.gt_2d.shape[1])]
     pose2, pose3 = evaluated_poses(pred)
     out: dict[str, Any] = {}
@@ -90,6 +88,4 @@ def _summary(groups: dict) -> dict:
 def write_json(path: str | os.PathLike, data: Any) -> Path:
     """``data`` as indented JSON, atomically; NaN and infinity written as ``null``
     (``dpm4d_torch.io.dumps_json``: strict JSON)."""
-    from dpm4d_torch.io import dumps_json
-
     return atomic_write_text(path, dumps_json(_json_safe(data), indent=2, sort_keys=False) + "\n")

@@ -11,6 +11,10 @@ import torch
 from dpm4d_torch.config import _plain, atomic_write_text
 from dpm4d_torch.evaluation.run.records import Evaluation
 from dpm4d_torch.evaluation.run.outputs import write_json
+from dpm4d_torch.evaluation import metrics as M, report
+from dpm4d_torch.io import atomic_write_png
+from dpm4d_torch.kinematics import polisphere as PS
+from dpm4d_torch.paths import CONFIG_DIR
 
 
 PAPER_COLUMNS = ("head", "shoulder", "wrist", "hip", "ankle", "mean")
@@ -73,8 +77,6 @@ def write_png(path: str | os.PathLike, image: torch.Tensor) -> Path:
     (``dpm4d_torch.io.atomic_write_png``)."""
     import numpy as np
 
-    from dpm4d_torch.io import atomic_write_png
-
     img = image.detach().to(torch.float64).clamp(0, 255).round().to(torch.uint8)
     arr = img.permute(1, 2, 0).numpy()[..., ::-1] if img.dim() == 3 else img.numpy()
     return atomic_write_png(path, np.ascontiguousarray(arr))
@@ -96,9 +98,6 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
         inferred, the hidden foot of a partial leg) is left out; a frame without the torso's
         joints is left out; ``(None, [])`` when no frame is left.
     """
-    from dpm4d_torch.kinematics import polisphere as PS
-    from dpm4d_torch.paths import CONFIG_DIR
-
     if camera is None:
         return None, []
     import yaml
@@ -132,13 +131,11 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
 
 
 def _report_module():
-    from dpm4d_torch.evaluation import report
-
     return report
 
 
 def _plots_module():
-    from dpm4d_torch.evaluation import plots
+    from dpm4d_torch.evaluation import plots  # deferred: matplotlib, for the pictures only
 
     return plots
 
@@ -250,8 +247,6 @@ def write_pictures(results: Sequence[Evaluation], out: str | os.PathLike) -> tup
 
 
 def _plots_pictures(plots: Any, results: Sequence[Evaluation], out: Path) -> tuple[list[str], list[str]]:
-    from dpm4d_torch.evaluation import metrics as M
-
     figs: list[str] = []
     notes: list[str] = []
     single = len(results) == 1

@@ -20,6 +20,10 @@ from dpm4d_torch.evaluation.run.loop import evaluate
 from dpm4d_torch.evaluation.run.builders import build_lifter, build_segmenter, build_test_set, depth_lifter
 from dpm4d_torch.evaluation.run.outputs import metrics_dict
 from dpm4d_torch.evaluation.run.reporting import write_evaluation
+from dpm4d_torch.evaluation.predictions import frame_records, make_header, write_predictions
+from dpm4d_torch.geometry.rigid import transform_points
+from dpm4d_torch.inference.kernels import use_compiled, warm_up
+from dpm4d_torch.model.skeleton import load_joint_set
 
 logger = logging.getLogger(__package__)  # the evaluation's messages keep the name dpm4d_torch.evaluation.run
 
@@ -117,7 +121,6 @@ def evaluate_config(
     t0 = time.perf_counter()
     # eval.compile: the fused message-passing loops, compiled before the clock starts
     # (seconds_per_frame)
-    from dpm4d_torch.inference.kernels import use_compiled, warm_up
 
     if ev.get("compile") is not None:
         use_compiled(bool(ev.get("compile")))
@@ -129,8 +132,6 @@ def evaluate_config(
                     on_batch=on_batch)
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
-        from dpm4d_torch.geometry.rigid import transform_points
-
         # ground truth is in the depth camera's frame, predictions in the RGB camera's
         pred.gt_3d = transform_points(rig.transform(torch.float64), pred.gt_3d)
     info = dict(info)
@@ -161,9 +162,6 @@ def evaluate_config(
 def _recorder(records: list, skeleton: Any) -> Callable[[dict, FramePoses, int], None]:
     """An ``on_batch`` for :func:`evaluate` appending each frame's predictions record
     (:func:`dpm4d_torch.evaluation.predictions.frame_records`) to ``records``."""
-    from dpm4d_torch.evaluation.predictions import frame_records
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     names = list(load_joint_set("cad60").names)
     available = skeleton.joint_available.get("cad60") if hasattr(skeleton, "joint_available") else None
 
@@ -179,9 +177,6 @@ def _write_predictions(path: Path, records: list[dict], dataset: Any, metrics: d
     """``predictions.jsonl`` of one evaluation (:mod:`dpm4d_torch.evaluation.predictions`):
     the header carries what metrics.json holds besides the metrics (model, config, timings),
     so that ``python -m dpm4d_torch.evaluation.score`` rebuilds metrics.json from it."""
-    from dpm4d_torch.evaluation.predictions import make_header, write_predictions
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     files = getattr(dataset, "frame_files", None)
     if callable(files):
         for r in records:

@@ -11,6 +11,14 @@ from dpm4d_torch._validation import check_depth, check_tensor
 from dpm4d_torch.kinematics.body import BodyModel
 from dpm4d_torch.kinematics.lifting.settings import LiftingSettings
 from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.kinematics import native
+from dpm4d_torch.kinematics.polisphere import (
+    _facing,
+    body_spheres,
+    load_polisphere_spec,
+    PART_NAMES,
+    POLISPHERE_LAYOUT,
+)
 
 __all__ = ["sphere_evidence_cost"]
 
@@ -100,8 +108,6 @@ def _surface_gap(centres, radii, depth, camera):
 
 def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
     if _pinhole(camera):
-        from dpm4d_torch.kinematics import native
-
         out = native.sphere_cost(centres, radii, depth, mask, camera,
                                  (st.free_cap, st.free_scale, st.occluded_weight, st.occluded_free, st.surface_bonus,
                                   st.tolerance, st.hole_cost, st.background_cost), hidden)
@@ -123,8 +129,6 @@ def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
 
 
 def _default_spec(body: BodyModel):
-    from dpm4d_torch.kinematics.polisphere import POLISPHERE_LAYOUT, load_polisphere_spec
-
     radii = {k: v / body.height for k, v in body.radii.items()}
     return load_polisphere_spec(POLISPHERE_LAYOUT, key=None, radii=radii, height=body.height,
                                 joint_names=body.joint_order)
@@ -142,8 +146,6 @@ class _LimbEvidence:
         # that must stay out of them (self.free): all but the half of the upper arm at the joint
         self.torso = None
         if st.collision_weight > 0:
-            from dpm4d_torch.kinematics.polisphere import body_spheres
-
             tc, tr, _ = body_spheres(self.base, torso_spec)
             self.torso = (tc, tr)
         self.depth, self.camera, self.mask, self.st = depth, camera, mask, st
@@ -163,8 +165,6 @@ class _LimbEvidence:
 
     def _spheres(self, l: int, S, E, H):
         """``(B, K, S, 3)`` centres and ``(B, K, S)`` radii of limb ``l`` for candidates ``(B, K, 3)``."""
-        from dpm4d_torch.kinematics.polisphere import body_spheres
-
         B, K, _ = E.shape
         lay = self.layouts[l]
         if lay is None:
@@ -235,8 +235,6 @@ def _static_layouts(spec, lj, dt, dev):
     joints), the torso's sub-layout and the spheres that the collision test checks."""
     import weakref
 
-    from dpm4d_torch.kinematics.polisphere import _facing, body_spheres
-
     key = (id(spec), tuple(int(j) for j in lj.flatten()), dt, str(dev))
     hit = _STATIC.get(key)
     if hit is not None and hit[0]() is spec:
@@ -287,8 +285,6 @@ def _penetration(c, r, tc, tr, margin):
     """``(B, K)`` mm / 50: how deep the spheres ``c, r (B, K, S)`` sink into the torso spheres
     ``tc (B, T, 3), tr (B, T)`` beyond ``margin`` mm, summed over the limb's spheres (each its
     deepest); the polisphere collision test as a cost."""
-    from dpm4d_torch.kinematics import native
-
     out = native.penetration(c, r, tc, tr, margin)
     if out is not None:
         return out
@@ -301,8 +297,6 @@ def _penetration(c, r, tc, tr, margin):
 def _sub_spec(spec, parts):
     """The rows of a polisphere spec that belong to the named parts (same joint layout)."""
     import dataclasses
-
-    from dpm4d_torch.kinematics.polisphere import PART_NAMES
 
     ids = torch.tensor([PART_NAMES.index(p) for p in parts])
     rows = (spec.part_id.unsqueeze(-1) == ids).any(-1)

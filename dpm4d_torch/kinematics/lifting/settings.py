@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.io import load_yaml
 
 __all__ = ["LiftingSettings", "load_lifting_settings"]
 
@@ -163,8 +164,6 @@ def load_lifting_settings(path: str | Path | None = None) -> LiftingSettings:
     Raises:
         ValueError: no such file, not YAML, or a key that is not a setting (named with the file).
     """
-    from dpm4d_torch.io import load_yaml
-
     p = CONFIG_DIR / "body" / "lifting.yaml" if path is None else Path(path)
     if not p.is_file():
         raise ValueError(f"path: no lifting settings file {p}")

@@ -79,6 +79,8 @@ from dpm4d_torch.training.run.frames import (  # noqa: F401
 )
 from dpm4d_torch.training.run.stage2 import _config_hash, _root_groups, _root_max  # noqa: F401
 from dpm4d_torch.training.run.trainer import _Trainer, _peak_rss_mb
+from dpm4d_torch._config_checks import check_resume, check_train_config
+from dpm4d_torch.inference import kernels
 
 
 __all__ = ["run", "features_for_model", "STATE_FILE"]
@@ -104,7 +106,6 @@ def run(cfg: Any) -> Path:
             raise ValueError(f"cfg.{key}: missing (configs/train.yaml composes model, features, data, segmentation, train)")
     if not c.get("out_dir"):
         raise ValueError("cfg.out_dir: missing (train.py sets it from hydra.run.dir)")
-    from dpm4d_torch._config_checks import check_resume, check_train_config
 
     check_train_config(c)  # every setting, the data and output folders, before any work (ConfigError)
     out = Path(c["out_dir"])
@@ -118,7 +119,6 @@ def run(cfg: Any) -> Path:
     torch.use_deterministic_algorithms(True, warn_only=True)
     # train.compile: the fused message-passing loops of inference (bit-identical answers, so
     # the same seed still gives the same model); null leaves DPM4D_COMPILE in charge
-    from dpm4d_torch.inference import kernels
 
     was_compiled = kernels._state["enabled"]
     if c["train"].get("compile") is not None:

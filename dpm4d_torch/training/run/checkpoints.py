@@ -11,6 +11,9 @@ from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.examples import recrop_configuration
 from dpm4d_torch.training.negatives import HardNegativeCache
 from dpm4d_torch.training.run.config import STATE_FILE, _atomic_save, _atomic_text
+from dpm4d_torch.model.checkpoint import save_checkpoint
+from dpm4d_torch.model.dpm import DPMPoseEstimator
+from dpm4d_torch.training.visualize import save_image, templates_picture, tree_picture
 
 
 class _Checkpoints:
@@ -78,15 +81,13 @@ class _Checkpoints:
     def write_outputs(self, summary: dict) -> None:
         if not self.ctx.main:
             return
-        from dpm4d_torch.model.checkpoint import save_checkpoint
-        from dpm4d_torch.model.dpm import DPMPoseEstimator
 
         est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.tc.get("radius", 8))
         extra = {"config": self.cfg, "skeleton": self.skeleton.name, "thresh": summary["thresh"],
                  "rounds": len(self.log), "seconds": time.perf_counter() - self.t0}
         save_checkpoint(self.out / "model.pt", est, extra)
         try:
-            from dpm4d_torch.compat.pose_release import save_model
+            from dpm4d_torch.compat.pose_release import save_model  # deferred: scipy, for model.mat only
         except ImportError:
             save_model = None
             self.info("compat.pose_release.save_model is not available: model.mat not written")
@@ -100,8 +101,6 @@ class _Checkpoints:
             self.pictures()
 
     def pictures(self) -> None:
-        from dpm4d_torch.training.visualize import save_image, templates_picture, tree_picture
-
         m = self.mixture
         p, t = m.num_parts, m.num_types
         f = m.filters.detach().cpu().to(torch.float64)[m.filter_index.cpu()]  # (P, T, C, fs, fs)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import torch
 
 from dpm4d_torch.training.positives import box_size_from_joints, flip_example, occlude_lower_body, warp_crop
+from dpm4d_torch.config import resolve_path
+from dpm4d_torch.features.pyramid import feature_pyramid
 
 
 def _published_mixture(path: str):
     """The :class:`MixtureOfParts` of a pose-release ``.mat`` (``shared:`` paths allowed)."""
-    from dpm4d_torch.compat.pose_release import load_model
-    from dpm4d_torch.config import resolve_path
+    from dpm4d_torch.compat.pose_release import load_model  # deferred: scipy (compat.pose_release), for .mat models only
 
     m = load_model(str(resolve_path(path)))
     return getattr(m, "mixture", m)
@@ -84,8 +85,6 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
 
 
 def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interval: int, pad: int, dtype, device):
-    from dpm4d_torch.features.pyramid import feature_pyramid
-
     rgb = rgb_u8.to(device=device, dtype=dtype)
     dep = depth.to(device=device, dtype=dtype) if (depth is not None and backbone.uses_depth) else None
     with torch.no_grad():

@@ -2,25 +2,23 @@
 
 from __future__ import annotations
 
-import logging
 import os
 from pathlib import Path
 
 import torch
 
-from dpm4d_torch.data.negatives import NegativePhotos
+from dpm4d_torch.data.negatives import NegativeFrames, NegativePhotos
 from dpm4d_torch.segmentation import segment_depth  # Algorithm 1's own line 8
 from dpm4d_torch.training.run.config import _instantiate
+from dpm4d_torch.config import resolve_path
+from dpm4d_torch.data.synthetic import empty_rooms, ensure_dataset
 
-logger = logging.getLogger(__package__)  # the trainer's messages keep the name dpm4d_torch.training.run
 
 
 def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
     data = cfg["data"]
     root = Path(os.path.expanduser(str(data["root"])))
     if data.get("generate"):
-        from dpm4d_torch.data.synthetic import ensure_dataset
-
         ensure_dataset(root, **data["generate"])
     if not root.is_dir():
         raise ValueError(f"data.root: no such folder: {root}")
@@ -74,17 +72,10 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
     return frames
 
 
-def _negative_frames(root: Path, segmenter, dtype, limit: int | None, info=logger.info, background: float = 0.0) -> list[dict]:
+def _negative_frames(root: Path, segmenter, dtype, limit: int | None, background: float = 0.0) -> list[dict]:
     folder = root / "negatives"
     if not folder.is_dir():
         return []
-    try:
-        from dpm4d_torch.data.negatives import NegativeFrames
-    except ImportError:
-        info(f"dpm4d_torch.data.negatives.NegativeFrames is not available: {folder} NOT used "
-             "(negatives from the background of positive frames only)")
-        return []
-
     nf = NegativeFrames(root)
     out = []
     for i in _even_subset(len(nf), limit):
@@ -116,8 +107,6 @@ def _off_the_person(d: dict, boxes: torch.Tensor, exclude: torch.Tensor, keep: i
 
 def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> list[dict]:
     """Person-free rooms of the synthetic generator (its default settings) as negative frames."""
-    from dpm4d_torch.data.synthetic import empty_rooms
-
     out = []
     for it in empty_rooms(count, seed=0):
         depth = it["depth"].to(dtype)
@@ -136,7 +125,6 @@ def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype)
     if uses_depth:
         raise ValueError(f"train.negatives.photos: {folder}: photos have no depth; the features use it "
                          "(an RGB model takes them, e.g. model=dpm26_rgb features=hog)")
-    from dpm4d_torch.config import resolve_path
 
     photos = NegativePhotos(resolve_path(str(folder)), max_side=int(max_side))
     return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in (photos[i] for i in range(len(photos)))]

@@ -17,6 +17,7 @@ from dpm4d_torch.training.positives import label_placement
 from dpm4d_torch.training.rigid import train_rigid_templates
 from dpm4d_torch.training.run.frames import _overlaps
 from dpm4d_torch.training.run.crops import _published_mixture, published_parts
+from dpm4d_torch.model.skeleton import load_skeleton
 
 
 class _Stage1:
@@ -102,8 +103,6 @@ class _Stage1:
         ``sgd.prior`` auto or init the regulariser is then ``½‖w − w₀‖²`` with ``w₀`` these
         RGB templates (the rest: 0), so stage 2 keeps them where the data do not object.
         """
-        from dpm4d_torch.model.skeleton import load_skeleton
-
         pub = _published_mixture(path)
         rgb = self.mixture.groups.get("rgb")
         if rgb is None:

@@ -44,6 +44,8 @@ from dpm4d_torch.training.run.crops import _placed_joints, _positive_crops, _pyr
 from dpm4d_torch.training.run.stage1 import _Stage1
 from dpm4d_torch.training.run.stage2 import _Stage2, _config_hash, _root_groups, _root_max
 from dpm4d_torch.training.run.checkpoints import _Checkpoints
+from dpm4d_torch.model.dpm import MixtureOfParts
+from dpm4d_torch.model.skeleton import load_skeleton
 
 logger = logging.getLogger(__package__)  # the trainer's messages keep the name dpm4d_torch.training.run
 
@@ -82,7 +84,6 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
     # ---------------------------------------------------------------- set-up
     def setup(self) -> None:
         cfg, tc = self.cfg, self.tc
-        from dpm4d_torch.model.skeleton import load_skeleton
 
         mc = cfg["model"]
         self.skeleton = load_skeleton(mc["skeleton"])
@@ -128,7 +129,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if bool(nc.get("segmented", True)) else None
-        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), self.info, bg)
+        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), bg)
         rooms = generated_room_count(nc.get("generated_rooms", 0), bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
@@ -225,8 +226,6 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         if tc.get("init_from"):
             self.from_published(str(tc["init_from"]))  # also on resume: its weights are the prior's centre
         if saved is not None:
-            from dpm4d_torch.model.dpm import MixtureOfParts  # noqa: F401  (the state holds its tensors)
-
             self.types_all = saved["pos_types"]
             if self.types_all is not None:
                 self.pos_types = self.types_all[self.pos_index]
@@ -449,8 +448,6 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                                 groups=groups.to(self.device), extra_hinge=extra, centres=centres)
 
     def _mixture_from_state(self, saved: dict):
-        from dpm4d_torch.model.dpm import MixtureOfParts
-
         st, cf = saved["mixture"], saved["mixture_config"]
         m = MixtureOfParts(cf["parents"], st["filters"], st["biases"], st["springs"], st["anchors"], st["filter_index"],
                            st["root_bias_index"], st["bias_index"], st["def_index"], sbin=cf["sbin"], interval=cf["interval"],
