@@ -353,6 +353,21 @@ def setting_device(value: object, key: str) -> str:
     return s
 
 
+def resolve_device(value: object, key: str) -> torch.device:
+    """The ``torch.device`` of a device setting (:func:`setting_device`'s checks first, so that a
+    bad name, or ``cuda`` on a machine without CUDA, is a ``ConfigError`` naming ``key`` before
+    any work); ``auto`` is ``cuda`` where CUDA is available, else ``cpu``.
+
+    Example:
+        >>> resolve_device("cpu", "--device")
+        device(type='cpu')
+    """
+    s = setting_device(value, key)
+    if s == "auto":
+        s = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device(s)
+
+
 def _nearest_existing(p: Path) -> Path:
     q = p
     while not q.exists() and q != q.parent:

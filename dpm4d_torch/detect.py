@@ -2,7 +2,7 @@
 
     python -m dpm4d_torch.detect MODEL IMAGE... --out OUT.json [--overlay DIR]
         [--depth DEPTH... [--depth-scale S]] [--thresh T] [--dtype float32|float64]
-        [--max-pixels N [--downscale]]
+        [--device cpu|cuda|cuda:N|auto] [--max-pixels N [--downscale]]
 
 MODEL is a published pose-release ``.mat`` (v1.3/v1.4) or a project checkpoint (``.pt``,
 :func:`dpm4d_torch.model.checkpoint.save_checkpoint`). RGB-D models need ``--depth``, one
@@ -44,6 +44,7 @@ from dpm4d_torch._validation import (
     check_depth_units,
     check_output_dir,
     check_output_file,
+    resolve_device,
     setting_int,
     setting_number,
 )
@@ -268,6 +269,7 @@ def _check_args(args) -> dict:
     if not args.images:
         raise ConfigError("IMAGE: give at least one image")
     thresh = setting_number(args.thresh, "--thresh", optional=True)
+    device = resolve_device(getattr(args, "device", "cpu"), "--device")
     support = setting_number(getattr(args, "depth_support", 0.5), "--depth-support", low=0, high=1)
     max_pixels = setting_int(getattr(args, "max_pixels", DEFAULT_MAX_PIXELS), "--max-pixels", minimum=1)
     scale = getattr(args, "depth_scale", None)
@@ -303,7 +305,7 @@ def _check_args(args) -> dict:
     for d in args.depth or []:
         if not Path(d).is_file():
             raise ValueError(f"--depth: no such file: {d}")
-    return {"thresh": thresh, "depth_support": support, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
+    return {"thresh": thresh, "device": device, "depth_support": support, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
             "names": names}
 
 
@@ -329,7 +331,8 @@ def run(args) -> dict:
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
     checked = _check_args(args)
     est = load_estimator(args.model, argument="MODEL")[0]
-    est = est.to(dtype)
+    device = checked["device"]
+    est = est.to(device=device, dtype=dtype)
     est.depth_support = checked["depth_support"]
     if est.uses_depth and not args.depth:
         raise ValueError("--depth: this model uses depth (RGB-D); give one depth image per image (millimetres, "
@@ -362,8 +365,8 @@ def run(args) -> dict:
         if min(dh, dw) < min_side:
             raise ValueError(f"IMAGE: {img_path} is {dh} x {dw}{' after --downscale' if det_im is not im else ''}; the model "
                              f"needs at least {min_side} pixels on the short side")
-        rgb = torch.from_numpy(np.ascontiguousarray(det_im)).permute(2, 0, 1)[None].to(dtype)
-        depth = torch.from_numpy(depth_np)[None, None].to(dtype) if depth_np is not None else None
+        rgb = torch.from_numpy(np.ascontiguousarray(det_im)).permute(2, 0, 1)[None].to(device=device, dtype=dtype)
+        depth = torch.from_numpy(depth_np)[None, None].to(device=device, dtype=dtype) if depth_np is not None else None
         dets = est.detect(rgb, depth, thresh)[0]
         sx, sy = w / dw, h / dh
         rec = []
@@ -427,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--downscale", action="store_true",
                     help="detect on a copy of a larger image shrunk to --max-pixels (results in its own pixels)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--device", default="cpu",
+                    help="where the model runs: cpu (default), cuda, cuda:N, or auto (cuda when there is one); "
+                         "CUDA runs the tensor code (the C kernels are CPU only), same detections to rounding")
     ap.add_argument("--compile", action="store_true",
                     help="fuse the message-passing loops with torch.compile where the C kernel does not run (it is "
                          "the default on CPU; DPM4D_NATIVE=0 turns it off): same output, compiling takes 10-35 s; "

@@ -18,6 +18,18 @@ from dpm4d_torch.paths import pose_release_dir, shared_dir
 os.environ["DPM4D_COMPILE"] = "0"
 
 
+#: The devices the device-parametrised tests run on: CPU always, CUDA where there is one (the
+#: CUDA cases run the tensor code, the C kernels being CPU only) and skipped with the reason here.
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device here (torch.cuda.is_available() is False)")
+DEVICES = ["cpu", pytest.param("cuda", marks=CUDA)]
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> torch.device:
+    """Each test taking ``device`` runs once per entry of :data:`DEVICES`."""
+    return torch.device(request.param)
+
+
 @pytest.fixture(scope="session")
 def shared() -> Path:
     p = shared_dir()

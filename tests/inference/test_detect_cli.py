@@ -82,3 +82,50 @@ def test_compile_flag_switches_the_kernels_on(tmp_path, buffy, pose_release, mon
     assert main([str(buffy), str(img), "--out", str(tmp_path / "b.json")]) == 0
     assert calls == [True]
     assert (tmp_path / "a.json").read_text() == (tmp_path / "b.json").read_text()
+
+
+class TestDevice:
+    """--device: passed through to the model and the images; a bad name or CUDA without CUDA
+    refused naming the option before the model is loaded."""
+
+    def test_cpu_is_the_default(self, tmp_path, buffy, pose_release):
+        img = pose_release / "v1.4" / "images" / "im0111.jpg"
+        a, b = tmp_path / "a.json", tmp_path / "b.json"
+        assert main([str(buffy), str(img), "--out", str(a), "--thresh", "-1.5"]) == 0
+        assert main([str(buffy), str(img), "--out", str(b), "--thresh", "-1.5", "--device", "cpu"]) == 0
+        assert a.read_bytes() == b.read_bytes()
+
+    @pytest.mark.parametrize("value, message", [
+        ("gpu0", "--device: expected cpu, auto, cuda or cuda:N, got 'gpu0'"),
+        ("cuda:99", "--device: cuda:99 was asked for, but"),
+    ])
+    def test_bad_device_before_loading(self, tmp_path, buffy, pose_release, capsys, monkeypatch, value, message):
+        import dpm4d_torch.detect as detect
+
+        monkeypatch.setattr(detect, "load_estimator", lambda *a, **k: pytest.fail("the model was loaded"))
+        img = pose_release / "v1.4" / "images" / "im0111.jpg"
+        assert main([str(buffy), str(img), "--out", str(tmp_path / "o.json"), "--device", value]) == 2
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / "o.json").exists()
+
+    def test_cuda_without_cuda(self, tmp_path, buffy, pose_release, capsys):
+        import torch
+
+        if torch.cuda.is_available():
+            pytest.skip("this machine has CUDA")
+        img = pose_release / "v1.4" / "images" / "im0111.jpg"
+        assert main([str(buffy), str(img), "--out", str(tmp_path / "o.json"), "--device", "cuda"]) == 2
+        assert "--device: cuda was asked for, but CUDA is not available here" in capsys.readouterr().err
+
+    def test_same_detections_on_every_device(self, tmp_path, buffy, pose_release, device):
+        img = pose_release / "v1.4" / "images" / "im0111.jpg"
+        a, b = tmp_path / "cpu.json", tmp_path / "dev.json"
+        args = [str(buffy), str(img), "--thresh", "-1.5", "--dtype", "float64"]
+        assert main(args + ["--out", str(a)]) == 0
+        assert main(args + ["--out", str(b), "--device", str(device)]) == 0
+        da, db = (json.loads(p.read_text())["images"][0]["detections"] for p in (a, b))
+        assert len(da) == len(db) >= 1
+        for x, y in zip(da, db):
+            assert x["types"] == y["types"] and x["level"] == y["level"]
+            assert np.allclose(x["boxes"], y["boxes"], rtol=0, atol=1e-9)
+            assert abs(x["score"] - y["score"]) < 1e-9
