@@ -24,7 +24,7 @@ pixels 0-based with x right and y down, 3-D points in millimetres in the RGB cam
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Protocol, Sequence
 
 import torch
@@ -72,6 +72,7 @@ class FramePoses:
     Attributes:
         joints_2d: ``(B, J, 2)`` float, the best detection's dataset joints, RGB pixels
             (0-based, x right, y down); NaN where nothing was detected or a joint is unknown.
+            Every tensor is on the device of the frames given (:meth:`to` moves them).
         joints_3d: ``(B, J, 3)`` float millimetres in the RGB camera frame (x right, y down,
             z forward), or ``None`` without a lifter; NaN where the depth gives nothing.
         scores: ``(B,)`` float64, the best detection's score (eq. 2), ``-inf`` without one.
@@ -103,6 +104,22 @@ class FramePoses:
     candidates_3d: list[torch.Tensor] | None = None
     candidate_boxes: list[torch.Tensor] | None = None
 
+    def to(self, device: torch.device | str) -> "FramePoses":
+        """The same poses with every tensor on ``device`` (extras' tensors too)."""
+        return FramePoses(**{f.name: _moved(getattr(self, f.name), torch.device(device)) for f in fields(self)})
+
+
+def _moved(v: Any, device: torch.device) -> Any:
+    if isinstance(v, torch.Tensor):
+        return v.to(device)
+    if isinstance(v, dict):
+        return {k: _moved(x, device) for k, x in v.items()}
+    if isinstance(v, tuple) and hasattr(v, "_fields"):  # a named tuple
+        return type(v)(*(_moved(x, device) for x in v))
+    if isinstance(v, (list, tuple)):
+        return type(v)(_moved(x, device) for x in v)
+    return v
+
 
 def segment_depth(
     depth: torch.Tensor, segmenter: Callable[[torch.Tensor], torch.Tensor]
@@ -123,8 +140,8 @@ def segment_depth(
     mask = check_tensor(mask, "segmenter(depth)", ["B", 1, "H", "W"])
     if tuple(mask.shape) != tuple(depth.shape):
         raise ValueError(f"segmenter(depth): mask shape {tuple(mask.shape)} differs from depth {tuple(depth.shape)}")
-    mask = mask.to(torch.bool)
-    return torch.where(mask, depth, torch.zeros((), dtype=depth.dtype)), mask
+    mask = mask.to(device=depth.device, dtype=torch.bool)
+    return torch.where(mask, depth, torch.zeros((), dtype=depth.dtype, device=depth.device)), mask
 
 
 def align_depth(depth: torch.Tensor, rig: Any, out_size: tuple[int, int]) -> torch.Tensor:
@@ -234,7 +251,7 @@ def estimate_poses(
         depth = check_depth(depth, "depth")
         if depth.shape[0] != B:
             raise ValueError(f"depth: batch size {depth.shape[0]} differs from rgb's {B}")
-        depth = depth.to(rgb.dtype)
+        depth = depth.to(device=rgb.device, dtype=rgb.dtype)
         if segmenter is not None:
             depth, mask = segment_depth(depth, segmenter)
         depth = align_depth(depth, rig, (H, W))
@@ -250,38 +267,39 @@ def estimate_poses(
 
     P = int(skeleton.num_parts)
     J = int(skeleton.to_joints[target].shape[0])
+    dev = rgb.device
     cand_parts: list[torch.Tensor] = []
     cand_scores: list[torch.Tensor] = []
     cand_boxes: list[torch.Tensor] | None = []
     for frame in dets:
         frame = sorted(frame, key=lambda d: -float(d.score))
         if frame:
-            parts = torch.stack([torch.as_tensor(d.joints).to(rgb.dtype) for d in frame])
+            parts = torch.stack([torch.as_tensor(d.joints).to(device=dev, dtype=rgb.dtype) for d in frame])
             if parts.shape[1:] != (P, 2):
                 raise ValueError(f"estimator.detect: detections with {tuple(parts.shape[1:])} joints, skeleton {skeleton.name!r} has P = {P}")
         else:
-            parts = torch.zeros((0, P, 2), dtype=rgb.dtype)
+            parts = torch.zeros((0, P, 2), dtype=rgb.dtype, device=dev)
         cand_parts.append(parts)
-        cand_scores.append(torch.tensor([float(d.score) for d in frame], dtype=torch.float64))
+        cand_scores.append(torch.tensor([float(d.score) for d in frame], dtype=torch.float64, device=dev))
         if cand_boxes is not None:
-            cand_boxes = _append_boxes(cand_boxes, frame)
+            cand_boxes = _append_boxes(cand_boxes, frame, dev)
     candidates = [joints_from_detections(skeleton, p, target) for p in cand_parts]
 
     nan = float("nan")
-    parts_2d = torch.full((B, P, 2), nan, dtype=rgb.dtype)
+    parts_2d = torch.full((B, P, 2), nan, dtype=rgb.dtype, device=dev)
     for b, p in enumerate(cand_parts):
         if p.shape[0]:
             parts_2d[b] = p[0]
     scores = torch.tensor(
-        [float(s[0]) if s.numel() else float("-inf") for s in cand_scores], dtype=torch.float64
+        [float(s[0]) if s.numel() else float("-inf") for s in cand_scores], dtype=torch.float64, device=dev
     )
 
     joints_3d = None
     candidates_3d = None
     extras: list[Any] = [None] * B
     if lifter is not None and depth is not None and rig is not None:
-        joints_3d = torch.full((B, J, 3), nan, dtype=rgb.dtype)
-        candidates_3d = [torch.full((c.shape[0], J, 3), nan, dtype=rgb.dtype) for c in candidates]
+        joints_3d = torch.full((B, J, 3), nan, dtype=rgb.dtype, device=dev)
+        candidates_3d = [torch.full((c.shape[0], J, 3), nan, dtype=rgb.dtype, device=dev) for c in candidates]
         # lift the best `lift_candidates` detections of every frame in one batched call
         flat, owner, rows = [], [], []
         for b, c in enumerate(candidates):
@@ -292,19 +310,19 @@ def estimate_poses(
                 rows.extend(range(k))
         if flat:
             j2 = torch.cat(flat)
-            owner_t = torch.tensor(owner)
+            owner_t = torch.tensor(owner, device=dev)
             kw = {}
             if sequence is not None and getattr(lifter, "accepts_sequence", False):
                 kw["sequence"] = [sequence[b] if r == 0 else None for b, r in zip(owner, rows)]
             j3, j2_filled, ex = _lift(lifter, j2, depth[owner_t], rig.rgb, **kw)
             for n, (b, r) in enumerate(zip(owner, rows)):
-                candidates[b][r] = j2_filled[n].to(rgb.dtype)
-                candidates_3d[b][r] = j3[n].to(rgb.dtype)
+                candidates[b][r] = j2_filled[n].to(device=dev, dtype=rgb.dtype)
+                candidates_3d[b][r] = j3[n].to(device=dev, dtype=rgb.dtype)
                 if r == 0:
-                    joints_3d[b] = j3[n].to(rgb.dtype)
+                    joints_3d[b] = j3[n].to(device=dev, dtype=rgb.dtype)
                     extras[b] = _select_extra(ex, n)
     joints_2d = torch.stack(
-        [c[0] if c.shape[0] else torch.full((J, 2), nan, dtype=rgb.dtype) for c in candidates]
+        [c[0] if c.shape[0] else torch.full((J, 2), nan, dtype=rgb.dtype, device=dev) for c in candidates]
     )
     return FramePoses(
         joints_2d=joints_2d,
@@ -321,7 +339,8 @@ def estimate_poses(
     )
 
 
-def _append_boxes(boxes: list[torch.Tensor], frame: Sequence[Any]) -> list[torch.Tensor] | None:
+def _append_boxes(boxes: list[torch.Tensor], frame: Sequence[Any],
+                  device: torch.device | None = None) -> list[torch.Tensor] | None:
     """``boxes`` with this frame's ``(D, 4)`` detection boxes (union of the part boxes)
     appended; ``None`` when a detection has no ``(P, 4)`` part boxes."""
     rows = []
@@ -329,9 +348,9 @@ def _append_boxes(boxes: list[torch.Tensor], frame: Sequence[Any]) -> list[torch
         b = getattr(d, "boxes", None)
         if not isinstance(b, torch.Tensor) or b.dim() != 2 or b.shape[-1] != 4 or b.shape[0] == 0:
             return None
-        b = b.to(torch.float64)
+        b = b.to(device=device, dtype=torch.float64)
         rows.append(torch.cat([b[:, :2].amin(0), b[:, 2:].amax(0)]))
-    boxes.append(torch.stack(rows) if rows else torch.zeros((0, 4), dtype=torch.float64))
+    boxes.append(torch.stack(rows) if rows else torch.zeros((0, 4), dtype=torch.float64, device=device))
     return boxes
 
 
@@ -348,7 +367,7 @@ def joints_from_detections(skeleton: Any, parts: torch.Tensor, target: str = "ca
     """
     J = int(skeleton.to_joints[target].shape[0])
     if parts.shape[0] == 0:
-        return torch.zeros((0, J, parts.shape[-1]), dtype=parts.dtype)
+        return torch.zeros((0, J, parts.shape[-1]), dtype=parts.dtype, device=parts.device)
     return skeleton.joints_from_parts(parts, target=target)
 
 

@@ -203,3 +203,85 @@ def test_joints_from_detections_empty():
     sk = load_skeleton("dpm10")
     out = joints_from_detections(sk, torch.zeros((0, 10, 2)))
     assert out.shape == (0, 15, 2)
+
+
+# --------------------------------------------------------------------------------------
+# devices: Algorithm 1 on the frames' device (CUDA runs the tensor code; MSER runs on the CPU
+# and hands its mask back on the depth's device)
+
+
+@pytest.fixture(scope="module")
+def rgbd_frame():
+    """One synthetic 320x240 RGB-D frame of the unregistered rig (so that registration runs) and
+    a random (seeded) 10-part RGB-D estimator that keeps every root location (NMS then keeps a few)."""
+    from dpm4d_torch.benchmarks.pipeline import _random_estimator
+    from dpm4d_torch.data import synthetic as S
+
+    cfg = S.load_generator_config()
+    rig = S.make_rig(unregistered=True, config=cfg)
+    act = list(cfg["generator"]["activities"])[0]
+    vid = S.generate_video(S.make_subject(1, 0, cfg), act, 1, torch.Generator().manual_seed(0), rig, cfg)
+    rgb, depth = vid.rgb[:1].to(torch.float64), vid.depth[:1].to(torch.float64)
+
+    def estimator(device):
+        est = _random_estimator("dpm10", "hog_rgbd", 0).to(device=device, dtype=torch.float64)
+        est.mixture.thresh = -1e9  # every root location, NMS keeps the best few
+        return est
+
+    return rgb, depth, rig, estimator
+
+
+def _run_pipeline(rgbd_frame, device):
+    import functools
+
+    from dpm4d_torch.kinematics.lifting import make_lifter
+    from dpm4d_torch.segmentation.mser import foreground_mask
+
+    rgb, depth, rig, est = rgbd_frame
+    est = est(device)
+    seg = functools.partial(foreground_mask, camera=rig.depth)
+    return estimate_poses(est, rgb.to(device), depth.to(device), load_skeleton("dpm10"), rig=rig, segmenter=seg,
+                          lifter=make_lifter(), lift_candidates=2)
+
+
+def _tensors(poses):
+    out = []
+    for v in vars(poses).values():
+        stack = [v]
+        while stack:
+            x = stack.pop()
+            if isinstance(x, torch.Tensor):
+                out.append(x)
+            elif isinstance(x, dict):
+                stack.extend(x.values())
+            elif isinstance(x, (list, tuple)):
+                stack.extend(x)
+    return out
+
+
+class TestDevice:
+    def test_every_result_on_the_frames_device(self, rgbd_frame, device):
+        poses = _run_pipeline(rgbd_frame, device)
+        ts = _tensors(poses)
+        assert len(ts) > 10 and all(t.device.type == device.type for t in ts)
+        assert poses.joints_3d is not None and torch.isfinite(poses.joints_3d).any()
+        assert poses.mask is not None and poses.mask.any()
+
+    def test_same_poses_as_on_the_cpu(self, rgbd_frame, device):
+        cpu = _run_pipeline(rgbd_frame, torch.device("cpu"))
+        got = _run_pipeline(rgbd_frame, device).to("cpu")
+        assert torch.equal(got.mask, cpu.mask)
+        torch.testing.assert_close(got.depth, cpu.depth, rtol=0, atol=1e-9)
+        torch.testing.assert_close(got.scores, cpu.scores, rtol=0, atol=1e-8)
+        torch.testing.assert_close(got.joints_2d, cpu.joints_2d, rtol=0, atol=1e-8, equal_nan=True)
+        torch.testing.assert_close(got.joints_3d, cpu.joints_3d, rtol=0, atol=1e-6, equal_nan=True)
+
+    def test_frame_poses_to(self, rgbd_frame):
+        poses = _run_pipeline(rgbd_frame, torch.device("cpu"))
+        moved = poses.to("cpu")
+        torch.testing.assert_close(moved.joints_2d, poses.joints_2d, rtol=0, atol=0, equal_nan=True)
+        assert moved.extras[0].keys() == poses.extras[0].keys() and moved.extras[0]["reasons"] == poses.extras[0]["reasons"]
+        for a, b in zip(moved.candidates, poses.candidates):
+            torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True)
+        with pytest.raises(RuntimeError):
+            poses.to("not-a-device")
