@@ -3,6 +3,7 @@
     python -m dpm4d_torch.predict MODEL (--cad60 ROOT [--subjects K ...] | --pairs LIST.txt
         | --images IMAGE ...) --out FILE.jsonl [--skeletons DIR] [--camera camera.json]
         [--depth-scale S] [--thresh T] [--no-segmentation] [--batch-size N] [--dtype float32|float64]
+        [--device cpu|cuda|cuda:N|auto]
 
 MODEL is a ``model.pt`` of ``train.py`` or a published pose-release ``.mat``
 (:func:`dpm4d_torch.model.loading.load_estimator`). The frames:
@@ -188,6 +189,7 @@ def predict_frames(
     lifter: Any = None,
     thresh: float | None = None,
     dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
     batch_size: int = 4,
     lift_candidates: int = 1,
     sequences: bool = False,
@@ -205,6 +207,8 @@ def predict_frames(
         segmenter, lifter: line 8 and lines 11-12 (``None``: skipped).
         thresh: detection threshold (``None``: the model's).
         dtype: what the images are given to the model in.
+        device: where the frames are given to the model (``None``: the CPU, where the frames
+            are read); the estimator must be there already.
         batch_size: frames per detect() call (equal-size frames are batched).
         lift_candidates: detections per frame lifted to 3-D.
         sequences: pass ``(subject, video)`` keys to the lifter (temporal smoothing; the
@@ -235,17 +239,25 @@ def predict_frames(
     with tqdm(total=len(frames), unit="frame", desc="predict", disable=not progress) as bar:
         for group in loader:
             for batch in group:
-                rgb = batch["rgb"].to(dtype)
-                depth = batch["depth"].to(dtype) if batch.get("depth") is not None else None
+                rgb = batch["rgb"].to(device=device, dtype=dtype)
+                depth = batch["depth"].to(device=device, dtype=dtype) if batch.get("depth") is not None else None
                 seq = _sequence_keys(batch, rgb.shape[0]) if sequences else None
                 t0 = time.perf_counter()
                 poses = pipeline(rgb, depth, sequence=seq)
+                if device is not None:
+                    _synchronize(rgb.device)  # the seconds include the device's queued work
+                    poses = poses.to("cpu")
                 seconds += time.perf_counter() - t0
                 records.extend(frame_records(batch, poses, names=names, offset=offset, available=available))
                 bar.update(rgb.shape[0])
             offset += sum(len(b["index"]) for b in group)
     records.sort(key=lambda r: r["index"])  # frames of other sizes were batched apart
     return records, seconds
+
+
+def _synchronize(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 # --------------------------------------------------------------------------------------
@@ -383,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lift-candidates", type=int, default=1, help="detections per frame lifted to 3-D (default 1)")
     ap.add_argument("--batch-size", type=int, default=4, help="frames per detector call (default 4)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--device", default="cpu",
+                    help="where the model runs: cpu (default), cuda, cuda:N, or auto (cuda when there is one); "
+                         "CUDA runs the tensor code (the C kernels are CPU only), MSER stays on the CPU")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -394,8 +409,11 @@ def _cad60_subjects(root: Path) -> list[int]:
     return ks
 
 
-def _check_args(args: argparse.Namespace) -> None:
-    """Everything the arguments alone decide, before any file is read."""
+def _check_args(args: argparse.Namespace) -> torch.device:
+    """Everything the arguments alone decide, before any file is read; returns ``--device``'s device."""
+    from dpm4d_torch._validation import resolve_device
+
+    device = resolve_device(getattr(args, "device", "cpu"), "--device")
     out = Path(args.out)
     if out.exists():
         raise ValueError(f"--out: {out} exists; not overwriting it")
@@ -419,6 +437,7 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--batch-size: expected at least 1, got {args.batch_size}")
     if args.lift_candidates < 1:
         raise ValueError(f"--lift-candidates: expected at least 1, got {args.lift_candidates}")
+    return device
 
 
 def _frames(args: argparse.Namespace) -> tuple[Any, Any, bool]:
@@ -452,7 +471,7 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     from dpm4d_torch.model.skeleton import load_joint_set
     from dpm4d_torch.paths import CONFIG_DIR
 
-    _check_args(args)
+    device = _check_args(args)
     frames, rig, sequences = _frames(args)
     with_depth = rig is not None
     if args.dtype not in ("float32", "float64"):
@@ -466,7 +485,7 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     if rig is not None and min(rig.rgb.width, rig.rgb.height) < min_side:
         raise ValueError(f"the frames are {rig.rgb.width} x {rig.rgb.height}; the model needs at least {min_side} "
                          "pixels on the short side")
-    est = est.to(dtype).eval()
+    est = est.to(device=device, dtype=dtype).eval()
     seg_cfg = yaml.safe_load((CONFIG_DIR / "segmentation" / "mser.yaml").read_text())
     seg_cfg["test"] = with_depth and not args.no_segmentation
     eval_defaults = yaml.safe_load((CONFIG_DIR / "eval.yaml").read_text())
@@ -477,7 +496,7 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
                 skeleton.name)
     t0 = time.perf_counter()
     records, seconds = predict_frames(est, skeleton, frames, rig=rig, segmenter=segmenter, lifter=lifter,
-                                      thresh=args.thresh, dtype=dtype, batch_size=args.batch_size,
+                                      thresh=args.thresh, dtype=dtype, device=device, batch_size=args.batch_size,
                                       lift_candidates=args.lift_candidates, sequences=sequences,
                                       progress=not args.quiet and len(frames) > 1)
     files = getattr(frames, "frame_files", None)
@@ -487,7 +506,7 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     settings = {"source": {"cad60": args.cad60, "subjects": args.subjects, "pairs": args.pairs,
                            "images": args.images, "camera": args.camera, "depth_scale": args.depth_scale},
                 "thresh": args.thresh, "segmentation": segmenter is not None, "lift_candidates": args.lift_candidates,
-                "dtype": args.dtype, "batch_size": args.batch_size}
+                "dtype": args.dtype, "device": str(device), "batch_size": args.batch_size}
     info = dict(info, uses_depth=uses_depth, parts=int(skeleton.num_parts), segmentation_test=segmenter is not None,
                 lifting=("none" if lifter is None else "depth" if lifter is depth_lifter
                          else "depth + DH inverse kinematics (elbows, knees)"))

@@ -206,3 +206,37 @@ def test_rgb_model_on_images(pose_release, tmp_path):
     assert rec["reasons"][2] == "the model has no part for it"
     assert all((p is None) == (w is not None) for p, w in zip(rec["joints_2d"], rec["reasons"]))
     assert np.isfinite(np.array(rec["box"])).all()
+
+
+class TestDevice:
+    """--device: the model and the frames on the device, the records as on the CPU; a bad
+    device refused naming the option before any frame is read."""
+
+    @pytest.mark.parametrize("value, message", [
+        ("tpu", "--device: expected cpu, auto, cuda or cuda:N, got 'tpu'"),
+        ("cuda:7", "--device: cuda:7 was asked for, but"),
+    ])
+    def test_refused_before_work(self, small_cad60, random_model, tmp_path, capsys, monkeypatch, value, message):
+        monkeypatch.setattr(PR, "_frames", lambda args: pytest.fail("the frames were read"))
+        out = tmp_path / "o.jsonl"
+        assert PR.main([str(random_model), "--cad60", str(small_cad60), "--out", str(out), "--device", value]) == 2
+        assert message in capsys.readouterr().err
+        assert not out.exists()
+
+    def test_records_as_on_the_cpu(self, small_cad60, random_model, tmp_path, device):
+        outs = []
+        for dev in ("cpu", str(device)):
+            out = tmp_path / f"{dev.replace(':', '_')}-{len(outs)}.jsonl"
+            assert PR.main([str(random_model), "--cad60", str(small_cad60), "--out", str(out), "--thresh=-1e9",
+                            "--quiet", "--dtype", "float64", "--device", dev]) == 0
+            outs.append(_records(out))
+        (h0, r0), (h1, r1) = outs
+        assert h1["config"]["predict"]["device"] == str(device)
+        assert len(r0) == len(r1) == 2
+        for a, b in zip(r0, r1):
+            assert a["id"] == b["id"] and len(a["detections"]) == len(b["detections"])
+            for k in ("joints_2d", "joints_3d"):
+                assert [p is None for p in a[k]] == [p is None for p in b[k]]
+                ok = [i for i, p in enumerate(a[k]) if p is not None]
+                assert np.allclose([a[k][i] for i in ok], [b[k][i] for i in ok], rtol=0, atol=1e-6)
+            assert abs(a["score"] - b["score"]) < 1e-8
