@@ -25,3 +25,27 @@ def test_checkpoints_of_the_wrong_kind_name_the_argument(pose_release, tmp_path)
         pipeline._load_trained([str(tmp_path / "missing.pt"), parse])
     with pytest.raises(ValueError, match="RGBD10: checkpoint: no such file"):
         pipeline._load_trained([parse, str(tmp_path / "missing.pt")])
+
+
+@pytest.mark.parametrize("name", ["pipeline", "kinematics", "detect"])
+@pytest.mark.parametrize("value, message", [
+    ("gpu", "--device: expected cpu, auto, cuda or cuda:N, got 'gpu'"),
+    ("cuda:5", "--device: cuda:5 was asked for, but"),
+])
+def test_a_bad_device_is_refused_before_work(capsys, name, value, message):
+    assert bench.main([name, "--device", value]) == 2
+    captured = capsys.readouterr()
+    assert message in captured.err and captured.out == ""
+
+
+def test_kinematics_on_a_device(capsys, device):
+    argv = ["kinematics", "--frames", "8", "--repeats", "1", "--scene", "2", "--videos", "0", "--temporal", "0"]
+    assert bench.main(argv + ["--device", str(device)]) == 0
+    out = capsys.readouterr().out
+    assert f"device {device}" in out and "lifting, 2 synthetic frames" in out
+
+
+def test_pipeline_on_a_device(capsys, device):
+    assert bench.main(["pipeline", "--repeats", "1", "--detections", "3", "--device", str(device)]) == 0
+    out = capsys.readouterr().out
+    assert f"float32 on {device}" in out and "10-part RGB-D" in out

@@ -61,3 +61,31 @@ def select_kernel(name: str, radius=None, dtype=None, num_types: int | None = No
             return f"torch.compile (one-time compile {time.perf_counter() - t0:.1f} s, not in the figures)"
         return "torch.compile unavailable: eager tensor loops"
     return "eager tensor loops"
+
+
+DEVICE_HELP = ("where the timed tensors and models live: cpu (default), cuda, cuda:N or auto (cuda when there is "
+               "one); CUDA runs the tensor code (the C kernels are CPU only) and every timed call ends with "
+               "torch.cuda.synchronize, so the seconds include the device's queued work")
+
+
+def bench_device(value: str):
+    """``--device`` as a ``torch.device`` (``ConfigError`` naming ``--device`` for a bad name or
+    CUDA without CUDA, before any work)."""
+    from dpm4d_torch._validation import resolve_device
+
+    return resolve_device(value, "--device")
+
+
+def synchronized(fn: Callable[[], object], device) -> Callable[[], object]:
+    """``fn`` followed by ``torch.cuda.synchronize(device)`` on a CUDA device (the timers then
+    see the kernels finish, not only their launch); ``fn`` itself elsewhere."""
+    if getattr(device, "type", None) != "cuda":
+        return fn
+    import torch
+
+    def run():
+        out = fn()
+        torch.cuda.synchronize(device)
+        return out
+
+    return run

@@ -1,4 +1,4 @@
-"""Benchmark of detection: ``python -m dpm4d_torch.bench detect [--repeats N] [--dtype D]``.
+"""Benchmark of detection: ``python -m dpm4d_torch.bench detect [--repeats N] [--dtype D] [--device D]``.
 
 The v1.4 PARSE model on the five v1.4 demo images: per-stage medians (pyramid,
 convolution, message passing, backtracking + boxes) and the median per image, float32 by
@@ -11,12 +11,21 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import numpy as np
 import torch
 
-from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, median_seconds, select_kernel
+from dpm4d_torch.benchmarks._timing import (
+    DEVICE_HELP,
+    KERNEL_HELP,
+    KERNELS,
+    bench_device,
+    median_seconds,
+    select_kernel,
+    synchronized,
+)
 
 REFERENCE_SECONDS = {"im0110.jpg": 2.29, "im0111.jpg": 1.95, "im0124.jpg": 2.91}
 
@@ -25,19 +34,23 @@ def _stages(est, rgb, thresh):
     from dpm4d_torch.inference.detect import backtrack, part_boxes, part_responses
     from dpm4d_torch.inference.message_passing import pass_messages
 
+    def now():  # the device's queued work finished (CUDA), then the clock
+        synchronized(lambda: None, rgb.device)()
+        return time.perf_counter()
+
     t = {}
     c0 = time.process_time()
-    t0 = time.perf_counter()
+    t0 = now()
     pyr = est.pyramid(rgb)
-    t1 = time.perf_counter()
+    t1 = now()
     resp, cv = part_responses(est.mixture, pyr.levels)
-    t2 = time.perf_counter()
+    t2 = now()
     trace = pass_messages(est.mixture, resp, cv, radius=est.radius)
-    t3 = time.perf_counter()
+    t3 = now()
     dets = backtrack(est.mixture, trace, cv, thresh)
     for d in dets:
         part_boxes(d["cells"], d["level"], pyr.scales, pyr.padx, pyr.pady, est.mixture.filter_size)
-    t4 = time.perf_counter()
+    t4 = now()
     t.update(pyramid=t1 - t0, convolution=t2 - t1, messages=t3 - t2, backtrack=t4 - t3, total=t4 - t0,
              cpu=time.process_time() - c0)
     return t, trace.stats
@@ -51,7 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
+    ap.add_argument("--device", default="cpu", help=DEVICE_HELP)
     args = ap.parse_args(argv)
+    try:
+        device = bench_device(args.device)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if args.threads:
         torch.set_num_threads(args.threads)
     import cv2
@@ -65,12 +84,12 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     dtype = getattr(torch, args.dtype)
     model = load_model(root / "v1.4" / "PARSE_model.mat")
-    est64 = load_model(root / "v1.4" / "PARSE_model.mat").to_estimator()
-    est = model.to(dtype).to_estimator()
+    est64 = load_model(root / "v1.4" / "PARSE_model.mat").to_estimator().to(device)
+    est = model.to(dtype).to_estimator().to(device)
     est.radius = tuple(int(v) for v in args.radius.split(",")) if "," in args.radius else int(args.radius)
     thresh = -1.0
     names = sorted(p.name for p in (root / "v1.4" / "images").glob("*.jpg"))
-    print(f"v1.4 PARSE, {args.dtype}, radius {args.radius}, torch threads {torch.get_num_threads()}, "
+    print(f"v1.4 PARSE, {args.dtype} on {device}, radius {args.radius}, torch threads {torch.get_num_threads()}, "
           f"medians over {args.repeats} repeats (machine shared: figures as measured; wall seconds per "
           f"stage, 'cpu' = process CPU seconds of the whole detection)")
     print(f"{'image':12s} {'size':>9s} {'pyramid':>8s} {'conv':>8s} {'messages':>8s} {'backtrk':>8s} "
@@ -80,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     with torch.no_grad():
         for n in names:
             im = cv2.imread(str(root / "v1.4" / "images" / n))[:, :, ::-1].copy()
-            rgb = torch.from_numpy(im).permute(2, 0, 1)[None]
+            rgb = torch.from_numpy(im).permute(2, 0, 1)[None].to(device)
             runs = []
             for _ in range(args.repeats):
                 t, stats = _stages(est, rgb.to(dtype), thresh)
@@ -101,8 +120,9 @@ def main(argv: list[str] | None = None) -> int:
               f"speed-up vs the reference's median 2.29 s: {2.29 / med_img:.1f}x)")
         im = cv2.imread(str(root / "v1.4" / "images" / "im0110.jpg"))[:, :, ::-1]
         frame = cv2.resize(np.ascontiguousarray(im), (320, 240), interpolation=cv2.INTER_AREA)
-        batch = torch.from_numpy(frame).permute(2, 0, 1)[None].repeat(8, 1, 1, 1).to(dtype)
-        sec = median_seconds(lambda: est.detect(batch, None, thresh), repeats=args.batch_repeats, warmup=0)
+        batch = torch.from_numpy(frame).permute(2, 0, 1)[None].repeat(8, 1, 1, 1).to(device=device, dtype=dtype)
+        sec = median_seconds(synchronized(lambda: est.detect(batch, None, thresh), device), repeats=args.batch_repeats,
+                             warmup=0)
         print(f"batch of 8 frames 320x240: {sec:.3f} s per batch, {8 / sec:.2f} images/s")
     return 0
 

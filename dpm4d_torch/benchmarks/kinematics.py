@@ -17,11 +17,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import NamedTuple
 
 import torch
 
-from dpm4d_torch.benchmarks._timing import median_seconds
+from dpm4d_torch.benchmarks._timing import DEVICE_HELP, bench_device, median_seconds, synchronized
 
 __all__ = ["Scene", "synthetic_scene", "main"]
 
@@ -96,20 +97,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1,
                     help="torch intra-op threads (default 1: on the shared 2-core machine two threads "
                          "mostly measure contention; 0 leaves torch's default)")
+    ap.add_argument("--device", default="cpu", help=DEVICE_HELP + " (the IK timing and the lifting scene; the "
+                    "generator and temporal checks run on the CPU)")
     args = ap.parse_args(argv)
+    try:
+        device = bench_device(args.device)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if args.threads > 0:
         torch.set_num_threads(args.threads)
 
     from dpm4d_torch.kinematics.dh import _forward_kinematics
     from dpm4d_torch.kinematics.ik import _inverse_kinematics, inverse_kinematics
 
-    print(f"threads: {torch.get_num_threads()}  (machine shared: figures as measured)")
+    print(f"threads: {torch.get_num_threads()}, device {device}  (machine shared: figures as measured)")
     for dtype in (torch.float32, torch.float64):
-        dh, q, T = _ik_inputs(args.frames, dtype)
-        one = torch.ones(q.shape[0], dtype=dtype)
-        t_ik = median_seconds(lambda: _inverse_kinematics(dh, T, one, one, one), repeats=args.repeats)
-        t_pub = median_seconds(lambda: inverse_kinematics(dh, T), repeats=args.repeats)
-        t_fk = median_seconds(lambda: _forward_kinematics(dh, q), repeats=args.repeats)
+        dh, q, T = (t.to(device) for t in _ik_inputs(args.frames, dtype))
+        one = torch.ones(q.shape[0], dtype=dtype, device=device)
+        t_ik = median_seconds(synchronized(lambda: _inverse_kinematics(dh, T, one, one, one), device), repeats=args.repeats)
+        t_pub = median_seconds(synchronized(lambda: inverse_kinematics(dh, T), device), repeats=args.repeats)
+        t_fk = median_seconds(synchronized(lambda: _forward_kinematics(dh, q), device), repeats=args.repeats)
         res = inverse_kinematics(dh, T)
         err = (_forward_kinematics(dh, res.q)[:, 6, :3, 3] - T[:, :3, 3]).norm(dim=-1).max().item()
         print(
@@ -124,16 +132,18 @@ def main(argv: list[str] | None = None) -> int:
 
         sc = synthetic_scene(args.scene, seed=1)
         lj = sc.body.limb_joints
-        j2 = sc.joints_2d.clone()
+        j2 = sc.joints_2d.clone().to(device)
         j2[:, lj[:, 1]] = float("nan")  # a model without elbow/knee parts
+        depth = sc.depth.to(device)
         # the process's first call also imports pytorch_kinematics and builds the body's chains
         t0 = time.perf_counter()
-        lift_pose(j2[:1], sc.depth[:1], sc.camera, sc.body, spec=sc.spec)
+        synchronized(lambda: lift_pose(j2[:1], depth[:1], sc.camera, sc.body, spec=sc.spec), device)()
         cold = time.perf_counter() - t0
-        res = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec)
-        dt = median_seconds(lambda: lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec), repeats=3, warmup=0)
-        e = (res.joints_3d[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
-        e_end = (res.joints_3d[:, lj[:, [0, 2]].flatten()] - sc.joints_3d[:, lj[:, [0, 2]].flatten()]).norm(dim=-1)
+        res = lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec)
+        dt = median_seconds(synchronized(lambda: lift_pose(j2, depth, sc.camera, sc.body, spec=sc.spec), device),
+                            repeats=3, warmup=0)
+        e = (res.joints_3d.cpu()[:, lj[:, 1]] - sc.joints_3d[:, lj[:, 1]]).norm(dim=-1)
+        e_end = (res.joints_3d.cpu()[:, lj[:, [0, 2]].flatten()] - sc.joints_3d[:, lj[:, [0, 2]].flatten()]).norm(dim=-1)
         print(
             f"lifting, {args.scene} synthetic frames (true 2-D ends + rendered depth): elbow/knee error "
             f"median {e.median():.1f} mm, q75 {e.quantile(0.75):.1f}, q90 {e.quantile(0.9):.1f} "

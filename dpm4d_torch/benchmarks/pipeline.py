@@ -34,7 +34,16 @@ import sys
 
 import torch
 
-from dpm4d_torch.benchmarks._timing import KERNEL_HELP, KERNELS, interleaved_seconds, median_seconds, select_kernel
+from dpm4d_torch.benchmarks._timing import (
+    DEVICE_HELP,
+    KERNEL_HELP,
+    KERNELS,
+    bench_device,
+    interleaved_seconds,
+    median_seconds,
+    select_kernel,
+    synchronized,
+)
 
 
 def _frame(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, object]:
@@ -103,10 +112,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="threads of the C kernels of message passing (0: as torch; see inference.native.num_threads)")
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
     ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
+    ap.add_argument("--device", default="cpu", help=DEVICE_HELP)
     ap.add_argument("--checkpoints", nargs=2, metavar=("RGB26", "RGBD10"), default=None,
                     help="trained models to time instead of the random ones: the 26-part RGB model (model.pt or a "
                          "pose-release .mat) and the 10-part RGB-D model.pt")
     args = ap.parse_args(argv)
+    try:
+        device = bench_device(args.device)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     kernel = select_kernel(args.kernel)  # compiled: compiled by each model's untimed first run
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -121,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     from dpm4d_torch.segmentation.mser import MSERSegmenter
 
     rgb64, depth64, rig = _frame()
-    rgb, depth = rgb64.to(dtype), depth64.to(dtype)
+    rgb, depth = rgb64.to(device=device, dtype=dtype), depth64.to(device=device, dtype=dtype)
     H, W = rgb.shape[-2:]
     seg = MSERSegmenter(train=True, test=True)
     trained = _load_trained(args.checkpoints) if args.checkpoints else None
@@ -130,31 +145,35 @@ def main(argv: list[str] | None = None) -> int:
                                                            ("10-part RGB-D", "dpm10", "hog_rgbd", True))):
         segmenter = (lambda d: seg(d, camera=rig.depth)) if rgbd else None
         if trained is None:
-            est = _random_estimator(skeleton, features, seed=7).to(dtype)
+            est = _random_estimator(skeleton, features, seed=7).to(device=device, dtype=dtype)
             # the threshold from the depth the detector will see (segmented for the RGB-D model)
-            seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype)) if rgbd else depth
+            seen = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype, device=device)) if rgbd else depth
             thr = _set_threshold(est, rgb, seen, args.detections)
         else:
-            est = trained[i].to(dtype)
+            est = trained[i].to(device=device, dtype=dtype)
             thr = float(est.mixture.thresh)
         lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
             return estimate_poses(est, rgb, depth, est.skeleton, rig=rig, segmenter=segmenter, lifter=lifter)
 
+        step = synchronized(step, device)
+
         poses = step()
         stages = {}
         if args.breakdown:
             d_in = depth
             if segmenter is not None:
-                stages["MSER"] = median_seconds(lambda: segmenter(depth), repeats=args.repeats, warmup=0)
-                d_in = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype))
-            stages["detect"] = median_seconds(lambda: est.detect(rgb, d_in if est.uses_depth else None),
-                                              repeats=args.repeats, warmup=0)
+                stages["MSER"] = median_seconds(synchronized(lambda: segmenter(depth), device), repeats=args.repeats,
+                                                warmup=0)
+                d_in = torch.where(segmenter(depth), depth, torch.zeros((), dtype=dtype, device=device))
+            stages["detect"] = median_seconds(synchronized(lambda: est.detect(rgb, d_in if est.uses_depth else None),
+                                                           device), repeats=args.repeats, warmup=0)
             if lifter is not None and poses.candidates[0].shape[0]:
                 j2 = poses.candidates[0][:1].clone()
                 j2[:, est.skeleton.joint_available["cad60"].logical_not()] = float("nan")
-                stages["lift"] = median_seconds(lambda: lifter(j2, d_in, rig.rgb), repeats=args.repeats, warmup=0)
+                stages["lift"] = median_seconds(synchronized(lambda: lifter(j2, d_in, rig.rgb), device),
+                                                repeats=args.repeats, warmup=0)
         steps.append(step)
         rows.append((name, len(poses.candidates[0]), thr, lifter is not None, stages))
     # the two pipelines take turns, repeat by repeat: the speed-up is a median of paired ratios
@@ -163,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     ratio = statistics.median(a / b for a, b in zip(*times))
     models = ("untrained, shaped models with random templates" if trained is None
               else f"trained models {args.checkpoints[0]} and {args.checkpoints[1]} at their own thresholds")
-    print(f"pipeline: seconds per {W}x{H} frame, {args.dtype}, torch threads {torch.get_num_threads()}, "
+    print(f"pipeline: seconds per {W}x{H} frame, {args.dtype} on {device}, torch threads {torch.get_num_threads()}, "
           f"kernel threads {native.num_threads()}, "
           f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
     for (name, n, thr, lifted, stages), t in zip(rows, medians):
