@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Union
 
 import torch
+from kornia.geometry import create_meshgrid
 
 from .._validation import broadcast_shape, check_last_dim, check_tensor
 from ..io import atomic_write_json
@@ -240,6 +241,8 @@ Camera = Union[PinholeCamera, AffineProjection]
 
 
 def _pinhole_project(points: torch.Tensor, fx: float, fy: float, cx: float, cy: float) -> torch.Tensor:
+    # Not kornia.geometry.camera.project_points: it rounds x * (1/z) * fx, one ulp off ours in ~12 % of
+    # pixels (which the CAD-60 joints and the lifting keep), and gives finite pixels for z <= 0.
     x, y, z = points.unbind(-1)
     front = z > 0
     zs = torch.where(front, z, torch.ones_like(z))
@@ -250,6 +253,8 @@ def _pinhole_project(points: torch.Tensor, fx: float, fy: float, cx: float, cy: 
 def _pinhole_backproject(
     pixels: torch.Tensor, depth: torch.Tensor, fx: float, fy: float, cx: float, cy: float
 ) -> torch.Tensor:
+    # Not kornia.geometry.camera.unproject_points / depth_to_3d_v2: they round (u - cx) / fx before
+    # the product with z, one ulp off ours in ~22 % of points (registration and lifting keep their bits).
     z = torch.broadcast_to(depth, pixels.shape[:-1])
     x = (pixels[..., 0] - cx) * z / fx
     y = (pixels[..., 1] - cy) * z / fy
@@ -257,10 +262,8 @@ def _pinhole_backproject(
 
 
 def _pixel_grid(h: int, w: int, dtype: torch.dtype, device: torch.device | str | None) -> torch.Tensor:
-    v, u = torch.meshgrid(
-        torch.arange(h, dtype=dtype, device=device), torch.arange(w, dtype=dtype, device=device), indexing="ij"
-    )
-    return torch.stack([u, v], -1)
+    # kornia's pixel grid, (x, y) = (u, v) last: integers, the same bits as an arange meshgrid
+    return create_meshgrid(h, w, normalized_coordinates=False, device=device, dtype=dtype)[0]
 
 
 # --- CAD-60 presets (FORMAT.md "Skeleton (mm) -> 320x240 pixel") ------------------------------

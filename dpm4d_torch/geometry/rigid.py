@@ -86,6 +86,8 @@ def transform_points(transform: torch.Tensor, points: torch.Tensor) -> torch.Ten
 
 
 def _transform_points(transform: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    # Not kornia.geometry.linalg.transform_points: its homogeneous 4x4 product adds t inside the
+    # matrix product (another summation order, last-bit differences) and then divides by w = 1.
     r = transform[..., :3, :3]
     t = transform[..., :3, 3]
     if transform.dim() == 2:

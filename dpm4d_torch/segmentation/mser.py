@@ -244,7 +244,7 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     h, w = depth.shape
     floor = _floor_pixels(depth, cam, s) if s.remove_floor else None
     g = to_gray8(depth, s.near, s.far, floor)
-    if s.median:
+    if s.median:  # not kornia.filters.median_blur: it pads with zeros where OpenCV replicates the border
         g = cv2.medianBlur(g, 3)
     n_pix = h * w
     mser = cv2.MSER_create(delta=s.delta, min_area=max(1, int(s.min_area * n_pix)),
