@@ -37,6 +37,8 @@ eval:
                          # elbows/knees for APK (the paper lifts the final pose only; its tables
                          # have no elbow/knee column). More costs lifting time per frame.
   dtype: float32         # float32 (fast) or float64 (the reference path)
+  device: cpu            # cpu | cuda | cuda:N | auto (cuda when available): where the model runs; CUDA runs
+                         # the tensor code (the C kernels are CPU only), MSER and the metrics stay on the CPU
   compile: null          # true: fuse the message-passing loops with torch.compile (same numbers;
                          # 10-35 s once per run) where the C kernel (inference/native, the default on
                          # CPU; DPM4D_NATIVE=0 turns it off) does not run; null: DPM4D_COMPILE

@@ -280,6 +280,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     setting_int(ev.get("qualitative_frames", 6), "eval.qualitative_frames", minimum=0)
     setting_int(ev.get("seed", 0), "eval.seed")
     setting_choice(str(ev.get("dtype", "float32")), "eval.dtype", _DTYPES)
+    setting_device(ev.get("device", "cpu"), "eval.device")
     for k in ("progress", "pictures"):
         if k in ev:
             setting_bool(ev[k], f"eval.{k}")

@@ -348,3 +348,58 @@ def test_polisphere_fits_draws_what_is_in_3d():
     drawn = (img != 128.0).any(1)  # (2, H, W) pixels the overlay changed
     assert int(drawn[1].sum()) < int(drawn[0].sum())  # the shin and foot spheres are missing
     assert int(drawn[1].sum()) > 0.8 * int(drawn[0].sum())  # the rest of the body is there
+
+
+class _DevicePipeline(GTPipeline):
+    """GTPipeline that records the device of the frames it is given and answers there."""
+
+    def __call__(self, rgb, depth):
+        self.devices = getattr(self, "devices", []) + [rgb.device]
+        return super().__call__(rgb, depth).to(rgb.device)
+
+
+def test_evaluate_on_a_device(device):
+    items = [_item(24, 32, seed=s) for s in range(3)]
+    gt = torch.stack([it["joints_2d"] for it in items]).double()
+    off = torch.full_like(gt, 2.0)
+    batches = [R.collate_frames(items[:2]), R.collate_frames(items[2:])]
+    want = R.evaluate(GTPipeline(gt, off, torch.arange(3.0)), batches, dtype=torch.float64)
+    pipe = _DevicePipeline(gt.to(device), off.to(device), torch.arange(3.0, device=device))
+    got = R.evaluate(pipe, batches, dtype=torch.float64, device=device)
+    assert [d.type for d in pipe.devices] == [device.type] * 2
+    assert got.pred_2d.device.type == "cpu" and got.scores.device.type == "cpu"
+    torch.testing.assert_close(got.pred_2d, want.pred_2d, rtol=0, atol=0)
+    torch.testing.assert_close(got.scores, want.scores, rtol=0, atol=0)
+
+
+def test_evaluate_config_device(tiny_synthetic, tmp_path, device):
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    ds = CAD60Dataset(tiny_synthetic, subjects=[4])
+    gt = torch.stack([ds.skeleton(i)["joints_2d"] for i in range(len(ds))])
+
+    def run(out, **over):
+        est = OracleEstimator(load_skeleton("parse26"), gt, torch.tensor([3.0, 4.0], dtype=torch.float64),
+                              uses_depth=False)
+        cfg = _eval_cfg(tiny_synthetic, pictures=False, **over)
+        return R.evaluate_config(cfg, tmp_path / out, estimator=est, name="dpm", label="DPM").metrics
+
+    want, got = run("default"), run("dev", device=str(device))
+    assert got["config"]["eval"]["device"] == str(device)
+    for key in ("pck@0.1", "apk@0.1", "error_px"):
+        assert got[key] == want[key], key
+
+
+@pytest.mark.parametrize("value, message", [("gpu", "eval.device: expected cpu, auto, cuda or cuda:N, got 'gpu'"),
+                                            ("cuda:9", "eval.device: cuda:9 was asked for, but")])
+def test_evaluate_config_refuses_a_bad_device_first(tiny_synthetic, tmp_path, value, message):
+    class Untouchable:
+        skeleton = None
+
+        def detect(self, *a):
+            pytest.fail("detection ran")
+
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        R.evaluate_config(_eval_cfg(tiny_synthetic, device=value), tmp_path / "out", estimator=Untouchable(), name="x")
+    assert not (tmp_path / "out").exists()

@@ -81,6 +81,8 @@ EVAL_BAD = [
     ("eval.alphas=[]", "eval.alphas: expected a non-empty list of fractions in (0, 1]"),
     ("eval.batch_size=0", "eval.batch_size: expected an integer >= 1, got 0"),
     ("eval.thresh=nan", "eval.thresh: expected a finite number or null, got nan"),
+    ("eval.device=gpu", "eval.device: expected cpu, auto, cuda or cuda:N, got 'gpu'"),
+    ("eval.device=cuda:3", "eval.device: cuda:3 was asked for, but"),
 ]
 
 

@@ -27,6 +27,7 @@ def evaluate(
     batches: Iterable[list[dict] | dict],
     *,
     dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
     keep_frames: Sequence[int] = (),
     progress: bool = False,
     total: int | None = None,
@@ -43,6 +44,8 @@ def evaluate(
         batches: what a ``DataLoader`` with :func:`collate_frames` yields (lists of
             equal-size batches), or single batch dicts.
         dtype: the dtype the images are given to the pipeline in.
+        device: where the images are given to the pipeline (``None``: where the loader made
+            them, the CPU); the poses come back to the CPU for the metrics.
         keep_frames: 0-based frame numbers (in stream order) to keep for the pictures.
         progress: show a tqdm bar.
         total: frames expected (for the bar).
@@ -66,15 +69,19 @@ def evaluate(
         for group in batches:
             group = group if isinstance(group, list) else [group]
             for batch in group:
-                rgb = batch["rgb"].to(dtype)
-                depth = batch["depth"].to(dtype) if batch.get("depth") is not None else None
+                rgb = batch["rgb"].to(device=device, dtype=dtype)
+                depth = batch["depth"].to(device=device, dtype=dtype) if batch.get("depth") is not None else None
                 seq = _sequence_keys(batch, rgb.shape[0])
                 t0 = time.perf_counter()
                 if seq is not None and getattr(pipeline, "accepts_sequence", False):
                     poses = pipeline(rgb, depth, sequence=seq)  # frames in video order: temporal lifting
                 else:
                     poses = pipeline(rgb, depth)
+                if device is not None and rgb.device.type == "cuda":
+                    torch.cuda.synchronize(rgb.device)  # the seconds include the queued kernels
                 seconds += time.perf_counter() - t0
+                if device is not None:
+                    poses = poses.to("cpu")
                 B = rgb.shape[0]
                 if batch.get("joints_2d") is None:
                     raise ValueError("batches: every frame needs ground-truth 'joints_2d' for the evaluation")

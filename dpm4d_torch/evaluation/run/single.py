@@ -10,7 +10,7 @@ from typing import Any, Callable
 
 import torch
 
-from dpm4d_torch._validation import setting_number
+from dpm4d_torch._validation import resolve_device, setting_number
 from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.evaluation.run.config import _plain
@@ -82,6 +82,7 @@ def evaluate_config(
     dtype = _DTYPES.get(str(ev.get("dtype", "float32")))
     if dtype is None:
         raise ValueError(f"eval.dtype: expected float32 or float64, got {ev.get('dtype')!r}")
+    device = resolve_device(ev.get("device", "cpu"), "eval.device")
     torch.manual_seed(int(ev.get("seed", 0)))
     if estimator is None:
         estimator, skeleton, info = load_estimator(ckpt, cfg)
@@ -89,7 +90,7 @@ def evaluate_config(
         skeleton = estimator.skeleton
         info = {"checkpoint": None, "kind": type(estimator).__name__, "skeleton": skeleton.name}
     if hasattr(estimator, "to"):
-        estimator = estimator.to(dtype)
+        estimator = estimator.to(device=device, dtype=dtype)
     if hasattr(estimator, "eval"):
         estimator.eval()
     if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
@@ -122,10 +123,10 @@ def evaluate_config(
     if ev.get("compile") is not None:
         use_compiled(bool(ev.get("compile")))
     mixture = getattr(estimator, "mixture", None)
-    warm_up(getattr(estimator, "radius", None), dtype, num_types=getattr(mixture, "num_types", None))
+    warm_up(getattr(estimator, "radius", None), dtype, device, num_types=getattr(mixture, "num_types", None))
     records: list[dict] = []
     on_batch = _recorder(records, skeleton) if write else None
-    pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames,
+    pred = evaluate(pipeline, loader, dtype=dtype, device=device, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames,
                     on_batch=on_batch)
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
