@@ -342,9 +342,11 @@ def refine_position_ik(
     check_finite(target, "target")
     if not float(damping) > 0:
         raise ValueError(f"damping: expected a positive number of mm, got {damping}")
-    cd = chain.dtype
-    x, t = q.to(cd), target.to(cd)
-    eye = float(damping) ** 2 * torch.eye(3, dtype=cd, device=x.device)
+    # on the chain's own dtype and device (the body's chains are built once, on the CPU): a few
+    # rows of CUDA input go there and back
+    cd, cdev = chain.dtype, chain.device
+    x, t = q.to(device=cdev, dtype=cd), target.to(device=cdev, dtype=cd)
+    eye = float(damping) ** 2 * torch.eye(3, dtype=cd, device=cdev)
     for _ in range(max(int(iterations), 0) + 1):
         J, T = chain.jacobian(x, ret_eef_pose=True)
         e = t - T[:, :3, 3]
@@ -355,4 +357,4 @@ def refine_position_ik(
         Jp = J[:, :3]
         y = torch.linalg.solve(Jp @ Jp.transpose(1, 2) + eye, e.unsqueeze(-1))
         x = torch.where(active.unsqueeze(-1), x + (Jp.transpose(1, 2) @ y).squeeze(-1), x)
-    return x.to(q.dtype), res.to(q.dtype)
+    return x.to(device=q.device, dtype=q.dtype), res.to(device=q.device, dtype=q.dtype)

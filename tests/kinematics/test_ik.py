@@ -228,3 +228,21 @@ def test_refine_position_ik_on_the_chain_jacobian(body):
         refine_position_ik(wrist, start[:, :2], target)
     with pytest.raises(ValueError, match="damping"):
         refine_position_ik(wrist, start, target, damping=0.0)
+
+
+def test_refine_position_ik_on_a_device(body, device):
+    """Inputs on ``device``: the chain (built on the CPU) computes there, the answer comes back on
+    ``device``, equal to the CPU's."""
+    from dpm4d_torch.kinematics.dh import limb_chains, sub_chain
+    from dpm4d_torch.kinematics.ik import refine_position_ik
+
+    dh = body.dh_tables(torch.float64)
+    wrist = sub_chain(limb_chains(dh)[0], "limb0_frame3")
+    gen = torch.Generator().manual_seed(11)
+    q_true = body.sample_q(8, gen)[:, 0, :3]
+    target = forward_kinematics(dh[0], torch.cat([q_true, torch.zeros_like(q_true)], -1))[:, 3, :3, 3]
+    start = q_true + 0.1 * torch.randn(q_true.shape, generator=gen, dtype=torch.float64)
+    want_q, want_res = refine_position_ik(wrist, start, target, iterations=20)
+    q, res = refine_position_ik(wrist, start.to(device), target.to(device), iterations=20)
+    assert q.device.type == device.type and res.device.type == device.type
+    assert torch.equal(q.cpu(), want_q) and torch.equal(res.cpu(), want_res)

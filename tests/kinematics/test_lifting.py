@@ -984,3 +984,18 @@ class TestNoInventedJoints:
         assert res.reasons[0][1].startswith("ok") and "RIGHT_ELBOW projects outside the image" in res.reasons[0][1]
         err = (res.joints_3d[0, E] - sc.joints_3d[0, E]).norm()
         assert err < 80.0
+
+
+def test_lift_pose_on_a_device(device):
+    """The lifting on ``device`` (CUDA: the tensor code, the C kernels being CPU only) gives the
+    CPU's joints, on ``device``."""
+    sc = synthetic_scene(3, seed=4)
+    lj = sc.body.limb_joints
+    j2 = sc.joints_2d.clone()
+    j2[:, lj[:, 1]] = float("nan")
+    want = lift_pose(j2, sc.depth, sc.camera, sc.body, spec=sc.spec)
+    got = lift_pose(j2.to(device), sc.depth.to(device), sc.camera, sc.body, spec=sc.spec)
+    assert got.joints_3d.device.type == device.type and got.q.device.type == device.type
+    torch.testing.assert_close(got.joints_3d.cpu(), want.joints_3d, rtol=0, atol=1e-6, equal_nan=True)
+    torch.testing.assert_close(got.joints_2d.cpu(), want.joints_2d, rtol=0, atol=1e-6, equal_nan=True)
+    assert got.reasons == want.reasons
