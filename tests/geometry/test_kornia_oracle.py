@@ -1,8 +1,9 @@
 """kornia.geometry as an oracle of the camera, registration and rigid code.
 
-The pixel grid is kornia's (the same bits); projection, back-projection and rigid transforms
-keep their own arithmetic (kornia rounds in another order: one ulp apart in 12-23 % of the
-coordinates) and are held here to kornia's within 4 ulp of the result.
+The pixel grid equals kornia's bit for bit (kept as an arange meshgrid: kornia's was measured
+slower); projection, back-projection and rigid transforms keep their own arithmetic (kornia
+rounds in another order: one ulp apart in 12-23 % of the coordinates) and are held here to
+kornia's within 4 ulp of the result.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def _points(n: int, dtype, device, seed: int = 0) -> torch.Tensor:
 @pytest.mark.parametrize("dtype", DTYPES)
 class TestKorniaOracle:
     @pytest.mark.parametrize("size", [(240, 320), (1080, 1920), (1, 1), (3, 7)])
-    def test_pixel_grid_is_kornias_bit_for_bit(self, dtype, device, size):
+    def test_pixel_grid_equals_kornias_bit_for_bit(self, dtype, device, size):
         cam = PinholeCamera(500.0, 500.0, 0.0, 0.0, size[1], size[0])
         got = cam.pixel_grid(dtype, device)
         want = create_meshgrid(*size, normalized_coordinates=False, device=device, dtype=dtype)[0]
