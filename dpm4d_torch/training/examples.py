@@ -269,6 +269,59 @@ def _distinct_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
     return x[first], inv
 
 
+def _window_chunks(model, crops, positions, fid, n: int, chunk: int, dev, dt):
+    """``(a, b, windows (b - a, P, D), fid[a:b])`` for the examples in chunks of ``chunk``."""
+    for a in range(0, n, chunk):
+        b = min(a + chunk, n)
+        yield a, b, _windows(model, crops, positions, a, b, dev, dt), fid[a:b]
+
+
+def _gather_distinct(model, crops, positions, fid, n, chunk, dev, dt, plan: dict, owner: list) -> list:
+    """The second pass of :class:`LinearExamples`: per template ``k`` of ``plan`` (``(rows,
+    inv, first)``, ``inv`` None when no two rows are equal) the tuple ``(k, rows, inv,
+    owner)`` that :func:`_distinct_rows` of all its rows gives. A repeat whose bytes differ
+    from its group's first row (a hash collision) sends that template through
+    :func:`_distinct_rows` of all its rows."""
+    d = model.filters[0].numel()
+    out = {k: torch.empty(((m if inv is None else first.numel()), d), dtype=dt, device=dev) for k, (m, inv, first) in plan.items()}
+    seen = dict.fromkeys(plan, 0)
+    clash = set()
+    for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
+        for k in f.unique().tolist():
+            ii, pp = (f == k).nonzero(as_tuple=True)
+            rows = win[ii, pp]
+            j0 = seen[k]
+            seen[k] = j0 + rows.shape[0]
+            m, inv, first = plan[k]
+            if inv is None:
+                out[k][j0 : seen[k]] = rows
+                continue
+            slot = inv[j0 : seen[k]]
+            here = torch.arange(j0, seen[k], device=slot.device)
+            lead = first[slot] == here
+            out[k][slot[lead]] = rows[lead]  # the first of each group: earlier rows come first
+            if not bool(lead.all()) and not torch.equal(_row_words(out[k][slot[~lead]]), _row_words(rows[~lead])):
+                clash.add(k)
+    groups = []
+    for k in sorted(plan):
+        m, inv, first = plan[k]
+        if k in clash:
+            x, inv = _distinct_rows(_rows_of(model, crops, positions, fid, n, chunk, dev, dt, k))
+        else:
+            x = out[k]
+        groups.append((k, x, inv, torch.cat(owner[k])))
+    return groups
+
+
+def _rows_of(model, crops, positions, fid, n, chunk, dev, dt, k: int) -> torch.Tensor:
+    """All windows of template ``k``, in example-then-part order."""
+    rows = []
+    for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
+        ii, pp = (f == k).nonzero(as_tuple=True)
+        rows.append(win[ii, pp])
+    return torch.cat(rows)
+
+
 class LinearExamples:
     """A fixed set of configurations, scored as the linear function of the parameters it is.
 
@@ -297,21 +350,32 @@ class LinearExamples:
         n, p, dev, dt, positions, types, fid = _fixed_configurations(model, crops, positions, types)
         self.n, self.num_parts = n, p
         nf = model.filters.shape[0]
-        rows: list[list[torch.Tensor]] = [[] for _ in range(nf)]
+        # two passes over the windows, so that only the distinct ones are ever held (the
+        # default round's 285 000 windows, 40 % distinct, were 1.8 GB whole): the first keeps
+        # every window's exact key (:func:`_row_keys`) and owner, the second copies each
+        # distinct window to its place and checks every repeat against it byte for byte; the
+        # same rows in the same order as :func:`_distinct_rows` of all of a template's windows
+        # (a hash collision falls back to exactly that)
+        keys: list[list[torch.Tensor]] = [[] for _ in range(nf)]
         owner: list[list[torch.Tensor]] = [[] for _ in range(nf)]
-        for a in range(0, n, chunk):
-            b = min(a + chunk, n)
-            win = _windows(model, crops, positions, a, b, dev, dt)
-            f = fid[a:b]
+        for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
             for k in f.unique().tolist():
                 ii, pp = (f == k).nonzero(as_tuple=True)
-                rows[k].append(win[ii, pp])
+                keys[k].append(_row_keys(_row_words(win[ii, pp])))
                 owner[k].append(ii + a)
-        # configurations of one person or one background place share most windows (the wrong
-        # poses of a positive keep its right parts; neighbouring root cells pick the same child
-        # cells): each distinct window is kept and multiplied once (the default round's problem:
-        # 40 % of its 285 000 windows are distinct)
-        self.groups = [(k, *_distinct_rows(torch.cat(rows[k])), torch.cat(owner[k])) for k in range(nf) if rows[k]]
+        plan = {}
+        for k in range(nf):
+            if not keys[k]:
+                continue
+            key = torch.cat(keys[k])
+            keys[k] = []
+            m = key.numel()
+            if m < 2:
+                plan[k] = (m, None, None)
+                continue
+            uniq, inv = torch.unique(key, return_inverse=True)
+            plan[k] = (m, None, None) if uniq.numel() == m else (m, inv, _first_of_each(inv, uniq.numel()))
+        self.groups = _gather_distinct(model, crops, positions, fid, n, chunk, dev, dt, plan, owner)
         self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
         if p > 1:
             self.bias_idx, self.def_idx, self.def_feat = _pair_terms(model, positions, types, dt)

@@ -138,3 +138,48 @@ def test_distinct_rows_survive_a_hash_collision(monkeypatch):
     monkeypatch.setattr(ex, "_row_keys", lambda w: torch.zeros(w.shape[0], dtype=torch.int64))
     u, inv = ex._distinct_rows(x)
     assert u.shape[0] == 3 and torch.equal(u[inv], x)
+
+
+def _all_rows_groups(model, crops, local, types, chunk):
+    """What the example set held before the two passes: each template's windows all
+    gathered, then :func:`_distinct_rows` of them (the reference for the two-pass build)."""
+    from dpm4d_torch.training import examples as ex
+
+    n, p, dev, dt, pos, typ, fid = ex._fixed_configurations(model, crops, local, types)
+    out = []
+    for k in range(model.filters.shape[0]):
+        if not bool((fid == k).any()):
+            continue
+        x, inv = ex._distinct_rows(ex._rows_of(model, crops, pos, fid, n, chunk, dev, dt, k))
+        out.append((k, x, inv))
+    return out
+
+
+@pytest.mark.parametrize("collide", [False, True])
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_linear_examples_two_passes_keep_what_all_rows_give(dtype, collide, make_model, monkeypatch):
+    """The two-pass build holds only distinct windows and gives, bit for bit, the rows and
+    indices of all windows gathered and made distinct at once, across chunk borders (repeats
+    in other chunks and in the same chunk); with every key equal (a hash collision) the
+    byte check sends the templates to the exact fallback."""
+    from dpm4d_torch.training import examples as ex
+
+    if collide:
+        monkeypatch.setattr(ex, "_row_keys", lambda w: torch.zeros(w.shape[0], dtype=torch.int64))
+    model = make_model(dtype)
+    g = torch.Generator().manual_seed(7)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    base = torch.stack([torch.randint(0, 22, (6, 3), generator=g), torch.randint(0, 18, (6, 3), generator=g)], -1)
+    pick = torch.randint(0, 6, (29,), generator=g)
+    cells = base[pick]
+    cells[::3, 2] = torch.tensor([21, 17])  # some share the root and part 1 only
+    types = torch.randint(0, 2, (6, 3), generator=g)[pick]
+    crops, local = crop_configurations(level[0], cells, 3)
+    lin = LinearExamples(model, crops, local, types, chunk=5)
+    want = _all_rows_groups(model, crops, local, types, 5)
+    assert [k for k, *_ in lin.groups] == [k for k, *_ in want]
+    for (k, x, inv, _), (_, wx, winv) in zip(lin.groups, want):
+        assert torch.equal(x, wx) and (inv is None) == (winv is None) and (inv is None or torch.equal(inv, winv))
+    assert sum(x.shape[0] for _, x, _, _ in lin.groups) < 3 * cells.shape[0]  # repeats kept once
+    full = model.score_configuration([level], torch.zeros(29, dtype=torch.long), torch.zeros(29, dtype=torch.long), cells, types)
+    _assert_scores_as_the_model(lin, model, full, g, dtype)
