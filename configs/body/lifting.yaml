@@ -48,6 +48,18 @@ occluded_search: 400.0    # mm either side of the shoulder's/hip's depth
 occluded_min_spheres: 2
 far_depth: 300.0          # a hand/foot (shoulder/hip) whose depth puts it > this (mm) beyond its limb's reach from its
                           # shoulder/hip (the TORSO joint) is off the body (a wall or object reading): NaN, limb not inferred
+short_leg: 0.0            # > 0: a foot lifted nearer its hip than this x (a2 + a3) is taken for no leg's end (the
+                          # detection stopped where an occluder or the segmentation cut the shin) and handled as
+                          # hidden (occluded_ends). Off: a seated or bent leg comes as near (natural knee range:
+                          # 0.64). Measured in docs/results/kinematics.md (0.8 helps standing test subjects' knees)
+short_arm: 0.0            # the same for hands (true hands come within 0.4 of the shoulder)
+partial_search: upper     # the elbow/knee of a limb whose end is hidden: "upper": from the upper arm / thigh alone
+                          # (q1 x q2 grid of upper_steps each within the limits, + upper_prior x sum ((q - m) / w)^2
+                          # towards the middle m of the natural range, half-width w); "ray": the whole limb with
+                          # the end searched along its detected ray. Six 10-part models on both synthetic domains'
+                          # test subjects (docs/results/kinematics.md): knees given 0.71 -> 0.92 of B's frames
+upper_steps: 9
+upper_prior: 0.3
 mid_2d_fallback: none     # 2-D elbow/knee of a limb not inferred: NaN; detected: the input's; midpoint: that, else
                           # mid shoulder-hand / hip-foot
 # The lifting's further evidence (LiftingSettings docstring). Measured on Table 2 (T10v2 and its

@@ -201,6 +201,31 @@ class _LimbEvidence:
             out.append(on.sum(-1)[:, 0])
         return torch.stack(out, 1)
 
+    def upper_cost(self, S: torch.Tensor, E: torch.Tensor) -> torch.Tensor:
+        """Candidate bases and elbows / knees ``S, E (B, 4, K, 3)`` -> ``(B, 4, K)``: the evidence
+        cost of the upper arm / thigh alone (its spheres against the depth, and for the arms the
+        torso collision test), for a limb whose end is not seen."""
+        B, _, K, _ = S.shape
+        spheres = []
+        for l in range(4):
+            # the upper segment's spheres depend on S and E only; any end beyond E will do
+            c, r = self._spheres(l, S[:, l], E[:, l], 2 * E[:, l] - S[:, l])
+            up = (self.specs[l].part_id == self.specs[l].part_id[0]).to(c.device)
+            spheres.append((c[:, :, up], r[:, :, up], up))
+        per = _sphere_cost(torch.cat([c for c, _, _ in spheres], 2), torch.cat([r for _, r, _ in spheres], 2),
+                           self.depth, self.camera, self.mask, self.st)
+        out, a = [], 0
+        for c, _, _ in spheres:
+            out.append(per[..., a : a + c.shape[2]].sum(-1))
+            a += c.shape[2]
+        if self.torso is not None:
+            free = [self.free[l][spheres[l][2]] for l in range(2)]
+            arm_c = torch.cat([spheres[l][0][:, :, free[l]] for l in range(2)], 1)
+            arm_r = torch.cat([spheres[l][1][:, :, free[l]] for l in range(2)], 1)
+            pen = self.st.collision_weight * _penetration(arm_c, arm_r, *self.torso, self.st.collision_margin)
+            out[0], out[1] = out[0] + pen[:, :K], out[1] + pen[:, K:]
+        return torch.stack(out, 1)
+
     def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
         """Candidate ``S, E, H (B, 4, K, 3)`` (base, elbow/knee, end) -> ``(B, 4, K)`` evidence cost."""
         spheres = [self._spheres(l, S[:, l], E[:, l], H[:, l]) for l in range(4)]

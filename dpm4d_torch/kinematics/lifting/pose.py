@@ -23,7 +23,7 @@ from dpm4d_torch.kinematics.ik import _orientation_ik
 from dpm4d_torch.kinematics.lifting.depth import _lift_points, _near_surface_points
 from dpm4d_torch.kinematics.lifting.evidence import _default_spec, _LimbEvidence
 from dpm4d_torch.kinematics.lifting.result import LiftResult, _reasons
-from dpm4d_torch.kinematics.lifting.search import _CandidateSearch, _search_limbs
+from dpm4d_torch.kinematics.lifting.search import _CandidateSearch, _search_limbs, _search_upper
 from dpm4d_torch.kinematics.lifting.settings import LiftingSettings
 from dpm4d_torch.kinematics.lifting.torso import _corners_on_torso, _torso_scale, _torso_scale_image, torso_frame
 
@@ -120,6 +120,8 @@ def lift_pose(
                          f"got {settings.mid_2d_fallback!r}")
     if not settings.far_depth > 0:
         raise ValueError(f"settings.far_depth: expected a positive number of mm (inf: off), got {settings.far_depth!r}")
+    if settings.partial_search not in ("ray", "upper"):
+        raise ValueError(f"settings.partial_search: expected 'ray' or 'upper', got {settings.partial_search!r}")
     if settings.torso_length not in ("3d", "image"):
         raise ValueError(f"settings.torso_length: expected '3d' or 'image', got {settings.torso_length!r}")
     spec = _default_spec(body) if spec is None else spec
@@ -177,6 +179,8 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
     for l in range(4):
         _drop_off_body(joints_3d, jstatus, off, lj[l : l + 1, 2], int(lj[l, 0]), lengths[:, l : l + 1].sum(-1),
                        st.far_depth)
+    # hands / feet lifted too near their shoulder / hip for the limb: their detection missed it
+    placed = _hide_short_ends(joints_3d, jstatus, placed, joints_2d, camera, lengths, lj, st)
 
     # 2. torso frame -> limb base frames
     root, _ = torso_frame(joints_3d, names)
@@ -213,7 +217,14 @@ def _lift_pose(joints_2d, depth, camera, body, mask, spec, end_rotations, end_di
         # a hidden end searched along its ray: only the elbow / knee is kept, and only where
         # enough of the upper arm / thigh lies on the observed surface (the evidence that
         # placed it); the end's depth, hence the end and the angles, stay unknown
-        seen = evidence.upper_on_surface(best.base, middle, best.end)
+        if st.partial_search == "upper":  # the upper arm / thigh alone places the elbow / knee
+            up = _search_upper(search, body, st)
+            sm = searched.unsqueeze(-1)
+            middle = torch.where(sm, up.middle, middle)
+            joints_3d[:, lj[:, 0]] = torch.where(sm, up.base, joints_3d[:, lj[:, 0]])
+            seen = evidence.upper_on_surface(up.base, up.middle, 2 * up.middle - up.base)
+        else:
+            seen = evidence.upper_on_surface(best.base, middle, best.end)
         partial = searched & (seen >= st.occluded_min_spheres)
         inferred = inferred & ~searched
         det = det & inferred.unsqueeze(-1)
@@ -274,6 +285,34 @@ def _drop_off_body(joints_3d, jstatus, off, joints, ref, reach, far_depth):
     jstatus[:, joints] = torch.where(far, torch.full_like(jstatus[:, joints], 4), jstatus[:, joints])
     joints_3d[:, joints] = torch.where(far.unsqueeze(-1), torch.full_like(P, float("nan")), P)
     off[:, joints] = torch.where(far, excess, off[:, joints])
+
+
+def _hide_short_ends(joints_3d, jstatus, placed, joints_2d, camera, lengths, lj, st):
+    """Hands / feet lifted closer to their shoulder / hip than ``short_arm`` / ``short_leg``
+    times the limb's reach ``a2 + a3`` (``lengths (B, 4, 2)`` mm), in place: status 5 and NaN,
+    then handled as an end without depth (``occluded_ends``: with ``"search"`` put on its ray at
+    the base's depth and searched, the returned ``placed (B, 4)`` marking it; else not inferred).
+
+    Such an end is no limb's end: the detection stopped short of it (a foot placed where an
+    occluder or the segmentation cut the leg, a hand on the arm's own elbow or on the chest),
+    and an IK solution through it folds the limb to fit a point that is not its end."""
+    frac = torch.tensor([st.short_arm, st.short_arm, st.short_leg, st.short_leg], dtype=lengths.dtype,
+                        device=lengths.device)
+    if not bool((frac > 0).any()):
+        return placed
+    S, H = joints_3d[:, lj[:, 0]], joints_3d[:, lj[:, 2]]
+    lifted = (jstatus[:, lj[:, 0]] == 0) & (jstatus[:, lj[:, 2]] == 0) & ~placed
+    short = lifted & ((H - S).norm(dim=-1) < frac * lengths.sum(-1))  # NaN compares False
+    if not bool(short.any()):
+        return placed
+    jstatus[:, lj[:, 2]] = torch.where(short, torch.full_like(jstatus[:, lj[:, 2]], 5), jstatus[:, lj[:, 2]])
+    if st.occluded_ends != "search":
+        joints_3d[:, lj[:, 2]] = torch.where(short.unsqueeze(-1), torch.full_like(H, float("nan")), H)
+        return placed
+    zb = torch.where(short, torch.nan_to_num(S[..., 2], nan=1.0), torch.ones_like(S[..., 2]))
+    pe = camera.backproject(torch.nan_to_num(joints_2d[:, lj[:, 2]], nan=0.0), zb)
+    joints_3d[:, lj[:, 2]] = torch.where(short.unsqueeze(-1), pe, H)
+    return placed | short
 
 
 def _fallback_middles(joints_2d, lj, how):

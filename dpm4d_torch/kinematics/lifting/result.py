@@ -56,7 +56,8 @@ class LiftResult(NamedTuple):
     partial: torch.Tensor | None = None
 
 
-_STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it", 4: "off the body"}
+_STATUS = {1: "not detected (NaN)", 2: "outside the image", 3: "no valid depth around it", 4: "off the body",
+           5: "lifted too near its base for the limb (the detection stopped short of it)"}
 
 
 def _reasons(jstatus, lj, names, inferred, reach_ok, admissible, placed=None, partial=None, searched=None,

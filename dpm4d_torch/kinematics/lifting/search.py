@@ -237,3 +237,69 @@ def _search_limbs(search: _CandidateSearch, searched, inferred, temporal, st) ->
             hyp2 = best.end_hypothesis.unsqueeze(-1).expand_as(phi2)
             best = search.best(phi2, branch2, hyp2, base2, end2, any_adm, extra=refine_extra)
     return best
+
+
+class _UpperChoice(NamedTuple):
+    """The upper arm / thigh chosen alone, ``(B, 4)`` or ``(B, 4, 3)``."""
+
+    middle: torch.Tensor  # the elbow / knee
+    base: torch.Tensor  # the shoulder / hip (moved along its ray)
+    cost: torch.Tensor
+
+
+def _search_upper(search: _CandidateSearch, body, st) -> _UpperChoice:
+    """The elbow / knee of limbs whose end is not seen, from the upper arm / thigh alone.
+
+    Forward kinematics of joints 1-2 only (the chains' frame 2, eq. 8 up to ``A_2``): the
+    elbow / knee ``S + R_0 · ⁰p₂(q1, q2)`` over a grid of ``q1 x q2`` within the joint limits
+    (``upper_steps`` each) and of base shifts along the shoulder's / hip's ray
+    (``base_depth_search``), scored by the upper segment's spheres against the depth
+    (:meth:`_LimbEvidence.upper_cost`) plus ``upper_prior · Σ ((q - m) / w)²`` towards the
+    middle ``m`` of the body's natural range (half-width ``w``); then two finer grids around
+    the cheapest. The hand's / foot's detection gives nothing here: it is the end that failed.
+    """
+    base = search.base
+    B, dt, dev = base.shape[0], base.dtype, base.device
+    lim = search.lim[:, 0, :2]  # (4, 2, 2) rad, q1 and q2
+    nat = body.natural.to(dt).to(dev)[:, :2]  # (4, 2, 2)
+    mid, half = nat.mean(-1), (0.5 * (nat[..., 1] - nat[..., 0])).clamp_min(1e-3)
+    n = max(int(st.upper_steps), 2)
+    t = torch.linspace(0, 1, n, dtype=dt, device=dev)
+    g = lim[..., :1] + t * (lim[..., 1:] - lim[..., :1])  # (4, 2, n)
+    step = (lim[..., 1] - lim[..., 0]) / (n - 1)  # (4, 2)
+    m = max(st.depth_steps, 1)
+    shifts = torch.linspace(-st.base_depth_search, st.base_depth_search, m, dtype=dt, device=dev) \
+        if m > 1 else torch.zeros(1, dtype=dt, device=dev)
+    shift_step = (shifts[1] - shifts[0]) if m > 1 else torch.zeros((), dtype=dt, device=dev)
+    i1, i2, i3 = torch.meshgrid(torch.arange(n, device=dev), torch.arange(n, device=dev),
+                                torch.arange(shifts.numel(), device=dev), indexing="ij")
+    q1 = g[:, 0, i1.flatten()].expand(B, 4, -1)
+    q2 = g[:, 1, i2.flatten()].expand(B, 4, -1)
+    ds = shifts[i3.flatten()].expand(B, 4, -1)
+
+    def evaluate(q1, q2, ds):
+        q = torch.stack([q1, q2], -1)
+        eb = search.elbow_fk(q)
+        if search.scale is not None:
+            eb = eb * search.scale
+        S = base.unsqueeze(2) + ds.unsqueeze(-1) * search.base_ray.unsqueeze(2)
+        E = S + (search.base_rot.unsqueeze(2) @ eb.unsqueeze(-1)).squeeze(-1)
+        prior = st.upper_prior * (((q - mid.unsqueeze(1)) / half.unsqueeze(1)) ** 2).sum(-1)
+        cost = search.evidence.upper_cost(S, E) + prior
+        k = cost.argmin(-1, keepdim=True)
+        pick = lambda x: torch.gather(x, -1, k).squeeze(-1)  # noqa: E731
+        pick3 = lambda x: torch.gather(x, 2, k.unsqueeze(-1).expand(*k.shape, 3)).squeeze(2)  # noqa: E731
+        return pick(q1), pick(q2), pick(ds), pick(cost), pick3(E), pick3(S)
+
+    b1, b2, bs, cost, E, S = evaluate(q1, q2, ds)
+    three = torch.tensor([-1.0, 0.0, 1.0], dtype=dt, device=dev)
+    f1, f2, f3 = (x.flatten() for x in torch.meshgrid(three, three, three, indexing="ij"))
+    for r in range(2):  # finer grids: half a step, then a quarter, around the cheapest
+        shrink = 0.5 ** (r + 1)
+        q1 = torch.maximum(torch.minimum(b1.unsqueeze(-1) + f1 * (step[:, 0:1] * shrink).unsqueeze(0), lim[:, 0, 1:]),
+                           lim[:, 0, :1])
+        q2 = torch.maximum(torch.minimum(b2.unsqueeze(-1) + f2 * (step[:, 1:2] * shrink).unsqueeze(0), lim[:, 1, 1:]),
+                           lim[:, 1, :1])
+        ds = bs.unsqueeze(-1) + f3 * shift_step * shrink
+        b1, b2, bs, cost, E, S = evaluate(q1, q2, ds)
+    return _UpperChoice(E, S, cost)

@@ -97,6 +97,19 @@ class LiftingSettings:
             scale). Such a reading is of the background or of an object before the body (a depth
             sample on the wall behind the hand); the joint is NaN with that reason and its limb is
             not inferred. ``inf`` turns the test off.
+        short_arm, short_leg: a hand / foot lifted nearer its shoulder / hip than this fraction of
+            the limb's reach ``a2 + a3`` is taken for no end of the limb (the detection stopped short
+            of it: a foot placed where an occluder or the segmentation cut the shin) and handled as
+            an end without depth (``occluded_ends``; the reason says "lifted too near its base").
+            0 (default): off; a bent limb comes as near (the natural knee range down to 0.64).
+        partial_search: how the elbow / knee of a limb whose end is hidden (``occluded_ends =
+            "search"``) is placed: ``"upper"`` (default) from the upper arm / thigh alone,
+            :func:`~dpm4d_torch.kinematics.lifting.search._search_upper` (joints 1-2 over a grid
+            within the limits, the hidden end giving nothing); ``"ray"``: the whole limb with the
+            end's depth searched along its detected ray (which is the detection that failed).
+        upper_steps, upper_prior: the ``q1 x q2`` grid size of ``"upper"`` and its cost
+            ``upper_prior · Σ ((q - m) / w)²`` towards the middle ``m`` of the body's natural
+            range (half-width ``w``).
         mid_2d_fallback: the 2-D elbow / knee of a limb that is not inferred (nor ``partial``):
             ``"none"`` (NaN), ``"detected"`` (the input's elbow / knee where it has one, else NaN)
             or ``"midpoint"`` (that, else the midpoint of the detected shoulder / hip and hand /
@@ -149,6 +162,11 @@ class LiftingSettings:
     near_feet: bool = False
     self_occlusion: bool = False
     far_depth: float = 300.0
+    short_arm: float = 0.0
+    short_leg: float = 0.0
+    partial_search: str = "upper"
+    upper_steps: int = 9
+    upper_prior: float = 0.3
     mid_2d_fallback: str = "none"
     collision_weight: float = 1.0
     collision_margin: float = 20.0
