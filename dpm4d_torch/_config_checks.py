@@ -255,6 +255,7 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     positive_frame_mode(nc.get("positive_frames", "strips"))
     generated_room_count(nc.get("generated_rooms", 0), False)
     _opt(nc, "photos_max_side", "train.negatives", setting_int, minimum=16)
+    _opt(nc, "photos_depth", "train.negatives", lambda v, k: setting_choice(str(v), k, ("none", "rooms")))
     if nc.get("photos"):
         _existing_dir(nc["photos"], "train.negatives.photos")
     if data:

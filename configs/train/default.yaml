@@ -57,6 +57,8 @@ negatives:
                              # reference's 1,218 INRIA photos; e.g. the sample images python packages ship:
                              # docs/results/crossdomain.md); null: none
   photos_max_side: 320       # photos are shrunk (area average) to at most this many pixels on their longer side
+  photos_depth: none         # none: photos for RGB models only; rooms: each photo over the depth of a generated
+                             # person-free room (real textures for an RGB-D model's negatives)
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows

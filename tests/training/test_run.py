@@ -238,6 +238,17 @@ def test_negative_photos_join_the_negatives_of_an_rgb_model_only(tmp_path):
     assert tr._negative_photos(None, 200, False, torch.float32) == []
     with pytest.raises(ValueError, match="train.negatives.photos: .*no depth"):
         tr._negative_photos(str(tmp_path), 200, True, torch.float32)
+    with pytest.raises(ValueError, match="photos_depth"):
+        tr._negative_photos(str(tmp_path), 200, True, torch.float32, "flat")
+    # photos_depth=rooms: each photo over a generated room's depth, at the photo's size
+    from dpm4d_torch.data.synthetic import empty_rooms
+
+    deep = tr._negative_photos(str(tmp_path), 200, True, torch.float32, "rooms")
+    rooms = empty_rooms(2, seed=1)
+    for item, plain, room in zip(deep, got, rooms):
+        assert item["depth"].shape == (1, 45, 200) and torch.equal(item["rgb"], plain["rgb"])
+        want = torch.nn.functional.interpolate(room["depth"][None], size=(45, 200), mode="nearest")[0]
+        assert torch.equal(item["depth"], want) and float(item["depth"].max()) > 500  # a room's mm
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")

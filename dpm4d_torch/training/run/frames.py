@@ -127,17 +127,33 @@ def _generated_rooms(count: int, segmenter, dtype, background: float = 0.0) -> l
     return out
 
 
-def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype) -> list[dict]:
+def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype, depth: str = "none",
+                     segmenter=None, background: float = 0.0) -> list[dict]:
     """``train.negatives.photos``: a folder of real person-free photos as negative images
-    (:class:`~dpm4d_torch.data.negatives.NegativePhotos`), for RGB models only: photos have no
-    depth, and RGB-D negatives without depth would only teach that a person has depth."""
+    (:class:`~dpm4d_torch.data.negatives.NegativePhotos`). Photos have no depth: RGB models
+    take them as they are; an RGB-D model only with ``photos_depth: rooms``, where photo
+    ``i`` gets the depth of the generator's person-free room ``i`` (rooms seed 1, resized to
+    the photo by nearest neighbour, segmented as the other negatives): real textures over a
+    room's geometry. Without a depth of its own an RGB-D negative would only teach that a
+    person has depth."""
     if not folder:
         return []
-    if uses_depth:
+    if depth not in ("none", "rooms"):
+        raise ValueError(f"train.negatives.photos_depth: expected 'none' or 'rooms', got {depth!r}")
+    if uses_depth and depth == "none":
         raise ValueError(f"train.negatives.photos: {folder}: photos have no depth; the features use it "
-                         "(an RGB model takes them, e.g. model=dpm26_rgb features=hog)")
+                         "(an RGB model takes them, e.g. model=dpm26_rgb features=hog; or "
+                         "train.negatives.photos_depth=rooms)")
     from dpm4d_torch.evaluation.run import resolve_path
 
     photos = NegativePhotos(resolve_path(str(folder)), max_side=int(max_side))
-    return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in (photos[i] for i in range(len(photos)))]
+    items = [photos[i] for i in range(len(photos))]
+    if uses_depth:
+        from dpm4d_torch.data.synthetic import empty_rooms
 
+        for it, room in zip(items, empty_rooms(len(items), seed=1)):
+            d = torch.nn.functional.interpolate(room["depth"][None], size=tuple(it["rgb"].shape[-2:]), mode="nearest")[0]
+            if segmenter is not None:
+                d = _segmented(d.to(dtype), segmenter, background)
+            it["depth"] = d
+    return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in items]

@@ -134,7 +134,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
         photos = _negative_photos(nc.get("photos"), int(nc.get("photos_max_side", 320)),
-                                  bool(getattr(self.backbone, "uses_depth", False)), self.dtype)
+                                  bool(getattr(self.backbone, "uses_depth", False)), self.dtype,
+                                  str(nc.get("photos_depth", "none")), neg_seg, bg)
         if photos:
             negs += photos
             self.info(f"{len(photos)} person-free photos from {nc.get('photos')} (negatives.photos)")
