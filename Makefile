@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench clean
+.PHONY: install test demo bench wheel clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,5 +37,9 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m dpm4d_torch.bench all
 
+# dist/dpm4d_torch-*.whl: the package with its configs and the C kernels prebuilt (setup.py)
+wheel: $(STAMP)
+	$(PY) -m pip wheel --no-deps --no-build-isolation . -w dist
+
 clean:
-	rm -rf $(VENV) outputs multirun
+	rm -rf $(VENV) outputs multirun build dist

@@ -1,8 +1,9 @@
 """``python -m dpm4d_torch.demo``: the main job (``make demo``) on the embedded default data.
 
 Runs every stage of the pipeline that exists, in order, for real, and writes its outputs
-under ``outputs/demo`` (``--out DIR`` to change), through ``python eval.py
-+experiment=demo`` (``configs/experiment/demo.yaml``: small data, short training):
+under ``outputs/demo`` of the current folder (``--out DIR`` to change; from a clone or an
+installed package alike), through ``dpm4d-eval +experiment=demo`` (``python -m
+dpm4d_torch.apps.eval``; ``configs/experiment/demo.yaml``: small data, short training):
 
 1. ``generate``: the small synthetic RGB-D set (``data.synthetic.ensure_dataset``, under
    ``OUT/data``; done by the run on first use);
@@ -31,7 +32,7 @@ import sys
 import time
 from pathlib import Path
 
-from dpm4d_torch.paths import REPO_ROOT, pose_release_dir
+from dpm4d_torch.paths import pose_release_dir
 
 
 def _has(module: str, attr: str | None = None) -> bool:
@@ -57,20 +58,22 @@ _EVAL_NEEDS = [
 ]
 
 
-def _cli(script: str, overrides: list[str], log: Path) -> None:
-    cmd = [sys.executable, str(REPO_ROOT / script), *overrides]
+def _cli(module: str, overrides: list[str], log: Path) -> None:
+    """``python -m module overrides`` in the current folder, its output into ``log``."""
+    cmd = [sys.executable, "-m", module, *overrides]
     print("  $ " + " ".join(cmd[1:]), flush=True)
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "w") as f:
-        proc = subprocess.run(cmd, cwd=REPO_ROOT, stdout=f, stderr=subprocess.STDOUT, env=os.environ.copy())
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=os.environ.copy())
     if proc.returncode != 0:
         tail = log.read_text()[-3000:]
-        raise RuntimeError(f"{script} failed (exit {proc.returncode}); log {log}:\n{tail}")
+        raise RuntimeError(f"{module} failed (exit {proc.returncode}); log {log}:\n{tail}")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.demo", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(REPO_ROOT / "outputs" / "demo"), help="output folder (default outputs/demo)")
+    ap.add_argument("--out", default=str(Path("outputs") / "demo"),
+                    help="output folder (default outputs/demo in the current folder)")
     ap.add_argument("--with-parse", action="store_true", help="also evaluate the published PARSE model")
     ap.add_argument("--workers", type=int, default=2, help="DataLoader workers for the evaluation")
     args = ap.parse_args(argv)
@@ -81,8 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     skipped: list[str] = []
     t0 = time.perf_counter()
 
-    def missing(name: str, needs: list[tuple[str, str | None]], files: list[str] = ()) -> list[str]:
-        miss = _missing(needs) + [f for f in files if not (REPO_ROOT / f).is_file()]
+    def missing(name: str, needs: list[tuple[str, str | None]]) -> list[str]:
+        miss = _missing(needs)
         if miss:
             msg = f"{name}: skipped, not in the package yet: {', '.join(miss)}"
             print(msg, flush=True)
@@ -92,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     gen_missing = missing("generate", [("dpm4d_torch.data.synthetic", "ensure_dataset")])
     train_missing = missing("train", [("dpm4d_torch.training.run", "run")])
     eval_missing = missing("evaluate", _EVAL_NEEDS + [("dpm4d_torch.kinematics.lifting", "make_lifter"),
-                                                      ("dpm4d_torch.segmentation.mser", "MSERSegmenter")], ["eval.py"])
+                                                      ("dpm4d_torch.segmentation.mser", "MSERSegmenter"),
+                                                      ("dpm4d_torch.apps.eval", "main")])
     rows = ["ours"]
     if args.with_parse:
         pr = pose_release_dir()
@@ -104,9 +108,9 @@ def main(argv: list[str] | None = None) -> int:
         if not gen_missing:
             skipped.append("generate: not run on its own (the data is made by the experiment run, which cannot run)")
     else:
-        print(f"generate + train + evaluate: python eval.py +experiment=demo (rows {rows})", flush=True)
+        print(f"generate + train + evaluate: dpm4d-eval +experiment=demo (rows {rows})", flush=True)
         _cli(
-            "eval.py",
+            "dpm4d_torch.apps.eval",
             ["+experiment=demo", f"data.root={data_root}", f"experiment.model_cache={out / 'models'}",
              f"experiment.only=[{','.join(rows)}]", f"eval.num_workers={args.workers}", "eval.progress=false",
              f"hydra.run.dir={out / 'run'}"],

@@ -450,7 +450,7 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     from dpm4d_torch.evaluation.run import build_lifter, build_segmenter, depth_lifter
     from dpm4d_torch.model.loading import load_estimator
     from dpm4d_torch.model.skeleton import load_joint_set
-    from dpm4d_torch.paths import CONFIG_DIR
+    from dpm4d_torch.paths import config_dir
 
     _check_args(args)
     frames, rig, sequences = _frames(args)
@@ -467,9 +467,9 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
         raise ValueError(f"the frames are {rig.rgb.width} x {rig.rgb.height}; the model needs at least {min_side} "
                          "pixels on the short side")
     est = est.to(dtype).eval()
-    seg_cfg = yaml.safe_load((CONFIG_DIR / "segmentation" / "mser.yaml").read_text())
+    seg_cfg = yaml.safe_load((config_dir() / "segmentation" / "mser.yaml").read_text())
     seg_cfg["test"] = with_depth and not args.no_segmentation
-    eval_defaults = yaml.safe_load((CONFIG_DIR / "eval.yaml").read_text())
+    eval_defaults = yaml.safe_load((config_dir() / "eval.yaml").read_text())
     cfg = {"segmentation": seg_cfg, "kinematics": eval_defaults.get("kinematics") or {}}
     segmenter = build_segmenter(cfg, rig) if with_depth else None
     lifter = build_lifter(cfg, skeleton) if with_depth else None

@@ -68,3 +68,72 @@ def whole_person_config():
     acts = cfg["generator"]["activities"]
     cfg["generator"]["activities"] = {k: v for k, v in acts.items() if not (isinstance(v, dict) and v.get("seat"))}
     return cfg
+
+
+@pytest.fixture(scope="session")
+def wheel(tmp_path_factory) -> Path:
+    """The package's wheel, built from a copy of the sources (pip, no build isolation, no
+    dependencies fetched: setup.py's configs copy and C kernels included); skipped where this
+    Python cannot build wheels."""
+    import shutil
+    import subprocess
+    import sys
+
+    from dpm4d_torch.paths import REPO_ROOT
+
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
+    src.mkdir()
+    for f in ("pyproject.toml", "README.md", "setup.py", "MANIFEST.in"):
+        shutil.copy(REPO_ROOT / f, src / f)
+    skip = shutil.ignore_patterns("__pycache__", "*.so", "*.o", "build", "*.egg-info")
+    for d in ("dpm4d_torch", "configs"):
+        shutil.copytree(REPO_ROOT / d, src / d, ignore=skip)
+    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", ".",
+                        "-w", str(tmp / "dist")], cwd=src, capture_output=True, text=True, timeout=300)
+    if p.returncode != 0 and "No module named" in p.stderr:
+        pytest.skip(f"cannot build a wheel here: {p.stderr.strip().splitlines()[-1]}")
+    assert p.returncode == 0, p.stderr[-3000:]
+    (whl,) = (tmp / "dist").glob("dpm4d_torch-*.whl")
+    return whl
+
+
+@pytest.fixture(scope="session")
+def small_cad60(tmp_path_factory) -> Path:
+    """Two synthetic frames shrunk to 80 x 60 (camera scaled alike), written in CAD-60 layout
+    (subject 4), so that a real estimator runs through an evaluation in a second."""
+    import cv2
+
+    from dpm4d_torch.data import synthetic as S
+    from dpm4d_torch.data.cad60 import CAD60Writer
+    from dpm4d_torch.geometry.camera import CameraRig
+
+    cfg = S.load_generator_config()
+    rig = S.make_rig(config=cfg)
+    small = CameraRig(rig.rgb.resized(80, 60), rig.depth.resized(80, 60))
+    root = tmp_path_factory.mktemp("small")
+    w = CAD60Writer(root, rig=small)
+    vid = S.generate_video(S.make_subject(4, 0, cfg), list(cfg["generator"]["activities"])[0], 2,
+                           torch.Generator().manual_seed(0), rig, cfg)
+    for n in range(2):
+        rgb = cv2.resize(vid.rgb[n].permute(1, 2, 0).numpy(), (80, 60), interpolation=cv2.INTER_AREA)
+        depth = cv2.resize(vid.depth[n, 0].numpy(), (80, 60), interpolation=cv2.INTER_NEAREST).astype("uint16")
+        w.add_frame(4, "0000000004", vid.activity, n + 1, rgb, depth, vid.joints_3d[n].numpy(),
+                    vid.orientations[n].numpy(), torch.ones(15).numpy())
+    w.close()
+    return root
+
+
+@pytest.fixture(scope="session")
+def random_dpm10(tmp_path_factory) -> Path:
+    """A checkpoint of the 10-part RGB-D model with random templates (seeded): detections,
+    not accuracy."""
+    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+
+    est = build_estimator("dpm10", features="hog_rgbd")
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        est.mixture.filters.copy_(torch.randn(est.mixture.filters.shape, generator=g, dtype=est.mixture.filters.dtype) * 0.05)
+    path = tmp_path_factory.mktemp("model") / "model.pt"
+    save_checkpoint(path, est, {"note": "untrained, random templates (tests)"})
+    return path

@@ -6,7 +6,6 @@ import ast
 import importlib
 import os
 import re
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -140,22 +139,11 @@ def test_hydra_help_describes_the_groups(app, tmp_path):
 
 
 @pytest.mark.slow
-def test_wheel_has_the_package_data_and_scripts(tmp_path):
+def test_wheel_has_the_package_data_and_scripts(wheel, tmp_path):
     """A wheel built from the sources (no dependencies fetched) holds py.typed, the C kernels'
     sources and the five console scripts; installed with --no-deps into a throwaway folder,
     dpm4d-predict --help runs from it."""
-    src = tmp_path / "src"
-    src.mkdir()
-    for f in ("pyproject.toml", "README.md"):
-        shutil.copy(REPO_ROOT / f, src / f)
-    shutil.copytree(REPO_ROOT / "dpm4d_torch", src / "dpm4d_torch",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.o", "build"))
-    p = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", ".",
-                        "-w", str(tmp_path / "dist")], cwd=src, capture_output=True, text=True, timeout=300)
-    if p.returncode != 0 and "No module named" in p.stderr:
-        pytest.skip(f"cannot build a wheel here: {p.stderr.strip().splitlines()[-1]}")
-    assert p.returncode == 0, p.stderr[-2000:]
-    (whl,) = (tmp_path / "dist").glob("dpm4d_torch-*.whl")
+    whl = wheel
     with zipfile.ZipFile(whl) as z:
         names = set(z.namelist())
         assert "dpm4d_torch/py.typed" in names

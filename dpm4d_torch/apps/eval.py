@@ -21,12 +21,12 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["main"]
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="eval")
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")
 def main(cfg: DictConfig) -> None:
     from dpm4d_torch._validation import ConfigError
     from dpm4d_torch.evaluation.run import run

@@ -33,11 +33,11 @@ import torch
 
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.model.skeleton import JointSet, _read_yaml, _resolve, _weights_table, load_joint_set
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["JOINT_MAP_DIR", "JointMap", "load_joint_map", "find_joint_map"]
 
-JOINT_MAP_DIR = CONFIG_DIR / "data" / "joint_maps"
+JOINT_MAP_DIR = config_dir() / "data" / "joint_maps"
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,7 +68,7 @@ from ..geometry.camera import CameraRig, PinholeCamera, cad60_perspective
 from ..kinematics import polisphere as ps
 from ..kinematics.body import LIMBS, BodyModel
 from ..io import atomic_write_json, atomic_write_png, load_yaml, make_temp_dir
-from ..paths import CONFIG_DIR
+from ..paths import config_dir
 
 __all__ = [
     "MANIFEST",
@@ -94,7 +94,7 @@ MANIFEST = "synthetic.json"
 
 logger = logging.getLogger(__name__)
 _VERSION = 1
-_CONFIG = CONFIG_DIR / "data" / "synthetic.yaml"
+_CONFIG = config_dir() / "data" / "synthetic.yaml"
 
 
 # --- configuration -------------------------------------------------------------------------------
@@ -120,7 +120,7 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
             raise ValueError(f"{p}: missing the {key!r} block")
     gen = data["generator"]
     name = gen.get("body", "default")
-    bp = Path(name) if str(name).endswith((".yaml", ".yml")) else CONFIG_DIR / "body" / f"{name}.yaml"
+    bp = Path(name) if str(name).endswith((".yaml", ".yml")) else config_dir() / "body" / f"{name}.yaml"
     if not bp.is_file():
         raise ValueError(f"{p}: generator.body: no such body config {bp}")
     body = load_yaml(bp)
@@ -135,7 +135,7 @@ def _config(config: Mapping | str | os.PathLike | None) -> dict:
         return load_generator_config() if config is None else config
     p = Path(config)
     if p.suffix not in (".yaml", ".yml") and not p.is_file():
-        p = CONFIG_DIR / "data" / f"{config}.yaml"
+        p = config_dir() / "data" / f"{config}.yaml"
     return load_generator_config(p)
 
 

@@ -1026,14 +1026,14 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
         joints is left out; ``(None, [])`` when no frame is left.
     """
     from dpm4d_torch.kinematics import polisphere as PS
-    from dpm4d_torch.paths import CONFIG_DIR
+    from dpm4d_torch.paths import config_dir
 
     if camera is None:
         return None, []
     import yaml
 
-    body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
-    layout = yaml.safe_load((CONFIG_DIR / "data" / "synthetic.yaml").read_text())["polisphere"]
+    body = yaml.safe_load((config_dir() / "body" / "default.yaml").read_text())
+    layout = yaml.safe_load((config_dir() / "data" / "synthetic.yaml").read_text())["polisphere"]
     spec = PS.body_polisphere_spec(body, layout)
     used = ((spec.weights != 0) | (spec.dir_weights != 0)).to(torch.float64)  # (S, J): joints each sphere uses
     torso = (spec.part_id == PS.PART_NAMES.index("torso")).to(torch.float64)

@@ -47,7 +47,7 @@ def data_config(header_config: dict | None, data: str | None = None, root: str |
     """
     from omegaconf import OmegaConf
 
-    from dpm4d_torch.paths import CONFIG_DIR
+    from dpm4d_torch.paths import config_dir
 
     if data is None:
         node = (header_config or {}).get("data")
@@ -57,9 +57,9 @@ def data_config(header_config: dict | None, data: str | None = None, root: str |
     else:
         p = Path(data)
         if not p.suffix:
-            p = CONFIG_DIR / "data" / f"{data}.yaml"
+            p = config_dir() / "data" / f"{data}.yaml"
             if not p.is_file():
-                known = sorted(q.stem for q in (CONFIG_DIR / "data").glob("*.yaml"))
+                known = sorted(q.stem for q in (config_dir() / "data").glob("*.yaml"))
                 raise ValueError(f"--data: no data config {data!r} (known: {known})")
         elif not p.is_file():
             raise ValueError(f"--data: no such file: {p}")

@@ -35,7 +35,7 @@ import torch
 from dpm4d_torch._validation import check_finite, check_int, check_positive, check_tensor, check_transform
 from dpm4d_torch.kinematics.dh import _forward_kinematics
 from dpm4d_torch.io import load_yaml
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["LIMBS", "BodyModel", "load_body", "axis_angle_matrix", "apply_swivel"]
 
@@ -441,7 +441,7 @@ def load_body(name_or_path: str | Path = "default", height: float | None = None)
     """
     p = Path(name_or_path)
     if p.suffix not in (".yaml", ".yml"):
-        p = CONFIG_DIR / "body" / f"{name_or_path}.yaml"
+        p = config_dir() / "body" / f"{name_or_path}.yaml"
     if not p.is_file():
         raise ValueError(f"name_or_path: no body config {p}")
     cfg = load_yaml(p)

@@ -35,7 +35,7 @@ import torch
 import yaml
 
 from dpm4d_torch._validation import check_in, check_tensor
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = [
     "SKELETON_DIR",
@@ -48,7 +48,7 @@ __all__ = [
     "flip_points",
 ]
 
-SKELETON_DIR = CONFIG_DIR / "skeleton"
+SKELETON_DIR = config_dir() / "skeleton"
 JOINT_SET_DIR = SKELETON_DIR / "joint_sets"
 _SIDES = ("left", "right", "center")
 _WEIGHT_TOL = 1e-9

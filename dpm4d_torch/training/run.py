@@ -126,7 +126,7 @@ def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: boo
     own ``features.<key>=<value>`` overrides are then applied to it, so that none is lost
     (others are ignored). Returns a plain dict.
     """
-    from dpm4d_torch.paths import CONFIG_DIR
+    from dpm4d_torch.paths import config_dir
 
     if explicit is None:
         explicit = any(str(o).split("=", 1)[0].lstrip("+~") == "features" for o in overrides)
@@ -135,7 +135,7 @@ def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: boo
     want = model.get("features") if isinstance(model, dict) else None
     if explicit or not want:
         return _plain(cfg.get("features"))
-    f = CONFIG_DIR / "features" / f"{want}.yaml"
+    f = config_dir() / "features" / f"{want}.yaml"
     if not f.is_file():
         raise ValueError(f"model.features: no features config {f}")
     node = OmegaConf.load(f)

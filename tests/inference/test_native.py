@@ -102,6 +102,7 @@ def test_failed_build_warns_once_and_falls_back(monkeypatch, tmp_path):
     monkeypatch.setitem(native._state, "lib", None)
     monkeypatch.setitem(native._state, "failed", False)
     monkeypatch.setenv("DPM4D_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("DPM4D_NATIVE", "compile")  # not a wheel's prebuilt library
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     with pytest.warns(RuntimeWarning, match="C window kernel could not be built"):
         v, _ = packed_distance_transform_values(s, w, off, cv, radius=2, source=source)
@@ -113,6 +114,7 @@ def test_failed_build_warns_once_and_falls_back(monkeypatch, tmp_path):
 
 def test_build_is_cached_and_atomic(kernel, monkeypatch, tmp_path):
     monkeypatch.setenv("DPM4D_CACHE", str(tmp_path))
+    monkeypatch.setenv("DPM4D_NATIVE", "compile")  # not a wheel's prebuilt library
     monkeypatch.setitem(native._state, "lib", None)
     path = native.library_path()
     assert not path.exists()

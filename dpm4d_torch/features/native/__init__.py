@@ -29,7 +29,7 @@ from dpm4d_torch import _c_kernels
 __all__ = ["native_enabled", "use_native", "usable", "csr", "resample_separable", "band_rgb", "band_depth", "votes",
            "fill_holes", "normalise", "features", "library_path"]
 
-_SOURCES = [Path(__file__).with_name("hog_native.c")]
+_SOURCES = _c_kernels.sources("hog_native")
 
 _state: dict = {"enabled": None, "lib": None, "failed": False}
 

@@ -40,7 +40,7 @@ __all__ = ["native_enabled", "use_native", "num_threads", "set_num_threads", "di
            "best_child", "library_path"]
 
 # the C file, then the header it includes (both key the cached library)
-_SOURCES = [Path(__file__).with_name("window_dt.c"), Path(__file__).with_name("window_dt_impl.h")]
+_SOURCES = _c_kernels.sources("window_dt")
 
 _state: dict = {"enabled": None, "lib": None, "failed": False, "pool": None, "pool_size": 0, "threads": None}
 

@@ -10,7 +10,7 @@ import torch
 from dpm4d_torch._validation import check_depth, check_tensor
 from dpm4d_torch.kinematics.body import BodyModel
 from dpm4d_torch.kinematics.lifting.settings import LiftingSettings
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["sphere_evidence_cost"]
 
@@ -126,7 +126,7 @@ def _default_spec(body: BodyModel):
     from dpm4d_torch.kinematics.polisphere import load_polisphere_spec
 
     radii = {k: v / body.height for k, v in body.radii.items()}
-    return load_polisphere_spec(CONFIG_DIR / "data" / "synthetic.yaml", radii=radii, height=body.height,
+    return load_polisphere_spec(config_dir() / "data" / "synthetic.yaml", radii=radii, height=body.height,
                                 joint_names=body.joint_order)
 
 

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["LiftingSettings", "load_lifting_settings"]
 
@@ -165,7 +165,7 @@ def load_lifting_settings(path: str | Path | None = None) -> LiftingSettings:
     """
     from dpm4d_torch.io import load_yaml
 
-    p = CONFIG_DIR / "body" / "lifting.yaml" if path is None else Path(path)
+    p = config_dir() / "body" / "lifting.yaml" if path is None else Path(path)
     if not p.is_file():
         raise ValueError(f"path: no lifting settings file {p}")
     data = load_yaml(p) or {}

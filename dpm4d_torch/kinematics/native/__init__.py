@@ -14,7 +14,6 @@ once per machine into ``$DPM4D_CACHE``, ctypes); ``DPM4D_NATIVE=0`` or :func:`us
 from __future__ import annotations
 
 import ctypes
-from pathlib import Path
 
 import torch
 
@@ -22,7 +21,7 @@ from dpm4d_torch import _c_kernels
 
 __all__ = ["native_enabled", "use_native", "sphere_cost", "penetration"]
 
-_SOURCES = [Path(__file__).with_name("sphere_cost.c")]
+_SOURCES = _c_kernels.sources("sphere_cost")
 _state: dict = {"enabled": None, "lib": None, "failed": False}
 
 
