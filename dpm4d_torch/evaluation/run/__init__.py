@@ -167,7 +167,15 @@ def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] 
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     out = Path(str(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)
-    with output_lock(out, ".eval.lock", "an evaluation"):
+    from dpm4d_torch.evaluation import sharding
+
+    # under torchrun: the ranks share the test frames, rank 0 holds the lock and writes
+    with sharding.process_group() as ctx, sharding.main_only(lambda: output_lock(out, ".eval.lock", "an evaluation"),
+                                                             "locking the output folder", ctx):
         if cfg.get("experiment") is not None:
+            if ctx.active:
+                from dpm4d_torch._validation import ConfigError
+
+                raise ConfigError("experiment: an experiment runs in one process (torchrun shards one evaluation)")
             return run_experiment(cfg, composer, overrides)
         return evaluate_config(cfg, cfg.out_dir).metrics

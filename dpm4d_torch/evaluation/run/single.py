@@ -11,6 +11,7 @@ from typing import Any, Callable
 import torch
 
 from dpm4d_torch._validation import resolve_device, setting_number
+from dpm4d_torch.evaluation import sharding
 from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.evaluation.run.config import _plain
@@ -95,8 +96,8 @@ def evaluate_config(
         estimator.eval()
     if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
         estimator.depth_support = setting_number(ev["depth_support"], "eval.depth_support", low=0, high=1)
-    if dataset is None:
-        dataset = build_test_set(cfg)
+    if dataset is None:  # under torchrun rank 0 first: it generates a synthetic set once
+        dataset = sharding.main_first(lambda: build_test_set(cfg), "building the test set")
     rig = getattr(dataset, "camera", None)
     # a photo set (data.photos: has_depth False) gives RGB only: no MSER, no lifting
     with_depth = bool(getattr(dataset, "has_depth", True))
@@ -126,8 +127,11 @@ def evaluate_config(
     warm_up(getattr(estimator, "radius", None), dtype, device, num_types=getattr(mixture, "num_types", None))
     records: list[dict] = []
     on_batch = _recorder(records, skeleton) if write else None
-    pred = evaluate(pipeline, loader, dtype=dtype, device=device, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames,
-                    on_batch=on_batch)
+    shard = sharding.plan(loader, keep, pipeline)  # under torchrun this rank's frames, else all of them
+    pred = shard.gather(lambda ld, kp, cb: evaluate(pipeline, ld, dtype=dtype, device=device, keep_frames=kp,
+                                                    progress=bool(ev.get("progress", True)), total=shard.frames,
+                                                    on_batch=cb), on_batch, records)
+    write = write and shard.main
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
         from dpm4d_torch.geometry.rigid import transform_points
