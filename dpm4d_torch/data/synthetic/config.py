@@ -10,10 +10,10 @@ from typing import Any, Mapping, Sequence
 import torch
 
 from dpm4d_torch.io import load_yaml
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 
-_CONFIG = CONFIG_DIR / "data" / "synthetic.yaml"
+_CONFIG = config_dir() / "data" / "synthetic.yaml"
 
 
 def load_generator_config(path: str | os.PathLike | None = None) -> dict:
@@ -36,7 +36,7 @@ def load_generator_config(path: str | os.PathLike | None = None) -> dict:
             raise ValueError(f"{p}: missing the {key!r} block")
     gen = data["generator"]
     name = gen.get("body", "default")
-    bp = Path(name) if str(name).endswith((".yaml", ".yml")) else CONFIG_DIR / "body" / f"{name}.yaml"
+    bp = Path(name) if str(name).endswith((".yaml", ".yml")) else config_dir() / "body" / f"{name}.yaml"
     if not bp.is_file():
         raise ValueError(f"{p}: generator.body: no such body config {bp}")
     body = load_yaml(bp)
@@ -51,7 +51,7 @@ def _config(config: Mapping | str | os.PathLike | None) -> dict:
         return load_generator_config() if config is None else config
     p = Path(config)
     if p.suffix not in (".yaml", ".yml") and not p.is_file():
-        p = CONFIG_DIR / "data" / f"{config}.yaml"
+        p = config_dir() / "data" / f"{config}.yaml"
     return load_generator_config(p)
 
 
