@@ -260,6 +260,7 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
     positive_frame_mode(nc.get("positive_frames", "strips"))
     generated_room_count(nc.get("generated_rooms", 0), False)
     _opt(nc, "photos_max_side", "train.negatives", setting_int, minimum=16)
+    _opt(nc, "photos_depth", "train.negatives", lambda v, k: setting_choice(str(v), k, ("none", "rooms")))
     if nc.get("photos"):
         _existing_dir(nc["photos"], "train.negatives.photos")
     if data:
@@ -302,6 +303,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     setting_int(ev.get("qualitative_frames", 6), "eval.qualitative_frames", minimum=0)
     setting_int(ev.get("seed", 0), "eval.seed")
     setting_choice(str(ev.get("dtype", "float32")), "eval.dtype", _DTYPES)
+    setting_device(ev.get("device", "cpu"), "eval.device")
     for k in ("progress", "pictures"):
         if k in ev:
             setting_bool(ev[k], f"eval.{k}")

@@ -17,6 +17,7 @@ from typing import Any, Callable, Sequence
 from omegaconf import OmegaConf
 
 from dpm4d_torch._config_checks import check_eval_config, check_model_file, check_train_config
+from dpm4d_torch._validation import ConfigError
 from dpm4d_torch.config import _plain, config_hash, resolve_path
 from dpm4d_torch.evaluation.run import (
     Evaluation,
@@ -180,5 +181,7 @@ def run(cfg: Any, *, composer: Composer | None = None, overrides: Sequence[str] 
     """
     if cfg.get("experiment") is None:
         return evaluate(cfg)
-    with evaluation_output(cfg):
+    with evaluation_output(cfg) as ctx:
+        if ctx.active:
+            raise ConfigError("experiment: an experiment runs in one process (torchrun shards one evaluation)")
         return run_experiment(cfg, composer, overrides)

@@ -10,15 +10,13 @@ layout and the skeletons' joint sets (:func:`dpm4d_torch.model.skeleton.load_joi
 from __future__ import annotations
 
 from dpm4d_torch.io import load_yaml
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
-__all__ = ["CAD60_JOINT_SET", "CAD60_JOINT_NAMES"]
-
-#: The joint set file of the CAD-60 joints.
-CAD60_JOINT_SET = CONFIG_DIR / "skeleton" / "joint_sets" / "cad60.yaml"
+__all__ = ["CAD60_JOINT_NAMES"]
 
 
-def _joint_names(path=CAD60_JOINT_SET) -> tuple[str, ...]:
+def _joint_names() -> tuple[str, ...]:
+    path = config_dir() / "skeleton" / "joint_sets" / "cad60.yaml"
     data = load_yaml(path)
     try:
         names = tuple(str(j["name"]) for j in data["joints"])

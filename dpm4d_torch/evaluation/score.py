@@ -30,7 +30,7 @@ import torch
 from dpm4d_torch.evaluation.predictions import _json_safe, read_predictions, write_new_file
 from dpm4d_torch.evaluation.run import build_test_set, metrics_dict, Predictions
 from dpm4d_torch.geometry.rigid import transform_points
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 __all__ = ["score", "predictions_from_records", "data_config", "main"]
 
@@ -60,9 +60,9 @@ def data_config(header_config: dict | None, data: str | None = None, root: str |
     else:
         p = Path(data)
         if not p.suffix:
-            p = CONFIG_DIR / "data" / f"{data}.yaml"
+            p = config_dir() / "data" / f"{data}.yaml"
             if not p.is_file():
-                known = sorted(q.stem for q in (CONFIG_DIR / "data").glob("*.yaml"))
+                known = sorted(q.stem for q in (config_dir() / "data").glob("*.yaml"))
                 raise ValueError(f"--data: no data config {data!r} (known: {known})")
         elif not p.is_file():
             raise ValueError(f"--data: no such file: {p}")

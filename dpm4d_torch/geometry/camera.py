@@ -240,6 +240,8 @@ Camera = Union[PinholeCamera, AffineProjection]
 
 
 def _pinhole_project(points: torch.Tensor, fx: float, fy: float, cx: float, cy: float) -> torch.Tensor:
+    # Not kornia.geometry.camera.project_points: it rounds x * (1/z) * fx, one ulp off ours in ~12 % of
+    # pixels (which the CAD-60 joints and the lifting keep), and gives finite pixels for z <= 0.
     x, y, z = points.unbind(-1)
     front = z > 0
     zs = torch.where(front, z, torch.ones_like(z))
@@ -250,6 +252,8 @@ def _pinhole_project(points: torch.Tensor, fx: float, fy: float, cx: float, cy: 
 def _pinhole_backproject(
     pixels: torch.Tensor, depth: torch.Tensor, fx: float, fy: float, cx: float, cy: float
 ) -> torch.Tensor:
+    # Not kornia.geometry.camera.unproject_points / depth_to_3d_v2: they round (u - cx) / fx before
+    # the product with z, one ulp off ours in ~22 % of points (registration and lifting keep their bits).
     z = torch.broadcast_to(depth, pixels.shape[:-1])
     x = (pixels[..., 0] - cx) * z / fx
     y = (pixels[..., 1] - cy) * z / fy
@@ -257,6 +261,8 @@ def _pinhole_backproject(
 
 
 def _pixel_grid(h: int, w: int, dtype: torch.dtype, device: torch.device | str | None) -> torch.Tensor:
+    # kornia.geometry.create_meshgrid(h, w, False) gives the same bits (tested) but was measured 10 %
+    # slower (59 against 54 us per 320x240 grid, one thread): the arange meshgrid stays
     v, u = torch.meshgrid(
         torch.arange(h, dtype=dtype, device=device), torch.arange(w, dtype=dtype, device=device), indexing="ij"
     )

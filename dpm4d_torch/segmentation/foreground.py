@@ -30,5 +30,5 @@ def segment_depth(
     mask = check_tensor(mask, "segmenter(depth)", ["B", 1, "H", "W"])
     if tuple(mask.shape) != tuple(depth.shape):
         raise ValueError(f"segmenter(depth): mask shape {tuple(mask.shape)} differs from depth {tuple(depth.shape)}")
-    mask = mask.to(torch.bool)
-    return torch.where(mask, depth, torch.zeros((), dtype=depth.dtype)), mask
+    mask = mask.to(device=depth.device, dtype=torch.bool)
+    return torch.where(mask, depth, torch.zeros((), dtype=depth.dtype, device=depth.device)), mask

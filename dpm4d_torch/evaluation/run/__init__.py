@@ -38,6 +38,7 @@ from typing import Any, Iterator
 
 from dpm4d_torch._config_checks import check_eval_config
 from dpm4d_torch.allocator import retain_freed_memory
+from dpm4d_torch.evaluation import sharding
 from dpm4d_torch.io import output_lock
 
 from dpm4d_torch.model.loading import load_estimator  # noqa: F401  (re-exported: the one loader of every entry point)
@@ -134,19 +135,22 @@ __all__ = [
 
 
 @contextlib.contextmanager
-def evaluation_output(cfg: Any) -> Iterator[Path]:
+def evaluation_output(cfg: Any) -> Iterator[Any]:
     """The checks and the output folder of an evaluation or an experiment: every setting,
     the model, data and output folders checked before any work (``ConfigError``), freed
     memory retained (:mod:`dpm4d_torch.allocator`), ``cfg.out_dir`` made and locked (one
-    evaluation per folder) while the block runs."""
+    evaluation per folder) while the block runs. Yields the torchrun context
+    (:func:`dpm4d_torch.evaluation.sharding.process_group`; one process: not ``active``)."""
     if cfg.get("out_dir") is None:
         raise ValueError("out_dir: where to write metrics.json / report.md is not set")
     check_eval_config(cfg)  # every setting, the model, data and output folders, before any work (ConfigError)
     retain_freed_memory()  # per-frame buffers stay mapped (dpm4d_torch.allocator)
     out = Path(str(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)
-    with output_lock(out, ".eval.lock", "an evaluation"):
-        yield out
+    # under torchrun: the ranks share the test frames, rank 0 holds the lock and writes
+    with sharding.process_group() as ctx, sharding.main_only(lambda: output_lock(out, ".eval.lock", "an evaluation"),
+                                                             "locking the output folder", ctx):
+        yield ctx
 
 
 def run(cfg: Any) -> dict:

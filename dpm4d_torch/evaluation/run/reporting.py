@@ -14,7 +14,7 @@ from dpm4d_torch.evaluation.run.outputs import write_json
 from dpm4d_torch.evaluation import metrics as M, report
 from dpm4d_torch.io import atomic_write_png
 from dpm4d_torch.kinematics import polisphere as PS
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 
 PAPER_COLUMNS = ("head", "shoulder", "wrist", "hip", "ankle", "mean")
@@ -102,7 +102,7 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
         return None, []
     import yaml
 
-    body = yaml.safe_load((CONFIG_DIR / "body" / "default.yaml").read_text())
+    body = yaml.safe_load((config_dir() / "body" / "default.yaml").read_text())
     layout = PS.load_polisphere_layout()
     spec = PS.body_polisphere_spec(body, layout)
     used = ((spec.weights != 0) | (spec.dir_weights != 0)).to(torch.float64)  # (S, J): joints each sphere uses

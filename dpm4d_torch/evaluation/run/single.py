@@ -10,7 +10,8 @@ from typing import Any, Callable
 
 import torch
 
-from dpm4d_torch._validation import setting_number
+from dpm4d_torch._validation import resolve_device, setting_number
+from dpm4d_torch.evaluation import sharding
 from dpm4d_torch.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.config import _plain
@@ -86,6 +87,7 @@ def evaluate_config(
     dtype = _DTYPES.get(str(ev.get("dtype", "float32")))
     if dtype is None:
         raise ValueError(f"eval.dtype: expected float32 or float64, got {ev.get('dtype')!r}")
+    device = resolve_device(ev.get("device", "cpu"), "eval.device")
     torch.manual_seed(int(ev.get("seed", 0)))
     if estimator is None:
         estimator, skeleton, info = load_estimator(ckpt, cfg)
@@ -93,13 +95,13 @@ def evaluate_config(
         skeleton = estimator.skeleton
         info = {"checkpoint": None, "kind": type(estimator).__name__, "skeleton": skeleton.name}
     if hasattr(estimator, "to"):
-        estimator = estimator.to(dtype)
+        estimator = estimator.to(device=device, dtype=dtype)
     if hasattr(estimator, "eval"):
         estimator.eval()
     if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
         estimator.depth_support = setting_number(ev["depth_support"], "eval.depth_support", low=0, high=1)
-    if dataset is None:
-        dataset = build_test_set(cfg)
+    if dataset is None:  # under torchrun rank 0 first: it generates a synthetic set once
+        dataset = sharding.main_first(lambda: build_test_set(cfg), "building the test set")
     rig = getattr(dataset, "camera", None)
     # a photo set (data.photos: has_depth False) gives RGB only: no MSER, no lifting
     with_depth = bool(getattr(dataset, "has_depth", True))
@@ -125,11 +127,14 @@ def evaluate_config(
     if ev.get("compile") is not None:
         use_compiled(bool(ev.get("compile")))
     mixture = getattr(estimator, "mixture", None)
-    warm_up(getattr(estimator, "radius", None), dtype, num_types=getattr(mixture, "num_types", None))
+    warm_up(getattr(estimator, "radius", None), dtype, device, num_types=getattr(mixture, "num_types", None))
     records: list[dict] = []
     on_batch = _recorder(records, skeleton) if write else None
-    pred = evaluate(pipeline, loader, dtype=dtype, keep_frames=keep, progress=bool(ev.get("progress", True)), total=n_frames,
-                    on_batch=on_batch)
+    shard = sharding.plan(loader, keep, pipeline)  # under torchrun this rank's frames, else all of them
+    pred = shard.gather(lambda ld, kp, cb: evaluate(pipeline, ld, dtype=dtype, device=device, keep_frames=kp,
+                                                    progress=bool(ev.get("progress", True)), total=shard.frames,
+                                                    on_batch=cb), on_batch, records)
+    write = write and shard.main
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
         # ground truth is in the depth camera's frame, predictions in the RGB camera's

@@ -10,14 +10,13 @@ import torch
 from dpm4d_torch._validation import check_depth, check_tensor
 from dpm4d_torch.kinematics.body import BodyModel
 from dpm4d_torch.kinematics.lifting.settings import LiftingSettings
-from dpm4d_torch.paths import CONFIG_DIR
 from dpm4d_torch.kinematics import native
 from dpm4d_torch.kinematics.polisphere import (
     _facing,
     body_spheres,
     load_polisphere_spec,
     PART_NAMES,
-    POLISPHERE_LAYOUT,
+    polisphere_layout_path,
 )
 
 __all__ = ["sphere_evidence_cost"]
@@ -130,7 +129,7 @@ def _sphere_cost(centres, radii, depth, camera, mask, st, hidden=None):
 
 def _default_spec(body: BodyModel):
     radii = {k: v / body.height for k, v in body.radii.items()}
-    return load_polisphere_spec(POLISPHERE_LAYOUT, key=None, radii=radii, height=body.height,
+    return load_polisphere_spec(polisphere_layout_path(), key=None, radii=radii, height=body.height,
                                 joint_names=body.joint_order)
 
 
@@ -199,6 +198,31 @@ class _LimbEvidence:
             e, D, inside, _, fin = _surface_gap(c, r, self.depth, self.camera)
             on = fin & inside & (D > 0) & (e.abs() <= 2 * self.st.tolerance)
             out.append(on.sum(-1)[:, 0])
+        return torch.stack(out, 1)
+
+    def upper_cost(self, S: torch.Tensor, E: torch.Tensor) -> torch.Tensor:
+        """Candidate bases and elbows / knees ``S, E (B, 4, K, 3)`` -> ``(B, 4, K)``: the evidence
+        cost of the upper arm / thigh alone (its spheres against the depth, and for the arms the
+        torso collision test), for a limb whose end is not seen."""
+        B, _, K, _ = S.shape
+        spheres = []
+        for l in range(4):
+            # the upper segment's spheres depend on S and E only; any end beyond E will do
+            c, r = self._spheres(l, S[:, l], E[:, l], 2 * E[:, l] - S[:, l])
+            up = (self.specs[l].part_id == self.specs[l].part_id[0]).to(c.device)
+            spheres.append((c[:, :, up], r[:, :, up], up))
+        per = _sphere_cost(torch.cat([c for c, _, _ in spheres], 2), torch.cat([r for _, r, _ in spheres], 2),
+                           self.depth, self.camera, self.mask, self.st)
+        out, a = [], 0
+        for c, _, _ in spheres:
+            out.append(per[..., a : a + c.shape[2]].sum(-1))
+            a += c.shape[2]
+        if self.torso is not None:
+            free = [self.free[l][spheres[l][2]] for l in range(2)]
+            arm_c = torch.cat([spheres[l][0][:, :, free[l]] for l in range(2)], 1)
+            arm_r = torch.cat([spheres[l][1][:, :, free[l]] for l in range(2)], 1)
+            pen = self.st.collision_weight * _penetration(arm_c, arm_r, *self.torso, self.st.collision_margin)
+            out[0], out[1] = out[0] + pen[:, :K], out[1] + pen[:, K:]
         return torch.stack(out, 1)
 
     def cost(self, S: torch.Tensor, E: torch.Tensor, H: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,7 @@ import torch
 
 from dpm4d_torch.io import load_yaml
 from dpm4d_torch.joints import CAD60_JOINT_NAMES
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 
 #: The body parts, in part-id order. ``torso`` is the shoulder/hip grid.
@@ -57,9 +57,10 @@ _ADJACENT: tuple[tuple[str, str], ...] = (
 )
 
 
-#: The body's polisphere layout (parts, sphere counts, radii), read by inference and the
-#: synthetic generator alike: :func:`load_polisphere_layout`.
-POLISPHERE_LAYOUT = CONFIG_DIR / "body" / "polisphere.yaml"
+def polisphere_layout_path() -> Path:
+    """``configs/body/polisphere.yaml``: the body's polisphere layout (parts, sphere counts,
+    radii), read by inference and the synthetic generator alike (:func:`load_polisphere_layout`)."""
+    return config_dir() / "body" / "polisphere.yaml"
 
 
 def _cad60_joint_names() -> tuple[str, ...]:
@@ -77,7 +78,7 @@ def load_polisphere_layout(path: str | os.PathLike | None = None) -> dict:
         >>> sorted(load_polisphere_layout())[:3]
         ['head', 'left_foot', 'left_forearm']
     """
-    p = Path(path) if path is not None else POLISPHERE_LAYOUT
+    p = Path(path) if path is not None else polisphere_layout_path()
     if not p.is_file():
         raise ValueError(f"path: no such file: {p}")
     data = load_yaml(p)

@@ -13,7 +13,7 @@ from dpm4d_torch._config_checks import _merge_settings  # noqa: F401  (the train
 from dpm4d_torch.config import _plain
 from dpm4d_torch.config import atomic_write_text as _atomic_text
 from dpm4d_torch.config import instantiate as _instantiate
-from dpm4d_torch.paths import CONFIG_DIR
+from dpm4d_torch.paths import config_dir
 
 
 STATE_FILE = "train_state.pt"
@@ -37,7 +37,7 @@ def features_for_model(cfg: Any, overrides: Sequence[str] = (), *, explicit: boo
     want = model.get("features") if isinstance(model, dict) else None
     if explicit or not want:
         return _plain(cfg.get("features"))
-    f = CONFIG_DIR / "features" / f"{want}.yaml"
+    f = config_dir() / "features" / f"{want}.yaml"
     if not f.is_file():
         raise ValueError(f"model.features: no features config {f}")
     node = OmegaConf.load(f)
