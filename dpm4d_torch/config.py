@@ -54,6 +54,12 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
     Nested nodes with a ``_target_`` are built first; ``_partial_: true`` returns a
     ``functools.partial``. ``kwargs`` override the node's keys. The same contract as hydra's
     ``instantiate`` for the subset used in ``configs/`` (the library does not import hydra).
+
+    Example:
+        >>> instantiate({"_target_": "collections.OrderedDict", "a": 1})
+        OrderedDict([('a', 1)])
+        >>> instantiate({"_target_": "dpm4d_torch.features.backbone.HogBackbone", "sbin": 4}).sbin
+        4
     """
     import functools
 

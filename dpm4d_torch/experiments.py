@@ -50,6 +50,10 @@ def split_overrides(overrides: Sequence[str]) -> tuple[list[str], list[str]]:
     Drops ``experiment`` (the row composes without it), ``hydra.*`` and ``out_dir``;
     training gets only the groups it shares with evaluation (data, model, features,
     segmentation, train, body).
+
+    Example:
+        >>> split_overrides(["+experiment=table1", "data.root=/d", "eval.max_frames=3", "hydra.run.dir=x"])
+        (['data.root=/d', 'eval.max_frames=3'], ['data.root=/d'])
     """
     ev, tr = [], []
     for o in overrides:

@@ -5,6 +5,10 @@ skeleton files (``../shared/refdata/cad60/FORMAT.md``). Every module that needs 
 takes them from here: the data reader (``data.cad60.JOINT_NAMES``), the body model's
 joint order (``configs/body/*.yaml`` may give another ``joint_order``), the polisphere
 layout and the skeletons' joint sets (:func:`dpm4d_torch.model.skeleton.load_joint_set`).
+
+Example:
+    >>> CAD60_JOINT_NAMES[:3], len(CAD60_JOINT_NAMES)
+    (('HEAD', 'NECK', 'TORSO'), 15)
 """
 
 from __future__ import annotations

@@ -382,6 +382,15 @@ class CAD60Dataset(Dataset):
         ``orientation_confidence`` (11,) float32; ``mask`` (1, H_d, W_d) bool when a
         ``Mask_<n>.png`` exists; ``subject`` int, ``video`` str (the id), ``frame`` int
         (1-based), ``activity`` str.
+
+    Example:
+        >>> import tempfile
+        >>> from dpm4d_torch.data.synthetic import generate_dataset
+        >>> root = generate_dataset(tempfile.mkdtemp(), subjects=1, videos=1, frames=2, seed=0)
+        >>> ds = CAD60Dataset(root, subjects=[1])
+        >>> it = ds[0]
+        >>> len(ds), tuple(it["rgb"].shape), tuple(it["depth"].shape), tuple(it["joints_2d"].shape)
+        (2, (3, 240, 320), (1, 240, 320), (15, 2))
     """
 
     def __init__(

@@ -49,8 +49,10 @@ class NegativeFrames(Dataset):
             the message names the file.
 
     Example:
-        >>> neg = NegativeFrames("data/synthetic")
-        >>> neg[0]["depth"].shape
+        >>> import tempfile
+        >>> from dpm4d_torch.data.synthetic import generate_dataset
+        >>> root = generate_dataset(tempfile.mkdtemp(), subjects=1, videos=1, frames=1, seed=0, empty_frames=1)
+        >>> NegativeFrames(root)[0]["depth"].shape
         torch.Size([1, 240, 320])
     """
 

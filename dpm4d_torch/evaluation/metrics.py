@@ -167,6 +167,12 @@ def pck(
 
     Returns:
         ``(J,)`` float64 percent: hits / counted joints; NaN where a joint is never counted.
+
+    Example:
+        >>> pred = torch.tensor([[[10.0, 10.0], [50.0, 52.0]]])   # (N, J, 2) pixels
+        >>> gt = torch.tensor([[[10.0, 11.0], [50.0, 80.0]]])
+        >>> pck(pred, gt, torch.tensor([[0.0, 0.0, 100.0, 100.0]]), alpha=0.1)   # hit within 10 px
+        tensor([100.,   0.], dtype=torch.float64)
     """
     pred, gt, vis = _pair(pred, gt, visible)
     check_positive(alpha, "alpha")

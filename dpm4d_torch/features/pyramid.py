@@ -134,6 +134,12 @@ def feature_pyramid(backbone, rgb: torch.Tensor, depth: torch.Tensor | None = No
     Raises:
         ValueError: bad images (see the backbone), bad ``interval``/``pad``, or an image with
             fewer than ``5·sbin`` pixels on its short side (no level).
+
+    Example:
+        >>> from dpm4d_torch.features.backbone import HogBackbone
+        >>> pyr = feature_pyramid(HogBackbone(sbin=4), torch.rand(1, 3, 60, 80) * 255, interval=5, pad=3)
+        >>> len(pyr.levels), tuple(pyr.levels[0].shape)     # (B, 32, h_0 + 2·pad, w_0 + 2·pad)
+        (8, (1, 32, 21, 26))
     """
     interval = check_int(interval, "interval", minimum=1)
     pady, padx = _parse_pad(pad)

@@ -108,6 +108,14 @@ def distance_transform(
     Returns:
         ``(values, ix, iy)``: ``values (N, Ny, Nx)`` of ``score``'s dtype; ``ix, iy
         (N, Ny, Nx)`` int64 0-based arg-max column and row in ``score``.
+
+    Example:
+        >>> score = torch.zeros(1, 5, 5, dtype=torch.float64)
+        >>> score[0, 2, 3] = 10.0                                  # a child's best cell (x 3, y 2)
+        >>> springs = torch.tensor([[1.0, 0.0, 1.0, 0.0]], dtype=torch.float64)
+        >>> values, ix, iy = distance_transform(score, springs, torch.tensor([[0, 0]]))
+        >>> values[0, 2, 2].item(), ix[0, 2, 2].item(), iy[0, 2, 2].item()   # one cell away: 10 - 1
+        (9.0, 3, 2)
     """
     score = check_tensor(score, "score", ["N", "H", "W"], floating=True)
     n, h, w = score.shape

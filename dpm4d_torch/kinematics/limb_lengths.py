@@ -39,9 +39,13 @@ class LimbLengthEstimator:
         min_frames: distances needed per limb kind before the observation is used.
 
     Example:
-        >>> est = LimbLengthEstimator()
+        >>> body = load_body("default")
+        >>> est = LimbLengthEstimator(body, min_frames=1)
+        >>> root = torch.eye(4, dtype=torch.float64).expand(3, 4, 4).clone()
+        >>> joints_3d = body.pose(root, body.sample_q(3, torch.Generator().manual_seed(0)))
         >>> est.update(joints_3d)          # (B, 15, 3) mm, NaN where not lifted
-        >>> body = body.with_limb_lengths(est.lengths())
+        >>> body.with_limb_lengths(est.lengths()).limb_lengths.shape
+        torch.Size([4, 2])
     """
 
     def __init__(self, body: BodyModel | None = None, window: int = 900, quantile: float = 0.95, min_frames: int = 10):

@@ -107,6 +107,15 @@ def load_checkpoint(path: str | os.PathLike):
     Raises:
         ValueError: missing file, not a checkpoint of this kind, missing or inconsistent
             fields (named with the file).
+
+    Example:
+        >>> import tempfile
+        >>> from dpm4d_torch.model import build_estimator
+        >>> path = f"{tempfile.mkdtemp()}/model.pt"
+        >>> save_checkpoint(path, build_estimator("dpm10", num_types=2), {"note": "example"})
+        >>> est, extra = load_checkpoint(path)
+        >>> est.mixture.num_parts, extra["note"]
+        (10, 'example')
     """
     p = check_file(path, "path")
     try:

@@ -584,6 +584,11 @@ def build_estimator(
             ``backbone`` is not given.
         backbone: an instantiated backbone (hydra: ``instantiate(cfg.features)``).
         thresh: initial detection threshold.
+
+    Example:
+        >>> est = build_estimator("dpm10", num_types=2, features="hog_rgbd")
+        >>> est.mixture.num_parts, est.uses_depth
+        (10, True)
     """
     if isinstance(skeleton, str):
         skeleton = load_skeleton(skeleton)

@@ -24,6 +24,13 @@ def segment_depth(
     Returns:
         ``(depth, mask)``: the depth with background set to 0, same shape and dtype, and the
         bool mask.
+
+    Example:
+        >>> depth = torch.tensor([[[[900.0, 2000.0], [0.0, 2100.0]]]])   # (B, 1, H, W) mm
+        >>> out, mask = segment_depth(depth, lambda d: d > 1000)         # a toy foreground
+        >>> out
+        tensor([[[[   0., 2000.],
+                  [   0., 2100.]]]])
     """
     depth = check_depth(depth, "depth")
     mask = segmenter(depth)

@@ -393,6 +393,10 @@ def positive_threshold(pos_scores: torch.Tensor, percentile: float = 5.0) -> flo
     """The detection threshold: the ``percentile``-th percentile of the positives' scores.
 
     Uses linear interpolation between order statistics (``torch.quantile``).
+
+    Example:
+        >>> positive_threshold(torch.arange(101, dtype=torch.float64), 5.0)
+        5.0
     """
     pos_scores = check_tensor(pos_scores, "pos_scores", ["N"], floating=True)
     if not 0 <= percentile <= 100:

@@ -35,6 +35,16 @@ class HardNegativeCache:
         keys: ``(N, K)`` int64.
         scores: ``(N,)`` float64, the score of each entry when last scored.
         payload: ``dict[str, Tensor | list[Tensor]]``, N rows each.
+
+    Example:
+        >>> cache = HardNegativeCache(2)
+        >>> cache.add(torch.tensor([[0, 1], [0, 2], [0, 3]]), torch.tensor([-0.5, 0.25, -2.0]),
+        ...           {"level": torch.tensor([0, 1, 2])})
+        3
+        >>> cache.shrink()                     # the easy one (score -2 < margin -1) goes
+        2
+        >>> cache.scores.tolist(), cache.payload["level"].tolist()
+        ([-0.5, 0.25], [0, 1])
     """
 
     def __init__(self, capacity: int, margin: float = -1.0):

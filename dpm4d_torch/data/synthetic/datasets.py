@@ -272,6 +272,16 @@ def ensure_dataset(
 
     Raises:
         ConfigError: as :func:`check_dataset_root`.
+
+    Example:
+        >>> import tempfile
+        >>> root = f"{tempfile.mkdtemp()}/synthetic"
+        >>> first = ensure_dataset(root, subjects=1, videos=1, frames=1, seed=0)
+        >>> stamp = (first / MANIFEST).stat().st_mtime_ns
+        >>> ensure_dataset(root, subjects=1, videos=1, frames=1, seed=0) == first   # the same one: kept
+        True
+        >>> (first / MANIFEST).stat().st_mtime_ns == stamp
+        True
     """
     root = Path(root)
     cfg = _config(config)

@@ -42,7 +42,14 @@ def body_spheres(
         ``part_id (S,)`` int64 (index into :data:`PART_NAMES`).
 
     Example:
-        >>> c, r, pid = body_spheres(joints, spec)   # joints (B, 15, 3)
+        >>> from dpm4d_torch.io import load_yaml
+        >>> from dpm4d_torch.kinematics.polisphere import body_polisphere_spec, load_polisphere_layout
+        >>> from dpm4d_torch.paths import config_dir
+        >>> spec = body_polisphere_spec(load_yaml(config_dir() / "body" / "default.yaml"), load_polisphere_layout())
+        >>> joints = torch.rand(2, 15, 3, dtype=torch.float64) * 300 + torch.tensor([0.0, 0.0, 2500.0], dtype=torch.float64)
+        >>> c, r, pid = body_spheres(joints, spec)   # joints (B, 15, 3) mm
+        >>> c.shape, r.shape, pid.shape
+        (torch.Size([2, 84, 3]), torch.Size([2, 84]), torch.Size([84]))
     """
     J = len(spec.joint_names)
     check_tensor(joints_3d, "joints_3d", ["B", J, 3], floating=True)
@@ -97,9 +104,16 @@ class PolisphereBody(torch.nn.Module):
         spec: the layout (:func:`polisphere_spec` / :func:`body_polisphere_spec`).
 
     Example:
+        >>> from dpm4d_torch.geometry.camera import cad60_perspective
+        >>> from dpm4d_torch.io import load_yaml
+        >>> from dpm4d_torch.kinematics.polisphere import body_polisphere_spec, load_polisphere_layout
+        >>> from dpm4d_torch.paths import config_dir
+        >>> spec = body_polisphere_spec(load_yaml(config_dir() / "body" / "default.yaml"), load_polisphere_layout())
+        >>> joints_3d = torch.rand(2, 15, 3, dtype=torch.float64) * 300 + torch.tensor([0.0, 0.0, 2500.0], dtype=torch.float64)
         >>> body = PolisphereBody(spec)
         >>> centres, radii, part_id = body(joints_3d)        # (B, S, 3), (B, S), (S,)
-        >>> depth = body.render(joints_3d, camera, 240, 320).depth
+        >>> body.render(joints_3d, cad60_perspective(), 240, 320).depth.shape
+        torch.Size([2, 1, 240, 320])
     """
 
     _FIELDS = ("weights", "dir_weights", "facing", "offset", "part_id", "lam", "part_radii", "adjacent")
