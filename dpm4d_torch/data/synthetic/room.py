@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import torch
+
 from dpm4d_torch.data.synthetic.config import _bern, _pick, _rng, _u
 from dpm4d_torch.data.synthetic.subjects import _cam_from_room
 

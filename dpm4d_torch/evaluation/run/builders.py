@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import torch
+
 from dpm4d_torch.config import _plain, instantiate, resolve_path
 from dpm4d_torch.data.synthetic import ensure_dataset
 from dpm4d_torch.kinematics import lifting

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
+
 from dpm4d_torch.config import atomic_write_text
 from dpm4d_torch.evaluation.predictions import _json_safe
 from dpm4d_torch.evaluation.run.records import Predictions

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
+
 from dpm4d_torch.config import _plain, atomic_write_text
 from dpm4d_torch.evaluation.run.records import Evaluation
 from dpm4d_torch.evaluation.run.outputs import write_json
