@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from dpm4d_torch.training.run.settings import with_defaults
 from dpm4d_torch.training.positives import box_size_from_joints, flip_example, occlude_lower_body, warp_crop
 from dpm4d_torch.config import resolve_path
 from dpm4d_torch.features.pyramid import feature_pyramid
@@ -39,18 +40,20 @@ def _placed_joints(f: dict) -> torch.Tensor:
 
 def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, dtype) -> dict:
     """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2)."""
+    tc = with_defaults(tc)
     pc = tc["positives"]
-    k0 = float(pc.get("label_scale", 1.0))
+    k0 = float(pc["label_scale"])
     box_px = fs * sbin * k0
     side = int(round(float(pc["crop_boxes"]) * box_px))
-    flip_perm = skeleton.flip_tensor() if pc.get("flip", True) else None
-    angles = [0.0] + [float(a) for a in pc.get("angles", [])]
-    oc = dict(pc.get("occluders") or {})
-    occ_p = float(oc.get("copies", 0.0) or 0.0)
+    flip_perm = skeleton.flip_tensor() if pc["flip"] else None
+    angles = [0.0] + [float(a) for a in pc["angles"]]
+    oc = pc["occluders"]
+    oc = {"copies": 0.0} if oc is None else with_defaults(oc, "positives.occluders")  # null: no occluded copies
+    occ_p = float(oc["copies"] or 0.0)
     if not 0 <= occ_p <= 1:
         raise ValueError(f"train.positives.occluders.copies: expected a fraction in [0, 1], got {occ_p}")
-    occ_gen = torch.Generator().manual_seed(int(tc.get("seed", 0)) + 17)
-    truncated = bool(pc.get("keep_truncated", True))
+    occ_gen = torch.Generator().manual_seed(int(tc["seed"]) + 17)
+    truncated = bool(pc["keep_truncated"])
     rgbs, deps, pts, src = [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
@@ -73,7 +76,7 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
                 src.append(f["index"])
                 # a copy with a box in front of the legs (positives.occluders)
                 if occ_p > 0 and float(torch.rand((), generator=occ_gen)) < occ_p:
-                    ro, do = occlude_lower_body(r, d, q, occ_gen, tuple(oc.get("top", (0.5, 0.8))), tuple(oc.get("margin", (0.05, 0.4))))
+                    ro, do = occlude_lower_body(r, d, q, occ_gen, tuple(oc["top"]), tuple(oc["margin"]))
                     rgbs.append(ro)
                     deps.append(do)
                     pts.append(q)

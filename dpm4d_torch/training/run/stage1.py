@@ -15,6 +15,7 @@ from dpm4d_torch.training.latent_svm import positive_threshold
 from dpm4d_torch.training.negatives import random_placements
 from dpm4d_torch.training.positives import label_placement
 from dpm4d_torch.training.rigid import train_rigid_templates
+from dpm4d_torch.training.run.settings import setting
 from dpm4d_torch.training.run.frames import _overlaps
 from dpm4d_torch.training.run.crops import _published_mixture, published_parts
 from dpm4d_torch.model.skeleton import load_skeleton
@@ -26,8 +27,8 @@ class _Stage1:
         tc = self.tc
         cl = tc["clusters"]
         pt = cluster_part_types(self.all_points, list(self.skeleton.parents), self.cell_px, num_types=self.num_types,
-                                restarts=int(cl.get("restarts", 100)), iters=int(cl.get("iters", 100)),
-                                min_size=int(cl.get("min_size", 3)), seed=self.seed)
+                                restarts=int(cl["restarts"]), iters=int(cl["iters"]),
+                                min_size=int(cl["min_size"]), seed=self.seed)
         self.types_all = pt.types
         self.pos_types = pt.types[self.pos_index]
         co = cooccurrence(pt.types, list(self.skeleton.parents), self.num_types)
@@ -36,7 +37,7 @@ class _Stage1:
         # positive windows at the label placement
         t1 = time.perf_counter()
         wins = []
-        for sl, pyr in self.pos_pyramids(int(tc["positives"].get("batch", 16))):
+        for sl, pyr in self.pos_pyramids(int(tc["positives"]["batch"])):
             for j in range(sl.start, min(sl.stop, self.pos_rgb.shape[0])):
                 lv, cells = label_placement(self.pos_points[j], self.box_px, pyr.scales, pyr.padx, pyr.pady, self.fs)
                 level = pyr.levels[lv][j - sl.start]
@@ -47,7 +48,7 @@ class _Stage1:
         pos_w = torch.stack(wins)
         # random negative windows, spread over this rank's negative images
         g = torch.Generator().manual_seed(self.seed + 17 + self.ctx.rank)
-        total = int(tc["negatives"].get("random_windows", 2000))
+        total = int(tc["negatives"]["random_windows"])
         per = max(1, math.ceil(total / max(len(self.negs) * self.ctx.world, 1)))
         neg_w = []
         for i in range(len(self.negs)):
@@ -70,7 +71,7 @@ class _Stage1:
         s1 = tc["stage1"]
         filters, _ = train_rigid_templates(pos_w.to(self.dtype), types, neg_w.to(self.dtype), self.num_types,
                                            C=float(tc["sgd"]["C"]), pos_weight=float(tc["sgd"]["pos_weight"]),
-                                           steps=int(s1.get("steps", 300)), lr=float(s1.get("lr", 0.01)))
+                                           steps=int(s1["steps"]), lr=float(s1["lr"]))
         self.mixture = initial_mixture(list(self.skeleton.parents), anchors0, co, filters.to(self.dtype), sbin=self.sbin,
                                        interval=self.interval, groups=dict(self.backbone.groups), skeleton=self.skeleton)
         self.mixture.to(self.device)
@@ -137,13 +138,13 @@ class _Stage1:
         one) the published weights: all of them after ``init_from``, the RGB templates after
         ``init_rgb_from`` (0 elsewhere). The dual solver keeps ``½‖w‖²`` (``auto``) or refuses (``init``)."""
         sg = self.tc["sgd"]
-        mode = str(sg.get("prior", "auto"))
+        mode = str(sg["prior"])
         if mode not in ("auto", "zero", "init"):
             raise ValueError(f"train.sgd.prior: expected 'auto', 'zero' or 'init', got {mode!r}")
         published = bool(self.tc.get("init_from") or self.tc.get("init_rgb_from"))
         if mode == "zero" or (mode == "auto" and not published):
             return None
-        dual = str(sg.get("solver", "minibatch")) == "dual" and not self.learned and not self.ctx.active
+        dual = str(sg["solver"]) == "dual" and not self.learned and not self.ctx.active
         if dual:
             if mode == "init":
                 raise ValueError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use sgd.solver=full_batch")
@@ -173,9 +174,9 @@ class _Stage1:
         gives another domain's people (domain B: no pose found at it); the published
         threshold was set by its authors on real photos."""
         tc = self.tc
-        thresh = positive_threshold(pos_scores, float(tc.get("thresh_percentile", 5.0))) if pos_scores.numel() else -1.0
+        thresh = positive_threshold(pos_scores, float(setting(tc, "thresh_percentile"))) if pos_scores.numel() else -1.0
         pub = getattr(self, "published_thresh", None)
-        if tc.get("init_from") and pub is not None and bool(tc.get("thresh_at_most_published", True)) and pub < thresh:
+        if tc.get("init_from") and pub is not None and bool(setting(tc, "thresh_at_most_published")) and pub < thresh:
             self.info(f"threshold {thresh:.4f} (the positives' percentile) lowered to the published model's {pub:.4f} "
                       "(train.thresh_at_most_published)")
             thresh = pub

@@ -44,6 +44,7 @@ from dpm4d_torch.training.run.crops import _placed_joints, _positive_crops, _pyr
 from dpm4d_torch.training.run.stage1 import _Stage1
 from dpm4d_torch.training.run.stage2 import _Stage2, _config_hash, _root_groups, _root_max
 from dpm4d_torch.training.run.checkpoints import _Checkpoints
+from dpm4d_torch.training.run.settings import with_defaults
 from dpm4d_torch.model.dpm import MixtureOfParts
 from dpm4d_torch.model.skeleton import load_skeleton
 
@@ -52,19 +53,20 @@ logger = logging.getLogger(__package__)  # the trainer's messages keep the name 
 
 class _Trainer(_Stage1, _Stage2, _Checkpoints):
     def __init__(self, cfg: dict, ctx: D.Context):
+        cfg = {**cfg, "train": with_defaults(cfg["train"])}  # the settings it lacks from configs/train/default.yaml
         self.cfg = cfg
         self.given = copy.deepcopy(cfg)  # as given (before train.by_skeleton): what a resume compares
         self.tc = cfg["train"]
         self.ctx = ctx
         self.prior: dict[str, torch.Tensor] = {}  # the regulariser's centres by parameter name (train.sgd.prior)
-        self.dtype = _DTYPES[str(self.tc.get("dtype", "float32"))]
-        dev = str(self.tc.get("device", "cpu"))
+        self.dtype = _DTYPES[str(self.tc["dtype"])]
+        dev = str(self.tc["device"])
         if dev == "auto":
             dev = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(dev)
         self.out = Path(cfg["out_dir"])
-        self.seed = int(self.tc.get("seed", 0))
-        self.spring_floor = float(self.tc["sgd"].get("spring_floor", 0.01))
+        self.seed = int(self.tc["seed"])
+        self.spring_floor = float(self.tc["sgd"]["spring_floor"])
         self.log: list[dict] = []
         self.t0 = time.perf_counter()
 
@@ -73,13 +75,13 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         """A progress message (rank 0 only) to this module's logger: INFO with
         ``train.verbose`` (hydra's console and ``OUT/train.log``), DEBUG without."""
         if self.ctx.main:
-            level = logging.INFO if self.tc.get("verbose", True) else logging.DEBUG
+            level = logging.INFO if self.tc["verbose"] else logging.DEBUG
             logger.log(level, "[train %7.1fs] %s", time.perf_counter() - self.t0, msg)
 
     def bar(self, total: int, desc: str):
         from tqdm import tqdm
 
-        return tqdm(total=total, desc=desc, disable=not (self.ctx.main and self.tc.get("progress", True)), leave=False)
+        return tqdm(total=total, desc=desc, disable=not (self.ctx.main and self.tc["progress"]), leave=False)
 
     # ---------------------------------------------------------------- set-up
     def setup(self) -> None:
@@ -111,7 +113,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         idx = _even_subset(len(ds), tc.get("num_frames"))
         self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
                   f"rank {self.ctx.rank}/{self.ctx.world}")
-        bg = float(tc.get("segmented_background", 0.0) or 0.0)
+        bg = float(tc["segmented_background"] or 0.0)
         frames = _load_frames(ds, idx, seg, self.dtype, bg)
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, tc, self.fs, self.sbin, self.dtype)
@@ -128,30 +130,30 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         nc = tc["negatives"]
         # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
         # furniture), so that depth texture alone does not separate them from the people
-        neg_seg = seg if bool(nc.get("segmented", True)) else None
+        neg_seg = seg if bool(nc["segmented"]) else None
         negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), bg)
-        rooms = generated_room_count(nc.get("generated_rooms", 0), bool(negs))
+        rooms = generated_room_count(nc["generated_rooms"], bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
-        photos = _negative_photos(nc.get("photos"), int(nc.get("photos_max_side", 320)),
+        photos = _negative_photos(nc.get("photos"), int(nc["photos_max_side"]),
                                   bool(getattr(self.backbone, "uses_depth", False)), self.dtype,
-                                  str(nc.get("photos_depth", "none")), neg_seg, bg)
+                                  str(nc["photos_depth"]), neg_seg, bg)
         if photos:
             negs += photos
             self.info(f"{len(photos)} person-free photos from {nc.get('photos')} (negatives.photos)")
-        whole = positive_frame_mode(nc.get("positive_frames", "strips")) == "frames"
+        whole = positive_frame_mode(nc["positive_frames"]) == "frames"
         for f in [frames[i] for i in _even_subset(len(frames), strip_frame_count(nc.get("from_positive_frames"), len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
             depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
-            margin = float(nc.get("margin_fraction", 0.25)) * float((j.amax(0) - j.amin(0)).max())
+            margin = float(nc["margin_fraction"]) * float((j.amax(0) - j.amin(0)).max())
             person = torch.cat([j.amin(0), j.amax(0)])
             if whole:  # the whole frame, mined outside the person's box grown by the margin
                 exclude = person + torch.tensor([-margin, -margin, margin, margin], dtype=person.dtype)
                 negs.append({"rgb": f["rgb"], "depth": depth, "exclude": exclude.to(torch.float64)})
                 continue
-            for (x1, y1, x2, y2) in background_boxes(h, w, person, int(nc.get("min_size", 48)), margin):
+            for (x1, y1, x2, y2) in background_boxes(h, w, person, int(nc["min_size"]), margin):
                 negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": depth[:, y1:y2 + 1, x1:x2 + 1]})
         negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
         if self.learned:  # person-free tiles of the positives' crop size, so they batch with them
@@ -179,7 +181,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             return self._neg_pyr[i]
         n = self.negs[i]
         p = _pyramid(self.backbone, n["rgb"][None], n["depth"][None], self.interval, self.pad, self.dtype, self.device)
-        if self.tc["negatives"].get("cache_pyramids", True) and not self.learned:
+        if self.tc["negatives"]["cache_pyramids"] and not self.learned:
             self._neg_pyr[i] = p
         return p
 
@@ -189,7 +191,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         from types import SimpleNamespace
 
         pc = self.tc["positives"]
-        iou = float(pc.get("iou", 0.3))
+        iou = float(pc["iou"])
         # centred equal-shape squares: IoU = (small/large)^2, so the window side must lie within
         # (sqrt(iou), 1/sqrt(iou)) x the label box side
         lo, hi = self.box_px * math.sqrt(iou), self.box_px / math.sqrt(iou)
@@ -208,7 +210,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                 keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
             a, b = keep[0], keep[-1] + 1
             sub = SimpleNamespace(levels=pyr.levels[a:b], scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
-            if pc.get("cache_pyramids", True) and not self.learned:
+            if pc["cache_pyramids"] and not self.learned:
                 cache[s] = sub
             yield sl, sub
 
@@ -217,7 +219,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
     def train(self) -> dict:
         tc = self.tc
         state_file = self.out / STATE_FILE
-        resume = bool(tc.get("resume", True)) and state_file.is_file()
+        resume = bool(tc["resume"]) and state_file.is_file()
         saved = torch.load(state_file, weights_only=True) if resume else None
         if saved is not None and int(saved.get("world", 1)) != self.ctx.world:
             raise ValueError(f"{state_file}: written by {saved.get('world')} ranks, resuming with {self.ctx.world}")
@@ -249,7 +251,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         opt = _instantiate(tc["optimizer"])(params)
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
         nc = tc["negatives"]
-        cache = HardNegativeCache(int(nc.get("cache_size", 4000)), margin=-1.0)
+        cache = HardNegativeCache(int(nc["cache_size"]), margin=-1.0)
         self.poses = PoseConstraints(StructuredSettings.from_config(tc.get("structured")))
         start = 0
         if saved is not None:
@@ -267,7 +269,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         sg = tc["sgd"]
         settings = SGDSettings(C=C, pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
                                pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
-        solver = str(sg.get("solver", "minibatch"))
+        solver = str(sg["solver"])
         if solver not in ("dual", "full_batch", "minibatch"):
             raise ValueError(f"train.sgd.solver: expected 'dual', 'full_batch' or 'minibatch', got {solver!r}")
         if solver == "dual" and self.ctx.active:
@@ -284,15 +286,15 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                       "and a fixed backbone)")
             self.poses = PoseConstraints(dataclasses.replace(self.poses.settings, weight=0.0))
         floor = self.spring_floor
-        ds = DualSettings(C=C, pos_weight=float(sg["pos_weight"]), gap=float(sg.get("gap", 0.05)),
-                          max_epochs=int(sg.get("max_epochs", 50)), spring_floor=floor)
-        fb = FullBatchSettings(C=C, pos_weight=float(sg["pos_weight"]), max_steps=int(sg.get("max_steps", 300)),
-                               tol=float(sg.get("tol", 1e-3)), window=int(sg.get("window", 10)),
-                               decay=float(sg.get("decay", 0.5)), min_lr_factor=float(sg.get("min_lr_factor", 0.05)))
+        ds = DualSettings(C=C, pos_weight=float(sg["pos_weight"]), gap=float(sg["gap"]),
+                          max_epochs=int(sg["max_epochs"]), spring_floor=floor)
+        fb = FullBatchSettings(C=C, pos_weight=float(sg["pos_weight"]), max_steps=int(sg["max_steps"]),
+                               tol=float(sg["tol"]), window=int(sg["window"]),
+                               decay=float(sg["decay"]), min_lr_factor=float(sg["min_lr_factor"]))
         rounds = int(tc["rounds"])
         from tqdm import tqdm
 
-        bar = tqdm(total=rounds, initial=start, desc="rounds", disable=not (self.ctx.main and tc.get("progress", True)))
+        bar = tqdm(total=rounds, initial=start, desc="rounds", disable=not (self.ctx.main and tc["progress"]))
         bank = None
         for r in range(start, rounds):
             t_round = time.perf_counter()
@@ -303,8 +305,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             new += pose_new
             struct = {"violated": 0, "new": 0, "wrong_parts": 0.0}
             if self.poses.settings.active:
-                struct = self.poses.mine(self.mixture, self.pos_pyramids(int(tc["positives"].get("batch", 16))), self.label_boxes,
-                                         self.pos_index, self.bank_scores(bank), self.fs, tc.get("radius", 8), _config_hash,
+                struct = self.poses.mine(self.mixture, self.pos_pyramids(int(tc["positives"]["batch"])), self.label_boxes,
+                                         self.pos_index, self.bank_scores(bank), self.fs, tc["radius"], _config_hash,
                                          self.poses.part_indices(self.skeleton))
                 if len(self.poses) > self.poses.cache.capacity:
                     self.poses.cache.shrink(evict_easy=False)
@@ -354,7 +356,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             with torch.no_grad():
                 hinge = C * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
                 obj = float(regularizer(params, centres)) + float(hinge) + struct_hinge
-            kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc.get("evict_easy", True))), self.ctx))
+            kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc["evict_easy"])), self.ctx))
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
