@@ -104,7 +104,7 @@ sgd:
                        # wrong-pose constraints 0.001 generalises better: PCK@0.2 mean of seeds 0-3 96.1 vs 94.75 (docs/training.md)
   pos_weight: 2.0
   prior_C: null        # C while the regulariser is centred on a published model (prior init, or auto with
-                       # init_from / init_rgb_from); null: C. The 26-part fine-tuning sets 0.0001 (by_skeleton)
+                       # init_from / init_rgb_from); null: C. The 26-part fine-tuning sets 0.00005 (by_skeleton)
   prior: auto          # the regulariser's centre: zero (½‖w‖², the reference), init (½‖w − w₀‖² about the published
                        # weights of init_from / init_rgb_from, so fine-tuning keeps what they know where the data do not
                        # object), auto (init when starting from a published model, except with the dual solver)
@@ -140,8 +140,9 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
-    sgd: {C: 0.002, prior_C: 0.0001}  # the reference's C (0.001: docs/results/training.md); fine-tuning PARSE
-                       # (init_from) at 0.0001 keeps 63.8 of its 66.2 PCK@0.2 on real photos, 51.2 at 0.002
+    sgd: {C: 0.002, prior_C: 0.00005}  # the reference's C (0.001: docs/results/training.md); fine-tuning PARSE
+                       # (init_from) on A / B at 0.00005 keeps 62.7 / 61.7 of its 66.2 PCK@0.2 on real photos,
+                       # 63.8 / 59.4 at 0.0001, 51.2 (A) at 0.002 (docs/results/crossdomain.md)
     negatives:         # measured on the default synthetic set, PCK@0.2 mean on subject 4 (docs/training.md "Hard
                        # negatives"): hardest 0-0.2, spread 97.2 (dpm10_rgbd: hardest 88.0, spread 34-50)
       select: spread

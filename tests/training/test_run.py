@@ -196,7 +196,7 @@ def test_fine_tune_published_parse_model(tmp_path, pose_release):
     # the threshold is at most the published one (thresh_at_most_published), and the 26-part
     # fine-tuning's C is sgd.prior_C (by_skeleton) while the prior is about PARSE's weights
     assert est.mixture.thresh <= start.thresh
-    assert extra["config"]["train"]["by_skeleton"]["parse26"]["sgd"]["prior_C"] == 0.0001
+    assert extra["config"]["train"]["by_skeleton"]["parse26"]["sgd"]["prior_C"] == 0.00005
 
 
 def test_fine_tuning_constant_and_threshold_rules():

@@ -160,8 +160,8 @@ class _Stage1:
         """The SVM constant of the rounds: ``sgd.prior_C`` while the regulariser is centred on
         a published model's weights (``centred``) and it is set, else ``sgd.C``. The smaller
         constant of a fine-tuning keeps more of what the published model knew: the 26-part
-        model fine-tuned on domain A keeps 63.8 of PARSE's 66.2 PCK@0.2 on real photos at
-        0.0001, 51.2 at the reference's 0.002 (docs/results/crossdomain.md)."""
+        model fine-tuned on domain A keeps 62.7 of PARSE's 66.2 PCK@0.2 on real photos at
+        0.00005, 51.2 at the reference's 0.002 (docs/results/crossdomain.md)."""
         sg = self.tc["sgd"]
         pc = sg.get("prior_C")
         return float(pc) if centred and pc is not None else float(sg["C"])
