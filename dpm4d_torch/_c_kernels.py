@@ -208,6 +208,7 @@ def native_library(stem: str, sources: Sequence[Path]) -> Path:
     the cache lacks it (a compiler without ``-march=native`` still gives SSE2 code)."""
     path = library_path(stem, sources)
     if not path.is_file():
+        # deferred: torch (through the package), which setup.py, loading this file by path, must not need
         from dpm4d_torch.io import dir_mode  # 0o777 less the umask, as the linker's own output
 
         compile_library(sources[0], path, (NATIVE_ARCH, []), dir_mode())

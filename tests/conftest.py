@@ -140,7 +140,7 @@ def small_cad60(tmp_path_factory) -> Path:
 def random_dpm10(tmp_path_factory) -> Path:
     """A checkpoint of the 10-part RGB-D model with random templates (seeded): detections,
     not accuracy."""
-    from dpm4d_torch.model.dpm import build_estimator, save_checkpoint
+    from dpm4d_torch.model import build_estimator, save_checkpoint
 
     est = build_estimator("dpm10", features="hog_rgbd")
     g = torch.Generator().manual_seed(0)

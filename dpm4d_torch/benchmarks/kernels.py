@@ -31,18 +31,27 @@ from typing import Callable
 import torch
 
 from dpm4d_torch import _c_kernels
+from dpm4d_torch.benchmarks.features import _frame
+from dpm4d_torch.benchmarks.kinematics import synthetic_scene
+from dpm4d_torch.benchmarks.pipeline import _random_estimator
+from dpm4d_torch.features import native as features_native
+from dpm4d_torch.features.backbone import HogRGBDBackbone
+from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.inference.detect import backtrack, part_responses
+from dpm4d_torch.inference import native as inference_native
+from dpm4d_torch.inference.message_passing import pass_messages
+from dpm4d_torch.kinematics import native as kinematics_native
+from dpm4d_torch.kinematics.lifting import lift_pose
 
 __all__ = ["builds", "main"]
 
 
 def _module(stem: str):
     if stem == "hog_native":
-        from dpm4d_torch.features import native
-    elif stem == "window_dt":
-        from dpm4d_torch.inference import native
-    else:
-        from dpm4d_torch.kinematics import native
-    return native
+        return features_native
+    if stem == "window_dt":
+        return inference_native
+    return kinematics_native
 
 
 def builds(stem: str, with_native: bool = True) -> list[tuple[str, str]]:
@@ -61,21 +70,12 @@ def builds(stem: str, with_native: bool = True) -> list[tuple[str, str]]:
 
 
 def _features_workload() -> Callable[[], object]:
-    from dpm4d_torch.benchmarks.features import _frame
-    from dpm4d_torch.features.backbone import HogRGBDBackbone
-    from dpm4d_torch.features.pyramid import feature_pyramid
-
     rgb, depth = _frame(240, 320, torch.float32)
     bb = HogRGBDBackbone(4)
     return lambda: list(feature_pyramid(bb, rgb, depth, interval=5, pad=3).levels)
 
 
 def _messages_workload() -> Callable[[], object]:
-    from dpm4d_torch.benchmarks.features import _frame
-    from dpm4d_torch.benchmarks.pipeline import _random_estimator
-    from dpm4d_torch.inference.detect import backtrack, part_responses
-    from dpm4d_torch.inference.message_passing import pass_messages
-
     est = _random_estimator("parse26", "hog", seed=0)
     rgb, _ = _frame(240, 320, torch.float32)
     with torch.no_grad():
@@ -95,9 +95,6 @@ def _messages_workload() -> Callable[[], object]:
 
 
 def _lifting_workload() -> Callable[[], object]:
-    from dpm4d_torch.benchmarks.kinematics import synthetic_scene
-    from dpm4d_torch.kinematics.lifting import lift_pose
-
     sc = synthetic_scene(24, seed=1)
     j2 = sc.joints_2d.clone()
     j2[:, sc.body.limb_joints[:, 1]] = float("nan")  # a model without elbow/knee parts

@@ -25,7 +25,6 @@ votes and normalisation then run in the output dtype.
 from __future__ import annotations
 
 import math
-import threading
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -34,25 +33,21 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from dpm4d_torch.features.resample import _cround
+from dpm4d_torch.features.scratch import Workspace, clear_scratch, thread_local  # noqa: F401  (clear_scratch: re-exported)
+from dpm4d_torch.features import native as _native
+
 __all__ = ["Layout", "make_layout", "orientation_bins", "orientation_bins_scan", "hog_bands", "hog_canvas", "hog_graph",
            "needs_graph", "native_hog", "paste", "clear_scratch"]
 
-# Per-thread scratch memory reused from call to call: the large temporaries of a pyramid
-# (canvases, bins, vote indices, histograms) would otherwise be fresh allocations each time,
-# whose page mapping costs as much as the work on them. Nothing returned to a caller lives
-# there. ``clear_scratch()`` releases it.
-_TLS = threading.local()
+# Scratch memory (:mod:`dpm4d_torch.features.scratch`): this thread's workspace of the
+# atlas and its zeroed canvases.
 _CANVAS_CACHE = 2  # zeroed canvases kept per thread (one per recent layout and shape)
 _CANVAS_MAX_BYTES = 1 << 26
 
 
 def _workspace():
-    ws = getattr(_TLS, "ws", None)
-    if ws is None:
-        from dpm4d_torch.features.hog import Workspace
-
-        ws = _TLS.ws = Workspace()
-    return ws
+    return thread_local("atlas", Workspace)
 
 
 def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
@@ -64,9 +59,7 @@ def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, de
     """
     if math.prod(shape) * torch.empty((), dtype=dtype).element_size() > _CANVAS_MAX_BYTES:
         return torch.zeros(shape, dtype=dtype, device=device)
-    cache = getattr(_TLS, "canvases", None)
-    if cache is None:
-        cache = _TLS.canvases = OrderedDict()
+    cache = thread_local("atlas.canvases", OrderedDict)
     key = (layout, tuple(shape), dtype, str(device))
     t = cache.get(key)
     if t is None:
@@ -78,12 +71,6 @@ def zero_canvas(layout: "Layout", shape: tuple[int, ...], dtype: torch.dtype, de
     return t
 
 
-def clear_scratch() -> None:
-    """Release this thread's reusable scratch memory of the feature pyramids (HOG and resampling)."""
-    from dpm4d_torch.features import resample
-
-    _TLS.__dict__.clear()
-    resample._TLS.__dict__.clear()
 
 _UU = (1.0000, 0.9397, 0.7660, 0.5000, 0.1736, -0.1736, -0.5000, -0.7660, -0.9397)
 _VV = (0.0000, 0.3420, 0.6428, 0.8660, 0.9848, 0.9848, 0.8660, 0.6428, 0.3420)
@@ -101,10 +88,6 @@ _BAND = 0.005
 # strict scan keeps the first, bin 4 (dy > 0) or 13. Tinier dy go through the scan (their
 # rounded products can tie earlier).
 _VERTICAL_MIN_DY_TINY = 2.0**24
-
-
-def _cround(x: float) -> int:
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
 
 
 @dataclass(frozen=True)
@@ -378,7 +361,7 @@ def hog_bands(grad_fns: list, layout: Layout, dtype: torch.dtype, pad: tuple[int
         grad_fns: callables ``f(r0, r1, ws) -> (gx, gy, m2)`` giving ``(B_k, r1 − r0, CW − 2)``
             float64 gradients of canvas-interior rows ``r0 .. r1 − 1`` (entry ``(i, j)`` is canvas
             pixel ``(r0 + i + 1, j + 1)``) and ``m2 = gx·gx + gy·gy``, as contiguous scratch
-            tensors (``ws``, a :class:`dpm4d_torch.features.hog.Workspace`, which this function
+            tensors (``ws``, a :class:`dpm4d_torch.features.scratch.Workspace`, which this function
             overwrites; see ``hog._gradients_sq``); their batches are stacked (e.g. RGB then depth).
         layout: the canvas layout.
         dtype: dtype of the votes, normalisation and output.
@@ -458,8 +441,6 @@ def native_hog(rgb_canvas: torch.Tensor | None, depth_canvas: torch.Tensor | Non
             gradients are those of ``depth_scale · depth``, masked (``depth._masked_gradients_sq``).
         layout, dtype, pad, groups: as :func:`hog_bands` (the batches stacked RGB then depth).
     """
-    from dpm4d_torch.features import native as _native
-
     srcs = [c for c in (rgb_canvas, depth_canvas) if c is not None]
     if (dtype not in (torch.float32, torch.float64) or not srcs
             or not all(_native.usable(c) and c.stride(-1) == 1 and c.stride(-2) == c.shape[-1] for c in srcs)):
@@ -625,7 +606,6 @@ def _votes_and_features(obin: torch.Tensor, mag: torch.Tensor, layout: Layout, d
     ncell = chc * cwc
     mg = mag.reshape(B, -1)
     ws = _workspace()
-    from dpm4d_torch.features import native as _native
 
     if (obin.dtype == torch.uint8 and dtype in (torch.float32, torch.float64) and mag.dtype == dtype
             and _native.native_enabled() and dev.type == "cpu" and _native._lib() is not None):
@@ -674,7 +654,6 @@ def _features(hist: torch.Tensor, B: int, layout: Layout, dtype: torch.dtype, pa
     py, px = (0, 0) if pad is None else (pad[0] + 1, pad[1] + 1)
     # histogram cell (1, 1) of a level is atlas (cy + 1, cx + 1): output cell (cy, cx)
     crops = [(oy // sbin, ox // sbin, hc - 2, wc - 2) for (hc, wc), (oy, ox) in zip(layout.cells, layout.origins)]
-    from dpm4d_torch.features import native as _native
 
     if _native_normalise_agrees(dtype):
         # the C kernel: each level's features straight into its padded map (the same numbers)
@@ -714,7 +693,6 @@ def normalise(hist: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tens
     B, _, hc, wc = hist.shape
     if out is None:
         out = torch.empty(B, 32, hc - 2, wc - 2, dtype=hist.dtype, device=hist.device)
-    from dpm4d_torch.features import native as _native
 
     if _native_normalise_agrees(hist.dtype) and _native.normalise(hist, out, _EPS):
         return out
@@ -732,7 +710,6 @@ def _native_normalise_agrees(dtype: torch.dtype) -> bool:
     known = _NORMALISE_AGREES.get(dtype)
     if known is not None:
         return known
-    from dpm4d_torch.features import native as _native
 
     g = torch.Generator().manual_seed(0)
     hist = (torch.rand(2, 18, 7, 40, generator=g, dtype=torch.float64) ** 4 * 300).to(dtype)

@@ -22,7 +22,10 @@ from pathlib import Path
 import torch
 
 from dpm4d_torch._validation import check_file
+from dpm4d_torch.features.backbone import BACKBONES
 from dpm4d_torch.io import atomic_path
+from dpm4d_torch.model.dpm import DPMPoseEstimator, MixtureOfParts
+from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = ["save_checkpoint", "load_checkpoint", "FORMAT"]
 
@@ -45,8 +48,6 @@ def _plain(x, where: str):
 
 
 def _backbone_spec(bb) -> dict:
-    from dpm4d_torch.features.backbone import BACKBONES
-
     name = next((k for k, c in BACKBONES.items() if type(bb) is c), type(bb).__name__)
     kwargs = {}
     for pname, par in inspect.signature(type(bb).__init__).parameters.items():
@@ -107,9 +108,6 @@ def load_checkpoint(path: str | os.PathLike):
         ValueError: missing file, not a checkpoint of this kind, missing or inconsistent
             fields (named with the file).
     """
-    from dpm4d_torch.features.backbone import BACKBONES
-    from dpm4d_torch.model.dpm import DPMPoseEstimator, MixtureOfParts
-
     p = check_file(path, "path")
     try:
         blob = torch.load(str(p), map_location="cpu", weights_only=True)
@@ -123,8 +121,6 @@ def load_checkpoint(path: str | os.PathLike):
         skeleton = blob.get("skeleton")
         sk = None
         if skeleton is not None:
-            from dpm4d_torch.model.skeleton import load_skeleton
-
             sk = load_skeleton(skeleton)
         mix = MixtureOfParts(
             cfg["parents"],

@@ -8,9 +8,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
-from dpm4d_torch.evaluation.run.config import _plain, atomic_write_text
+from dpm4d_torch.config import _plain, atomic_write_text
 from dpm4d_torch.evaluation.run.records import Evaluation
 from dpm4d_torch.evaluation.run.outputs import write_json
+from dpm4d_torch.evaluation import metrics as M, report
+from dpm4d_torch.io import atomic_write_png
+from dpm4d_torch.kinematics import polisphere as PS
+from dpm4d_torch.paths import config_dir
 
 
 PAPER_COLUMNS = ("head", "shoulder", "wrist", "hip", "ankle", "mean")
@@ -73,8 +77,6 @@ def write_png(path: str | os.PathLike, image: torch.Tensor) -> Path:
     (``dpm4d_torch.io.atomic_write_png``)."""
     import numpy as np
 
-    from dpm4d_torch.io import atomic_write_png
-
     img = image.detach().to(torch.float64).clamp(0, 255).round().to(torch.uint8)
     arr = img.permute(1, 2, 0).numpy()[..., ::-1] if img.dim() == 3 else img.numpy()
     return atomic_write_png(path, np.ascontiguousarray(arr))
@@ -91,20 +93,17 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
     Returns:
         ``(B, 3, H, W)`` float 0..255 RGB with the shaded spheres blended in
         (``kinematics.polisphere.render`` + ``overlay``; layout from
-        ``configs/data/synthetic.yaml``, radii from ``configs/body/default.yaml``), and the
+        ``configs/body/polisphere.yaml``, radii from ``configs/body/default.yaml``), and the
         frame numbers drawn. A sphere placed from a joint that is not in 3-D (a limb not
         inferred, the hidden foot of a partial leg) is left out; a frame without the torso's
         joints is left out; ``(None, [])`` when no frame is left.
     """
-    from dpm4d_torch.kinematics import polisphere as PS
-    from dpm4d_torch.paths import config_dir
-
     if camera is None:
         return None, []
     import yaml
 
     body = yaml.safe_load((config_dir() / "body" / "default.yaml").read_text())
-    layout = yaml.safe_load((config_dir() / "data" / "synthetic.yaml").read_text())["polisphere"]
+    layout = PS.load_polisphere_layout()
     spec = PS.body_polisphere_spec(body, layout)
     used = ((spec.weights != 0) | (spec.dir_weights != 0)).to(torch.float64)  # (S, J): joints each sphere uses
     torso = (spec.part_id == PS.PART_NAMES.index("torso")).to(torch.float64)
@@ -132,13 +131,11 @@ def polisphere_fits(keep: Sequence[dict], camera: Any) -> tuple[torch.Tensor | N
 
 
 def _report_module():
-    from dpm4d_torch.evaluation import report
-
     return report
 
 
 def _plots_module():
-    from dpm4d_torch.evaluation import plots
+    from dpm4d_torch.evaluation import plots  # deferred: matplotlib, for the pictures only
 
     return plots
 
@@ -250,8 +247,6 @@ def write_pictures(results: Sequence[Evaluation], out: str | os.PathLike) -> tup
 
 
 def _plots_pictures(plots: Any, results: Sequence[Evaluation], out: Path) -> tuple[list[str], list[str]]:
-    from dpm4d_torch.evaluation import metrics as M
-
     figs: list[str] = []
     notes: list[str] = []
     single = len(results) == 1

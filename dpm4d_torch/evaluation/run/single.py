@@ -12,15 +12,19 @@ import torch
 
 from dpm4d_torch._validation import resolve_device, setting_number
 from dpm4d_torch.evaluation import sharding
-from dpm4d_torch.evaluation.pipeline import FramePoses, PosePipeline
+from dpm4d_torch.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
-from dpm4d_torch.evaluation.run.config import _plain
+from dpm4d_torch.config import _plain
 from dpm4d_torch.evaluation.run.frames import collate_frames
 from dpm4d_torch.evaluation.run.records import Evaluation, Predictions
 from dpm4d_torch.evaluation.run.loop import evaluate
 from dpm4d_torch.evaluation.run.builders import build_lifter, build_segmenter, build_test_set, depth_lifter
 from dpm4d_torch.evaluation.run.outputs import metrics_dict
 from dpm4d_torch.evaluation.run.reporting import write_evaluation
+from dpm4d_torch.evaluation.predictions import frame_records, make_header, write_predictions
+from dpm4d_torch.geometry.rigid import transform_points
+from dpm4d_torch.inference.kernels import use_compiled, warm_up
+from dpm4d_torch.model.skeleton import load_joint_set
 
 logger = logging.getLogger(__package__)  # the evaluation's messages keep the name dpm4d_torch.evaluation.run
 
@@ -119,7 +123,6 @@ def evaluate_config(
     t0 = time.perf_counter()
     # eval.compile: the fused message-passing loops, compiled before the clock starts
     # (seconds_per_frame)
-    from dpm4d_torch.inference.kernels import use_compiled, warm_up
 
     if ev.get("compile") is not None:
         use_compiled(bool(ev.get("compile")))
@@ -134,8 +137,6 @@ def evaluate_config(
     write = write and shard.main
     wall = time.perf_counter() - t0
     if pred.gt_3d is not None and rig is not None:
-        from dpm4d_torch.geometry.rigid import transform_points
-
         # ground truth is in the depth camera's frame, predictions in the RGB camera's
         pred.gt_3d = transform_points(rig.transform(torch.float64), pred.gt_3d)
     info = dict(info)
@@ -166,9 +167,6 @@ def evaluate_config(
 def _recorder(records: list, skeleton: Any) -> Callable[[dict, FramePoses, int], None]:
     """An ``on_batch`` for :func:`evaluate` appending each frame's predictions record
     (:func:`dpm4d_torch.evaluation.predictions.frame_records`) to ``records``."""
-    from dpm4d_torch.evaluation.predictions import frame_records
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     names = list(load_joint_set("cad60").names)
     available = skeleton.joint_available.get("cad60") if hasattr(skeleton, "joint_available") else None
 
@@ -184,9 +182,6 @@ def _write_predictions(path: Path, records: list[dict], dataset: Any, metrics: d
     """``predictions.jsonl`` of one evaluation (:mod:`dpm4d_torch.evaluation.predictions`):
     the header carries what metrics.json holds besides the metrics (model, config, timings),
     so that ``python -m dpm4d_torch.evaluation.score`` rebuilds metrics.json from it."""
-    from dpm4d_torch.evaluation.predictions import make_header, write_predictions
-    from dpm4d_torch.model.skeleton import load_joint_set
-
     files = getattr(dataset, "frame_files", None)
     if callable(files):
         for r in records:
