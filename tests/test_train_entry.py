@@ -75,7 +75,7 @@ def test_train_py_prints_its_config():
 
 def test_reference_training_preset():
     """train=reference: the default training without the wrong-pose constraints and occluded copies,
-    with the reference's 4 rounds and C."""
+    with the reference's 4 rounds, C and threshold rule."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
@@ -84,10 +84,12 @@ def test_reference_training_preset():
     assert base.train.positives.occluders.copies == 0.3 and ref.train.positives.occluders.copies == 0.0
     assert base.train.rounds == 6 and ref.train.rounds == 4
     assert base.train.sgd.C == 0.001 and ref.train.sgd.C == 0.002
+    assert base.train.thresh_at_most_published and not ref.train.thresh_at_most_published
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d.pop("rounds")
+        d.pop("thresh_at_most_published")
         d["positives"].pop("occluders")
         d["sgd"].pop("C")
     assert a == b  # nothing else differs
