@@ -25,6 +25,14 @@ from dpm4d_torch._validation import (
     setting_int,
     setting_number,
 )
+from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts: re-exported, callers import them from here)
+    ModelSettings,
+    TrainSettings,
+    generated_room_count,
+    positive_frame_mode,
+    strip_frame_count,
+    with_defaults,
+)
 from dpm4d_torch.config import resolve_path
 from dpm4d_torch.data import synthetic as S
 from dpm4d_torch.model.skeleton import load_skeleton
@@ -151,8 +159,9 @@ def _merge_settings(base: dict, over: dict, path: str) -> None:
 
 
 def _train_settings(c: Mapping) -> dict:
-    """``train`` as the run will use it: ``train.by_skeleton`` merged for the model's skeleton."""
-    tc = copy.deepcopy(_mapping(c.get("train"), "train"))
+    """``train`` as the run will use it: the settings it lacks from ``configs/train/default.yaml``,
+    ``train.by_skeleton`` merged for the model's skeleton."""
+    tc = with_defaults(copy.deepcopy(_mapping(c.get("train"), "train")))
     top = tc.get("by_skeleton") or {}
     if not isinstance(top, Mapping):
         raise ConfigError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {top!r}")
@@ -165,36 +174,15 @@ def _train_settings(c: Mapping) -> dict:
     return tc
 
 
-def strip_frame_count(value: Any, n: int) -> int:
-    """How many of ``n`` positive frames give negatives (``train.negatives.from_positive_frames``:
-    an int >= 0, ``all``, or null for none)."""
-    if value is None:
-        return 0
-    if isinstance(value, str) and value.strip().lower() == "all":
-        return n
-    return min(int(setting_int(value, "train.negatives.from_positive_frames (or 'all')", minimum=0)), n)
-
-
-def positive_frame_mode(value: Any) -> str:
-    """``train.negatives.positive_frames``: ``strips`` (the background strips of the positive
-    frames) or ``frames`` (the whole frames, mined outside the people's boxes)."""
-    return setting_choice(str(value), "train.negatives.positive_frames", ("strips", "frames"))
-
-
-def generated_room_count(value: Any, have_frames: bool) -> int:
-    """``train.negatives.generated_rooms``: an int >= 0, or ``auto`` (40 where the data have no
-    person-free frames, else 0)."""
-    if isinstance(value, str) and value.strip().lower() == "auto":
-        return 0 if have_frames else 40
-    return int(setting_int(value, "train.negatives.generated_rooms (or 'auto')", minimum=0))
-
-
-def check_train_config(cfg: Any, *, data: bool = True) -> None:
+def check_train_config(cfg: Any, *, data: bool = True) -> TrainSettings:
     """Every setting ``training.run.run`` reads, the data folder and the output folder.
 
     Args:
         cfg: the composed ``configs/train.yaml`` (``out_dir`` may be unset: not checked then).
         data: check ``cfg.data`` too.
+
+    Returns:
+        the parsed ``train`` settings (``train.by_skeleton`` merged for ``model.skeleton``).
 
     Raises:
         ConfigError: the first bad setting (key, allowed values, value given).
@@ -207,64 +195,16 @@ def check_train_config(cfg: Any, *, data: bool = True) -> None:
             raise ConfigError(f"{key}: missing (configs/train.yaml composes model, features, data, segmentation, train)")
     if c.get("out_dir"):
         check_output_dir(c["out_dir"], "out_dir (hydra.run.dir)")
-    mc = _mapping(c["model"], "model")
-    if mc.get("skeleton") is None:
-        raise ConfigError("model.skeleton: missing (a skeleton name, e.g. dpm10)")
-    setting_int(mc.get("num_types", 6), "model.num_types", minimum=1)
-    setting_int(mc.get("filter_size", 5), "model.filter_size", minimum=1)
-    setting_int(mc.get("interval", 5), "model.interval", minimum=1)
-    tc = _train_settings(c)
-    setting_choice(str(tc.get("dtype", "float32")), "train.dtype", _DTYPES)
-    setting_device(tc.get("device", "cpu"), "train.device")
-    setting_int(tc.get("seed", 0), "train.seed")
-    setting_int(tc.get("rounds"), "train.rounds", minimum=0)
-    setting_int(tc.get("num_frames"), "train.num_frames", minimum=1, optional=True)
-    setting_number(tc.get("thresh_percentile", 5.0), "train.thresh_percentile", low=0, high=100)
-    setting_number(tc.get("segmented_background", 0.0) or 0.0, "train.segmented_background", low=0)
-    for k in ("resume", "progress", "verbose", "pictures", "thresh_at_most_published"):
-        if k in tc:
-            setting_bool(tc[k], f"train.{k}")
-    setting_bool(tc.get("compile"), "train.compile", optional=True)
+    ModelSettings.from_config(_mapping(c["model"], "model"))
+    ts = TrainSettings.from_config(_train_settings(c))  # every setting's type and range (the trainer's parser)
     for k in ("init_from", "init_rgb_from"):
-        if tc.get(k):
-            _existing_file(tc[k], f"train.{k}")
-    if tc.get("init_from") and tc.get("init_rgb_from"):
-        raise ConfigError("train.init_from and train.init_rgb_from: give one (a whole published model, or the RGB "
-                          "templates of its parts)")
-    sg = _mapping(tc.get("sgd"), "train.sgd")
-    _opt(sg, "prior", "train.sgd", lambda v, k: setting_choice(str(v), k, ("auto", "zero", "init")))
-    if str(sg.get("prior", "auto")) == "init" and str(sg.get("solver", "")) == "dual":
-        raise ConfigError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use train.sgd.solver=full_batch")
-    _opt(sg, "C", "train.sgd", setting_number, low=0, low_open=True)
-    if sg.get("prior_C") is not None:
-        setting_number(sg["prior_C"], "train.sgd.prior_C", low=0, low_open=True)
-    _opt(sg, "pos_weight", "train.sgd", setting_number, low=0, low_open=True)
-    _opt(sg, "solver", "train.sgd", lambda v, k: setting_choice(str(v), k, ("dual", "full_batch", "minibatch")))
-    for k in ("steps", "pos_batch", "neg_batch", "max_steps", "max_epochs", "window"):
-        _opt(sg, k, "train.sgd", setting_int, minimum=1)
-    pc = _mapping(tc.get("positives"), "train.positives")
-    _opt(pc, "box_fraction", "train.positives", setting_number, low=0, low_open=True)
-    _opt(pc, "crop_boxes", "train.positives", setting_number, low=0, low_open=True)
-    _opt(pc, "iou", "train.positives", setting_number, low=0, high=1, high_open=True)
-    _opt(pc, "batch", "train.positives", setting_int, minimum=1)
-    oc = _mapping(pc.get("occluders"), "train.positives.occluders")
-    setting_number(oc.get("copies", 0.0) or 0.0, "train.positives.occluders.copies", low=0, high=1)
-    nc = _mapping(tc.get("negatives"), "train.negatives")
-    _opt(nc, "select", "train.negatives", lambda v, k: setting_choice(str(v), k, ("hardest", "spread", "mixed")))
-    _opt(nc, "cache_size", "train.negatives", setting_int, minimum=1)
-    _opt(nc, "random_windows", "train.negatives", setting_int, minimum=1)
-    for k in ("max_frames", "max_per_image", "per_round"):
-        _opt(nc, k, "train.negatives", setting_int, minimum=1, optional=True)
-    _opt(nc, "thresh", "train.negatives", setting_number)
-    strip_frame_count(nc.get("from_positive_frames"), 1)
-    positive_frame_mode(nc.get("positive_frames", "strips"))
-    generated_room_count(nc.get("generated_rooms", 0), False)
-    _opt(nc, "photos_max_side", "train.negatives", setting_int, minimum=16)
-    _opt(nc, "photos_depth", "train.negatives", lambda v, k: setting_choice(str(v), k, ("none", "rooms")))
-    if nc.get("photos"):
-        _existing_dir(nc["photos"], "train.negatives.photos")
+        if getattr(ts, k):
+            _existing_file(getattr(ts, k), f"train.{k}")
+    if ts.negatives.photos:
+        _existing_dir(ts.negatives.photos, "train.negatives.photos")
     if data:
         check_data(c["data"], "train_subjects")
+    return ts
 
 
 def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -> None:
@@ -374,8 +314,8 @@ def check_resume(cfg: Any, state_file: str | Path) -> None:
         mix = saved.get("mixture") or {}
         fi = mix.get("filter_index") if isinstance(mix, Mapping) else None
         if isinstance(fi, torch.Tensor) and fi.dim() == 2:
-            want = int(_get(c, "model.num_types", 6))
-            if int(fi.shape[1]) != want:
+            want = _get(c, "model.num_types")  # configs/model/*.yaml sets it (check_train_config)
+            if isinstance(want, int) and int(fi.shape[1]) != want:
                 diffs.append(f"model.num_types: {int(fi.shape[1])} -> {want}")
 
             try:

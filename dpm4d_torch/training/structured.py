@@ -24,49 +24,16 @@ the term is convex in the parameters, so the full-batch solver minimises it exac
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 
+from dpm4d_torch._train_settings import StructuredSettings  # train.structured, parsed with the other settings
 from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.training.examples import crop_configurations, recrop_configuration, score_batch
 from dpm4d_torch.training.latent import most_violated
 from dpm4d_torch.training.negatives import HardNegativeCache
 
 __all__ = ["StructuredSettings", "PoseConstraints", "pair_hinge"]
-
-
-@dataclass
-class StructuredSettings:
-    """``train.structured``: ``weight`` 0 switches the constraints off (the reference)."""
-
-    weight: float = 0.0
-    loss: str = "per_part"
-    parts: tuple | None = None
-    loss_per_part: float = 1.0
-    max_loss: float | None = None
-    wrong_iou: float = 0.0
-    cache_size: int = 20000
-
-    @classmethod
-    def from_config(cls, node) -> "StructuredSettings":
-        node = dict(node or {})
-        unknown = set(node) - {"weight", "loss", "parts", "loss_per_part", "max_loss", "wrong_iou", "cache_size"}
-        if unknown:
-            raise ValueError(f"train.structured: unknown settings {sorted(unknown)}")
-        conv = {"cache_size": int, "loss": str, "parts": lambda v: tuple(str(x) for x in v)}
-        s = cls(**{k: (None if v is None else conv.get(k, float)(v)) for k, v in node.items()})
-        if s.loss not in ("per_part", "hamming"):
-            raise ValueError(f"train.structured.loss: expected 'per_part' or 'hamming', got {s.loss!r}")
-        if s.weight < 0 or s.loss_per_part <= 0 or (s.max_loss is not None and s.max_loss <= 0) or s.cache_size <= 0:
-            raise ValueError(f"train.structured: weight must be >= 0, loss_per_part, max_loss and cache_size > 0, got {s}")
-        if not 0 <= s.wrong_iou < 1:
-            raise ValueError(f"train.structured.wrong_iou: expected a value in [0, 1), got {s.wrong_iou}")
-        return s
-
-    @property
-    def active(self) -> bool:
-        return self.weight > 0
 
 
 def pair_hinge(owner_rows: torch.Tensor, rows: torch.Tensor, loss: torch.Tensor, weight: float):

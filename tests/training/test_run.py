@@ -203,11 +203,12 @@ def test_fine_tuning_constant_and_threshold_rules():
     """svm_constant: sgd.prior_C only while the regulariser is centred on published weights;
     final_threshold: the positives' percentile, capped by the published threshold only after
     init_from with thresh_at_most_published."""
+    from dpm4d_torch.training.run.settings import TrainSettings
     from dpm4d_torch.training.run.stage1 import _Stage1
 
     class T(_Stage1):
         def __init__(self, tc, published=None):
-            self.tc, self.said = tc, []
+            self.settings, self.said = TrainSettings.from_config(tc), []  # the rest from default.yaml
             if published is not None:
                 self.published_thresh = published
 

@@ -35,8 +35,8 @@ The library never imports hydra; objects are built from ``_target_`` with the sm
 :func:`dpm4d_torch.config.instantiate`. Distributed under torchrun: see
 :mod:`dpm4d_torch.training.distributed` and ``docs/training.md``.
 
-The package's modules: :mod:`.settings` (``configs/train/default.yaml``, the one source of
-the settings' defaults), :mod:`.config` (config helpers, atomic writes), :mod:`.frames`
+The package's modules: :mod:`.settings` (the typed settings, parsed once;
+``configs/train/default.yaml`` the one source of their defaults), :mod:`.config` (config helpers, atomic writes), :mod:`.frames`
 (training frames, negatives), :mod:`.crops` (warped positives, pyramids), and the trainer
 (:mod:`.trainer`: set-up and the loop, with :mod:`.stage1`, :mod:`.stage2` and
 :mod:`.checkpoints`). Every module logs to this package's logger
@@ -79,7 +79,7 @@ from dpm4d_torch.training.run.frames import (  # noqa: F401
     _segmenter,
 )
 from dpm4d_torch.training.run.stage2 import _config_hash, _root_groups, _root_max  # noqa: F401
-from dpm4d_torch.training.run.settings import train_defaults, with_defaults  # noqa: F401
+from dpm4d_torch.training.run.settings import TrainSettings, train_defaults, with_defaults  # noqa: F401
 from dpm4d_torch.training.run.trainer import _Trainer, _peak_rss_mb
 from dpm4d_torch._config_checks import check_resume, check_train_config
 from dpm4d_torch.inference import kernels
@@ -110,10 +110,10 @@ def run(cfg: Any) -> Path:
         raise ValueError("cfg.out_dir: missing (train.py sets it from hydra.run.dir)")
     c = {**c, "train": with_defaults(c["train"])}  # the settings it lacks from configs/train/default.yaml, once
 
-    check_train_config(c)  # every setting, the data and output folders, before any work (ConfigError)
+    ts = check_train_config(c)  # every setting (parsed), the data and output folders, before any work (ConfigError)
     out = Path(c["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
-    ctx = D.init(c["train"].get("distributed", {}).get("backend") if c["train"].get("distributed") else None)
+    ctx = D.init(ts.distributed.backend)
     held = contextlib.ExitStack()
     # the same seed gives the same model: deterministic kernels (index_put with accumulation
     # in the backward of the template gathers is otherwise order-dependent on CPU)
@@ -124,8 +124,8 @@ def run(cfg: Any) -> Path:
     # the same seed still gives the same model); null leaves DPM4D_COMPILE in charge
 
     was_compiled = kernels._state["enabled"]
-    if c["train"].get("compile") is not None:
-        kernels.use_compiled(bool(c["train"]["compile"]))
+    if ts.compile is not None:
+        kernels.use_compiled(ts.compile)
     try:
         if ctx.main:  # one training per output folder (the lock of a dead process is taken over)
             held.enter_context(output_lock(out, ".train.lock", "a training"))

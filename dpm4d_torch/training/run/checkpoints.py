@@ -82,7 +82,7 @@ class _Checkpoints:
         if not self.ctx.main:
             return
 
-        est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.tc["radius"])
+        est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.settings.radius)
         extra = {"config": self.cfg, "skeleton": self.skeleton.name, "thresh": summary["thresh"],
                  "rounds": len(self.log), "seconds": time.perf_counter() - self.t0}
         save_checkpoint(self.out / "model.pt", est, extra)
@@ -97,7 +97,7 @@ class _Checkpoints:
             except Exception as e:  # the RGB-D / learned layouts may not fit the published format
                 self.info(f"model.mat not written: {e}")
         _atomic_text(self.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(self.cfg)))
-        if self.tc["pictures"]:
+        if self.settings.pictures:
             self.pictures()
 
     def pictures(self) -> None:

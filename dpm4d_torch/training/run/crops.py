@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from dpm4d_torch.training.run.settings import with_defaults
+from dpm4d_torch.training.run.settings import TrainSettings
 from dpm4d_torch.training.positives import box_size_from_joints, flip_example, occlude_lower_body, warp_crop
 from dpm4d_torch.config import resolve_path
 from dpm4d_torch.features.pyramid import feature_pyramid
@@ -38,22 +38,21 @@ def _placed_joints(f: dict) -> torch.Tensor:
     return f.get("labelled", f["visible"]) & torch.isfinite(f["joints"]).all(-1)
 
 
-def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, dtype) -> dict:
-    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2)."""
-    tc = with_defaults(tc)
-    pc = tc["positives"]
-    k0 = float(pc["label_scale"])
+def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict, fs: int, sbin: int, dtype) -> dict:
+    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2).
+
+    ``settings``: the training's (a ``train`` node is parsed: :meth:`TrainSettings.from_config`)."""
+    ts = settings if isinstance(settings, TrainSettings) else TrainSettings.from_config(settings)
+    pc = ts.positives
+    k0 = pc.label_scale
     box_px = fs * sbin * k0
-    side = int(round(float(pc["crop_boxes"]) * box_px))
-    flip_perm = skeleton.flip_tensor() if pc["flip"] else None
-    angles = [0.0] + [float(a) for a in pc["angles"]]
-    oc = pc["occluders"]
-    oc = {"copies": 0.0} if oc is None else with_defaults(oc, "positives.occluders")  # null: no occluded copies
-    occ_p = float(oc["copies"] or 0.0)
-    if not 0 <= occ_p <= 1:
-        raise ValueError(f"train.positives.occluders.copies: expected a fraction in [0, 1], got {occ_p}")
-    occ_gen = torch.Generator().manual_seed(int(tc["seed"]) + 17)
-    truncated = bool(pc["keep_truncated"])
+    side = int(round(pc.crop_boxes * box_px))
+    flip_perm = skeleton.flip_tensor() if pc.flip else None
+    angles = [0.0] + list(pc.angles)
+    oc = pc.occluders  # None: no occluded copies
+    occ_p = oc.copies if oc is not None else 0.0
+    occ_gen = torch.Generator().manual_seed(ts.seed + 17)
+    truncated = pc.keep_truncated
     rgbs, deps, pts, src = [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
@@ -62,7 +61,7 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
         placed = _placed_joints(f) if truncated else vis
         joints = torch.where(placed[:, None], f["joints"], torch.zeros_like(f["joints"]))
         points = skeleton.part_points(joints[None], "cad60")[0].to(torch.float64)
-        s = float(box_size_from_joints(f["joints"][None], float(pc["box_fraction"]), vis[None])[0])
+        s = float(box_size_from_joints(f["joints"][None], pc.box_fraction, vis[None])[0])
         variants = [(f["rgb"], f["depth"], points)]
         if flip_perm is not None:
             variants.append(flip_example(f["rgb"], f["depth"], points, flip_perm))
@@ -76,7 +75,7 @@ def _positive_crops(frames: list[dict], skeleton, tc: dict, fs: int, sbin: int, 
                 src.append(f["index"])
                 # a copy with a box in front of the legs (positives.occluders)
                 if occ_p > 0 and float(torch.rand((), generator=occ_gen)) < occ_p:
-                    ro, do = occlude_lower_body(r, d, q, occ_gen, tuple(oc["top"]), tuple(oc["margin"]))
+                    ro, do = occlude_lower_body(r, d, q, occ_gen, oc.top, oc.margin)
                     rgbs.append(ro)
                     deps.append(do)
                     pts.append(q)

@@ -15,7 +15,6 @@ from dpm4d_torch.training.latent_svm import positive_threshold
 from dpm4d_torch.training.negatives import random_placements
 from dpm4d_torch.training.positives import label_placement
 from dpm4d_torch.training.rigid import train_rigid_templates
-from dpm4d_torch.training.run.settings import setting
 from dpm4d_torch.training.run.frames import _overlaps
 from dpm4d_torch.training.run.crops import _published_mixture, published_parts
 from dpm4d_torch.model.skeleton import load_skeleton
@@ -24,11 +23,10 @@ from dpm4d_torch.model.skeleton import load_skeleton
 class _Stage1:
     # ---------------------------------------------------------------- stage 1
     def stage1(self) -> None:
-        tc = self.tc
-        cl = tc["clusters"]
+        ts = self.settings
+        cl = ts.clusters
         pt = cluster_part_types(self.all_points, list(self.skeleton.parents), self.cell_px, num_types=self.num_types,
-                                restarts=int(cl["restarts"]), iters=int(cl["iters"]),
-                                min_size=int(cl["min_size"]), seed=self.seed)
+                                restarts=cl.restarts, iters=cl.iters, min_size=cl.min_size, seed=self.seed)
         self.types_all = pt.types
         self.pos_types = pt.types[self.pos_index]
         co = cooccurrence(pt.types, list(self.skeleton.parents), self.num_types)
@@ -37,7 +35,7 @@ class _Stage1:
         # positive windows at the label placement
         t1 = time.perf_counter()
         wins = []
-        for sl, pyr in self.pos_pyramids(int(tc["positives"]["batch"])):
+        for sl, pyr in self.pos_pyramids(ts.positives.batch):
             for j in range(sl.start, min(sl.stop, self.pos_rgb.shape[0])):
                 lv, cells = label_placement(self.pos_points[j], self.box_px, pyr.scales, pyr.padx, pyr.pady, self.fs)
                 level = pyr.levels[lv][j - sl.start]
@@ -48,7 +46,7 @@ class _Stage1:
         pos_w = torch.stack(wins)
         # random negative windows, spread over this rank's negative images
         g = torch.Generator().manual_seed(self.seed + 17 + self.ctx.rank)
-        total = int(tc["negatives"]["random_windows"])
+        total = ts.negatives.random_windows
         per = max(1, math.ceil(total / max(len(self.negs) * self.ctx.world, 1)))
         neg_w = []
         for i in range(len(self.negs)):
@@ -68,10 +66,8 @@ class _Stage1:
             types = pt.types[order]
         else:
             types = self.pos_types
-        s1 = tc["stage1"]
         filters, _ = train_rigid_templates(pos_w.to(self.dtype), types, neg_w.to(self.dtype), self.num_types,
-                                           C=float(tc["sgd"]["C"]), pos_weight=float(tc["sgd"]["pos_weight"]),
-                                           steps=int(s1["steps"]), lr=float(s1["lr"]))
+                                           C=ts.sgd.C, pos_weight=ts.sgd.pos_weight, steps=ts.stage1.steps, lr=ts.stage1.lr)
         self.mixture = initial_mixture(list(self.skeleton.parents), anchors0, co, filters.to(self.dtype), sbin=self.sbin,
                                        interval=self.interval, groups=dict(self.backbone.groups), skeleton=self.skeleton)
         self.mixture.to(self.device)
@@ -137,14 +133,11 @@ class _Stage1:
         (``½‖w‖²``) for ``zero``; for ``init`` (``auto`` when the model starts from a published
         one) the published weights: all of them after ``init_from``, the RGB templates after
         ``init_rgb_from`` (0 elsewhere). The dual solver keeps ``½‖w‖²`` (``auto``) or refuses (``init``)."""
-        sg = self.tc["sgd"]
-        mode = str(sg["prior"])
-        if mode not in ("auto", "zero", "init"):
-            raise ValueError(f"train.sgd.prior: expected 'auto', 'zero' or 'init', got {mode!r}")
-        published = bool(self.tc.get("init_from") or self.tc.get("init_rgb_from"))
-        if mode == "zero" or (mode == "auto" and not published):
+        sg = self.settings.sgd
+        mode = sg.prior
+        if mode == "zero" or (mode == "auto" and not self.settings.published):
             return None
-        dual = str(sg["solver"]) == "dual" and not self.learned and not self.ctx.active
+        dual = sg.solver == "dual" and not self.learned and not self.ctx.active
         if dual:
             if mode == "init":
                 raise ValueError("train.sgd.prior=init: the dual solver solves ½‖w‖² only; use sgd.solver=full_batch")
@@ -162,9 +155,8 @@ class _Stage1:
         constant of a fine-tuning keeps more of what the published model knew: the 26-part
         model fine-tuned on domain A keeps 62.7 of PARSE's 66.2 PCK@0.2 on real photos at
         0.00005, 51.2 at the reference's 0.002 (docs/results/crossdomain.md)."""
-        sg = self.tc["sgd"]
-        pc = sg.get("prior_C")
-        return float(pc) if centred and pc is not None else float(sg["C"])
+        sg = self.settings.sgd
+        return sg.prior_C if centred and sg.prior_C is not None else sg.C
 
     def final_threshold(self, pos_scores: torch.Tensor) -> float:
         """The detection threshold saved with the model: the ``thresh_percentile``-th
@@ -173,10 +165,10 @@ class _Stage1:
         scores its own training frames high, so their percentile lies above the scores it
         gives another domain's people (domain B: no pose found at it); the published
         threshold was set by its authors on real photos."""
-        tc = self.tc
-        thresh = positive_threshold(pos_scores, float(setting(tc, "thresh_percentile"))) if pos_scores.numel() else -1.0
+        ts = self.settings
+        thresh = positive_threshold(pos_scores, ts.thresh_percentile) if pos_scores.numel() else -1.0
         pub = getattr(self, "published_thresh", None)
-        if tc.get("init_from") and pub is not None and bool(setting(tc, "thresh_at_most_published")) and pub < thresh:
+        if ts.init_from and pub is not None and ts.thresh_at_most_published and pub < thresh:
             self.info(f"threshold {thresh:.4f} (the positives' percentile) lowered to the published model's {pub:.4f} "
                       "(train.thresh_at_most_published)")
             thresh = pub

@@ -19,12 +19,12 @@ class _Stage2:
     # ---------------------------------------------------------------- stage 2
     def relabel(self) -> ExampleBank:
         bank = ExampleBank(self.mixture.num_parts)
-        pc = self.tc["positives"]
-        for sl, pyr in self.pos_pyramids(int(pc["batch"])):
+        pc = self.settings.positives
+        for sl, pyr in self.pos_pyramids(pc.batch):
             lb = self.label_boxes[sl].to(self.dtype)
             ty = self.pos_types[sl] if self.pos_types is not None else None
             res = latent_positives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, lb, ty,
-                                   iou=float(pc["iou"]), radius=self.tc["radius"])
+                                   iou=pc.iou, radius=self.settings.radius)
             for j, r in enumerate(res):
                 if r is None:
                     continue
@@ -42,28 +42,26 @@ class _Stage2:
         rotating through all; null: every image every round) into the cache. With ``bound``
         the cache is cut to its ``cache_size`` hardest after every image (the same entries as
         one cut at the end, as all scores are the current model's; memory stays at the bound)."""
-        nc = self.tc["negatives"]
+        nc = self.settings.negatives
         new = 0
         n = len(self.negs)
-        k = nc.get("per_round")
-        todo = list(range(n)) if not k or k >= n else [(r * int(k) + j) % n for j in range(int(k))]
-        if str(nc["select"]) not in ("hardest", "spread", "mixed"):
-            raise ValueError(f"train.negatives.select: expected 'hardest', 'spread' or 'mixed', got {nc.get('select')!r}")
+        k = nc.per_round
+        todo = list(range(n)) if not k or k >= n else [(r * k + j) % n for j in range(k)]
         viol = cells = 0
-        thresh = float(nc["thresh"])
-        seed = nc.get("seed_per_image")
+        thresh = nc.thresh
+        seed = nc.seed_per_image
         # the first round also takes every image's `seed_per_image` best root locations whatever
         # their score (see configs/train/default.yaml, negatives.seed_per_image)
-        seeding = r == 0 and seed is not None and int(seed) > 0
+        seeding = r == 0 and seed is not None and seed > 0
         for i in todo:
             pyr = self.neg_pyramid(i)
-            mx = nc.get("max_per_image")
+            mx = nc.max_per_image
             ex = self.negs[i].get("exclude")
-            want = max(int(mx), int(seed)) if (seeding and mx is not None) else mx
+            want = max(mx, seed) if (seeding and mx is not None) else mx
             d = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
-                               want if (ex is None or want is None) else 3 * int(want), radius=self.tc["radius"],
-                               min_per_image=int(seed) if seeding else None, spread=str(nc["select"]) in ("spread", "mixed"),
-                               hardest_share=0.5 if str(nc["select"]) == "mixed" else 0.0)[0]
+                               want if (ex is None or want is None) else 3 * want, radius=self.settings.radius,
+                               min_per_image=seed if seeding else None, spread=nc.select in ("spread", "mixed"),
+                               hardest_share=0.5 if nc.select == "mixed" else 0.0)[0]
             if ex is not None:  # a whole positive frame: only configurations that keep off the person
                 d = _off_the_person(d, detection_boxes(d["cells"], d["level"], pyr.scales, pyr.padx, pyr.pady, self.fs), ex, want)
             viol += d["violating"]
@@ -74,7 +72,7 @@ class _Stage2:
             # the configurations of one root location share its slack in the solver (the
             # reference's one slack per example), so a location's earlier configurations stay
             # constraints when the current model's best one there has moved
-            chash = _config_hash(d["cells"], d["types"]) if nc["per_configuration"] else torch.zeros_like(d["level"])
+            chash = _config_hash(d["cells"], d["types"]) if nc.per_configuration else torch.zeros_like(d["level"])
             keys = torch.stack([torch.full_like(d["level"], self.neg_ids[i]), d["level"], d["cells"][:, 0, 0], d["cells"][:, 0, 1],
                                 chash], 1)
             if self.learned:
@@ -104,18 +102,17 @@ class _Stage2:
         whose configuration puts some part off its label (IoU <= ``pose_iou``) enter the cache
         like background negatives (a configuration of the person with, say, a hand on the
         torso must score below the margin too; the background images never ask for that)."""
-        nc = self.tc["negatives"]
-        k = int(nc.get("pose_per_image") or 0)
+        nc = self.settings.negatives
+        k = nc.pose_per_image
         if k <= 0 or self.learned:
             return 0
-        thresh = float(nc["thresh"])
-        piou = float(nc["pose_iou"])
-        pc = self.tc["positives"]
+        thresh = nc.thresh
+        piou = nc.pose_iou
         new = 0
-        for sl, pyr in self.pos_pyramids(int(pc["batch"])):
+        for sl, pyr in self.pos_pyramids(self.settings.positives.batch):
             # more candidates than kept: the best ones are often right poses, which are skipped
             ds = hard_negatives(self.mixture, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh, 4 * k,
-                                radius=self.tc["radius"])
+                                radius=self.settings.radius)
             shapes = [tuple(int(v) for v in lv.shape[-2:]) for lv in pyr.levels]
             for j, d in enumerate(ds):
                 if len(d["scores"]) == 0:
@@ -195,7 +192,7 @@ class _Stage2:
     def pos_level(self, g: int, level: int) -> torch.Tensor:
         """``(C, h, w)`` level ``level`` (of :meth:`pos_pyramids`' cut) of global positive ``g``."""
         local = int((self.pos_index == int(g)).nonzero().flatten()[0])
-        batch = int(self.tc["positives"]["batch"])
+        batch = self.settings.positives.batch
         for sl, pyr in self.pos_pyramids(batch):
             if sl.start <= local < sl.stop:
                 return pyr.levels[level][local - sl.start]

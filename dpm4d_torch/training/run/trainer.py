@@ -15,7 +15,6 @@ import torch
 from dpm4d_torch.io import dumps_json
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.examples import DenseExamples, ExampleBank, LinearExamples, score_batch
-from dpm4d_torch._config_checks import generated_room_count, positive_frame_mode, strip_frame_count
 from dpm4d_torch.training.latent_svm import (
     DualSettings,
     dual_coordinate_descent,
@@ -29,7 +28,7 @@ from dpm4d_torch.training.latent_svm import (
 )
 from dpm4d_torch.training.negatives import HardNegativeCache
 from dpm4d_torch.training.positives import background_boxes, part_boxes
-from dpm4d_torch.training.structured import PoseConstraints, StructuredSettings, pair_hinge
+from dpm4d_torch.training.structured import PoseConstraints, pair_hinge
 from dpm4d_torch.training.run.config import STATE_FILE, _DTYPES, _atomic_text, _instantiate, _merge_settings
 from dpm4d_torch.training.run.frames import (
     _dataset,
@@ -44,7 +43,7 @@ from dpm4d_torch.training.run.crops import _placed_joints, _positive_crops, _pyr
 from dpm4d_torch.training.run.stage1 import _Stage1
 from dpm4d_torch.training.run.stage2 import _Stage2, _config_hash, _root_groups, _root_max
 from dpm4d_torch.training.run.checkpoints import _Checkpoints
-from dpm4d_torch.training.run.settings import with_defaults
+from dpm4d_torch.training.run.settings import ModelSettings, TrainSettings, with_defaults
 from dpm4d_torch.model.dpm import MixtureOfParts
 from dpm4d_torch.model.skeleton import load_skeleton
 
@@ -56,48 +55,51 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         cfg = {**cfg, "train": with_defaults(cfg["train"])}  # the settings it lacks from configs/train/default.yaml
         self.cfg = cfg
         self.given = copy.deepcopy(cfg)  # as given (before train.by_skeleton): what a resume compares
-        self.tc = cfg["train"]
         self.ctx = ctx
+        self.t0 = time.perf_counter()
+        self.model_settings = ModelSettings.from_config(cfg["model"])
+        self.skeleton = load_skeleton(self.model_settings.skeleton)
+        tc = cfg["train"]
+        top = tc.get("by_skeleton") or {}
+        if not isinstance(top, dict):
+            raise ValueError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {type(top).__name__}")
+        merged = top.get(self.skeleton.name)
+        if merged:  # in place: self.cfg (the checkpoint's config) holds the settings trained with
+            _merge_settings(tc, merged, "train")
+        self.settings = TrainSettings.from_config(tc)  # every setting, parsed once
+        if merged:
+            self.info(f"train: {self.skeleton.name} settings {merged} (train.by_skeleton)")
         self.prior: dict[str, torch.Tensor] = {}  # the regulariser's centres by parameter name (train.sgd.prior)
-        self.dtype = _DTYPES[str(self.tc["dtype"])]
-        dev = str(self.tc["device"])
+        self.dtype = _DTYPES[self.settings.dtype]
+        dev = self.settings.device
         if dev == "auto":
             dev = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(dev)
         self.out = Path(cfg["out_dir"])
-        self.seed = int(self.tc["seed"])
-        self.spring_floor = float(self.tc["sgd"]["spring_floor"])
+        self.seed = self.settings.seed
+        self.spring_floor = self.settings.sgd.spring_floor
         self.log: list[dict] = []
-        self.t0 = time.perf_counter()
 
     # ---------------------------------------------------------------- logging
     def info(self, msg: str) -> None:
         """A progress message (rank 0 only) to this module's logger: INFO with
         ``train.verbose`` (hydra's console and ``OUT/train.log``), DEBUG without."""
         if self.ctx.main:
-            level = logging.INFO if self.tc["verbose"] else logging.DEBUG
+            level = logging.INFO if self.settings.verbose else logging.DEBUG
             logger.log(level, "[train %7.1fs] %s", time.perf_counter() - self.t0, msg)
 
     def bar(self, total: int, desc: str):
         from tqdm import tqdm
 
-        return tqdm(total=total, desc=desc, disable=not (self.ctx.main and self.tc["progress"]), leave=False)
+        return tqdm(total=total, desc=desc, disable=not (self.ctx.main and self.settings.progress), leave=False)
 
     # ---------------------------------------------------------------- set-up
     def setup(self) -> None:
-        cfg, tc = self.cfg, self.tc
+        cfg, ts = self.cfg, self.settings
 
-        mc = cfg["model"]
-        self.skeleton = load_skeleton(mc["skeleton"])
-        top = tc.get("by_skeleton") or {}
-        if not isinstance(top, dict):
-            raise ValueError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {type(top).__name__}")
-        if top.get(self.skeleton.name):
-            _merge_settings(tc, top[self.skeleton.name], "train")
-            self.info(f"train: {self.skeleton.name} settings {top[self.skeleton.name]} (train.by_skeleton)")
-        self.num_types = int(mc.get("num_types", 6))
-        self.fs = int(mc.get("filter_size", 5))
-        self.interval = int(mc.get("interval", 5))
+        self.num_types = self.model_settings.num_types
+        self.fs = self.model_settings.filter_size
+        self.interval = self.model_settings.interval
         self.pad = max(self.fs - 2, 0)
         self.backbone = _instantiate(cfg["features"]).to(device=self.device, dtype=self.dtype)
         # a learned backbone (ConvBackbone) is trained end to end: no feature caches, examples
@@ -110,13 +112,13 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             raise ValueError(f"data: {type(ds).__name__} gives RGB photos without depth; the features "
                              f"({type(self.backbone).__name__}) need depth: train an RGB model (e.g. model=dpm26_rgb features=hog)")
         seg = _segmenter(cfg)
-        idx = _even_subset(len(ds), tc.get("num_frames"))
+        idx = _even_subset(len(ds), ts.num_frames)
         self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
                   f"rank {self.ctx.rank}/{self.ctx.world}")
-        bg = float(tc["segmented_background"] or 0.0)
+        bg = ts.segmented_background
         frames = _load_frames(ds, idx, seg, self.dtype, bg)
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
-        pos = _positive_crops(frames, self.skeleton, tc, self.fs, self.sbin, self.dtype)
+        pos = _positive_crops(frames, self.skeleton, ts, self.fs, self.sbin, self.dtype)
         self.num_pos_all = int(pos["points"].shape[0])
         mine = torch.tensor(D.shard(self.num_pos_all, self.ctx), dtype=torch.int64)
         self.all_points = pos["points"]
@@ -127,33 +129,32 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         self.label_boxes = part_boxes(self.pos_points, self.box_px)
         self.info(f"{self.num_pos_all} positives (crops {tuple(pos['rgb'].shape[-2:])}, part box {self.box_px:.1f} px)")
         # negatives: empty scenes and the background strips of some positive frames (sharded)
-        nc = tc["negatives"]
+        nc = ts.negatives
         # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
         # furniture), so that depth texture alone does not separate them from the people
-        neg_seg = seg if bool(nc["segmented"]) else None
-        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.get("max_frames"), bg)
-        rooms = generated_room_count(nc["generated_rooms"], bool(negs))
+        neg_seg = seg if nc.segmented else None
+        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.max_frames, bg)
+        rooms = nc.rooms(bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
             self.info(f"{rooms} person-free rooms from the synthetic generator (negatives.generated_rooms)")
-        photos = _negative_photos(nc.get("photos"), int(nc["photos_max_side"]),
-                                  bool(getattr(self.backbone, "uses_depth", False)), self.dtype,
-                                  str(nc["photos_depth"]), neg_seg, bg)
+        photos = _negative_photos(nc.photos, nc.photos_max_side, bool(getattr(self.backbone, "uses_depth", False)),
+                                  self.dtype, nc.photos_depth, neg_seg, bg)
         if photos:
             negs += photos
-            self.info(f"{len(photos)} person-free photos from {nc.get('photos')} (negatives.photos)")
-        whole = positive_frame_mode(nc["positive_frames"]) == "frames"
-        for f in [frames[i] for i in _even_subset(len(frames), strip_frame_count(nc.get("from_positive_frames"), len(frames)))]:
+            self.info(f"{len(photos)} person-free photos from {nc.photos} (negatives.photos)")
+        whole = nc.positive_frames == "frames"
+        for f in [frames[i] for i in _even_subset(len(frames), nc.strip_frames(len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
             depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
-            margin = float(nc["margin_fraction"]) * float((j.amax(0) - j.amin(0)).max())
+            margin = nc.margin_fraction * float((j.amax(0) - j.amin(0)).max())
             person = torch.cat([j.amin(0), j.amax(0)])
             if whole:  # the whole frame, mined outside the person's box grown by the margin
                 exclude = person + torch.tensor([-margin, -margin, margin, margin], dtype=person.dtype)
                 negs.append({"rgb": f["rgb"], "depth": depth, "exclude": exclude.to(torch.float64)})
                 continue
-            for (x1, y1, x2, y2) in background_boxes(h, w, person, int(nc["min_size"]), margin):
+            for (x1, y1, x2, y2) in background_boxes(h, w, person, nc.min_size, margin):
                 negs.append({"rgb": f["rgb"][:, y1:y2 + 1, x1:x2 + 1], "depth": depth[:, y1:y2 + 1, x1:x2 + 1]})
         negs = [n for n in negs if min(n["rgb"].shape[-2:]) >= (self.fs + 2) * self.sbin]
         if self.learned:  # person-free tiles of the positives' crop size, so they batch with them
@@ -181,7 +182,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             return self._neg_pyr[i]
         n = self.negs[i]
         p = _pyramid(self.backbone, n["rgb"][None], n["depth"][None], self.interval, self.pad, self.dtype, self.device)
-        if self.tc["negatives"]["cache_pyramids"] and not self.learned:
+        if self.settings.negatives.cache_pyramids and not self.learned:
             self._neg_pyr[i] = p
         return p
 
@@ -190,8 +191,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         can overlap a label box with IoU > iou (cached when ``positives.cache_pyramids``)."""
         from types import SimpleNamespace
 
-        pc = self.tc["positives"]
-        iou = float(pc["iou"])
+        pc = self.settings.positives
+        iou = pc.iou
         # centred equal-shape squares: IoU = (small/large)^2, so the window side must lie within
         # (sqrt(iou), 1/sqrt(iou)) x the label box side
         lo, hi = self.box_px * math.sqrt(iou), self.box_px / math.sqrt(iou)
@@ -210,34 +211,31 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                 keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
             a, b = keep[0], keep[-1] + 1
             sub = SimpleNamespace(levels=pyr.levels[a:b], scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
-            if pc["cache_pyramids"] and not self.learned:
+            if pc.cache_pyramids and not self.learned:
                 cache[s] = sub
             yield sl, sub
 
 
     # ---------------------------------------------------------------- the loop
     def train(self) -> dict:
-        tc = self.tc
+        ts = self.settings
         state_file = self.out / STATE_FILE
-        resume = bool(tc["resume"]) and state_file.is_file()
+        resume = ts.resume and state_file.is_file()
         saved = torch.load(state_file, weights_only=True) if resume else None
         if saved is not None and int(saved.get("world", 1)) != self.ctx.world:
             raise ValueError(f"{state_file}: written by {saved.get('world')} ranks, resuming with {self.ctx.world}")
-        if tc.get("init_from") and tc.get("init_rgb_from"):
-            raise ValueError("train.init_from and train.init_rgb_from: give one (a whole published model, or the RGB "
-                             "templates of its parts)")
-        if tc.get("init_from"):
-            self.from_published(str(tc["init_from"]))  # also on resume: its weights are the prior's centre
+        if ts.init_from:  # (with init_rgb_from too: refused by TrainSettings.from_config)
+            self.from_published(ts.init_from)  # also on resume: its weights are the prior's centre
         if saved is not None:
             self.types_all = saved["pos_types"]
             if self.types_all is not None:
                 self.pos_types = self.types_all[self.pos_index]
             self.mixture = self._mixture_from_state(saved)
             self.backbone.load_state_dict(saved["backbone"])
-        elif not tc.get("init_from"):
+        elif not ts.init_from:
             self.stage1()
-            if tc.get("init_rgb_from"):
-                self.rgb_from_published(str(tc["init_rgb_from"]))
+            if ts.init_rgb_from:
+                self.rgb_from_published(ts.init_rgb_from)
         self.mixture.to(self.device)
         params = [p for p in self.mixture.parameters() if p.requires_grad]
         if self.learned:
@@ -246,13 +244,14 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             self.prior = {k: v.to(device=self.device, dtype=self.dtype) for k, v in saved["prior"].items()}
         centres = self.prior_centres(params)
         C = self.svm_constant(centres is not None)
-        if C != float(tc["sgd"]["C"]):
-            self.info(f"train.sgd.prior_C: C = {C:g} while fine-tuning about the published weights (sgd.C {float(tc['sgd']['C']):g})")
-        opt = _instantiate(tc["optimizer"])(params)
+        sg = ts.sgd
+        if C != sg.C:
+            self.info(f"train.sgd.prior_C: C = {C:g} while fine-tuning about the published weights (sgd.C {sg.C:g})")
+        opt = _instantiate(ts.optimizer)(params)
         gen = torch.Generator().manual_seed(self.seed + 1 + self.ctx.rank)
-        nc = tc["negatives"]
-        cache = HardNegativeCache(int(nc["cache_size"]), margin=-1.0)
-        self.poses = PoseConstraints(StructuredSettings.from_config(tc.get("structured")))
+        nc = ts.negatives
+        cache = HardNegativeCache(nc.cache_size, margin=-1.0)
+        self.poses = PoseConstraints(ts.structured)
         start = 0
         if saved is not None:
             opt.load_state_dict(saved["optimizer"])
@@ -266,12 +265,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             start = int(saved["round"]) + 1
             self.info(f"resumed after round {start - 1} from {state_file}")
         scorer = D.wrap(D.Scorer(self.mixture, self.backbone if self.learned else None), self.ctx, self.device)
-        sg = tc["sgd"]
-        settings = SGDSettings(C=C, pos_weight=float(sg["pos_weight"]), steps=int(sg["steps"]),
-                               pos_batch=int(sg["pos_batch"]), neg_batch=int(sg["neg_batch"]))
-        solver = str(sg["solver"])
-        if solver not in ("dual", "full_batch", "minibatch"):
-            raise ValueError(f"train.sgd.solver: expected 'dual', 'full_batch' or 'minibatch', got {solver!r}")
+        settings = SGDSettings(C=C, pos_weight=sg.pos_weight, steps=sg.steps, pos_batch=sg.pos_batch,
+                               neg_batch=sg.neg_batch)
+        solver = sg.solver
         if solver == "dual" and self.ctx.active:
             self.info("train.sgd.solver: 'dual' runs in one process; full_batch steps (DDP) under torchrun")
             solver = "full_batch"
@@ -286,15 +282,13 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                       "and a fixed backbone)")
             self.poses = PoseConstraints(dataclasses.replace(self.poses.settings, weight=0.0))
         floor = self.spring_floor
-        ds = DualSettings(C=C, pos_weight=float(sg["pos_weight"]), gap=float(sg["gap"]),
-                          max_epochs=int(sg["max_epochs"]), spring_floor=floor)
-        fb = FullBatchSettings(C=C, pos_weight=float(sg["pos_weight"]), max_steps=int(sg["max_steps"]),
-                               tol=float(sg["tol"]), window=int(sg["window"]),
-                               decay=float(sg["decay"]), min_lr_factor=float(sg["min_lr_factor"]))
-        rounds = int(tc["rounds"])
+        ds = DualSettings(C=C, pos_weight=sg.pos_weight, gap=sg.gap, max_epochs=sg.max_epochs, spring_floor=floor)
+        fb = FullBatchSettings(C=C, pos_weight=sg.pos_weight, max_steps=sg.max_steps, tol=sg.tol, window=sg.window,
+                               decay=sg.decay, min_lr_factor=sg.min_lr_factor)
+        rounds = ts.rounds
         from tqdm import tqdm
 
-        bar = tqdm(total=rounds, initial=start, desc="rounds", disable=not (self.ctx.main and tc["progress"]))
+        bar = tqdm(total=rounds, initial=start, desc="rounds", disable=not (self.ctx.main and ts.progress))
         bank = None
         for r in range(start, rounds):
             t_round = time.perf_counter()
@@ -305,8 +299,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             new += pose_new
             struct = {"violated": 0, "new": 0, "wrong_parts": 0.0}
             if self.poses.settings.active:
-                struct = self.poses.mine(self.mixture, self.pos_pyramids(int(tc["positives"]["batch"])), self.label_boxes,
-                                         self.pos_index, self.bank_scores(bank), self.fs, tc["radius"], _config_hash,
+                struct = self.poses.mine(self.mixture, self.pos_pyramids(ts.positives.batch), self.label_boxes,
+                                         self.pos_index, self.bank_scores(bank), self.fs, ts.radius, _config_hash,
                                          self.poses.part_indices(self.skeleton))
                 if len(self.poses) > self.poses.cache.capacity:
                     self.poses.cache.shrink(evict_easy=False)
@@ -354,9 +348,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             # a root location's cached configurations share one slack (its highest score)
             neg_root = torch.cat(D.all_gather_objects(_root_max(cache.keys, cache.scores), self.ctx))
             with torch.no_grad():
-                hinge = C * (float(sg["pos_weight"]) * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
+                hinge = C * (sg.pos_weight * torch.relu(1 - pos_scores).sum() + torch.relu(1 + neg_root).sum())
                 obj = float(regularizer(params, centres)) + float(hinge) + struct_hinge
-            kept = int(D.all_sum(cache.shrink(evict_easy=bool(nc["evict_easy"])), self.ctx))
+            kept = int(D.all_sum(cache.shrink(evict_easy=nc.evict_easy), self.ctx))
             rec = {
                 "round": r, "objective": obj, "hinge": float(hinge), "sgd_loss": stats["loss"], "positives": n_pos,
                 "positives_total": self.num_pos_all, "hard_negatives_new": int(D.all_sum(new, self.ctx)),
@@ -444,7 +438,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             lin = LinearExamples(self.mixture, crops, pos, typ)
         labels = torch.cat([torch.ones(len(bank)), -torch.ones(len(cache))]).to(device=self.device, dtype=self.dtype)
         groups = torch.cat([torch.arange(len(bank)), _root_groups(cache.keys, len(bank))])
-        opt = _instantiate(self.tc["full_batch_optimizer"])(params)
+        opt = _instantiate(self.settings.full_batch_optimizer)(params)
         red = (lambda t: D.all_sum_tensor(t, self.ctx)) if self.ctx.active else None
         return full_batch_round(lambda: lin.scores(self.mixture), labels, params, opt, n_pos, n_neg, fb, all_sum=red,
                                 after_step=lambda: project_springs_(self.mixture.springs.data, self.spring_floor), progress=progress,
