@@ -25,10 +25,12 @@ from dpm4d_torch._validation import (
     setting_int,
     setting_number,
 )
-from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts: re-exported, callers import them from here)
+from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts and the merge: re-exported, callers import them from here)
     ModelSettings,
     TrainSettings,
+    _merge_settings,
     generated_room_count,
+    setting,
     positive_frame_mode,
     strip_frame_count,
     with_defaults,
@@ -147,17 +149,6 @@ def check_data(data: Any, subjects_key: str) -> None:
         check_output_dir(root, "data.root")
 
 
-def _merge_settings(base: dict, over: dict, path: str) -> None:
-    """Deep-merge ``over`` into ``base`` in place; a key ``base`` lacks is an error naming it."""
-    for k, v in over.items():
-        if k not in base:
-            raise ValueError(f"{path}.{k}: unknown setting (train.by_skeleton overrides existing settings only)")
-        if isinstance(v, dict) and isinstance(base[k], dict):
-            _merge_settings(base[k], v, f"{path}.{k}")
-        else:
-            base[k] = v
-
-
 def _train_settings(c: Mapping) -> dict:
     """``train`` as the run will use it: the settings it lacks from ``configs/train/default.yaml``,
     ``train.by_skeleton`` merged for the model's skeleton."""
@@ -167,10 +158,7 @@ def _train_settings(c: Mapping) -> dict:
         raise ConfigError(f"train.by_skeleton: expected a mapping skeleton -> settings, got {top!r}")
     sk = _get(c, "model.skeleton")
     if isinstance(sk, str) and isinstance(top.get(sk), Mapping):
-        try:
-            _merge_settings(tc, copy.deepcopy(dict(top[sk])), "train")
-        except ValueError as e:
-            raise ConfigError(str(e)) from None
+        _merge_settings(tc, copy.deepcopy(dict(top[sk])), "train")
     return tc
 
 
@@ -290,7 +278,7 @@ def check_resume(cfg: Any, state_file: str | Path) -> None:
 
     c = _plain(cfg)
     state_file = Path(state_file)
-    if not bool(_get(c, "train.resume", True)) or not state_file.is_file():
+    if not bool(setting(_mapping(_get(c, "train"), "train"), "resume")) or not state_file.is_file():
         return
     hint = f"give train.resume=false to train afresh there (the state is replaced), or another output folder"
     try:

@@ -105,6 +105,18 @@ def _merge(node: dict, default: Any) -> dict:
     return out
 
 
+def _merge_settings(base: dict, over: dict, path: str) -> None:
+    """Deep-merge ``over`` into ``base`` in place; a key ``base`` lacks is an error naming it
+    (``train.by_skeleton``'s overrides of the settings)."""
+    for k, v in over.items():
+        if k not in base:
+            raise ConfigError(f"{path}.{k}: unknown setting (train.by_skeleton overrides existing settings only)")
+        if isinstance(v, dict) and isinstance(base[k], dict):
+            _merge_settings(base[k], v, f"{path}.{k}")
+        else:
+            base[k] = v
+
+
 # ------------------------------------------------------------------------- value parsers
 def _group(node: Any, key: str, names: Sequence[str]) -> dict:
     """The mapping ``node`` (the group at ``key``) with exactly the settings ``names``."""
@@ -118,6 +130,15 @@ def _group(node: Any, key: str, names: Sequence[str]) -> dict:
         if k not in node:
             raise ConfigError(f"{key}.{k}: missing (configs/train/default.yaml sets it)")
     return node
+
+
+def _plain_copy(value: Any) -> Any:
+    """A copy of ``value`` with every mapping a dict and every list a list (an omegaconf node's too)."""
+    if isinstance(value, Mapping):
+        return {k: _plain_copy(v) for k, v in value.items()}
+    if _is_list(value):
+        return [_plain_copy(v) for v in value]
+    return value
 
 
 def _is_list(value: Any) -> bool:
@@ -552,6 +573,14 @@ class TrainSettings:
         if s.init_from and s.init_rgb_from:
             raise ConfigError(f"{key}.init_from and {key}.init_rgb_from: give one (a whole published model, or the RGB "
                               "templates of its parts)")
+        for name, over in by_skeleton.items():  # every skeleton's overrides name real settings, of valid values
+            if over is None:
+                continue
+            if not isinstance(over, Mapping):
+                raise ConfigError(f"{key}.by_skeleton.{name}: expected a mapping of settings, got {over!r}")
+            merged = {**copy.deepcopy(n), "by_skeleton": None}  # (null: not completed from the file)
+            _merge_settings(merged, _plain_copy(over), f"{key}.by_skeleton.{name}")
+            cls.from_config(merged, f"{key}.by_skeleton.{name}")
         return s
 
     @property
