@@ -96,22 +96,22 @@ def check_model_file(value: Any, key: str) -> Path:
 
 
 def _existing_file(value: Any, key: str) -> Path:
-    try:
-        p = resolve_path(value)
-    except ValueError as e:
-        raise ConfigError(f"{key}: {e}") from None
-    if p is None or not p.is_file():
-        raise ConfigError(f"{key}: no such file: {p}")
-    return p
+    return _existing(value, key, "file")
 
 
 def _existing_dir(value: Any, key: str) -> Path:
+    return _existing(value, key, "folder")
+
+
+def _existing(value: Any, key: str, kind: str) -> Path:
+    """The path of a config value (``shared:REL`` allowed) that names an existing ``kind``
+    (``file`` or ``folder``)."""
     try:
         p = resolve_path(value)
     except ValueError as e:
         raise ConfigError(f"{key}: {e}") from None
-    if p is None or not p.is_dir():
-        raise ConfigError(f"{key}: no such folder: {p}")
+    if p is None or not (p.is_file() if kind == "file" else p.is_dir()):
+        raise ConfigError(f"{key}: no such {kind}: {p}")
     return p
 
 

@@ -108,32 +108,6 @@ def test_experiment_composes_and_instantiates(experiment, tiny_cad60):
                 assert obj is not None, path
 
 
-@pytest.fixture(scope="module")
-def small_cad60(tmp_path_factory):
-    """Synthetic frames shrunk to 80 x 60 (camera scaled alike), written in CAD-60 layout,
-    so that a real estimator runs through eval.py in a second."""
-    import cv2
-
-    from dpm4d_torch.data import synthetic as S
-    from dpm4d_torch.data.cad60 import CAD60Writer
-    from dpm4d_torch.geometry.camera import CameraRig
-
-    cfg = S.load_generator_config()
-    rig = S.make_rig(config=cfg)
-    small = CameraRig(rig.rgb.resized(80, 60), rig.depth.resized(80, 60))
-    root = tmp_path_factory.mktemp("small")
-    w = CAD60Writer(root, rig=small)
-    vid = S.generate_video(S.make_subject(4, 0, cfg), list(cfg["generator"]["activities"])[0], 2,
-                           torch.Generator().manual_seed(0), rig, cfg)
-    for n in range(2):
-        rgb = cv2.resize(vid.rgb[n].permute(1, 2, 0).numpy(), (80, 60), interpolation=cv2.INTER_AREA)
-        depth = cv2.resize(vid.depth[n, 0].numpy(), (80, 60), interpolation=cv2.INTER_NEAREST).astype("uint16")
-        w.add_frame(4, "0000000004", vid.activity, n + 1, rgb, depth, vid.joints_3d[n].numpy(),
-                    vid.orientations[n].numpy(), torch.ones(15).numpy())
-    w.close()
-    return root
-
-
 @pytest.mark.slow
 def test_eval_py_subprocess(small_cad60, tmp_path):
     """python eval.py data=cad60 ... checkpoint=model.pt writes metrics.json and report.md."""
