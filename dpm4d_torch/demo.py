@@ -15,9 +15,9 @@ dpm4d_torch.apps.eval``; ``configs/experiment/demo.yaml``: small data, short tra
 4. ``parse`` (``--with-parse``): the published PARSE model on the same frames, a second
    row of the same run (bar chart and qualitative rows of both models).
 
-Stages whose module is not in the package yet are skipped and named as such in
-``OUT/demo.md`` and on stdout; a stage that fails stops the demo with its error (the
-log is ``OUT/logs/eval.log``).
+A stage whose module or function cannot be found (a broken install) stops the demo
+before any work, exit 2, named in ``OUT/demo.md`` and on stderr; a stage that fails stops
+the demo with its error (the log is ``OUT/logs/eval.log``).
 """
 
 from __future__ import annotations
@@ -54,9 +54,20 @@ def _missing(requirements: list[tuple[str, str | None]]) -> list[str]:
 _EVAL_NEEDS = [
     ("dpm4d_torch.evaluation.run", "run"),
     ("dpm4d_torch.evaluation.metrics", None),
-    ("dpm4d_torch.model.dpm", "load_checkpoint"),
+    ("dpm4d_torch.model", "load_checkpoint"),
     ("dpm4d_torch.data.cad60", "CAD60Dataset"),
 ]
+
+
+#: what each stage of the demo runs on
+STAGE_NEEDS: dict[str, list[tuple[str, str | None]]] = {
+    "generate": [("dpm4d_torch.data.synthetic", "ensure_dataset")],
+    "train": [("dpm4d_torch.training.run", "run")],
+    "parse": [("dpm4d_torch.compat.pose_release", "load_model")],
+    "evaluate": _EVAL_NEEDS + [("dpm4d_torch.kinematics.lifting", "make_lifter"),
+                               ("dpm4d_torch.segmentation.mser", "MSERSegmenter"),
+                               ("dpm4d_torch.apps.eval", "main")],
+}
 
 
 def _cli(module: str, overrides: list[str], log: Path) -> None:
@@ -85,47 +96,39 @@ def main(argv: list[str] | None = None) -> int:
     skipped: list[str] = []
     t0 = time.perf_counter()
 
-    def missing(name: str, needs: list[tuple[str, str | None]]) -> list[str]:
-        miss = _missing(needs)
-        if miss:
-            msg = f"{name}: skipped, not in the package yet: {', '.join(miss)}"
-            print(msg, flush=True)
-            skipped.append(msg)
-        return miss
-
-    gen_missing = missing("generate", [("dpm4d_torch.data.synthetic", "ensure_dataset")])
-    train_missing = missing("train", [("dpm4d_torch.training.run", "run")])
-    eval_missing = missing("evaluate", _EVAL_NEEDS + [("dpm4d_torch.kinematics.lifting", "make_lifter"),
-                                                      ("dpm4d_torch.segmentation.mser", "MSERSegmenter"),
-                                                      ("dpm4d_torch.apps.eval", "main")])
+    absent = {name: _missing(needs) for name, needs in STAGE_NEEDS.items()}
+    absent = {name: miss for name, miss in absent.items() if miss}
+    if absent:
+        for name, miss in absent.items():
+            print(f"error: {name}: not found in the installed package: {', '.join(miss)}", file=sys.stderr)
+        lines = ["# dpm4d_torch demo", "", "## Not run: the installed package lacks", ""]
+        lines += [f"- {name}: {', '.join(miss)}" for name, miss in absent.items()]
+        atomic_write_text(out / "demo.md", "\n".join(lines) + "\n")
+        return 2
     rows = ["ours"]
     if args.with_parse:
         pr = pose_release_dir()
         if pr is None or not (pr / "v1.4" / "PARSE_model.mat").is_file():
             skipped.append("parse: skipped, ../shared/refdata/pose-release/v1.4/PARSE_model.mat is absent")
-        elif not missing("parse", [("dpm4d_torch.compat.pose_release", "load_model")]):
+        else:
             rows.append("parse")
-    if gen_missing or train_missing or eval_missing:
-        if not gen_missing:
-            skipped.append("generate: not run on its own (the data is made by the experiment run, which cannot run)")
-    else:
-        print(f"generate + train + evaluate: dpm4d-eval +experiment=demo (rows {rows})", flush=True)
-        _cli(
-            "dpm4d_torch.apps.eval",
-            ["+experiment=demo", f"data.root={data_root}", f"experiment.model_cache={out / 'models'}",
-             f"experiment.only=[{','.join(rows)}]", f"eval.num_workers={args.workers}", "eval.progress=false",
-             f"hydra.run.dir={out / 'run'}"],
-            out / "logs" / "eval.log",
-        )
-        summary = json.loads((out / "run" / "metrics.json").read_text())
-        ran.append(f"generate: synthetic set in {data_root}" + (" (present)" if (data_root / "synthetic.json").is_file() else ""))
-        for name, m in summary["rows"].items():
-            ck = m["model"]["checkpoint"]
-            if name == "ours":
-                ran.append(f"train: {ck}")
-            ran.append(f"evaluate {m['row']['label']}: {m['frames']} frames, {m['seconds_per_frame']:.2f} s per frame, "
-                       f"PCK@0.1 mean {_pct(m['pck@0.1']['mean'])}, APK@0.1 mean {_pct(m['apk@0.1']['mean'])}; "
-                       f"{out / 'run' / name / 'report.md'}")
+    print(f"generate + train + evaluate: dpm4d-eval +experiment=demo (rows {rows})", flush=True)
+    _cli(
+        "dpm4d_torch.apps.eval",
+        ["+experiment=demo", f"data.root={data_root}", f"experiment.model_cache={out / 'models'}",
+         f"experiment.only=[{','.join(rows)}]", f"eval.num_workers={args.workers}", "eval.progress=false",
+         f"hydra.run.dir={out / 'run'}"],
+        out / "logs" / "eval.log",
+    )
+    summary = json.loads((out / "run" / "metrics.json").read_text())
+    ran.append(f"generate: synthetic set in {data_root}" + (" (present)" if (data_root / "synthetic.json").is_file() else ""))
+    for name, m in summary["rows"].items():
+        ck = m["model"]["checkpoint"]
+        if name == "ours":
+            ran.append(f"train: {ck}")
+        ran.append(f"evaluate {m['row']['label']}: {m['frames']} frames, {m['seconds_per_frame']:.2f} s per frame, "
+                   f"PCK@0.1 mean {_pct(m['pck@0.1']['mean'])}, APK@0.1 mean {_pct(m['apk@0.1']['mean'])}; "
+                   f"{out / 'run' / name / 'report.md'}")
 
     lines = ["# dpm4d_torch demo", ""]
     lines += ["## Stages run", ""] + ([f"- {r}" for r in ran] or ["- none"]) + [""]

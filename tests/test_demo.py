@@ -8,13 +8,21 @@ import sys
 from dpm4d_torch import demo
 
 
-def test_demo_writes_under_the_current_folder(tmp_path, monkeypatch):
-    """With every stage unavailable the demo still writes its summary, in ./outputs/demo."""
+def test_demo_refuses_a_package_without_its_stages(tmp_path, monkeypatch, capsys):
+    """A stage whose module or function is missing stops the demo before any work (exit 2),
+    named on stderr and in ./outputs/demo/demo.md (under the current folder)."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(demo, "_missing", lambda needs: [f"{m}" for m, _ in needs])
-    assert demo.main([]) == 0
+    assert demo.main([]) == 2
     text = (tmp_path / "outputs" / "demo" / "demo.md").read_text()
-    assert "Stages skipped" in text and "dpm4d_torch.apps.eval" in text
+    assert "lacks" in text and "dpm4d_torch.apps.eval" in text
+    assert "error: evaluate" in capsys.readouterr().err
+    assert not (tmp_path / "outputs" / "demo" / "run").exists()
+
+
+def test_every_stage_of_the_demo_is_in_the_package():
+    """What each stage names exists (a moved function made the demo skip its evaluation)."""
+    assert {name: demo._missing(needs) for name, needs in demo.STAGE_NEEDS.items()} == {n: [] for n in demo.STAGE_NEEDS}
 
 
 def test_demo_runs_the_eval_app_in_the_current_folder(tmp_path, monkeypatch):
