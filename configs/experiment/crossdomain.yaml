@@ -6,7 +6,7 @@
 # free frames) and data=synthetic_b (B, none, as real CAD-60), both directions, beside the
 # in-domain rows and the published PARSE model, which was trained on neither. The real-photo
 # check of the RGB models is `python -m dpm4d_torch.evaluation.realphotos` (docs/results/).
-# python eval.py +experiment=crossdomain        (trains four models: about 45 min on 2 cores)
+# python eval.py +experiment=crossdomain        (trains five models: about 50 min on 2 cores)
 experiment:
   name: crossdomain
   title: "Cross-domain: trained on one synthetic domain, tested on the other"
@@ -27,6 +27,9 @@ experiment:
        overrides: [model=dpm10_rgbd, data=synthetic], test: [data=synthetic_b]}
     - {name: ours_b_on_a, label: "Ours, trained on B, on A",
        overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic]}
+    - {name: parse_ft_a_on_b, label: "PARSE fine-tuned on A, on B",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.train=false, segmentation.test=false, data=synthetic,
+                   "train.init_from=shared:refdata/pose-release/v1.4/PARSE_model.mat"], test: [data=synthetic_b]}
     - {name: ours_a_on_a, label: "Ours, trained on A, on A",
        overrides: [model=dpm10_rgbd, data=synthetic]}
     - {name: parse_on_a, label: "PARSE (published) on A", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
