@@ -44,7 +44,7 @@ __all__ = [
     "with_defaults", "train_defaults", "setting",
     "TrainSettings", "PositivesSettings", "OccluderSettings", "ClusterSettings", "NegativesSettings",
     "StructuredSettings", "Stage1Settings", "SolverSettings", "DistributedSettings", "ModelSettings",
-    "strip_frame_count", "positive_frame_mode", "generated_room_count",
+    "strip_frame_count", "positive_frame_mode", "generated_room_count", "PHOTOS_DEPTH",
 ]
 
 
@@ -211,6 +211,10 @@ def generated_room_count(value: Any, have_frames: bool) -> int:
 
 
 # ------------------------------------------------------------------------- the groups
+#: ``train.negatives.photos_depth``: what a person-free photo is given as depth
+PHOTOS_DEPTH = ("none", "rooms")
+
+
 def _names(cls) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls))
 
@@ -335,7 +339,7 @@ class NegativesSettings:
             generated_rooms=rooms,
             photos=_text(n["photos"] or None, f"{key}.photos", optional=True),
             photos_max_side=setting_int(n["photos_max_side"], f"{key}.photos_max_side", minimum=16),
-            photos_depth=setting_choice(n["photos_depth"], f"{key}.photos_depth", ("none", "rooms")),
+            photos_depth=setting_choice(n["photos_depth"], f"{key}.photos_depth", PHOTOS_DEPTH),
             min_size=setting_int(n["min_size"], f"{key}.min_size", minimum=1),
             margin_fraction=setting_number(n["margin_fraction"], f"{key}.margin_fraction", low=0),
             random_windows=setting_int(n["random_windows"], f"{key}.random_windows", minimum=1),

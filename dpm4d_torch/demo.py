@@ -51,22 +51,15 @@ def _missing(requirements: list[tuple[str, str | None]]) -> list[str]:
     return [m + (f".{a}" if a else "") for m, a in requirements if not _has(m, a)]
 
 
-_EVAL_NEEDS = [
-    ("dpm4d_torch.evaluation.run", "run"),
-    ("dpm4d_torch.evaluation.metrics", None),
-    ("dpm4d_torch.model", "load_checkpoint"),
-    ("dpm4d_torch.data.cad60", "CAD60Dataset"),
-]
-
-
 #: what each stage of the demo runs on
 STAGE_NEEDS: dict[str, list[tuple[str, str | None]]] = {
     "generate": [("dpm4d_torch.data.synthetic", "ensure_dataset")],
     "train": [("dpm4d_torch.training.run", "run")],
     "parse": [("dpm4d_torch.compat.pose_release", "load_model")],
-    "evaluate": _EVAL_NEEDS + [("dpm4d_torch.kinematics.lifting", "make_lifter"),
-                               ("dpm4d_torch.segmentation.mser", "MSERSegmenter"),
-                               ("dpm4d_torch.apps.eval", "main")],
+    "evaluate": [("dpm4d_torch.evaluation.run", "run"), ("dpm4d_torch.evaluation.metrics", None),
+                 ("dpm4d_torch.model", "load_checkpoint"), ("dpm4d_torch.data.cad60", "CAD60Dataset"),
+                 ("dpm4d_torch.kinematics.lifting", "make_lifter"), ("dpm4d_torch.segmentation.mser", "MSERSegmenter"),
+                 ("dpm4d_torch.apps.eval", "main")],
 }
 
 

@@ -12,6 +12,8 @@ from dpm4d_torch.segmentation import segment_depth  # Algorithm 1's own line 8
 from dpm4d_torch.training.run.config import _instantiate
 from dpm4d_torch.config import resolve_path
 from dpm4d_torch.data.synthetic import empty_rooms, ensure_dataset
+from dpm4d_torch._train_settings import PHOTOS_DEPTH
+from dpm4d_torch._validation import setting_choice
 
 
 
@@ -127,8 +129,7 @@ def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype,
     person has depth."""
     if not folder:
         return []
-    if depth not in ("none", "rooms"):
-        raise ValueError(f"train.negatives.photos_depth: expected 'none' or 'rooms', got {depth!r}")
+    setting_choice(depth, "train.negatives.photos_depth", PHOTOS_DEPTH)  # the settings' own check
     if uses_depth and depth == "none":
         raise ValueError(f"train.negatives.photos: {folder}: photos have no depth; the features use it "
                          "(an RGB model takes them, e.g. model=dpm26_rgb features=hog; or "
