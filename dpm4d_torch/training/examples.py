@@ -269,57 +269,54 @@ def _distinct_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
     return x[first], inv
 
 
-def _window_chunks(model, crops, positions, fid, n: int, chunk: int, dev, dt):
-    """``(a, b, windows (b - a, P, D), fid[a:b])`` for the examples in chunks of ``chunk``."""
+def _template_windows(model, crops, positions, fid, n: int, chunk: int, dev, dt):
+    """The windows of examples ``0 .. n-1``, gathered ``chunk`` examples at a time and yielded
+    per template: ``(k, example index (M,), windows (M, C·fs·fs))``, examples in order and
+    within one the parts in order (so a template's rows come in the same order every pass)."""
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
-        yield a, b, _windows(model, crops, positions, a, b, dev, dt), fid[a:b]
+        win = _windows(model, crops, positions, a, b, dev, dt)
+        f = fid[a:b]
+        for k in f.unique().tolist():
+            ii, pp = (f == k).nonzero(as_tuple=True)
+            yield k, ii + a, win[ii, pp]
 
 
-def _gather_distinct(model, crops, positions, fid, n, chunk, dev, dt, plan: dict, owner: list) -> list:
-    """The second pass of :class:`LinearExamples`: per template ``k`` of ``plan`` (``(rows,
-    inv, first)``, ``inv`` None when no two rows are equal) the tuple ``(k, rows, inv,
-    owner)`` that :func:`_distinct_rows` of all its rows gives. A repeat whose bytes differ
-    from its group's first row (a hash collision) sends that template through
-    :func:`_distinct_rows` of all its rows."""
-    d = model.filters[0].numel()
+def _gather_distinct(windows, plan: dict, owner: list, d: int, dt, dev) -> list:
+    """The second pass of :class:`LinearExamples` over ``windows()`` (:func:`_template_windows`):
+    per template ``k`` of ``plan`` (``(rows, inv, first)``, ``inv`` None when no two rows are
+    equal) the tuple ``(k, rows, inv, owner)`` that :func:`_distinct_rows` of all its rows
+    gives. A repeat whose bytes differ from its group's first row (a hash collision) sends
+    that template through :func:`_distinct_rows` of all its rows."""
     out = {k: torch.empty(((m if inv is None else first.numel()), d), dtype=dt, device=dev) for k, (m, inv, first) in plan.items()}
     seen = dict.fromkeys(plan, 0)
     clash = set()
-    for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
-        for k in f.unique().tolist():
-            ii, pp = (f == k).nonzero(as_tuple=True)
-            rows = win[ii, pp]
-            j0 = seen[k]
-            seen[k] = j0 + rows.shape[0]
-            m, inv, first = plan[k]
-            if inv is None:
-                out[k][j0 : seen[k]] = rows
-                continue
-            slot = inv[j0 : seen[k]]
-            here = torch.arange(j0, seen[k], device=slot.device)
-            lead = first[slot] == here
-            out[k][slot[lead]] = rows[lead]  # the first of each group: earlier rows come first
-            if not bool(lead.all()) and not torch.equal(_row_words(out[k][slot[~lead]]), _row_words(rows[~lead])):
-                clash.add(k)
+    for k, _, rows in windows():
+        j0 = seen[k]
+        seen[k] = j0 + rows.shape[0]
+        m, inv, first = plan[k]
+        if inv is None:
+            out[k][j0 : seen[k]] = rows
+            continue
+        slot = inv[j0 : seen[k]]
+        lead = first[slot] == torch.arange(j0, seen[k], device=slot.device)
+        out[k][slot[lead]] = rows[lead]  # the first of each group: earlier rows come first
+        if not bool(lead.all()) and not torch.equal(_row_words(out[k][slot[~lead]]), _row_words(rows[~lead])):
+            clash.add(k)
     groups = []
     for k in sorted(plan):
         m, inv, first = plan[k]
         if k in clash:
-            x, inv = _distinct_rows(_rows_of(model, crops, positions, fid, n, chunk, dev, dt, k))
+            x, inv = _distinct_rows(_rows_of(windows, k))
         else:
             x = out[k]
         groups.append((k, x, inv, torch.cat(owner[k])))
     return groups
 
 
-def _rows_of(model, crops, positions, fid, n, chunk, dev, dt, k: int) -> torch.Tensor:
-    """All windows of template ``k``, in example-then-part order."""
-    rows = []
-    for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
-        ii, pp = (f == k).nonzero(as_tuple=True)
-        rows.append(win[ii, pp])
-    return torch.cat(rows)
+def _rows_of(windows, k: int) -> torch.Tensor:
+    """All windows of template ``k`` in ``windows()``, in example-then-part order."""
+    return torch.cat([rows for kk, _, rows in windows() if kk == k])
 
 
 class LinearExamples:
@@ -358,11 +355,12 @@ class LinearExamples:
         # (a hash collision falls back to exactly that)
         keys: list[list[torch.Tensor]] = [[] for _ in range(nf)]
         owner: list[list[torch.Tensor]] = [[] for _ in range(nf)]
-        for a, b, win, f in _window_chunks(model, crops, positions, fid, n, chunk, dev, dt):
-            for k in f.unique().tolist():
-                ii, pp = (f == k).nonzero(as_tuple=True)
-                keys[k].append(_row_keys(_row_words(win[ii, pp])))
-                owner[k].append(ii + a)
+        def windows():
+            return _template_windows(model, crops, positions, fid, n, chunk, dev, dt)
+
+        for k, own, rows in windows():
+            keys[k].append(_row_keys(_row_words(rows)))
+            owner[k].append(own)
         plan = {}
         for k in range(nf):
             if not keys[k]:
@@ -375,7 +373,7 @@ class LinearExamples:
                 continue
             uniq, inv = torch.unique(key, return_inverse=True)
             plan[k] = (m, None, None) if uniq.numel() == m else (m, inv, _first_of_each(inv, uniq.numel()))
-        self.groups = _gather_distinct(model, crops, positions, fid, n, chunk, dev, dt, plan, owner)
+        self.groups = _gather_distinct(windows, plan, owner, model.filters[0].numel(), dt, dev)
         self.root_bias = model.root_bias_index[types[:, 0]] if n else torch.zeros(0, dtype=torch.int64, device=dev)
         if p > 1:
             self.bias_idx, self.def_idx, self.def_feat = _pair_terms(model, positions, types, dt)

@@ -150,7 +150,7 @@ def _all_rows_groups(model, crops, local, types, chunk):
     for k in range(model.filters.shape[0]):
         if not bool((fid == k).any()):
             continue
-        x, inv = ex._distinct_rows(ex._rows_of(model, crops, pos, fid, n, chunk, dev, dt, k))
+        x, inv = ex._distinct_rows(ex._rows_of(lambda: ex._template_windows(model, crops, pos, fid, n, chunk, dev, dt), k))
         out.append((k, x, inv))
     return out
 
