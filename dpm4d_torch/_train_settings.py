@@ -309,6 +309,7 @@ class NegativesSettings:
     photos: str | None
     photos_max_side: int
     photos_depth: str
+    clutter: int
     min_size: int
     margin_fraction: float
     random_windows: int
@@ -340,6 +341,7 @@ class NegativesSettings:
             photos=_text(n["photos"] or None, f"{key}.photos", optional=True),
             photos_max_side=setting_int(n["photos_max_side"], f"{key}.photos_max_side", minimum=16),
             photos_depth=setting_choice(n["photos_depth"], f"{key}.photos_depth", PHOTOS_DEPTH),
+            clutter=setting_int(n["clutter"] or 0, f"{key}.clutter", minimum=0),
             min_size=setting_int(n["min_size"], f"{key}.min_size", minimum=1),
             margin_fraction=setting_number(n["margin_fraction"], f"{key}.margin_fraction", low=0),
             random_windows=setting_int(n["random_windows"], f"{key}.random_windows", minimum=1),

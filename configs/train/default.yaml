@@ -59,6 +59,9 @@ negatives:
   photos_max_side: 320       # photos are shrunk (area average) to at most this many pixels on their longer side
   photos_depth: none         # none: photos for RGB models only; rooms: each photo over the depth of a generated
                              # person-free room (real textures for an RGB-D model's negatives)
+  clutter: 0                 # generated dead-leaves clutter images (dpm4d_torch.data.clutter, 240 x 320) added as
+                             # negatives, over generated rooms' depth for RGB-D models: edges at every scale that
+                             # ship with the code; 0: none
   min_size: 48         # smallest strip side (pixels)
   margin_fraction: 0.25      # strips keep this fraction of the person size away from the joints
   random_windows: 2000 # stage-1 random negative windows

@@ -6,6 +6,7 @@
 * :mod:`.coco`, :mod:`.mpii`, :mod:`.photos` — RGB photo sets (person crops) for RGB models.
 * :mod:`.joint_maps` — other data sets' joints mapped to CAD-60's.
 * :mod:`.negatives` — person-free frames and photos for hard-negative mining.
+* :mod:`.clutter` — generated dead-leaves clutter images (negatives that ship with the code).
 """
 
 from .cad60 import (
@@ -24,6 +25,7 @@ from .cad60 import (
     parse_skeleton_file,
     parse_skeleton_line,
 )
+from .clutter import clutter_image, clutter_images
 from .coco import COCOKeypointsDataset, parse_coco_keypoints
 from .joint_maps import find_joint_map, JOINT_MAP_DIR, JointMap, load_joint_map
 from .mpii import MPIIDataset, parse_mpii
@@ -85,6 +87,8 @@ __all__ = [
     "NegativeFrames",
     "NegativePhotos",
     "PHOTO_SUFFIXES",
+    "clutter_image",
+    "clutter_images",
     "PersonLabel",
     "PersonCrops",
     "crop_box",

@@ -475,3 +475,23 @@ def test_off_the_person_by_hand():
 
     with pytest.raises(ValueError, match="positive_frames"):
         positive_frame_mode("halves")
+
+
+def test_clutter_negatives_get_room_depth_for_an_rgbd_model_only():
+    import dpm4d_torch.training.run as tr
+    from dpm4d_torch._train_settings import TrainSettings
+    from dpm4d_torch.data.clutter import clutter_images
+    from dpm4d_torch.data.synthetic import empty_rooms
+
+    assert tr._clutter_negatives(0, True, torch.float32) == []
+    flat = tr._clutter_negatives(2, False, torch.float64)
+    want = clutter_images(2)
+    assert all(torch.equal(n["rgb"], w) for n, w in zip(flat, want))
+    assert all(n["depth"].shape == (1, 240, 320) and n["depth"].dtype == torch.float64 and not n["depth"].any() for n in flat)
+    deep = tr._clutter_negatives(2, True, torch.float32)
+    for n, room in zip(deep, empty_rooms(2, seed=2)):  # seed 2: not the photos' rooms (seed 1)
+        assert torch.equal(n["depth"], room["depth"]) and float(n["depth"].max()) > 500
+    assert TrainSettings.from_config({}).negatives.clutter == 0  # off unless asked for
+    assert TrainSettings.from_config({"negatives": {"clutter": 40}}).negatives.clutter == 40
+    with pytest.raises(ValueError, match="train.negatives.clutter"):
+        TrainSettings.from_config({"negatives": {"clutter": -3}})

@@ -71,6 +71,7 @@ from dpm4d_torch.training.run.frames import (  # noqa: F401
     _even_subset,
     _generated_rooms,
     _negative_photos,
+    _clutter_negatives,
     _load_frames,
     _negative_frames,
     _off_the_person,

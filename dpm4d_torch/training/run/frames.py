@@ -7,6 +7,7 @@ from pathlib import Path
 
 import torch
 
+from dpm4d_torch.data.clutter import clutter_images
 from dpm4d_torch.data.negatives import NegativeFrames, NegativePhotos
 from dpm4d_torch.segmentation import segment_depth  # Algorithm 1's own line 8
 from dpm4d_torch.training.run.config import _instantiate
@@ -137,10 +138,33 @@ def _negative_photos(folder: str | None, max_side: int, uses_depth: bool, dtype,
 
     photos = NegativePhotos(resolve_path(str(folder)), max_side=int(max_side))
     items = [photos[i] for i in range(len(photos))]
-    if uses_depth:
-        for it, room in zip(items, empty_rooms(len(items), seed=1)):
-            d = torch.nn.functional.interpolate(room["depth"][None], size=tuple(it["rgb"].shape[-2:]), mode="nearest")[0]
+    return _with_room_depth([it["rgb"] for it in items], uses_depth, dtype, 1, segmenter, background)
+
+
+def _with_room_depth(rgbs: list[torch.Tensor], uses_depth: bool, dtype, rooms_seed: int,
+                     segmenter=None, background: float = 0.0) -> list[dict]:
+    """Negative images ``(3, H, W)`` uint8 without depth of their own: zero depth (no reading)
+    for an RGB model; for an RGB-D one image ``i`` gets the depth of the generator's
+    person-free room ``i`` of ``rooms_seed``, resized by nearest neighbour and segmented as the
+    other negatives."""
+    out = []
+    rooms = empty_rooms(len(rgbs), seed=rooms_seed) if uses_depth else [None] * len(rgbs)
+    for rgb, room in zip(rgbs, rooms):
+        if room is None:
+            d = torch.zeros((1,) + tuple(rgb.shape[-2:]), dtype=dtype)
+        else:
+            d = torch.nn.functional.interpolate(room["depth"][None], size=tuple(rgb.shape[-2:]), mode="nearest")[0].to(dtype)
             if segmenter is not None:
-                d = _segmented(d.to(dtype), segmenter, background)
-            it["depth"] = d
-    return [{"rgb": it["rgb"], "depth": it["depth"].to(dtype)} for it in items]
+                d = _segmented(d, segmenter, background)
+        out.append({"rgb": rgb, "depth": d.to(dtype)})
+    return out
+
+
+def _clutter_negatives(count: int, uses_depth: bool, dtype, segmenter=None, background: float = 0.0) -> list[dict]:
+    """``train.negatives.clutter``: ``count`` generated dead-leaves clutter images
+    (:func:`~dpm4d_torch.data.clutter.clutter_images`, 240 x 320, seed 0) as negatives, over
+    the depth of the generator's person-free rooms of seed 2 for an RGB-D model (photos use
+    seed 1's)."""
+    if not count:
+        return []
+    return _with_room_depth(clutter_images(int(count)), uses_depth, dtype, 2, segmenter, background)

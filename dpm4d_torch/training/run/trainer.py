@@ -35,6 +35,7 @@ from dpm4d_torch.training.run.frames import (
     _even_subset,
     _generated_rooms,
     _negative_photos,
+    _clutter_negatives,
     _load_frames,
     _negative_frames,
     _segmenter,
@@ -143,6 +144,10 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         if photos:
             negs += photos
             self.info(f"{len(photos)} person-free photos from {nc.photos} (negatives.photos)")
+        clutter = _clutter_negatives(nc.clutter, bool(getattr(self.backbone, "uses_depth", False)), self.dtype, neg_seg, bg)
+        if clutter:
+            negs += clutter
+            self.info(f"{len(clutter)} generated clutter images (negatives.clutter)")
         whole = nc.positive_frames == "frames"
         for f in [frames[i] for i in _even_subset(len(frames), nc.strip_frames(len(frames)))]:
             j = f["joints"][_placed_joints(f)]
