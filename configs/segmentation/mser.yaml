@@ -24,7 +24,7 @@ ransac_points: 2000
 seed: 0
 min_person_area_m2: 0.08    # person rule: metric area |R| z^2 / (fx fy)
 max_person_area_m2: 2.5
-min_person_height: 700.0    # mm, bounding-box height at the region's median depth
+min_person_height: 450.0    # mm, bounding-box height at the region's median depth
 max_person_height: 2400.0
 max_person_width: 2200.0
 max_depth_spread: 1200.0    # mm, 5-95 % depth range inside the region
@@ -34,3 +34,5 @@ reject_corner_regions: true
 fill_holes: true            # enclosed no-reading holes join the mask
 max_pixels: 120000          # larger frames are processed at an integer stride
 max_levels: 4               # extra thresholds at depth-histogram valleys
+cut_regions: true           # the thresholds again with the far sides of depth jumps removed: a person behind a
+                            # counter that fills half the frame is a region of its own

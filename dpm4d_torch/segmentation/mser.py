@@ -46,6 +46,14 @@ Pipeline, per frame (``foreground_mask``):
    (self-occlusion: an arm in front of the torso); an occluding box is larger and fails the
    rule on its own. Cut pixels of a kept region next to the mask are given back afterwards
    (holes, and far-side pixels within the part's depth range ± ``max_depth_jump``).
+   With ``cut_regions`` the extra thresholds of step 4 are also taken with the far sides of
+   the jumps (and the holes) removed, their eq. 5 growth measured in that cut image: a
+   person behind a counter that fills half the frame joins the counter in every component
+   of ``g <= L``, larger than T, so step 5b never sees it; cut at the jump, the person's
+   visible part is a region of its own (``min_person_height`` 450 mm lets the torso and
+   head above a counter pass). A part cut out so is dropped when most pixels 3-4 pixels
+   around it (holes counted as far) are nearer by more than ``max_depth_jump``: the wall
+   seen between the legs, not a person behind something.
 6. **Most stable first.** Eq. 5's ``S = (|R_{L+Δ}| - |R|) / |R|`` is computed exactly for each
    dark region (flood fill of ``g <= L + Δ`` from R); regions are judged (steps 5, 5b) in
    increasing S, a region already wholly inside the mask is skipped, and a kept part

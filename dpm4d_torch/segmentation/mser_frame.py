@@ -39,7 +39,7 @@ class MSERSettings:
     seed: int = 0
     min_person_area_m2: float = 0.08
     max_person_area_m2: float = 2.5
-    min_person_height: float = 700.0
+    min_person_height: float = 450.0
     max_person_height: float = 2400.0
     max_person_width: float = 2200.0
     max_depth_spread: float = 1200.0
@@ -49,6 +49,7 @@ class MSERSettings:
     fill_holes: bool = True
     max_pixels: int = 120000
     max_levels: int = 4
+    cut_regions: bool = True
 
     def __post_init__(self) -> None:
         for k in ("near", "far", "floor_tol", "min_person_area_m2", "max_person_area_m2", "min_person_height",
@@ -72,6 +73,8 @@ class MSERSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k}: expected a positive int, got {v!r}")
+        if not isinstance(self.cut_regions, bool):
+            raise ValueError(f"cut_regions: expected true or false, got {self.cut_regions!r}")
         if not 0 < self.floor_max_tilt_deg < 90:
             raise ValueError(f"floor_max_tilt_deg: expected (0, 90) degrees, got {self.floor_max_tilt_deg!r}")
 
@@ -192,21 +195,32 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     # a large merge (the wall behind, or the hole level 255) is never reported. The
     # thresholds: the hole level (components of g < 255) and the valleys of the histogram of
     # grey levels (depth layers separated by empty space).
-    for level in _valley_levels(g, s.delta, s.max_levels):
-        n_cc, lab, stats, _ = cv2.connectedComponentsWithStats((g <= level).view(np.uint8), connectivity=4)
-        for i in np.nonzero((stats[:, 4] >= lo_a) & (stats[:, 4] <= hi_a))[0]:
-            if i == 0:
-                continue  # label 0: pixels above the threshold
-            x0, y0, bw, bh = (int(v) for v in stats[i, :4])
-            yy, xx = np.nonzero(lab[y0:y0 + bh, x0:x0 + bw] == i)
-            regions.append(np.stack([xx + x0, yy + y0], 1).astype(np.int32))
-            boxes.append((x0, y0, bw, bh))
     fxfy = cam.fx * cam.fy
     step = (s.far - s.near) / 254.0
     jump = _far_side_of_jumps(depth, s.max_depth_jump) if s.max_depth_jump > 0 else None
     cut = (jump | (depth <= 0)) if jump is not None else None
+    # cut_regions: the same thresholds once more with the far sides of depth jumps removed. A
+    # person standing behind a counter joins it in every component of g <= L, and where the
+    # counter fills half the frame that component exceeds T (eq. 6) and is never split
+    # (step 5b); cut at the jump, the person is a region of its own. Such a region's eq. 5
+    # growth is measured in the cut image too (``blocked`` below).
+    variants = [(None, np.ones_like(g, dtype=bool))]
+    if s.cut_regions and cut is not None and cut.any():
+        variants.append((cut, ~cut))
+    extra: list[tuple[np.ndarray, tuple[int, int, int, int], np.ndarray | None]] = []
+    for level in _valley_levels(g, s.delta, s.max_levels):
+        for blocked, free in variants:
+            binary = (g <= level) & free
+            n_cc, lab, stats, _ = cv2.connectedComponentsWithStats(binary.view(np.uint8), connectivity=4)
+            for i in np.nonzero((stats[:, 4] >= lo_a) & (stats[:, 4] <= hi_a))[0]:
+                if i == 0:
+                    continue  # label 0: pixels above the threshold
+                x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+                yy, xx = np.nonzero(lab[y0:y0 + bh, x0:x0 + bw] == i)
+                extra.append((np.stack([xx + x0, yy + y0], 1).astype(np.int32), (x0, y0, bw, bh), blocked))
+    sources = [(pts, box, None) for pts, box in zip(regions, boxes)] + extra
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
-    seen: set[tuple[int, int, int]] = set()
+    seen: set[tuple[int, int, int, bool]] = set()
 
     # "touching" a border: within 2.5 % of the image size (registered Kinect frames have
     # bands without readings along their edges)
@@ -241,37 +255,41 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     # rule in order of stability: a region already wholly inside the mask (a nested,
     # less stable one) is not judged again
     regs = []
-    for pts, box in zip(regions, boxes):
+    for pts, box, blocked in sources:
         xs, ys = pts[:, 0], pts[:, 1]
         vals = g[ys, xs]
         level = int(vals.max())
         if level >= 255 - s.delta or len(pts) < lo_a:
             continue
         k = int(np.argmin(vals))
-        key = (int(xs[k]), int(ys[k]), level)
+        key = (int(xs[k]), int(ys[k]), level, blocked is not None)
         if key in seen:
             continue
         seen.add(key)
         # dark extremal region check and eq. 5, by flood fill from the region's darkest pixel
         area = len(pts)
-        a_l = _flood_area(g, ff_mask, key[:2], int(vals[k]), level)
+        a_l = _flood_area(g, ff_mask, key[:2], int(vals[k]), level, blocked)
         if abs(a_l - area) > 0.02 * area + 2:
             continue  # not the component of g <= L: a bright (inverted-pass) region
-        a_d = _flood_area(g, ff_mask, key[:2], int(vals[k]), min(level + s.delta, 254))
-        regs.append(((a_d - area) / area, -area, pts, box))
+        a_d = _flood_area(g, ff_mask, key[:2], int(vals[k]), min(level + s.delta, 254), blocked)
+        regs.append(((a_d - area) / area, -area, pts, box, blocked is not None))
     regs.sort(key=lambda r: (r[0], r[1]))
     mask = np.zeros((h, w), dtype=bool)
     parents = np.zeros((h, w), dtype=bool)
     ranges = []
-    for _, _, pts, box in regs:
+    for _, _, pts, box, was_cut in regs:
         xs, ys = pts[:, 0], pts[:, 1]
         if mask[ys, xs].all():
+            continue
+        if was_cut and _seen_through_a_gap(pts, box, depth, s.max_depth_jump):
             continue
         if jump is None or not jump[ys, xs].any():
             rng_ = person_like(pts, tuple(int(v) for v in box))
             kept = [] if rng_ is None else [(pts, rng_)]
         else:
             kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
+            if s.cut_regions:  # a part split off at jumps may be the wall between the legs
+                kept = [(p, r) for p, r in kept if not _seen_through_a_gap(p, _points_box(p), depth, s.max_depth_jump)]
         for part, (lo, hi) in sorted(kept, key=lambda kp: -len(kp[0])):
             if mask[part[:, 1], part[:, 0]].any():
                 continue
@@ -295,6 +313,35 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     if s.fill_holes and mask.any():
         mask = _fill_holes(mask, depth <= 0)
     return mask, ranges
+
+
+def _points_box(pts: np.ndarray) -> tuple[int, int, int, int]:
+    """``(x, y, w, h)`` of ``(N, 2)`` pixel coordinates."""
+    lo, hi = pts.min(0), pts.max(0)
+    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+
+
+def _seen_through_a_gap(pts: np.ndarray, box, depth: np.ndarray, jump: float) -> bool:
+    """Whether a region cut out at depth jumps is background seen between nearer things (the
+    wall between a person's legs): most of the pixels just outside it (holes counted as far)
+    are nearer than its median by more than ``jump`` mm. A person behind a counter has the counter nearer along
+    one side only, the wall farther along the others."""
+    h, w = depth.shape
+    bx, by, bw, bh = (int(v) for v in box)
+    x0, y0, x1, y1 = max(0, bx - 5), max(0, by - 5), min(w, bx + bw + 5), min(h, by + bh + 5)
+    local = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    local[pts[:, 1] - y0, pts[:, 0] - x0] = 1
+    # the ring 3-4 pixels out: beyond the cut band (far sides within 2 pixels of a jump)
+    ring = (cv2.dilate(local, np.ones((9, 9), np.uint8)) > 0) & (cv2.dilate(local, np.ones((5, 5), np.uint8)) == 0)
+    d = depth[y0:y1, x0:x1]
+    around = d[ring]  # holes count as far: no reading is not an occluder
+    if around.size == 0:
+        return False
+    inside = depth[pts[:, 1], pts[:, 0]]
+    inside = inside[inside > 0]
+    if inside.size == 0:
+        return False
+    return float(((around > 0) & (around < float(np.median(inside)) - jump)).mean()) > 0.5
 
 
 def _opened_fill(pts: np.ndarray, box) -> float:
@@ -418,9 +465,13 @@ def _valley_levels(g: np.ndarray, delta: int, max_levels: int) -> list[int]:
     return sorted(set(levels)) + [254]
 
 
-def _flood_area(g: np.ndarray, ff_mask: np.ndarray, seed: tuple[int, int], sv: int, level: int) -> int:
-    """Pixel count of the 4-connected component of ``g <= level`` containing ``seed``."""
+def _flood_area(g: np.ndarray, ff_mask: np.ndarray, seed: tuple[int, int], sv: int, level: int,
+                blocked: np.ndarray | None = None) -> int:
+    """Pixel count of the 4-connected component of ``g <= level`` containing ``seed``, not
+    entering the ``blocked`` pixels (bool (H, W)) where given."""
     ff_mask[:] = 0
+    if blocked is not None:
+        ff_mask[1:-1, 1:-1][blocked] = 1
     flags = 4 | cv2.FLOODFILL_FIXED_RANGE | cv2.FLOODFILL_MASK_ONLY | (1 << 8)
     area, _, _, _ = cv2.floodFill(g, ff_mask, seed, 0, loDiff=sv, upDiff=max(0, level - sv), flags=flags)
     return int(area)

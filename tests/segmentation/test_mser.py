@@ -321,3 +321,31 @@ def test_iou_on_the_synthetic_generator(tmp_path, whole_person_config):
     truth = torch.stack([it["mask"] for it in items])
     iou = mask_iou(foreground_mask(depth, ds.camera.depth), truth)
     assert float(iou.median()) >= 0.85, iou
+
+
+def _person_behind_a_counter():
+    """Depth (mm) of a person at 3 m whose hips and legs are hidden by a counter at 1.5 m
+    that fills more than half the frame (T of eq. 6), a wall at 4.2 m; and the visible person."""
+    d = np.full((240, 320), 4200.0, np.float32)
+    person = np.zeros((240, 320), np.uint8)
+    cv2.circle(person, (160, 32), 11, 1, -1)
+    cv2.rectangle(person, (143, 44), (177, 130), 1, -1)
+    cv2.line(person, (145, 50), (112, 95), 1, 9)
+    cv2.line(person, (175, 50), (205, 92), 1, 9)
+    d[person > 0] = 3000.0
+    d[115:, :] = 1500.0
+    d += np.random.default_rng(0).normal(0, 8, d.shape).astype(np.float32)
+    visible = person > 0
+    visible[115:] = False
+    return _t(d), _t(visible, torch.bool)
+
+
+def test_a_person_behind_a_counter_larger_than_T_is_found():
+    """cut_regions: the components at the extra thresholds, cut at the counter's jump, hold the
+    person's visible part; without them every region holding the person also holds the
+    counter and exceeds T, and the mask is empty."""
+    depth, truth = _person_behind_a_counter()
+    assert float(mask_iou(foreground_mask(depth), truth)[0]) >= 0.9
+    assert not foreground_mask(depth, cut_regions=False).any()
+    with pytest.raises(ValueError, match="cut_regions"):
+        foreground_mask(depth, cut_regions=1)
