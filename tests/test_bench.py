@@ -49,3 +49,16 @@ def test_pipeline_on_a_device(capsys, device):
     assert bench.main(["pipeline", "--repeats", "1", "--detections", "3", "--device", str(device)]) == 0
     out = capsys.readouterr().out
     assert f"float32 on {device}" in out and "10-part RGB-D" in out
+
+
+def test_segmentation_compares_a_changed_setting_in_the_same_run(capsys):
+    from dpm4d_torch.benchmarks import segmentation
+
+    args = ["--source", "scenes", "--subjects", "1", "--videos", "1", "--frames", "2", "--repeats", "1"]
+    assert segmentation.main(args + ["--compare", "cut_regions=false"]) == 0
+    out = capsys.readouterr().out
+    assert "with cut_regions=False: mask IoU median" in out and "default / this:" in out
+    for bad, said in (("no_such=1", "KEY one of"), ("cut_regions", "KEY=VALUE"), ("cut_regions=2", "cut_regions")):
+        with pytest.raises(SystemExit) as e:
+            segmentation.main(args + ["--compare", bad])
+        assert e.value.code == 2 and said in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """Benchmark of the MSER foreground segmentation (paper §2.2): time per frame and mask IoU.
 
 ``python -m dpm4d_torch.bench segmentation [--subjects 2 --videos 2 --frames 6 --seed 0]
-[--source synthetic|scenes] [--repeats 5]``
+[--source synthetic|scenes] [--generator synthetic_b] [--repeats 5] [--compare cut_regions=false]``
 
 Generates a small synthetic set (``data.synthetic.generate_dataset``, CAD-60 layout with a
 true ``Mask_<n>.png`` per frame) into a temporary folder — or, with ``--source scenes``, the
@@ -12,7 +12,9 @@ segmentation's own analytic scenes (``segmentation.scenes``) — then reports, o
   timed with ``benchmarks._timing.median_seconds`` (target <= 10 ms), next to the time of
   OpenCV's ``detectRegions`` alone on the same frames (the baseline it cannot beat, same
   run) and the ratio of the two;
-* the stage split (floor RANSAC, MSER, the rest).
+* the stage split (floor RANSAC, MSER, the rest);
+* with ``--compare KEY=VALUE`` (MSERSettings fields), the IoU and time of the segmenter with
+  those settings changed, timed interleaved with the default in the same run.
 
 Timings are wall clock (median and min) on a possibly shared machine, plus the process's
 CPU time (``time.process_time``), which leaves out the time the process waits for a core:
@@ -22,6 +24,7 @@ read the ratios against the MSER baseline measured in the same run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 import time
@@ -30,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+import yaml
 
 from ._timing import median_seconds
 from dpm4d_torch.data.cad60 import CAD60Dataset
@@ -41,7 +45,8 @@ from dpm4d_torch.segmentation.scenes import render_person_scene
 
 def _frames_synthetic(args, tmp: str) -> tuple[list[np.ndarray], list[np.ndarray], object, str]:
     t0 = time.perf_counter()
-    generate_dataset(tmp, subjects=args.subjects, videos=args.videos, frames=args.frames, seed=args.seed)
+    generate_dataset(tmp, subjects=args.subjects, videos=args.videos, frames=args.frames, seed=args.seed,
+                     config=args.generator)
     gen_s = time.perf_counter() - t0
     ds = CAD60Dataset(tmp, subjects=list(range(1, args.subjects + 1)))
     depths, masks = [], []
@@ -51,7 +56,8 @@ def _frames_synthetic(args, tmp: str) -> tuple[list[np.ndarray], list[np.ndarray
             raise RuntimeError(f"{tmp}: frame {i} has no Mask_<n>.png; cannot measure IoU")
         depths.append(it["depth"][0].numpy().astype(np.float64))
         masks.append(it["mask"][0].numpy())
-    note = f"synthetic set ({len(ds)} frames, generated in {gen_s:.1f} s into a temporary folder)"
+    note = (f"synthetic set{'' if args.generator is None else ' ' + args.generator} ({len(ds)} frames, "
+            f"generated in {gen_s:.1f} s into a temporary folder)")
     return depths, masks, ds.camera.depth, note
 
 
@@ -77,7 +83,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch/OpenCV threads (1: the segmenter is single-threaded)")
+    p.add_argument("--generator", default=None,
+                   help="the synthetic generator's settings: configs/data/<NAME>.yaml (default: the generator's own)")
+    p.add_argument("--compare", action="append", default=[], metavar="KEY=VALUE",
+                   help="also measure the segmenter with this MSERSettings field changed (repeatable)")
     args = p.parse_args(argv)
+    changed = {}
+    fields = {f.name: f.type for f in dataclasses.fields(M.MSERSettings)}
+    for kv in args.compare:
+        key, sep, value = kv.partition("=")
+        if not sep or key not in fields:
+            p.error(f"--compare {kv!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
+        try:
+            changed[key] = yaml.safe_load(value)
+        except yaml.YAMLError as e:
+            p.error(f"--compare {kv!r}: {e}")
+    try:
+        other = dataclasses.replace(M.MSERSettings(), **changed) if changed else None
+    except (TypeError, ValueError) as e:
+        p.error(f"--compare: {e}")
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
 
@@ -102,10 +126,14 @@ def main(argv: list[str] | None = None) -> int:
     t_floor: list[float] = []
     c_full: list[float] = []
     c_mser: list[float] = []
+    ious_o: list[float] = []
+    t_other: list[float] = []
     for d, m in zip(depths, masks):
         dt = torch.from_numpy(d.astype(np.float32))[None, None]
         pred = M.foreground_mask(dt, cam, s)
         ious.append(float(M.mask_iou(pred, torch.from_numpy(m)[None, None])[0]))
+        if other is not None:
+            ious_o.append(float(M.mask_iou(M.foreground_mask(dt, cam, other), torch.from_numpy(m)[None, None])[0]))
         floor = M._floor_pixels(d, cam, s)
         g = cv2.medianBlur(M.to_gray8(d, s.near, s.far, floor), 3)
         # interleaved, so that the three see the same machine load
@@ -115,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
             t_floor.append(median_seconds(lambda: M._floor_pixels(d, cam, s), repeats=1, warmup=0))
             c_full.append(_cpu_seconds(lambda: M.foreground_mask(dt, cam, s)))
             c_mser.append(_cpu_seconds(lambda: mser.detectRegions(g)))
+            if other is not None:
+                t_other.append(median_seconds(lambda: M.foreground_mask(dt, cam, other), repeats=1, warmup=0))
     h, w = depths[0].shape
     med = [statistics.median(x) * 1e3 for x in (t_full, t_mser, t_floor)]
     best = [min(x) * 1e3 for x in (t_full, t_mser, t_floor)]
@@ -130,6 +160,14 @@ def main(argv: list[str] | None = None) -> int:
           f"shared machine): foreground_mask median {cf:.2f} ms, cv2 MSER median {cm:.2f} ms, ratio {cf / cm:.2f}")
     print(f"  floor RANSAC: median {med[2]:.2f} ms; the rest (8-bit map, median, extra thresholds, "
           f"person rule, eq. 5, holes): {med[0] - med[1] - med[2]:.2f} ms")
+    if other is not None:
+        mo = statistics.median(t_other) * 1e3
+        what = ", ".join(f"{k}={v}" for k, v in changed.items())
+        print(f"  with {what}: mask IoU median {statistics.median(ious_o):.3f}  min {min(ious_o):.3f}  "
+              f"mean {statistics.mean(ious_o):.3f} (default: mean {statistics.mean(ious):.3f}); "
+              f"per frame median {mo:.2f} ms -> default / this: {med[0] / mo:.2f}")
+        empty_d, empty_o = sum(i == 0 for i in ious), sum(i == 0 for i in ious_o)
+        print(f"  frames whose mask misses the person entirely (IoU 0): default {empty_d}, with {what} {empty_o}")
     if tmp is not None:
         tmp.cleanup()
     return 0
