@@ -204,20 +204,28 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     # counter fills half the frame that component exceeds T (eq. 6) and is never split
     # (step 5b); cut at the jump, the person is a region of its own. Such a region's eq. 5
     # growth is measured in the cut image too (``blocked`` below).
-    variants = [(None, np.ones_like(g, dtype=bool))]
-    if s.cut_regions and cut is not None and cut.any():
-        variants.append((cut, ~cut))
+    use_cut = s.cut_regions and cut is not None and bool(cut.any())
     extra: list[tuple[np.ndarray, tuple[int, int, int, int], np.ndarray | None]] = []
+
+    def components(binary: np.ndarray, blocked: np.ndarray | None, plain=None) -> tuple:
+        n_cc, lab, stats, _ = cv2.connectedComponentsWithStats(binary.view(np.uint8), connectivity=4)
+        for i in np.nonzero((stats[:, 4] >= lo_a) & (stats[:, 4] <= hi_a))[0]:
+            if i == 0:
+                continue  # label 0: pixels above the threshold
+            x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+            yy, xx = np.nonzero(lab[y0:y0 + bh, x0:x0 + bw] == i)
+            if plain is not None:  # only where the uncut component was too large to be judged (> T)
+                p_lab, p_stats = plain
+                if p_stats[p_lab[yy[0] + y0, xx[0] + x0], 4] <= hi_a:
+                    continue
+            extra.append((np.stack([xx + x0, yy + y0], 1).astype(np.int32), (x0, y0, bw, bh), blocked))
+        return lab, stats
+
     for level in _valley_levels(g, s.delta, s.max_levels):
-        for blocked, free in variants:
-            binary = (g <= level) & free
-            n_cc, lab, stats, _ = cv2.connectedComponentsWithStats(binary.view(np.uint8), connectivity=4)
-            for i in np.nonzero((stats[:, 4] >= lo_a) & (stats[:, 4] <= hi_a))[0]:
-                if i == 0:
-                    continue  # label 0: pixels above the threshold
-                x0, y0, bw, bh = (int(v) for v in stats[i, :4])
-                yy, xx = np.nonzero(lab[y0:y0 + bh, x0:x0 + bw] == i)
-                extra.append((np.stack([xx + x0, yy + y0], 1).astype(np.int32), (x0, y0, bw, bh), blocked))
+        below = g <= level
+        lab, stats = components(below, None)
+        if use_cut and bool((stats[1:, 4] > hi_a).any()):  # nothing too large: nothing to cut out
+            components(below & ~cut, cut, (lab, stats))
     sources = [(pts, box, None) for pts, box in zip(regions, boxes)] + extra
     ff_mask = np.zeros((h + 2, w + 2), np.uint8)
     seen: set[tuple[int, int, int, bool]] = set()
