@@ -361,6 +361,7 @@ def test_new_training_settings_are_checked_before_the_work():
                               (("negatives", "from_positive_frames"), -2, "from_positive_frames"),
                               (("negatives", "from_positive_frames"), "most", "from_positive_frames"),
                               (("negatives", "generated_rooms"), "lots", "generated_rooms"),
+                              (("negatives", "clutter"), -1, "train.negatives.clutter"),
                               (("init_rgb_from",), "/no/such/model.mat", "train.init_rgb_from"),
                               (("sgd", "prior_C"), 0.0, "train.sgd.prior_C"),
                               (("sgd", "prior_C"), "small", "train.sgd.prior_C"),

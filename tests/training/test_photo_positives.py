@@ -19,6 +19,7 @@ def _photo_cfg(root, out, features):
     tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
     tc.update(progress=False, verbose=False, pictures=False, num_frames=None)
     tc["positives"].update(angles=[7.5], occluders={"copies": 0.0})
+    tc["negatives"].update(clutter=0)  # the photos' own negatives only
     data = yaml.safe_load((CONFIG_DIR / "data" / "coco_keypoints.yaml").read_text())
     data["root"] = str(root)
     return OmegaConf.create({
