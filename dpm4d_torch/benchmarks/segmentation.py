@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="also measure the segmenter with this MSERSettings field changed (repeatable)")
     args = p.parse_args(argv)
     changed = {}
-    fields = {f.name: f.type for f in dataclasses.fields(M.MSERSettings)}
+    fields = [f.name for f in dataclasses.fields(M.MSERSettings)]
     for kv in args.compare:
         key, sep, value = kv.partition("=")
         if not sep or key not in fields:

@@ -289,15 +289,14 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
         xs, ys = pts[:, 0], pts[:, 1]
         if mask[ys, xs].all():
             continue
-        if was_cut and _seen_through_a_gap(pts, box, depth, s.max_depth_jump):
-            continue
-        if jump is None or not jump[ys, xs].any():
+        split = jump is not None and bool(jump[ys, xs].any())
+        if split:
+            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
+        else:
             rng_ = person_like(pts, tuple(int(v) for v in box))
             kept = [] if rng_ is None else [(pts, rng_)]
-        else:
-            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
-            if s.cut_regions:  # a part split off at jumps may be the wall between the legs
-                kept = [(p, r) for p, r in kept if not _seen_through_a_gap(p, _points_box(p), depth, s.max_depth_jump)]
+        if s.cut_regions and (was_cut or split):  # a part cut out at jumps may be the wall between the legs
+            kept = [(p, r) for p, r in kept if not _seen_through_a_gap(p, depth, s.max_depth_jump)]
         for part, (lo, hi) in sorted(kept, key=lambda kp: -len(kp[0])):
             if mask[part[:, 1], part[:, 0]].any():
                 continue
@@ -323,20 +322,14 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndar
     return mask, ranges
 
 
-def _points_box(pts: np.ndarray) -> tuple[int, int, int, int]:
-    """``(x, y, w, h)`` of ``(N, 2)`` pixel coordinates."""
-    lo, hi = pts.min(0), pts.max(0)
-    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
-
-
-def _seen_through_a_gap(pts: np.ndarray, box, depth: np.ndarray, jump: float) -> bool:
-    """Whether a region cut out at depth jumps is background seen between nearer things (the
-    wall between a person's legs): most of the pixels just outside it (holes counted as far)
-    are nearer than its median by more than ``jump`` mm. A person behind a counter has the counter nearer along
-    one side only, the wall farther along the others."""
+def _seen_through_a_gap(pts: np.ndarray, depth: np.ndarray, jump: float) -> bool:
+    """Whether a part ``(N, 2)`` cut out at depth jumps is background seen between nearer
+    things (the wall between a person's legs): most of the pixels just outside it (holes
+    counted as far) are nearer than its median by more than ``jump`` mm. A person behind a
+    counter has the counter nearer along one side only, the wall farther along the others."""
     h, w = depth.shape
-    bx, by, bw, bh = (int(v) for v in box)
-    x0, y0, x1, y1 = max(0, bx - 5), max(0, by - 5), min(w, bx + bw + 5), min(h, by + bh + 5)
+    (bx, by), (ex, ey) = pts.min(0), pts.max(0)
+    x0, y0, x1, y1 = max(0, int(bx) - 5), max(0, int(by) - 5), min(w, int(ex) + 6), min(h, int(ey) + 6)
     local = np.zeros((y1 - y0, x1 - x0), np.uint8)
     local[pts[:, 1] - y0, pts[:, 0] - x0] = 1
     # the ring 3-4 pixels out: beyond the cut band (far sides within 2 pixels of a jump)

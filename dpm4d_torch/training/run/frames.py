@@ -156,7 +156,7 @@ def _with_room_depth(rgbs: list[torch.Tensor], uses_depth: bool, dtype, rooms_se
             d = torch.nn.functional.interpolate(room["depth"][None], size=tuple(rgb.shape[-2:]), mode="nearest")[0].to(dtype)
             if segmenter is not None:
                 d = _segmented(d, segmenter, background)
-        out.append({"rgb": rgb, "depth": d.to(dtype)})
+        out.append({"rgb": rgb, "depth": d})
     return out
 
 
