@@ -384,6 +384,7 @@ class StructuredSettings:
     weight: float = _structured_default("weight")
     loss: str = _structured_default("loss")
     parts: tuple | None = _structured_default("parts")
+    root: bool = _structured_default("root")
     loss_per_part: float = _structured_default("loss_per_part")
     max_loss: float | None = _structured_default("max_loss")
     wrong_iou: float = _structured_default("wrong_iou")
@@ -403,6 +404,7 @@ class StructuredSettings:
             weight=setting_number(n["weight"], f"{key}.weight", low=0),
             loss=setting_choice(n["loss"], f"{key}.loss", ("per_part", "hamming")),
             parts=None if n["parts"] is None else tuple(str(x) for x in n["parts"]),
+            root=setting_bool(n["root"], f"{key}.root"),
             loss_per_part=setting_number(n["loss_per_part"], f"{key}.loss_per_part", low=0, low_open=True),
             max_loss=setting_number(n["max_loss"], f"{key}.max_loss", low=0, low_open=True, optional=True),
             wrong_iou=setting_number(n["wrong_iou"], f"{key}.wrong_iou", low=0, high=1, high_open=True),

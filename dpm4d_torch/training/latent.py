@@ -308,7 +308,11 @@ def most_violated(
       bit for bit).
 
     The root (part 0) is kept on cells overlapping its label (IoU > ``wrong_iou``), so the
-    configurations are poses of this person, not background (which the hard negatives cover).
+    configurations are poses of this person, not background (which the hard negatives cover),
+    except in the root's own search (``0`` in ``parts``): the best configuration with the
+    root off its label and every other part free, anywhere in the crop, at any of its levels.
+    That is the whole skeleton shrunk into the body (the head on the chest, the feet on the
+    shins), which neither the background negatives nor the root-kept searches ever show.
 
     Args:
         model, levels, scales, padx, pady, radius: as :func:`latent_positives` (types latent).
@@ -324,8 +328,8 @@ def most_violated(
         "wrong": (P,) bool}`` or None where nothing is allowed.
     """
     check_tensor(label_boxes, "label_boxes", [levels[0].shape[0], model.num_parts, 4], floating=True)
-    if parts is not None and any(not 0 < int(p) < model.num_parts for p in parts):
-        raise ValueError(f"parts: expected part indices in 1..{model.num_parts - 1}, got {list(parts)}")
+    if parts is not None and any(not 0 <= int(p) < model.num_parts for p in parts):
+        raise ValueError(f"parts: expected part indices in 0..{model.num_parts - 1}, got {list(parts)}")
     b = levels[0].shape[0]
     fs = model.filter_size
     shapes = [tuple(int(s) for s in lv.shape[-2:]) for lv in levels]
@@ -352,7 +356,8 @@ def most_violated(
             aug[:, :1] = base[:, :1]
             trace = pass_messages(model, aug, canvas, radius=radius)
         else:
-            own = torch.where(ok[:, mode] & inside[:, mode], masked[:, 0], base[:, mode])
+            # the root's own search frees it from its label (`resp`, not `base`)
+            own = torch.where(ok[:, mode] & inside[:, mode], masked[:, 0], (resp if mode == 0 else base)[:, mode])
             trace = repass_messages(model, trace0, base, mode, own, canvas)
         for i, d in enumerate(best_configurations(model, trace, canvas)):
             if d is None:

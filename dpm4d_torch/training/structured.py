@@ -84,15 +84,17 @@ class PoseConstraints:
 
     def part_indices(self, skeleton) -> list[int] | None:
         """The parts of the per-part losses (``parts``: names; null: every part but the root),
-        or None for the Hamming loss."""
+        then the root (0) where ``root`` is on; None for the Hamming loss."""
         if self.settings.loss == "hamming":
             return None
         if self.settings.parts is None:
-            return list(range(1, skeleton.num_parts))
-        idx = [skeleton.index(n) for n in self.settings.parts]
-        if 0 in idx:
-            raise ValueError(f"train.structured.parts: the root {skeleton.part_names[0]!r} is always kept on its label")
-        return idx
+            idx = list(range(1, skeleton.num_parts))
+        else:
+            idx = [skeleton.index(n) for n in self.settings.parts]
+            if 0 in idx:
+                raise ValueError(f"train.structured.parts: the root {skeleton.part_names[0]!r} is not a per-part loss; "
+                                 "train.structured.root asks for its constraint")
+        return idx + [0] if self.settings.root else idx
 
     def mine(self, model, batches, label_boxes: torch.Tensor, pos_index: torch.Tensor, pos_score: dict[int, float],
              filter_size: int, radius, config_hash, parts: list[int] | None = None) -> dict:

@@ -235,7 +235,34 @@ def test_most_violated_per_part_is_the_best_configuration_with_that_part_wrong(d
         again = float(_score(model, level, out["cells"][None], out["types"][None]).detach())
         assert again == pytest.approx(out["score"], abs=tol)
     with pytest.raises(ValueError, match="parts"):
-        most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), parts=[0])
+        most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), parts=[3])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_most_violated_root_search_frees_the_root_from_its_label(dtype, make_model):
+    """Part 0 in ``parts``: the best configuration, by brute force over every cell of every
+    part, among those whose root does not overlap its label (the whole skeleton moved or
+    shrunk into the body); the other parts' searches keep the root on its label."""
+    from dpm4d_torch.training.latent import most_violated
+
+    model = make_model(dtype, seed=5)
+    level = _level(dtype, seed=9, h=8, w=9)
+    scales = torch.tensor([4.0], dtype=torch.float64)
+    centres = torch.tensor([[10.0, 8.0], [18.0, 6.0], [6.0, 18.0]])
+    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    res = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=0.7, parts=[1, 0])[0]
+    right = overlap_masks(lb, [(8, 9)], scales, PAD, PAD, FS, 0.0)[0]
+    every = torch.ones_like(right[0]).nonzero()[:, [1, 0]]
+    off = (~right[0]).nonzero()[:, [1, 0]]
+    combos = torch.stack([torch.stack(c) for c in itertools.product(off, every, every)])
+    best = max(float(_score(model, level, combos, torch.tensor(t).expand(combos.shape[0], 3)).detach().max())
+               for t in itertools.product(range(2), repeat=3))
+    tol = 1e-4 if dtype == torch.float32 else 1e-9
+    out = res[1]
+    assert out["score"] == pytest.approx(best, abs=tol) and out["loss"] == 0.7 and bool(out["wrong"][0])
+    again = float(_score(model, level, out["cells"][None], out["types"][None]).detach())
+    assert again == pytest.approx(out["score"], abs=tol)
+    assert not bool(res[0]["wrong"][0])  # part 1's search, run beside it, still keeps the root on its label
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
