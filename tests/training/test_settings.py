@@ -74,6 +74,7 @@ def test_a_given_setting_wins_and_types_are_converted_once():
     ("sgd.solver", "adam", "train.sgd.solver: expected one of 'dual', 'full_batch', 'minibatch', got 'adam'"),
     ("sgd.decay", 1.0, "train.sgd.decay: expected a finite number > 0 and < 1, got 1.0"),
     ("structured.loss", "l2", "train.structured.loss: expected one of 'per_part', 'hamming', got 'l2'"),
+    ("structured.root", "yes", "train.structured.root: expected true or false, got 'yes'"),
     ("radius", -1, "train.radius: expected an integer >= 0, got -1"),
     ("radius", [7, 8, 9], "train.radius: expected an integer >= 0, a pair [rx, ry] of them, or null"),
     ("optimizer", {"_target_": 3}, "train.optimizer: expected a mapping with a _target_"),

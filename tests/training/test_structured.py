@@ -45,7 +45,8 @@ def test_settings_are_checked():
 
     sk = load_skeleton("dpm10")
     assert PoseConstraints(s).part_indices(sk) == [sk.index("left_hand")]
-    assert PoseConstraints(StructuredSettings(weight=1)).part_indices(sk) == list(range(1, 10))
+    assert PoseConstraints(StructuredSettings(weight=1, root=False)).part_indices(sk) == list(range(1, 10))
+    assert PoseConstraints(StructuredSettings(weight=1, root=True)).part_indices(sk) == list(range(1, 10)) + [0]
     assert PoseConstraints(StructuredSettings(weight=1, loss="hamming")).part_indices(sk) is None
     with pytest.raises(ValueError, match="root"):
         PoseConstraints(StructuredSettings(weight=1, parts=("head",))).part_indices(sk)
