@@ -41,7 +41,7 @@ from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
 from dpm4d_torch.features import atlas as _atlas
 
-__all__ = ["FeaturePyramid", "feature_pyramid", "num_levels", "level_image_scales", "level_sizes", "pad_features",
+__all__ = ["FeaturePyramid", "feature_pyramid", "example_levels", "num_levels", "level_image_scales", "level_sizes", "pad_features",
            "PyramidBuilder"]
 
 
@@ -160,11 +160,11 @@ _CANVAS_FAST_PATH = True
 compare it with the generic path)."""
 
 
-def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
+def _level_input(backbone, rgb, depth):
+    """``(img0, with_depth)``: the image the levels are resampled from, in the levels' dtype;
+    with depth, the channels ``(d·v, v)`` (prepared depth times its valid mask, the mask)
+    appended after the colour ones."""
     H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
-    sbin = int(backbone.sbin)
-    n = num_levels(H, W, sbin, interval)
-    imscale = level_image_scales(n, interval)
     # HOG backbones make discrete choices (orientation bins) that need the levels in the
     # reference's float64 arithmetic whatever the output dtype; learned ones resample in
     # their own dtype so that gradients flow.
@@ -184,12 +184,28 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
             img0[:, :C] = rgb
             v0 = torch.gt(dep0, 0.0, out=img0[:, C + 1 : C + 2])
             torch.mul(dep0, v0, out=img0[:, C : C + 1])
-    img0 = img0.to(dt)
+    return img0.to(dt), dep0 is not None
+
+
+def _split_depth(x: torch.Tensor, C: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A resampled level of ``_level_input``'s image: its colour channels and its depth
+    ``num / den`` (0 where nothing valid contributes)."""
+    num, den = x[:, C : C + 1], x[:, C + 1 : C + 2]
+    return x[:, :C], num / (den + (den <= 0).to(den.dtype))
+
+
+def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
+    H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
+    sbin = int(backbone.sbin)
+    n = num_levels(H, W, sbin, interval)
+    imscale = level_image_scales(n, interval)
+    C = int(rgb.shape[1])
+    img0, with_depth = _level_input(backbone, rgb, depth)
     trunc = list(backbone.truncation_channels)
     scales = torch.tensor([sbin / s for s in imscale], dtype=torch.float64)
     if (_CANVAS_FAST_PATH and getattr(backbone, "canvas_features", None) is not None
             and not (img0.requires_grad and torch.is_grad_enabled())):
-        levels = _canvas_pyramid(backbone, img0, C, dep0 is not None, n, interval, imscale, rgb.dtype, (pady, padx))
+        levels = _canvas_pyramid(backbone, img0, C, with_depth, n, interval, imscale, rgb.dtype, (pady, padx))
         return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                               interval=interval, sbin=sbin)
     images: list = [None] * n
@@ -200,16 +216,64 @@ def _pyramid(backbone, rgb, depth, interval, pady, padx) -> FeaturePyramid:
             img = _rs._reduce(img)
             images[j] = img
     depths = None
-    if dep0 is not None:
+    if with_depth:
         depths = []
         for k, x in enumerate(images):
-            num, den = x[:, C : C + 1], x[:, C + 1 : C + 2]
-            depths.append(num / (den + (den <= 0).to(den.dtype)))  # 0 where nothing valid contributes
-            images[k] = x[:, :C]
+            images[k], d = _split_depth(x, C)
+            depths.append(d)
     feats = backbone.level_features(images, depths, rgb.dtype)
     levels = [pad_features(f, pady, padx, trunc) for f in feats]
     return FeaturePyramid(levels=levels, scales=scales, padx=padx, pady=pady, image_size=(H, W),
                           interval=interval, sbin=sbin)
+
+
+def example_levels(backbone, rgb: torch.Tensor, depth: torch.Tensor | None, image_index: torch.Tensor,
+                   level_index: torch.Tensor, *, interval: int, pad: int | tuple[int, int]):
+    """The padded pyramid levels that configurations read, each computed only for the
+    images that read it: end-to-end training scores every example at one level, so this
+    runs the backbone on one level per image instead of the whole pyramid.
+
+    Args:
+        backbone, rgb, depth, interval, pad: as :func:`feature_pyramid` (the generic path).
+        image_index: ``(N,)`` int64 image of the batch of each configuration.
+        level_index: ``(N,)`` int64 its pyramid level.
+
+    Returns:
+        ``(levels, image_index')``: ``levels[l]`` ``(n_l, C, h_l, w_l)`` holds the rows of
+        :func:`feature_pyramid`'s level ``l`` of the ``n_l`` images that configurations read
+        there, in image order (``(0, C, 0, 0)`` at the other levels), and ``image_index'`` the
+        configurations' rows in them; :meth:`~dpm4d_torch.model.dpm.MixtureOfParts.score_configuration`
+        of ``(levels, image_index', level_index, ...)`` equals that of the whole pyramid.
+    """
+    interval = check_int(interval, "interval", minimum=1)
+    pady, padx = _parse_pad(pad)
+    backbone.check_inputs(rgb, depth)
+    if not backbone.uses_depth:
+        depth = None
+    H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
+    sbin = int(backbone.sbin)
+    n = num_levels(H, W, sbin, interval)
+    if bool((level_index < 0).any()) or bool((level_index >= n).any()):
+        raise ValueError(f"level_index: expected values in 0..{n - 1} (the pyramid of a {H} x {W} image)")
+    imscale = level_image_scales(n, interval)
+    C = int(rgb.shape[1])
+    img0, with_depth = _level_input(backbone, rgb, depth)
+    trunc = list(backbone.truncation_channels)
+    levels: list = [None] * n
+    rows = torch.empty_like(image_index)
+    for l in level_index.unique().tolist():
+        sel = level_index == l
+        imgs = image_index[sel].unique()  # sorted
+        rows[sel] = torch.searchsorted(imgs, image_index[sel])
+        x = _rs._resize(img0[imgs], imscale[l % interval])
+        for _ in range(l // interval):
+            x = _rs._reduce(x)
+        x, d = _split_depth(x, C) if with_depth else (x, None)
+        f = backbone.level_features([x], None if d is None else [d], rgb.dtype)[0]
+        levels[l] = pad_features(f, pady, padx, trunc)
+    some = next(lv for lv in levels if lv is not None)
+    empty = some.new_zeros((0, some.shape[1], 0, 0))  # a level no configuration reads
+    return [empty if lv is None else lv for lv in levels], rows
 
 
 def level_sizes(height: int, width: int, n: int, interval: int) -> list[tuple[int, int]]:

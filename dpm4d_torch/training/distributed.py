@@ -18,7 +18,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from dpm4d_torch.features.pyramid import feature_pyramid
+from dpm4d_torch.features.pyramid import example_levels
 
 __all__ = ["Context", "init", "shard", "all_gather_objects", "all_sum", "all_sum_tensor", "Scorer", "wrap", "shutdown"]
 
@@ -115,9 +115,11 @@ class Scorer(nn.Module):
 
     def forward(self, levels, image_index, level_index, positions, types, rgb=None, depth=None, interval=5, pad=3):
         """Scores ``(N,)``; with ``rgb (B, 3, H, W)`` (and ``depth``) the levels are first
-        computed by the backbone (end-to-end training, gradients to the backbone)."""
+        computed by the backbone (end-to-end training, gradients to the backbone), each only
+        for the images that configurations read it in (:func:`example_levels`)."""
         if rgb is not None:
-            levels = feature_pyramid(self.backbone, rgb, depth, interval=interval, pad=pad).levels
+            levels, image_index = example_levels(self.backbone, rgb, depth, image_index, level_index,
+                                                 interval=interval, pad=pad)
         return self.mixture.score_configuration(levels, image_index, level_index, positions, types)
 
 

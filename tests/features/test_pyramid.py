@@ -228,3 +228,34 @@ class TestPyramidAutograd:
         r = rgb.clone().requires_grad_(True)
         z = torch.zeros_like(depth, requires_grad=True)
         assert torch.autograd.gradcheck(fn, (r, z), eps=1e-6, atol=1e-6, rtol=1e-4, fast_mode=True)
+
+
+@pytest.mark.parametrize("make", ["hog_rgbd", "hog_learned", "conv"])
+def test_example_levels_are_the_pyramid_rows_they_read(make):
+    """End-to-end training computes each level only for the images read there: the same
+    values as the whole pyramid's rows (float64, with and without autograd), so the scores
+    and their gradients are those of the full pyramid."""
+    from dpm4d_torch.features.backbone import HogLearnedBackbone
+    from dpm4d_torch.features.pyramid import example_levels
+
+    torch.manual_seed(0)
+    bb = {"hog_rgbd": lambda: HogRGBDBackbone(4), "hog_learned": lambda: HogLearnedBackbone(4),
+          "conv": lambda: ConvBackbone(sbin=4, channels=10, hidden=6)}[make]().double()
+    g = torch.Generator().manual_seed(3)
+    rgb = torch.rand(4, 3, 72, 80, generator=g, dtype=torch.float64) * 255
+    depth = 1500 + 800 * torch.rand(4, 1, 72, 80, generator=g, dtype=torch.float64)
+    depth[:, :, 10:20, 5:15] = 0
+    image_index = torch.tensor([2, 0, 2, 3, 0])
+    level_index = torch.tensor([1, 1, 4, 0, 4])
+    full = feature_pyramid(bb, rgb, depth, interval=3, pad=2).levels
+    for grad in (False, True):
+        with torch.set_grad_enabled(grad):
+            levels, rows = example_levels(bb, rgb.requires_grad_(grad), depth, image_index, level_index, interval=3, pad=2)
+        assert len(levels) == len(full)
+        for k in range(5):
+            l = int(level_index[k])
+            torch.testing.assert_close(levels[l][rows[k]], full[l][image_index[k]].detach(), rtol=0, atol=1e-12)
+        assert levels[2].shape == (0, full[2].shape[1], 0, 0)  # read by nothing
+        rgb = rgb.detach()
+    with pytest.raises(ValueError, match="level_index"):
+        example_levels(bb, rgb, depth, image_index, level_index + 20, interval=3, pad=2)
