@@ -92,8 +92,9 @@ structured:            # wrong poses of the labelled person as structured-SVM co
   loss: per_part       # per_part: for every part, the best configuration with that part off its label must score
                        # loss_per_part below the labelled one; hamming: loss_per_part per part off its label (max_loss cap)
   parts: null          # per_part: the parts (names; null: all but the root)
-  root: false          # per_part: also the best configuration with the root off its label (the skeleton shrunk into
-                       # the body, head on the chest), the other parts free
+  root: true           # per_part: also the best configuration with the root off its label, the other parts free: the
+                       # skeleton shrunk into the body, head on the chest, that the root-kept searches never show
+                       # (A-trained, five seeds: 91.0 / 85.3 on A / B against 88.9 / 79.6; docs/results/crossdomain.md)
   loss_per_part: 1.0
   max_loss: null       # hamming: the cap (null: none; with a cap the search is exact up to max_loss / loss_per_part wrong parts)
   wrong_iou: 0.0       # a part is off its label when its window's IoU with the label box is at most this

@@ -44,7 +44,7 @@ def test_settings_are_checked():
     from dpm4d_torch.model.skeleton import load_skeleton
 
     sk = load_skeleton("dpm10")
-    assert PoseConstraints(s).part_indices(sk) == [sk.index("left_hand")]
+    assert PoseConstraints(s).part_indices(sk) == [sk.index("left_hand"), 0]  # the root constraint is on by default
     assert PoseConstraints(StructuredSettings(weight=1, root=False)).part_indices(sk) == list(range(1, 10))
     assert PoseConstraints(StructuredSettings(weight=1, root=True)).part_indices(sk) == list(range(1, 10)) + [0]
     assert PoseConstraints(StructuredSettings(weight=1, loss="hamming")).part_indices(sk) is None
