@@ -212,18 +212,23 @@ def test_most_violated_matches_brute_force(dtype, max_loss, make_model):
         assert bool(out["wrong"][p]) == (float(box_iou(box, lb[p])) <= 0)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
-def test_most_violated_per_part_is_the_best_configuration_with_that_part_wrong(dtype, make_model):
-    from dpm4d_torch.training.latent import most_violated
-
+def _per_part_case(dtype, make_model):
+    """A 3-part model on one 8 x 9 level, its label boxes, their right cells and every cell."""
     model = make_model(dtype, seed=5)
     level = _level(dtype, seed=9, h=8, w=9)
     scales = torch.tensor([4.0], dtype=torch.float64)
     centres = torch.tensor([[10.0, 8.0], [18.0, 6.0], [6.0, 18.0]])
     lb = torch.cat([centres - 5.5, centres + 5.5], 1)
-    res = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=0.7, parts=[1, 2])[0]
     right = overlap_masks(lb, [(8, 9)], scales, PAD, PAD, FS, 0.0)[0]
-    every = torch.ones_like(right[0]).nonzero()[:, [1, 0]]
+    return model, level, scales, lb, right, torch.ones_like(right[0]).nonzero()[:, [1, 0]]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_most_violated_per_part_is_the_best_configuration_with_that_part_wrong(dtype, make_model):
+    from dpm4d_torch.training.latent import most_violated
+
+    model, level, scales, lb, right, every = _per_part_case(dtype, make_model)
+    res = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=0.7, parts=[1, 2])[0]
     combos = torch.stack([torch.stack(c) for c in itertools.product(right[0].nonzero()[:, [1, 0]], every, every)])
     tol = 1e-4 if dtype == torch.float32 else 1e-9
     for part, out in zip([1, 2], res):
@@ -245,14 +250,8 @@ def test_most_violated_root_search_frees_the_root_from_its_label(dtype, make_mod
     shrunk into the body); the other parts' searches keep the root on its label."""
     from dpm4d_torch.training.latent import most_violated
 
-    model = make_model(dtype, seed=5)
-    level = _level(dtype, seed=9, h=8, w=9)
-    scales = torch.tensor([4.0], dtype=torch.float64)
-    centres = torch.tensor([[10.0, 8.0], [18.0, 6.0], [6.0, 18.0]])
-    lb = torch.cat([centres - 5.5, centres + 5.5], 1)
+    model, level, scales, lb, right, every = _per_part_case(dtype, make_model)
     res = most_violated(model, [level], scales, PAD, PAD, lb[None].to(dtype), loss_per_part=0.7, parts=[1, 0])[0]
-    right = overlap_masks(lb, [(8, 9)], scales, PAD, PAD, FS, 0.0)[0]
-    every = torch.ones_like(right[0]).nonzero()[:, [1, 0]]
     off = (~right[0]).nonzero()[:, [1, 0]]
     combos = torch.stack([torch.stack(c) for c in itertools.product(off, every, every)])
     best = max(float(_score(model, level, combos, torch.tensor(t).expand(combos.shape[0], 3)).detach().max())
