@@ -36,6 +36,7 @@ from .backbone import (
     HogRGBDBackbone,
 )
 from .pyramid import (
+    example_levels,
     feature_pyramid,
     FeaturePyramid,
     level_image_scales,
@@ -92,6 +93,7 @@ __all__ = [
     "BACKBONES",
     "build_backbone",
     "FeaturePyramid",
+    "example_levels",
     "feature_pyramid",
     "num_levels",
     "level_image_scales",

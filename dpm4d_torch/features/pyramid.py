@@ -41,8 +41,8 @@ from dpm4d_torch._validation import check_int
 from dpm4d_torch.features import resample as _rs
 from dpm4d_torch.features import atlas as _atlas
 
-__all__ = ["FeaturePyramid", "feature_pyramid", "example_levels", "num_levels", "level_image_scales", "level_sizes", "pad_features",
-           "PyramidBuilder"]
+__all__ = ["FeaturePyramid", "feature_pyramid", "example_levels", "num_levels", "level_image_scales", "level_sizes",
+           "pad_features", "PyramidBuilder"]
 
 
 @dataclass
@@ -141,6 +141,13 @@ def feature_pyramid(backbone, rgb: torch.Tensor, depth: torch.Tensor | None = No
         >>> len(pyr.levels), tuple(pyr.levels[0].shape)     # (B, 32, h_0 + 2·pad, w_0 + 2·pad)
         (8, (1, 32, 21, 26))
     """
+    interval, pady, padx, depth = _checked_inputs(backbone, rgb, depth, interval, pad)
+    return _pyramid(backbone, rgb, depth, interval, pady, padx)
+
+
+def _checked_inputs(backbone, rgb, depth, interval, pad):
+    """The checks of :func:`feature_pyramid` and :func:`example_levels`: ``(interval, pady,
+    padx, depth)``, depth None for a backbone that ignores it."""
     interval = check_int(interval, "interval", minimum=1)
     pady, padx = _parse_pad(pad)
     sbin = int(backbone.sbin)
@@ -150,9 +157,7 @@ def feature_pyramid(backbone, rgb: torch.Tensor, depth: torch.Tensor | None = No
         raise ValueError(
             f"rgb: image of size {H} x {W} is too small for a pyramid: the short side needs >= 5·sbin = {5 * sbin} pixels"
         )
-    if not backbone.uses_depth:
-        depth = None
-    return _pyramid(backbone, rgb, depth, interval, pady, padx)
+    return interval, pady, padx, (depth if backbone.uses_depth else None)
 
 
 _CANVAS_FAST_PATH = True
@@ -245,14 +250,9 @@ def example_levels(backbone, rgb: torch.Tensor, depth: torch.Tensor | None, imag
         configurations' rows in them; :meth:`~dpm4d_torch.model.dpm.MixtureOfParts.score_configuration`
         of ``(levels, image_index', level_index, ...)`` equals that of the whole pyramid.
     """
-    interval = check_int(interval, "interval", minimum=1)
-    pady, padx = _parse_pad(pad)
-    backbone.check_inputs(rgb, depth)
-    if not backbone.uses_depth:
-        depth = None
+    interval, pady, padx, depth = _checked_inputs(backbone, rgb, depth, interval, pad)
     H, W = int(rgb.shape[-2]), int(rgb.shape[-1])
-    sbin = int(backbone.sbin)
-    n = num_levels(H, W, sbin, interval)
+    n = num_levels(H, W, int(backbone.sbin), interval)
     if bool((level_index < 0).any()) or bool((level_index >= n).any()):
         raise ValueError(f"level_index: expected values in 0..{n - 1} (the pyramid of a {H} x {W} image)")
     imscale = level_image_scales(n, interval)
