@@ -35,7 +35,7 @@ def tiny_cfg(root, out, dtype="float32", rounds=2, **train):
     tc.update(dtype=dtype, rounds=rounds, num_frames=None, progress=False, verbose=VERBOSE, pictures=True)
     tc["positives"].update(angles=[], crop_boxes=6, batch=12)
     tc["clusters"].update(restarts=5)
-    # clutter=0: the default's generated images would double these small trainings' mining
+    # clutter=0 whatever the default: these small trainings mine their own negatives only
     tc["negatives"].update(min_size=28, random_windows=300, per_round=3, max_per_image=100, cache_size=500,
                            from_positive_frames=6, clutter=0)
     tc["stage1"].update(steps=60, lr=0.02)
