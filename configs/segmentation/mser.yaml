@@ -36,3 +36,7 @@ max_pixels: 120000          # larger frames are processed at an integer stride
 max_levels: 4               # extra thresholds at depth-histogram valleys
 cut_regions: true           # the thresholds again with the far sides of depth jumps removed: a person behind a
                             # counter that fills half the frame is a region of its own
+fallback: true              # where no region passes the person rule, judge the frame again with regions touching
+                            # two adjacent borders allowed (a close person cut by the frame) and the height limit
+                            # below (head and shoulders above a counter); docs/results/crossdomain.md
+fallback_min_person_height: 250.0  # mm

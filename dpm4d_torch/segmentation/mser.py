@@ -64,6 +64,13 @@ Pipeline, per frame (``foreground_mask``):
    depth (e.g. wall seen between arm and body) stay background. At a reduced working
    resolution the mask is upsampled (nearest) and full-resolution pixels whose depth is
    outside the kept regions' depth range (± ``2 delta`` levels) are removed.
+8. **Fallback** (``fallback``). Where no region passes the person rule, steps 2-7 run again
+   with regions touching two adjacent borders allowed and ``fallback_min_person_height``
+   for the height limit: the strict rules take a close person cut by the frame's top and
+   side for a wall piece, and the head and shoulders above a counter for too small. A frame
+   with a person found is segmented as without the fallback. On 240 frames of new videos of
+   each synthetic domain the strict pass kept nothing in 11 % (A) and 17 % (B) of the
+   frames (docs/results/crossdomain.md).
 
 Everything runs on CPU NumPy/OpenCV per frame in float32 (MSER is not batched; float32 and
 float64 inputs give identical masks); the tensors in and out are torch. Where the paper is
@@ -72,7 +79,7 @@ above are ours. Known failures (seen on the synthetic set): a person touching fu
 side wall at the same depth in the image merges with it (the region is then rejected or
 over-segmented); a person sitting on a sofa likewise.
 
-One frame's segmentation (the settings and steps 1-7) is :mod:`dpm4d_torch.segmentation.mser_frame`
+One frame's segmentation (the settings and steps 1-8) is :mod:`dpm4d_torch.segmentation.mser_frame`
 (its names importable from here too); this module is the batched, torch-facing side.
 """
 

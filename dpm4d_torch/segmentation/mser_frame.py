@@ -1,11 +1,11 @@
-"""The MSER foreground of one depth frame (steps 1-7 of :mod:`dpm4d_torch.segmentation.mser`'s
+"""The MSER foreground of one depth frame (steps 1-8 of :mod:`dpm4d_torch.segmentation.mser`'s
 module doc): the settings, the 8-bit mapping, the floor, the regions, the person rule, the
-holes; NumPy/OpenCV in float32."""
+holes, the fallback; NumPy/OpenCV in float32."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -50,10 +50,12 @@ class MSERSettings:
     max_pixels: int = 120000
     max_levels: int = 4
     cut_regions: bool = True
+    fallback: bool = True
+    fallback_min_person_height: float = 250.0
 
     def __post_init__(self) -> None:
         for k in ("near", "far", "floor_tol", "min_person_area_m2", "max_person_area_m2", "min_person_height",
-                  "max_person_height", "max_person_width", "max_depth_spread", "max_variation"):
+                  "fallback_min_person_height", "max_person_height", "max_person_width", "max_depth_spread", "max_variation"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k}: expected a positive number, got {v!r}")
@@ -73,8 +75,9 @@ class MSERSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k}: expected a positive int, got {v!r}")
-        if not isinstance(self.cut_regions, bool):
-            raise ValueError(f"cut_regions: expected true or false, got {self.cut_regions!r}")
+        for k in ("cut_regions", "fallback"):
+            if not isinstance(getattr(self, k), bool):
+                raise ValueError(f"{k}: expected true or false, got {getattr(self, k)!r}")
         if not 0 < self.floor_max_tilt_deg < 90:
             raise ValueError(f"floor_max_tilt_deg: expected (0, 90) degrees, got {self.floor_max_tilt_deg!r}")
 
@@ -176,8 +179,21 @@ def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.
     return (depth > 0) & (hh < s.floor_tol)
 
 
-def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.ndarray:
-    """Steps 2-7 at the working resolution: bool (H, W) and the kept regions' depth range."""
+def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[np.ndarray, list]:
+    """Steps 2-8 at the working resolution: bool (H, W) and the kept regions' depth ranges."""
+    mask, ranges = _mask_pass(depth, cam, s)
+    if s.fallback and not ranges:
+        # step 8: nothing passed the person rule. Judge the frame again with the two rules that
+        # lose truncated and occluded people relaxed: a region touching two adjacent borders
+        # (a close person cut by the frame, a person seated at its edge) and the height limit
+        # (the head and shoulders above a counter)
+        mask, ranges = _mask_pass(depth, cam, replace(
+            s, reject_corner_regions=False, min_person_height=min(s.min_person_height, s.fallback_min_person_height)))
+    return mask, ranges
+
+
+def _mask_pass(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[np.ndarray, list]:
+    """Steps 2-7 once, with the settings ``s``."""
     h, w = depth.shape
     floor = _floor_pixels(depth, cam, s) if s.remove_floor else None
     g = to_gray8(depth, s.near, s.far, floor)

@@ -349,3 +349,51 @@ def test_a_person_behind_a_counter_larger_than_T_is_found():
     assert not foreground_mask(depth, cut_regions=False).any()
     with pytest.raises(ValueError, match="cut_regions"):
         foreground_mask(depth, cut_regions=1)
+
+
+def _close_person_in_a_corner():
+    """Depth (mm) of a person 1.6 m away, cut by the frame's top and left edges (head and
+    left arm out of view), before a wall at 3.5 m; and the visible person."""
+    d = np.full((240, 320), 3500.0, np.float32)
+    person = np.zeros((240, 320), np.uint8)
+    cv2.rectangle(person, (0, 0), (95, 170), 1, -1)     # torso, cut by both edges
+    cv2.line(person, (90, 10), (150, 120), 1, 24)       # the right arm, away from the body
+    cv2.rectangle(person, (10, 170), (40, 239), 1, -1)  # a leg
+    cv2.rectangle(person, (60, 170), (90, 239), 1, -1)
+    d[person > 0] = 1600.0
+    d += np.random.default_rng(1).normal(0, 6, d.shape).astype(np.float32)
+    return _t(d), _t(person > 0, torch.bool)
+
+
+def test_fallback_finds_a_person_cut_by_two_borders():
+    """Step 8: a region touching two adjacent borders is taken for a wall piece, so the strict
+    pass keeps nothing; the fallback judges the frame again with such regions allowed."""
+    depth, truth = _close_person_in_a_corner()
+    assert not foreground_mask(depth, fallback=False).any()
+    assert float(mask_iou(foreground_mask(depth), truth)[0]) >= 0.9
+    # the fallback runs only where the strict pass keeps nothing: a frame with a person
+    # found is segmented as without it
+    scene = render_person_scene(0)
+    assert torch.equal(foreground_mask(_t(scene.depth)), foreground_mask(_t(scene.depth), fallback=False))
+    with pytest.raises(ValueError, match="fallback"):
+        foreground_mask(depth, fallback="yes")
+    with pytest.raises(ValueError, match="fallback_min_person_height"):
+        foreground_mask(depth, fallback_min_person_height=-1.0)
+
+
+def test_fallback_finds_head_and_shoulders_above_a_counter():
+    """Step 8: above a counter only the head and shoulders show, under min_person_height; the
+    fallback's lower height limit takes them."""
+    d = np.full((240, 320), 4000.0, np.float32)
+    person = np.zeros((240, 320), np.uint8)
+    cv2.circle(person, (160, 110), 11, 1, -1)
+    cv2.ellipse(person, (160, 128), (40, 16), 0, 180, 360, 1, -1)
+    cv2.rectangle(person, (120, 128), (200, 140), 1, -1)
+    d[person > 0] = 2800.0
+    d[140:, 40:280] = 1400.0  # the counter (a fill ratio of 1: never a person)
+    d += np.random.default_rng(2).normal(0, 6, d.shape).astype(np.float32)
+    visible = person > 0
+    visible[140:] = False
+    depth, truth = _t(d), _t(visible, torch.bool)
+    assert not foreground_mask(depth, fallback=False).any()
+    assert float(mask_iou(foreground_mask(depth), truth)[0]) >= 0.8
