@@ -11,8 +11,10 @@ experiment:
   name: crossdomain
   title: "Cross-domain: trained on one synthetic domain, tested on the other"
   data_note: >-
-    Test subject 4 of each domain. A = configs/data/synthetic.yaml, B =
-    configs/data/synthetic_b.yaml (the same renderer with other settings; see its header).
+    Test subject 4 of each domain (3 videos), and the held-out sets of each domain (new people,
+    rooms and videos of the same generator: 60 videos, 240 frames). A = configs/data/synthetic.yaml,
+    B = configs/data/synthetic_b.yaml (the same renderer with other settings; see its header);
+    A held-out = configs/data/synthetic_heldout.yaml, B held-out = configs/data/synthetic_b_heldout.yaml.
   common: []
   model_cache: null
   columns: []
@@ -34,5 +36,18 @@ experiment:
        overrides: [model=dpm10_rgbd, data=synthetic]}
     - {name: parse_on_a, label: "PARSE (published) on A", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
        overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic]}
+    # the held-out sets: the models above (the same training configs: trained once), 60 new videos each
+    - {name: ours_a_on_a_heldout, label: "Ours, trained on A, on A held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic], test: [data=synthetic_heldout]}
+    - {name: ours_a_on_b_heldout, label: "Ours, trained on A, on B held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic], test: [data=synthetic_b_heldout]}
+    - {name: ours_b_on_b_heldout, label: "Ours, trained on B, on B held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic_b_heldout]}
+    - {name: ours_b_on_a_heldout, label: "Ours, trained on B, on A held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic_heldout]}
+    - {name: parse_on_a_heldout, label: "PARSE (published) on A held-out", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic_heldout]}
+    - {name: parse_on_b_heldout, label: "PARSE (published) on B held-out", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
+       overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic_b_heldout]}
   compare: [parse_on_b, ours_a_on_b]
   paper: null             # a benchmark of this project: the paper has no such table
