@@ -9,8 +9,8 @@ dataset:
   _target_: dpm4d_torch.data.cad60.CAD60Dataset
 generate:
   subjects: 4
-  videos: 3
-  frames: 8
+  videos: 9            # many short videos: 27 scenes per subject; 3 x 8 frames trained models that scored
+  frames: 3            # 75.7 / 69.2 on the held-out sets against 80.4 / 71.5 (docs/results/crossdomain.md)
   seed: 0
   empty_frames: 20
 
