@@ -64,11 +64,12 @@ Pipeline, per frame (``foreground_mask``):
    depth (e.g. wall seen between arm and body) stay background. At a reduced working
    resolution the mask is upsampled (nearest) and full-resolution pixels whose depth is
    outside the kept regions' depth range (± ``2 delta`` levels) are removed.
-8. **Fallback** (``fallback``). Where no region passes the person rule, steps 2-7 run again
-   with regions touching two adjacent borders allowed and ``fallback_min_person_height``
-   for the height limit: the strict rules take a close person cut by the frame's top and
-   side for a wall piece, and the head and shoulders above a counter for too small. A frame
-   with a person found is segmented as without the fallback. On 240 frames of new videos of
+8. **Fallback** (``fallback``). Where no region passes the person rule, the same regions
+   are judged again (steps 5-7) with regions touching two adjacent borders allowed and
+   ``fallback_min_person_height`` for the height limit: the strict rules take a close
+   person cut by the frame's top and side for a wall piece, and the head and shoulders
+   above a counter for too small. A frame with a person found is segmented as without the
+   fallback. On 240 frames of new videos of
    each synthetic domain the strict pass kept nothing in 11 % (A) and 17 % (B) of the
    frames (docs/results/crossdomain.md).
 

@@ -181,19 +181,6 @@ def _floor_pixels(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> np.
 
 def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[np.ndarray, list]:
     """Steps 2-8 at the working resolution: bool (H, W) and the kept regions' depth ranges."""
-    mask, ranges = _mask_pass(depth, cam, s)
-    if s.fallback and not ranges:
-        # step 8: nothing passed the person rule. Judge the frame again with the two rules that
-        # lose truncated and occluded people relaxed: a region touching two adjacent borders
-        # (a close person cut by the frame, a person seated at its edge) and the height limit
-        # (the head and shoulders above a counter)
-        mask, ranges = _mask_pass(depth, cam, replace(
-            s, reject_corner_regions=False, min_person_height=min(s.min_person_height, s.fallback_min_person_height)))
-    return mask, ranges
-
-
-def _mask_pass(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[np.ndarray, list]:
-    """Steps 2-7 once, with the settings ``s``."""
     h, w = depth.shape
     floor = _floor_pixels(depth, cam, s) if s.remove_floor else None
     g = to_gray8(depth, s.near, s.far, floor)
@@ -250,31 +237,6 @@ def _mask_pass(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[
     # bands without readings along their edges)
     mx, my = int(0.025 * w), int(0.025 * h)
 
-    def person_like(pts: np.ndarray, box: tuple[int, int, int, int]):
-        """The person rule on one part: ``None`` or its (lo, hi) depth range (mm)."""
-        bx, by, bw, bh = box
-        hist = np.bincount(g[pts[:, 1], pts[:, 0]], minlength=256)[:255]
-        n_ok = int(hist.sum())
-        if n_ok < 0.5 * len(pts):
-            return None
-        cdf = np.cumsum(hist)
-        q5, q50, q95 = (int(np.searchsorted(cdf, q * n_ok)) for q in (0.05, 0.5, 0.95))
-        zmed = s.near + q50 * step
-        if not s.min_person_area_m2 * 1e6 <= len(pts) * zmed * zmed / fxfy <= s.max_person_area_m2 * 1e6:
-            return None
-        if not s.min_person_height <= bh * zmed / cam.fy <= s.max_person_height:
-            return None
-        if bw * zmed / cam.fx > s.max_person_width:
-            return None
-        if s.reject_corner_regions and (bx <= mx or bx + bw >= w - mx) and (by <= my or by + bh >= h - my):
-            return None  # touches two adjacent image borders: a wall/corner piece, not a person
-        if len(pts) > s.max_fill_ratio * bw * bh or _opened_fill(pts, box) > s.max_fill_ratio:
-            return None  # fills its bounding box like a box, cabinet or wall strip
-        if (q95 - q5) * step > s.max_depth_spread:
-            return None
-        nz = np.flatnonzero(hist)
-        return s.near + nz[0] * step, s.near + nz[-1] * step
-
     # eq. 5 for every dark extremal region first (flood fills are cheap), then the person
     # rule in order of stability: a region already wholly inside the mask (a nested,
     # less stable one) is not judged again
@@ -298,43 +260,82 @@ def _mask_pass(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[
         a_d = _flood_area(g, ff_mask, key[:2], int(vals[k]), min(level + s.delta, 254), blocked)
         regs.append(((a_d - area) / area, -area, pts, box, blocked is not None))
     regs.sort(key=lambda r: (r[0], r[1]))
-    mask = np.zeros((h, w), dtype=bool)
-    parents = np.zeros((h, w), dtype=bool)
-    ranges = []
-    for _, _, pts, box, was_cut in regs:
-        xs, ys = pts[:, 0], pts[:, 1]
-        if mask[ys, xs].all():
-            continue
-        split = jump is not None and bool(jump[ys, xs].any())
-        if split:
-            kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
-        else:
-            rng_ = person_like(pts, tuple(int(v) for v in box))
-            kept = [] if rng_ is None else [(pts, rng_)]
-        if s.cut_regions and (was_cut or split):  # a part cut out at jumps may be the wall between the legs
-            kept = [(p, r) for p, r in kept if not _seen_through_a_gap(p, depth, s.max_depth_jump)]
-        for part, (lo, hi) in sorted(kept, key=lambda kp: -len(kp[0])):
-            if mask[part[:, 1], part[:, 0]].any():
+
+    def judge(s: MSERSettings) -> tuple[np.ndarray, list]:
+        """Steps 5-7 on the regions above with the person rule of ``s``."""
+
+        def person_like(pts: np.ndarray, box: tuple[int, int, int, int]):
+            """The person rule on one part: ``None`` or its (lo, hi) depth range (mm)."""
+            bx, by, bw, bh = box
+            hist = np.bincount(g[pts[:, 1], pts[:, 0]], minlength=256)[:255]
+            n_ok = int(hist.sum())
+            if n_ok < 0.5 * len(pts):
+                return None
+            cdf = np.cumsum(hist)
+            q5, q50, q95 = (int(np.searchsorted(cdf, q * n_ok)) for q in (0.05, 0.5, 0.95))
+            zmed = s.near + q50 * step
+            if not s.min_person_area_m2 * 1e6 <= len(pts) * zmed * zmed / fxfy <= s.max_person_area_m2 * 1e6:
+                return None
+            if not s.min_person_height <= bh * zmed / cam.fy <= s.max_person_height:
+                return None
+            if bw * zmed / cam.fx > s.max_person_width:
+                return None
+            if s.reject_corner_regions and (bx <= mx or bx + bw >= w - mx) and (by <= my or by + bh >= h - my):
+                return None  # touches two adjacent image borders: a wall/corner piece, not a person
+            if len(pts) > s.max_fill_ratio * bw * bh or _opened_fill(pts, box) > s.max_fill_ratio:
+                return None  # fills its bounding box like a box, cabinet or wall strip
+            if (q95 - q5) * step > s.max_depth_spread:
+                return None
+            nz = np.flatnonzero(hist)
+            return s.near + nz[0] * step, s.near + nz[-1] * step
+
+        mask = np.zeros((h, w), dtype=bool)
+        parents = np.zeros((h, w), dtype=bool)
+        ranges = []
+        for _, _, pts, box, was_cut in regs:
+            xs, ys = pts[:, 0], pts[:, 1]
+            if mask[ys, xs].all():
                 continue
-            mask[part[:, 1], part[:, 0]] = True
-            parents[ys, xs] = True
-            ranges.append((lo, hi))
-    if cut is not None and ranges:
-        # give back the cut pixels of the kept regions next to the mask: holes the median
-        # filled, and far-side pixels at the person's own depth (the person behind an edge)
-        ok = depth <= 0
-        for lo, hi in ranges:
-            ok |= (depth >= lo - s.max_depth_jump) & (depth <= hi + s.max_depth_jump)
-        zone = parents & cut & ok & ~mask
-        kernel = np.ones((3, 3), np.uint8)
-        for _ in range(2):
-            grow = cv2.dilate(mask.view(np.uint8), kernel).view(bool) & zone
-            if not grow.any():
-                break
-            mask |= grow
-            zone &= ~grow
-    if s.fill_holes and mask.any():
-        mask = _fill_holes(mask, depth <= 0)
+            split = jump is not None and bool(jump[ys, xs].any())
+            if split:
+                kept = _split_and_judge(pts, box, cut, g, s, step, fxfy, lo_a, person_like)
+            else:
+                rng_ = person_like(pts, tuple(int(v) for v in box))
+                kept = [] if rng_ is None else [(pts, rng_)]
+            if s.cut_regions and (was_cut or split):  # a part cut out at jumps may be the wall between the legs
+                kept = [(p, r) for p, r in kept if not _seen_through_a_gap(p, depth, s.max_depth_jump)]
+            for part, (lo, hi) in sorted(kept, key=lambda kp: -len(kp[0])):
+                if mask[part[:, 1], part[:, 0]].any():
+                    continue
+                mask[part[:, 1], part[:, 0]] = True
+                parents[ys, xs] = True
+                ranges.append((lo, hi))
+        if cut is not None and ranges:
+            # give back the cut pixels of the kept regions next to the mask: holes the median
+            # filled, and far-side pixels at the person's own depth (the person behind an edge)
+            ok = depth <= 0
+            for lo, hi in ranges:
+                ok |= (depth >= lo - s.max_depth_jump) & (depth <= hi + s.max_depth_jump)
+            zone = parents & cut & ok & ~mask
+            kernel = np.ones((3, 3), np.uint8)
+            for _ in range(2):
+                grow = cv2.dilate(mask.view(np.uint8), kernel).view(bool) & zone
+                if not grow.any():
+                    break
+                mask |= grow
+                zone &= ~grow
+        if s.fill_holes and mask.any():
+            mask = _fill_holes(mask, depth <= 0)
+        return mask, ranges
+
+    mask, ranges = judge(s)
+    if s.fallback and not ranges:
+        # step 8: nothing passed the person rule. Judge the same regions again with the two
+        # rules that lose truncated and occluded people relaxed: a region touching two
+        # adjacent borders (a close person cut by the frame, a person seated at its edge) and
+        # the height limit (the head and shoulders above a counter)
+        mask, ranges = judge(replace(
+            s, reject_corner_regions=False, min_person_height=min(s.min_person_height, s.fallback_min_person_height)))
     return mask, ranges
 
 
