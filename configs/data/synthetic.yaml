@@ -10,7 +10,7 @@ dataset:
 generate:
   subjects: 4
   videos: 9            # many short videos: 27 scenes per subject; 3 x 8 frames trained models that scored
-  frames: 3            # 75.7 / 69.2 on the held-out sets against 80.4 / 71.5 (docs/results/crossdomain.md)
+  frames: 3            # 73.6 / 66.7 on the held-out sets against 79.4 / 70.3 (5 seeds; docs/results/crossdomain.md)
   seed: 0
   empty_frames: 20
 
