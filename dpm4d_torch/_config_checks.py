@@ -39,7 +39,7 @@ from dpm4d_torch.config import resolve_path
 from dpm4d_torch.data import synthetic as S
 from dpm4d_torch.model.skeleton import load_skeleton
 
-__all__ = ["check_train_config", "check_eval_config", "check_resume", "check_model_file", "RESUME_IGNORED"]
+__all__ = ["check_train_config", "check_eval_config", "check_mixed_data", "check_resume", "check_model_file", "RESUME_IGNORED"]
 
 #: Settings that may change between a training run and its resumption: they do not change
 #: the model (bars, messages, pictures, the compiled kernels give the same numbers, where
@@ -115,28 +115,29 @@ def _existing(value: Any, key: str, kind: str) -> Path:
     return p
 
 
-def check_data(data: Any, subjects_key: str) -> None:
-    """``data``: the subjects, and the folder (a generated one: :func:`check_dataset_root`,
-    which refuses to replace a folder holding anything the generator did not write)."""
-    data = _mapping(data, "data")
+def check_data(data: Any, subjects_key: str, key: str = "data") -> None:
+    """``data`` (named ``key`` in messages): the subjects, and the folder (a generated one:
+    :func:`check_dataset_root`, which refuses to replace a folder holding anything the generator
+    did not write)."""
+    data = _mapping(data, key)
     if data.get("root") is None:
-        raise ConfigError("data.root: not set (the dataset folder)")
+        raise ConfigError(f"{key}.root: not set (the dataset folder)")
     if subjects_key in data:  # photo sets (data=coco_keypoints, mpii) have no subjects
-        _subjects(data.get(subjects_key), f"data.{subjects_key}")
+        _subjects(data.get(subjects_key), f"{key}.{subjects_key}")
     root = resolve_path(data["root"])
     gen = data.get("generate")
     if gen is None:
         if not root.is_dir():
-            raise ConfigError(f"data.root: no such folder: {root}")
+            raise ConfigError(f"{key}.root: no such folder: {root}")
         return
-    gen = _mapping(gen, "data.generate")
+    gen = _mapping(gen, f"{key}.generate")
     for k in ("subjects", "videos", "frames"):
         if k in gen:
-            setting_int(gen[k], f"data.generate.{k}", minimum=1)
+            setting_int(gen[k], f"{key}.generate.{k}", minimum=1)
     if "seed" in gen:
-        setting_int(gen["seed"], "data.generate.seed", minimum=0)
+        setting_int(gen["seed"], f"{key}.generate.seed", minimum=0)
     if "empty_frames" in gen:
-        setting_int(gen["empty_frames"], "data.generate.empty_frames", minimum=0)
+        setting_int(gen["empty_frames"], f"{key}.generate.empty_frames", minimum=0)
 
     cfg = S._config(gen.get("config"))  # a name or path (configs/data/synthetic_b.yaml) as ensure_dataset reads it
     import inspect
@@ -146,7 +147,41 @@ def check_data(data: Any, subjects_key: str) -> None:
     params = S._params(full["subjects"], full["videos"], full["frames"], full["seed"], full["empty_frames"],
                        full["unregistered"], cfg)
     if not S.check_dataset_root(root, params):
-        check_output_dir(root, "data.root")
+        check_output_dir(root, f"{key}.root")
+
+
+def check_mixed_data(data: Mapping) -> list[dict]:
+    """``data.mix_with`` (other data sets whose training subjects join the training frames; each a
+    data config name, a YAML file, or a data config mapping) and ``data.mix_frames`` (null, or an
+    int >= 1: at most this many frames of each). Returns the mixed sets' data configs, checked as
+    ``data`` is (:func:`check_data`)."""
+    from dpm4d_torch.config import load_data_config
+
+    mix = data.get("mix_with")
+    if mix is None:
+        mix = []
+    if not isinstance(mix, (list, tuple)):
+        raise ConfigError(f"data.mix_with: expected a list of data configs (e.g. [synthetic]), got {mix!r}")
+    if data.get("mix_frames") is not None:
+        setting_int(data["mix_frames"], "data.mix_frames", minimum=1)
+    out = []
+    for i, m in enumerate(mix):
+        key = f"data.mix_with[{i}]"
+        if isinstance(m, str):
+            try:
+                m = load_data_config(m, key)
+            except ValueError as e:
+                raise ConfigError(str(e)) from None
+        m = dict(_mapping(m, key))
+        if m.get("mix_with"):
+            raise ConfigError(f"{key}.mix_with: a mixed data set cannot mix others in, got {m['mix_with']!r}")
+        if not isinstance(m.get("dataset"), Mapping) or "_target_" not in m["dataset"]:
+            raise ConfigError(f"{key}: the data config has no dataset with a _target_")
+        if "train_subjects" not in m and "test_subjects" in m:
+            raise ConfigError(f"{key}.train_subjects: missing")
+        check_data(m, "train_subjects", key)
+        out.append(m)
+    return out
 
 
 def _train_settings(c: Mapping) -> dict:
@@ -192,6 +227,7 @@ def check_train_config(cfg: Any, *, data: bool = True) -> TrainSettings:
         _existing_dir(ts.negatives.photos, "train.negatives.photos")
     if data:
         check_data(c["data"], "train_subjects")
+        check_mixed_data(_mapping(c["data"], "data"))
     return ts
 
 

@@ -17,7 +17,7 @@ from typing import Any, Iterable
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from dpm4d_torch.io import atomic_write_text as _write
-from dpm4d_torch.paths import shared_dir
+from dpm4d_torch.paths import config_dir, shared_dir
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -103,6 +103,28 @@ def resolve_path(p: str | os.PathLike | None) -> Path | None:
             raise ValueError(f"checkpoint: {s!r} names the shared folder, which is absent (set DPM4D_SHARED)")
         return root / s[len("shared:") :]
     return Path(s).expanduser()
+
+
+def load_data_config(data: str, key: str = "--data") -> dict:
+    """A data config as plain containers, interpolations resolved: a name (``configs/data/<data>.yaml``)
+    or a YAML file.
+
+    Raises:
+        ValueError: an unknown name, a missing file, a YAML that is not a mapping (``key`` names
+        where the name was given).
+    """
+    p = Path(str(data)).expanduser()
+    if not p.suffix:
+        p = config_dir() / "data" / f"{data}.yaml"
+        if not p.is_file():
+            known = sorted(q.stem for q in (config_dir() / "data").glob("*.yaml"))
+            raise ValueError(f"{key}: no data config {data!r} (known: {known})")
+    elif not p.is_file():
+        raise ValueError(f"{key}: no such file: {p}")
+    d = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
+    if not isinstance(d, dict):
+        raise ValueError(f"{key}: {p} is not a mapping")
+    return d
 
 
 def config_hash(cfg: Any, ignore: Iterable[str] = ("out_dir",)) -> str:

@@ -30,7 +30,7 @@ import torch
 from dpm4d_torch.evaluation.predictions import _json_safe, read_predictions, write_new_file
 from dpm4d_torch.evaluation.run import build_test_set, metrics_dict, Predictions
 from dpm4d_torch.geometry.rigid import transform_points
-from dpm4d_torch.paths import config_dir
+from dpm4d_torch.config import load_data_config
 
 __all__ = ["score", "predictions_from_records", "data_config", "main"]
 
@@ -50,25 +50,13 @@ def data_config(header_config: dict | None, data: str | None = None, root: str |
     Raises:
         ValueError: no data config to be had, an unknown name, a YAML without a ``dataset``.
     """
-    from omegaconf import OmegaConf
-
     if data is None:
         node = (header_config or {}).get("data")
         if not isinstance(node, dict):
             raise ValueError("--data: the predictions header has no data config; name one (e.g. --data cad60 --root DIR)")
         d = dict(node)
     else:
-        p = Path(data)
-        if not p.suffix:
-            p = config_dir() / "data" / f"{data}.yaml"
-            if not p.is_file():
-                known = sorted(q.stem for q in (config_dir() / "data").glob("*.yaml"))
-                raise ValueError(f"--data: no data config {data!r} (known: {known})")
-        elif not p.is_file():
-            raise ValueError(f"--data: no such file: {p}")
-        d = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
-        if not isinstance(d, dict):
-            raise ValueError(f"--data: {p} is not a mapping")
+        d = load_data_config(data, "--data")
     if not isinstance(d.get("dataset"), dict) or "_target_" not in d["dataset"]:
         raise ValueError(f"--data: the data config has no dataset with a _target_ ({data or 'the header config'})")
     if root is not None:

@@ -30,6 +30,15 @@ def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
     return root, _instantiate(data["dataset"], root=str(root), subjects=list(data[subjects_key]))
 
 
+def _mixed_datasets(cfg: dict) -> list[tuple[str, Path, object]]:
+    """``data.mix_with``: the other data sets whose training subjects join the training frames,
+    as ``(key, root, dataset)`` (their folders generated on first use, as ``data``'s)."""
+    from dpm4d_torch._config_checks import check_mixed_data
+
+    return [(f"data.mix_with[{i}]", *_dataset({"data": m}))
+            for i, m in enumerate(check_mixed_data(cfg["data"]))]
+
+
 def _segmenter(cfg: dict):
     seg = cfg.get("segmentation")
     if not seg or not bool(seg.get("train", False)):
@@ -71,7 +80,7 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
         else:
             labelled &= it["visible"].bool()
         frames.append({"rgb": it["rgb"], "depth": depth, "joints": j2d, "visible": it["visible"].bool(),
-                       "labelled": labelled | it["visible"].bool(), "index": i})
+                       "labelled": labelled | it["visible"].bool(), "index": i, "dataset": ds})
     return frames
 
 

@@ -36,6 +36,7 @@ from dpm4d_torch.training.run.frames import (
     _generated_rooms,
     _negative_photos,
     _clutter_negatives,
+    _mixed_datasets,
     _load_frames,
     _negative_frames,
     _segmenter,
@@ -118,6 +119,19 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                   f"rank {self.ctx.rank}/{self.ctx.world}")
         bg = ts.segmented_background
         frames = _load_frames(ds, idx, seg, self.dtype, bg)
+        # data.mix_with: other sets' training frames (and their person-free frames) join these
+        mixed = _mixed_datasets(cfg)
+        for key, mroot, mds in mixed:
+            if not getattr(mds, "has_depth", True) and getattr(self.backbone, "uses_depth", False):
+                raise ValueError(f"{key}: {type(mds).__name__} gives RGB photos without depth; the features "
+                                 f"({type(self.backbone).__name__}) need depth")
+            midx = _even_subset(len(mds), cfg["data"].get("mix_frames"))
+            more = _load_frames(mds, midx, seg, self.dtype, bg)
+            if more and frames and more[0]["joints"].shape != frames[0]["joints"].shape:
+                raise ValueError(f"{key}: its frames have {more[0]['joints'].shape[0]} joints, data's "
+                                 f"{frames[0]['joints'].shape[0]}: mix data sets of one joint layout")
+            frames += more
+            self.info(f"{len(midx)} more training frames of {len(mds)} from {mroot} ({key})")
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, ts, self.fs, self.sbin, self.dtype)
         self.num_pos_all = int(pos["points"].shape[0])
@@ -134,7 +148,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # negatives.segmented: false keeps the negatives' depth as the sensor gives it (walls,
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if nc.segmented else None
-        negs = _negative_frames(self.root, neg_seg, self.dtype, nc.max_frames, bg)
+        negs = []
+        for r in [self.root] + [m[1] for m in mixed]:
+            negs += _negative_frames(r, neg_seg, self.dtype, nc.max_frames, bg)
         rooms = nc.rooms(bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
@@ -152,7 +168,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         for f in [frames[i] for i in _even_subset(len(frames), nc.strip_frames(len(frames)))]:
             j = f["joints"][_placed_joints(f)]
             h, w = f["rgb"].shape[-2:]
-            depth = f["depth"] if (neg_seg is not None or seg is None) else ds[f["index"]]["depth"].to(self.dtype)
+            depth = f["depth"] if (neg_seg is not None or seg is None) else f["dataset"][f["index"]]["depth"].to(self.dtype)
             margin = nc.margin_fraction * float((j.amax(0) - j.amin(0)).max())
             person = torch.cat([j.amin(0), j.amax(0)])
             if whole:  # the whole frame, mined outside the person's box grown by the margin
