@@ -5,6 +5,9 @@
 root: ${oc.env:DPM4D_DATA,data}/synthetic
 train_subjects: [1, 2, 3]
 test_subjects: [4]
+mix_with: []              # other data sets whose training frames (and person-free frames) join this one's in
+                          # training: data config names (e.g. [synthetic]), YAML files or data config mappings
+mix_frames: null          # at most this many frames of each mixed set (evenly spaced); null: all
 dataset:
   _target_: dpm4d_torch.data.cad60.CAD60Dataset
 generate:
