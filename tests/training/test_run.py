@@ -496,3 +496,97 @@ def test_clutter_negatives_get_room_depth_for_an_rgbd_model_only():
     assert TrainSettings.from_config({"negatives": {"clutter": 40}}).negatives.clutter == 40
     with pytest.raises(ValueError, match="train.negatives.clutter"):
         TrainSettings.from_config({"negatives": {"clutter": -3}})
+
+
+def _mixed(cfg, *roots, **entry):
+    cfg.data.mix_with = [{"root": str(r), "train_subjects": [1], **entry,
+                          "dataset": {"_target_": "dpm4d_torch.data.cad60.CAD60Dataset"}} for r in roots]
+    return cfg
+
+
+def test_mixed_data_sets_join_the_training_frames(scenes, tmp_path, caplog):
+    """data.mix_with: a second folder's training frames and its person-free frames join the
+    training set: the same folder mixed in once more doubles the positives; a model trained on
+    two stick-figure worlds finds the person in the held-out frames of both."""
+    import re
+
+    root, _ = scenes
+
+    def positives(cfg, out):
+        cfg.train.positives.occluders.copies = 0.0  # random per positive: counts would differ by chance
+        run(cfg)
+        return json.loads((out / "log.jsonl").read_text().splitlines()[0])["positives_total"]
+
+    alone = positives(tiny_cfg(root, tmp_path / "alone", rounds=1), tmp_path / "alone")
+    twice = positives(_mixed(tiny_cfg(root, tmp_path / "mix", rounds=1), root), tmp_path / "mix")
+    assert twice == 2 * alone
+    other = tmp_path / "other"
+    write_scenes(other, frames_per_subject=6, subjects=2, seed=7, empty=3)
+    cfg = _mixed(tiny_cfg(root, tmp_path / "negs", rounds=0), other)
+    cfg.train.negatives.from_positive_frames = 0  # no strips: the negatives are the other folder's 3 empty frames
+    with caplog.at_level("DEBUG", logger="dpm4d_torch.training.run"):
+        run(cfg)
+    assert [int(n) for n in re.findall(r"(\d+) negative images", caplog.text)] == [3]
+    out2 = tmp_path / "mix2"
+    run(_mixed(tiny_cfg(root, out2, rounds=2), other))
+    errs_a = held_out_errors(out2 / "model.pt", root)
+    errs_b = held_out_errors(out2 / "model.pt", other)
+    assert sum(errs_a) / len(errs_a) < 0.2 and sum(errs_b) / len(errs_b) < 0.2, (errs_a, errs_b)
+    # data.mix_frames caps each mixed set: 2 of its 6 training frames
+    cfg = _mixed(tiny_cfg(root, tmp_path / "mix3", rounds=1), root)
+    cfg.data.mix_frames = 2
+    assert positives(cfg, tmp_path / "mix3") == alone + 2 * alone // 6
+
+
+@pytest.mark.parametrize("mix, frames, match", [
+    ("no_such_data_set", None, r"data.mix_with\[0\]: no data config 'no_such_data_set' \(known: \["),
+    ("synthetic", None, None),
+    ({"root": "/no/such/folder", "train_subjects": [1], "dataset": {"_target_": "x.Y"}}, None,
+     r"data.mix_with\[0\].root: no such folder: /no/such/folder"),
+    ({"root": ".", "train_subjects": [], "dataset": {"_target_": "x.Y"}}, None, r"data.mix_with\[0\].train_subjects: expected a non-empty list"),
+    ({"root": ".", "train_subjects": [1]}, None, r"data.mix_with\[0\]: the data config has no dataset with a _target_"),
+    ({"root": ".", "train_subjects": [1], "dataset": {"_target_": "x.Y"}, "mix_with": ["synthetic"]}, None,
+     r"data.mix_with\[0\].mix_with: a mixed data set cannot mix others in"),
+    ("synthetic", 0, r"data.mix_frames: expected an integer >= 1, got 0"),
+])
+def test_bad_mixed_data_names_the_key(mix, frames, match):
+    from dpm4d_torch._config_checks import check_mixed_data
+    from dpm4d_torch._validation import ConfigError
+
+    data = {"mix_with": [mix], "mix_frames": frames}
+    if match is None:  # a shipped data config by name: loaded, interpolations resolved
+        (m,) = check_mixed_data(data)
+        assert m["train_subjects"] == [1, 2, 3] and "${" not in str(m["root"])
+        return
+    with pytest.raises(ConfigError, match=match):
+        check_mixed_data(data)
+    with pytest.raises(ConfigError, match=r"data.mix_with: expected a list of data configs"):
+        check_mixed_data({"mix_with": "synthetic"})
+
+
+def test_mixed_data_of_another_joint_layout_is_refused(scenes, tmp_path):
+    """A mixed set whose frames have another number of joints is refused, naming it, before training."""
+    root, _ = scenes
+    cfg = _mixed(tiny_cfg(root, tmp_path / "bad", rounds=1), root)
+    cfg.data.mix_with[0].dataset = {"_target_": "tests.training.test_run._FewerJoints"}
+    with pytest.raises(ValueError, match=r"data.mix_with\[0\]: its frames have 14 joints, data's 15"):
+        run(cfg)
+
+
+class _FewerJoints:
+    """A CAD-60 folder read with its last joint dropped (another joint layout)."""
+
+    def __init__(self, root, subjects):
+        from dpm4d_torch.data.cad60 import CAD60Dataset
+
+        self.ds = CAD60Dataset(root, subjects=subjects)
+
+    def __len__(self):
+        return len(self.ds)
+
+    def __getitem__(self, i):
+        it = dict(self.ds[i])
+        for k in ("joints_2d", "joints_3d", "visible", "confidence"):
+            if k in it:
+                it[k] = it[k][:-1]
+        return it
