@@ -522,6 +522,7 @@ class TrainSettings:
     compile: bool | None
     thresh_percentile: float
     thresh_at_most_published: bool
+    part_offsets: bool
     progress: bool
     verbose: bool
     pictures: bool
@@ -564,6 +565,7 @@ class TrainSettings:
             compile=setting_bool(n["compile"], f"{key}.compile", optional=True),
             thresh_percentile=setting_number(n["thresh_percentile"], f"{key}.thresh_percentile", low=0, high=100),
             thresh_at_most_published=setting_bool(n["thresh_at_most_published"], f"{key}.thresh_at_most_published"),
+            part_offsets=setting_bool(n["part_offsets"], f"{key}.part_offsets"),
             progress=setting_bool(n["progress"], f"{key}.progress"),
             verbose=setting_bool(n["verbose"], f"{key}.verbose"),
             pictures=setting_bool(n["pictures"], f"{key}.pictures"),

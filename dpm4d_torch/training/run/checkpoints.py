@@ -84,7 +84,16 @@ class _Checkpoints:
 
         est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.settings.radius)
         extra = {"config": self.cfg, "skeleton": self.skeleton.name, "thresh": summary["thresh"],
-                 "rounds": len(self.log), "seconds": time.perf_counter() - self.t0}
+                 "rounds": len(self.log)}
+        if self.settings.part_offsets:
+            from dpm4d_torch.training.part_offsets import fit_part_offsets
+
+            offsets, st = fit_part_offsets(est, self.frames)
+            est.part_offsets = offsets
+            extra["part_offsets"] = {"frames": st["frames"], "of": st["of"]}
+            self.info(f"part offsets (train.part_offsets) from the person detected in {st['frames']} of {st['of']} "
+                      f"training frames: at most {float(offsets.norm(dim=-1).max()):.2f} box sides")
+        extra["seconds"] = time.perf_counter() - self.t0
         save_checkpoint(self.out / "model.pt", est, extra)
         try:
             from dpm4d_torch.compat.pose_release import save_model  # deferred: scipy, for model.mat only

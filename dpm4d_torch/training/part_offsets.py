@@ -1,0 +1,171 @@
+"""Part points from detections: the shift of each part's box centre from its labelled point.
+
+Latent training (fmp-reference "Training": a positive's parts may settle anywhere their box
+overlaps the label by IoU > 0.3) lets a part's template lock on to what is easiest to find
+near the label: the hip box on the belt line, the head box on the face. The reference reports
+the box centre as the joint, so such a part's joint is off by the same amount on every image.
+:func:`fit_part_offsets` detects the person in labelled frames with the trained estimator and
+measures, per part and type, the median shift from the box centre to the labelled point in
+units of the box side; ``DPMPoseEstimator.part_offsets`` adds it at detection.
+
+``python -m dpm4d_torch.training.part_offsets MODEL.pt --out NEW.pt`` refits a checkpoint on
+the training frames of its own config (or on ``--data NAME --root DIR --subjects ...``: a
+user's own labelled frames) and writes a new checkpoint; the model's templates stay as they are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any, Sequence
+
+import torch
+
+__all__ = ["fit_part_offsets", "main"]
+
+
+def _iou(a: torch.Tensor, b: torch.Tensor) -> float:
+    """IoU of two inclusive pixel boxes ``x1 y1 x2 y2``."""
+    w = min(float(a[2]), float(b[2])) - max(float(a[0]), float(b[0])) + 1
+    h = min(float(a[3]), float(b[3])) - max(float(a[1]), float(b[1])) + 1
+    if w <= 0 or h <= 0:
+        return 0.0
+    area = lambda x: (float(x[2]) - float(x[0]) + 1) * (float(x[3]) - float(x[1]) + 1)
+    return w * h / (area(a) + area(b) - w * h)
+
+
+def _extent(boxes: torch.Tensor) -> torch.Tensor:
+    """The box ``x1 y1 x2 y2`` of the centres of part boxes ``(P, 4)``."""
+    c = torch.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], -1).double()
+    return torch.cat([c.amin(0), c.amax(0)])
+
+
+def fit_part_offsets(
+    estimator,
+    frames: Sequence[dict],
+    *,
+    min_count: int = 10,
+    match_iou: float = 0.5,
+    joint_layout: str = "cad60",
+) -> tuple[torch.Tensor, dict]:
+    """Median box-centre-to-label shifts of the parts of ``estimator``'s detections.
+
+    Args:
+        estimator: a :class:`~dpm4d_torch.model.dpm.DPMPoseEstimator` with a skeleton; its
+            own ``part_offsets`` are not used (the fit is of the box centres).
+        frames: labelled frames, each ``{"rgb": (3, H, W) 0..255, "depth": (1, H, W) mm (as
+            the detector is to see it: segmented where the pipeline segments), "joints": (J, 2)
+            float pixels in ``joint_layout`` order, "labelled": (J,) bool}``.
+        min_count: a (part, type) with fewer matched detections takes its part's median over
+            all types; a part with fewer, zero.
+        match_iou: a frame's detection is its person's when the extent of its box centres
+            overlaps the extent of the labelled part points by at least this (the best-scoring
+            such detection is used; frames without one are skipped).
+        joint_layout: the joints' layout for ``skeleton.part_points``.
+
+    Returns:
+        ``(offsets, stats)``: ``(P, T, 2)`` float64 ``(dx, dy)`` in box sides, and
+        ``{"frames": matched frames, "of": len(frames), "counts": (P, T) int64}``.
+    """
+    sk = estimator.skeleton
+    if sk is None:
+        raise ValueError("estimator: has no skeleton (the part points of the labels are needed)")
+    if min_count < 1:
+        raise ValueError(f"min_count: expected an integer >= 1, got {min_count!r}")
+    mix = estimator.mixture
+    P, T = mix.num_parts, mix.num_types
+    keep = estimator.part_offsets
+    estimator.part_offsets = None  # box centres
+    dtype, dev = mix.filters.dtype, mix.filters.device
+    res: list[list[list[torch.Tensor]]] = [[[] for _ in range(T)] for _ in range(P)]
+    matched = 0
+    try:
+        for f in frames:
+            j = f["joints"].to(torch.float64).clone()
+            j[~f["labelled"].bool()] = float("nan")
+            pts = sk.part_points(j[None], joint_layout)[0]  # (P, 2), NaN where a joint is missing
+            h, w = f["rgb"].shape[-2:]
+            ok = torch.isfinite(pts).all(-1)
+            if int(ok.sum()) < 2:
+                continue
+            label_box = torch.cat([pts[ok].amin(0), pts[ok].amax(0)])
+            depth = f["depth"][None].to(device=dev, dtype=dtype) if estimator.uses_depth else None
+            dets = estimator.detect(f["rgb"][None].to(device=dev, dtype=dtype), depth)[0]
+            best = next((d for d in dets if _iou(_extent(d.boxes), label_box) >= match_iou), None)
+            if best is None:
+                continue
+            matched += 1
+            inside = ok & (pts[:, 0] >= 0) & (pts[:, 0] <= w - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= h - 1)
+            bx = best.boxes.double()
+            centre = torch.stack([(bx[:, 0] + bx[:, 2]) / 2, (bx[:, 1] + bx[:, 3]) / 2], -1)
+            shift = (pts - centre) / (bx[:, 2:3] - bx[:, 0:1] + 1)
+            for p in torch.nonzero(inside).flatten().tolist():
+                res[p][int(best.types[p])].append(shift[p])
+    finally:
+        estimator.part_offsets = keep
+    out = torch.zeros(P, T, 2, dtype=torch.float64)
+    counts = torch.zeros(P, T, dtype=torch.int64)
+    for p in range(P):
+        every = [s for t in range(T) for s in res[p][t]]
+        part = torch.stack(every).median(0).values if len(every) >= min_count else torch.zeros(2, dtype=torch.float64)
+        for t in range(T):
+            counts[p, t] = len(res[p][t])
+            out[p, t] = torch.stack(res[p][t]).median(0).values if len(res[p][t]) >= min_count else part
+    return out, {"frames": matched, "of": len(frames), "counts": counts}
+
+
+def _frames_of(cfg: dict, data: str | None, root: str | None, subjects: Sequence[int] | None, dtype) -> list[dict]:
+    """The labelled frames to fit on: the training frames of the config's data (segmented as
+    its training was) or of another data set."""
+    from dpm4d_torch.config import load_data_config
+    from dpm4d_torch.training.run.frames import _dataset, _load_frames, _segmenter
+
+    d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
+    if root is not None:
+        d["root"], d["generate"] = str(root), None
+    if subjects is not None:
+        d["train_subjects"] = [int(s) for s in subjects]
+    _, ds = _dataset({"data": d})
+    return _load_frames(ds, list(range(len(ds))), _segmenter(cfg), dtype)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from pathlib import Path
+
+    from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
+
+    ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.training.part_offsets", description=__doc__.split("\n\n")[0])
+    ap.add_argument("model", help="a model.pt written by train.py")
+    ap.add_argument("--out", required=True, help="the new checkpoint (never over an existing file)")
+    ap.add_argument("--data", default=None, help="data config name or YAML (default: the model's training data)")
+    ap.add_argument("--root", default=None, help="the data set's folder (replaces data.root)")
+    ap.add_argument("--subjects", type=int, nargs="+", default=None, help="subjects to fit on (replaces data.train_subjects)")
+    ap.add_argument("--min-count", type=int, default=10, help="detections a (part, type) needs for its own median")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    try:
+        if out.exists():
+            raise ValueError(f"--out: {out} exists (never overwritten)")
+        if not out.parent.is_dir():
+            raise ValueError(f"--out: no such folder: {out.parent}")
+        if a.min_count < 1:
+            raise ValueError(f"--min-count: expected an integer >= 1, got {a.min_count}")
+        est, extra = load_checkpoint(a.model)
+        cfg: Any = extra.get("config")
+        if not isinstance(cfg, dict) or "data" not in cfg:
+            raise ValueError(f"{a.model}: its extra data has no training config (written by train.py?)")
+        frames = _frames_of(cfg, a.data, a.root, a.subjects, est.mixture.filters.dtype)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    offsets, stats = fit_part_offsets(est, frames, min_count=a.min_count)
+    est.part_offsets = offsets
+    extra = dict(extra)
+    extra["part_offsets"] = {"frames": stats["frames"], "of": stats["of"], "from": str(a.model)}
+    save_checkpoint(out, est, extra)
+    print(f"{out}: part offsets from {stats['frames']} of {stats['of']} frames")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
