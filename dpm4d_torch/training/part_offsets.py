@@ -115,18 +115,26 @@ def fit_part_offsets(
 
 
 def _frames_of(cfg: dict, data: str | None, root: str | None, subjects: Sequence[int] | None, dtype) -> list[dict]:
-    """The labelled frames to fit on: the training frames of the config's data (segmented as
-    its training was) or of another data set."""
+    """The labelled frames to fit on: the training frames of the config (its data, ``num_frames``
+    of them, and its ``data.mix_with`` sets; segmented as its training was), or those of
+    another data set."""
     from dpm4d_torch.config import load_data_config
-    from dpm4d_torch.training.run.frames import _dataset, _load_frames, _segmenter
+    from dpm4d_torch.training.run.frames import _dataset, _even_subset, _load_frames, _mixed_datasets, _segmenter
 
+    seg = _segmenter(cfg)
+    if data is None and root is None and subjects is None:
+        _, ds = _dataset(cfg)
+        frames = _load_frames(ds, _even_subset(len(ds), (cfg.get("train") or {}).get("num_frames")), seg, dtype)
+        for _, _, mds in _mixed_datasets(cfg):
+            frames += _load_frames(mds, _even_subset(len(mds), cfg["data"].get("mix_frames")), seg, dtype)
+        return frames
     d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
     if root is not None:
         d["root"], d["generate"] = str(root), None
     if subjects is not None:
         d["train_subjects"] = [int(s) for s in subjects]
     _, ds = _dataset({"data": d})
-    return _load_frames(ds, list(range(len(ds))), _segmenter(cfg), dtype)
+    return _load_frames(ds, list(range(len(ds))), seg, dtype)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
