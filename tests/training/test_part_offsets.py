@@ -122,6 +122,10 @@ def test_training_fits_them_and_the_reference_does_not(trained, tmp_path):
 
 def test_refit_command_writes_a_new_checkpoint_only(trained, tmp_path, capsys):
     root, out = trained
+    # by default on the checkpoint's own training frames: the offsets training fitted
+    same = tmp_path / "same.pt"
+    assert main([str(out / "model.pt"), "--out", str(same)]) == 0
+    assert torch.equal(load_checkpoint(same)[0].part_offsets, load_checkpoint(out / "model.pt")[0].part_offsets)
     new = tmp_path / "refit.pt"
     assert main([str(out / "model.pt"), "--out", str(new), "--subjects", "2"]) == 0
     est, extra = load_checkpoint(new)
