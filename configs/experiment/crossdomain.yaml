@@ -6,7 +6,7 @@
 # free frames) and data=synthetic_b (B, none, as real CAD-60), both directions, beside the
 # in-domain rows and the published PARSE model, which was trained on neither. The real-photo
 # check of the RGB models is `python -m dpm4d_torch.evaluation.realphotos` (docs/results/).
-# python eval.py +experiment=crossdomain        (trains five models: about 50 min on 2 cores)
+# python eval.py +experiment=crossdomain        (trains six models: about 65 min on 2 cores)
 experiment:
   name: crossdomain
   title: "Cross-domain: trained on one synthetic domain, tested on the other"
@@ -45,6 +45,13 @@ experiment:
        overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic_b_heldout]}
     - {name: ours_b_on_a_heldout, label: "Ours, trained on B, on A held-out",
        overrides: [model=dpm10_rgbd, data=synthetic_b], test: [data=synthetic_heldout]}
+    # a user's set mixed with the generated one (data.mix_with): trained once, tested on B, B held-out, A held-out
+    - {name: ours_ba_on_b, label: "Ours, trained on B + A (data.mix_with), on B",
+       overrides: [model=dpm10_rgbd, data=synthetic_b, "data.mix_with=[synthetic]"]}
+    - {name: ours_ba_on_b_heldout, label: "Ours, trained on B + A, on B held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic_b, "data.mix_with=[synthetic]"], test: [data=synthetic_b_heldout]}
+    - {name: ours_ba_on_a_heldout, label: "Ours, trained on B + A, on A held-out",
+       overrides: [model=dpm10_rgbd, data=synthetic_b, "data.mix_with=[synthetic]"], test: [data=synthetic_heldout]}
     - {name: parse_on_a_heldout, label: "PARSE (published) on A held-out", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
        overrides: [model=dpm26_rgb, features=hog, segmentation.test=false, data=synthetic_heldout]}
     - {name: parse_on_b_heldout, label: "PARSE (published) on B held-out", checkpoint: "shared:refdata/pose-release/v1.4/PARSE_model.mat",
