@@ -19,7 +19,7 @@ from tests.training.test_run import tiny_cfg
 
 TINY_TRAIN = [
     "model.num_types=2", "model.filter_size=5", "model.interval=5", "features=hog_rgbd", "features.sbin=4",
-    "data=cad60", "data.train_subjects=[1]", "data.test_subjects=[2]", "segmentation.train=false",
+    "data=cad60", "data.mix_with=[]", "data.train_subjects=[1]", "data.test_subjects=[2]", "segmentation.train=false",
     "train.rounds=1", "train.progress=false", "train.positives.angles=[]", "train.positives.crop_boxes=6",
     "train.positives.batch=12", "train.clusters.restarts=5", "train.negatives.min_size=28",
     "train.negatives.random_windows=300", "train.negatives.per_round=3", "train.negatives.max_per_image=100",

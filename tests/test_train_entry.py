@@ -74,8 +74,8 @@ def test_train_py_prints_its_config():
 
 
 def test_reference_training_preset():
-    """train=reference: the default training without the wrong-pose constraints and occluded copies,
-    with the reference's 4 rounds, C and threshold rule."""
+    """train=reference: the default training without the wrong-pose constraints, occluded copies and
+    part offsets, with the reference's 4 rounds, C and threshold rule."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
@@ -85,11 +85,27 @@ def test_reference_training_preset():
     assert base.train.rounds == 6 and ref.train.rounds == 4
     assert base.train.sgd.C == 0.001 and ref.train.sgd.C == 0.002
     assert base.train.thresh_at_most_published and not ref.train.thresh_at_most_published
+    assert base.train.part_offsets and not ref.train.part_offsets
+    assert not base.train.by_skeleton.parse26.part_offsets  # the 26-part baseline: box centres
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d.pop("rounds")
         d.pop("thresh_at_most_published")
+        d.pop("part_offsets")
         d["positives"].pop("occluders")
         d["sgd"].pop("C")
     assert a == b  # nothing else differs
+
+
+def test_a_users_cad60_set_mixes_in_the_generated_set():
+    """data=cad60 trains on the user's frames and the default generated set's (data.mix_with);
+    the generated sets mix nothing in."""
+    from dpm4d_torch._config_checks import check_mixed_data
+
+    cfg = _compose(["data=cad60", "data.root=/nonexistent"])
+    (m,) = check_mixed_data(OmegaConf.to_container(cfg.data, resolve=True))
+    assert m["root"].endswith("synthetic") and m["train_subjects"] == [1, 2, 3] and m["generate"]["videos"] == 9
+    assert check_mixed_data(OmegaConf.to_container(_compose(["data=cad60", "data.root=/x", "data.mix_with=[]"]).data)) == []
+    for name in ("synthetic", "synthetic_b"):
+        assert check_mixed_data(OmegaConf.to_container(_compose([f"data={name}"]).data, resolve=True)) == []
