@@ -35,7 +35,7 @@ from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts and t
     strip_frame_count,
     with_defaults,
 )
-from dpm4d_torch.config import resolve_path
+from dpm4d_torch.config import load_data_config, resolve_path
 from dpm4d_torch.data import synthetic as S
 from dpm4d_torch.model.skeleton import load_skeleton
 
@@ -155,8 +155,6 @@ def check_mixed_data(data: Mapping) -> list[dict]:
     data config name, a YAML file, or a data config mapping) and ``data.mix_frames`` (null, or an
     int >= 1: at most this many frames of each). Returns the mixed sets' data configs, checked as
     ``data`` is (:func:`check_data`)."""
-    from dpm4d_torch.config import load_data_config
-
     mix = data.get("mix_with")
     if mix is None:
         mix = []

@@ -279,7 +279,7 @@ class PositivesSettings:
 
 @dataclass(frozen=True)
 class ClusterSettings:
-    """``train.clusters``: k-means of the part offsets into types."""
+    """``train.clusters``: k-means of the centre offsets into types."""
 
     restarts: int
     iters: int
@@ -522,7 +522,7 @@ class TrainSettings:
     compile: bool | None
     thresh_percentile: float
     thresh_at_most_published: bool
-    part_offsets: bool
+    centre_offsets: bool
     progress: bool
     verbose: bool
     pictures: bool
@@ -565,7 +565,7 @@ class TrainSettings:
             compile=setting_bool(n["compile"], f"{key}.compile", optional=True),
             thresh_percentile=setting_number(n["thresh_percentile"], f"{key}.thresh_percentile", low=0, high=100),
             thresh_at_most_published=setting_bool(n["thresh_at_most_published"], f"{key}.thresh_at_most_published"),
-            part_offsets=setting_bool(n["part_offsets"], f"{key}.part_offsets"),
+            centre_offsets=setting_bool(n["centre_offsets"], f"{key}.centre_offsets"),
             progress=setting_bool(n["progress"], f"{key}.progress"),
             verbose=setting_bool(n["verbose"], f"{key}.verbose"),
             pictures=setting_bool(n["pictures"], f"{key}.pictures"),

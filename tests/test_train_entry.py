@@ -75,7 +75,7 @@ def test_train_py_prints_its_config():
 
 def test_reference_training_preset():
     """train=reference: the default training without the wrong-pose constraints, occluded copies and
-    part offsets, with the reference's 4 rounds, C and threshold rule."""
+    centre offsets, with the reference's 4 rounds, C and threshold rule."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
@@ -85,14 +85,14 @@ def test_reference_training_preset():
     assert base.train.rounds == 6 and ref.train.rounds == 4
     assert base.train.sgd.C == 0.001 and ref.train.sgd.C == 0.002
     assert base.train.thresh_at_most_published and not ref.train.thresh_at_most_published
-    assert base.train.part_offsets and not ref.train.part_offsets
-    assert not base.train.by_skeleton.parse26.part_offsets  # the 26-part baseline: box centres
+    assert base.train.centre_offsets and not ref.train.centre_offsets
+    assert not base.train.by_skeleton.parse26.centre_offsets  # the 26-part baseline: box centres
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d.pop("rounds")
         d.pop("thresh_at_most_published")
-        d.pop("part_offsets")
+        d.pop("centre_offsets")
         d["positives"].pop("occluders")
         d["sgd"].pop("C")
     assert a == b  # nothing else differs

@@ -18,8 +18,8 @@ thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
 thresh_at_most_published: true  # with init_from, model.thresh is at most the published model's own: a fine-tuned
                        # model's percentile lies above what it scores another domain's people (domain B: no pose
                        # found at 1.00; 94.3 PCK@0.2 at PARSE's -0.76; docs/results/crossdomain.md)
-part_offsets: true     # after the last round, measure on the training frames how far each part's box centre lies
-                       # from its label (per part and type, dpm4d_torch.training.part_offsets) and report part
+centre_offsets: true     # after the last round, measure on the training frames how far each part's box centre lies
+                       # from its label (per part and type, dpm4d_torch.training.centre_offsets) and report part
                        # points moved by it; false: the box centres (the reference)
 progress: true         # tqdm bars
 verbose: true          # progress messages at INFO (console, OUT/train.log); false: at DEBUG (hydra.verbose=dpm4d_torch shows them)
@@ -149,7 +149,7 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     structured: {weight: 0.0}
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
-    part_offsets: false  # the baseline reports box centres, as the reference
+    centre_offsets: false  # the baseline reports box centres, as the reference
     sgd: {C: 0.002, prior_C: 0.00005}  # the reference's C (0.001: docs/results/training.md); fine-tuning PARSE
                        # (init_from) on A / B at 0.00005 keeps 62.7 / 61.7 of its 66.2 PCK@0.2 on real photos,
                        # 63.8 / 59.4 at 0.0001, 51.2 (A) at 0.002 (docs/results/crossdomain.md)

@@ -89,7 +89,7 @@ def save_checkpoint(path: str | os.PathLike, estimator, extra: dict | None = Non
             "nms_overlap": float(estimator.nms_overlap),
             "depth_support": float(getattr(estimator, "depth_support", 0.0)),
             "nms_variant": str(estimator.nms_variant),
-            "part_offsets": None if getattr(estimator, "part_offsets", None) is None else estimator.part_offsets.clone(),
+            "centre_offsets": None if getattr(estimator, "centre_offsets", None) is None else estimator.centre_offsets.clone(),
         },
         "skeleton": getattr(estimator.skeleton, "name", estimator.skeleton if isinstance(estimator.skeleton, str) else None),
         "extra": _plain(extra or {}, "extra"),
@@ -157,7 +157,7 @@ def load_checkpoint(path: str | os.PathLike):
         bb.load_state_dict(bbd["state"])
         est = DPMPoseEstimator(
             bb, mix, sk, radius=estd["radius"], nms_overlap=estd["nms_overlap"], nms_variant=estd["nms_variant"],
-            depth_support=float(estd.get("depth_support", 0.0)), part_offsets=estd.get("part_offsets"),
+            depth_support=float(estd.get("depth_support", 0.0)), centre_offsets=estd.get("centre_offsets"),
         )
     except KeyError as e:
         raise ValueError(f"{p}: missing field {e.args[0]!r}") from None

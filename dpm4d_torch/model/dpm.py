@@ -314,7 +314,7 @@ def mixture_from_skeleton(
     Every (part, type) gets its own zero template ``(channels, fs, fs)`` (filter ``p·T + t``),
     the root one bias (shared by its types, as the published models), every (parent type,
     child type) pair of every child its own bias (0) and spring ``[.01 0 .01 0]`` with anchor
-    ``(0, 0, 0)`` (anchors are set by training from the part offsets); no pair is forbidden.
+    ``(0, 0, 0)`` (anchors are set by training from the centre offsets); no pair is forbidden.
 
     Args:
         skeleton: a :class:`dpm4d_torch.model.skeleton.Skeleton` (``parents``) or a name
@@ -368,7 +368,7 @@ class Detection:
         boxes: ``(P, 4)`` float64 part boxes ``x1 y1 x2 y2``, 0-based inclusive image pixels
             (x right, y down).
         joints: ``(P, 2)`` float64 part points ``(x, y)``, 0-based pixels: the box centres
-            (moved by the estimator's ``part_offsets`` where it has them).
+            (moved by the estimator's ``centre_offsets`` where it has them).
         types: ``(P,)`` int64 part types (0-based).
         level: pyramid level (0-based).
         cells: ``(P, 2)`` int64 ``(x, y)`` top-left window cells on the padded level.
@@ -401,10 +401,10 @@ class DPMPoseEstimator(nn.Module):
             the paper's). A person is a surface in front of the sensor: a pose laid over
             the empty part of an MSER-segmented map, or over the sky of an outdoor frame,
             has no depth under it, while HOG of a blank depth map scores 0 and cannot veto.
-        part_offsets: optional ``(P, T, 2)`` float64 ``(dx, dy)`` from each part box's centre
+        centre_offsets: optional ``(P, T, 2)`` float64 ``(dx, dy)`` from each part box's centre
             to its part point, in units of the box side, per part and type (``None``: zeros,
             the reference's box centres). Latent training lets parts settle off their labels
-            (a hip box on the belt line); :func:`dpm4d_torch.training.part_offsets.fit_part_offsets`
+            (a hip box on the belt line); :func:`dpm4d_torch.training.centre_offsets.fit_centre_offsets`
             measures the shift on the training frames. Not in the pose-release format.
     """
 
@@ -418,7 +418,7 @@ class DPMPoseEstimator(nn.Module):
         nms_overlap: float = 0.1,
         nms_variant: str | None = None,
         depth_support: float = 0.0,
-        part_offsets: torch.Tensor | None = None,
+        centre_offsets: torch.Tensor | None = None,
     ) -> None:
         super().__init__()
         if int(backbone.channels) != mixture.channels:
@@ -437,30 +437,30 @@ class DPMPoseEstimator(nn.Module):
         self.depth_support = float(depth_support)
         if not 0.0 <= self.depth_support <= 1.0:
             raise ValueError(f"depth_support: expected a fraction in [0, 1], got {depth_support!r}")
-        self.part_offsets = part_offsets
+        self.centre_offsets = centre_offsets
 
     @property
-    def part_offsets(self) -> torch.Tensor | None:
+    def centre_offsets(self) -> torch.Tensor | None:
         """``(P, T, 2)`` float64 box-centre-to-part-point offsets (box sides), or ``None``."""
-        return self._part_offsets
+        return self._centre_offsets
 
-    @part_offsets.setter
-    def part_offsets(self, value: torch.Tensor | None) -> None:
+    @centre_offsets.setter
+    def centre_offsets(self, value: torch.Tensor | None) -> None:
         if value is not None:
-            value = check_tensor(value, "part_offsets", [self.mixture.num_parts, self.mixture.num_types, 2], floating=True)
+            value = check_tensor(value, "centre_offsets", [self.mixture.num_parts, self.mixture.num_types, 2], floating=True)
             if not bool(torch.isfinite(value).all()):
-                raise ValueError("part_offsets: expected finite values")
+                raise ValueError("centre_offsets: expected finite values")
             value = value.detach().to(device="cpu", dtype=torch.float64).clone()
-        self._part_offsets = value
+        self._centre_offsets = value
 
     def part_points(self, boxes: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
         """``(..., P, 2)`` float64 part points of detections' part boxes ``(..., P, 4)`` and types
-        ``(..., P)``: the box centres, moved by :attr:`part_offsets` where set."""
+        ``(..., P)``: the box centres, moved by :attr:`centre_offsets` where set."""
         bx = boxes.double()
         pts = torch.stack([(bx[..., 0] + bx[..., 2]) / 2, (bx[..., 1] + bx[..., 3]) / 2], dim=-1)
-        if self._part_offsets is None:
+        if self._centre_offsets is None:
             return pts
-        off = self._part_offsets.to(bx.device)
+        off = self._centre_offsets.to(bx.device)
         parts = torch.arange(off.shape[0], device=bx.device).expand_as(types)
         side = (bx[..., 2] - bx[..., 0] + 1).unsqueeze(-1)
         return pts + off[parts, types.long().to(bx.device)] * side

@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.examples import recrop_configuration
+from dpm4d_torch.training.centre_offsets import fit_centre_offsets
 from dpm4d_torch.training.negatives import HardNegativeCache
 from dpm4d_torch.training.run.config import STATE_FILE, _atomic_save, _atomic_text
 from dpm4d_torch.model.checkpoint import save_checkpoint
@@ -85,13 +86,11 @@ class _Checkpoints:
         est = DPMPoseEstimator(self.backbone, self.mixture, self.skeleton, radius=self.settings.radius)
         extra = {"config": self.cfg, "skeleton": self.skeleton.name, "thresh": summary["thresh"],
                  "rounds": len(self.log)}
-        if self.settings.part_offsets:
-            from dpm4d_torch.training.part_offsets import fit_part_offsets
-
-            offsets, st = fit_part_offsets(est, self.frames)
-            est.part_offsets = offsets
-            extra["part_offsets"] = {"frames": st["frames"], "of": st["of"]}
-            self.info(f"part offsets (train.part_offsets) from the person detected in {st['frames']} of {st['of']} "
+        if self.settings.centre_offsets:
+            offsets, st = fit_centre_offsets(est, self.frames)
+            est.centre_offsets = offsets
+            extra["centre_offsets"] = {"frames": st["frames"], "of": st["of"]}
+            self.info(f"centre offsets (train.centre_offsets) from the person detected in {st['frames']} of {st['of']} "
                       f"training frames: at most {float(offsets.norm(dim=-1).max()):.2f} box sides")
         extra["seconds"] = time.perf_counter() - self.t0
         save_checkpoint(self.out / "model.pt", est, extra)

@@ -15,6 +15,7 @@ from dpm4d_torch.config import resolve_path
 from dpm4d_torch.data.synthetic import empty_rooms, ensure_dataset
 from dpm4d_torch._train_settings import PHOTOS_DEPTH
 from dpm4d_torch._validation import setting_choice
+from dpm4d_torch._config_checks import check_mixed_data
 
 
 
@@ -33,8 +34,6 @@ def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
 def _mixed_datasets(cfg: dict) -> list[tuple[str, Path, object]]:
     """``data.mix_with``: the other data sets whose training subjects join the training frames,
     as ``(key, root, dataset)`` (their folders generated on first use, as ``data``'s)."""
-    from dpm4d_torch._config_checks import check_mixed_data
-
     return [(f"data.mix_with[{i}]", *_dataset({"data": m}))
             for i, m in enumerate(check_mixed_data(cfg["data"]))]
 

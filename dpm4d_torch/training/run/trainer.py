@@ -132,7 +132,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                                  f"{frames[0]['joints'].shape[0]}: mix data sets of one joint layout")
             frames += more
             self.info(f"{len(midx)} more training frames of {len(mds)} from {mroot} ({key})")
-        self.frames = frames  # kept for train.part_offsets, fitted on them at the end
+        self.frames = frames  # kept for train.centre_offsets, fitted on them at the end
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, ts, self.fs, self.sbin, self.dtype)
         self.num_pos_all = int(pos["points"].shape[0])

@@ -1,4 +1,4 @@
-"""Part offsets: the detection's part points moved from the box centres, fitted on labelled frames."""
+"""Centre offsets: the detection's part points moved from the box centres, fitted on labelled frames."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import torch
 from dpm4d_torch.joints import CAD60_JOINT_NAMES
 from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
 from dpm4d_torch.model.dpm import build_estimator
-from dpm4d_torch.training.part_offsets import fit_part_offsets, main
+from dpm4d_torch.training.centre_offsets import fit_centre_offsets
+from dpm4d_torch.training.run.refit_offsets import main
 from dpm4d_torch.training.run import run
 
 try:
@@ -49,27 +50,27 @@ def test_part_points_move_by_the_offsets_in_box_sides(dtype):
     off = torch.zeros(10, 2, 2, dtype=torch.float64)
     off[3, 1] = torch.tensor([0.25, -0.5])  # part 3 type 1: +5 px right, -10 px up
     off[4, 1] = torch.tensor([1.0, 1.0])    # type 1 of part 4: not the type detected
-    est.part_offsets = off
+    est.centre_offsets = off
     moved = est.part_points(boxes, types)
     assert torch.equal(moved[3], centres[3] + torch.tensor([5.0, -10.0], dtype=torch.float64))
     assert torch.equal(torch.cat([moved[:3], moved[4:]]), torch.cat([centres[:3], centres[4:]]))
-    with pytest.raises(ValueError, match="part_offsets"):
-        est.part_offsets = torch.zeros(10, 3, 2)
-    with pytest.raises(ValueError, match="part_offsets: expected finite values"):
-        est.part_offsets = torch.full((10, 2, 2), float("nan"))
+    with pytest.raises(ValueError, match="centre_offsets"):
+        est.centre_offsets = torch.zeros(10, 3, 2)
+    with pytest.raises(ValueError, match="centre_offsets: expected finite values"):
+        est.centre_offsets = torch.full((10, 2, 2), float("nan"))
 
 
 def test_offsets_round_trip_through_the_checkpoint(tmp_path):
     est = build_estimator("dpm10", num_types=2, features="hog_rgbd")
     save_checkpoint(tmp_path / "none.pt", est)
-    assert load_checkpoint(tmp_path / "none.pt")[0].part_offsets is None
-    est.part_offsets = torch.randn(10, 2, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    assert load_checkpoint(tmp_path / "none.pt")[0].centre_offsets is None
+    est.centre_offsets = torch.randn(10, 2, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     save_checkpoint(tmp_path / "m.pt", est)
-    assert torch.equal(load_checkpoint(tmp_path / "m.pt")[0].part_offsets, est.part_offsets)
+    assert torch.equal(load_checkpoint(tmp_path / "m.pt")[0].centre_offsets, est.centre_offsets)
     blob = torch.load(tmp_path / "m.pt", weights_only=True)
-    del blob["estimator"]["part_offsets"]  # a checkpoint written before the offsets existed
+    del blob["estimator"]["centre_offsets"]  # a checkpoint written before the offsets existed
     torch.save(blob, tmp_path / "old.pt")
-    assert load_checkpoint(tmp_path / "old.pt")[0].part_offsets is None
+    assert load_checkpoint(tmp_path / "old.pt")[0].centre_offsets is None
 
 
 def test_fit_recovers_a_known_shift(trained):
@@ -77,7 +78,7 @@ def test_fit_recovers_a_known_shift(trained):
     back to that shift for every part and type that was detected."""
     root, out = trained
     est, _ = load_checkpoint(out / "model.pt")
-    est.part_offsets = None
+    est.centre_offsets = None
     sk = est.skeleton
     w = sk.from_joints["cad60"]  # (P, J): dpm10's parts are single joints
     assert torch.equal(w.amax(1), torch.ones(10, dtype=w.dtype))
@@ -94,27 +95,27 @@ def test_fit_recovers_a_known_shift(trained):
         j[cols] = top.joints.double() + shift * side
         frames.append({**f, "joints": j})
     assert len(frames) >= 8
-    off, stats = fit_part_offsets(est, frames, min_count=1, match_iou=0.3)
+    off, stats = fit_centre_offsets(est, frames, min_count=1, match_iou=0.3)
     assert stats["frames"] == len(frames) and stats["of"] == len(frames)
     seen = stats["counts"] > 0
     assert int(seen.sum()) >= 10  # every part, at least one type
     # inside the image every shifted label counts; the fit is the shift (box sides) exactly
     torch.testing.assert_close(off[seen], shift.expand(int(seen.sum()), 2), atol=1e-9, rtol=0)
-    assert est.part_offsets is None  # the estimator's own offsets are left as they were
+    assert est.centre_offsets is None  # the estimator's own offsets are left as they were
     # unseen types take their part's median; with too few detections a part stays at zero
-    off_hi, _ = fit_part_offsets(est, frames, min_count=10 ** 6)
+    off_hi, _ = fit_centre_offsets(est, frames, min_count=10 ** 6)
     assert torch.equal(off_hi, torch.zeros_like(off_hi))
 
 
 def test_training_fits_them_and_the_reference_does_not(trained, tmp_path):
     root, out = trained
     est, extra = load_checkpoint(out / "model.pt")
-    assert est.part_offsets is not None and extra["part_offsets"]["frames"] > 0
-    assert extra["part_offsets"]["of"] == 6
-    cfg = tiny_cfg(root, tmp_path / "ref", rounds=1, part_offsets=False)
+    assert est.centre_offsets is not None and extra["centre_offsets"]["frames"] > 0
+    assert extra["centre_offsets"]["of"] == 6
+    cfg = tiny_cfg(root, tmp_path / "ref", rounds=1, centre_offsets=False)
     run(cfg)
     est_ref, extra_ref = load_checkpoint(tmp_path / "ref" / "model.pt")
-    assert est_ref.part_offsets is None and "part_offsets" not in extra_ref
+    assert est_ref.centre_offsets is None and "centre_offsets" not in extra_ref
     # the same model otherwise: the offsets are fitted after the last round
     a, b = est.mixture.state_dict(), est_ref.mixture.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -125,11 +126,11 @@ def test_refit_command_writes_a_new_checkpoint_only(trained, tmp_path, capsys):
     # by default on the checkpoint's own training frames: the offsets training fitted
     same = tmp_path / "same.pt"
     assert main([str(out / "model.pt"), "--out", str(same)]) == 0
-    assert torch.equal(load_checkpoint(same)[0].part_offsets, load_checkpoint(out / "model.pt")[0].part_offsets)
+    assert torch.equal(load_checkpoint(same)[0].centre_offsets, load_checkpoint(out / "model.pt")[0].centre_offsets)
     new = tmp_path / "refit.pt"
     assert main([str(out / "model.pt"), "--out", str(new), "--subjects", "2"]) == 0
     est, extra = load_checkpoint(new)
-    assert est.part_offsets is not None and extra["part_offsets"]["of"] == 6
+    assert est.centre_offsets is not None and extra["centre_offsets"]["of"] == 6
     before = new.read_bytes()
     assert main([str(out / "model.pt"), "--out", str(new)]) == 2
     assert "--out: " in capsys.readouterr().err and new.read_bytes() == before

@@ -4,24 +4,21 @@ Latent training (fmp-reference "Training": a positive's parts may settle anywher
 overlaps the label by IoU > 0.3) lets a part's template lock on to what is easiest to find
 near the label: the hip box on the belt line, the head box on the face. The reference reports
 the box centre as the joint, so such a part's joint is off by the same amount on every image.
-:func:`fit_part_offsets` detects the person in labelled frames with the trained estimator and
+:func:`fit_centre_offsets` detects the person in labelled frames with the trained estimator and
 measures, per part and type, the median shift from the box centre to the labelled point in
-units of the box side; ``DPMPoseEstimator.part_offsets`` adds it at detection.
+units of the box side; ``DPMPoseEstimator.centre_offsets`` adds it at detection.
 
-``python -m dpm4d_torch.training.part_offsets MODEL.pt --out NEW.pt`` refits a checkpoint on
-the training frames of its own config (or on ``--data NAME --root DIR --subjects ...``: a
-user's own labelled frames) and writes a new checkpoint; the model's templates stay as they are.
+``python -m dpm4d_torch.training.run.refit_offsets MODEL.pt --out NEW.pt`` fits them for a
+checkpoint (:mod:`dpm4d_torch.training.run.refit_offsets`).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
-from typing import Any, Sequence
+from typing import Sequence
 
 import torch
 
-__all__ = ["fit_part_offsets", "main"]
+__all__ = ["fit_centre_offsets"]
 
 
 def _iou(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -40,7 +37,7 @@ def _extent(boxes: torch.Tensor) -> torch.Tensor:
     return torch.cat([c.amin(0), c.amax(0)])
 
 
-def fit_part_offsets(
+def fit_centre_offsets(
     estimator,
     frames: Sequence[dict],
     *,
@@ -52,7 +49,7 @@ def fit_part_offsets(
 
     Args:
         estimator: a :class:`~dpm4d_torch.model.dpm.DPMPoseEstimator` with a skeleton; its
-            own ``part_offsets`` are not used (the fit is of the box centres).
+            own ``centre_offsets`` are not used (the fit is of the box centres).
         frames: labelled frames, each ``{"rgb": (3, H, W) 0..255, "depth": (1, H, W) mm (as
             the detector is to see it: segmented where the pipeline segments), "joints": (J, 2)
             float pixels in ``joint_layout`` order, "labelled": (J,) bool}``.
@@ -74,8 +71,8 @@ def fit_part_offsets(
         raise ValueError(f"min_count: expected an integer >= 1, got {min_count!r}")
     mix = estimator.mixture
     P, T = mix.num_parts, mix.num_types
-    keep = estimator.part_offsets
-    estimator.part_offsets = None  # box centres
+    keep = estimator.centre_offsets
+    estimator.centre_offsets = None  # box centres
     dtype, dev = mix.filters.dtype, mix.filters.device
     res: list[list[list[torch.Tensor]]] = [[[] for _ in range(T)] for _ in range(P)]
     matched = 0
@@ -102,7 +99,7 @@ def fit_part_offsets(
             for p in torch.nonzero(inside).flatten().tolist():
                 res[p][int(best.types[p])].append(shift[p])
     finally:
-        estimator.part_offsets = keep
+        estimator.centre_offsets = keep
     out = torch.zeros(P, T, 2, dtype=torch.float64)
     counts = torch.zeros(P, T, dtype=torch.int64)
     for p in range(P):
@@ -112,68 +109,3 @@ def fit_part_offsets(
             counts[p, t] = len(res[p][t])
             out[p, t] = torch.stack(res[p][t]).median(0).values if len(res[p][t]) >= min_count else part
     return out, {"frames": matched, "of": len(frames), "counts": counts}
-
-
-def _frames_of(cfg: dict, data: str | None, root: str | None, subjects: Sequence[int] | None, dtype) -> list[dict]:
-    """The labelled frames to fit on: the training frames of the config (its data, ``num_frames``
-    of them, and its ``data.mix_with`` sets; segmented as its training was), or those of
-    another data set."""
-    from dpm4d_torch.config import load_data_config
-    from dpm4d_torch.training.run.frames import _dataset, _even_subset, _load_frames, _mixed_datasets, _segmenter
-
-    seg = _segmenter(cfg)
-    if data is None and root is None and subjects is None:
-        _, ds = _dataset(cfg)
-        frames = _load_frames(ds, _even_subset(len(ds), (cfg.get("train") or {}).get("num_frames")), seg, dtype)
-        for _, _, mds in _mixed_datasets(cfg):
-            frames += _load_frames(mds, _even_subset(len(mds), cfg["data"].get("mix_frames")), seg, dtype)
-        return frames
-    d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
-    if root is not None:
-        d["root"], d["generate"] = str(root), None
-    if subjects is not None:
-        d["train_subjects"] = [int(s) for s in subjects]
-    _, ds = _dataset({"data": d})
-    return _load_frames(ds, list(range(len(ds))), seg, dtype)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from pathlib import Path
-
-    from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
-
-    ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.training.part_offsets", description=__doc__.split("\n\n")[0])
-    ap.add_argument("model", help="a model.pt written by train.py")
-    ap.add_argument("--out", required=True, help="the new checkpoint (never over an existing file)")
-    ap.add_argument("--data", default=None, help="data config name or YAML (default: the model's training data)")
-    ap.add_argument("--root", default=None, help="the data set's folder (replaces data.root)")
-    ap.add_argument("--subjects", type=int, nargs="+", default=None, help="subjects to fit on (replaces data.train_subjects)")
-    ap.add_argument("--min-count", type=int, default=10, help="detections a (part, type) needs for its own median")
-    a = ap.parse_args(argv)
-    out = Path(a.out)
-    try:
-        if out.exists():
-            raise ValueError(f"--out: {out} exists (never overwritten)")
-        if not out.parent.is_dir():
-            raise ValueError(f"--out: no such folder: {out.parent}")
-        if a.min_count < 1:
-            raise ValueError(f"--min-count: expected an integer >= 1, got {a.min_count}")
-        est, extra = load_checkpoint(a.model)
-        cfg: Any = extra.get("config")
-        if not isinstance(cfg, dict) or "data" not in cfg:
-            raise ValueError(f"{a.model}: its extra data has no training config (written by train.py?)")
-        frames = _frames_of(cfg, a.data, a.root, a.subjects, est.mixture.filters.dtype)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    offsets, stats = fit_part_offsets(est, frames, min_count=a.min_count)
-    est.part_offsets = offsets
-    extra = dict(extra)
-    extra["part_offsets"] = {"frames": stats["frames"], "of": stats["of"], "from": str(a.model)}
-    save_checkpoint(out, est, extra)
-    print(f"{out}: part offsets from {stats['frames']} of {stats['of']} frames")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,82 @@
+"""``python -m dpm4d_torch.training.run.refit_offsets MODEL.pt --out NEW.pt``: a checkpoint's centre offsets fitted again.
+
+The box-centre-to-part-point shifts (:func:`dpm4d_torch.training.centre_offsets.fit_centre_offsets`,
+``train.centre_offsets``) measured on the training frames of the checkpoint's own config (its
+data, ``train.num_frames`` of them, and its ``data.mix_with`` sets, segmented as its training
+was: the fit training does at its end), or on another labelled set (``--data NAME --root DIR
+--subjects ...``: a user's own frames); written to a new checkpoint, the model's templates as
+they are. A bad argument is one line on stderr and exit status 2; ``--out`` is never
+overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from dpm4d_torch.config import load_data_config
+from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
+from dpm4d_torch.training.centre_offsets import fit_centre_offsets
+from dpm4d_torch.training.run.frames import _dataset, _even_subset, _load_frames, _mixed_datasets, _segmenter
+
+__all__ = ["main"]
+
+
+def _frames_of(cfg: dict, data: str | None, root: str | None, subjects: Sequence[int] | None, dtype) -> list[dict]:
+    """The labelled frames to fit on: the training frames of the config (its data, ``num_frames``
+    of them, and its ``data.mix_with`` sets; segmented as its training was), or those of
+    another data set."""
+    seg = _segmenter(cfg)
+    if data is None and root is None and subjects is None:
+        _, ds = _dataset(cfg)
+        frames = _load_frames(ds, _even_subset(len(ds), (cfg.get("train") or {}).get("num_frames")), seg, dtype)
+        for _, _, mds in _mixed_datasets(cfg):
+            frames += _load_frames(mds, _even_subset(len(mds), cfg["data"].get("mix_frames")), seg, dtype)
+        return frames
+    d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
+    if root is not None:
+        d["root"], d["generate"] = str(root), None
+    if subjects is not None:
+        d["train_subjects"] = [int(s) for s in subjects]
+    _, ds = _dataset({"data": d})
+    return _load_frames(ds, list(range(len(ds))), seg, dtype)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.training.run.refit_offsets", description="Fit a checkpoint's centre offsets again (train.centre_offsets) and write a new checkpoint.")
+    ap.add_argument("model", help="a model.pt written by train.py")
+    ap.add_argument("--out", required=True, help="the new checkpoint (never over an existing file)")
+    ap.add_argument("--data", default=None, help="data config name or YAML (default: the model's training data)")
+    ap.add_argument("--root", default=None, help="the data set's folder (replaces data.root)")
+    ap.add_argument("--subjects", type=int, nargs="+", default=None, help="subjects to fit on (replaces data.train_subjects)")
+    ap.add_argument("--min-count", type=int, default=10, help="detections a (part, type) needs for its own median")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    try:
+        if out.exists():
+            raise ValueError(f"--out: {out} exists (never overwritten)")
+        if not out.parent.is_dir():
+            raise ValueError(f"--out: no such folder: {out.parent}")
+        if a.min_count < 1:
+            raise ValueError(f"--min-count: expected an integer >= 1, got {a.min_count}")
+        est, extra = load_checkpoint(a.model)
+        cfg: Any = extra.get("config")
+        if not isinstance(cfg, dict) or "data" not in cfg:
+            raise ValueError(f"{a.model}: its extra data has no training config (written by train.py?)")
+        frames = _frames_of(cfg, a.data, a.root, a.subjects, est.mixture.filters.dtype)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    offsets, stats = fit_centre_offsets(est, frames, min_count=a.min_count)
+    est.centre_offsets = offsets
+    extra = dict(extra)
+    extra["centre_offsets"] = {"frames": stats["frames"], "of": stats["of"], "from": str(a.model)}
+    save_checkpoint(out, est, extra)
+    print(f"{out}: centre offsets from {stats['frames']} of {stats['of']} frames")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
