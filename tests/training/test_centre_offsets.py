@@ -102,6 +102,12 @@ def test_fit_recovers_a_known_shift(trained):
     # inside the image every shifted label counts; the fit is the shift (box sides) exactly
     torch.testing.assert_close(off[seen], shift.expand(int(seen.sum()), 2), atol=1e-9, rtol=0)
     assert est.centre_offsets is None  # the estimator's own offsets are left as they were
+    # round trip: detection with the fitted offsets puts every part on its crafted label
+    est.centre_offsets = off
+    for f in frames[:3]:
+        top = est.detect(f["rgb"][None].float(), f["depth"][None])[0][0]
+        torch.testing.assert_close(top.joints, f["joints"][cols], atol=1e-4, rtol=0)
+    est.centre_offsets = None
     # unseen types take their part's median; with too few detections a part stays at zero
     off_hi, _ = fit_centre_offsets(est, frames, min_count=10 ** 6)
     assert torch.equal(off_hi, torch.zeros_like(off_hi))
