@@ -279,7 +279,7 @@ class PositivesSettings:
 
 @dataclass(frozen=True)
 class ClusterSettings:
-    """``train.clusters``: k-means of the centre offsets into types."""
+    """``train.clusters``: k-means of the part offsets into types."""
 
     restarts: int
     iters: int

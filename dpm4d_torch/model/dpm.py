@@ -314,7 +314,7 @@ def mixture_from_skeleton(
     Every (part, type) gets its own zero template ``(channels, fs, fs)`` (filter ``p·T + t``),
     the root one bias (shared by its types, as the published models), every (parent type,
     child type) pair of every child its own bias (0) and spring ``[.01 0 .01 0]`` with anchor
-    ``(0, 0, 0)`` (anchors are set by training from the centre offsets); no pair is forbidden.
+    ``(0, 0, 0)`` (anchors are set by training from the part offsets); no pair is forbidden.
 
     Args:
         skeleton: a :class:`dpm4d_torch.model.skeleton.Skeleton` (``parents``) or a name

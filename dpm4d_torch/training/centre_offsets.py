@@ -31,12 +31,6 @@ def _iou(a: torch.Tensor, b: torch.Tensor) -> float:
     return w * h / (area(a) + area(b) - w * h)
 
 
-def _extent(boxes: torch.Tensor) -> torch.Tensor:
-    """The box ``x1 y1 x2 y2`` of the centres of part boxes ``(P, 4)``."""
-    c = torch.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], -1).double()
-    return torch.cat([c.amin(0), c.amax(0)])
-
-
 def fit_centre_offsets(
     estimator,
     frames: Sequence[dict],
@@ -87,15 +81,15 @@ def fit_centre_offsets(
                 continue
             label_box = torch.cat([pts[ok].amin(0), pts[ok].amax(0)])
             depth = f["depth"][None].to(device=dev, dtype=dtype) if estimator.uses_depth else None
+            # without offsets the detections' joints are their box centres
             dets = estimator.detect(f["rgb"][None].to(device=dev, dtype=dtype), depth)[0]
-            best = next((d for d in dets if _iou(_extent(d.boxes), label_box) >= match_iou), None)
+            best = next((d for d in dets if _iou(torch.cat([d.joints.amin(0), d.joints.amax(0)]), label_box) >= match_iou), None)
             if best is None:
                 continue
             matched += 1
             inside = ok & (pts[:, 0] >= 0) & (pts[:, 0] <= w - 1) & (pts[:, 1] >= 0) & (pts[:, 1] <= h - 1)
             bx = best.boxes.double()
-            centre = torch.stack([(bx[:, 0] + bx[:, 2]) / 2, (bx[:, 1] + bx[:, 3]) / 2], -1)
-            shift = (pts - centre) / (bx[:, 2:3] - bx[:, 0:1] + 1)
+            shift = (pts - best.joints.double()) / (bx[:, 2:3] - bx[:, 0:1] + 1)
             for p in torch.nonzero(inside).flatten().tolist():
                 res[p][int(best.types[p])].append(shift[p])
     finally:

@@ -31,11 +31,16 @@ def _dataset(cfg: dict, subjects_key: str = "train_subjects"):
     return root, _instantiate(data["dataset"], root=str(root), subjects=list(data[subjects_key]))
 
 
-def _mixed_datasets(cfg: dict) -> list[tuple[str, Path, object]]:
-    """``data.mix_with``: the other data sets whose training subjects join the training frames,
-    as ``(key, root, dataset)`` (their folders generated on first use, as ``data``'s)."""
-    return [(f"data.mix_with[{i}]", *_dataset({"data": m}))
-            for i, m in enumerate(check_mixed_data(cfg["data"]))]
+def _training_sets(cfg: dict, num_frames: int | None) -> list[tuple[str, Path, object, list[int]]]:
+    """Where the training frames come from, as ``(key, root, dataset, indices)``: ``data``
+    (``num_frames`` of it, evenly spaced; null: all) and each ``data.mix_with`` set
+    (``data.mix_frames`` of it; their folders generated on first use, as ``data``'s)."""
+    root, ds = _dataset(cfg)
+    sets = [("data", root, ds, _even_subset(len(ds), num_frames))]
+    for i, m in enumerate(check_mixed_data(cfg["data"])):
+        mroot, mds = _dataset({"data": m})
+        sets.append((f"data.mix_with[{i}]", mroot, mds, _even_subset(len(mds), cfg["data"].get("mix_frames"))))
+    return sets
 
 
 def _segmenter(cfg: dict):

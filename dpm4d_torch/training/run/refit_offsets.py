@@ -19,7 +19,7 @@ from typing import Any, Sequence
 from dpm4d_torch.config import load_data_config
 from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
 from dpm4d_torch.training.centre_offsets import fit_centre_offsets
-from dpm4d_torch.training.run.frames import _dataset, _even_subset, _load_frames, _mixed_datasets, _segmenter
+from dpm4d_torch.training.run.frames import _load_frames, _segmenter, _training_sets
 
 __all__ = ["main"]
 
@@ -28,20 +28,19 @@ def _frames_of(cfg: dict, data: str | None, root: str | None, subjects: Sequence
     """The labelled frames to fit on: the training frames of the config (its data, ``num_frames``
     of them, and its ``data.mix_with`` sets; segmented as its training was), or those of
     another data set."""
-    seg = _segmenter(cfg)
+    train = cfg.get("train") or {}
+    seg, bg = _segmenter(cfg), train.get("segmented_background") or 0.0
     if data is None and root is None and subjects is None:
-        _, ds = _dataset(cfg)
-        frames = _load_frames(ds, _even_subset(len(ds), (cfg.get("train") or {}).get("num_frames")), seg, dtype)
-        for _, _, mds in _mixed_datasets(cfg):
-            frames += _load_frames(mds, _even_subset(len(mds), cfg["data"].get("mix_frames")), seg, dtype)
-        return frames
-    d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
-    if root is not None:
-        d["root"], d["generate"] = str(root), None
-    if subjects is not None:
-        d["train_subjects"] = [int(s) for s in subjects]
-    _, ds = _dataset({"data": d})
-    return _load_frames(ds, list(range(len(ds))), seg, dtype)
+        sets = _training_sets(cfg, train.get("num_frames"))
+    else:
+        d = dict(cfg["data"]) if data is None else load_data_config(data, "--data")
+        if root is not None:
+            d["root"], d["generate"] = str(root), None
+        if subjects is not None:
+            d["train_subjects"] = [int(s) for s in subjects]
+        d["mix_with"] = []  # the named set's own frames
+        sets = _training_sets({"data": d}, None)
+    return [f for _, _, ds, idx in sets for f in _load_frames(ds, idx, seg, dtype, bg)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -31,15 +31,14 @@ from dpm4d_torch.training.positives import background_boxes, part_boxes
 from dpm4d_torch.training.structured import PoseConstraints, pair_hinge
 from dpm4d_torch.training.run.config import STATE_FILE, _DTYPES, _atomic_text, _instantiate, _merge_settings
 from dpm4d_torch.training.run.frames import (
-    _dataset,
     _even_subset,
     _generated_rooms,
     _negative_photos,
     _clutter_negatives,
-    _mixed_datasets,
     _load_frames,
     _negative_frames,
     _segmenter,
+    _training_sets,
 )
 from dpm4d_torch.training.run.crops import _placed_joints, _positive_crops, _pyramid
 from dpm4d_torch.training.run.stage1 import _Stage1
@@ -109,29 +108,27 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         self.learned = any(p.requires_grad for p in self.backbone.parameters())
         self.sbin = int(self.backbone.sbin)
         torch.manual_seed(self.seed)
-        self.root, ds = _dataset(cfg)
-        if not getattr(ds, "has_depth", True) and getattr(self.backbone, "uses_depth", False):
-            raise ValueError(f"data: {type(ds).__name__} gives RGB photos without depth; the features "
-                             f"({type(self.backbone).__name__}) need depth: train an RGB model (e.g. model=dpm26_rgb features=hog)")
+        # data, and the data.mix_with sets whose training frames (and person-free frames) join it
+        sets = _training_sets(cfg, ts.num_frames)
+        self.root = sets[0][1]
+        for key, _, ds, _ in sets:
+            if not getattr(ds, "has_depth", True) and getattr(self.backbone, "uses_depth", False):
+                raise ValueError(f"{key}: {type(ds).__name__} gives RGB photos without depth; the features "
+                                 f"({type(self.backbone).__name__}) need depth: train an RGB model (e.g. model=dpm26_rgb features=hog)")
         seg = _segmenter(cfg)
-        idx = _even_subset(len(ds), ts.num_frames)
-        self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
-                  f"rank {self.ctx.rank}/{self.ctx.world}")
         bg = ts.segmented_background
-        frames = _load_frames(ds, idx, seg, self.dtype, bg)
-        # data.mix_with: other sets' training frames (and their person-free frames) join these
-        mixed = _mixed_datasets(cfg)
-        for key, mroot, mds in mixed:
-            if not getattr(mds, "has_depth", True) and getattr(self.backbone, "uses_depth", False):
-                raise ValueError(f"{key}: {type(mds).__name__} gives RGB photos without depth; the features "
-                                 f"({type(self.backbone).__name__}) need depth")
-            midx = _even_subset(len(mds), cfg["data"].get("mix_frames"))
-            more = _load_frames(mds, midx, seg, self.dtype, bg)
+        frames = []
+        for key, root, ds, idx in sets:
+            more = _load_frames(ds, idx, seg, self.dtype, bg)
             if more and frames and more[0]["joints"].shape != frames[0]["joints"].shape:
                 raise ValueError(f"{key}: its frames have {more[0]['joints'].shape[0]} joints, data's "
                                  f"{frames[0]['joints'].shape[0]}: mix data sets of one joint layout")
             frames += more
-            self.info(f"{len(midx)} more training frames of {len(mds)} from {mroot} ({key})")
+            if key == "data":
+                self.info(f"{len(idx)} training frames of {len(ds)} ({cfg['data'].get('train_subjects')}), "
+                          f"rank {self.ctx.rank}/{self.ctx.world}")
+            else:
+                self.info(f"{len(idx)} more training frames of {len(ds)} from {root} ({key})")
         self.frames = frames  # kept for train.centre_offsets, fitted on them at the end
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, ts, self.fs, self.sbin, self.dtype)
@@ -150,8 +147,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # furniture), so that depth texture alone does not separate them from the people
         neg_seg = seg if nc.segmented else None
         negs = []
-        for r in [self.root] + [m[1] for m in mixed]:
-            negs += _negative_frames(r, neg_seg, self.dtype, nc.max_frames, bg)
+        for _, root, _, _ in sets:
+            negs += _negative_frames(root, neg_seg, self.dtype, nc.max_frames, bg)
         rooms = nc.rooms(bool(negs))
         if rooms:
             negs += _generated_rooms(rooms, neg_seg, self.dtype, bg)
