@@ -18,7 +18,7 @@ thresh_percentile: 5   # model.thresh = this percentile of the positives' scores
 thresh_at_most_published: true  # with init_from, model.thresh is at most the published model's own: a fine-tuned
                        # model's percentile lies above what it scores another domain's people (domain B: no pose
                        # found at 1.00; 94.3 PCK@0.2 at PARSE's -0.76; docs/results/crossdomain.md)
-centre_offsets: true     # after the last round, measure on the training frames how far each part's box centre lies
+centre_offsets: true   # after the last round, measure on the training frames how far each part's box centre lies
                        # from its label (per part and type, dpm4d_torch.training.centre_offsets) and report part
                        # points moved by it; false: the box centres (the reference)
 progress: true         # tqdm bars
