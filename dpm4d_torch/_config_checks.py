@@ -122,8 +122,9 @@ def check_data(data: Any, subjects_key: str, key: str = "data") -> None:
     data = _mapping(data, key)
     if data.get("root") is None:
         raise ConfigError(f"{key}.root: not set (the dataset folder)")
+    subjects = []
     if subjects_key in data:  # photo sets (data=coco_keypoints, mpii) have no subjects
-        _subjects(data.get(subjects_key), f"{key}.{subjects_key}")
+        subjects = _subjects(data.get(subjects_key), f"{key}.{subjects_key}")
     root = resolve_path(data["root"])
     gen = data.get("generate")
     if gen is None:
@@ -134,6 +135,10 @@ def check_data(data: Any, subjects_key: str, key: str = "data") -> None:
     for k in ("subjects", "videos", "frames"):
         if k in gen:
             setting_int(gen[k], f"{key}.generate.{k}", minimum=1)
+    for i, s in enumerate(subjects):  # before generating: a subject beyond the set would be found missing later
+        if "subjects" in gen and s > gen["subjects"]:
+            raise ConfigError(f"{key}.{subjects_key}[{i}]: subject {s} is not in the generated set "
+                              f"({key}.generate.subjects: {gen['subjects']})")
     if "seed" in gen:
         setting_int(gen["seed"], f"{key}.generate.seed", minimum=0)
     if "empty_frames" in gen:
