@@ -105,7 +105,7 @@ def test_a_users_cad60_set_mixes_in_the_generated_set():
 
     cfg = _compose(["data=cad60", "data.root=/nonexistent"])
     (m,) = check_mixed_data(OmegaConf.to_container(cfg.data, resolve=True))
-    assert m["root"].endswith("synthetic") and m["train_subjects"] == [1, 2, 3] and m["generate"]["videos"] == 9
+    assert m["root"].endswith("synthetic") and m["train_subjects"] == [1, 2, 3, 4, 5] and m["generate"]["videos"] == 6
     assert check_mixed_data(OmegaConf.to_container(_compose(["data=cad60", "data.root=/x", "data.mix_with=[]"]).data)) == []
     for name in ("synthetic", "synthetic_b"):
         assert check_mixed_data(OmegaConf.to_container(_compose([f"data={name}"]).data, resolve=True)) == []

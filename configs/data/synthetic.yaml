@@ -3,17 +3,17 @@
 # which generates the dataset on first use (and skips when a complete one with the same
 # parameters exists), then the dataset is built as instantiate(dataset, root=..., subjects=...).
 root: ${oc.env:DPM4D_DATA,data}/synthetic
-train_subjects: [1, 2, 3]
-test_subjects: [4]
+train_subjects: [1, 2, 3, 4, 5]
+test_subjects: [6]
 mix_with: []              # other data sets whose training frames (and person-free frames) join this one's in
                           # training: data config names (e.g. [synthetic]), YAML files or data config mappings
 mix_frames: null          # at most this many frames of each mixed set (evenly spaced); null: all
 dataset:
   _target_: dpm4d_torch.data.cad60.CAD60Dataset
 generate:
-  subjects: 4
-  videos: 9            # many short videos: 27 scenes per subject; 3 x 8 frames trained models that scored
-  frames: 3            # 73.6 / 66.7 on the held-out sets against 79.4 / 70.3 (5 seeds; docs/results/crossdomain.md)
+  subjects: 6          # many people in many short videos: five training subjects x 6 videos x 3 frames trained
+  videos: 6            # models that scored 84.4 / 73.3 on the held-out sets against 81.6 / 71.9 for three
+  frames: 3            # subjects x 9 x 3, and 73.6 / 66.7 for three x 3 x 8 (5 seeds; docs/results/crossdomain.md)
   seed: 0
   empty_frames: 20
 

@@ -10,7 +10,8 @@ experiment:
     A small synthetic Kinect-like set (4 subjects, 1 video of 6 frames each; test subject 4)
     and deliberately short training: a smoke-level result, not a reproduction of the paper.
   common: [data=synthetic, "data.root=${oc.env:DPM4D_DATA,data}/demo", data.generate.subjects=4,
-           data.generate.videos=1, data.generate.frames=6, data.generate.empty_frames=10]
+           data.generate.videos=1, data.generate.frames=6, data.generate.empty_frames=10,
+           "data.train_subjects=[1,2,3]", "data.test_subjects=[4]"]
   model_cache: null
   columns: []
   only: [ours]             # rows to run (null: all; the demo's --with-parse runs the PARSE row too)

@@ -62,7 +62,7 @@ TRAIN_BAD = [
     ("train.rounds=-1", "train.rounds: expected an integer >= 0, got -1"),
     ("train.num_frames=0", "train.num_frames: expected an integer >= 1 or null, got 0"),
     ("train.device=cuda", "train.device: cuda was asked for, but CUDA is not available here"),
-    ("data.train_subjects=[1,9]", "data.train_subjects[1]: subject 9 is not in the generated set (data.generate.subjects: "),
+    ("data.train_subjects=[1,40]", "data.train_subjects[1]: subject 40 is not in the generated set (data.generate.subjects: "),
 ]
 
 
@@ -84,7 +84,7 @@ EVAL_BAD = [
     ("eval.thresh=nan", "eval.thresh: expected a finite number or null, got nan"),
     ("eval.device=gpu", "eval.device: expected cpu, auto, cuda or cuda:N, got 'gpu'"),
     ("eval.device=cuda:3", "eval.device: cuda:3 was asked for, but"),
-    ("data.test_subjects=[12]", "data.test_subjects[0]: subject 12 is not in the generated set (data.generate.subjects: "),
+    ("data.test_subjects=[40]", "data.test_subjects[0]: subject 40 is not in the generated set (data.generate.subjects: "),
 ]
 
 
@@ -239,7 +239,7 @@ def test_data_root_with_user_files_is_kept(app, generated, tmp_path, capsys):
     assert code == 2
     line = _one_line(err)
     assert line.startswith(f"error: data.root: {root} holds a synthetic dataset of other parameters (")
-    assert "subjects 1 -> 4" in line and "data1/labels-fixed.txt" in line
+    assert "subjects 1 -> 6" in line and "data1/labels-fixed.txt" in line
     assert _tree(root) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["mydata", "model.pt", "out"])  # no staging folder
 

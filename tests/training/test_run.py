@@ -556,7 +556,7 @@ def test_bad_mixed_data_names_the_key(mix, frames, match):
     data = {"mix_with": [mix], "mix_frames": frames}
     if match is None:  # a shipped data config by name: loaded, interpolations resolved
         (m,) = check_mixed_data(data)
-        assert m["train_subjects"] == [1, 2, 3] and "${" not in str(m["root"])
+        assert m["train_subjects"] == [1, 2, 3, 4, 5] and "${" not in str(m["root"])
         return
     with pytest.raises(ConfigError, match=match):
         check_mixed_data(data)
