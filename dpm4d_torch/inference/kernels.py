@@ -7,7 +7,7 @@ For maps ``n`` and output positions ``c`` of a line the window search is
 
 (:func:`dpm4d_torch.inference.distance_transform._dt1d_window` aligns each map's window in
 ``shifted``). Eager PyTorch runs it as K subtractions and K-1 maxima over whole tensors, two
-passes over memory per candidate. ``torch.compile`` (inductor: C++/OpenMP on CPU, Triton on
+passes over memory per candidate. ``torch.compile`` (inductor: single-threaded C++ on CPU, Triton on
 CUDA) fuses the loop into one kernel that reads each candidate once: the same operations in
 the same order (a subtraction, then maxima), so the same values bit for bit, about ten
 times faster on the project's 2-core CPU.
@@ -232,10 +232,16 @@ def _check_variant(key, *args) -> None:
                                    f"CPU capability {torch.backends.cpu.get_cpu_capability()})")
 
 
+# One thread in the generated C++: with OpenMP threads (OMP_NUM_THREADS > 1) inductor's code for
+# these kernels corrupted the heap ("malloc(): unaligned tcache chunk", then an abort) on the
+# project's torch build; the kernel is memory-bound, and training runs one thread a process.
+_INDUCTOR_OPTIONS = {"cpp.threads": 1}
+
+
 def _compiled(key):
     fn = _state["fns"].get(key)
     if fn is None:
-        fn = torch.compile(_FUSED[key], dynamic=True, fullgraph=True)
+        fn = torch.compile(_FUSED[key], dynamic=True, fullgraph=True, options=_INDUCTOR_OPTIONS)
         _state["fns"][key] = fn
     return fn
 

@@ -80,6 +80,37 @@ def test_compiled_equals_eager(compiled, dtype, axis):
             assert torch.equal(got_i, _naive(shifted[index], pen.repeat(2, 1), size, axis))
 
 
+_TWO_THREADS = """
+import torch
+import dpm4d_torch.inference.kernels as kernels
+from dpm4d_torch.inference import native
+native.use_native(False)
+kernels.use_compiled(True)
+g = torch.Generator().manual_seed(0)
+shifted = torch.randn(7, 9 + 16, 11, generator=g)
+shifted[0, :, :2] = float("-inf")
+pen = torch.rand(7, 17, generator=g) - 0.2
+got = kernels.window_max(shifted, pen, 9, 1)
+kernels.use_compiled(False)
+assert kernels.compiled_enabled() is False and torch.equal(got, kernels.window_max(shifted, pen, 9, 1))
+print("equal")
+"""
+
+
+def test_compiled_kernel_under_two_openmp_threads(compiled):
+    """With OMP_NUM_THREADS=2 inductor's multi-threaded code for the window kernel corrupted
+    the heap (the process aborted); the kernels compile single-threaded, and give the eager
+    values there too."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "DPM4D_COMPILE": "1"}
+    out = subprocess.run([sys.executable, "-c", _TWO_THREADS], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("equal")
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_eager_blocks(monkeypatch, dtype):
     monkeypatch.setitem(kernels._state, "enabled", False)
