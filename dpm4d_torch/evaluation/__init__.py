@@ -41,15 +41,6 @@ from .predictions import (
     write_predictions,
 )
 from .report import KEYPOINT_ROWS, PAPER_COLUMNS, paper_table, parse_paper_table, write_report
-from .realphotos import (
-    format_table,
-    JOINT_GROUPS,
-    REALDATA_SETS,
-    realdata_sets,
-    realphoto_check,
-    score_predictions,
-)
-from .score import data_config, predictions_from_records
 from .run import (
     atomic_write_text,
     build_lifter,
@@ -144,3 +135,23 @@ __all__ = [
     "write_json",
     "write_png",
 ]
+
+
+# The two command-line modules load on first use: imported here, `python -m
+# dpm4d_torch.evaluation.score` (or .realphotos) would find itself imported before it ran, and
+# runpy warns of that on every call.
+_LAZY = {
+    **{n: "realphotos" for n in ("format_table", "JOINT_GROUPS", "REALDATA_SETS", "realdata_sets",
+                                 "realphoto_check", "score_predictions")},
+    **{n: "score" for n in ("data_config", "predictions_from_records")},
+}
+
+
+def __getattr__(name: str):
+    import importlib
+
+    if name in ("score", "realphotos"):
+        return importlib.import_module(f"{__name__}.{name}")
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -193,3 +193,16 @@ def test_write_new_file_never_replaces(tmp_path):
     assert sorted(f.name for f in tmp_path.iterdir()) == ["a.jsonl"]  # no temp file left
     ref = atomic_write_text(tmp_path / "ref.txt", "x")
     assert (p.stat().st_mode & 0o777) == (ref.stat().st_mode & 0o777)  # the project's atomic writes' mode
+
+
+@pytest.mark.parametrize("module", ["dpm4d_torch.evaluation.score", "dpm4d_torch.evaluation.realphotos"])
+def test_command_modules_run_without_runpy_warning(module):
+    """``python -m`` of the evaluation's command modules: the package does not import them
+    first (runpy would warn on every call that the module was already imported)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", module, "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "RuntimeWarning" not in out.stderr and out.stdout.startswith(f"usage: python -m {module}")
