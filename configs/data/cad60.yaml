@@ -5,8 +5,8 @@ train_subjects: [1, 2, 3]
 test_subjects: [4]
 mix_with: [synthetic]     # other data sets whose training frames (and person-free frames) join this one's in
                           # training: data config names, YAML files or data config mappings; the generated set (90
-                          # training frames, generated on first use; measured with its 81-frame layout) raised a CAD-60-layout set's own held-out frames
-                          # from 61.4 to 66.1 PCK@0.2 and the generated held-out set's from 69.6 to 77.2 (seeds 0-3;
+                          # training frames, generated on first use) raised a CAD-60-layout set's own held-out frames
+                          # from 60.2 to 71.7 PCK@0.2 and the generated held-out set's from 69.1 to 81.9 (seeds 0-2;
                           # docs/results/crossdomain.md) at twice the training time; []: this set's frames alone
 mix_frames: null          # at most this many frames of each mixed set (evenly spaced); null: all
 dataset:
