@@ -18,17 +18,9 @@ from typing import Sequence
 
 import torch
 
+from dpm4d_torch.training.positives import box_iou
+
 __all__ = ["fit_centre_offsets"]
-
-
-def _iou(a: torch.Tensor, b: torch.Tensor) -> float:
-    """IoU of two inclusive pixel boxes ``x1 y1 x2 y2``."""
-    w = min(float(a[2]), float(b[2])) - max(float(a[0]), float(b[0])) + 1
-    h = min(float(a[3]), float(b[3])) - max(float(a[1]), float(b[1])) + 1
-    if w <= 0 or h <= 0:
-        return 0.0
-    area = lambda x: (float(x[2]) - float(x[0]) + 1) * (float(x[3]) - float(x[1]) + 1)
-    return w * h / (area(a) + area(b) - w * h)
 
 
 def fit_centre_offsets(
@@ -83,7 +75,8 @@ def fit_centre_offsets(
             depth = f["depth"][None].to(device=dev, dtype=dtype) if estimator.uses_depth else None
             # without offsets the detections' joints are their box centres
             dets = estimator.detect(f["rgb"][None].to(device=dev, dtype=dtype), depth)[0]
-            best = next((d for d in dets if _iou(torch.cat([d.joints.amin(0), d.joints.amax(0)]), label_box) >= match_iou), None)
+            best = next((d for d in dets
+                         if float(box_iou(torch.cat([d.joints.amin(0), d.joints.amax(0)]), label_box)) >= match_iou), None)
             if best is None:
                 continue
             matched += 1
