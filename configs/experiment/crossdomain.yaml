@@ -12,7 +12,8 @@ experiment:
   title: "Cross-domain: trained on one synthetic domain, tested on the other"
   data_note: >-
     The test subject of each domain (A: subject 6, 6 videos; B: subject 4, 3 videos), and the
-    held-out sets of each domain (new people, rooms and videos of the same generator: 60 videos, 240 frames). A = configs/data/synthetic.yaml,
+    held-out sets of each domain (new people, rooms and videos of the same generator: 60 videos,
+    240 frames). A = configs/data/synthetic.yaml,
     B = configs/data/synthetic_b.yaml (the same renderer with other settings; see its header);
     A held-out = configs/data/synthetic_heldout.yaml, B held-out = configs/data/synthetic_b_heldout.yaml.
   common: []
