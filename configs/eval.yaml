@@ -30,6 +30,9 @@ eval:
   thresh: null           # detection threshold on the score of eq. 2; null: the model's own
   depth_support: 0.5     # RGB-D models: keep a detection only where this fraction of its parts has depth at
                          # its centre (after MSER: on the foreground); 0: off, null: the model's own (not the paper's)
+  part_size: auto        # RGB-D models: keep a detection only where its part box side at the depth under its parts
+                         # lies in this band (mm; dpm4d_torch.inference.part_size); auto: the model's own (train.part_size),
+                         # null: off, [low, high]: that band (not the paper's)
   alphas: [0.1, 0.2]     # PCK / APK thresholds, alpha * max(h, w) of the ground-truth box
   report_alpha: 0.1      # the alpha of the paper-layout table in report.md
   max_frames: null       # evaluate the first N test frames only (null: all)

@@ -37,6 +37,7 @@ from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts and t
 )
 from dpm4d_torch.config import load_data_config, resolve_path
 from dpm4d_torch.data import synthetic as S
+from dpm4d_torch.inference.part_size import check_size_range
 from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = ["check_train_config", "check_eval_config", "check_mixed_data", "check_resume", "check_model_file", "RESUME_IGNORED"]
@@ -256,6 +257,12 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     check_output_dir(c["out_dir"], "out_dir (hydra.run.dir)")
     ev = _mapping(c.get("eval"), "eval")
     setting_number(ev.get("thresh"), "eval.thresh", optional=True)
+    setting_number(ev.get("depth_support"), "eval.depth_support", low=0, high=1, optional=True)
+    if ev.get("part_size", "auto") != "auto":
+        try:
+            check_size_range(ev.get("part_size"), "eval.part_size")
+        except ValueError as e:
+            raise ConfigError(f"{e} (or auto: the model's own band)") from None
     alphas = ev.get("alphas", [0.1, 0.2])
     if not isinstance(alphas, (list, tuple)) or not alphas:
         raise ConfigError(f"eval.alphas: expected a non-empty list of fractions in (0, 1] (e.g. [0.1, 0.2]), got {alphas!r}")

@@ -254,6 +254,7 @@ class PositivesSettings:
     label_scale: float
     flip: bool
     keep_truncated: bool
+    size_from: str
     angles: tuple[float, ...]
     occluders: OccluderSettings | None
     iou: float
@@ -269,6 +270,7 @@ class PositivesSettings:
             label_scale=setting_number(n["label_scale"], f"{key}.label_scale", low=0, low_open=True),
             flip=setting_bool(n["flip"], f"{key}.flip"),
             keep_truncated=setting_bool(n["keep_truncated"], f"{key}.keep_truncated"),
+            size_from=setting_choice(n["size_from"], f"{key}.size_from", ("visible", "placed")),
             angles=_numbers(n["angles"], f"{key}.angles"),
             occluders=OccluderSettings.from_config(n["occluders"], f"{key}.occluders"),
             iou=setting_number(n["iou"], f"{key}.iou", low=0, high=1, high_open=True),
@@ -523,6 +525,7 @@ class TrainSettings:
     thresh_percentile: float
     thresh_at_most_published: bool
     centre_offsets: bool
+    part_size: bool
     progress: bool
     verbose: bool
     pictures: bool
@@ -566,6 +569,7 @@ class TrainSettings:
             thresh_percentile=setting_number(n["thresh_percentile"], f"{key}.thresh_percentile", low=0, high=100),
             thresh_at_most_published=setting_bool(n["thresh_at_most_published"], f"{key}.thresh_at_most_published"),
             centre_offsets=setting_bool(n["centre_offsets"], f"{key}.centre_offsets"),
+            part_size=setting_bool(n["part_size"], f"{key}.part_size"),
             progress=setting_bool(n["progress"], f"{key}.progress"),
             verbose=setting_bool(n["verbose"], f"{key}.verbose"),
             pictures=setting_bool(n["pictures"], f"{key}.pictures"),

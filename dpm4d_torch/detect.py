@@ -1,7 +1,7 @@
 """Command line: detect people with a mixture-of-parts model.
 
     python -m dpm4d_torch.detect MODEL IMAGE... --out OUT.json [--overlay DIR]
-        [--depth DEPTH... [--depth-scale S]] [--thresh T] [--dtype float32|float64]
+        [--depth DEPTH... [--depth-scale S] [--focal PX]] [--thresh T] [--dtype float32|float64]
         [--device cpu|cuda|cuda:N|auto] [--max-pixels N [--downscale]]
 
 MODEL is a published pose-release ``.mat`` (v1.3/v1.4) or a project checkpoint (``.pt``,
@@ -9,7 +9,9 @@ MODEL is a published pose-release ``.mat`` (v1.3/v1.4) or a project checkpoint (
 depth image per image, registered to it (0 = no reading), in millimetres, or in another
 unit with ``--depth-scale`` mm per stored unit (as ``CAD60Dataset(depth_scale=...)``; ``cad60``
 is Cornell's 8-bit 20000/255). A depth map whose median reading is outside 300-10000 mm is
-refused, its likely unit named; RGB models refuse ``--depth``.
+refused, its likely unit named; RGB models refuse ``--depth``. ``--focal`` (the camera's
+``fy`` in pixels) lets a model trained with ``train.part_size`` keep only poses of a person's
+size in mm at the depth under their parts (:mod:`dpm4d_torch.inference.part_size`).
 
 Images are checked before any detection: complete (a JPEG without its end marker, a PNG
 without IEND is refused), and at most ``--max-pixels`` pixels (default
@@ -274,6 +276,9 @@ def _check_args(args) -> dict:
     device = resolve_device(getattr(args, "device", "cpu"), "--device")
     support = setting_number(getattr(args, "depth_support", 0.5), "--depth-support", low=0, high=1)
     max_pixels = setting_int(getattr(args, "max_pixels", DEFAULT_MAX_PIXELS), "--max-pixels", minimum=1)
+    focal = setting_number(getattr(args, "focal", None), "--focal", low=0, low_open=True, optional=True)
+    if focal is not None and not args.depth:
+        raise ConfigError("--focal: given without --depth (the size band needs the depth under the parts)")
     scale = getattr(args, "depth_scale", None)
     if scale is not None:
         scale = setting_number(scale, "--depth-scale", low=0, low_open=True)
@@ -308,7 +313,7 @@ def _check_args(args) -> dict:
         if not Path(d).is_file():
             raise ValueError(f"--depth: no such file: {d}")
     return {"thresh": thresh, "device": device, "depth_support": support, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
-            "names": names}
+            "names": names, "focal": focal}
 
 
 def _shrunk(h: int, w: int, max_pixels: int) -> tuple[int, int]:
@@ -369,7 +374,9 @@ def run(args) -> dict:
                              f"needs at least {min_side} pixels on the short side")
         rgb = torch.from_numpy(np.ascontiguousarray(det_im)).permute(2, 0, 1)[None].to(device=device, dtype=dtype)
         depth = torch.from_numpy(depth_np)[None, None].to(device=device, dtype=dtype) if depth_np is not None else None
-        dets = est.detect(rgb, depth, thresh)[0]
+        # the size band (a model's part_size_range) needs the focal length of the image detected on
+        focal = None if checked["focal"] is None else checked["focal"] * dh / h
+        dets = est.detect(rgb, depth, thresh, focal=focal)[0]
         sx, sy = w / dw, h / dh
         rec = []
         for d in dets:
@@ -426,6 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--depth-support", type=float, default=0.5, metavar="F",
                     help="RGB-D models: keep a detection only where this fraction of its parts has a depth reading "
                          "at its centre (default 0.5; 0: off)")
+    ap.add_argument("--focal", type=float, default=None, metavar="PX",
+                    help="RGB-D models: the camera's focal length in pixels (fy); with it a model trained with "
+                         "train.part_size keeps only poses of a person's size at the depth under their parts")
     ap.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS, metavar="N",
                     help=f"refuse larger images, from their header (default {DEFAULT_MAX_PIXELS}: 1920 x 1080 fits; "
                          "detection holds up to about 0.5 KB per pixel)")

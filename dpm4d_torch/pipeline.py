@@ -238,8 +238,13 @@ def estimate_poses(
     use_depth = _uses_depth(estimator)
     if use_depth and depth is None:
         raise ValueError("depth: the estimator uses depth (an RGB-D backbone) but depth is None")
+    gate = {}
+    if use_depth and rig is not None and getattr(estimator, "part_size_range", None) is not None:
+        fy = getattr(rig.rgb, "fy", None)  # a pinhole RGB camera (an affine projection has no focal length)
+        if fy is not None:
+            gate["focal"] = float(fy)  # the size gate (the depth is on the RGB pixel grid by now)
     with torch.no_grad():
-        dets = estimator.detect(rgb, depth if use_depth else None, thresh)
+        dets = estimator.detect(rgb, depth if use_depth else None, thresh, **gate)
     if len(dets) != B:
         raise ValueError(f"estimator.detect: returned {len(dets)} frames for a batch of {B}")
 

@@ -74,8 +74,8 @@ def test_train_py_prints_its_config():
 
 
 def test_reference_training_preset():
-    """train=reference: the default training without the wrong-pose constraints, occluded copies and
-    centre offsets, with the reference's 4 rounds, C and threshold rule."""
+    """train=reference: the default training without the wrong-pose constraints, occluded copies,
+    centre offsets and size band, with the reference's 4 rounds, C and threshold rule."""
     from dpm4d_torch.training.structured import StructuredSettings
 
     base, ref = _compose([]), _compose(["train=reference"])
@@ -87,12 +87,14 @@ def test_reference_training_preset():
     assert base.train.thresh_at_most_published and not ref.train.thresh_at_most_published
     assert base.train.centre_offsets and not ref.train.centre_offsets
     assert not base.train.by_skeleton.parse26.centre_offsets  # the 26-part baseline: box centres
+    assert base.train.part_size and not ref.train.part_size and not base.train.by_skeleton.parse26.part_size
     a, b = OmegaConf.to_container(base.train), OmegaConf.to_container(ref.train)
     for d in (a, b):
         d.pop("structured")
         d.pop("rounds")
         d.pop("thresh_at_most_published")
         d.pop("centre_offsets")
+        d.pop("part_size")
         d["positives"].pop("occluders")
         d["sgd"].pop("C")
     assert a == b  # nothing else differs

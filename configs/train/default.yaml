@@ -21,6 +21,9 @@ thresh_at_most_published: true  # with init_from, model.thresh is at most the pu
 centre_offsets: true   # after the last round, measure on the training frames how far each part's box centre lies
                        # from its label (per part and type, dpm4d_torch.training.centre_offsets) and report part
                        # points moved by it; false: the box centres (the reference)
+part_size: true        # RGB-D models: measure on the training labels the band of a person's part box side in mm
+                       # (dpm4d_torch.training.part_size, widened by one pyramid level) and keep at detection only
+                       # poses of that size at the depth under their parts (eval.part_size); false: no band (the reference)
 progress: true         # tqdm bars
 verbose: true          # progress messages at INFO (console, OUT/train.log); false: at DEBUG (hydra.verbose=dpm4d_torch shows them)
 pictures: true         # templates.png (Fig. 1a), tree_type<k>.png (Fig. 1b)
@@ -34,6 +37,9 @@ positives:
   flip: true           # left/right mirrors (skeleton flip permutation)
   keep_truncated: true # labelled joints beyond the frame (a truncated person) place their parts in the crop's
                        # padding, as the reference's labels do; false: they are treated as missing
+  size_from: visible   # the joints whose box sizes the part boxes: visible (in the image), or placed
+                       # (every joint that places a part: with keep_truncated also those beyond the frame, so a
+                       # truncated person's parts have a whole person's size)
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
     copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)
@@ -150,6 +156,7 @@ by_skeleton:           # per model skeleton, these settings replace the ones abo
     positives: {occluders: {copies: 0.0}}
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
     centre_offsets: false  # the baseline reports box centres, as the reference
+    part_size: false   # (an RGB model: no depth to size it by)
     sgd: {C: 0.002, prior_C: 0.00005}  # the reference's C (0.001: docs/results/training.md); fine-tuning PARSE
                        # (init_from) on A / B at 0.00005 keeps 62.7 / 61.7 of its 66.2 PCK@0.2 on real photos,
                        # 63.8 / 59.4 at 0.0001, 51.2 (A) at 0.002 (docs/results/crossdomain.md)

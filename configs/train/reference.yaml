@@ -1,7 +1,8 @@
 # The reference's training (fmp-reference "Training") for every model: the default without the
 # additions of this project (docs/training.md: wrong-pose constraints, occluded copies, part
 # offsets): no wrong-pose constraints (train.structured), no occluded copies of the positives
-# (train.positives.occluders), the box centres as part points (train.centre_offsets), its 4 rounds
+# (train.positives.occluders), the box centres as part points (train.centre_offsets), no size band
+# (train.part_size), its 4 rounds
 # (the default's 6 are for the constraints), its C = 0.002 and its threshold (the positives'
 # percentile, also after init_from).
 # python train.py train=reference
@@ -20,3 +21,4 @@ sgd:
   C: 0.002
 thresh_at_most_published: false  # the reference's threshold: the positives' percentile only
 centre_offsets: false    # the reference's joints: the part boxes' centres
+part_size: false         # the reference has no size band

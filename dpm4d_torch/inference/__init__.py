@@ -4,7 +4,8 @@
   distance transform of the springs (:func:`dpm4d_torch.inference.distance_transform.distance_transform`);
   :mod:`.message_passing` — messages up the tree, deepest level first; :mod:`.detect` —
   root scores, backtracking and part boxes; :mod:`.nms` — non-maximum suppression
-  (:func:`dpm4d_torch.inference.nms.nms`); :mod:`.kernels` — the fused loops' switch.
+  (:func:`dpm4d_torch.inference.nms.nms`); :mod:`.kernels` — the fused loops' switch;
+  :mod:`.part_size` — a detection's part box side in mm through the depth (the size gate).
 
 ``distance_transform`` and ``nms`` name submodules here; their functions are
 ``inference.distance_transform.distance_transform`` and ``inference.nms.nms``.
@@ -22,6 +23,7 @@ from .distance_transform import (
 from .message_passing import child_cells, MessageTrace, pass_messages, repass_messages
 from .detect import backtrack, detect_pyramid, pack_masks, part_boxes, part_responses, RawDetections
 from .nms import part_overlaps, VARIANT_CAPS
+from .part_size import check_size_range, detection_part_size_mm, size_gate
 from .kernels import best_child, compiled_enabled, use_compiled, warm_up, window_max, window_size
 
 __all__ = [
@@ -51,4 +53,7 @@ __all__ = [
     "use_compiled",
     "compiled_enabled",
     "warm_up",
+    "detection_part_size_mm",
+    "check_size_range",
+    "size_gate",
 ]

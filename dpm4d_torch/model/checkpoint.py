@@ -90,6 +90,7 @@ def save_checkpoint(path: str | os.PathLike, estimator, extra: dict | None = Non
             "depth_support": float(getattr(estimator, "depth_support", 0.0)),
             "nms_variant": str(estimator.nms_variant),
             "centre_offsets": None if getattr(estimator, "centre_offsets", None) is None else estimator.centre_offsets.clone(),
+            "part_size_range": None if getattr(estimator, "part_size_range", None) is None else [float(v) for v in estimator.part_size_range],
         },
         "skeleton": getattr(estimator.skeleton, "name", estimator.skeleton if isinstance(estimator.skeleton, str) else None),
         "extra": _plain(extra or {}, "extra"),
@@ -158,6 +159,7 @@ def load_checkpoint(path: str | os.PathLike):
         est = DPMPoseEstimator(
             bb, mix, sk, radius=estd["radius"], nms_overlap=estd["nms_overlap"], nms_variant=estd["nms_variant"],
             depth_support=float(estd.get("depth_support", 0.0)), centre_offsets=estd.get("centre_offsets"),
+            part_size_range=estd.get("part_size_range"),
         )
     except KeyError as e:
         raise ValueError(f"{p}: missing field {e.args[0]!r}") from None

@@ -36,12 +36,13 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from dpm4d_torch._validation import check_tensor
+from dpm4d_torch._validation import check_positive, check_tensor
 from dpm4d_torch.features.backbone import build_backbone, HogBackbone
 from dpm4d_torch.features.pyramid import feature_pyramid
 from dpm4d_torch.inference.detect import detect_pyramid, RawDetections
 from dpm4d_torch.inference.distance_transform import window_radii
 from dpm4d_torch.inference.nms import nms as _nms
+from dpm4d_torch.inference.part_size import check_size_range, detection_part_size_mm, size_gate
 from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = [
@@ -406,6 +407,12 @@ class DPMPoseEstimator(nn.Module):
             the reference's box centres). Latent training lets parts settle off their labels
             (a hip box on the belt line); :func:`dpm4d_torch.training.centre_offsets.fit_centre_offsets`
             measures the shift on the training frames. Not in the pose-release format.
+        part_size_range: optional ``(low, high)`` mm: RGB-D models, given the camera's focal
+            length (``detect(..., focal=)``), keep (before NMS) only detections whose part box
+            side at the depth under their parts lies in it
+            (:func:`dpm4d_torch.inference.part_size.detection_part_size_mm`; all of them where
+            none does). ``train.part_size`` measures it on the training labels; ``None``: off
+            (the reference). Not the paper's.
     """
 
     def __init__(
@@ -419,6 +426,7 @@ class DPMPoseEstimator(nn.Module):
         nms_variant: str | None = None,
         depth_support: float = 0.0,
         centre_offsets: torch.Tensor | None = None,
+        part_size_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__()
         if int(backbone.channels) != mixture.channels:
@@ -438,6 +446,16 @@ class DPMPoseEstimator(nn.Module):
         if not 0.0 <= self.depth_support <= 1.0:
             raise ValueError(f"depth_support: expected a fraction in [0, 1], got {depth_support!r}")
         self.centre_offsets = centre_offsets
+        self.part_size_range = part_size_range
+
+    @property
+    def part_size_range(self) -> tuple[float, float] | None:
+        """``(low, high)`` mm of a person's part box side (the size gate of :meth:`detect`), or ``None``."""
+        return self._part_size_range
+
+    @part_size_range.setter
+    def part_size_range(self, value: tuple[float, float] | None) -> None:
+        self._part_size_range = check_size_range(value, "part_size_range")
 
     @property
     def centre_offsets(self) -> torch.Tensor | None:
@@ -506,6 +524,7 @@ class DPMPoseEstimator(nn.Module):
         *,
         allowed: Sequence[torch.Tensor] | None = None,
         nms: bool = True,
+        focal: float | None = None,
     ) -> list[list[Detection]]:
         """Detect people: pyramid, eqs. 2-4, backtracking, NMS.
 
@@ -516,16 +535,24 @@ class DPMPoseEstimator(nn.Module):
             thresh: root score threshold (default the model's ``thresh``).
             allowed: optional constrained inference masks (see :meth:`detect_raw`).
             nms: apply non-maximum suppression (``nms_overlap``, ``nms_variant``).
+            focal: the RGB camera's focal length in pixels; with :attr:`part_size_range` and
+                depth, the size gate runs before NMS (``None``: no gate).
 
         Returns:
             per image a list of :class:`Detection`, best first.
         """
         if not isinstance(rgb, torch.Tensor) or rgb.dim() != 4 or rgb.shape[0] == 0:
             raise ValueError(f"rgb: expected a non-empty batch (B, 3, H, W), got {getattr(rgb, 'shape', type(rgb))}")
+        if focal is not None:
+            check_positive(focal, "focal")
+        gate = self.part_size_range is not None and focal is not None and depth is not None and self.uses_depth
         out = []
         for b, raw in enumerate(self.detect_raw(rgb, depth, thresh, allowed=allowed)):
             if len(raw) and self.depth_support > 0 and depth is not None and self.uses_depth:
                 raw = _with_depth_support(raw, depth[b, 0], self.depth_support)
+            if len(raw) and gate:
+                raw = _select(raw, size_gate(detection_part_size_mm(raw.boxes, depth[b, 0], focal),
+                                             self.part_size_range).nonzero().flatten())
             if len(raw) == 0:
                 out.append([])
                 continue
@@ -576,7 +603,11 @@ def part_depth_support(boxes: torch.Tensor, depth: torch.Tensor) -> torch.Tensor
 
 
 def _with_depth_support(raw, depth: torch.Tensor, fraction: float):
-    keep = (part_depth_support(raw.boxes, depth.to(raw.boxes.device)) >= fraction).nonzero().flatten()
+    return _select(raw, (part_depth_support(raw.boxes, depth.to(raw.boxes.device)) >= fraction).nonzero().flatten())
+
+
+def _select(raw, keep: torch.Tensor):
+    keep = keep.to(raw.scores.device)
     return RawDetections(raw.scores[keep], raw.types[keep], raw.level[keep], raw.cells[keep], raw.boxes[keep])
 
 

@@ -199,6 +199,43 @@ def test_is_registered():
     assert not is_registered(CameraRig(cam, cam, shifted))
 
 
+class SizedFakeEstimator(FakeEstimator):
+    """A fake with a size band: its detect() takes the focal length (the size gate's)."""
+
+    part_size_range = (100.0, 400.0)
+
+    def detect(self, rgb, depth, thresh, focal=None):
+        self.focal = focal
+        return super().detect(rgb, depth, thresh)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_pipeline_gives_a_banded_model_the_rgb_cameras_focal_length(dtype):
+    """The size gate needs the RGB camera's fy; an affine camera has none, an RGB model never
+    gets it, and a model without a band is called as before (three arguments)."""
+    from dpm4d_torch.geometry.camera import CameraRig, PinholeCamera, cad60_affine, cad60_rig
+
+    sk = load_skeleton("dpm10")
+    parts = sk.part_points(_gt_joints(1, dtype), source="cad60")
+    rgb = torch.zeros((1, 3, 240, 320), dtype=dtype)
+    depth = torch.full((1, 1, 240, 320), 2000.0, dtype=dtype)
+    est = SizedFakeEstimator([parts], [[1.0]])
+    estimate_poses(est, rgb, depth, sk, rig=cad60_rig())
+    assert est.focal == cad60_rig().rgb.fy
+    cam = PinholeCamera(300.0, 310.0, 160.0, 120.0, 320, 240)
+    estimate_poses(est, rgb, depth, sk, rig=CameraRig(cam, cam))
+    assert est.focal == 310.0
+    for rig in (None, CameraRig(cad60_affine(), cad60_affine())):
+        estimate_poses(est, rgb, depth, sk, rig=rig)
+        assert est.focal is None
+    rgb_only = SizedFakeEstimator([parts], [[1.0]], uses_depth=False)
+    estimate_poses(rgb_only, rgb, depth, sk, rig=cad60_rig())
+    assert rgb_only.focal is None
+    plain = FakeEstimator([parts], [[1.0]])  # detect(rgb, depth, thresh) only
+    estimate_poses(plain, rgb, depth, sk, rig=cad60_rig())
+    assert len(plain.calls) == 1
+
+
 def test_joints_from_detections_empty():
     sk = load_skeleton("dpm10")
     out = joints_from_detections(sk, torch.zeros((0, 10, 2)))

@@ -71,6 +71,43 @@ def test_rgbd_needs_depth(tmp_path, pose_release):
     assert main([str(ck), str(img), str(img), "--out", str(tmp_path / "o.json"), "--depth", str(depth)]) == 2
 
 
+def test_focal_turns_the_models_size_band_on(tmp_path, pose_release, capsys):
+    """--focal (the camera's fy) gates an RGB-D model's poses by its part_size_range: on a flat
+    depth map every pose kept has the band's size; --focal needs --depth and a positive number."""
+    from dpm4d_torch.model.checkpoint import save_checkpoint
+    from dpm4d_torch.model.dpm import build_estimator
+
+    img = pose_release / "v1.4" / "images" / "im0111.jpg"
+    depth = tmp_path / "d.png"
+    cv2.imwrite(str(depth), np.full((167, 145), 2000, np.uint16))
+    est = build_estimator("dpm10", num_types=2, features="hog_rgbd")
+    ck = tmp_path / "plain.pt"
+    save_checkpoint(ck, est)
+    args = [str(img), "--depth", str(depth), "--thresh=-1e9", "--focal", "500"]
+    assert main([str(ck), *args, "--out", str(tmp_path / "a.json")]) == 0
+    dets = json.loads((tmp_path / "a.json").read_text())["images"][0]["detections"]
+
+    def size(d):  # mm: mean part box side x 2000 mm / 500 px (every centre on the flat map)
+        b = np.array(d["boxes"], dtype=float)
+        return float((b[:, 2] - b[:, 0] + 1).mean()) * 2000.0 / 500.0
+
+    sizes = sorted({round(size(d), 6) for d in dets})
+    assert len(sizes) >= 2, "the test needs poses at two pyramid levels"
+    want = sizes[0] if round(size(dets[0]), 6) != sizes[0] else sizes[-1]  # not the top pose's size
+    est.part_size_range = (want / 1.01, want * 1.01)
+    banded = tmp_path / "banded.pt"
+    save_checkpoint(banded, est)
+    assert main([str(banded), *args, "--out", str(tmp_path / "b.json")]) == 0
+    kept = json.loads((tmp_path / "b.json").read_text())["images"][0]["detections"]
+    assert kept and all(abs(size(d) - want) < 1e-3 * want for d in kept)
+    assert main([str(banded), *args[:-2], "--out", str(tmp_path / "c.json")]) == 0  # no --focal: no gate
+    assert json.loads((tmp_path / "c.json").read_text())["images"][0]["detections"] == dets
+    assert main([str(banded), str(img), "--focal", "500", "--out", str(tmp_path / "d.json")]) == 2
+    assert "--focal: given without --depth" in capsys.readouterr().err
+    assert main([str(banded), *args[:-1], "0", "--out", str(tmp_path / "d.json")]) == 2
+    assert "--focal" in capsys.readouterr().err
+
+
 def test_compile_flag_switches_the_kernels_on(tmp_path, buffy, pose_release, monkeypatch):
     import dpm4d_torch.inference.kernels as kernels
 

@@ -22,13 +22,13 @@ def _frame(head_y: float) -> dict:
             "labelled": torch.ones(15, dtype=torch.bool), "index": 0}
 
 
-def _crops(frame, keep: bool):
+def _crops(frame, keep: bool, size_from: str = "visible"):
     import yaml
 
     from dpm4d_torch.paths import CONFIG_DIR
 
     tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
-    tc["positives"].update(angles=[], flip=False, keep_truncated=keep)
+    tc["positives"].update(angles=[], flip=False, keep_truncated=keep, size_from=size_from)
     tc["positives"]["occluders"]["copies"] = 0.0
     return tr._positive_crops([frame], load_skeleton("dpm10"), tc, 5, 4, torch.float32)
 
@@ -51,6 +51,26 @@ def test_a_part_beyond_the_frame_keeps_its_place(keep):
         assert abs(float(moved) - 1.0) < 1e-4
     else:  # the old behaviour: the missing joint sits at (0, 0) of the image
         assert abs(float(moved) - 1.0) > 0.1
+
+
+def test_size_from_placed_gives_a_truncated_person_a_whole_persons_parts():
+    """size_from=placed: the part boxes are sized by every placed joint's extent, the head
+    beyond the frame included, so the crop shows the person at the scale of an untruncated one
+    (the crop's part distances shrink by the extents' ratio); visible: by the joints in view."""
+    sk = load_skeleton("dpm10")
+    whole, cut = _frame(10.0), _frame(-60.0)  # the head in view / 60 px above the image
+    assert bool(whole["visible"].all()) and not bool(cut["visible"].all())
+
+    def spread(frame, size_from):  # the crop's distance between two parts in view
+        pts = _crops(frame, True, size_from)["points"][0].double()
+        return float((pts[1] - pts[-1]).norm())
+
+    j = cut["joints"]
+    full = float(max(j[:, 0].max() - j[:, 0].min(), j[:, 1].max() - j[:, 1].min()))
+    v = cut["visible"]
+    seen = float(max(j[v, 0].max() - j[v, 0].min(), j[v, 1].max() - j[v, 1].min()))
+    assert abs(spread(cut, "placed") / spread(cut, "visible") - seen / full) < 1e-4
+    assert spread(whole, "placed") == pytest.approx(spread(whole, "visible"), rel=1e-9)  # nothing cut: the same
 
 
 def test_placed_joints_fall_back_to_visible():

@@ -24,6 +24,7 @@ from dpm4d_torch.evaluation.run.reporting import write_evaluation
 from dpm4d_torch.evaluation.predictions import frame_records, make_header, write_predictions
 from dpm4d_torch.geometry.rigid import transform_points
 from dpm4d_torch.inference.kernels import use_compiled, warm_up
+from dpm4d_torch.inference.part_size import check_size_range
 from dpm4d_torch.model.skeleton import load_joint_set
 
 logger = logging.getLogger(__package__)  # the evaluation's messages keep the name dpm4d_torch.evaluation.run
@@ -100,6 +101,10 @@ def evaluate_config(
         estimator.eval()
     if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
         estimator.depth_support = setting_number(ev["depth_support"], "eval.depth_support", low=0, high=1)
+    if hasattr(estimator, "part_size_range"):
+        ps = ev.get("part_size", "auto")
+        if ps != "auto":
+            estimator.part_size_range = check_size_range(ps, "eval.part_size")
     if dataset is None:  # under torchrun rank 0 first: it generates a synthetic set once
         dataset = sharding.main_first(lambda: build_test_set(cfg), "building the test set")
     rig = getattr(dataset, "camera", None)

@@ -10,6 +10,7 @@ from omegaconf import OmegaConf
 from dpm4d_torch.training import distributed as D
 from dpm4d_torch.training.examples import recrop_configuration
 from dpm4d_torch.training.centre_offsets import fit_centre_offsets
+from dpm4d_torch.training.part_size import fit_part_size_range
 from dpm4d_torch.training.negatives import HardNegativeCache
 from dpm4d_torch.training.run.config import STATE_FILE, _atomic_save, _atomic_text
 from dpm4d_torch.model.checkpoint import save_checkpoint
@@ -92,6 +93,17 @@ class _Checkpoints:
             extra["centre_offsets"] = {"frames": st["frames"], "of": st["of"]}
             self.info(f"centre offsets (train.centre_offsets) from the person detected in {st['frames']} of {st['of']} "
                       f"training frames: at most {float(offsets.norm(dim=-1).max()):.2f} box sides")
+        if self.settings.part_size and est.uses_depth:
+            band, st = fit_part_size_range(self.frames, self.skeleton, self.settings.positives.box_fraction,
+                                           margin=2 ** (1 / self.mixture.interval))
+            est.part_size_range = band
+            extra["part_size"] = st
+            if band is None:
+                self.info("part size band (train.part_size): no training frame has a camera and depth under its "
+                          "parts; none set")
+            else:
+                self.info(f"part size band (train.part_size) from {st['frames']} of {st['of']} training frames: "
+                          f"{band[0]:.0f}-{band[1]:.0f} mm")
         extra["seconds"] = time.perf_counter() - self.t0
         save_checkpoint(self.out / "model.pt", est, extra)
         try:

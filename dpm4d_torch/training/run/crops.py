@@ -61,7 +61,8 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
         placed = _placed_joints(f) if truncated else vis
         joints = torch.where(placed[:, None], f["joints"], torch.zeros_like(f["joints"]))
         points = skeleton.part_points(joints[None], "cad60")[0].to(torch.float64)
-        s = float(box_size_from_joints(f["joints"][None], pc.box_fraction, vis[None])[0])
+        sizing = placed if pc.size_from == "placed" else vis
+        s = float(box_size_from_joints(f["joints"][None], pc.box_fraction, sizing[None])[0])
         variants = [(f["rgb"], f["depth"], points)]
         if flip_perm is not None:
             variants.append(flip_example(f["rgb"], f["depth"], points, flip_perm))

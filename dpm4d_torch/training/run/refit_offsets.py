@@ -5,8 +5,9 @@ The box-centre-to-part-point shifts (:func:`dpm4d_torch.training.centre_offsets.
 data, ``train.num_frames`` of them, and its ``data.mix_with`` sets, segmented as its training
 was: the fit training does at its end), or on another labelled set (``--data NAME --root DIR
 --subjects ...``: a user's own frames); written to a new checkpoint, the model's templates as
-they are. A bad argument is one line on stderr and exit status 2; ``--out`` is never
-overwritten.
+they are; ``--part-size`` also measures the band of a person's part box size on them
+(``train.part_size``, :mod:`dpm4d_torch.training.part_size`). A bad argument is one line on
+stderr and exit status 2; ``--out`` is never overwritten.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any, Sequence
 from dpm4d_torch.config import load_data_config
 from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
 from dpm4d_torch.training.centre_offsets import fit_centre_offsets
+from dpm4d_torch.training.part_size import fit_part_size_range
 from dpm4d_torch.training.run.frames import _load_frames, _segmenter, _training_sets
 
 __all__ = ["main"]
@@ -51,6 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--root", default=None, help="the data set's folder (replaces data.root)")
     ap.add_argument("--subjects", type=int, nargs="+", default=None, help="subjects to fit on (replaces data.train_subjects)")
     ap.add_argument("--min-count", type=int, default=10, help="detections a (part, type) needs for its own median")
+    ap.add_argument("--part-size", action="store_true",
+                    help="RGB-D models: also measure the band of a person's part box size in mm on the same frames "
+                         "(train.part_size), for a checkpoint trained without it")
     a = ap.parse_args(argv)
     out = Path(a.out)
     try:
@@ -64,6 +69,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg: Any = extra.get("config")
         if not isinstance(cfg, dict) or "data" not in cfg:
             raise ValueError(f"{a.model}: its extra data has no training config (written by train.py?)")
+        if a.part_size and not est.uses_depth:
+            raise ValueError(f"--part-size: {a.model} is an RGB model (no depth to size its people by)")
         frames = _frames_of(cfg, a.data, a.root, a.subjects, est.mixture.filters.dtype)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -72,8 +79,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     est.centre_offsets = offsets
     extra = dict(extra)
     extra["centre_offsets"] = {"frames": stats["frames"], "of": stats["of"], "from": str(a.model)}
+    msg = f"{out}: centre offsets from {stats['frames']} of {stats['of']} frames"
+    if a.part_size:
+        box_fraction = float(((cfg.get("train") or {}).get("positives") or {}).get("box_fraction", 0.2))
+        band, st = fit_part_size_range(frames, est.skeleton, box_fraction, margin=2 ** (1 / est.mixture.interval))
+        est.part_size_range = band
+        extra["part_size"] = {**st, "from": str(a.model)}
+        msg += "; no part size band (no frame with a camera and depth)" if band is None else \
+            f"; part size band {band[0]:.0f}-{band[1]:.0f} mm from {st['frames']} frames"
     save_checkpoint(out, est, extra)
-    print(f"{out}: centre offsets from {stats['frames']} of {stats['of']} frames")
+    print(msg)
     return 0
 
 
