@@ -6,8 +6,9 @@ test_subjects: [4]
 mix_with: [synthetic]     # other data sets whose training frames (and person-free frames) join this one's in
                           # training: data config names, YAML files or data config mappings; the generated set (90
                           # training frames, generated on first use) raised a CAD-60-layout set's own held-out frames
-                          # from 60.2 to 71.7 PCK@0.2 and the generated held-out set's from 69.1 to 81.9 (seeds 0-2;
-                          # docs/results/crossdomain.md) at twice the training time; []: this set's frames alone
+                          # from 70.4 to 76.1 PCK@0.2 and the generated held-out set's from 74.1 to 83.3 (seeds 0-2,
+                          # with the size band; docs/results/crossdomain.md) at twice the training time; []: this set's
+                          # frames alone
 mix_frames: null          # at most this many frames of each mixed set (evenly spaced); null: all
 dataset:
   _target_: dpm4d_torch.data.cad60.CAD60Dataset
