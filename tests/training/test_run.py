@@ -410,7 +410,7 @@ def test_rgb_templates_from_the_published_model(scenes, tmp_path, pose_release):
     est0, _ = load_checkpoint(tmp_path / "r0" / "model.pt")
     assert _rgb_distance_to(est0, pub, pairs) < 1e-6  # PARSE's float64 templates, in float32
     g0, g1 = est0.mixture.groups["rgb"]
-    assert float(est0.mixture.filters[:, g1:].abs().sum()) > 0  # depth templates from stage 1
+    assert float(est0.mixture.filters[:, g1:].detach().abs().sum()) > 0  # depth templates from stage 1
     dist = {}
     for prior in ("auto", "zero"):
         out = tmp_path / prior
