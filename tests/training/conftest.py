@@ -1,4 +1,5 @@
-"""Fixtures of the training tests: a tiny random mixture of parts (built with its public constructor)."""
+"""Fixtures of the training tests: a tiny random mixture of parts (built with its public constructor),
+and one tiny trained model of stick-figure frames."""
 
 import pytest
 import torch
@@ -34,3 +35,18 @@ def tiny_model(dtype=torch.float64, parents=(-1, 0, 0), t=2, c=4, fs=3, seed=0):
 @pytest.fixture
 def make_model():
     return tiny_model
+
+
+@pytest.fixture(scope="session")
+def stick_model(tmp_path_factory):
+    """``(root, out)``: 2 subjects x 6 stick-figure frames, and one round of the default
+    training on subject 1 (``out/model.pt``: centre offsets and size band fitted)."""
+    from .scenes import write_scenes
+    from .test_run import tiny_cfg
+    from dpm4d_torch.training.run import run
+
+    root = tmp_path_factory.mktemp("stick")
+    write_scenes(root, frames_per_subject=6, subjects=2, seed=0)
+    out = tmp_path_factory.mktemp("trained")
+    run(tiny_cfg(root, out, rounds=1))
+    return root, out

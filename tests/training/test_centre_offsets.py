@@ -13,22 +13,11 @@ from dpm4d_torch.training.run.refit_offsets import main
 from dpm4d_torch.training.run import run
 
 try:
-    from .scenes import write_scenes
     from .test_run import tiny_cfg
 except ImportError:  # run as a script
-    from scenes import write_scenes
     from test_run import tiny_cfg
 
 DTYPES = [torch.float32, torch.float64]
-
-
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    root = tmp_path_factory.mktemp("stick")
-    write_scenes(root, frames_per_subject=6, subjects=2, seed=0)
-    out = tmp_path_factory.mktemp("po")
-    run(tiny_cfg(root, out, rounds=1))
-    return root, out
 
 
 def _frames(root, subjects=(1, 2)):
@@ -73,10 +62,10 @@ def test_offsets_round_trip_through_the_checkpoint(tmp_path):
     assert load_checkpoint(tmp_path / "old.pt")[0].centre_offsets is None
 
 
-def test_fit_recovers_a_known_shift(trained):
+def test_fit_recovers_a_known_shift(stick_model):
     """Labels put at the detected box centres plus a known shift (in box sides) are fitted
     back to that shift for every part and type that was detected."""
-    root, out = trained
+    root, out = stick_model
     est, _ = load_checkpoint(out / "model.pt")
     est.centre_offsets = None
     sk = est.skeleton
@@ -113,8 +102,8 @@ def test_fit_recovers_a_known_shift(trained):
     assert torch.equal(off_hi, torch.zeros_like(off_hi))
 
 
-def test_training_fits_them_and_the_reference_does_not(trained, tmp_path):
-    root, out = trained
+def test_training_fits_them_and_the_reference_does_not(stick_model, tmp_path):
+    root, out = stick_model
     est, extra = load_checkpoint(out / "model.pt")
     assert est.centre_offsets is not None and extra["centre_offsets"]["frames"] > 0
     assert extra["centre_offsets"]["of"] == 6
@@ -127,8 +116,8 @@ def test_training_fits_them_and_the_reference_does_not(trained, tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_refit_command_writes_a_new_checkpoint_only(trained, tmp_path, capsys):
-    root, out = trained
+def test_refit_command_writes_a_new_checkpoint_only(stick_model, tmp_path, capsys):
+    root, out = stick_model
     # by default on the checkpoint's own training frames: the offsets training fitted
     same = tmp_path / "same.pt"
     assert main([str(out / "model.pt"), "--out", str(same)]) == 0

@@ -26,15 +26,6 @@ except ImportError:  # run as a script
 DTYPES = [torch.float32, torch.float64]
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    root = tmp_path_factory.mktemp("stick")
-    write_scenes(root, frames_per_subject=6, subjects=2, seed=0)
-    out = tmp_path_factory.mktemp("ps")
-    run(tiny_cfg(root, out, rounds=1))
-    return root, out
-
-
 def _frames(root, subjects=(1,), depth=None):
     ds = CAD60Dataset(root, subjects=list(subjects))
     out = []
@@ -86,8 +77,8 @@ def test_band_is_the_training_extremes_widened(tmp_path):
         fit_part_size_range(frames, sk, 0.2, margin=0.9)
 
 
-def test_training_measures_the_band_and_the_reference_does_not(trained, tmp_path):
-    root, out = trained
+def test_training_measures_the_band_and_the_reference_does_not(stick_model, tmp_path):
+    root, out = stick_model
     est, extra = load_checkpoint(out / "model.pt")
     lo, hi = est.part_size_range
     assert extra["part_size"]["frames"] == 6 and extra["part_size"]["of"] == 6
@@ -110,12 +101,12 @@ def _segmented(depth):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-def test_gate_keeps_only_poses_of_the_bands_size(trained, dtype):
+def test_gate_keeps_only_poses_of_the_bands_size(stick_model, dtype):
     """With the focal length every pose returned has a size in the band (the detector's own
     poses, nothing moved, their order kept); without it, or with no pose in the band, detection
     is as before. The wall is cut from the depth, as MSER segmentation does in the pipeline (a
     part centre beside the stick figure then has no reading, not the wall's)."""
-    root, out = trained
+    root, out = stick_model
     est, _ = load_checkpoint(out / "model.pt")
     est = est.to(dtype)
     ds = CAD60Dataset(root, subjects=[2])
@@ -165,8 +156,8 @@ def test_band_round_trips_through_the_checkpoint(tmp_path):
         est.part_size_range = (300.0, 100.0)
 
 
-def test_refit_command_adds_the_band(trained, tmp_path, capsys):
-    root, out = trained
+def test_refit_command_adds_the_band(stick_model, tmp_path, capsys):
+    root, out = stick_model
     est0, _ = load_checkpoint(out / "model.pt")
     assert refit([str(out / "model.pt"), "--out", str(tmp_path / "same.pt"), "--part-size"]) == 0
     assert "part size band" in capsys.readouterr().out
