@@ -40,8 +40,8 @@ positives:
   size_from: visible   # the joints whose box sizes the part boxes: visible (those in the image), or placed (every
                        # joint that places a part: with keep_truncated also those beyond the frame, so a truncated
                        # person's parts have a whole person's size, as in the size band). placed, the default model,
-                       # seeds 0-4: A held-out 86.2 -> 87.7, B held-out 78.3 -> 81.8 PCK@0.2; but a B-trained model
-                       # (seed 1) fell from 91.7 to 49.3 on B's test subject (docs/results/crossdomain.md)
+                       # seeds 0-4: A held-out 86.2 -> 87.7, B held-out 78.3 -> 81.8 PCK@0.2; but B-trained models
+                       # lost on B's test subject: 98.0 -> 93.3 (seed 0), 91.7 -> 49.3 (seed 1) (docs/results/crossdomain.md)
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
     copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)
