@@ -23,7 +23,7 @@ from .distance_transform import (
 from .message_passing import child_cells, MessageTrace, pass_messages, repass_messages
 from .detect import backtrack, detect_pyramid, pack_masks, part_boxes, part_responses, RawDetections
 from .nms import part_overlaps, VARIANT_CAPS
-from .part_size import check_size_range, detection_part_size_mm, size_gate
+from .part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
 from .kernels import best_child, compiled_enabled, use_compiled, warm_up, window_max, window_size
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "use_compiled",
     "compiled_enabled",
     "warm_up",
+    "depth_at_points",
     "detection_part_size_mm",
     "check_size_range",
     "size_gate",

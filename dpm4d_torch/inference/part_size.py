@@ -17,12 +17,25 @@ import torch
 
 from dpm4d_torch._validation import check_positive, check_tensor
 
-__all__ = ["detection_part_size_mm", "check_size_range", "size_gate", "BODY_DEPTH_QUANTILE"]
+__all__ = ["depth_at_points", "detection_part_size_mm", "check_size_range", "size_gate", "BODY_DEPTH_QUANTILE"]
 
 #: The quantile of the readings under a person's part points taken for its depth: above the
 #: median, since the nearer readings are limbs held towards the camera (a seated person's
 #: thighs) or what stands before the person (a desk, a counter); the body is behind them.
 BODY_DEPTH_QUANTILE = 0.75
+
+
+def depth_at_points(points: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """``(...)`` the reading of ``depth`` (``(H, W)`` mm, its dtype) at the pixel nearest each
+    point of ``points`` (``(..., 2)`` x, y, rounded half up); 0 (no reading) for a point outside
+    the image. The one sampling rule of the depth under parts: ``depth_support``, the size
+    band's detections and its labels."""
+    H, W = depth.shape[-2:]
+    x = torch.floor(points[..., 0] + 0.5).long()
+    y = torch.floor(points[..., 1] + 0.5).long()
+    inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+    d = depth[y.clamp(0, H - 1), x.clamp(0, W - 1)]
+    return torch.where(inside, d, torch.zeros_like(d))
 
 
 def detection_part_size_mm(boxes: torch.Tensor, depth: torch.Tensor, focal: float) -> torch.Tensor:
@@ -41,13 +54,10 @@ def detection_part_size_mm(boxes: torch.Tensor, depth: torch.Tensor, focal: floa
     boxes = check_tensor(boxes, "boxes", ["N", "P", 4], floating=True, nonempty=False)
     depth = check_tensor(depth, "depth", ["H", "W"], floating=True)
     check_positive(focal, "focal")
-    H, W = depth.shape
     bx = boxes.to(torch.float64)
-    cx = torch.floor((bx[..., 0] + bx[..., 2]) / 2 + 0.5).long()
-    cy = torch.floor((bx[..., 1] + bx[..., 3]) / 2 + 0.5).long()
-    inside = (cx >= 0) & (cx < W) & (cy >= 0) & (cy < H)
-    z = depth.to(device=bx.device, dtype=torch.float64)[cy.clamp(0, H - 1), cx.clamp(0, W - 1)]
-    z = torch.where(inside & (z > 0), z, torch.full_like(z, float("nan")))
+    centres = torch.stack([(bx[..., 0] + bx[..., 2]) / 2, (bx[..., 1] + bx[..., 3]) / 2], dim=-1)
+    z = depth_at_points(centres, depth.to(device=bx.device, dtype=torch.float64))
+    z = torch.where(z > 0, z, torch.full_like(z, float("nan")))
     if z.shape[0] == 0:
         return torch.zeros(0, dtype=torch.float64, device=bx.device)
     zq = torch.nanquantile(z, BODY_DEPTH_QUANTILE, dim=-1)  # NaN where no part has a reading
@@ -75,7 +85,7 @@ def size_gate(sizes: torch.Tensor, size_range: tuple[float, float]) -> torch.Ten
     where no detection is in the range, all of them (a person outside the training band still
     gets the detector's best pose)."""
     lo, hi = size_range
-    keep = torch.isnan(sizes) | ((sizes >= lo) & (sizes <= hi))
-    if not bool(((sizes >= lo) & (sizes <= hi)).any()):
-        return torch.ones_like(keep)
-    return keep
+    inside = (sizes >= lo) & (sizes <= hi)
+    if not bool(inside.any()):
+        return torch.ones_like(inside)
+    return inside | torch.isnan(sizes)

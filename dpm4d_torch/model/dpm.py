@@ -42,7 +42,7 @@ from dpm4d_torch.features.pyramid import feature_pyramid
 from dpm4d_torch.inference.detect import detect_pyramid, RawDetections
 from dpm4d_torch.inference.distance_transform import window_radii
 from dpm4d_torch.inference.nms import nms as _nms
-from dpm4d_torch.inference.part_size import check_size_range, detection_part_size_mm, size_gate
+from dpm4d_torch.inference.part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
 from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = [
@@ -594,12 +594,8 @@ def part_depth_support(boxes: torch.Tensor, depth: torch.Tensor) -> torch.Tensor
         boxes: ``(N, P, 4)`` part boxes ``x1, y1, x2, y2`` (pixels, 0-based).
         depth: ``(H, W)`` mm, 0 = no reading; a centre outside the image has none.
     """
-    H, W = depth.shape[-2:]
-    cx = torch.floor((boxes[..., 0] + boxes[..., 2]) / 2 + 0.5).long()
-    cy = torch.floor((boxes[..., 1] + boxes[..., 3]) / 2 + 0.5).long()
-    inside = (cx >= 0) & (cx < W) & (cy >= 0) & (cy < H)
-    d = depth[cy.clamp(0, H - 1), cx.clamp(0, W - 1)]
-    return ((d > 0) & inside).to(torch.float64).mean(-1)
+    centres = torch.stack([(boxes[..., 0] + boxes[..., 2]) / 2, (boxes[..., 1] + boxes[..., 3]) / 2], dim=-1)
+    return (depth_at_points(centres, depth) > 0).to(torch.float64).mean(-1)
 
 
 def _with_depth_support(raw, depth: torch.Tensor, fraction: float):

@@ -17,7 +17,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_positive
-from dpm4d_torch.inference.part_size import BODY_DEPTH_QUANTILE
+from dpm4d_torch.inference.part_size import BODY_DEPTH_QUANTILE, depth_at_points
 from dpm4d_torch.training.positives import box_size_from_joints
 
 __all__ = ["label_part_size_mm", "fit_part_size_range"]
@@ -46,15 +46,10 @@ def label_part_size_mm(frame: dict, skeleton, box_fraction: float, focal: float)
     side = float(box_size_from_joints(joints[None], box_fraction, labelled[None])[0])
     # the parts of the visible joints (a part of a missing joint is NaN)
     points = skeleton.part_points(torch.where(vis[:, None], joints, float("nan"))[None], "cad60")[0]
-    depth = frame["depth"][0]
-    H, W = depth.shape
     placed = torch.isfinite(points).all(-1)
-    points = torch.where(placed[:, None], points, torch.zeros_like(points))
-    x = torch.floor(points[:, 0] + 0.5).long()
-    y = torch.floor(points[:, 1] + 0.5).long()
-    ok = placed & (x >= 0) & (x < W) & (y >= 0) & (y < H)
-    z = depth.to(torch.float64)[y.clamp(0, H - 1), x.clamp(0, W - 1)]
-    z = z[ok & (z > 0)]
+    safe = torch.where(placed[:, None], points, torch.zeros_like(points))
+    z = depth_at_points(safe, frame["depth"][0].to(torch.float64))
+    z = z[placed & (z > 0)]
     if z.numel() == 0:
         return float("nan")
     return side * float(z.quantile(BODY_DEPTH_QUANTILE)) / float(focal)

@@ -8,6 +8,7 @@ import torch
 from dpm4d_torch.inference.part_size import (
     BODY_DEPTH_QUANTILE,
     check_size_range,
+    depth_at_points,
     detection_part_size_mm,
     size_gate,
 )
@@ -49,6 +50,16 @@ def test_body_depth_is_the_far_quantile_of_the_readings(dtype):
     assert float(want) > 10 * float(z.median()) / 250.0
     assert torch.isnan(detection_part_size_mm(boxes, torch.zeros_like(depth), 250.0)).all()
     assert detection_part_size_mm(boxes[:0], depth, 250.0).shape == (0,)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_depth_at_points_rounds_half_up_and_reads_nothing_outside(dtype):
+    depth = torch.arange(1.0, 13.0, dtype=dtype).reshape(3, 4)  # (H, W) = (3, 4)
+    pts = torch.tensor([[0.0, 0.0], [1.5, 0.49], [3.4, 2.5], [-0.6, 1.0], [4.0, 1.0], [2.0, -0.51]], dtype=dtype)
+    got = depth_at_points(pts, depth)
+    assert got.dtype == dtype
+    assert got.tolist() == [1.0, 3.0, 0.0, 0.0, 0.0, 0.0]  # (2, 0); y 2.5 rounds to row 3: outside
+    assert depth_at_points(pts[None, :2], depth).tolist() == [[1.0, 3.0]]  # any leading shape
 
 
 def test_gate_keeps_the_band_and_unknown_sizes_and_falls_back_to_all():
