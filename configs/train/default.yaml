@@ -42,6 +42,10 @@ positives:
                        # person's parts have a whole person's size, as in the size band). placed, the default model,
                        # seeds 0-4: A held-out 86.2 -> 87.7, B held-out 78.3 -> 81.8 PCK@0.2; but B-trained models
                        # lost on B's test subject: 98.0 -> 93.3 (seed 0), 91.7 -> 49.3 (seed 1) (docs/results/crossdomain.md)
+  beyond_frame: zeros  # what a truncated person's crop holds beyond the frame: zeros (black, no depth: the frame's
+                       # edge is an edge in the crop), or padding (the colour repeated, and the feature cells beyond
+                       # the frame set to the pyramid's padding, 0 with the truncation channels 1, as a test image's
+                       # parts beyond its frame see them); a fixed HOG backbone only
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
     copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)

@@ -34,6 +34,8 @@ __all__ = [
     "overlap_masks",
     "background_boxes",
     "warp_crop",
+    "crop_inside",
+    "pad_beyond_frame",
     "occlude_lower_body",
     "DEFAULT_ANGLES",
 ]
@@ -335,6 +337,84 @@ def background_boxes(height: int, width: int, person_box: torch.Tensor | list[fl
     return out
 
 
+def _crop_grid(c64, cs, sn, factor, s_out, n, sub, h, w) -> torch.Tensor:
+    """``(1, n·sub, n·sub, 2)`` float64 ``grid_sample`` coordinates (align_corners) of the
+    crop's (sub)pixels in a ``h x w`` source, the mapping of :func:`warp_crop`."""
+    q = (torch.arange(n * sub, dtype=torch.float64) - (sub - 1) / 2) / sub
+    yy, xx = torch.meshgrid(q, q, indexing="ij")
+    u, v = (xx - (s_out - 1) / 2) / factor, (yy - (s_out - 1) / 2) / factor
+    sx = c64[0] + cs * u - sn * v
+    sy = c64[1] + sn * u + cs * v
+    return torch.stack([2 * sx / max(w - 1, 1) - 1, 2 * sy / max(h - 1, 1) - 1], dim=-1)[None]
+
+
+def crop_inside(
+    height: int, width: int, center: torch.Tensor, factor: float, out_size: int, angle: float = 0.0
+) -> torch.Tensor:
+    """``(1, S, S)`` float64 in [0, 1]: how much of each pixel of :func:`warp_crop`'s crop
+    (same ``center``, ``factor``, ``out_size``, ``angle``) shows the ``height x width`` frame:
+    1 inside it, 0 beyond it, between at its edge (bilinear, as the crop samples).
+
+    With ``outside="border"`` it marks the part of a truncated person's crop that the test
+    image does not have: there the feature pyramid has its padding
+    (:func:`pad_beyond_frame`)."""
+    check_positive(float(factor), "factor")
+    check_positive(out_size, "out_size")
+    c64 = torch.as_tensor(center, dtype=torch.float64).flatten().cpu()
+    t = math.radians(float(angle))
+    s_out = int(out_size)
+    sub = 2 if factor < 0.75 else 1
+    g = _crop_grid(c64, math.cos(t), math.sin(t), factor, s_out, s_out, sub, int(height), int(width))
+    ones = torch.ones((1, 1, int(height), int(width)), dtype=torch.float64)
+    m = F.grid_sample(ones, g, mode="bilinear", padding_mode="zeros", align_corners=True)
+    if sub > 1:
+        m = F.avg_pool2d(m, sub)
+    return m[0]
+
+
+def pad_beyond_frame(
+    levels: list[torch.Tensor], scales: torch.Tensor, padx: int, pady: int, inside: torch.Tensor,
+    truncation_channels: list[int], min_inside: float = 0.5,
+) -> list[torch.Tensor]:
+    """The cells of a crop's feature pyramid that lie beyond the source frame, made padding.
+
+    A truncated person's positive crop reaches beyond the frame, where a test image has none:
+    there the test pyramid holds its padding (0, the truncation channels 1; fmp-reference
+    "Feature pyramid"), so a part placed beyond the frame (``positives.keep_truncated``) should
+    see the same in training. Every cell less than ``min_inside`` of whose pixels show the
+    frame gets that vector.
+
+    Args:
+        levels: ``(B, C, h_l, w_l)`` padded levels of the crops (``FeaturePyramid.levels``).
+        scales: ``(L,)`` crop pixels per cell; padded cell ``x`` starts at pixel
+            ``(x - padx)·scales[l]`` (``features.pyramid``).
+        padx, pady: the pyramid's pads.
+        inside: ``(B, 1, S, S)`` the crops' :func:`crop_inside` maps.
+        truncation_channels: the backbone's truncation channels.
+        min_inside: the least fraction inside for a cell to keep its features.
+
+    Returns:
+        New level tensors (the inputs are not changed).
+    """
+    B, _, S, S2 = inside.shape
+    ii = F.pad(inside.to(torch.float64)[:, 0].cumsum(1).cumsum(2), (1, 0, 1, 0))  # (B, S+1, S2+1) integral image
+    out = []
+    for lv, sc in zip(levels, scales.tolist()):
+        h, w = lv.shape[-2:]
+        y0 = ((torch.arange(h, dtype=torch.float64) - pady) * sc).round().clamp(0, S).long()
+        y1 = ((torch.arange(h, dtype=torch.float64) - pady + 1) * sc).round().clamp(0, S).long()
+        x0 = ((torch.arange(w, dtype=torch.float64) - padx) * sc).round().clamp(0, S2).long()
+        x1 = ((torch.arange(w, dtype=torch.float64) - padx + 1) * sc).round().clamp(0, S2).long()
+        tot = (ii[:, y1][:, :, x1] - ii[:, y0][:, :, x1] - ii[:, y1][:, :, x0] + ii[:, y0][:, :, x0])
+        area = ((y1 - y0)[:, None] * (x1 - x0)[None, :]).to(torch.float64)
+        frac = torch.where(area > 0, tot / area.clamp_min(1), torch.zeros_like(tot))
+        beyond = (frac < min_inside).to(lv.device)[:, None]  # (B, 1, h, w)
+        pad_vec = torch.zeros((1, lv.shape[1], 1, 1), dtype=lv.dtype, device=lv.device)
+        pad_vec[:, truncation_channels] = 1
+        out.append(torch.where(beyond, pad_vec, lv))
+    return out
+
+
 def warp_crop(
     rgb: torch.Tensor,
     depth: torch.Tensor | None,
@@ -343,6 +423,7 @@ def warp_crop(
     factor: float,
     out_size: int,
     angle: float = 0.0,
+    outside: str = "zeros",
 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
     """A square, scale-normalised crop of one example, optionally rotated (one resampling).
 
@@ -368,10 +449,16 @@ def warp_crop(
         factor: output pixels per source pixel.
         out_size: side of the square output.
         angle: degrees.
+        outside: the colour beyond the frame: ``"zeros"`` (black, the default) or
+            ``"border"`` (the nearest frame pixel repeated, so the frame's edge draws no edge
+            in the crop; :func:`crop_inside` then says which pixels lie beyond it). Depth
+            is 0 (no reading) beyond the frame either way.
 
     Returns:
         ``(rgb (C, S, S), depth (1, S, S) | None, points (P, 2))``.
     """
+    if outside not in ("zeros", "border"):
+        raise ValueError(f"outside: expected 'zeros' or 'border', got {outside!r}")
     rgb = check_tensor(rgb, "rgb", ["C", "H", "W"])
     points = check_tensor(points, "points", ["P", 2], floating=True)
     if depth is not None:
@@ -386,16 +473,11 @@ def warp_crop(
     s_out = int(out_size)
 
     def grid(n: int, sub: int) -> torch.Tensor:
-        q = (torch.arange(n * sub, dtype=torch.float64) - (sub - 1) / 2) / sub
-        yy, xx = torch.meshgrid(q, q, indexing="ij")
-        u, v = (xx - (s_out - 1) / 2) / factor, (yy - (s_out - 1) / 2) / factor
-        sx = c64[0] + cs * u - sn * v
-        sy = c64[1] + sn * u + cs * v
-        g = torch.stack([2 * sx / max(w - 1, 1) - 1, 2 * sy / max(h - 1, 1) - 1], dim=-1)
-        return g[None].to(work).to(rgb.device)
+        return _crop_grid(c64, cs, sn, factor, s_out, n, sub, h, w).to(work).to(rgb.device)
 
     sub = 2 if factor < 0.75 else 1
-    im = F.grid_sample(rgb[None].to(work), grid(s_out, sub), mode="bilinear", padding_mode="zeros", align_corners=True)
+    im = F.grid_sample(rgb[None].to(work), grid(s_out, sub), mode="bilinear", padding_mode=outside,
+                       align_corners=True)
     if sub > 1:
         im = F.avg_pool2d(im, sub)
     im = im[0]

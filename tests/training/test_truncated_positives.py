@@ -116,3 +116,56 @@ def test_generated_rooms_are_the_generators_person_free_frames(tmp_path):
         dep = cv2.imread(str(tmp_path / "d" / "negatives" / f"Depth_{n}.png"), cv2.IMREAD_UNCHANGED)
         assert torch.equal(room["rgb"], torch.from_numpy(rgb).permute(2, 0, 1))
         assert torch.equal(room["depth"], torch.from_numpy(dep.astype(np.float32))[None])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_beyond_frame_padding_gives_a_crop_the_test_pyramids_cells(dtype):
+    """positives.beyond_frame=padding: a crop reaching 16 px beyond the frame's left edge
+    (factor 1, no rotation, cells aligned) has the test pyramid's padding vector in the cell
+    columns beyond the frame and, away from the edges, the frame's own level-0 cells."""
+    from dpm4d_torch.features.backbone import HogRGBDBackbone
+    from dpm4d_torch.features.pyramid import feature_pyramid
+    from dpm4d_torch.training.positives import crop_inside, pad_beyond_frame, warp_crop
+
+    g = torch.Generator().manual_seed(3)
+    H, W, S = 64, 80, 64
+    rgb = (torch.rand(3, H, W, generator=g, dtype=torch.float64) * 255).to(dtype)
+    depth = (2000 + 1000 * torch.rand(1, H, W, generator=g, dtype=torch.float64)).to(dtype)
+    centre = torch.tensor([31.5 - 16, 31.5], dtype=torch.float64)  # crop pixel q shows frame pixel q - (16, 0)
+    inside = crop_inside(H, W, centre, 1.0, S)
+    assert float(inside[..., :16].abs().max()) < 1e-9 and float(inside[..., 16:].min()) > 1 - 1e-9
+    bb = HogRGBDBackbone()
+    r, d, _ = warp_crop(rgb, depth, torch.zeros(1, 2, dtype=dtype), centre, 1.0, S, outside="border")
+    crop = feature_pyramid(bb, r[None], d[None], interval=5, pad=3)
+    test = feature_pyramid(bb, rgb[None], depth[None], interval=5, pad=3)
+    lv = pad_beyond_frame(crop.levels[:1], crop.scales[:1], crop.padx, crop.pady, inside[None], bb.truncation_channels)[0][0]
+    pad_vec = torch.zeros(lv.shape[0], dtype=dtype)
+    pad_vec[bb.truncation_channels] = 1
+    # padded cell x starts at crop pixel (x - 3) * 4: columns 4..6 show crop pixels 4..15 (the
+    # HOG's dropped border cell shows 0..3), column 7 the frame's first pixels
+    for x in range(4, 7):
+        assert torch.equal(lv[:, 4:-4, x], pad_vec[:, None].expand(-1, lv.shape[1] - 8))
+    assert not torch.equal(lv[:, 10, 7], pad_vec)
+    assert torch.equal(lv[:, :, 7:], crop.levels[0][0][:, :, 7:])  # inside the frame: untouched
+    # crop cell x is frame cell x - 4; 3 cells from every edge the neighbourhoods are the same pixels
+    a, b = lv[:, 7:-7, 11:-7], test.levels[0][0][:, 7:lv.shape[1] - 7, 7:lv.shape[2] - 11]
+    torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    # the default (zeros) leaves the frame's edge as an edge in the crop: not the test's cells
+    r0, d0, _ = warp_crop(rgb, depth, torch.zeros(1, 2, dtype=dtype), centre, 1.0, S)
+    zero = feature_pyramid(bb, r0[None], d0[None], interval=5, pad=3).levels[0][0]
+    assert not torch.equal(zero[:, 4:-4, 6], pad_vec[:, None].expand(-1, lv.shape[1] - 8))
+
+
+def test_beyond_frame_padding_marks_the_positives():
+    frame = _frame(-30.0)
+    import yaml
+
+    from dpm4d_torch.paths import CONFIG_DIR
+
+    tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
+    tc["positives"].update(angles=[], flip=False, beyond_frame="padding")
+    tc["positives"]["occluders"]["copies"] = 0.0
+    out = tr._positive_crops([frame], load_skeleton("dpm10"), tc, 5, 4, torch.float32)
+    assert out["inside"].shape == out["depth"].shape
+    assert float(out["inside"].min()) == 0.0 and float(out["inside"].max()) == 1.0  # the head's crop leaves the frame
+    assert _crops(frame, True)["inside"] is None  # zeros, the default: nothing to mark

@@ -5,7 +5,8 @@ from __future__ import annotations
 import torch
 
 from dpm4d_torch.training.run.settings import TrainSettings
-from dpm4d_torch.training.positives import box_size_from_joints, flip_example, occlude_lower_body, warp_crop
+from dpm4d_torch.training.positives import (box_size_from_joints, crop_inside, flip_example, occlude_lower_body,
+                                            warp_crop)
 from dpm4d_torch.config import resolve_path
 from dpm4d_torch.features.pyramid import feature_pyramid
 
@@ -39,7 +40,9 @@ def _placed_joints(f: dict) -> torch.Tensor:
 
 
 def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict, fs: int, sbin: int, dtype) -> dict:
-    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2).
+    """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2),
+    inside (N, 1, S, S) (the part of each crop showing its frame, ``positives.beyond_frame``
+    padding; else None).
 
     ``settings``: the training's (a ``train`` node is parsed: :meth:`TrainSettings.from_config`)."""
     ts = settings if isinstance(settings, TrainSettings) else TrainSettings.from_config(settings)
@@ -53,7 +56,9 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
     occ_p = oc.copies if oc is not None else 0.0
     occ_gen = torch.Generator().manual_seed(ts.seed + 17)
     truncated = pc.keep_truncated
-    rgbs, deps, pts, src = [], [], [], []
+    padding = pc.beyond_frame == "padding"
+    outside = "border" if padding else "zeros"
+    rgbs, deps, pts, src, ins = [], [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
         if int(vis.sum()) < 2:
@@ -69,11 +74,13 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
         for rgb, dep, p in variants:
             centre = (p.amin(0) + p.amax(0)) / 2
             for a in angles:
-                r, d, q = warp_crop(rgb, dep, p, centre, box_px / s, side, a)
+                r, d, q = warp_crop(rgb, dep, p, centre, box_px / s, side, a, outside=outside)
+                m = crop_inside(rgb.shape[-2], rgb.shape[-1], centre, box_px / s, side, a) if padding else None
                 rgbs.append(r)
                 deps.append(d)
                 pts.append(q)
                 src.append(f["index"])
+                ins.append(m)
                 # a copy with a box in front of the legs (positives.occluders)
                 if occ_p > 0 and float(torch.rand((), generator=occ_gen)) < occ_p:
                     ro, do = occlude_lower_body(r, d, q, occ_gen, oc.top, oc.margin)
@@ -81,10 +88,12 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
                     deps.append(do)
                     pts.append(q)
                     src.append(f["index"])
+                    ins.append(m)
     if not rgbs:
         raise ValueError("data: no training frame has at least 2 visible joints")
     return {"rgb": torch.stack(rgbs), "depth": torch.stack(deps).to(dtype), "points": torch.stack(pts),
-            "box": box_px, "cell": sbin * k0, "source": torch.tensor(src, dtype=torch.int64)}
+            "box": box_px, "cell": sbin * k0, "source": torch.tensor(src, dtype=torch.int64),
+            "inside": torch.stack(ins).to(torch.float32) if padding else None}
 
 
 def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interval: int, pad: int, dtype, device):

@@ -27,7 +27,7 @@ from dpm4d_torch.training.latent_svm import (
     sgd_round,
 )
 from dpm4d_torch.training.negatives import HardNegativeCache
-from dpm4d_torch.training.positives import background_boxes, part_boxes
+from dpm4d_torch.training.positives import background_boxes, pad_beyond_frame, part_boxes
 from dpm4d_torch.training.structured import PoseConstraints, pair_hinge
 from dpm4d_torch.training.run.config import STATE_FILE, _DTYPES, _atomic_text, _instantiate, _merge_settings
 from dpm4d_torch.training.run.frames import (
@@ -106,6 +106,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # a learned backbone (ConvBackbone) is trained end to end: no feature caches, examples
         # are (image, level, cells, types) re-scored through the backbone at every step
         self.learned = any(p.requires_grad for p in self.backbone.parameters())
+        if self.learned and ts.positives.beyond_frame == "padding":
+            raise ValueError("train.positives.beyond_frame: padding needs a fixed feature backbone (the positives' "
+                             "pyramids are masked once); a learned one (features=conv) takes zeros")
         self.sbin = int(self.backbone.sbin)
         torch.manual_seed(self.seed)
         # data, and the data.mix_with sets whose training frames (and person-free frames) join it
@@ -136,6 +139,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         mine = torch.tensor(D.shard(self.num_pos_all, self.ctx), dtype=torch.int64)
         self.all_points = pos["points"]
         self.pos_rgb, self.pos_depth = pos["rgb"][mine], pos["depth"][mine]
+        self.pos_inside = None if pos["inside"] is None else pos["inside"][mine]
         self.pos_points = pos["points"][mine]
         self.pos_index = mine
         self.box_px, self.cell_px = pos["box"], pos["cell"]
@@ -229,7 +233,11 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             if not keep:
                 keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
             a, b = keep[0], keep[-1] + 1
-            sub = SimpleNamespace(levels=pyr.levels[a:b], scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
+            levels = pyr.levels[a:b]
+            if self.pos_inside is not None:  # positives.beyond_frame=padding: as a test image's padding
+                levels = pad_beyond_frame(levels, pyr.scales[a:b], pyr.padx, pyr.pady, self.pos_inside[sl],
+                                          self.backbone.truncation_channels)
+            sub = SimpleNamespace(levels=levels, scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
             if pc.cache_pyramids and not self.learned:
                 cache[s] = sub
             yield sl, sub
