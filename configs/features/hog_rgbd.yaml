@@ -6,4 +6,4 @@ depth_scale: 0.25     # grey levels per mm for depth gradients (a 1 m step ~ a f
 fill_iterations: 4    # rounds of normalised-convolution hole filling before the gradients
 fill_radius: 2        # half-size of the fill window (pixels)
 missing_channel: false # true: channel 63 = fraction of each cell with no depth (outside the MSER foreground, big holes);
-                       # measured worse on the synthetic test subject (docs/results/training.md)
+                       # measured worse, also with the current defaults (seeds 0, 1 on every domain: docs/results/crossdomain.md)
