@@ -337,39 +337,19 @@ def background_boxes(height: int, width: int, person_box: torch.Tensor | list[fl
     return out
 
 
-def _crop_grid(c64, cs, sn, factor, s_out, n, sub, h, w) -> torch.Tensor:
-    """``(1, n·sub, n·sub, 2)`` float64 ``grid_sample`` coordinates (align_corners) of the
-    crop's (sub)pixels in a ``h x w`` source, the mapping of :func:`warp_crop`."""
-    q = (torch.arange(n * sub, dtype=torch.float64) - (sub - 1) / 2) / sub
-    yy, xx = torch.meshgrid(q, q, indexing="ij")
-    u, v = (xx - (s_out - 1) / 2) / factor, (yy - (s_out - 1) / 2) / factor
-    sx = c64[0] + cs * u - sn * v
-    sy = c64[1] + sn * u + cs * v
-    return torch.stack([2 * sx / max(w - 1, 1) - 1, 2 * sy / max(h - 1, 1) - 1], dim=-1)[None]
-
-
 def crop_inside(
     height: int, width: int, center: torch.Tensor, factor: float, out_size: int, angle: float = 0.0
 ) -> torch.Tensor:
     """``(1, S, S)`` float64 in [0, 1]: how much of each pixel of :func:`warp_crop`'s crop
     (same ``center``, ``factor``, ``out_size``, ``angle``) shows the ``height x width`` frame:
-    1 inside it, 0 beyond it, between at its edge (bilinear, as the crop samples).
+    1 inside it, 0 beyond it, between at its edge: :func:`warp_crop` of an image of ones, so
+    the sampling is the crop's own.
 
-    With ``outside="border"`` it marks the part of a truncated person's crop that the test
+    With ``warp_crop(..., outside="border")`` it marks the part of a truncated person's crop that the test
     image does not have: there the feature pyramid has its padding
     (:func:`pad_beyond_frame`)."""
-    check_positive(float(factor), "factor")
-    check_positive(out_size, "out_size")
-    c64 = torch.as_tensor(center, dtype=torch.float64).flatten().cpu()
-    t = math.radians(float(angle))
-    s_out = int(out_size)
-    sub = 2 if factor < 0.75 else 1
-    g = _crop_grid(c64, math.cos(t), math.sin(t), factor, s_out, s_out, sub, int(height), int(width))
-    ones = torch.ones((1, 1, int(height), int(width)), dtype=torch.float64)
-    m = F.grid_sample(ones, g, mode="bilinear", padding_mode="zeros", align_corners=True)
-    if sub > 1:
-        m = F.avg_pool2d(m, sub)
-    return m[0]
+    ones = torch.ones((1, int(height), int(width)), dtype=torch.float64)
+    return warp_crop(ones, None, torch.zeros(1, 2, dtype=torch.float64), center, factor, out_size, angle)[0]
 
 
 def pad_beyond_frame(
@@ -473,7 +453,13 @@ def warp_crop(
     s_out = int(out_size)
 
     def grid(n: int, sub: int) -> torch.Tensor:
-        return _crop_grid(c64, cs, sn, factor, s_out, n, sub, h, w).to(work).to(rgb.device)
+        q = (torch.arange(n * sub, dtype=torch.float64) - (sub - 1) / 2) / sub
+        yy, xx = torch.meshgrid(q, q, indexing="ij")
+        u, v = (xx - (s_out - 1) / 2) / factor, (yy - (s_out - 1) / 2) / factor
+        sx = c64[0] + cs * u - sn * v
+        sy = c64[1] + sn * u + cs * v
+        g = torch.stack([2 * sx / max(w - 1, 1) - 1, 2 * sy / max(h - 1, 1) - 1], dim=-1)
+        return g[None].to(work).to(rgb.device)
 
     sub = 2 if factor < 0.75 else 1
     im = F.grid_sample(rgb[None].to(work), grid(s_out, sub), mode="bilinear", padding_mode=outside,
