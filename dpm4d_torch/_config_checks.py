@@ -258,6 +258,7 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     ev = _mapping(c.get("eval"), "eval")
     setting_number(ev.get("thresh"), "eval.thresh", optional=True)
     setting_number(ev.get("depth_support"), "eval.depth_support", low=0, high=1, optional=True)
+    setting_number(ev.get("parts_on_depth"), "eval.parts_on_depth", low=0, high=4, optional=True)
     if ev.get("part_size", "auto") != "auto":
         try:
             check_size_range(ev.get("part_size"), "eval.part_size")

@@ -43,6 +43,7 @@ from dpm4d_torch.inference.detect import detect_pyramid, RawDetections
 from dpm4d_torch.inference.distance_transform import window_radii
 from dpm4d_torch.inference.nms import nms as _nms
 from dpm4d_torch.inference.part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
+from dpm4d_torch.inference.parts_on_depth import parts_on_depth_masks
 from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = [
@@ -413,6 +414,13 @@ class DPMPoseEstimator(nn.Module):
             (:func:`dpm4d_torch.inference.part_size.detection_part_size_mm`; all of them where
             none does). ``train.part_size`` measures it on the training labels; ``None``: off
             (the reference). Not the paper's.
+        parts_on_depth: RGB-D models: > 0 places every part, inside the max-sum inference, only
+            where a depth reading lies within this fraction of its box side of the box centre, or
+            beyond the image (:func:`dpm4d_torch.inference.parts_on_depth.parts_on_depth_masks`);
+            a hand drawn to a poster on the segmented-away wall moves back onto the person.
+            0: off (the reference). Not the paper's.
+        parts_on_depth_parts: the names of the parts it constrains (the skeleton's), or
+            ``None``: all.
     """
 
     def __init__(
@@ -427,6 +435,8 @@ class DPMPoseEstimator(nn.Module):
         depth_support: float = 0.0,
         centre_offsets: torch.Tensor | None = None,
         part_size_range: tuple[float, float] | None = None,
+        parts_on_depth: float = 0.0,
+        parts_on_depth_parts: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         if int(backbone.channels) != mixture.channels:
@@ -447,6 +457,8 @@ class DPMPoseEstimator(nn.Module):
             raise ValueError(f"depth_support: expected a fraction in [0, 1], got {depth_support!r}")
         self.centre_offsets = centre_offsets
         self.part_size_range = part_size_range
+        self.parts_on_depth = parts_on_depth
+        self.parts_on_depth_parts = parts_on_depth_parts
 
     @property
     def part_size_range(self) -> tuple[float, float] | None:
@@ -484,6 +496,37 @@ class DPMPoseEstimator(nn.Module):
         return pts + off[parts, types.long().to(bx.device)] * side
 
     @property
+    def parts_on_depth(self) -> float:
+        """Radius (fraction of the part box side) of the parts-on-depth constraint; 0: off."""
+        return self._parts_on_depth
+
+    @parts_on_depth.setter
+    def parts_on_depth(self, value: float) -> None:
+        v = float(value)
+        if not 0.0 <= v <= 4.0:
+            raise ValueError(f"parts_on_depth: expected a fraction of the part box side in [0, 4] (0: off), got {value!r}")
+        self._parts_on_depth = v
+
+    @property
+    def parts_on_depth_parts(self) -> tuple[str, ...] | None:
+        """The part names :attr:`parts_on_depth` constrains (``None``: all)."""
+        return self._pod_parts
+
+    @parts_on_depth_parts.setter
+    def parts_on_depth_parts(self, value: Sequence[str] | None) -> None:
+        if value is None:
+            self._pod_parts, self._pod_mask = None, None
+            return
+        if isinstance(value, str) or not all(isinstance(n, str) for n in value):
+            raise ValueError(f"parts_on_depth_parts: expected a list of part names, got {value!r}")
+        names = list(getattr(self.skeleton, "part_names", None) or [])
+        unknown = [n for n in value if n not in names]
+        if unknown or not value:
+            raise ValueError(f"parts_on_depth_parts: {unknown or 'an empty list'} not among the skeleton's parts {names}")
+        self._pod_parts = tuple(value)
+        self._pod_mask = torch.tensor([n in value for n in names], dtype=torch.bool)
+
+    @property
     def uses_depth(self) -> bool:
         """Whether :meth:`detect` needs a depth map (RGB-D backbone)."""
         return bool(getattr(self.backbone, "uses_depth", False))
@@ -511,6 +554,11 @@ class DPMPoseEstimator(nn.Module):
         with torch.no_grad():
             pyr = self.pyramid(rgb, depth)
             mix = self.mixture
+            if self._parts_on_depth > 0 and depth is not None and self.uses_depth:
+                on_depth = parts_on_depth_masks(
+                    depth, pyr.scales, [tuple(lv.shape[-2:]) for lv in pyr.levels], pyr.padx, pyr.pady,
+                    mix.filter_size, mix.num_parts, self._parts_on_depth, self._pod_mask)
+                allowed = on_depth if allowed is None else [a & m.to(a.device) for a, m in zip(allowed, on_depth)]
             return detect_pyramid(
                 mix, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
                 radius=self.radius, allowed=allowed, drop_single_level=drop_single_level,

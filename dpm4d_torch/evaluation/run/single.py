@@ -101,6 +101,13 @@ def evaluate_config(
         estimator.eval()
     if ev.get("depth_support") is not None and hasattr(estimator, "depth_support"):
         estimator.depth_support = setting_number(ev["depth_support"], "eval.depth_support", low=0, high=1)
+    if ev.get("parts_on_depth") is not None and hasattr(estimator, "parts_on_depth"):
+        estimator.parts_on_depth = setting_number(ev["parts_on_depth"], "eval.parts_on_depth", low=0, high=4)
+    if ev.get("parts_on_depth_parts") is not None and hasattr(estimator, "parts_on_depth_parts"):
+        try:
+            estimator.parts_on_depth_parts = list(ev["parts_on_depth_parts"])
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"eval.{e}" if str(e).startswith("parts_on_depth_parts") else f"eval.parts_on_depth_parts: {e}") from None
     if hasattr(estimator, "part_size_range"):
         ps = ev.get("part_size", "auto")
         if ps != "auto":
