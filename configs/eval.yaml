@@ -30,9 +30,11 @@ eval:
   thresh: null           # detection threshold on the score of eq. 2; null: the model's own
   depth_support: 0.5     # RGB-D models: keep a detection only where this fraction of its parts has depth at
                          # its centre (after MSER: on the foreground); 0: off, null: the model's own (not the paper's)
-  parts_on_depth: 0       # RGB-D models: > 0 places each part only where a reading (after MSER: the foreground) lies
-                         # within this fraction of its box side of its box centre, or beyond the image; 0: off
-  parts_on_depth_parts: null  # the skeleton's part names it constrains; null: all
+  parts_on_depth: 0.1     # RGB-D models: the parts of parts_on_depth_joints are placed only where a reading (after MSER:
+                         # the foreground) lies within this fraction of their box side of their box centre, or beyond the
+                         # image (a hand drawn to a poster on the segmented-away wall moves back onto the person); 0: off
+                         # (the reference; Tables 1-3 were measured without it). docs/results/crossdomain.md
+  parts_on_depth_joints: [LEFT_HAND, RIGHT_HAND]  # the CAD-60 joints whose parts it constrains; null: every part
   part_size: auto        # RGB-D models: keep a detection only where its part box side at the depth under its parts
                          # lies in this band (mm; dpm4d_torch.inference.part_size); auto: the model's own (train.part_size),
                          # null: off, [low, high]: that band (not the paper's)

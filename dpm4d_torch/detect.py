@@ -51,7 +51,9 @@ from dpm4d_torch._validation import (
     setting_number,
 )
 from dpm4d_torch.io import atomic_write_bytes, dumps_json
+from dpm4d_torch.inference.parts_on_depth import PARTS_ON_DEPTH, PARTS_ON_DEPTH_JOINTS
 from dpm4d_torch.model.loading import load_estimator
+from dpm4d_torch.model.skeleton import load_joint_set
 from dpm4d_torch.allocator import retain_freed_memory
 from dpm4d_torch.inference import kernels
 
@@ -275,6 +277,12 @@ def _check_args(args) -> dict:
     thresh = setting_number(args.thresh, "--thresh", optional=True)
     device = resolve_device(getattr(args, "device", "cpu"), "--device")
     support = setting_number(getattr(args, "depth_support", 0.5), "--depth-support", low=0, high=1)
+    on_depth = setting_number(getattr(args, "parts_on_depth", PARTS_ON_DEPTH), "--parts-on-depth", low=0, high=4)
+    on_depth_joints = [j for j in str(getattr(args, "parts_on_depth_joints", ",".join(PARTS_ON_DEPTH_JOINTS))).split(",") if j]
+    known = load_joint_set("cad60").names
+    if not on_depth_joints or any(j not in known for j in on_depth_joints):
+        raise ConfigError(f"--parts-on-depth-joints: expected comma-separated CAD-60 joints {list(known)}, "
+                          f"got {getattr(args, 'parts_on_depth_joints', '')!r}")
     max_pixels = setting_int(getattr(args, "max_pixels", DEFAULT_MAX_PIXELS), "--max-pixels", minimum=1)
     focal = setting_number(getattr(args, "focal", None), "--focal", low=0, low_open=True, optional=True)
     if focal is not None and not args.depth:
@@ -312,7 +320,8 @@ def _check_args(args) -> dict:
     for d in args.depth or []:
         if not Path(d).is_file():
             raise ValueError(f"--depth: no such file: {d}")
-    return {"thresh": thresh, "device": device, "depth_support": support, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
+    return {"thresh": thresh, "device": device, "depth_support": support, "parts_on_depth": on_depth,
+            "parts_on_depth_joints": on_depth_joints, "max_pixels": max_pixels, "scale": scale, "out": out_path, "overlay": overlay,
             "names": names, "focal": focal}
 
 
@@ -341,6 +350,13 @@ def run(args) -> dict:
     device = checked["device"]
     est = est.to(device=device, dtype=dtype)
     est.depth_support = checked["depth_support"]
+    if est.uses_depth:
+        est.parts_on_depth = checked["parts_on_depth"]
+        parts = est.skeleton.parts_for_joints(checked["parts_on_depth_joints"])
+        if parts:
+            est.parts_on_depth_parts = parts
+        else:
+            est.parts_on_depth = 0.0  # no part of this skeleton maps to those joints
     if est.uses_depth and not args.depth:
         raise ValueError("--depth: this model uses depth (RGB-D); give one depth image per image (millimetres, "
                          "registered to the image)")
@@ -433,6 +449,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--depth-support", type=float, default=0.5, metavar="F",
                     help="RGB-D models: keep a detection only where this fraction of its parts has a depth reading "
                          "at its centre (default 0.5; 0: off)")
+    ap.add_argument("--parts-on-depth", type=float, default=PARTS_ON_DEPTH, metavar="F",
+                    help="RGB-D models: place the parts of --parts-on-depth-joints only where a depth reading lies "
+                         f"within F x their box side of their box centre, or beyond the image (default {PARTS_ON_DEPTH}; 0: off)")
+    ap.add_argument("--parts-on-depth-joints", default=",".join(PARTS_ON_DEPTH_JOINTS), metavar="J,J",
+                    help=f"CAD-60 joints whose parts --parts-on-depth constrains (default {','.join(PARTS_ON_DEPTH_JOINTS)})")
     ap.add_argument("--focal", type=float, default=None, metavar="PX",
                     help="RGB-D models: the camera's focal length in pixels (fy); with it a model trained with "
                          "train.part_size keeps only poses of a person's size at the depth under their parts")

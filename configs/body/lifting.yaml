@@ -2,7 +2,9 @@
 # dpm4d_torch.kinematics.lifting.load_lifting_settings() and used by make_lifter() (the
 # evaluation pipeline's lifter). Field meanings: lifting.LiftingSettings. Units: mm, pixels, rad.
 # The values equal LiftingSettings' defaults except scale_to_torso (one body config for
-# subjects of any size, so the link lengths follow each frame's torso).
+# subjects of any size, so the link lengths follow each frame's torso) and near_window /
+# near_band (the nearest-surface hand hypothesis, chosen with eval.parts_on_depth on a tuning
+# draw of the generator: docs/results/crossdomain.md).
 window: 5                 # robust depth window (px, odd)
 band: 150.0               # near-mode band (mm)
 near_quantile: 0.1
@@ -72,8 +74,9 @@ mid_2d_fallback: none     # 2-D elbow/knee of a limb not inferred: NaN; detected
 collision_weight: 1.0     # arm spheres inside the torso's: cost per 50 mm of penetration
 collision_margin: 20.0    # mm of tolerated overlap (soft tissue)
 self_occlusion: false
-near_window: 0            # 21: a second hand hypothesis at the nearest surface (px window)
-near_band: 60.0
+near_window: 31           # a second hand hypothesis at the nearest surface (px window; 0: off). With the hands on the
+near_band: 15.0           # depth (eval.parts_on_depth 0.1), on the tuning draw (5 models): PCK@0.2 85.0 -> 85.4,
+                          # PCK@0.1 71.4 -> 73.8, elbows 154 -> 132 mm, wrists 191 -> 148 mm
 near_feet: false
 # Temporal smoothing of the elbow/knee choice over a video (LiftingSettings.temporal_*): acts
 # only where the frames come with video keys in time order (evaluation.run.evaluate passes

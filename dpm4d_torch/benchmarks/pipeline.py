@@ -47,6 +47,7 @@ from dpm4d_torch.benchmarks._timing import (
 from dpm4d_torch.data import synthetic as S
 from dpm4d_torch.evaluation.run import build_lifter
 from dpm4d_torch.inference import native
+from dpm4d_torch.inference.parts_on_depth import PARTS_ON_DEPTH, PARTS_ON_DEPTH_JOINTS
 from dpm4d_torch.model.dpm import build_estimator
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.pipeline import estimate_poses
@@ -114,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--breakdown", action="store_true", help="also time MSER, detect and lifting alone")
     ap.add_argument("--kernel", choices=KERNELS, default="native", help=KERNEL_HELP)
     ap.add_argument("--device", default="cpu", help=DEVICE_HELP)
+    ap.add_argument("--parts-on-depth", type=float, default=PARTS_ON_DEPTH, metavar="F",
+                    help=f"the RGB-D model's hands on the depth (eval.parts_on_depth; default {PARTS_ON_DEPTH}, 0: off)")
     ap.add_argument("--checkpoints", nargs=2, metavar=("RGB26", "RGBD10"), default=None,
                     help="trained models to time instead of the random ones: the 26-part RGB model (model.pt or a "
                          "pose-release .mat) and the 10-part RGB-D model.pt")
@@ -148,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             est = trained[i].to(device=device, dtype=dtype)
             thr = float(est.mixture.thresh)
+        if rgbd:  # as eval.py: the hands on the depth
+            est.parts_on_depth = args.parts_on_depth
+            est.parts_on_depth_parts = est.skeleton.parts_for_joints(PARTS_ON_DEPTH_JOINTS)
         lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
 
         def step(est=est, segmenter=segmenter, lifter=lifter):
@@ -182,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
           f"kernel threads {native.num_threads()}, "
           f"median of {args.repeats} ({models}), message-passing loops: {kernel}")
     for (name, n, thr, lifted, stages), t in zip(rows, medians):
-        extra = "" if name.startswith("26") else f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}"
+        extra = "" if name.startswith("26") else (f", MSER yes, 3-D + IK {'yes' if lifted else 'no'}, "
+                                                  f"parts on depth {args.parts_on_depth:g}")
         print(f"  {name:14s} {t:8.4f} s/frame  ({n} detections after NMS, thresh {thr:.3f}{extra})")
         if stages:
             print("  " + " " * 14 + "  stages (medians): " + ", ".join(f"{k} {v:.4f} s" for k, v in stages.items()))

@@ -20,7 +20,14 @@ import torch
 
 from dpm4d_torch._validation import check_depth, check_tensor
 
-__all__ = ["parts_on_depth_masks"]
+__all__ = ["parts_on_depth_masks", "PARTS_ON_DEPTH", "PARTS_ON_DEPTH_JOINTS"]
+
+#: The default radius (fraction of the part box side) of ``dpm4d-detect`` and ``eval.parts_on_depth``
+#: (``configs/eval.yaml`` holds the same value), and the CAD-60 joints whose parts it constrains:
+#: the hands. Chosen on a tuning draw of the generator (``docs/results/crossdomain.md``); on every
+#: part it loses more at the hips and feet (legs behind a segmented-away counter) than it gains.
+PARTS_ON_DEPTH = 0.1
+PARTS_ON_DEPTH_JOINTS = ("LEFT_HAND", "RIGHT_HAND")
 
 
 def _window_bounds(centre: torch.Tensor, r: float, size: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -29,7 +29,7 @@ from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import torch
 import yaml
@@ -198,6 +198,17 @@ class Skeleton:
             return self.part_names.index(part)
         except ValueError:
             raise ValueError(f"skeleton {self.name!r}: unknown part {part!r}; parts: {self.part_names}") from None
+
+    def parts_for_joints(self, joints: Sequence[str], target: str = "cad60") -> tuple[str, ...]:
+        """The names of the parts that ``to_joints[target]`` maps to any of the dataset joints
+        ``joints`` (e.g. ``["LEFT_HAND", "RIGHT_HAND"]`` -> dpm10's hands, dpm14's wrists), in
+        part order. ``ValueError`` naming an unknown joint or target."""
+        if target not in self.to_joints:
+            raise ValueError(f"skeleton {self.name!r}: no joint mapping to {target!r}; known: {sorted(self.to_joints)}")
+        js = load_joint_set(target)
+        rows = [js.index(j) for j in joints]
+        w = self.to_joints[target][rows]
+        return tuple(n for k, n in enumerate(self.part_names) if bool((w[:, k] != 0).any()))
 
     def part_points(self, joints: torch.Tensor, source: str = "cad60") -> torch.Tensor:
         """Part points from dataset joints; see :func:`part_points`."""

@@ -94,8 +94,9 @@ def test_score_recomputes_metrics_json(tiny_synthetic, tmp_path, skeleton, dtype
         r = recs[k]
         assert [d["score"] for d in r["detections"]] == [1.0, 0.25] and r["score"] == 1.0
         assert r["joints_2d"] == r["detections"][0]["joints_2d"]
-        # the box is the union of the part boxes (part points +- 8 px)
-        parts = torch.tensor([p for p in r["joints_2d"] if p is not None])
+        # the box is the union of the part boxes (part points +- 8 px); the hands aside: the
+        # lifting's nearest-surface hypothesis (near_window) may move a reported hand off its box
+        parts = torch.tensor([p for n, p in zip(NAMES, r["joints_2d"]) if p is not None and not n.endswith("_HAND")])
         assert r["box"][0] <= float(parts[:, 0].min()) - 8 + 1e-3 and r["box"][3] >= float(parts[:, 1].max()) + 8 - 1e-3
         assert r["joints_3d"] is not None and len(r["joints_3d"]) == 15
         for j, (p2, p3, why) in enumerate(zip(r["joints_2d"], r["joints_3d"], r["reasons"])):

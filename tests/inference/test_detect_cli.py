@@ -166,3 +166,41 @@ class TestDevice:
             assert x["types"] == y["types"] and x["level"] == y["level"]
             assert np.allclose(x["boxes"], y["boxes"], rtol=0, atol=1e-9)
             assert abs(x["score"] - y["score"]) < 1e-9
+
+
+def test_parts_on_depth_keeps_the_hands_on_the_depth(tmp_path, pose_release, capsys):
+    """An RGB-D model's hands (the default --parts-on-depth-joints) lie on the depth map's
+    readings or beyond the image; --parts-on-depth 0 gives the unconstrained poses back."""
+    from dpm4d_torch.model.checkpoint import save_checkpoint
+    from dpm4d_torch.model.dpm import build_estimator
+
+    img = pose_release / "v1.4" / "images" / "im0111.jpg"
+    d = np.zeros((167, 145), np.uint16)
+    d[30:140, 50:100] = 2000  # a person-sized blob, the rest no reading
+    depth = tmp_path / "d.png"
+    cv2.imwrite(str(depth), d)
+    est = build_estimator("dpm10", num_types=2, features="hog_rgbd")
+    ck = tmp_path / "m.pt"
+    save_checkpoint(ck, est)
+    args = [str(ck), str(img), "--depth", str(depth), "--thresh=-1e9", "--depth-support", "0"]
+
+    def hands_off(out):  # hand parts whose box centre is in the image but has no reading within 0.1 x side
+        n = 0
+        for det in json.loads(out.read_text())["images"][0]["detections"]:
+            for k in (4, 5):  # dpm10's left_hand, right_hand
+                x1, y1, x2, y2 = det["boxes"][k]
+                cx, cy, r = (x1 + x2) / 2, (y1 + y2) / 2, 0.1 * (x2 - x1 + 1)
+                if 0 <= cx <= 144 and 0 <= cy <= 166:
+                    u0, u1 = max(0, int(np.ceil(cx - r))), min(144, int(np.floor(cx + r)))
+                    v0, v1 = max(0, int(np.ceil(cy - r))), min(166, int(np.floor(cy + r)))
+                    n += not (d[v0:v1 + 1, u0:u1 + 1] > 0).any()
+        return n
+
+    assert main([*args, "--out", str(tmp_path / "on.json")]) == 0
+    assert main([*args, "--parts-on-depth", "0", "--out", str(tmp_path / "off.json")]) == 0
+    assert hands_off(tmp_path / "on.json") == 0
+    assert hands_off(tmp_path / "off.json") > 0
+    assert main([*args, "--parts-on-depth-joints", "LEFT_WRIST", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--parts-on-depth-joints" in capsys.readouterr().err
+    assert main([*args, "--parts-on-depth", "-1", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--parts-on-depth" in capsys.readouterr().err

@@ -126,3 +126,14 @@ def test_part_names_are_checked():
         est.parts_on_depth_parts = "left_hand"
     est.parts_on_depth_parts = None
     assert est.parts_on_depth_parts is None
+
+
+def test_parts_named_by_their_joints():
+    from dpm4d_torch.model.skeleton import load_skeleton
+
+    hands = ["LEFT_HAND", "RIGHT_HAND"]
+    assert load_skeleton("dpm10").parts_for_joints(hands) == ("left_hand", "right_hand")
+    assert set(load_skeleton("dpm14").parts_for_joints(hands)) == {"left_wrist", "right_wrist"}
+    assert load_skeleton("dpm10").parts_for_joints(["LEFT_ELBOW"]) == ()  # from kinematics, no part
+    with pytest.raises(ValueError, match="LEFT_WRIST"):
+        load_skeleton("dpm10").parts_for_joints(["LEFT_WRIST"])

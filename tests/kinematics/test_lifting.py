@@ -539,7 +539,9 @@ def test_lifting_settings_file(tmp_path):
     st = load_lifting_settings()
     defaults = LiftingSettings()
     diff = {f.name for f in dataclasses.fields(st) if getattr(st, f.name) != getattr(defaults, f.name)}
-    assert diff == {"scale_to_torso"}  # the file documents the code's defaults
+    # the file documents the code's defaults, but for the pipeline's: a body of any size, and
+    # the nearest-surface hand hypothesis (chosen with eval.parts_on_depth)
+    assert diff == {"scale_to_torso", "near_window", "near_band"}
     assert make_lifter().settings == st
     bad = tmp_path / "bad.yaml"
     bad.write_text("window: 5\nno_such: 1\n")
