@@ -5,7 +5,8 @@
   :mod:`.message_passing` — messages up the tree, deepest level first; :mod:`.detect` —
   root scores, backtracking and part boxes; :mod:`.nms` — non-maximum suppression
   (:func:`dpm4d_torch.inference.nms.nms`); :mod:`.kernels` — the fused loops' switch;
-  :mod:`.part_size` — a detection's part box side in mm through the depth (the size gate).
+  :mod:`.part_size` — a detection's part box side in mm through the depth (the size gate);
+  :mod:`.parts_on_depth` — the cells where a part may lie on the segmented depth.
 
 ``distance_transform`` and ``nms`` name submodules here; their functions are
 ``inference.distance_transform.distance_transform`` and ``inference.nms.nms``.
@@ -24,6 +25,7 @@ from .message_passing import child_cells, MessageTrace, pass_messages, repass_me
 from .detect import backtrack, detect_pyramid, pack_masks, part_boxes, part_responses, RawDetections
 from .nms import part_overlaps, VARIANT_CAPS
 from .part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
+from .parts_on_depth import parts_on_depth_masks, PARTS_ON_DEPTH, PARTS_ON_DEPTH_JOINTS
 from .kernels import best_child, compiled_enabled, use_compiled, warm_up, window_max, window_size
 
 __all__ = [
@@ -57,4 +59,7 @@ __all__ = [
     "detection_part_size_mm",
     "check_size_range",
     "size_gate",
+    "parts_on_depth_masks",
+    "PARTS_ON_DEPTH",
+    "PARTS_ON_DEPTH_JOINTS",
 ]
