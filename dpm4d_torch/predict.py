@@ -403,6 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mm per stored depth unit (default: 1 for 16-bit, 20000/255 for 8-bit)")
     ap.add_argument("--thresh", type=float, default=None, help="detection threshold (default: the model's)")
     ap.add_argument("--no-segmentation", action="store_true", help="skip MSER on the depth")
+    ap.add_argument("--parts-on-depth", type=float, default=None, metavar="F",
+                    help="RGB-D models: place the hands only where a depth reading lies within F x their box side "
+                         "of their box centre, or beyond the image (default: eval.parts_on_depth of configs/eval.yaml; 0: off)")
     ap.add_argument("--lift-candidates", type=int, default=1, help="detections per frame lifted to 3-D (default 1)")
     ap.add_argument("--batch-size", type=int, default=4, help="frames per detector call (default 4)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
@@ -446,6 +449,9 @@ def _check_args(args: argparse.Namespace) -> torch.device:
         raise ValueError(f"--batch-size: expected at least 1, got {args.batch_size}")
     if args.lift_candidates < 1:
         raise ValueError(f"--lift-candidates: expected at least 1, got {args.lift_candidates}")
+    pod = getattr(args, "parts_on_depth", None)
+    if pod is not None and not (math.isfinite(pod) and 0 <= pod <= 4):
+        raise ValueError(f"--parts-on-depth: expected a fraction of the part box side in [0, 4] (0: off), got {pod}")
     return device
 
 
@@ -491,6 +497,16 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     cfg = {"segmentation": seg_cfg, "kinematics": eval_defaults.get("kinematics") or {}}
     segmenter = build_segmenter(cfg, rig) if with_depth else None
     lifter = build_lifter(cfg, skeleton) if with_depth else None
+    if uses_depth and with_depth:  # as eval.py: the hands on the depth
+        ev = eval_defaults.get("eval") or {}
+        pod = getattr(args, "parts_on_depth", None)
+        est.parts_on_depth = float(ev.get("parts_on_depth") or 0.0) if pod is None else pod
+        joints = ev.get("parts_on_depth_joints")
+        parts = skeleton.parts_for_joints(joints) if joints else None
+        if joints and not parts:
+            est.parts_on_depth = 0.0  # no part of this skeleton maps to those joints
+        elif parts:
+            est.parts_on_depth_parts = parts
     logger.info("predicting %d frames with %s (%s, skeleton %s)", len(frames), info["checkpoint"], info["kind"],
                 skeleton.name)
     t0 = time.perf_counter()

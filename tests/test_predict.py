@@ -165,6 +165,23 @@ def test_cli_refuses_bad_input_before_work(small_cad60, random_model, tmp_path, 
     lst.write_text(f"{small_cad60}/data4/0000000004/RGB_1.png {small_cad60}/data4/0000000004/Depth_1.png\n")
     refused([random_model, "--pairs", lst, "--out", out], "80x60", "--camera")
     refused([random_model, "--cad60", small_cad60, "--out", out, "--depth-scale", "-1"], "--depth-scale")
+    refused([random_model, "--cad60", small_cad60, "--out", out, "--parts-on-depth", "-1"], "--parts-on-depth")
+
+
+@pytest.mark.parametrize("flag,want", [([], 0.1), (["--parts-on-depth", "0"], 0.0), (["--parts-on-depth", "0.3"], 0.3)])
+def test_hands_on_the_depth_as_eval(small_cad60, random_model, tmp_path, monkeypatch, flag, want):
+    """An RGB-D model predicts with eval.yaml's hands on the depth unless --parts-on-depth says otherwise."""
+    seen = {}
+    real = PR.predict_frames
+
+    def spy(est, *a, **k):
+        seen["pod"], seen["parts"] = est.parts_on_depth, est.parts_on_depth_parts
+        return real(est, *a, **k)
+
+    monkeypatch.setattr(PR, "predict_frames", spy)
+    out = tmp_path / "p.jsonl"
+    assert PR.main([str(random_model), "--cad60", str(small_cad60), "--out", str(out), "--thresh=-1e9", "--quiet", *flag]) == 0
+    assert seen == {"pod": want, "parts": ("left_hand", "right_hand")}
 
 
 def test_rgb_model_on_images(pose_release, tmp_path):
