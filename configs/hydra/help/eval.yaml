@@ -17,7 +17,7 @@ template: |-
   folder per row and the table over the rows, training the rows' models it does not find.
 
   Config groups (GROUP=OPTION; the default first):
-    data          synthetic, synthetic_b, synthetic_heldout, synthetic_b_heldout, cad60, coco_keypoints, mpii: the test set
+    data          synthetic, synthetic_b, synthetic_heldout, synthetic_b_heldout, synthetic_tune, cad60, coco_keypoints, mpii: the test set
     segmentation  mser: MSER depth segmentation at test time (segmentation.test=false: off)
     experiment    table1, table2, table3, timing, crossdomain, demo (+experiment=NAME): the paper's
                   tables, the timing of section 3.3, the cross-domain benchmark, the small demo

@@ -17,7 +17,7 @@ template: |-
   Config groups (GROUP=OPTION; the default first):
     model         dpm10_rgbd, dpm14_rgb, dpm26_rgb: the part tree (10 parts RGB-D: the paper's; 26: PARSE)
     features      hog_rgbd, hog, hog_learned, conv: the backbone (default: the model's own)
-    data          synthetic, synthetic_b, cad60, coco_keypoints, mpii (not synthetic_heldout, synthetic_b_heldout; test sets): the training set
+    data          synthetic, synthetic_b, cad60, coco_keypoints, mpii (not synthetic_heldout, synthetic_b_heldout, synthetic_tune; test sets): the training set
     segmentation  mser: MSER depth segmentation (segmentation.train=false: off in training)
     train         default, reference: the training settings (reference: the published recipe)
 
