@@ -38,7 +38,8 @@ from dpm4d_torch._train_settings import (  # noqa: F401  (the frame counts and t
 from dpm4d_torch.config import load_data_config, resolve_path
 from dpm4d_torch.data import synthetic as S
 from dpm4d_torch.inference.part_size import check_size_range
-from dpm4d_torch.model.skeleton import load_joint_set, load_skeleton
+from dpm4d_torch.joints import CAD60_JOINT_NAMES
+from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = ["check_train_config", "check_eval_config", "check_mixed_data", "check_resume", "check_model_file", "RESUME_IGNORED"]
 
@@ -261,9 +262,8 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     setting_number(ev.get("parts_on_depth"), "eval.parts_on_depth", low=0, high=4, optional=True)
     pj = ev.get("parts_on_depth_joints")
     if pj is not None:
-        known = load_joint_set("cad60").names
-        if isinstance(pj, str) or not isinstance(pj, (list, tuple)) or not pj or any(j not in known for j in pj):
-            raise ConfigError(f"eval.parts_on_depth_joints: expected null or a non-empty list of CAD-60 joints {list(known)}, got {pj!r}")
+        if isinstance(pj, str) or not isinstance(pj, (list, tuple)) or not pj or any(j not in CAD60_JOINT_NAMES for j in pj):
+            raise ConfigError(f"eval.parts_on_depth_joints: expected null or a non-empty list of CAD-60 joints {list(CAD60_JOINT_NAMES)}, got {pj!r}")
     if ev.get("part_size", "auto") != "auto":
         try:
             check_size_range(ev.get("part_size"), "eval.part_size")

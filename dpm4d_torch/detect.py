@@ -52,8 +52,8 @@ from dpm4d_torch._validation import (
 )
 from dpm4d_torch.io import atomic_write_bytes, dumps_json
 from dpm4d_torch.inference.parts_on_depth import PARTS_ON_DEPTH, PARTS_ON_DEPTH_JOINTS
+from dpm4d_torch.joints import CAD60_JOINT_NAMES
 from dpm4d_torch.model.loading import load_estimator
-from dpm4d_torch.model.skeleton import load_joint_set
 from dpm4d_torch.allocator import retain_freed_memory
 from dpm4d_torch.inference import kernels
 
@@ -279,9 +279,8 @@ def _check_args(args) -> dict:
     support = setting_number(getattr(args, "depth_support", 0.5), "--depth-support", low=0, high=1)
     on_depth = setting_number(getattr(args, "parts_on_depth", PARTS_ON_DEPTH), "--parts-on-depth", low=0, high=4)
     on_depth_joints = [j for j in str(getattr(args, "parts_on_depth_joints", ",".join(PARTS_ON_DEPTH_JOINTS))).split(",") if j]
-    known = load_joint_set("cad60").names
-    if not on_depth_joints or any(j not in known for j in on_depth_joints):
-        raise ConfigError(f"--parts-on-depth-joints: expected comma-separated CAD-60 joints {list(known)}, "
+    if not on_depth_joints or any(j not in CAD60_JOINT_NAMES for j in on_depth_joints):
+        raise ConfigError(f"--parts-on-depth-joints: expected comma-separated CAD-60 joints {list(CAD60_JOINT_NAMES)}, "
                           f"got {getattr(args, 'parts_on_depth_joints', '')!r}")
     max_pixels = setting_int(getattr(args, "max_pixels", DEFAULT_MAX_PIXELS), "--max-pixels", minimum=1)
     focal = setting_number(getattr(args, "focal", None), "--focal", low=0, low_open=True, optional=True)
@@ -350,13 +349,8 @@ def run(args) -> dict:
     device = checked["device"]
     est = est.to(device=device, dtype=dtype)
     est.depth_support = checked["depth_support"]
-    if est.uses_depth:
-        est.parts_on_depth = checked["parts_on_depth"]
-        parts = est.skeleton.parts_for_joints(checked["parts_on_depth_joints"])
-        if parts:
-            est.parts_on_depth_parts = parts
-        else:
-            est.parts_on_depth = 0.0  # no part of this skeleton maps to those joints
+    if est.uses_depth:  # off where no part of the skeleton maps to those joints
+        est.set_parts_on_depth(checked["parts_on_depth"], checked["parts_on_depth_joints"])
     if est.uses_depth and not args.depth:
         raise ValueError("--depth: this model uses depth (RGB-D); give one depth image per image (millimetres, "
                          "registered to the image)")

@@ -500,13 +500,8 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
     if uses_depth and with_depth:  # as eval.py: the hands on the depth
         ev = eval_defaults.get("eval") or {}
         pod = getattr(args, "parts_on_depth", None)
-        est.parts_on_depth = float(ev.get("parts_on_depth") or 0.0) if pod is None else pod
-        joints = ev.get("parts_on_depth_joints")
-        parts = skeleton.parts_for_joints(joints) if joints else None
-        if joints and not parts:
-            est.parts_on_depth = 0.0  # no part of this skeleton maps to those joints
-        elif parts:
-            est.parts_on_depth_parts = parts
+        est.set_parts_on_depth(float(ev.get("parts_on_depth") or 0.0) if pod is None else pod,
+                               ev.get("parts_on_depth_joints") or None)
     logger.info("predicting %d frames with %s (%s, skeleton %s)", len(frames), info["checkpoint"], info["kind"],
                 skeleton.name)
     t0 = time.perf_counter()

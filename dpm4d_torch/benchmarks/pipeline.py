@@ -152,8 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             est = trained[i].to(device=device, dtype=dtype)
             thr = float(est.mixture.thresh)
         if rgbd:  # as eval.py: the hands on the depth
-            est.parts_on_depth = args.parts_on_depth
-            est.parts_on_depth_parts = est.skeleton.parts_for_joints(PARTS_ON_DEPTH_JOINTS)
+            est.set_parts_on_depth(args.parts_on_depth, PARTS_ON_DEPTH_JOINTS)
         lifter = build_lifter({"kinematics": {"body": "default"}}, est.skeleton) if rgbd else None
 
         def step(est=est, segmenter=segmenter, lifter=lifter):

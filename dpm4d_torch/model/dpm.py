@@ -526,6 +526,21 @@ class DPMPoseEstimator(nn.Module):
         self._pod_parts = tuple(value)
         self._pod_mask = torch.tensor([n in value for n in names], dtype=torch.bool)
 
+    def set_parts_on_depth(self, radius: float, joints: Sequence[str] | None) -> tuple[str, ...] | None:
+        """Set :attr:`parts_on_depth` to ``radius`` on the parts that the skeleton maps to the CAD-60
+        ``joints`` (:meth:`Skeleton.parts_for_joints`; ``None``: every part). Returns those parts:
+        ``()`` where none maps, and then the constraint is off."""
+        self.parts_on_depth = radius
+        if joints is None:
+            self.parts_on_depth_parts = None
+            return None
+        parts = self.skeleton.parts_for_joints(list(joints))
+        if parts:
+            self.parts_on_depth_parts = parts
+        else:
+            self.parts_on_depth = 0.0
+        return parts
+
     @property
     def uses_depth(self) -> bool:
         """Whether :meth:`detect` needs a depth map (RGB-D backbone)."""

@@ -137,3 +137,15 @@ def test_parts_named_by_their_joints():
     assert load_skeleton("dpm10").parts_for_joints(["LEFT_ELBOW"]) == ()  # from kinematics, no part
     with pytest.raises(ValueError, match="LEFT_WRIST"):
         load_skeleton("dpm10").parts_for_joints(["LEFT_WRIST"])
+
+
+def test_set_parts_on_depth_by_joints():
+    est = build_estimator("dpm10", features="hog_rgbd")
+    assert est.set_parts_on_depth(0.2, ["LEFT_HAND", "RIGHT_HAND"]) == ("left_hand", "right_hand")
+    assert est.parts_on_depth == 0.2 and est.parts_on_depth_parts == ("left_hand", "right_hand")
+    assert est.set_parts_on_depth(0.3, ["LEFT_ELBOW"]) == ()  # from kinematics: no part, so off
+    assert est.parts_on_depth == 0.0
+    assert est.set_parts_on_depth(0.1, None) is None
+    assert est.parts_on_depth == 0.1 and est.parts_on_depth_parts is None
+    with pytest.raises(ValueError, match="LEFT_WRIST"):
+        est.set_parts_on_depth(0.1, ["LEFT_WRIST"])

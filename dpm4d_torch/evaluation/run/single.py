@@ -104,16 +104,15 @@ def evaluate_config(
     if ev.get("parts_on_depth") is not None and hasattr(estimator, "parts_on_depth"):
         estimator.parts_on_depth = setting_number(ev["parts_on_depth"], "eval.parts_on_depth", low=0, high=4)
     joints = ev.get("parts_on_depth_joints")
-    if joints is not None and getattr(estimator, "uses_depth", False) and hasattr(estimator, "parts_on_depth_parts"):
+    if joints is not None and getattr(estimator, "uses_depth", False) and hasattr(estimator, "set_parts_on_depth"):
         if isinstance(joints, str) or not all(isinstance(j, str) for j in joints):
             raise ValueError(f"eval.parts_on_depth_joints: expected a list of CAD-60 joint names, got {joints!r}")
         try:
-            parts = estimator.skeleton.parts_for_joints(list(joints))
+            parts = estimator.set_parts_on_depth(estimator.parts_on_depth, list(joints))
         except ValueError as e:
             raise ValueError(f"eval.parts_on_depth_joints: {e}") from None
         if not parts:
             raise ValueError(f"eval.parts_on_depth_joints: no part of skeleton {estimator.skeleton.name!r} maps to {list(joints)}")
-        estimator.parts_on_depth_parts = parts
     if hasattr(estimator, "part_size_range"):
         ps = ev.get("part_size", "auto")
         if ps != "auto":
