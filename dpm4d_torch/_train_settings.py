@@ -272,7 +272,7 @@ class PositivesSettings:
             flip=setting_bool(n["flip"], f"{key}.flip"),
             keep_truncated=setting_bool(n["keep_truncated"], f"{key}.keep_truncated"),
             size_from=setting_choice(n["size_from"], f"{key}.size_from", ("visible", "placed")),
-            beyond_frame=setting_choice(n["beyond_frame"], f"{key}.beyond_frame", ("zeros", "padding")),
+            beyond_frame=setting_choice(n["beyond_frame"], f"{key}.beyond_frame", ("zeros", "padding", "blank")),
             angles=_numbers(n["angles"], f"{key}.angles"),
             occluders=OccluderSettings.from_config(n["occluders"], f"{key}.occluders"),
             iou=setting_number(n["iou"], f"{key}.iou", low=0, high=1, high_open=True),

@@ -354,7 +354,7 @@ def crop_inside(
 
 def pad_beyond_frame(
     levels: list[torch.Tensor], scales: torch.Tensor, padx: int, pady: int, inside: torch.Tensor,
-    truncation_channels: list[int], min_inside: float = 0.5,
+    truncation_channels: list[int], min_inside: float = 0.5, fill: str = "padding",
 ) -> list[torch.Tensor]:
     """The cells of a crop's feature pyramid that lie beyond the source frame, made padding.
 
@@ -372,6 +372,9 @@ def pad_beyond_frame(
         inside: ``(B, 1, S, S)`` the crops' :func:`crop_inside` maps.
         truncation_channels: the backbone's truncation channels.
         min_inside: the least fraction inside for a cell to keep its features.
+        fill: ``"padding"`` (that vector) or ``"zeros"`` (``positives.beyond_frame=blank``: the
+            computed cells beyond the frame become 0, no feature and no truncation, so a part
+            placed there learns nothing of its appearance; the pyramid's own padding stays).
 
     Returns:
         New level tensors (the inputs are not changed).
@@ -390,7 +393,10 @@ def pad_beyond_frame(
         frac = torch.where(area > 0, tot / area.clamp_min(1), torch.zeros_like(tot))
         beyond = (frac < min_inside).to(lv.device)[:, None]  # (B, 1, h, w)
         pad_vec = torch.zeros((1, lv.shape[1], 1, 1), dtype=lv.dtype, device=lv.device)
-        pad_vec[:, truncation_channels] = 1
+        if fill == "zeros":
+            beyond = beyond & (lv[:, truncation_channels] == 0).all(1, keepdim=True)  # not the pyramid's padding
+        else:
+            pad_vec[:, truncation_channels] = 1
         out.append(torch.where(beyond, pad_vec, lv))
     return out
 

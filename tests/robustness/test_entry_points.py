@@ -141,7 +141,7 @@ def test_more_bad_settings_named(tmp_path):
         (tr, "train.negatives.select", "hard", "train.negatives.select: expected one of 'hardest', 'spread', 'mixed'"),
         (tr, "train.positives.occluders.copies", 1.5, "train.positives.occluders.copies: expected a finite number >= 0"),
         (tr, "train.positives.size_from", "all", "train.positives.size_from: expected one of 'visible', 'placed', got 'all'"),
-        (tr, "train.positives.beyond_frame", "black", "train.positives.beyond_frame: expected one of 'zeros', 'padding', got 'black'"),
+        (tr, "train.positives.beyond_frame", "black", "train.positives.beyond_frame: expected one of 'zeros', 'padding', 'blank', got 'black'"),
         (tr, "train.part_size", "yes", "train.part_size: expected true or false"),
         (ev, "eval.part_size", [0, 1], "eval.part_size: expected 0 < low < high (mm), got [0.0, 1.0] (or auto"),
         (tr, "model.num_types", 0, "model.num_types: expected an integer >= 1, got 0"),

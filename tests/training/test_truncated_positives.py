@@ -154,16 +154,24 @@ def test_beyond_frame_padding_gives_a_crop_the_test_pyramids_cells(dtype):
     r0, d0, _ = warp_crop(rgb, depth, torch.zeros(1, 2, dtype=dtype), centre, 1.0, S)
     zero = feature_pyramid(bb, r0[None], d0[None], interval=5, pad=3).levels[0][0]
     assert not torch.equal(zero[:, 4:-4, 6], pad_vec[:, None].expand(-1, lv.shape[1] - 8))
+    # blank: the computed cells beyond the frame 0 (no truncation either), the rest as computed
+    bl = pad_beyond_frame(crop.levels[:1], crop.scales[:1], crop.padx, crop.pady, inside[None],
+                          bb.truncation_channels, fill="zeros")[0][0]
+    assert torch.equal(bl[:, 4:-4, 4:7], torch.zeros_like(bl[:, 4:-4, 4:7]))
+    keep = torch.ones(bl.shape[1:], dtype=torch.bool)
+    keep[4:-4, 4:7] = False
+    assert torch.equal(bl[:, keep], crop.levels[0][0][:, keep])  # the pyramid's padding and the frame untouched
 
 
-def test_beyond_frame_padding_marks_the_positives():
+@pytest.mark.parametrize("mode", ["padding", "blank"])
+def test_beyond_frame_padding_marks_the_positives(mode):
     frame = _frame(-30.0)
     import yaml
 
     from dpm4d_torch.paths import CONFIG_DIR
 
     tc = yaml.safe_load((CONFIG_DIR / "train" / "default.yaml").read_text())
-    tc["positives"].update(angles=[], flip=False, beyond_frame="padding")
+    tc["positives"].update(angles=[], flip=False, beyond_frame=mode)
     tc["positives"]["occluders"]["copies"] = 0.0
     out = tr._positive_crops([frame], load_skeleton("dpm10"), tc, 5, 4, torch.float32)
     assert out["inside"].shape == out["depth"].shape

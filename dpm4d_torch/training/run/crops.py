@@ -42,7 +42,7 @@ def _placed_joints(f: dict) -> torch.Tensor:
 def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict, fs: int, sbin: int, dtype) -> dict:
     """Warped, augmented positives: rgb (N, 3, S, S) uint8, depth (N, 1, S, S), points (N, P, 2),
     inside (N, 1, S, S) (the part of each crop showing its frame, ``positives.beyond_frame``
-    padding; else None).
+    padding or blank; else None).
 
     ``settings``: the training's (a ``train`` node is parsed: :meth:`TrainSettings.from_config`)."""
     ts = settings if isinstance(settings, TrainSettings) else TrainSettings.from_config(settings)
@@ -56,7 +56,7 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
     occ_p = oc.copies if oc is not None else 0.0
     occ_gen = torch.Generator().manual_seed(ts.seed + 17)
     truncated = pc.keep_truncated
-    padding = pc.beyond_frame == "padding"
+    padding = pc.beyond_frame in ("padding", "blank")
     outside = "border" if padding else "zeros"
     rgbs, deps, pts, src, ins = [], [], [], [], []
     for f in frames:

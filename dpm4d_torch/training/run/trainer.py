@@ -106,9 +106,9 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # a learned backbone (ConvBackbone) is trained end to end: no feature caches, examples
         # are (image, level, cells, types) re-scored through the backbone at every step
         self.learned = any(p.requires_grad for p in self.backbone.parameters())
-        if self.learned and ts.positives.beyond_frame == "padding":
-            raise ValueError("train.positives.beyond_frame: padding needs a fixed feature backbone (the positives' "
-                             "pyramids are masked once); a learned one (features=conv) takes zeros")
+        if self.learned and ts.positives.beyond_frame in ("padding", "blank"):
+            raise ValueError(f"train.positives.beyond_frame: {ts.positives.beyond_frame} needs a fixed feature "
+                             "backbone (the positives' pyramids are masked once); a learned one (features=conv) takes zeros")
         self.sbin = int(self.backbone.sbin)
         torch.manual_seed(self.seed)
         # data, and the data.mix_with sets whose training frames (and person-free frames) join it
@@ -234,9 +234,10 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
                 keep = [int(torch.argmin((torch.log(win) - math.log(self.box_px)).abs()))]
             a, b = keep[0], keep[-1] + 1
             levels = pyr.levels[a:b]
-            if self.pos_inside is not None:  # positives.beyond_frame=padding: as a test image's padding
+            if self.pos_inside is not None:  # positives.beyond_frame=padding (a test image's padding) or blank (0)
+                fill = "padding" if pc.beyond_frame == "padding" else "zeros"
                 levels = pad_beyond_frame(levels, pyr.scales[a:b], pyr.padx, pyr.pady, self.pos_inside[sl],
-                                          self.backbone.truncation_channels)
+                                          self.backbone.truncation_channels, fill=fill)
             sub = SimpleNamespace(levels=levels, scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
             if pc.cache_pyramids and not self.learned:
                 cache[s] = sub
