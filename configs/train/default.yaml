@@ -48,7 +48,8 @@ positives:
                        # parts beyond its frame see them); a fixed HOG backbone only. With size_from=placed, padding
                        # ended the B-trained seed-1 collapse (49.3 -> 93.7) but stayed below visible on the held-out
                        # sets; with visible it lost there for A- and B-trained seeds 0, 1 (docs/results/crossdomain.md);
-                       # blank: the colour repeated, those cells 0 (the truncation channels too): no appearance there
+                       # blank: the colour repeated, those cells 0 (the truncation channels too): no appearance there;
+                       # with placed, B-trained seeds 0 / 1 still fell to 68.3 / 61.1 on B held-out (visible: 75.8-78.3)
   angles: [-7.5, 7.5]  # rotations (degrees) besides 0 (the reference also uses +-15)
   occluders:           # copies of positives with a box in front of the lower body (training.positives.occlude_lower_body):
     copies: 0.3        #   fraction of the positives copied so (0: off, the reference; train=reference)
