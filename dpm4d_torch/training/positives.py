@@ -372,13 +372,15 @@ def pad_beyond_frame(
         inside: ``(B, 1, S, S)`` the crops' :func:`crop_inside` maps.
         truncation_channels: the backbone's truncation channels.
         min_inside: the least fraction inside for a cell to keep its features.
-        fill: ``"padding"`` (that vector) or ``"zeros"`` (``positives.beyond_frame=blank``: the
+        fill: ``positives.beyond_frame``: ``"padding"`` (that vector) or ``"blank"`` (the
             computed cells beyond the frame become 0, no feature and no truncation, so a part
             placed there learns nothing of its appearance; the pyramid's own padding stays).
 
     Returns:
         New level tensors (the inputs are not changed).
     """
+    if fill not in ("padding", "blank"):
+        raise ValueError(f"fill: expected 'padding' or 'blank', got {fill!r}")
     B, _, S, S2 = inside.shape
     ii = F.pad(inside.to(torch.float64)[:, 0].cumsum(1).cumsum(2), (1, 0, 1, 0))  # (B, S+1, S2+1) integral image
     out = []
@@ -393,7 +395,7 @@ def pad_beyond_frame(
         frac = torch.where(area > 0, tot / area.clamp_min(1), torch.zeros_like(tot))
         beyond = (frac < min_inside).to(lv.device)[:, None]  # (B, 1, h, w)
         pad_vec = torch.zeros((1, lv.shape[1], 1, 1), dtype=lv.dtype, device=lv.device)
-        if fill == "zeros":
+        if fill == "blank":
             beyond = beyond & (lv[:, truncation_channels] == 0).all(1, keepdim=True)  # not the pyramid's padding
         else:
             pad_vec[:, truncation_channels] = 1

@@ -156,7 +156,7 @@ def test_beyond_frame_padding_gives_a_crop_the_test_pyramids_cells(dtype):
     assert not torch.equal(zero[:, 4:-4, 6], pad_vec[:, None].expand(-1, lv.shape[1] - 8))
     # blank: the computed cells beyond the frame 0 (no truncation either), the rest as computed
     bl = pad_beyond_frame(crop.levels[:1], crop.scales[:1], crop.padx, crop.pady, inside[None],
-                          bb.truncation_channels, fill="zeros")[0][0]
+                          bb.truncation_channels, fill="blank")[0][0]
     assert torch.equal(bl[:, 4:-4, 4:7], torch.zeros_like(bl[:, 4:-4, 4:7]))
     keep = torch.ones(bl.shape[1:], dtype=torch.bool)
     keep[4:-4, 4:7] = False

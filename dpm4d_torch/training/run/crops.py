@@ -56,8 +56,8 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
     occ_p = oc.copies if oc is not None else 0.0
     occ_gen = torch.Generator().manual_seed(ts.seed + 17)
     truncated = pc.keep_truncated
-    padding = pc.beyond_frame in ("padding", "blank")
-    outside = "border" if padding else "zeros"
+    masked = pc.beyond_frame != "zeros"  # padding / blank: the frame's edge colour repeated, the inside map kept
+    outside = "border" if masked else "zeros"
     rgbs, deps, pts, src, ins = [], [], [], [], []
     for f in frames:
         vis = f["visible"] & torch.isfinite(f["joints"]).all(-1)
@@ -75,7 +75,7 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
             centre = (p.amin(0) + p.amax(0)) / 2
             for a in angles:
                 r, d, q = warp_crop(rgb, dep, p, centre, box_px / s, side, a, outside=outside)
-                m = crop_inside(rgb.shape[-2], rgb.shape[-1], centre, box_px / s, side, a) if padding else None
+                m = crop_inside(rgb.shape[-2], rgb.shape[-1], centre, box_px / s, side, a) if masked else None
                 rgbs.append(r)
                 deps.append(d)
                 pts.append(q)
@@ -93,7 +93,7 @@ def _positive_crops(frames: list[dict], skeleton, settings: TrainSettings | dict
         raise ValueError("data: no training frame has at least 2 visible joints")
     return {"rgb": torch.stack(rgbs), "depth": torch.stack(deps).to(dtype), "points": torch.stack(pts),
             "box": box_px, "cell": sbin * k0, "source": torch.tensor(src, dtype=torch.int64),
-            "inside": torch.stack(ins).to(torch.float32) if padding else None}
+            "inside": torch.stack(ins).to(torch.float32) if masked else None}
 
 
 def _pyramid(backbone, rgb_u8: torch.Tensor, depth: torch.Tensor | None, interval: int, pad: int, dtype, device):

@@ -106,7 +106,7 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
         # a learned backbone (ConvBackbone) is trained end to end: no feature caches, examples
         # are (image, level, cells, types) re-scored through the backbone at every step
         self.learned = any(p.requires_grad for p in self.backbone.parameters())
-        if self.learned and ts.positives.beyond_frame in ("padding", "blank"):
+        if self.learned and ts.positives.beyond_frame != "zeros":
             raise ValueError(f"train.positives.beyond_frame: {ts.positives.beyond_frame} needs a fixed feature "
                              "backbone (the positives' pyramids are masked once); a learned one (features=conv) takes zeros")
         self.sbin = int(self.backbone.sbin)
@@ -235,9 +235,8 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             a, b = keep[0], keep[-1] + 1
             levels = pyr.levels[a:b]
             if self.pos_inside is not None:  # positives.beyond_frame=padding (a test image's padding) or blank (0)
-                fill = "padding" if pc.beyond_frame == "padding" else "zeros"
                 levels = pad_beyond_frame(levels, pyr.scales[a:b], pyr.padx, pyr.pady, self.pos_inside[sl],
-                                          self.backbone.truncation_channels, fill=fill)
+                                          self.backbone.truncation_channels, fill=pc.beyond_frame)
             sub = SimpleNamespace(levels=levels, scales=pyr.scales[a:b], padx=pyr.padx, pady=pyr.pady, first=a)
             if pc.cache_pyramids and not self.learned:
                 cache[s] = sub
