@@ -50,7 +50,7 @@ KERNELS: dict[str, tuple[str, ...]] = {
 
 #: The instruction-set levels a wheel ships per machine, best first: ``(level, compiler flags,
 #: CPU flags of /proc/cpuinfo it needs)``. Three x86-64 micro-architecture levels (psABI): v4
-#: AVX-512 (the window kernel's 64-byte blocks are single instructions only there), v3 AVX2,
+#: AVX-512, v3 AVX2 (the window kernel takes each level's own vector width),
 #: the baseline SSE2 (v2 gained little over it: ``python -m dpm4d_torch.bench kernels``);
 #: ``-mtune=generic``, as a wheel runs anywhere. Other machines get one library with the
 #: compiler's defaults.

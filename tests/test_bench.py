@@ -62,3 +62,33 @@ def test_segmentation_compares_a_changed_setting_in_the_same_run(capsys):
         with pytest.raises(SystemExit) as e:
             segmentation.main(args + ["--compare", bad])
         assert e.value.code == 2 and said in capsys.readouterr().err
+
+
+def test_kernels_times_another_build_beside_the_others(capsys):
+    """--library NAME=PATH: a further build of one kernel, timed in the same run and checked
+    for the same answers (here the native build once more, under another name)."""
+    from dpm4d_torch import _c_kernels as ck
+    from dpm4d_torch.benchmarks import kernels
+
+    try:
+        lib = ck.native_library("window_dt", ck.sources("window_dt"))
+    except (RuntimeError, OSError) as e:
+        pytest.skip(f"no C compiler here ({e})")
+    assert kernels.main(["--kernels", "window_dt", "--repeats", "1", "--library", f"again={lib}"]) == 0
+    out = capsys.readouterr().out
+    assert "window_dt (answers bit-identical across builds)" in out
+    assert "again      wall" in out and "x native" in out
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["--library", "no_equals_sign"], "--library: names a build of one kernel"),
+    (["--kernels", "window_dt", "--library", "no_equals_sign"], "--library: expected NAME=PATH, got 'no_equals_sign'"),
+    (["--kernels", "window_dt", "--library", "old=/no/such/lib.so"], "--library old=/no/such/lib.so: not a loadable build"),
+])
+def test_kernels_refuses_a_bad_library_before_work(capsys, argv, said):
+    from dpm4d_torch.benchmarks import kernels
+
+    with pytest.raises(SystemExit) as e:
+        kernels.main(argv)
+    captured = capsys.readouterr()
+    assert e.value.code == 2 and said in captured.err and "medians" not in captured.out

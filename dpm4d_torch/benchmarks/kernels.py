@@ -7,7 +7,10 @@ speed affects all builds alike):
 - ``native``: the first-use ``-march=native`` build in the cache (compiled first where a
   compiler exists);
 - ``x86-64-v4`` ... ``x86-64`` (or ``generic``): a wheel's prebuilt libraries beside the
-  sources (``setup.py``'s ``build_ext``) that this CPU runs.
+  sources (``setup.py``'s ``build_ext``) that this CPU runs;
+- ``--library NAME=PATH`` (repeatable, one ``--kernels`` stem): another build of the same
+  kernel, e.g. an earlier source's library left in the cache, timed beside these (the
+  before and after of a kernel change in one run).
 
 Workloads, float32, one thread: ``hog_native`` the RGB-D HOG pyramid of a 320x240 frame
 (``features/native``: resampling, gradients, votes, normalisation); ``window_dt`` message
@@ -117,13 +120,35 @@ def _same(a, b) -> bool:
     return len(fa) == len(fb) and all(x.shape == y.shape and torch.equal(x, y) for x, y in zip(fa, fb))
 
 
+def _extra_libraries(specs: list[str], kernels: str, error: Callable[[str], None]) -> list[tuple[str, str]]:
+    """``--library NAME=PATH`` values as ``(name, path)``, each loaded once to check it before
+    any work (``error``: the parser's, exit status 2)."""
+    if specs and kernels not in WORKLOADS:
+        error(f"--library: names a build of one kernel, so --kernels must be one of {', '.join(WORKLOADS)}; "
+              f"got {kernels!r}")
+    out = []
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            error(f"--library: expected NAME=PATH, got {spec!r}")
+        try:
+            _module(kernels)._declare(ctypes.CDLL(path))
+        except (OSError, AttributeError) as e:
+            error(f"--library {spec}: not a loadable build of {kernels} ({type(e).__name__}: {str(e).splitlines()[0]})")
+        out.append((name, path))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dpm4d_torch.bench kernels", description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=15, help="timed calls per build (after one warm-up call each)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--kernels", default=",".join(WORKLOADS), help="comma-separated kernel stems")
     ap.add_argument("--no-native", action="store_true", help="time the prebuilt libraries only")
+    ap.add_argument("--library", action="append", default=[], metavar="NAME=PATH",
+                    help="another build of the one kernel of --kernels to time beside the others (repeatable)")
     args = ap.parse_args(argv)
+    extra = _extra_libraries(args.library, args.kernels, ap.error)
     torch.set_num_threads(args.threads)
     print(f"kernels: medians of {args.repeats} calls per build, builds taking turns; threads {args.threads}; "
           f"CPU levels {', '.join(_c_kernels.cpu_levels())} (machine shared: figures as measured)")
@@ -131,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         if stem not in WORKLOADS:
             raise SystemExit(f"--kernels: unknown kernel {stem!r}; known: {', '.join(WORKLOADS)}")
         mod = _module(stem)
-        found = builds(stem, with_native=not args.no_native)
+        found = builds(stem, with_native=not args.no_native) + extra
         if not found:
             print(f"{stem}: no build of this kernel here")
             continue

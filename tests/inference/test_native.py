@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import ctypes
 import warnings
 
 import pytest
 import torch
 
+from dpm4d_torch import _c_kernels as ck
 from dpm4d_torch.inference import native
 from dpm4d_torch.inference.distance_transform import (
     DTStats,
@@ -282,3 +284,47 @@ def test_kernel_threads_apart_from_torch(kernel, monkeypatch):
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="threads"):
             native.set_num_threads(bad)
+
+
+@pytest.fixture(params=["native"] + [n for n, _, _ in ck.wheel_levels()])
+def level_build(request, kernel, monkeypatch, tmp_path):
+    """The window kernel compiled for one instruction-set level (the ``-march=native`` build
+    and every wheel level this CPU runs: each has its own vector width), installed as the
+    module's library."""
+    name = request.param
+    if name != "native" and name not in ck.cpu_levels():
+        pytest.skip(f"this CPU does not run {name}")
+    flags = ck.NATIVE_ARCH if name == "native" else {n: f for n, f, _ in ck.wheel_levels()}[name]
+    path = tmp_path / f"window_dt_{name}.so"
+    ck.compile_library(ck.sources("window_dt")[0], path, [flags], 0o755)
+    lib = ctypes.CDLL(str(path))
+    native._declare(lib)
+    monkeypatch.setitem(native._state, "lib", lib)
+    return name
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_every_level_build_equals_tensor_code(level_build, monkeypatch, dtype):
+    """The kernel's blocks are the CPU's vector width (64, 32 or 16 bytes): each build gives
+    the tensor code's values, column maxima and best child types bit for bit (exact ties and
+    -inf among the candidates; the best child type is the first of tied ones)."""
+    from dpm4d_torch.inference import kernels
+
+    s, w, off, cv, source = _case(dtype)
+    s[2, :, :] = torch.randint(-2, 2, s.shape[1:], generator=torch.Generator().manual_seed(4)).to(dtype)
+    source[5:7] = 2
+    w[5] = 0.0  # no spring on small integers: every output a tie of many candidates
+    for radius in (1, (7, 8)):
+        (v1, c1, st1), (v2, c2, st2) = _both(monkeypatch, s, w, off, cv, radius=radius, source=source)
+        assert torch.equal(v1, v2) and torch.equal(c1, c2) and st1.outputs == st2.outputs
+    g = torch.Generator().manual_seed(11)
+    vals = torch.randint(-2, 2, (2, 7, 45), generator=g).to(dtype)
+    vals[1, 4, 3:20] = float("-inf")
+    idx = torch.randint(0, 7, (5, 4), generator=g)
+    bias = torch.randint(-1, 2, (5, 4), generator=g).to(dtype)
+    forb = torch.rand(5, 4, generator=g) < 0.3
+    out = {}
+    for mode in (True, False):
+        monkeypatch.setitem(native._state, "enabled", mode)
+        out[mode] = kernels.best_child(vals, idx, bias, forb)
+    assert torch.equal(out[True][0], out[False][0]) and torch.equal(out[True][1], out[False][1])

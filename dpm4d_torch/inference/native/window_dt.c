@@ -28,12 +28,15 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* One register block: 64 bytes (16 floats, 8 doubles). The window loop keeps a block of
-   running maxima in vector registers and streams the K candidates through it; lines are
-   copied into -inf padded buffers first so that no block needs a bounds test. */
-#define VBYTES 64
-
+/* One register block: the CPU's own vector width (64 bytes with AVX-512: 16 floats, 8 doubles;
+   32 with AVX; 16 otherwise). The window loop keeps a block of running maxima in vector
+   registers and streams the K candidates through it; lines are copied into -inf padded
+   buffers first so that no block needs a bounds test. Not wider than the hardware: GCC
+   splits a wider vector's arithmetic into hardware vectors but lowers its comparisons lane
+   by lane (a scalar compare per lane), which halved the kernel's speed on AVX2. The width
+   changes no value: every output is one maximum, exact in any order. */
 #if defined(__AVX512F__)
+#define VBYTES 64
 #include <immintrin.h>
 #define HW_MAX_f32(v, a) _mm512_max_ps((__m512)(v), (__m512)(a))
 #define HW_MAX_f64(v, a) _mm512_max_pd((__m512d)(v), (__m512d)(a))
@@ -41,6 +44,18 @@
 #define HW_REDUCE_MAX_f64(v) _mm512_reduce_max_pd((__m512d)(v))
 #define HW_REDUCE_MIN_f32(v) _mm512_reduce_min_ps((__m512)(v))
 #define HW_REDUCE_MIN_f64(v) _mm512_reduce_min_pd((__m512d)(v))
+#elif defined(__AVX__)
+#define VBYTES 32
+#include <immintrin.h>
+#define HW_MAX_f32(v, a) _mm256_max_ps((__m256)(v), (__m256)(a))
+#define HW_MAX_f64(v, a) _mm256_max_pd((__m256d)(v), (__m256d)(a))
+#elif defined(__SSE2__)
+#define VBYTES 16
+#include <emmintrin.h>
+#define HW_MAX_f32(v, a) _mm_max_ps((__m128)(v), (__m128)(a))
+#define HW_MAX_f64(v, a) _mm_max_pd((__m128d)(v), (__m128d)(a))
+#else
+#define VBYTES 16
 #endif
 
 #define T float

@@ -15,7 +15,7 @@ typedef uint8_t FN(bvec) __attribute__((vector_size(VBYTES / sizeof(T)))); /* on
 /* v where v > a, else a (torch.maximum for non-NaN values): the x86 max instruction has
    exactly these semantics; elsewhere a compare and a select */
 static inline VEC FN(vmax)(VEC v, VEC a) {
-#if defined(__AVX512F__)
+#if defined(HW_MAX_f32)
     return (VEC)CAT(HW_MAX, SUF)(v, a);
 #else
     IVEC m = (IVEC)(v > a);
@@ -69,7 +69,7 @@ static inline VEC FN(block_max)(const T *restrict in, int64_t stride, const T *r
 
 /* the largest / smallest lane */
 static inline T FN(hmax)(VEC v) {
-#if defined(__AVX512F__)
+#if defined(HW_REDUCE_MAX_f32)
     return CAT(HW_REDUCE_MAX, SUF)(v);
 #else
     T m = v[0];
@@ -78,7 +78,7 @@ static inline T FN(hmax)(VEC v) {
 #endif
 }
 static inline T FN(hmin)(VEC v) {
-#if defined(__AVX512F__)
+#if defined(HW_REDUCE_MIN_f32)
     return CAT(HW_REDUCE_MIN, SUF)(v);
 #else
     T m = v[0];
