@@ -286,14 +286,12 @@ def test_kernel_threads_apart_from_torch(kernel, monkeypatch):
             native.set_num_threads(bad)
 
 
-@pytest.fixture(params=["native"] + [n for n, _, _ in ck.wheel_levels()])
+@pytest.fixture(params=["native"] + ck.cpu_levels())
 def level_build(request, kernel, monkeypatch, tmp_path):
     """The window kernel compiled for one instruction-set level (the ``-march=native`` build
     and every wheel level this CPU runs: each has its own vector width), installed as the
     module's library."""
     name = request.param
-    if name != "native" and name not in ck.cpu_levels():
-        pytest.skip(f"this CPU does not run {name}")
     flags = ck.NATIVE_ARCH if name == "native" else {n: f for n, f, _ in ck.wheel_levels()}[name]
     path = tmp_path / f"window_dt_{name}.so"
     ck.compile_library(ck.sources("window_dt")[0], path, [flags], 0o755)
