@@ -6,6 +6,8 @@
   :func:`evaluate_config`); :mod:`.score` — metrics from a predictions file
   (:func:`dpm4d_torch.evaluation.score.score`).
 * :mod:`.report` — report.md and the paper's tables; :mod:`.realphotos` — the real-photo metric.
+* :mod:`.surface_offsets` — a body config with surface offsets fitted to a predictions file
+  (``python -m dpm4d_torch.evaluation.surface_offsets``).
 * :mod:`.plots` (matplotlib, imported on use) and :mod:`.sharding` (torchrun).
 
 ``run``, ``score`` name submodules here; their functions are ``evaluation.run.run`` and

@@ -8,6 +8,8 @@
 * :mod:`.polisphere` — spheres along the body, depth/overlay rendering, collisions.
 * :mod:`.lifting` — 2-D parts + depth -> 3-D joints, elbows/knees by IK scored by depth.
 * :mod:`.limb_lengths` — per-subject link lengths over a video.
+* :mod:`.surface_offsets` — a body config's surface offsets fitted to a model's lifted joints
+  on labelled frames (``python -m dpm4d_torch.evaluation.surface_offsets`` writes it).
 
 Each module's public names are exported here (``from dpm4d_torch.kinematics import lift_pose``).
 """
@@ -62,8 +64,12 @@ from .lifting import (
     torso_frame,
 )
 from .limb_lengths import LimbLengthEstimator
+from .surface_offsets import fit_surface_offsets, fitted_body_config, TORSO_GROUPS
 
 __all__ = [
+    "fit_surface_offsets",
+    "fitted_body_config",
+    "TORSO_GROUPS",
     "dh_matrices",
     "forward_kinematics",
     "build_chain",

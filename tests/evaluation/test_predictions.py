@@ -196,7 +196,8 @@ def test_write_new_file_never_replaces(tmp_path):
     assert (p.stat().st_mode & 0o777) == (ref.stat().st_mode & 0o777)  # the project's atomic writes' mode
 
 
-@pytest.mark.parametrize("module", ["dpm4d_torch.evaluation.score", "dpm4d_torch.evaluation.realphotos"])
+@pytest.mark.parametrize("module", ["dpm4d_torch.evaluation.score", "dpm4d_torch.evaluation.realphotos",
+                                    "dpm4d_torch.evaluation.surface_offsets"])
 def test_command_modules_run_without_runpy_warning(module):
     """``python -m`` of the evaluation's command modules: the package does not import them
     first (runpy would warn on every call that the module was already imported)."""
@@ -207,3 +208,40 @@ def test_command_modules_run_without_runpy_warning(module):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "RuntimeWarning" not in out.stderr and out.stdout.startswith(f"usage: python -m {module}")
+
+
+def test_surface_offsets_fitted_to_predictions_bring_the_torso_closer(tiny_synthetic, tmp_path, capsys):
+    """python -m dpm4d_torch.evaluation.surface_offsets on an evaluation's predictions (true 2-D
+    joints, the 10-part model's lifting): the body it writes, evaluated again, lifts the torso's
+    joints nearer their labels along the rays; --out is never overwritten."""
+    from dpm4d_torch.data.cad60 import CAD60Dataset
+    from dpm4d_torch.evaluation import surface_offsets as SO
+
+    def torso_residual(out):
+        header, records = P.read_predictions(out / "predictions.jsonl")
+        pr = S.predictions_from_records(header, records, CAD60Dataset(tiny_synthetic, subjects=[4]))
+        idx = [NAMES.index(n) for n in ("NECK", "LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_HIP", "RIGHT_HIP")]
+        ray = pr.pred_3d / pr.pred_3d.norm(dim=-1, keepdim=True)
+        r = ((pr.gt_3d - pr.pred_3d) * ray).sum(-1)[:, idx]
+        return float(r[torch.isfinite(r)].abs().mean())
+
+    ds = CAD60Dataset(tiny_synthetic, subjects=[4])
+    gt = torch.stack([ds.skeleton(i)["joints_2d"] for i in range(len(ds))])
+    runs = []
+    for body in ("default", None):
+        est = OracleEstimator(load_skeleton("dpm10"), gt, torch.tensor([3.0, 4.0], dtype=torch.float64), uses_depth=True)
+        cfg = _eval_cfg(tiny_synthetic, qualitative_frames=1, pictures=False)
+        cfg.kinematics.body = body if body is not None else str(tmp_path / "fitted.yaml")
+        out = tmp_path / f"out_{len(runs)}"
+        R.evaluate_config(cfg, out, estimator=est)
+        runs.append(out)
+        if body is not None:
+            argv = [str(out / "predictions.jsonl"), "--out", str(tmp_path / "fitted.yaml"), "--min-count", "2"]
+            assert SO.main(argv) == 0
+            said = capsys.readouterr().out
+            assert "NECK:" in said and "LEFT_SHOULDER/RIGHT_SHOULDER:" in said and "wrote" in said
+            assert SO.main(argv) == 2 and "exists (never overwritten)" in capsys.readouterr().err
+    before, after = torso_residual(runs[0]), torso_residual(runs[1])
+    assert after < before, (before, after)
+    assert SO.main([str(runs[0] / "predictions.jsonl"), "--out", str(tmp_path / "no" / "b.yaml")]) == 2
+    assert "--out: no such folder" in capsys.readouterr().err
