@@ -14,6 +14,7 @@ from typing import Iterable, Sequence
 import torch
 
 __all__ = [
+    "check_new_file",
     "ConfigError",
     "broadcast_shape",
     "check_tensor",
@@ -160,6 +161,17 @@ def check_file(path: str | Path, name: str = "path") -> Path:
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{name}: no such file: {p}")
+    return p
+
+
+def check_new_file(path: str | Path, name: str = "--out") -> Path:
+    """A file a command is to create: nothing there yet (a user's file is never overwritten)
+    and its folder exists. Raises ``ValueError`` naming ``name`` and the path."""
+    p = Path(path)
+    if p.exists():
+        raise ValueError(f"{name}: {p} exists (never overwritten)")
+    if not p.parent.is_dir():
+        raise ValueError(f"{name}: no such folder: {p.parent}")
     return p
 
 

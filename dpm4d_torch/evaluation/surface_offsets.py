@@ -20,6 +20,7 @@ from typing import Sequence
 import yaml
 from omegaconf import OmegaConf
 
+from dpm4d_torch._validation import check_new_file
 from dpm4d_torch.evaluation.predictions import read_predictions, write_new_file
 from dpm4d_torch.evaluation.run import build_test_set
 from dpm4d_torch.evaluation.score import data_config, predictions_from_records
@@ -41,12 +42,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max-error-2d", type=float, default=0.1, help="a joint counts where its 2-D error < this x box height")
     ap.add_argument("--min-count", type=int, default=10, help="counted residuals a joint group needs")
     a = ap.parse_args(argv)
-    out = Path(a.out)
     try:
-        if out.exists():
-            raise ValueError(f"--out: {out} exists (never overwritten)")
-        if not out.parent.is_dir():
-            raise ValueError(f"--out: no such folder: {out.parent}")
+        out = check_new_file(a.out, "--out")
         src = Path(a.body) if Path(a.body).suffix in (".yaml", ".yml") else config_dir() / "body" / f"{a.body}.yaml"
         body = load_body(a.body)  # checks the file (the message names it)
         header, records = read_predictions(a.predictions)

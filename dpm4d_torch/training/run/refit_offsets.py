@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any, Sequence
 
+from dpm4d_torch._validation import check_new_file
 from dpm4d_torch.config import load_data_config
 from dpm4d_torch.model.checkpoint import load_checkpoint, save_checkpoint
 from dpm4d_torch.training.centre_offsets import fit_centre_offsets
@@ -57,12 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="RGB-D models: also measure the band of a person's part box size in mm on the same frames "
                          "(train.part_size), for a checkpoint trained without it")
     a = ap.parse_args(argv)
-    out = Path(a.out)
     try:
-        if out.exists():
-            raise ValueError(f"--out: {out} exists (never overwritten)")
-        if not out.parent.is_dir():
-            raise ValueError(f"--out: no such folder: {out.parent}")
+        out = check_new_file(a.out, "--out")
         if a.min_count < 1:
             raise ValueError(f"--min-count: expected an integer >= 1, got {a.min_count}")
         est, extra = load_checkpoint(a.model)
