@@ -14,20 +14,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Sequence
 
 import yaml
 from omegaconf import OmegaConf
 
-from dpm4d_torch._validation import check_new_file
+from dpm4d_torch._validation import check_int, check_new_file, check_positive
 from dpm4d_torch.evaluation.predictions import read_predictions, write_new_file
 from dpm4d_torch.evaluation.run import build_test_set
 from dpm4d_torch.evaluation.score import data_config, predictions_from_records
 from dpm4d_torch.io import load_yaml
-from dpm4d_torch.kinematics.body import load_body
+from dpm4d_torch.kinematics.body import body_config_path, load_body
 from dpm4d_torch.kinematics.surface_offsets import fit_surface_offsets, fitted_body_config
-from dpm4d_torch.paths import config_dir
 
 __all__ = ["main"]
 
@@ -44,7 +42,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         out = check_new_file(a.out, "--out")
-        src = Path(a.body) if Path(a.body).suffix in (".yaml", ".yml") else config_dir() / "body" / f"{a.body}.yaml"
+        check_positive(a.max_error_2d, "--max-error-2d")
+        check_int(a.min_count, "--min-count", minimum=1)
+        src = body_config_path(a.body)
         body = load_body(a.body)  # checks the file (the message names it)
         header, records = read_predictions(a.predictions)
         ds = build_test_set(OmegaConf.create({"data": data_config(header.get("config"))}))
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         new, stats = fit_surface_offsets(pr.pred_3d, pr.gt_3d, pr.pred_2d, pr.gt_2d, pr.bbox[:, 3] - pr.bbox[:, 1],
                                          header["joints"], body.surface_offset, max_error_2d=a.max_error_2d,
                                          min_count=a.min_count)
-    except (ValueError, OSError) as e:
+    except (ValueError, TypeError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     cfg = fitted_body_config(load_yaml(src), new, body.height)

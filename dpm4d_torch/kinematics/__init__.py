@@ -25,7 +25,7 @@ from .ik import (
     refine_position_ik,
     swivel_angle,
 )
-from .body import apply_swivel, axis_angle_matrix, BodyModel, LIMBS, load_body
+from .body import apply_swivel, axis_angle_matrix, body_config_path, BodyModel, LIMBS, load_body
 from .polisphere import (
     articulation_colours,
     body_polisphere_spec,
@@ -88,6 +88,7 @@ __all__ = [
     "LIMBS",
     "BodyModel",
     "load_body",
+    "body_config_path",
     "axis_angle_matrix",
     "apply_swivel",
     "PART_NAMES",

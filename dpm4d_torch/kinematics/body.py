@@ -430,6 +430,13 @@ def _kind_ranges(x: Any, where: str) -> torch.Tensor:
     return out
 
 
+def body_config_path(name_or_path: str | Path) -> Path:
+    """The YAML file of a body config: ``name_or_path`` itself where it ends in ``.yaml`` /
+    ``.yml``, else ``configs/body/<name>.yaml`` (not checked to exist)."""
+    p = Path(name_or_path)
+    return p if p.suffix in (".yaml", ".yml") else config_dir() / "body" / f"{name_or_path}.yaml"
+
+
 def load_body(name_or_path: str | Path = "default", height: float | None = None) -> BodyModel:
     """Load ``configs/body/<name>.yaml`` (or a YAML path) as a :class:`BodyModel`.
 
@@ -441,9 +448,7 @@ def load_body(name_or_path: str | Path = "default", height: float | None = None)
     Raises:
         ValueError: no such file, or a malformed file (the message names it).
     """
-    p = Path(name_or_path)
-    if p.suffix not in (".yaml", ".yml"):
-        p = config_dir() / "body" / f"{name_or_path}.yaml"
+    p = body_config_path(name_or_path)
     if not p.is_file():
         raise ValueError(f"name_or_path: no body config {p}")
     cfg = load_yaml(p)

@@ -27,7 +27,7 @@ from typing import Sequence
 
 import torch
 
-from dpm4d_torch._validation import check_tensor
+from dpm4d_torch._validation import check_positive, check_tensor
 
 __all__ = ["TORSO_GROUPS", "fit_surface_offsets", "fitted_body_config"]
 
@@ -80,8 +80,7 @@ def fit_surface_offsets(
     for t, what in ((pred_2d, "pred_2d"), (gt_2d, "gt_2d")):
         check_tensor(t, what, [n, j, 2], floating=True)
     check_tensor(box_height, "box_height", [n], floating=True)
-    if not 0 < float(max_error_2d):
-        raise ValueError(f"max_error_2d: expected a positive fraction, got {max_error_2d!r}")
+    check_positive(max_error_2d, "max_error_2d")
     if isinstance(min_count, bool) or not isinstance(min_count, int) or min_count < 1:
         raise ValueError(f"min_count: expected an integer >= 1, got {min_count!r}")
     p, g = pred_3d.to(torch.float64), gt_3d.to(torch.float64)
@@ -95,8 +94,8 @@ def fit_surface_offsets(
         present = [x for x in grp if x in names]
         if not present:
             continue
-        vals = torch.cat([resid[near[:, names.index(x)] & torch.isfinite(resid[:, names.index(x)]), names.index(x)]
-                          for x in present])
+        cols = [names.index(x) for x in present]
+        vals = torch.cat([resid[near[:, c] & torch.isfinite(resid[:, c]), c] for c in cols])
         key = "/".join(present)
         old = float(offsets.get(present[0], 0.0))
         if vals.numel() < min_count:

@@ -245,3 +245,7 @@ def test_surface_offsets_fitted_to_predictions_bring_the_torso_closer(tiny_synth
     assert after < before, (before, after)
     assert SO.main([str(runs[0] / "predictions.jsonl"), "--out", str(tmp_path / "no" / "b.yaml")]) == 2
     assert "--out: no such folder" in capsys.readouterr().err
+    for bad, said in ((["--min-count", "0"], "--min-count: expected an integer >= 1"),
+                      (["--max-error-2d", "0"], "--max-error-2d: expected a positive number")):
+        assert SO.main([str(tmp_path / "missing.jsonl"), "--out", str(tmp_path / "c.yaml")] + bad) == 2
+        assert said in capsys.readouterr().err  # before the predictions are read
