@@ -260,10 +260,13 @@ def check_eval_config(cfg: Any, *, data: bool = True, checkpoint: bool = True) -
     setting_number(ev.get("thresh"), "eval.thresh", optional=True)
     setting_number(ev.get("depth_support"), "eval.depth_support", low=0, high=1, optional=True)
     setting_number(ev.get("parts_on_depth"), "eval.parts_on_depth", low=0, high=4, optional=True)
-    pj = ev.get("parts_on_depth_joints")
-    if pj is not None:
-        if isinstance(pj, str) or not isinstance(pj, (list, tuple)) or not pj or any(j not in CAD60_JOINT_NAMES for j in pj):
-            raise ConfigError(f"eval.parts_on_depth_joints: expected null or a non-empty list of CAD-60 joints {list(CAD60_JOINT_NAMES)}, got {pj!r}")
+    setting_number(ev.get("occluded_floor"), "eval.occluded_floor", low=0, high=1, optional=True)
+    setting_number(ev.get("occluded_margin"), "eval.occluded_margin", low=0, optional=True)
+    for key in ("parts_on_depth_joints", "occluded_joints"):
+        pj = ev.get(key)
+        if pj is not None and (isinstance(pj, str) or not isinstance(pj, (list, tuple)) or not pj
+                               or any(j not in CAD60_JOINT_NAMES for j in pj)):
+            raise ConfigError(f"eval.{key}: expected null or a non-empty list of CAD-60 joints {list(CAD60_JOINT_NAMES)}, got {pj!r}")
     if ev.get("part_size", "auto") != "auto":
         try:
             check_size_range(ev.get("part_size"), "eval.part_size")

@@ -230,6 +230,7 @@ def estimate_poses(
         if depth.shape[0] != B:
             raise ValueError(f"depth: batch size {depth.shape[0]} differs from rgb's {B}")
         depth = depth.to(device=rgb.device, dtype=rgb.dtype)
+        raw_depth = depth
         if segmenter is not None:
             depth, mask = segment_depth(depth, segmenter)
         depth = align_depth(depth, rig, (H, W))
@@ -243,6 +244,9 @@ def estimate_poses(
         fy = getattr(rig.rgb, "fy", None)  # a pinhole RGB camera (an affine projection has no focal length)
         if fy is not None:
             gate["focal"] = float(fy)  # the size gate (the depth is on the RGB pixel grid by now)
+    if use_depth and mask is not None and float(getattr(estimator, "occluded_floor", 0.0) or 0.0) > 0:
+        # the occluders MSER removed: a part behind one is scored by its spring
+        gate["occluder_depth"] = align_depth(raw_depth, rig, (H, W))
     with torch.no_grad():
         dets = estimator.detect(rgb, depth if use_depth else None, thresh, **gate)
     if len(dets) != B:

@@ -69,6 +69,7 @@ from dpm4d_torch.evaluation.run import (
 )
 from dpm4d_torch.geometry.camera import cad60_rig, load_rig, save_rig
 from dpm4d_torch.geometry.rigid import invert_transform, transform_points
+from dpm4d_torch.inference.occluded_parts import OCCLUDED_MARGIN
 from dpm4d_torch.io import atomic_write_text
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.model.skeleton import load_joint_set
@@ -406,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--parts-on-depth", type=float, default=None, metavar="F",
                     help="RGB-D models: place the hands only where a depth reading lies within F x their box side "
                          "of their box centre, or beyond the image (default: eval.parts_on_depth of configs/eval.yaml; 0: off)")
+    ap.add_argument("--occluded-floor", type=float, default=None, metavar="Q",
+                    help="RGB-D models with MSER: the feet behind a nearer surface (a counter) score at least the Q "
+                         "quantile of their own responses (default: eval.occluded_floor of configs/eval.yaml; 0: off)")
     ap.add_argument("--lift-candidates", type=int, default=1, help="detections per frame lifted to 3-D (default 1)")
     ap.add_argument("--batch-size", type=int, default=4, help="frames per detector call (default 4)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
@@ -452,6 +456,9 @@ def _check_args(args: argparse.Namespace) -> torch.device:
     pod = getattr(args, "parts_on_depth", None)
     if pod is not None and not (math.isfinite(pod) and 0 <= pod <= 4):
         raise ValueError(f"--parts-on-depth: expected a fraction of the part box side in [0, 4] (0: off), got {pod}")
+    occ = getattr(args, "occluded_floor", None)
+    if occ is not None and not (math.isfinite(occ) and 0 <= occ <= 1):
+        raise ValueError(f"--occluded-floor: expected a quantile in [0, 1] (0: off), got {occ}")
     return device
 
 
@@ -502,6 +509,9 @@ def run(args: argparse.Namespace) -> tuple[dict, list[dict]]:
         pod = getattr(args, "parts_on_depth", None)
         est.set_parts_on_depth(float(ev.get("parts_on_depth") or 0.0) if pod is None else pod,
                                ev.get("parts_on_depth_joints") or None)
+        occ = getattr(args, "occluded_floor", None)
+        est.set_occluded(float(ev.get("occluded_floor") or 0.0) if occ is None else occ,
+                         ev.get("occluded_joints") or None, float(ev.get("occluded_margin", OCCLUDED_MARGIN)))
     logger.info("predicting %d frames with %s (%s, skeleton %s)", len(frames), info["checkpoint"], info["kind"],
                 skeleton.name)
     t0 = time.perf_counter()

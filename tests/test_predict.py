@@ -166,6 +166,7 @@ def test_cli_refuses_bad_input_before_work(small_cad60, random_model, tmp_path, 
     refused([random_model, "--pairs", lst, "--out", out], "80x60", "--camera")
     refused([random_model, "--cad60", small_cad60, "--out", out, "--depth-scale", "-1"], "--depth-scale")
     refused([random_model, "--cad60", small_cad60, "--out", out, "--parts-on-depth", "-1"], "--parts-on-depth")
+    refused([random_model, "--cad60", small_cad60, "--out", out, "--occluded-floor", "2"], "--occluded-floor")
 
 
 @pytest.mark.parametrize("flag,want", [([], 0.1), (["--parts-on-depth", "0"], 0.0), (["--parts-on-depth", "0.3"], 0.3)])
@@ -182,6 +183,22 @@ def test_hands_on_the_depth_as_eval(small_cad60, random_model, tmp_path, monkeyp
     out = tmp_path / "p.jsonl"
     assert PR.main([str(random_model), "--cad60", str(small_cad60), "--out", str(out), "--thresh=-1e9", "--quiet", *flag]) == 0
     assert seen == {"pod": want, "parts": ("left_hand", "right_hand")}
+
+
+@pytest.mark.parametrize("flag,want", [([], 0.0), (["--occluded-floor", "0.9"], 0.9), (["--occluded-floor", "0.5"], 0.5)])
+def test_occluded_feet_as_eval(small_cad60, random_model, tmp_path, monkeypatch, flag, want):
+    """An RGB-D model predicts with eval.yaml's occluded floor (off) on the feet unless --occluded-floor says otherwise."""
+    seen = {}
+    real = PR.predict_frames
+
+    def spy(est, *a, **k):
+        seen["floor"], seen["parts"], seen["margin"] = est.occluded_floor, est.occluded_parts, est.occluded_margin
+        return real(est, *a, **k)
+
+    monkeypatch.setattr(PR, "predict_frames", spy)
+    out = tmp_path / "p.jsonl"
+    assert PR.main([str(random_model), "--cad60", str(small_cad60), "--out", str(out), "--thresh=-1e9", "--quiet", *flag]) == 0
+    assert seen == {"floor": want, "parts": ("left_foot", "right_foot"), "margin": 150.0}
 
 
 def test_rgb_model_on_images(pose_release, tmp_path):

@@ -6,7 +6,8 @@
   root scores, backtracking and part boxes; :mod:`.nms` — non-maximum suppression
   (:func:`dpm4d_torch.inference.nms.nms`); :mod:`.kernels` — the fused loops' switch;
   :mod:`.part_size` — a detection's part box side in mm through the depth (the size gate);
-  :mod:`.parts_on_depth` — the cells where a part may lie on the segmented depth.
+  :mod:`.parts_on_depth` — the cells where a part may lie on the segmented depth;
+  :mod:`.occluded_parts` — a part behind a nearer surface scored by the springs.
 
 ``distance_transform`` and ``nms`` name submodules here; their functions are
 ``inference.distance_transform.distance_transform`` and ``inference.nms.nms``.
@@ -26,6 +27,7 @@ from .detect import backtrack, detect_pyramid, pack_masks, part_boxes, part_resp
 from .nms import part_overlaps, VARIANT_CAPS
 from .part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
 from .parts_on_depth import parts_on_depth_masks, PARTS_ON_DEPTH, PARTS_ON_DEPTH_JOINTS
+from .occluded_parts import occluder_masks, raise_occluded, OCCLUDED_FLOOR, OCCLUDED_JOINTS, OCCLUDED_MARGIN
 from .kernels import best_child, compiled_enabled, use_compiled, warm_up, window_max, window_size
 
 __all__ = [
@@ -62,4 +64,9 @@ __all__ = [
     "parts_on_depth_masks",
     "PARTS_ON_DEPTH",
     "PARTS_ON_DEPTH_JOINTS",
+    "occluder_masks",
+    "raise_occluded",
+    "OCCLUDED_FLOOR",
+    "OCCLUDED_MARGIN",
+    "OCCLUDED_JOINTS",
 ]

@@ -29,6 +29,7 @@ from dpm4d_torch._validation import check_tensor
 from dpm4d_torch.inference.convolution import filter_responses
 from dpm4d_torch.inference.distance_transform import PackedCanvas
 from dpm4d_torch.inference.message_passing import MessageTrace, child_cells, pass_messages
+from dpm4d_torch.inference.occluded_parts import raise_occluded
 
 __all__ = ["RawDetections", "part_responses", "backtrack", "part_boxes", "detect_pyramid", "pack_masks"]
 
@@ -212,6 +213,9 @@ def detect_pyramid(
     radius: int | None = 6,
     allowed: Sequence[torch.Tensor] | None = None,
     drop_single_level: bool = False,
+    hidden: Sequence[torch.Tensor] | None = None,
+    hidden_floor: float = 0.9,
+    hidden_parts: torch.Tensor | None = None,
 ) -> list[RawDetections]:
     """Detect on a padded feature pyramid: responses, messages, backtracking, boxes.
 
@@ -226,12 +230,23 @@ def detect_pyramid(
         allowed: optional per-level masks ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool of
             allowed part cells (constrained inference for latent positives).
         drop_single_level: the reference's single-detection-level quirk.
+        hidden: optional per-level masks ``(B, h_l − fs + 1, w_l − fs + 1)`` bool of cells
+            behind an occluder (:func:`dpm4d_torch.inference.occluded_parts.occluder_masks`):
+            there the parts of ``hidden_parts`` (``(P,)`` bool, ``None``: all) score at least
+            the ``hidden_floor`` quantile of their own responses
+            (:func:`~dpm4d_torch.inference.occluded_parts.raise_occluded`). Not the paper's.
 
     Returns:
         per image a :class:`RawDetections`.
     """
     scales = check_tensor(scales, "scales", [len(levels)], floating=True)
     resp, canvas = part_responses(model, levels)
+    if hidden is not None:
+        if len(hidden) != canvas.num_levels:
+            raise ValueError(f"hidden: expected one mask per level ({canvas.num_levels}), got {len(hidden)}")
+        for i, (m, h, w) in enumerate(zip(hidden, canvas.heights, canvas.widths)):
+            check_tensor(m, f"hidden[{i}]", [resp.shape[0], h, w], dtypes=(torch.bool,))
+        raise_occluded(resp, canvas.pack([m.to(resp.device) for m in hidden], fill=False), hidden_floor, hidden_parts)
     mask = pack_masks(allowed, canvas) if allowed is not None else None
     trace = pass_messages(model, resp, canvas, radius=radius, allowed=mask, overwrite=True)
     out = []

@@ -44,6 +44,7 @@ from dpm4d_torch.inference.distance_transform import window_radii
 from dpm4d_torch.inference.nms import nms as _nms
 from dpm4d_torch.inference.part_size import check_size_range, depth_at_points, detection_part_size_mm, size_gate
 from dpm4d_torch.inference.parts_on_depth import parts_on_depth_masks
+from dpm4d_torch.inference.occluded_parts import OCCLUDED_MARGIN, occluder_masks
 from dpm4d_torch.model.skeleton import load_skeleton
 
 __all__ = [
@@ -421,6 +422,13 @@ class DPMPoseEstimator(nn.Module):
             0: off (the reference). Not the paper's.
         parts_on_depth_parts: the names of the parts it constrains (the skeleton's), or
             ``None``: all.
+        occluded_floor: RGB-D models, given the raw depth (``detect(..., occluder_depth=)``):
+            > 0 raises, inside the max-sum inference, the appearance score of each part of
+            ``occluded_parts`` (``None``: all) to this quantile of its own responses wherever
+            its box centre lies on a surface nearer than the segmented person by
+            ``occluded_margin`` mm (:mod:`dpm4d_torch.inference.occluded_parts`): a foot
+            behind a counter is placed by its spring, not drawn to the counter's edge. 0: off
+            (the reference). Not the paper's.
     """
 
     def __init__(
@@ -437,6 +445,9 @@ class DPMPoseEstimator(nn.Module):
         part_size_range: tuple[float, float] | None = None,
         parts_on_depth: float = 0.0,
         parts_on_depth_parts: Sequence[str] | None = None,
+        occluded_floor: float = 0.0,
+        occluded_margin: float = OCCLUDED_MARGIN,
+        occluded_parts: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         if int(backbone.channels) != mixture.channels:
@@ -459,6 +470,9 @@ class DPMPoseEstimator(nn.Module):
         self.part_size_range = part_size_range
         self.parts_on_depth = parts_on_depth
         self.parts_on_depth_parts = parts_on_depth_parts
+        self.occluded_floor = occluded_floor
+        self.occluded_margin = occluded_margin
+        self.occluded_parts = occluded_parts
 
     @property
     def part_size_range(self) -> tuple[float, float] | None:
@@ -514,31 +528,81 @@ class DPMPoseEstimator(nn.Module):
 
     @parts_on_depth_parts.setter
     def parts_on_depth_parts(self, value: Sequence[str] | None) -> None:
+        self._pod_parts, self._pod_mask = self._part_selection(value, "parts_on_depth_parts")
+
+    def _part_selection(self, value: Sequence[str] | None, name: str) -> tuple[tuple[str, ...] | None, torch.Tensor | None]:
+        """``(names, (P,) bool mask)`` of a list of the skeleton's part names (``None``: all parts)."""
         if value is None:
-            self._pod_parts, self._pod_mask = None, None
-            return
+            return None, None
         if isinstance(value, str) or not all(isinstance(n, str) for n in value):
-            raise ValueError(f"parts_on_depth_parts: expected a list of part names, got {value!r}")
+            raise ValueError(f"{name}: expected a list of part names, got {value!r}")
         names = list(getattr(self.skeleton, "part_names", None) or [])
         unknown = [n for n in value if n not in names]
         if unknown or not value:
-            raise ValueError(f"parts_on_depth_parts: {unknown or 'an empty list'} not among the skeleton's parts {names}")
-        self._pod_parts = tuple(value)
-        self._pod_mask = torch.tensor([n in value for n in names], dtype=torch.bool)
+            raise ValueError(f"{name}: {unknown or 'an empty list'} not among the skeleton's parts {names}")
+        return tuple(value), torch.tensor([n in value for n in names], dtype=torch.bool)
+
+    def _parts_of_joints(self, joints: Sequence[str] | None) -> tuple[str, ...] | None:
+        """The parts the skeleton maps to the CAD-60 ``joints`` (``None``: every part)."""
+        return None if joints is None else self.skeleton.parts_for_joints(list(joints))
 
     def set_parts_on_depth(self, radius: float, joints: Sequence[str] | None) -> tuple[str, ...] | None:
         """Set :attr:`parts_on_depth` to ``radius`` on the parts that the skeleton maps to the CAD-60
         ``joints`` (:meth:`Skeleton.parts_for_joints`; ``None``: every part). Returns those parts:
         ``()`` where none maps, and then the constraint is off."""
         self.parts_on_depth = radius
-        if joints is None:
-            self.parts_on_depth_parts = None
-            return None
-        parts = self.skeleton.parts_for_joints(list(joints))
-        if parts:
+        parts = self._parts_of_joints(joints)
+        if parts is None or parts:
             self.parts_on_depth_parts = parts
         else:
             self.parts_on_depth = 0.0
+        return parts
+
+    @property
+    def occluded_floor(self) -> float:
+        """Quantile of a part's own responses that it scores at least behind an occluder; 0: off."""
+        return self._occluded_floor
+
+    @occluded_floor.setter
+    def occluded_floor(self, value: float) -> None:
+        v = float(value)
+        if not 0.0 <= v <= 1.0:
+            raise ValueError(f"occluded_floor: expected a quantile in [0, 1] (0: off), got {value!r}")
+        self._occluded_floor = v
+
+    @property
+    def occluded_margin(self) -> float:
+        """mm by which a surface must be nearer than the segmented person to hide a part."""
+        return self._occluded_margin
+
+    @occluded_margin.setter
+    def occluded_margin(self, value: float) -> None:
+        v = float(value)
+        if not v >= 0.0:
+            raise ValueError(f"occluded_margin: expected millimetres >= 0, got {value!r}")
+        self._occluded_margin = v
+
+    @property
+    def occluded_parts(self) -> tuple[str, ...] | None:
+        """The part names :attr:`occluded_floor` applies to (``None``: all)."""
+        return self._occ_parts
+
+    @occluded_parts.setter
+    def occluded_parts(self, value: Sequence[str] | None) -> None:
+        self._occ_parts, self._occ_mask = self._part_selection(value, "occluded_parts")
+
+    def set_occluded(self, floor: float, joints: Sequence[str] | None, margin: float | None = None) -> tuple[str, ...] | None:
+        """Set :attr:`occluded_floor` to ``floor`` on the parts that the skeleton maps to the CAD-60
+        ``joints`` (``None``: every part), and :attr:`occluded_margin` unless ``None``. Returns
+        those parts: ``()`` where none maps, and then the floor is off."""
+        self.occluded_floor = floor
+        if margin is not None:
+            self.occluded_margin = margin
+        parts = self._parts_of_joints(joints)
+        if parts is None or parts:
+            self.occluded_parts = parts
+        else:
+            self.occluded_floor = 0.0
         return parts
 
     @property
@@ -561,10 +625,12 @@ class DPMPoseEstimator(nn.Module):
         *,
         allowed: Sequence[torch.Tensor] | None = None,
         drop_single_level: bool = False,
+        occluder_depth: torch.Tensor | None = None,
     ):
         """Every root cell over ``thresh`` backtracked, before NMS (per image a
         :class:`dpm4d_torch.inference.detect.RawDetections`). ``allowed``: per level
-        ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool masks of allowed part cells."""
+        ``(B, P, h_l − fs + 1, w_l − fs + 1)`` bool masks of allowed part cells;
+        ``occluder_depth``: see :meth:`detect`."""
         thresh = self.mixture.thresh if thresh is None else float(thresh)
         with torch.no_grad():
             pyr = self.pyramid(rgb, depth)
@@ -574,9 +640,15 @@ class DPMPoseEstimator(nn.Module):
                     depth, pyr.scales, [tuple(lv.shape[-2:]) for lv in pyr.levels], pyr.padx, pyr.pady,
                     mix.filter_size, mix.num_parts, self._parts_on_depth, self._pod_mask)
                 allowed = on_depth if allowed is None else [a & m.to(a.device) for a, m in zip(allowed, on_depth)]
+            hidden = None
+            if self._occluded_floor > 0 and occluder_depth is not None and depth is not None and self.uses_depth:
+                hidden = occluder_masks(
+                    occluder_depth, depth, pyr.scales, [tuple(lv.shape[-2:]) for lv in pyr.levels], pyr.padx,
+                    pyr.pady, mix.filter_size, self._occluded_margin)
             return detect_pyramid(
                 mix, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
                 radius=self.radius, allowed=allowed, drop_single_level=drop_single_level,
+                hidden=hidden, hidden_floor=self._occluded_floor or 1.0, hidden_parts=self._occ_mask,
             )
 
     def detect(
@@ -588,6 +660,7 @@ class DPMPoseEstimator(nn.Module):
         allowed: Sequence[torch.Tensor] | None = None,
         nms: bool = True,
         focal: float | None = None,
+        occluder_depth: torch.Tensor | None = None,
     ) -> list[list[Detection]]:
         """Detect people: pyramid, eqs. 2-4, backtracking, NMS.
 
@@ -600,6 +673,9 @@ class DPMPoseEstimator(nn.Module):
             nms: apply non-maximum suppression (``nms_overlap``, ``nms_variant``).
             focal: the RGB camera's focal length in pixels; with :attr:`part_size_range` and
                 depth, the size gate runs before NMS (``None``: no gate).
+            occluder_depth: ``(B, 1, H, W)`` mm, the raw depth before segmentation on the same
+                grid as ``depth``: with :attr:`occluded_floor` > 0, the parts behind a nearer
+                surface are scored by their springs (``None``: off).
 
         Returns:
             per image a list of :class:`Detection`, best first.
@@ -610,7 +686,7 @@ class DPMPoseEstimator(nn.Module):
             check_positive(focal, "focal")
         gate = self.part_size_range is not None and focal is not None and depth is not None and self.uses_depth
         out = []
-        for b, raw in enumerate(self.detect_raw(rgb, depth, thresh, allowed=allowed)):
+        for b, raw in enumerate(self.detect_raw(rgb, depth, thresh, allowed=allowed, occluder_depth=occluder_depth)):
             if len(raw) and self.depth_support > 0 and depth is not None and self.uses_depth:
                 raw = _with_depth_support(raw, depth[b, 0], self.depth_support)
             if len(raw) and gate:

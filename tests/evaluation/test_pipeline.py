@@ -236,6 +236,45 @@ def test_pipeline_gives_a_banded_model_the_rgb_cameras_focal_length(dtype):
     assert len(plain.calls) == 1
 
 
+class OccludingFakeEstimator(FakeEstimator):
+    """A fake with the occluded floor on: its detect() takes the raw depth as occluder_depth."""
+
+    occluded_floor = 0.9
+
+    def detect(self, rgb, depth, thresh, occluder_depth=None):
+        self.occluder_depth = occluder_depth
+        return super().detect(rgb, depth, thresh)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_pipeline_gives_the_occluded_floor_the_raw_depth(dtype):
+    """With MSER, an estimator with ``occluded_floor`` > 0 sees the depth before segmentation
+    (on the RGB grid) beside the segmented one; without MSER, or with the floor off, it is
+    called as before."""
+    sk = load_skeleton("dpm10")
+    parts = sk.part_points(_gt_joints(1, dtype), source="cad60")
+    rgb = torch.zeros((1, 3, 24, 32), dtype=dtype)
+    depth = torch.arange(24 * 32, dtype=dtype).reshape(1, 1, 24, 32) + 1
+
+    def left_half(d):
+        m = torch.zeros_like(d, dtype=torch.bool)
+        m[..., :16] = True
+        return m
+
+    est = OccludingFakeEstimator([parts], [[1.0]])
+    estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+    assert torch.equal(est.occluder_depth, depth)
+    assert (est.calls[0][1][..., 16:] == 0).all()  # the detector's depth is still the segmented one
+    estimate_poses(est, rgb, depth, sk)  # no segmentation: nothing was removed
+    assert est.occluder_depth is None
+    est.occluded_floor = 0.0
+    estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+    assert est.occluder_depth is None
+    plain = FakeEstimator([parts], [[1.0]])  # detect(rgb, depth, thresh) only
+    estimate_poses(plain, rgb, depth, sk, segmenter=left_half)
+    assert len(plain.calls) == 1
+
+
 def test_joints_from_detections_empty():
     sk = load_skeleton("dpm10")
     out = joints_from_detections(sk, torch.zeros((0, 10, 2)))

@@ -12,6 +12,7 @@ import torch
 
 from dpm4d_torch._validation import resolve_device, setting_number
 from dpm4d_torch.evaluation import sharding
+from dpm4d_torch.inference.occluded_parts import OCCLUDED_MARGIN
 from dpm4d_torch.pipeline import FramePoses, PosePipeline
 from dpm4d_torch.model.loading import load_estimator
 from dpm4d_torch.config import _plain
@@ -62,6 +63,19 @@ def _keep_indices(n: int, k: int) -> list[int]:
     return sorted({round(i * (n - 1) / (k - 1)) for i in range(k)}) if k > 1 else [0]
 
 
+def _set_joint_parts(estimator: Any, setter: Any, amount: float, joints: Any, key: str) -> None:
+    """``setter(amount, joints)`` for an ``eval.<key>`` list of CAD-60 joints (``None``: every part),
+    naming the setting in the error, and refusing a list that maps to none of the model's parts."""
+    if joints is not None and (isinstance(joints, str) or not all(isinstance(j, str) for j in joints)):
+        raise ValueError(f"eval.{key}: expected a list of CAD-60 joint names, got {joints!r}")
+    try:
+        parts = setter(amount, None if joints is None else list(joints))
+    except ValueError as e:
+        raise ValueError(f"eval.{key}: {e}") from None
+    if parts is not None and not parts:
+        raise ValueError(f"eval.{key}: no part of skeleton {estimator.skeleton.name!r} maps to {list(joints)}")
+
+
 def evaluate_config(
     cfg: Any, out_dir: str | os.PathLike, *, checkpoint: str | os.PathLike | None = None,
     name: str = "model", label: str | None = None, write: bool = True,
@@ -105,14 +119,13 @@ def evaluate_config(
         estimator.parts_on_depth = setting_number(ev["parts_on_depth"], "eval.parts_on_depth", low=0, high=4)
     joints = ev.get("parts_on_depth_joints")
     if joints is not None and getattr(estimator, "uses_depth", False) and hasattr(estimator, "set_parts_on_depth"):
-        if isinstance(joints, str) or not all(isinstance(j, str) for j in joints):
-            raise ValueError(f"eval.parts_on_depth_joints: expected a list of CAD-60 joint names, got {joints!r}")
-        try:
-            parts = estimator.set_parts_on_depth(estimator.parts_on_depth, list(joints))
-        except ValueError as e:
-            raise ValueError(f"eval.parts_on_depth_joints: {e}") from None
-        if not parts:
-            raise ValueError(f"eval.parts_on_depth_joints: no part of skeleton {estimator.skeleton.name!r} maps to {list(joints)}")
+        _set_joint_parts(estimator, estimator.set_parts_on_depth, estimator.parts_on_depth, joints, "parts_on_depth_joints")
+    if getattr(estimator, "uses_depth", False) and hasattr(estimator, "set_occluded"):
+        floor = setting_number(ev.get("occluded_floor") or 0.0, "eval.occluded_floor", low=0, high=1)
+        margin = setting_number(ev.get("occluded_margin", OCCLUDED_MARGIN), "eval.occluded_margin", low=0)
+        joints = ev.get("occluded_joints")
+        _set_joint_parts(estimator, lambda f, j: estimator.set_occluded(f, j, margin), floor,
+                         None if joints is None else joints, "occluded_joints")
     if hasattr(estimator, "part_size_range"):
         ps = ev.get("part_size", "auto")
         if ps != "auto":
