@@ -313,6 +313,28 @@ def test_evaluate_config_10_part_with_mser_and_kinematics(tiny_synthetic, tmp_pa
     assert (depth_seen == 0).float().mean() > (ds[0]["depth"] == 0).float().mean()
 
 
+def test_evaluate_config_sets_the_occluded_floor(tiny_synthetic, tmp_path):
+    """eval.occluded_* reach an RGB-D estimator (parts named by their CAD-60 joints); a joint list
+    that maps to no part of the model is refused, named."""
+    from dpm4d_torch.model.dpm import build_estimator
+
+    est = build_estimator("dpm10", features="hog_rgbd")
+    cfg = _eval_cfg(tiny_synthetic, batch_size=1, max_frames=1, pictures=False, occluded_floor=0.9,
+                    occluded_margin=200.0, occluded_joints=["LEFT_FOOT"])
+    cfg.segmentation.test = True
+    R.evaluate_config(cfg, tmp_path / "out", estimator=est, name="ours", label="Ours")
+    assert (est.occluded_floor, est.occluded_margin, est.occluded_parts) == (0.9, 200.0, ("left_foot",))
+    off = build_estimator("dpm10", features="hog_rgbd")
+    R.evaluate_config(_eval_cfg(tiny_synthetic, batch_size=1, max_frames=1, pictures=False), tmp_path / "off",
+                      estimator=off, name="ours", label="Ours")
+    assert off.occluded_floor == 0.0  # not given: off
+    cfg = _eval_cfg(tiny_synthetic, batch_size=1, max_frames=1, pictures=False, occluded_floor=0.9,
+                    occluded_joints=["LEFT_KNEE"])
+    with pytest.raises(ValueError, match="eval.occluded_joints: no part of skeleton 'dpm10' maps to"):
+        R.evaluate_config(cfg, tmp_path / "bad", estimator=build_estimator("dpm10", features="hog_rgbd"),
+                          name="ours", label="Ours")
+
+
 def test_load_estimator_published_mat_and_checkpoint(pose_release, tmp_path):
     """A published .mat becomes an RGB estimator on the parse26 tree; a model.pt round-trips."""
     from dpm4d_torch.model import build_estimator, save_checkpoint
