@@ -52,6 +52,13 @@ class FakeEstimator:
         return out
 
 
+def _left_half(d):
+    """A toy segmenter: the left 16 columns are the foreground."""
+    m = torch.zeros_like(d, dtype=torch.bool)
+    m[..., :16] = True
+    return m
+
+
 def _gt_joints(B, dtype, seed=0):
     g = torch.Generator().manual_seed(seed)
     return (torch.rand(B, 15, 2, generator=g, dtype=torch.float64) * torch.tensor([300.0, 220.0]) + 10).to(dtype)
@@ -108,12 +115,7 @@ class TestEstimatePoses:
         rgb = torch.zeros((1, 3, 24, 32), dtype=dtype)
         depth = torch.arange(24 * 32, dtype=dtype).reshape(1, 1, 24, 32) + 1
 
-        def left_half(d):
-            m = torch.zeros_like(d, dtype=torch.bool)
-            m[..., :16] = True
-            return m
-
-        poses = estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+        poses = estimate_poses(est, rgb, depth, sk, segmenter=_left_half)
         seen = est.calls[0][1]
         assert (seen[..., 16:] == 0).all() and torch.equal(seen[..., :16], depth[..., :16])
         assert poses.mask is not None and poses.mask[..., :16].all() and not poses.mask[..., 16:].any()
@@ -256,22 +258,17 @@ def test_pipeline_gives_the_occluded_floor_the_raw_depth(dtype):
     rgb = torch.zeros((1, 3, 24, 32), dtype=dtype)
     depth = torch.arange(24 * 32, dtype=dtype).reshape(1, 1, 24, 32) + 1
 
-    def left_half(d):
-        m = torch.zeros_like(d, dtype=torch.bool)
-        m[..., :16] = True
-        return m
-
     est = OccludingFakeEstimator([parts], [[1.0]])
-    estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+    estimate_poses(est, rgb, depth, sk, segmenter=_left_half)
     assert torch.equal(est.occluder_depth, depth)
     assert (est.calls[0][1][..., 16:] == 0).all()  # the detector's depth is still the segmented one
     estimate_poses(est, rgb, depth, sk)  # no segmentation: nothing was removed
     assert est.occluder_depth is None
     est.occluded_floor = 0.0
-    estimate_poses(est, rgb, depth, sk, segmenter=left_half)
+    estimate_poses(est, rgb, depth, sk, segmenter=_left_half)
     assert est.occluder_depth is None
     plain = FakeEstimator([parts], [[1.0]])  # detect(rgb, depth, thresh) only
-    estimate_poses(plain, rgb, depth, sk, segmenter=left_half)
+    estimate_poses(plain, rgb, depth, sk, segmenter=_left_half)
     assert len(plain.calls) == 1
 
 
