@@ -44,7 +44,7 @@ __all__ = [
     "with_defaults", "train_defaults", "setting",
     "TrainSettings", "PositivesSettings", "OccluderSettings", "ClusterSettings", "NegativesSettings",
     "StructuredSettings", "Stage1Settings", "SolverSettings", "DistributedSettings", "ModelSettings",
-    "strip_frame_count", "positive_frame_mode", "generated_room_count", "PHOTOS_DEPTH",
+    "strip_frame_count", "positive_frame_mode", "generated_room_count", "positive_sizing", "PHOTOS_DEPTH",
 ]
 
 
@@ -210,6 +210,14 @@ def generated_room_count(value: Any, have_frames: bool) -> int:
     return int(setting_int(value, "train.negatives.generated_rooms (or 'auto')", minimum=0))
 
 
+def positive_sizing(value: str, have_frames: bool) -> str:
+    """``train.positives.size_from``: ``visible`` or ``placed`` as given, or ``auto``: ``placed``
+    where every training set has person-free frames of its own (``have_frames``), else ``visible``."""
+    if value == "auto":
+        return "placed" if have_frames else "visible"
+    return value
+
+
 # ------------------------------------------------------------------------- the groups
 #: ``train.negatives.photos_depth``: what a person-free photo is given as depth
 PHOTOS_DEPTH = ("none", "rooms")
@@ -271,7 +279,7 @@ class PositivesSettings:
             label_scale=setting_number(n["label_scale"], f"{key}.label_scale", low=0, low_open=True),
             flip=setting_bool(n["flip"], f"{key}.flip"),
             keep_truncated=setting_bool(n["keep_truncated"], f"{key}.keep_truncated"),
-            size_from=setting_choice(n["size_from"], f"{key}.size_from", ("visible", "placed")),
+            size_from=setting_choice(n["size_from"], f"{key}.size_from", ("visible", "placed", "auto")),
             beyond_frame=setting_choice(n["beyond_frame"], f"{key}.beyond_frame", ("zeros", "padding", "blank")),
             angles=_numbers(n["angles"], f"{key}.angles"),
             occluders=OccluderSettings.from_config(n["occluders"], f"{key}.occluders"),

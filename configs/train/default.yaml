@@ -37,11 +37,13 @@ positives:
   flip: true           # left/right mirrors (skeleton flip permutation)
   keep_truncated: true # labelled joints beyond the frame (a truncated person) place their parts in the crop's
                        # padding, as the reference's labels do; false: they are treated as missing
-  size_from: visible   # the joints whose box sizes the part boxes: visible (those in the image), or placed (every
+  size_from: auto      # the joints whose box sizes the part boxes: visible (those in the image), placed (every
                        # joint that places a part: with keep_truncated also those beyond the frame, so a truncated
-                       # person's parts have a whole person's size, as in the size band). placed, the default model,
-                       # seeds 0-4: A held-out 86.2 -> 87.7, B held-out 78.3 -> 81.8 PCK@0.2; but B-trained models
-                       # lost on B's test subject: 98.0 -> 93.3 (seed 0), 91.7 -> 49.3 (seed 1) (docs/results/crossdomain.md)
+                       # person's parts have a whole person's size, as in the size band), or auto: placed where every
+                       # training set has person-free frames of its own (the generated sets), else visible (a user's
+                       # set such as CAD-60, alone or mixed). placed, trained on A: A held-out 86.2 -> 87.7, B held-out
+                       # 78.3 -> 81.8 PCK@0.2 (seeds 0-4); trained on B (no person-free frames) it collapsed a seed:
+                       # B's test subject 91.7 -> 49.3 (docs/results/crossdomain.md)
   beyond_frame: zeros  # what a truncated person's crop holds beyond the frame: zeros (black, no depth: the frame's
                        # edge is an edge in the crop), or padding (the colour repeated, and the feature cells beyond
                        # the frame set to the pyramid's padding, 0 with the truncation channels 1, as a test image's

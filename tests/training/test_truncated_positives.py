@@ -102,6 +102,42 @@ def test_generated_rooms_refuses(value):
         cc.generated_room_count(value, False)
 
 
+@pytest.mark.parametrize("value,have,want", [("auto", True, "placed"), ("auto", False, "visible"),
+                                             ("visible", True, "visible"), ("placed", False, "placed")])
+def test_positive_sizing(value, have, want):
+    from dpm4d_torch._train_settings import positive_sizing
+
+    assert positive_sizing(value, have) == want
+
+
+@pytest.mark.parametrize("empty,want", [(2, "placed"), (0, "visible")])
+def test_size_from_auto_follows_the_datas_person_free_frames(tmp_path, empty, want):
+    """size_from auto: placed for a set with person-free frames of its own, visible for one without
+    (a user's set such as CAD-60); the checkpoint's config records the one used, and a bad value is named."""
+    from omegaconf import OmegaConf
+
+    try:
+        from .scenes import write_scenes
+        from .test_run import tiny_cfg
+    except ImportError:  # run as a script
+        from scenes import write_scenes
+        from test_run import tiny_cfg
+    from dpm4d_torch.training import distributed as D
+    from dpm4d_torch.training.run import _plain, _Trainer
+
+    root = tmp_path / "stick"
+    write_scenes(root, frames_per_subject=2, subjects=1, seed=1, empty=empty)
+    cfg = tiny_cfg(root, tmp_path / "out")
+    cfg.train.positives.size_from = "auto"
+    t = _Trainer(_plain(cfg), D.Context())
+    t.setup()
+    assert t.settings.positives.size_from == want
+    assert t.cfg["train"]["positives"]["size_from"] == want
+    cfg.train.positives.size_from = "some"
+    with pytest.raises(ValueError, match="train.positives.size_from"):
+        _Trainer(_plain(cfg), D.Context())
+
+
 def test_generated_rooms_are_the_generators_person_free_frames(tmp_path):
     """The in-memory rooms are the frames generate_dataset writes to negatives/, bit for bit."""
     import cv2

@@ -88,6 +88,11 @@ def _load_frames(ds, indices: list[int], segmenter, dtype, background: float = 0
     return frames
 
 
+def _has_person_free_frames(root: Path) -> bool:
+    """Whether a data root holds person-free frames of its own (``negatives/``, see ``NegativeFrames``)."""
+    return (root / "negatives").is_dir() and len(NegativeFrames(root)) > 0
+
+
 def _negative_frames(root: Path, segmenter, dtype, limit: int | None, background: float = 0.0) -> list[dict]:
     folder = root / "negatives"
     if not folder.is_dir():

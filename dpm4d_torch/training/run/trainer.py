@@ -36,6 +36,7 @@ from dpm4d_torch.training.run.frames import (
     _negative_photos,
     _clutter_negatives,
     _load_frames,
+    _has_person_free_frames,
     _negative_frames,
     _segmenter,
     _training_sets,
@@ -44,6 +45,7 @@ from dpm4d_torch.training.run.crops import _placed_joints, _positive_crops, _pyr
 from dpm4d_torch.training.run.stage1 import _Stage1
 from dpm4d_torch.training.run.stage2 import _Stage2, _config_hash, _root_groups, _root_max
 from dpm4d_torch.training.run.checkpoints import _Checkpoints
+from dpm4d_torch._train_settings import positive_sizing
 from dpm4d_torch.training.run.settings import ModelSettings, TrainSettings, with_defaults
 from dpm4d_torch.model.dpm import MixtureOfParts
 from dpm4d_torch.model.skeleton import load_skeleton
@@ -133,6 +135,14 @@ class _Trainer(_Stage1, _Stage2, _Checkpoints):
             else:
                 self.info(f"{len(idx)} more training frames of {len(ds)} from {root} ({key})")
         self.frames = frames  # kept for train.centre_offsets, fitted on them at the end
+        if ts.positives.size_from == "auto":
+            own = all(_has_person_free_frames(root) for _, root, _, _ in sets)  # every set: a user's among them is not
+            sizing = positive_sizing("auto", own)
+            ts = self.settings = dataclasses.replace(ts, positives=dataclasses.replace(ts.positives, size_from=sizing))
+            if isinstance(cfg["train"].get("positives"), dict):  # the checkpoint's config says what was used
+                cfg["train"]["positives"]["size_from"] = sizing
+            self.info(f"positives sized from the {sizing} joints (positives.size_from auto: "
+                      f"{'person-free frames in the data' if own else 'no person-free frames in the data'})")
         # every rank builds all positives' points (clustering needs all), keeps its shard's images
         pos = _positive_crops(frames, self.skeleton, ts, self.fs, self.sbin, self.dtype)
         self.num_pos_all = int(pos["points"].shape[0])
