@@ -165,7 +165,7 @@ optimizer:             # sgd.solver=minibatch (and learned backbones)
 by_skeleton:           # per model skeleton, these settings replace the ones above (deep merge; only existing keys)
   parse26:             # dpm26_rgb, the baseline: the reference's training (no wrong-pose constraints, no occluded copies)
     structured: {weight: 0.0}
-    positives: {occluders: {copies: 0.0}}
+    positives: {occluders: {copies: 0.0}, size_from: visible}  # the sizing its figures were measured with
     rounds: 4          # its best: 6 rounds took seed 0 from PCK@0.2 97.2 to 45.2 on subject 4 (docs/training.md)
     centre_offsets: false  # the baseline reports box centres, as the reference
     part_size: false   # (an RGB model: no depth to size it by)

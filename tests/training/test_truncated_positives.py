@@ -136,6 +136,10 @@ def test_size_from_auto_follows_the_datas_person_free_frames(tmp_path, empty, wa
     cfg.train.positives.size_from = "some"
     with pytest.raises(ValueError, match="train.positives.size_from"):
         _Trainer(_plain(cfg), D.Context())
+    # the 26-part baseline keeps the sizing its figures were measured with (train.by_skeleton.parse26)
+    base = tiny_cfg(root, tmp_path / "out26")
+    base.model = {"skeleton": "parse26", "num_types": 2, "filter_size": 5, "interval": 5}
+    assert _Trainer(_plain(base), D.Context()).settings.positives.size_from == "visible"
 
 
 def test_generated_rooms_are_the_generators_person_free_frames(tmp_path):
