@@ -143,7 +143,7 @@ def test_more_bad_settings_named(tmp_path):
         (tr, "train.rounds", 2.5, "train.rounds: expected an integer >= 0, got 2.5"),
         (tr, "train.negatives.select", "hard", "train.negatives.select: expected one of 'hardest', 'spread', 'mixed'"),
         (tr, "train.positives.occluders.copies", 1.5, "train.positives.occluders.copies: expected a finite number >= 0"),
-        (tr, "train.positives.size_from", "all", "train.positives.size_from: expected one of 'visible', 'placed', got 'all'"),
+        (tr, "train.positives.size_from", "all", "train.positives.size_from: expected one of 'visible', 'placed', 'auto', got 'all'"),
         (tr, "train.positives.beyond_frame", "black", "train.positives.beyond_frame: expected one of 'zeros', 'padding', 'blank', got 'black'"),
         (tr, "train.part_size", "yes", "train.part_size: expected true or false"),
         (ev, "eval.part_size", [0, 1], "eval.part_size: expected 0 < low < high (mm), got [0.0, 1.0] (or auto"),
