@@ -23,6 +23,7 @@ from typing import Sequence
 import torch
 
 from dpm4d_torch._validation import check_depth, check_tensor
+from dpm4d_torch.inference.parts_on_depth import cell_centres
 
 __all__ = [
     "occluder_masks",
@@ -101,13 +102,10 @@ def occluder_masks(
     hides = (depth[:, 0] == 0) & (raw > 0) & (raw < (person - margin).view(B, 1, 1))
     out = []
     for (h, w), s in zip(level_shapes, scales.tolist()):
-        rows, cols = h - filter_size + 1, w - filter_size + 1
+        rows, cols, cx, cy = cell_centres(h, w, s, padx, pady, filter_size, dev)
         if rows <= 0 or cols <= 0:
             out.append(torch.zeros(B, max(rows, 0), max(cols, 0), dtype=torch.bool, device=dev))
             continue
-        half = (filter_size * s - 1) / 2
-        cx = (torch.arange(cols, device=dev, dtype=torch.float64) - padx) * s + half
-        cy = (torch.arange(rows, device=dev, dtype=torch.float64) - pady) * s + half
         inside = ((cy >= -0.5) & (cy < H - 0.5))[:, None] & ((cx >= -0.5) & (cx < W - 0.5))[None, :]
         u = torch.floor(cx + 0.5).clamp(0, W - 1).long()
         v = torch.floor(cy + 0.5).clamp(0, H - 1).long()

@@ -20,7 +20,7 @@ import torch
 
 from dpm4d_torch._validation import check_depth, check_tensor
 
-__all__ = ["parts_on_depth_masks", "PARTS_ON_DEPTH", "PARTS_ON_DEPTH_JOINTS"]
+__all__ = ["cell_centres", "parts_on_depth_masks", "PARTS_ON_DEPTH", "PARTS_ON_DEPTH_JOINTS"]
 
 #: The default radius (fraction of the part box side) of ``dpm4d-detect`` and ``eval.parts_on_depth``
 #: (``configs/eval.yaml`` holds the same value), and the CAD-60 joints whose parts it constrains:
@@ -35,6 +35,19 @@ def _window_bounds(centre: torch.Tensor, r: float, size: int) -> tuple[torch.Ten
     lo = torch.ceil(centre - r).clamp(0, size - 1).long()
     hi = torch.floor(centre + r).clamp(0, size - 1).long()
     return lo, hi
+
+
+def cell_centres(h: int, w: int, scale: float, padx: int, pady: int, filter_size: int,
+                 device=None) -> tuple[int, int, torch.Tensor, torch.Tensor]:
+    """``(rows, cols, cx, cy)`` of a padded level of ``(h, w)`` cells: the part cells' count per
+    axis and their box centres in image pixels, ``cx (cols,)`` = ``(x − padx)·s + (fs·s − 1)/2``,
+    ``cy (rows,)`` likewise, float64 (``rows`` or ``cols`` <= 0: the level holds no part cell,
+    and ``cx`` / ``cy`` are empty)."""
+    rows, cols = h - filter_size + 1, w - filter_size + 1
+    half = (filter_size * scale - 1) / 2
+    cx = (torch.arange(max(cols, 0), device=device, dtype=torch.float64) - padx) * scale + half
+    cy = (torch.arange(max(rows, 0), device=device, dtype=torch.float64) - pady) * scale + half
+    return rows, cols, cx, cy
 
 
 def parts_on_depth_masks(
@@ -86,13 +99,10 @@ def parts_on_depth_masks(
     empty = integral[:, -1, -1] == 0
     out = []
     for (h, w), s in zip(level_shapes, scales.tolist()):
-        rows, cols = h - filter_size + 1, w - filter_size + 1
+        rows, cols, cx, cy = cell_centres(h, w, s, padx, pady, filter_size, dev)
         if rows <= 0 or cols <= 0:
             out.append(torch.zeros(B, num_parts, max(rows, 0), max(cols, 0), dtype=torch.bool, device=dev))
             continue
-        half = (filter_size * s - 1) / 2
-        cx = (torch.arange(cols, device=dev, dtype=torch.float64) - padx) * s + half
-        cy = (torch.arange(rows, device=dev, dtype=torch.float64) - pady) * s + half
         r = float(radius) * filter_size * s
         u0, u1 = _window_bounds(cx, r, W)
         v0, v1 = _window_bounds(cy, r, H)
