@@ -635,20 +635,20 @@ class DPMPoseEstimator(nn.Module):
         with torch.no_grad():
             pyr = self.pyramid(rgb, depth)
             mix = self.mixture
+            shapes = [tuple(lv.shape[-2:]) for lv in pyr.levels]
             if self._parts_on_depth > 0 and depth is not None and self.uses_depth:
                 on_depth = parts_on_depth_masks(
-                    depth, pyr.scales, [tuple(lv.shape[-2:]) for lv in pyr.levels], pyr.padx, pyr.pady,
+                    depth, pyr.scales, shapes, pyr.padx, pyr.pady,
                     mix.filter_size, mix.num_parts, self._parts_on_depth, self._pod_mask)
                 allowed = on_depth if allowed is None else [a & m.to(a.device) for a, m in zip(allowed, on_depth)]
             hidden = None
             if self._occluded_floor > 0 and occluder_depth is not None and depth is not None and self.uses_depth:
-                hidden = occluder_masks(
-                    occluder_depth, depth, pyr.scales, [tuple(lv.shape[-2:]) for lv in pyr.levels], pyr.padx,
-                    pyr.pady, mix.filter_size, self._occluded_margin)
+                hidden = occluder_masks(occluder_depth, depth, pyr.scales, shapes, pyr.padx, pyr.pady,
+                                        mix.filter_size, self._occluded_margin)
             return detect_pyramid(
                 mix, pyr.levels, pyr.scales, pyr.padx, pyr.pady, thresh,
                 radius=self.radius, allowed=allowed, drop_single_level=drop_single_level,
-                hidden=hidden, hidden_floor=self._occluded_floor or 1.0, hidden_parts=self._occ_mask,
+                hidden=hidden, hidden_floor=self._occluded_floor, hidden_parts=self._occ_mask,
             )
 
     def detect(

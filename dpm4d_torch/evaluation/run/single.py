@@ -123,9 +123,8 @@ def evaluate_config(
     if getattr(estimator, "uses_depth", False) and hasattr(estimator, "set_occluded"):
         floor = setting_number(ev.get("occluded_floor") or 0.0, "eval.occluded_floor", low=0, high=1)
         margin = setting_number(ev.get("occluded_margin", OCCLUDED_MARGIN), "eval.occluded_margin", low=0)
-        joints = ev.get("occluded_joints")
         _set_joint_parts(estimator, lambda f, j: estimator.set_occluded(f, j, margin), floor,
-                         None if joints is None else joints, "occluded_joints")
+                         ev.get("occluded_joints"), "occluded_joints")
     if hasattr(estimator, "part_size_range"):
         ps = ev.get("part_size", "auto")
         if ps != "auto":
