@@ -384,16 +384,78 @@ class LinearExamples:
     def __len__(self) -> int:
         return self.n
 
-    def scores(self, model) -> torch.Tensor:
-        """``(N,)`` scores under ``model``'s current parameters (differentiable)."""
-        s = model.biases[self.root_bias]
+    def scores(self, model, active_rows: bool = True) -> torch.Tensor:
+        """``(N,)`` scores under ``model``'s current parameters (differentiable).
+
+        ``active_rows``: the backward reads only the examples with a non-zero gradient
+        (:class:`_ActiveRowsScores`); False: autograd's backward of the plain products and
+        gathers (every window, each step; for comparison). The same scores bit for bit."""
+        if active_rows:
+            return _ActiveRowsScores.apply(model.filters, model.biases, model.springs, self)
+        return self._scores(model.filters, model.biases, model.springs)
+
+    def _scores(self, filters: torch.Tensor, biases: torch.Tensor, springs: torch.Tensor) -> torch.Tensor:
+        # (index_select: the gathers of indexing, several times faster at a round's size)
+        s = biases.index_select(0, self.root_bias)
         if self.bias_idx is not None:
-            s = s + model.biases[self.bias_idx].sum(1) - (model.springs[self.def_idx] * self.def_feat).sum((1, 2))
-        flat = model.filters.reshape(model.filters.shape[0], -1)
+            n, c = self.bias_idx.shape
+            b = biases.index_select(0, self.bias_idx.flatten()).view(n, c)
+            w = springs.index_select(0, self.def_idx.flatten()).view(n, c, springs.shape[1])
+            s = s + b.sum(1) - (w * self.def_feat).sum((1, 2))
+        flat = filters.reshape(filters.shape[0], -1)
         for k, x, inv, e in self.groups:
             v = x @ flat[k]
-            s = s.index_add(0, e, v if inv is None else v[inv])
+            s = s.index_add(0, e, v if inv is None else v.index_select(0, inv))
         return s
+
+
+class _ActiveRowsScores(torch.autograd.Function):
+    """:meth:`LinearExamples.scores` whose backward reads only the examples with a non-zero
+    gradient.
+
+    At a hinge objective's solution most examples lie beyond their margin (a hard negative
+    scored below -1, a wrong pose beaten by more than its loss: 2-3 % of the default round's
+    examples have a gradient) and give none, yet autograd's backward of the plain score
+    scatters every example's and window's gradient onto the biases, springs and distinct
+    windows (accumulating ``index_put``) and streams every window through ``x_k.T @ g`` each
+    step. Here the biases and springs sum the active examples' terms only, and a template
+    with active windows fewer than a third of its distinct rows sums only those
+    (``x_k[inv_k[nz]].T @ g[nz]``); the others add the gradients onto the distinct rows and
+    take the full product. The same sums without their zero terms: the same gradient up to
+    float rounding (tested). The forward is :meth:`LinearExamples._scores`, bit for bit."""
+
+    @staticmethod
+    def forward(ctx, filters, biases, springs, ex):
+        ctx.ex = ex
+        ctx.shapes = filters.shape, biases.shape, springs.shape
+        return ex._scores(filters, biases, springs)
+
+    @staticmethod
+    def backward(ctx, gs):
+        ex = ctx.ex
+        fshape, bshape, wshape = ctx.shapes
+        nz = gs.nonzero().flatten()
+        g = gs.index_select(0, nz)
+        gb = torch.zeros(bshape, dtype=gs.dtype, device=gs.device).index_add_(0, ex.root_bias.index_select(0, nz), g)
+        gw = torch.zeros(wshape, dtype=gs.dtype, device=gs.device)
+        if ex.bias_idx is not None:
+            c = ex.bias_idx.shape[1]
+            gb.index_add_(0, ex.bias_idx.index_select(0, nz).flatten(), g.repeat_interleave(c))
+            gw.index_add_(0, ex.def_idx.index_select(0, nz).flatten(),
+                          (-g[:, None, None] * ex.def_feat.index_select(0, nz)).reshape(-1, 4))
+        gf = torch.zeros(fshape[0], fshape[1:].numel(), dtype=gs.dtype, device=gs.device)
+        for k, x, inv, e in ex.groups:
+            ge = gs.index_select(0, e)  # every window's gradient: its example's
+            wnz = ge.nonzero().flatten()
+            if wnz.numel() == 0:
+                continue
+            if 3 * wnz.numel() < x.shape[0]:  # gathering a third of the rows costs about a full pass
+                rows = wnz if inv is None else inv.index_select(0, wnz)
+                gf[k] += x.index_select(0, rows).t().mv(ge.index_select(0, wnz))
+            else:
+                gd = ge if inv is None else torch.zeros(x.shape[0], dtype=gs.dtype, device=gs.device).index_add_(0, inv, ge)
+                gf[k] += x.t().mv(gd)
+        return gf.view(fshape), gb, gw, None
 
 
 class DenseExamples:

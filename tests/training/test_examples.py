@@ -183,3 +183,35 @@ def test_linear_examples_two_passes_keep_what_all_rows_give(dtype, collide, make
     assert sum(x.shape[0] for _, x, _, _ in lin.groups) < 3 * cells.shape[0]  # repeats kept once
     full = model.score_configuration([level], torch.zeros(29, dtype=torch.long), torch.zeros(29, dtype=torch.long), cells, types)
     _assert_scores_as_the_model(lin, model, full, g, dtype)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("active", [1.0, 0.5, 0.1, 0.0])
+def test_linear_examples_gradient_reads_only_active_windows(dtype, active, make_model):
+    """The scores' backward sums only the windows with a non-zero gradient (examples beyond
+    their margin give none): the forward is the plain product's bit for bit, the gradient its
+    value, whatever share of the examples is active (none: exactly zero)."""
+    model = make_model(dtype)
+    g = torch.Generator().manual_seed(11)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    n = 60
+    base = torch.stack([torch.randint(0, 22, (n, 3), generator=g), torch.randint(0, 18, (n, 3), generator=g)], -1)
+    pick = torch.randint(0, 25, (n,), generator=g)
+    cells = base[pick]  # repeated windows: the gather from the distinct rows
+    cells[::2, 2] = base[: n // 2, 2]
+    types = torch.randint(0, 2, (25, 3), generator=g)[pick]
+    crops, local = crop_configurations(level[0], cells, 3)
+    lin = LinearExamples(model, crops, local, types)
+    assert any(inv is not None for _, _, inv, _ in lin.groups)
+    got, want = lin.scores(model), lin.scores(model, active_rows=False)
+    assert torch.equal(got, want)
+    w = torch.randn(n, generator=g, dtype=torch.float64).to(dtype)
+    w[torch.rand(n, generator=g) >= active] = 0  # the hinge's zero gradient beyond the margin
+    params = [model.filters, model.biases, model.springs]
+    ga = torch.autograd.grad((got * w).sum(), params)
+    gb = torch.autograd.grad((want * w).sum(), params)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    for a, b in zip(ga, gb):
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol)
+    if active == 0.0:
+        assert not bool(ga[0].any())
