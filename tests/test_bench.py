@@ -92,3 +92,15 @@ def test_kernels_refuses_a_bad_library_before_work(capsys, argv, said):
         kernels.main(argv)
     captured = capsys.readouterr()
     assert e.value.code == 2 and said in captured.err and "medians" not in captured.out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--active", "1.5"], "--active: expected a share in [0, 1], got 1.5"),
+    (["--repeats", "0"], "--repeats: expected a positive integer, got 0"),
+])
+def test_train_bench_refuses_bad_arguments_before_work(capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        bench.main(["train"] + args)
+    assert e.value.code == 2
+    captured = capsys.readouterr()
+    assert message in captured.err and captured.out == ""
