@@ -17,6 +17,7 @@ types)``.
 from __future__ import annotations
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from dpm4d_torch._validation import check_tensor
 
@@ -431,6 +432,7 @@ class _ActiveRowsScores(torch.autograd.Function):
         return ex._scores(filters, biases, springs)
 
     @staticmethod
+    @once_differentiable
     def backward(ctx, gs):
         ex = ctx.ex
         fshape, bshape, wshape = ctx.shapes
