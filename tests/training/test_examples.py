@@ -187,13 +187,13 @@ def test_linear_examples_two_passes_keep_what_all_rows_give(dtype, collide, make
 
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("active", [1.0, 0.5, 0.1, 0.0])
-def test_linear_examples_gradient_reads_only_active_windows(dtype, active, make_model):
+def test_linear_examples_gradient_reads_only_active_windows(dtype, active, make_model, device):
     """The scores' backward sums only the windows with a non-zero gradient (examples beyond
     their margin give none): the forward is the plain product's bit for bit, the gradient its
     value, whatever share of the examples is active (none: exactly zero)."""
-    model = make_model(dtype)
+    model = make_model(dtype).to(device)
     g = torch.Generator().manual_seed(11)
-    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(dtype)
+    level = torch.randn(1, 4, 20, 24, generator=g, dtype=torch.float64).to(device=device, dtype=dtype)
     n = 60
     base = torch.stack([torch.randint(0, 22, (n, 3), generator=g), torch.randint(0, 18, (n, 3), generator=g)], -1)
     pick = torch.randint(0, 25, (n,), generator=g)
@@ -207,6 +207,7 @@ def test_linear_examples_gradient_reads_only_active_windows(dtype, active, make_
     assert torch.equal(got, want)
     w = torch.randn(n, generator=g, dtype=torch.float64).to(dtype)
     w[torch.rand(n, generator=g) >= active] = 0  # the hinge's zero gradient beyond the margin
+    w = w.to(device)
     params = [model.filters, model.biases, model.springs]
     ga = torch.autograd.grad((got * w).sum(), params)
     gb = torch.autograd.grad((want * w).sum(), params)
