@@ -444,7 +444,7 @@ class _ActiveRowsScores(torch.autograd.Function):
             c = ex.bias_idx.shape[1]
             gb.index_add_(0, ex.bias_idx.index_select(0, nz).flatten(), g.repeat_interleave(c))
             gw.index_add_(0, ex.def_idx.index_select(0, nz).flatten(),
-                          (-g[:, None, None] * ex.def_feat.index_select(0, nz)).reshape(-1, 4))
+                          (-g[:, None, None] * ex.def_feat.index_select(0, nz)).reshape(-1, wshape[1]))
         gf = torch.zeros(fshape[0], fshape[1:].numel(), dtype=gs.dtype, device=gs.device)
         for k, x, inv, e in ex.groups:
             ge = gs.index_select(0, e)  # every window's gradient: its example's
