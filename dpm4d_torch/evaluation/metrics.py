@@ -54,6 +54,7 @@ __all__ = [
     "apk",
     "voc_ap",
     "joint_errors",
+    "joint_coverage",
     "group_joints",
 ]
 
@@ -439,6 +440,27 @@ def joint_errors(pred: torch.Tensor, gt: torch.Tensor, visible: torch.Tensor | N
     use = vis & torch.isfinite(dist)
     total = torch.where(use, dist, torch.zeros((), dtype=_F)).sum(0)
     return total / use.sum(0).to(_F)
+
+
+def joint_coverage(pred: torch.Tensor, gt: torch.Tensor, visible: torch.Tensor | None = None) -> torch.Tensor:
+    """Percent of the counted true joints that have a prediction, per joint.
+
+    :func:`joint_errors` averages over the predicted joints only, so a method that leaves a
+    joint NaN (a limb that cannot be lifted: ``kinematics.lifting``) is not charged for it
+    there; this is the share it gave, to read beside the errors.
+
+    Args:
+        pred: ``(N, J, D)`` predictions, NaN where none is given.
+        gt: ``(N, J, D)`` the truth.
+        visible: ``(N, J)`` bool truth joints to count (``None``: all finite ones).
+
+    Returns:
+        ``(J,)`` float64 ``100 ·`` (counted joints with a finite prediction) / (counted
+        joints); NaN where none is counted.
+    """
+    pred, gt, vis = _pair(pred, gt, visible)
+    given = vis & torch.isfinite(pred).all(-1)
+    return 100.0 * given.sum(0).to(_F) / vis.sum(0).to(_F)
 
 
 # ----------------------------------------------------------------------------------------

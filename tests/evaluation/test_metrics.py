@@ -346,6 +346,30 @@ class TestJointErrors:
         assert math.isnan(e[0]) and e[1] == 1.0
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
+class TestJointCoverage:
+    def test_hand_computed(self, dtype):
+        # joint 0: both given -> 100; joint 1: one of two NaN (any coordinate) -> 50;
+        # joint 2: NaN where it is not counted, given where it is -> 100; joint 3: truth NaN
+        # in frame 0 (not counted), prediction NaN in frame 1 -> 0
+        gt = T([[[0, 0], [1, 1], [2, 2], [NAN, 0]], [[0, 0], [1, 1], [2, 2], [3, 3]]], dtype)
+        pr = T([[[5, 5], [NAN, 1], [NAN, NAN], [3, 3]], [[0, 0], [1, 1], [2, 2], [NAN, NAN]]], dtype)
+        vis = torch.tensor([[True, True, False, True], [True, True, True, True]])
+        c = M.joint_coverage(pr, gt, vis)
+        assert c.dtype == torch.float64 and c.tolist() == [100.0, 50.0, 100.0, 0.0]
+        # the errors average over the given joints only: the 50 % is what they do not show
+        assert M.joint_errors(pr, gt, vis)[1] == 0.0
+
+    def test_nothing_counted(self, dtype):
+        gt = T([[[NAN, NAN], [0, 0]]], dtype)
+        c = M.joint_coverage(torch.zeros(1, 2, 2, dtype=dtype), gt, torch.tensor([[True, False]]))
+        assert math.isnan(c[0]) and math.isnan(c[1])
+
+    def test_bad_shapes_named(self, dtype):
+        with pytest.raises(ValueError, match="pred"):
+            M.joint_coverage(torch.zeros(1, 3, 2, dtype=dtype), torch.zeros(1, 2, 2, dtype=dtype))
+
+
 class TestGroupJoints:
     def test_paper_table2(self):
         # Table 2, "DPM": head 100, shoulder 100, wrist 78.04, hip 100, ankle 100 -> mean 95.60

@@ -178,9 +178,10 @@ def test_metrics_known_case(dtype, scores, apk01, apk02):
     pred = R.evaluate(pipe, [R.collate_frames(items[:3]), R.collate_frames(items[3:])], dtype=dtype)
     m = R.metrics_dict(pred, alphas=[0.1, 0.2])
     groups = ("head", "shoulder", "elbow", "wrist", "hip", "knee", "ankle", "mean", "mean_all")
-    for key in ("pck@0.1", "pck@0.2", "apk@0.1", "apk@0.2", "error_px", "error_3d_mm"):
+    for key in ("pck@0.1", "pck@0.2", "apk@0.1", "apk@0.2", "error_px", "error_3d_mm", "given_2d", "given_3d"):
         assert tuple(m[key]) == groups, key
     for g in groups:
+        assert m["given_2d"][g] == 100.0 and m["given_3d"][g] == 100.0
         assert m["pck@0.1"][g] == pytest.approx(50.0)   # 5, 5 within 10 px; 15, 25 not
         assert m["pck@0.2"][g] == pytest.approx(75.0)   # 15 within 20 px too
         assert m["apk@0.1"][g] == pytest.approx(apk01)
@@ -209,7 +210,8 @@ def test_evaluated_pose_must_overlap_box():
     torch.testing.assert_close(p2, gt)
     assert p3 is None
     m = R.metrics_dict(pred, alphas=[0.1])
-    assert m["pck@0.1"]["mean"] == pytest.approx(100.0) and m["error_3d_mm"] is None
+    assert m["pck@0.1"]["mean"] == pytest.approx(100.0) and m["error_3d_mm"] is None and m["given_3d"] is None
+    assert m["given_2d"]["mean"] == 100.0
 
 
 # ------------------------------------------------------------------ end to end, fake estimator

@@ -45,8 +45,10 @@ def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dic
     """The metrics.json content of one evaluation (section 3 of the paper).
 
     ``pck@a`` / ``apk@a`` for every ``a`` in ``alphas`` (percent), ``error_px`` (mean 2-D
-    error, pixels), ``error_3d_mm`` (mean 3-D error, mm, RGB camera frame; ``None``
-    without 3-D): each a dict over the columns head, shoulder, elbow, wrist, hip, knee,
+    error, pixels, over the joints given), ``error_3d_mm`` (mean 3-D error, mm, RGB camera
+    frame, over the joints given; ``None`` without 3-D), ``given_2d`` / ``given_3d`` (percent
+    of the counted true joints given in 2-D / 3-D, :func:`metrics.joint_coverage`; the
+    errors do not charge a joint left NaN): each a dict over the columns head, shoulder, elbow, wrist, hip, knee,
     ankle, ``mean`` (the paper's five columns) and ``mean_all`` (all seven)
     (``metrics.group_joints``); ``per_joint`` the same per CAD-60 joint; ``frames``;
     ``seconds_per_frame`` (Algorithm 1 lines 8-12). PCK and the errors use
@@ -67,10 +69,12 @@ def metrics_dict(pred: Predictions, alphas: Sequence[float] = (0.1, 0.2)) -> dic
         put(f"pck@{a:g}", M.pck(pose2, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible))
         put(f"apk@{a:g}", M.apk(pred.candidates, pred.candidate_scores, pred.gt_2d, pred.bbox, alpha=a, visible=pred.visible))
     put("error_px", M.joint_errors(pose2, pred.gt_2d, visible=pred.visible))
+    put("given_2d", M.joint_coverage(pose2, pred.gt_2d, visible=pred.visible))
     if pose3 is not None and pred.gt_3d is not None:
         put("error_3d_mm", M.joint_errors(pose3, pred.gt_3d, visible=pred.visible))
+        put("given_3d", M.joint_coverage(pose3, pred.gt_3d, visible=pred.visible))
     else:
-        out["error_3d_mm"] = None
+        out["error_3d_mm"] = out["given_3d"] = None
     out["frames"] = pred.frames
     out["seconds_per_frame"] = pred.seconds / max(pred.frames, 1)
     out["per_joint"] = per_joint

@@ -167,6 +167,9 @@ def write_evaluation(result: Evaluation, report_alpha: float = 0.1, *, pictures:
     ]
     if m.get("error_3d_mm"):
         lines += [f"Mean 3-D joint error (mm): " + ", ".join(f"{k} {_fmt(v)}" for k, v in m["error_3d_mm"].items()), ""]
+        if m.get("given_3d"):
+            lines += ["Joints given in 3-D (percent of the counted true joints; the error is over these): "
+                      + ", ".join(f"{k} {_fmt(v)}" for k, v in m["given_3d"].items()), ""]
     lines += [f"![{f}]({f})" for f in figs] + [""] + [f"- {n}" for n in notes]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
 
