@@ -40,3 +40,4 @@ fallback: true              # where no region passes the person rule, judge the 
                             # two adjacent borders allowed (a close person cut by the frame) and the height limit
                             # below (head and shoulders above a counter); docs/results/crossdomain.md
 fallback_min_person_height: 250.0  # mm
+attach_near_fragments: false  # small pieces nearer than the person, within 3 px of the mask, join it (a hand reaching towards the camera)

@@ -52,6 +52,7 @@ class MSERSettings:
     cut_regions: bool = True
     fallback: bool = True
     fallback_min_person_height: float = 250.0
+    attach_near_fragments: bool = False
 
     def __post_init__(self) -> None:
         for k in ("near", "far", "floor_tol", "min_person_area_m2", "max_person_area_m2", "min_person_height",
@@ -75,7 +76,7 @@ class MSERSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k}: expected a positive int, got {v!r}")
-        for k in ("cut_regions", "fallback"):
+        for k in ("cut_regions", "fallback", "attach_near_fragments"):
             if not isinstance(getattr(self, k), bool):
                 raise ValueError(f"{k}: expected true or false, got {getattr(self, k)!r}")
         if not 0 < self.floor_max_tilt_deg < 90:
@@ -324,6 +325,8 @@ def _mask_one(depth: np.ndarray, cam: PinholeCamera, s: MSERSettings) -> tuple[n
                     break
                 mask |= grow
                 zone &= ~grow
+        if s.attach_near_fragments and ranges:
+            ranges = ranges + _attach_near_fragments(mask, depth, floor, ranges, s, fxfy)
         if s.fill_holes and mask.any():
             mask = _fill_holes(mask, depth <= 0)
         return mask, ranges
@@ -360,6 +363,36 @@ def _seen_through_a_gap(pts: np.ndarray, depth: np.ndarray, jump: float) -> bool
     if inside.size == 0:
         return False
     return float(((around > 0) & (around < float(np.median(inside)) - jump)).mean()) > 0.5
+
+
+def _attach_near_fragments(mask: np.ndarray, depth: np.ndarray, floor: np.ndarray | None, ranges: list,
+                           s: "MSERSettings", fxfy: float) -> list:
+    """Step 6b, in place on ``mask``: small pieces nearer than every kept part, within 3 pixels
+    of the mask, join it (a hand or forearm reaching towards the camera: beyond the depth
+    jump from the torso it is a region of its own, too small for the person rule, and the
+    cut band and the edge's missing readings keep it from touching the torso's part). A piece
+    is small below ``min_person_area_m2`` of metric area; an occluder before the person is
+    larger. Returns the depth ranges ``[(lo, hi)]`` of the pieces joined."""
+    lo_all = min(lo for lo, _ in ranges)
+    cand = (depth > 0) & ~mask & (depth < lo_all)
+    if floor is not None:
+        cand &= ~floor
+    if not cand.any():
+        return []
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(cand.view(np.uint8), connectivity=4)
+    near = cv2.dilate(mask.view(np.uint8), np.ones((7, 7), np.uint8)).view(bool)
+    touching = np.unique(lab[near & cand])
+    out = []
+    for i in touching[touching > 0].tolist():
+        x0, y0, bw, bh = (int(v) for v in stats[i, :4])
+        piece = lab[y0:y0 + bh, x0:x0 + bw] == i
+        z = depth[y0:y0 + bh, x0:x0 + bw][piece]
+        zmed = float(np.median(z))
+        if int(stats[i, 4]) * zmed * zmed / fxfy >= s.min_person_area_m2 * 1e6:
+            continue
+        mask[y0:y0 + bh, x0:x0 + bw] |= piece
+        out.append((float(z.min()), float(z.max())))
+    return out
 
 
 def _opened_fill(pts: np.ndarray, box) -> float:

@@ -397,3 +397,57 @@ def test_fallback_finds_head_and_shoulders_above_a_counter():
     depth, truth = _t(d), _t(visible, torch.bool)
     assert not foreground_mask(depth, fallback=False).any()
     assert float(mask_iou(foreground_mask(depth), truth)[0]) >= 0.8
+
+
+def _person_with_a_hand_towards_the_camera():
+    """Depth (mm) of a stick person at 2.8 m before a wall at 4 m whose right hand and forearm
+    reach 400 mm towards the camera beside the torso's edge, ringed by missing readings (the
+    edge's dropouts); a near piece 20 px from the person (a cup on a shelf), and a box before
+    the legs. Returns depth, the person with the hand, the hand, the cup, the box."""
+    d = np.full((240, 320), 4000.0, np.float32)
+    person = _stick_person(d, 2800.0)
+    hand = np.zeros(d.shape, np.uint8)
+    cv2.circle(hand, (133, 96), 8, 1, -1)  # beside the torso's left edge (column 140)
+    ring = (cv2.dilate(hand, np.ones((3, 3), np.uint8)) > 0) & (hand == 0)
+    hand = hand > 0
+    d[ring] = 0.0
+    d[hand] = 2400.0
+    cup = np.zeros(d.shape, bool)
+    cup[100:108, 84:92] = True  # 20 px left of the hand
+    d[cup] = 2400.0
+    box = np.zeros(d.shape, bool)
+    box[175:240, 120:215] = True  # before the legs, far larger than a hand
+    d[box] = 1900.0
+    d += np.random.default_rng(3).normal(0, 6, d.shape).astype(np.float32) * (d > 0)
+    visible = (person | hand) & ~box & ~ring
+    return _t(d), visible, hand, cup, box
+
+
+def test_hand_towards_the_camera_joins_with_attach_near_fragments():
+    """Step 6b: a hand nearer than the torso by more than max_depth_jump is a region of its
+    own, too small for the person rule, and is lost without the step; with it the hand joins
+    the mask, and neither a near piece farther than 3 px from the person nor a box before the
+    legs does."""
+    depth, visible, hand, cup, box = _person_with_a_hand_towards_the_camera()
+    kw = dict(remove_floor=False, median=False)
+    off = foreground_mask(depth, **kw)[0, 0].numpy()
+    on = foreground_mask(depth, attach_near_fragments=True, **kw)[0, 0].numpy()
+    assert (off & visible).sum() >= 0.9 * (visible & ~hand).sum()  # the person is found either way
+    assert (off & hand).sum() == 0                                  # ... without its hand
+    assert (on & hand).sum() == hand.sum()
+    assert (on & cup).sum() == 0 and (on & box).sum() == 0
+    assert not (off & ~on).any()  # the step only adds
+    with pytest.raises(ValueError, match="attach_near_fragments"):
+        foreground_mask(depth, attach_near_fragments="yes")
+
+
+def test_attach_near_fragments_at_a_reduced_working_resolution():
+    """At a stride (frames over max_pixels) the upsampled mask keeps the joined hand: its depth
+    range is among the kept ranges that filter the full-resolution pixels."""
+    depth, visible, hand, cup, box = _person_with_a_hand_towards_the_camera()
+    big = torch.nn.functional.interpolate(depth, scale_factor=2, mode="nearest")
+    hand2 = np.kron(hand, np.ones((2, 2), bool))
+    on = foreground_mask(big, attach_near_fragments=True, remove_floor=False, median=False)[0, 0].numpy()
+    off = foreground_mask(big, remove_floor=False, median=False)[0, 0].numpy()
+    assert (off & hand2).sum() == 0
+    assert (on & hand2).sum() >= 0.9 * hand2.sum()
