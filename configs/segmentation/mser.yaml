@@ -41,3 +41,4 @@ fallback: true              # where no region passes the person rule, judge the 
                             # below (head and shoulders above a counter); docs/results/crossdomain.md
 fallback_min_person_height: 250.0  # mm
 attach_near_fragments: false  # small pieces nearer than the person, within 3 px of the mask, join it (a hand reaching towards the camera)
+near_fragment_min_area_m2: 0.003  # ... from this metric area (the mixed pixels along an occluder's edge are smaller)

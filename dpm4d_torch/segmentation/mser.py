@@ -63,8 +63,9 @@ Pipeline, per frame (``foreground_mask``):
    camera lies nearer than the torso by more than ``max_depth_jump``: a region of its own,
    too small for the person rule, kept from the torso's part by the cut band and the edge's
    missing readings. With the step, every 4-connected piece of readings nearer than all kept
-   parts, within 3 pixels of the mask, whose metric area is below ``min_person_area_m2``,
-   joins the mask (an occluder before the person is larger).
+   parts, within 3 pixels of the mask, whose metric area is at least
+   ``near_fragment_min_area_m2`` (the mixed pixels along an occluder's edge are smaller) and
+   below ``min_person_area_m2`` (an occluder before the person is larger), joins the mask.
 7. **Holes.** Background components enclosed by the mask made mostly (``>= 50 %``) of
    no-reading pixels are filled (Kinect holes on the person); enclosed components with real
    depth (e.g. wall seen between arm and body) stay background. At a reduced working

@@ -53,10 +53,11 @@ class MSERSettings:
     fallback: bool = True
     fallback_min_person_height: float = 250.0
     attach_near_fragments: bool = False
+    near_fragment_min_area_m2: float = 0.003
 
     def __post_init__(self) -> None:
         for k in ("near", "far", "floor_tol", "min_person_area_m2", "max_person_area_m2", "min_person_height",
-                  "fallback_min_person_height", "max_person_height", "max_person_width", "max_depth_spread", "max_variation"):
+                  "fallback_min_person_height", "near_fragment_min_area_m2", "max_person_height", "max_person_width", "max_depth_spread", "max_variation"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k}: expected a positive number, got {v!r}")
@@ -371,8 +372,10 @@ def _attach_near_fragments(mask: np.ndarray, depth: np.ndarray, floor: np.ndarra
     of the mask, join it (a hand or forearm reaching towards the camera: beyond the depth
     jump from the torso it is a region of its own, too small for the person rule, and the
     cut band and the edge's missing readings keep it from touching the torso's part). A piece
-    is small below ``min_person_area_m2`` of metric area; an occluder before the person is
-    larger. Returns the depth ranges ``[(lo, hi)]`` of the pieces joined."""
+    joins with a metric area from ``near_fragment_min_area_m2`` (the mixed pixels between an
+    occluder's edge and the legs behind it are smaller) to below ``min_person_area_m2`` (an
+    occluder before the person is larger). Returns the depth ranges ``[(lo, hi)]`` of the
+    pieces joined."""
     lo_all = min(lo for lo, _ in ranges)
     cand = (depth > 0) & ~mask & (depth < lo_all)
     if floor is not None:
@@ -388,8 +391,9 @@ def _attach_near_fragments(mask: np.ndarray, depth: np.ndarray, floor: np.ndarra
         piece = lab[y0:y0 + bh, x0:x0 + bw] == i
         z = depth[y0:y0 + bh, x0:x0 + bw][piece]
         zmed = float(np.median(z))
-        if int(stats[i, 4]) * zmed * zmed / fxfy >= s.min_person_area_m2 * 1e6:
-            continue
+        area = int(stats[i, 4]) * zmed * zmed / fxfy
+        if not s.near_fragment_min_area_m2 * 1e6 <= area < s.min_person_area_m2 * 1e6:
+            continue  # the mixed pixels along an occluder's edge are smaller than a hand
         mask[y0:y0 + bh, x0:x0 + bw] |= piece
         out.append((float(z.min()), float(z.max())))
     return out

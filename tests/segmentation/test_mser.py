@@ -418,16 +418,20 @@ def _person_with_a_hand_towards_the_camera():
     box = np.zeros(d.shape, bool)
     box[175:240, 120:215] = True  # before the legs, far larger than a hand
     d[box] = 1900.0
+    fringe = np.zeros(d.shape, bool)
+    fringe[172:174, 156:174] = True  # mixed pixels between the box's edge and the legs,
+    d[cv2.dilate(fringe.view(np.uint8), np.ones((3, 3), np.uint8)) > 0] = 0.0  # ringed by dropouts
+    d[fringe] = 2300.0
     d += np.random.default_rng(3).normal(0, 6, d.shape).astype(np.float32) * (d > 0)
-    visible = (person | hand) & ~box & ~ring
-    return _t(d), visible, hand, cup, box
+    visible = (person | hand) & ~box & ~ring & ~fringe & (d > 0)
+    return _t(d), visible, hand, cup, box | fringe
 
 
 def test_hand_towards_the_camera_joins_with_attach_near_fragments():
     """Step 6b: a hand nearer than the torso by more than max_depth_jump is a region of its
     own, too small for the person rule, and is lost without the step; with it the hand joins
-    the mask, and neither a near piece farther than 3 px from the person nor a box before the
-    legs does."""
+    the mask, and neither a near piece farther than 3 px from the person, nor a box before the
+    legs, nor the few mixed pixels between the box's edge and the legs does."""
     depth, visible, hand, cup, box = _person_with_a_hand_towards_the_camera()
     kw = dict(remove_floor=False, median=False)
     off = foreground_mask(depth, **kw)[0, 0].numpy()
@@ -437,8 +441,13 @@ def test_hand_towards_the_camera_joins_with_attach_near_fragments():
     assert (on & hand).sum() == hand.sum()
     assert (on & cup).sum() == 0 and (on & box).sum() == 0
     assert not (off & ~on).any()  # the step only adds
+    # below near_fragment_min_area_m2 the mixed pixels join (36 px at 2.3 m: 0.0023 m^2)
+    fringe_on = foreground_mask(depth, attach_near_fragments=True, near_fragment_min_area_m2=0.001, **kw)[0, 0].numpy()
+    assert (fringe_on & box).sum() > 0
     with pytest.raises(ValueError, match="attach_near_fragments"):
         foreground_mask(depth, attach_near_fragments="yes")
+    with pytest.raises(ValueError, match="near_fragment_min_area_m2"):
+        foreground_mask(depth, near_fragment_min_area_m2=0.0)
 
 
 def test_attach_near_fragments_at_a_reduced_working_resolution():
