@@ -40,5 +40,7 @@ fallback: true              # where no region passes the person rule, judge the 
                             # two adjacent borders allowed (a close person cut by the frame) and the height limit
                             # below (head and shoulders above a counter); docs/results/crossdomain.md
 fallback_min_person_height: 250.0  # mm
-attach_near_fragments: false  # small pieces nearer than the person, within 3 px of the mask, join it (a hand reaching towards the camera)
+attach_near_fragments: true   # small pieces nearer than the person, within 3 px of the mask, join it (a hand reaching towards the camera)
 near_fragment_min_area_m2: 0.003  # ... from this metric area (the mixed pixels along an occluder's edge are smaller)
+train_overrides:             # settings replaced where training images are segmented
+  attach_near_fragments: false  # trained with it: PCK@0.2 up, PCK@0.1 and APK down (docs/results/crossdomain.md)

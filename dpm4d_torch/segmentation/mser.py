@@ -93,8 +93,8 @@ One frame's segmentation (the settings and steps 1-8) is :mod:`dpm4d_torch.segme
 
 from __future__ import annotations
 
-from dataclasses import asdict
-from typing import Any
+from dataclasses import asdict, replace
+from typing import Any, Mapping
 
 import numpy as np
 import torch
@@ -183,26 +183,43 @@ class MSERSegmenter:
         train: use the segmentation on training images (Table 1 "B. training").
         test: use it on test images (Table 1 "B. testing").
         camera: default depth camera (see :func:`foreground_mask`).
+        train_overrides: fields of :class:`MSERSettings` replaced where training images are
+            segmented (:meth:`training_segmenter`); ``None``: the same settings.
         **settings: fields of :class:`MSERSettings`.
     """
 
-    def __init__(self, train: bool = True, test: bool = True, camera: Any = None, **settings: Any) -> None:
+    def __init__(self, train: bool = True, test: bool = True, camera: Any = None,
+                 train_overrides: Mapping[str, Any] | None = None, **settings: Any) -> None:
         if not isinstance(train, bool) or not isinstance(test, bool):
             raise ValueError(f"train/test: expected bools, got {train!r}, {test!r}")
-        unknown = set(settings) - set(asdict(MSERSettings()))
+        fields = set(asdict(MSERSettings()))
+        unknown = set(settings) - fields
         if unknown:
             raise ValueError(f"unknown MSER setting(s): {sorted(unknown)}")
+        if train_overrides is not None and not isinstance(train_overrides, Mapping):
+            raise ValueError(f"train_overrides: expected a mapping of MSER settings, got {type(train_overrides).__name__}")
+        overrides = dict(train_overrides or {})
+        unknown = set(overrides) - fields
+        if unknown:
+            raise ValueError(f"train_overrides: unknown MSER setting(s): {sorted(unknown)}")
         self.train = train
         self.test = test
         self.camera = camera
         self.settings = MSERSettings(**settings)
+        self.train_settings = replace(self.settings, **overrides)
+
+    def training_segmenter(self) -> "MSERSegmenter":
+        """The segmenter of training images: :attr:`train_settings` (the settings with
+        ``train_overrides`` replaced)."""
+        return MSERSegmenter(train=self.train, test=self.test, camera=self.camera, **asdict(self.train_settings))
 
     def __call__(self, depth: torch.Tensor, camera: Any = None) -> torch.Tensor:
         """``(B, 1, H, W)`` mm → ``(B, 1, H, W)`` bool (see :func:`foreground_mask`)."""
         return foreground_mask(depth, camera if camera is not None else self.camera, self.settings)
 
     def __repr__(self) -> str:
-        return f"MSERSegmenter(train={self.train}, test={self.test}, settings={self.settings})"
+        extra = "" if self.train_settings == self.settings else f", train_settings={self.train_settings}"
+        return f"MSERSegmenter(train={self.train}, test={self.test}, settings={self.settings}{extra})"
 
 
 def apply_mask(

@@ -52,7 +52,7 @@ class MSERSettings:
     cut_regions: bool = True
     fallback: bool = True
     fallback_min_person_height: float = 250.0
-    attach_near_fragments: bool = False
+    attach_near_fragments: bool = True
     near_fragment_min_area_m2: float = 0.003
 
     def __post_init__(self) -> None:

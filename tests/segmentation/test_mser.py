@@ -1,3 +1,4 @@
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -254,6 +255,33 @@ def test_segmenter_and_config(scenes):
         MSERSegmenter(wrong=3)
 
 
+def test_train_overrides_segment_training_images_with_their_own_settings():
+    """train_overrides: the config attaches near fragments where test images are segmented and
+    not where training images are (the training's segmenter, training.run.frames._segmenter)."""
+    from omegaconf import OmegaConf
+
+    from dpm4d_torch.evaluation.run.builders import build_segmenter
+    from dpm4d_torch.training.run.frames import _segmenter
+
+    cfg = OmegaConf.create({"segmentation": OmegaConf.load(CONFIG)})
+    cfg.segmentation.median = cfg.segmentation.remove_floor = False  # the scene's 1-px dropout ring stays
+    test_seg = build_segmenter(cfg)
+    train_seg = _segmenter(OmegaConf.to_container(cfg))
+    assert test_seg.settings.attach_near_fragments is True
+    assert train_seg.settings.attach_near_fragments is False
+    assert replace(train_seg.settings, attach_near_fragments=True) == test_seg.settings  # nothing else differs
+    depth, _, hand, _, _ = _person_with_a_hand_towards_the_camera()
+    assert (test_seg(depth)[0, 0].numpy() & hand).any() and not (train_seg(depth)[0, 0].numpy() & hand).any()
+    plain = MSERSegmenter()
+    assert plain.training_segmenter().settings == plain.settings
+    with pytest.raises(ValueError, match="train_overrides: unknown"):
+        MSERSegmenter(train_overrides={"wrong": 1})
+    with pytest.raises(ValueError, match="train_overrides"):
+        MSERSegmenter(train_overrides=[("delta", 3)])
+    with pytest.raises(ValueError, match="delta"):
+        MSERSegmenter(train_overrides={"delta": 0})
+
+
 @pytest.fixture(scope="module")
 def small_scene():
     """A half-resolution scene (160x120): the torch registration in apply_mask stays fast."""
@@ -427,22 +455,22 @@ def _person_with_a_hand_towards_the_camera():
     return _t(d), visible, hand, cup, box | fringe
 
 
-def test_hand_towards_the_camera_joins_with_attach_near_fragments():
+def test_hand_towards_the_camera_joins_the_mask():
     """Step 6b: a hand nearer than the torso by more than max_depth_jump is a region of its
     own, too small for the person rule, and is lost without the step; with it the hand joins
     the mask, and neither a near piece farther than 3 px from the person, nor a box before the
     legs, nor the few mixed pixels between the box's edge and the legs does."""
     depth, visible, hand, cup, box = _person_with_a_hand_towards_the_camera()
     kw = dict(remove_floor=False, median=False)
-    off = foreground_mask(depth, **kw)[0, 0].numpy()
-    on = foreground_mask(depth, attach_near_fragments=True, **kw)[0, 0].numpy()
+    off = foreground_mask(depth, attach_near_fragments=False, **kw)[0, 0].numpy()
+    on = foreground_mask(depth, **kw)[0, 0].numpy()  # the default
     assert (off & visible).sum() >= 0.9 * (visible & ~hand).sum()  # the person is found either way
     assert (off & hand).sum() == 0                                  # ... without its hand
     assert (on & hand).sum() == hand.sum()
     assert (on & cup).sum() == 0 and (on & box).sum() == 0
     assert not (off & ~on).any()  # the step only adds
     # below near_fragment_min_area_m2 the mixed pixels join (36 px at 2.3 m: 0.0023 m^2)
-    fringe_on = foreground_mask(depth, attach_near_fragments=True, near_fragment_min_area_m2=0.001, **kw)[0, 0].numpy()
+    fringe_on = foreground_mask(depth, near_fragment_min_area_m2=0.001, **kw)[0, 0].numpy()
     assert (fringe_on & box).sum() > 0
     with pytest.raises(ValueError, match="attach_near_fragments"):
         foreground_mask(depth, attach_near_fragments="yes")
@@ -456,7 +484,7 @@ def test_attach_near_fragments_at_a_reduced_working_resolution():
     depth, visible, hand, cup, box = _person_with_a_hand_towards_the_camera()
     big = torch.nn.functional.interpolate(depth, scale_factor=2, mode="nearest")
     hand2 = np.kron(hand, np.ones((2, 2), bool))
-    on = foreground_mask(big, attach_near_fragments=True, remove_floor=False, median=False)[0, 0].numpy()
-    off = foreground_mask(big, remove_floor=False, median=False)[0, 0].numpy()
+    on = foreground_mask(big, remove_floor=False, median=False)[0, 0].numpy()
+    off = foreground_mask(big, attach_near_fragments=False, remove_floor=False, median=False)[0, 0].numpy()
     assert (off & hand2).sum() == 0
     assert (on & hand2).sum() >= 0.9 * hand2.sum()

@@ -47,7 +47,9 @@ def _segmenter(cfg: dict):
     seg = cfg.get("segmentation")
     if not seg or not bool(seg.get("train", False)):
         return None
-    return _instantiate({k: v for k, v in seg.items() if k not in ("train", "test")})
+    seg = _instantiate({k: v for k, v in seg.items() if k not in ("train", "test")})
+    # the settings of training images (MSERSegmenter's train_overrides); another segmenter as it is
+    return seg.training_segmenter() if hasattr(seg, "training_segmenter") else seg
 
 
 def _segmented(depth: torch.Tensor, segmenter, background: float = 0.0) -> torch.Tensor:
