@@ -35,11 +35,12 @@ eval:
                          # image (a hand drawn to a poster on the segmented-away wall moves back onto the person); 0: off
                          # (the reference; Tables 1-3 were measured without it). docs/results/crossdomain.md
   parts_on_depth_joints: [LEFT_HAND, RIGHT_HAND]  # the CAD-60 joints whose parts it constrains; null: every part
-  occluded_floor: 0.0    # RGB-D models: > 0 (0.9 measured): where the raw depth holds a surface nearer than the
-                         # segmented person by occluded_margin mm (a counter, a box), the parts of occluded_joints
-                         # score at least this quantile of their own responses, so a hidden foot is placed by its
-                         # spring (dpm4d_torch.inference.occluded_parts); 0: off (the reference). Off by default:
-                         # it gains behind large boxes and loses elsewhere (docs/results/crossdomain.md)
+  occluded_floor: 0.9    # RGB-D models: where the raw depth holds a surface nearer than the segmented person by
+                         # occluded_margin mm (a counter, a box), the parts of occluded_joints score at least this
+                         # quantile of their own responses, so a hidden foot is placed by its spring
+                         # (dpm4d_torch.inference.occluded_parts); 0: off (the reference; Tables 1-3 were measured
+                         # without it). With the near hands in the test masks: the knees gain on every test set, PCK
+                         # within 0.2 but on A's test subject (-0.6) and B's (+2.1) (docs/results/crossdomain.md)
   occluded_margin: 150.0 # mm
   occluded_joints: [LEFT_FOOT, RIGHT_FOOT]  # the CAD-60 joints whose parts it raises; null: every part
   part_size: auto        # RGB-D models: keep a detection only where its part box side at the depth under its parts

@@ -185,9 +185,9 @@ def test_hands_on_the_depth_as_eval(small_cad60, random_model, tmp_path, monkeyp
     assert seen == {"pod": want, "parts": ("left_hand", "right_hand")}
 
 
-@pytest.mark.parametrize("flag,want", [([], 0.0), (["--occluded-floor", "0.9"], 0.9), (["--occluded-floor", "0.5"], 0.5)])
+@pytest.mark.parametrize("flag,want", [([], 0.9), (["--occluded-floor", "0"], 0.0), (["--occluded-floor", "0.5"], 0.5)])
 def test_occluded_feet_as_eval(small_cad60, random_model, tmp_path, monkeypatch, flag, want):
-    """An RGB-D model predicts with eval.yaml's occluded floor (off) on the feet unless --occluded-floor says otherwise."""
+    """An RGB-D model predicts with eval.yaml's occluded floor (0.9) on the feet unless --occluded-floor says otherwise."""
     seen = {}
     real = PR.predict_frames
 
