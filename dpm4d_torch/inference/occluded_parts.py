@@ -33,7 +33,7 @@ __all__ = [
     "OCCLUDED_JOINTS",
 ]
 
-#: The measured setting: the floor's quantile (``eval.occluded_floor``, 0 by default: off), the
+#: The measured setting: the floor's quantile (``eval.occluded_floor``, the default of eval and predict), the
 #: margin in mm by which an occluder is nearer than the person (``eval.occluded_margin``) and the
 #: CAD-60 joints whose parts it applies to (``eval.occluded_joints``: the feet). The quantile and
 #: the parts were chosen on a tuning draw of the generator (``docs/results/crossdomain.md``).
