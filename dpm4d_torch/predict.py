@@ -408,7 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="RGB-D models: place the hands only where a depth reading lies within F x their box side "
                          "of their box centre, or beyond the image (default: eval.parts_on_depth of configs/eval.yaml; 0: off)")
     ap.add_argument("--occluded-floor", type=float, default=None, metavar="Q",
-                    help="hidden feet score >= their Q quantile (default: eval.occluded_floor of configs/eval.yaml; 0: off)")
+                    help="hidden feet score >= quantile Q (default: eval.yaml)")
     ap.add_argument("--lift-candidates", type=int, default=1, help="detections per frame lifted to 3-D (default 1)")
     ap.add_argument("--batch-size", type=int, default=4, help="frames per detector call (default 4)")
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")

@@ -177,12 +177,12 @@ def test_occluded_settings_are_checked():
 
 
 def test_eval_config_holds_the_measured_setting():
-    """configs/eval.yaml names the module's margin and joints; the floor is off there."""
+    """configs/eval.yaml names the module's measured floor, margin and joints (the floor on by default)."""
     import yaml
 
-    from dpm4d_torch.inference.occluded_parts import OCCLUDED_JOINTS, OCCLUDED_MARGIN
+    from dpm4d_torch.inference.occluded_parts import OCCLUDED_FLOOR, OCCLUDED_JOINTS, OCCLUDED_MARGIN
     from dpm4d_torch.paths import config_dir
 
     ev = yaml.safe_load((config_dir() / "eval.yaml").read_text())["eval"]
-    assert ev["occluded_floor"] == 0.0
+    assert ev["occluded_floor"] == OCCLUDED_FLOOR
     assert ev["occluded_margin"] == OCCLUDED_MARGIN and tuple(ev["occluded_joints"]) == OCCLUDED_JOINTS
